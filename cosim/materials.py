@@ -1,0 +1,23 @@
+"""Material constants of the solid phase, one table per material (SI units throughout)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class Material(BaseModel):
+    """A solid material of the spheres. Every constant is optional: a solver that needs one that is
+    missing says so when it is built. Defaults are concrete-like (aggregate-scale DEM of concrete,
+    Nitka & Tejchman 2015 / Krzaczek & Tejchman; thermal values of dense aggregate)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    density: float = Field(2600.0, gt=0, description="sphere density rho [kg/m^3]")
+    young_modulus: float = Field(11.0e9, gt=0, description="contact modulus E_c [Pa]; kn = E_c 2 Ra Rb / (Ra + Rb)")
+    stiffness_ratio: float = Field(0.2, ge=0, description="nu_c = ks / kn [-]")
+    friction_angle: float = Field(18.0, ge=0, lt=90, description="inter-particle friction angle mu_c [deg]")
+    cohesion: float = Field(140.0e6, ge=0, description="cohesive contact stress C [Pa]; Fs_max = C Rmin^2 + tan(mu_c) Fn")
+    tensile_strength: float = Field(26.0e6, ge=0, description="tensile contact stress T [Pa]; Fn_max = T Rmin^2")
+    thermal_expansion: float = Field(1.0e-5, ge=0, description="linear thermal expansion beta [1/K]")
+    thermal_conductivity: float = Field(3.0, gt=0, description="lambda_s [W/(m K)]")
+    heat_capacity: float = Field(850.0, gt=0, description="isobaric specific heat c_p,s [J/(kg K)]")

@@ -1,0 +1,385 @@
+"""Specimens: bonded packings of spheres in a box (concrete-like, overlapping, reproducible by seed).
+
+A :class:`Specimen` is the sphere centres and radii, the box they fill, the material index of
+each sphere and the bonds between touching or overlapping spheres. :func:`random_packing` builds
+one: radii drawn from a range or a distribution, centres placed at random and relaxed so that no
+pair overlaps by more than ``overlap`` times the smaller radius, optionally grown until a target
+porosity is reached (concrete-like packings of low porosity overlap).
+
+Porosity is ``1 - V_union / V_box`` with the union volume computed from pairwise lens volumes
+(exact where no three spheres share a point; :func:`union_volume_monte_carlo` checks it).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+log = logging.getLogger(__name__)
+
+#: the overlap limit is met to this fraction of the smaller radius (relaxation stops there)
+RELAX_TOLERANCE = 0.02
+
+
+@dataclass
+class Specimen:
+    """A sphere packing in an axis-aligned box.
+
+    Attributes: ``positions`` (P, 3) [m], ``radii`` (P,) [m], ``box`` (2, 3) lower and upper
+    corners [m], ``bonds`` (B, 2) int index pairs with ``i < j``, ``material`` (P,) int.
+    """
+
+    positions: np.ndarray
+    radii: np.ndarray
+    box: np.ndarray
+    bonds: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    material: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.positions = np.ascontiguousarray(self.positions, dtype=np.float64)
+        self.radii = np.ascontiguousarray(self.radii, dtype=np.float64)
+        self.box = np.asarray(self.box, dtype=np.float64).reshape(2, 3)
+        self.bonds = np.asarray(self.bonds, dtype=np.int64).reshape(-1, 2)
+        n = len(self.radii)
+        if self.positions.shape != (n, 3):
+            raise ValueError(f"positions must have shape ({n}, 3) to match {n} radii, got {self.positions.shape}")
+        if n and not np.all(self.radii > 0):
+            raise ValueError(f"radii must be positive; sphere {int(np.argmin(self.radii))} has {self.radii.min()!r}")
+        if not np.all(np.isfinite(self.positions)):
+            raise ValueError("positions must be finite")
+        if not np.all(self.box[1] > self.box[0]):
+            raise ValueError(f"box upper corner {self.box[1].tolist()} must exceed lower corner {self.box[0].tolist()}")
+        if self.material is None:
+            self.material = np.zeros(n, dtype=np.int64)
+        self.material = np.asarray(self.material, dtype=np.int64)
+        if self.material.shape != (n,):
+            raise ValueError(f"material must have shape ({n},), got {self.material.shape}")
+        if len(self.bonds) and (self.bonds.min() < 0 or self.bonds.max() >= n):
+            raise ValueError(f"bonds refer to spheres outside 0..{n - 1}")
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.radii)
+
+    @property
+    def box_size(self) -> np.ndarray:
+        return self.box[1] - self.box[0]
+
+    @property
+    def box_volume(self) -> float:
+        return float(np.prod(self.box_size))
+
+    def union_volume(self) -> float:
+        """Volume of the union of the spheres [m^3]: sum of spheres minus pairwise lenses."""
+        return union_volume_pairwise(self.positions, self.radii)
+
+    def porosity(self) -> float:
+        """``1 - V_union / V_box`` (spheres lie inside the box)."""
+        return 1.0 - self.union_volume() / self.box_volume
+
+    def coordination_number(self) -> float:
+        """Mean number of bonds per sphere."""
+        return 2.0 * len(self.bonds) / max(self.n_particles, 1)
+
+    def save(self, path) -> None:
+        """Write the packing: ``.csv`` (x, y, z, r, material; box and bond factor in the header) or ``.h5``."""
+        save_packing(self, path)
+
+
+# --- geometry ---------------------------------------------------------------------------------
+
+
+def sphere_volume(r):
+    """:math:`V = 4/3 \\pi r^3` [m^3]."""
+    return 4.0 / 3.0 * np.pi * np.asarray(r) ** 3
+
+
+def lens_volume(ra, rb, d):
+    """Volume of the intersection of two spheres of radii ``ra``, ``rb`` at centre distance ``d`` [m^3].
+
+    .. math:: V = \\pi (r_a + r_b - d)^2 (d^2 + 2 d r_b - 3 r_b^2 + 2 d r_a + 6 r_a r_b - 3 r_a^2) / (12 d)
+
+    zero for ``d >= ra + rb``, the smaller sphere for ``d <= |ra - rb|``.
+    """
+    ra, rb, d = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (ra, rb, d)))
+    out = np.zeros(ra.shape)
+    part = (d < ra + rb) & (d > np.abs(ra - rb))
+    a, b, dd = ra[part], rb[part], d[part]
+    out[part] = np.pi * (a + b - dd) ** 2 * (dd**2 + 2 * dd * b - 3 * b**2 + 2 * dd * a + 6 * a * b - 3 * a**2) / (12 * dd)
+    inside = d <= np.abs(ra - rb)
+    out[inside] = sphere_volume(np.minimum(ra, rb)[inside])
+    return out
+
+
+def overlapping_pairs(positions, radii, factor: float = 1.0) -> np.ndarray:
+    """Index pairs ``(i, j)``, ``i < j``, with ``|xi - xj| < factor (ri + rj)``, as an (K, 2) array."""
+    if len(radii) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    tree = cKDTree(positions)
+    pairs = tree.query_pairs(2.0 * factor * float(np.max(radii)), output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2).astype(np.int64)
+    d = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+    keep = d < factor * (radii[pairs[:, 0]] + radii[pairs[:, 1]])
+    return pairs[keep].astype(np.int64)
+
+
+def union_volume_pairwise(positions, radii) -> float:
+    """Union volume of spheres as the sum of volumes minus pairwise lens volumes [m^3].
+
+    Exact when no point lies in three spheres (true for mildly overlapping packings).
+    """
+    pairs = overlapping_pairs(positions, radii)
+    total = float(np.sum(sphere_volume(radii)))
+    if len(pairs):
+        d = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+        total -= float(np.sum(lens_volume(radii[pairs[:, 0]], radii[pairs[:, 1]], d)))
+    return total
+
+
+def union_volume_monte_carlo(positions, radii, box, n_samples: int = 1_000_000, seed: int = 0) -> tuple[float, float]:
+    """Monte Carlo estimate of the volume of the union of spheres inside ``box`` and its standard error [m^3]."""
+    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    rng = np.random.default_rng(seed)
+    tree = cKDTree(positions)
+    rmax = float(np.max(radii))
+    hits = 0
+    chunk = 200_000
+    for start in range(0, n_samples, chunk):
+        m = min(chunk, n_samples - start)
+        x = box[0] + rng.random((m, 3)) * (box[1] - box[0])
+        # a sample is inside the union if it is inside its nearest-in-power-distance sphere;
+        # check all spheres within rmax of the sample
+        k = min(16, len(radii))
+        d, idx = tree.query(x, k=k, distance_upper_bound=rmax)
+        valid = idx < len(radii)
+        r = np.where(valid, radii[np.minimum(idx, len(radii) - 1)], 0.0)
+        hits += int(np.count_nonzero(np.any(valid & (d < r), axis=1)))
+    vbox = float(np.prod(box[1] - box[0]))
+    frac = hits / n_samples
+    return vbox * frac, vbox * np.sqrt(frac * (1 - frac) / n_samples)
+
+
+# --- generation -------------------------------------------------------------------------------
+
+
+def sample_radii(n: int, radius_range=None, distribution=None, rng=None) -> np.ndarray:
+    """Draw ``n`` radii [m].
+
+    ``radius_range=(rmin, rmax)``: uniform in radius. ``distribution``: a grading curve as a pair
+    of arrays ``(radii, cumulative_volume_fraction)`` (a sieve curve by volume, rising from 0 to 1),
+    sampled by number so that the volume fractions follow the curve.
+    """
+    rng = rng or np.random.default_rng()
+    if distribution is not None:
+        r_curve, f_curve = (np.asarray(a, dtype=np.float64) for a in distribution)
+        if np.any(np.diff(r_curve) <= 0) or np.any(np.diff(f_curve) < 0) or f_curve[0] != 0 or f_curve[-1] != 1:
+            raise ValueError("distribution must be increasing radii with a cumulative volume fraction from 0 to 1")
+        # volume fraction per bin -> number weight per bin ~ fraction / r_mid^3
+        mids = 0.5 * (r_curve[1:] + r_curve[:-1])
+        weights = np.diff(f_curve) / mids**3
+        weights /= weights.sum()
+        bins = rng.choice(len(mids), size=n, p=weights)
+        return r_curve[bins] + rng.random(n) * (r_curve[bins + 1] - r_curve[bins])
+    if radius_range is None:
+        raise ValueError("give radius_range=(rmin, rmax) or a distribution")
+    rmin, rmax = (float(x) for x in radius_range)
+    if not 0 < rmin <= rmax:
+        raise ValueError(f"radius_range must satisfy 0 < rmin <= rmax, got {radius_range}")
+    return rmin + rng.random(n) * (rmax - rmin)
+
+
+def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE):
+    """Push overlapping pairs apart until no overlap exceeds ``max_overlap * min(ri, rj)``.
+
+    Each iteration moves both spheres of every offending pair apart along their centre line by
+    half the excess (the smaller sphere more), then clips the centres so the spheres stay in the
+    box. Candidate pairs come from a Verlet list (cKDTree with a skin), rebuilt when a sphere has
+    moved more than half the skin. Returns the largest remaining excess as a fraction of the
+    smaller radius; stops once it is below ``tolerance``.
+    """
+    n = len(r)
+    skin = 0.2 * float(np.min(r))
+    ref = None
+    worst = np.inf
+    for _ in range(iterations):
+        if ref is None or np.max(np.sum((x - ref) ** 2, axis=1)) > (0.5 * skin) ** 2:
+            ref = x.copy()
+            tree = cKDTree(x)
+            cand = tree.query_pairs(2.0 * float(np.max(r)) + skin, output_type="ndarray")
+            if len(cand) == 0:
+                return 0.0
+            gap = np.linalg.norm(x[cand[:, 0]] - x[cand[:, 1]], axis=1) - r[cand[:, 0]] - r[cand[:, 1]]
+            cand = cand[gap < skin]
+            ci, cj = cand[:, 0], cand[:, 1]
+            rmin_pair = np.minimum(r[ci], r[cj])
+            allowed = r[ci] + r[cj] - max_overlap * rmin_pair
+        dvec = x[cj] - x[ci]
+        d = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
+        excess = allowed - d
+        worst = float(np.max(excess / rmin_pair)) if len(excess) else 0.0
+        if worst < tolerance:
+            return max(worst, 0.0)
+        bad = excess > 0
+        i, j, dvec, d, excess = ci[bad], cj[bad], dvec[bad], d[bad], excess[bad]
+        unit = dvec / np.maximum(d, 1e-300)[:, None]
+        wi = r[j] ** 3 / (r[i] ** 3 + r[j] ** 3)  # the smaller sphere moves more
+        push = 0.55 * excess  # half the excess each, slightly over-relaxed
+        dx = np.zeros((n, 3))
+        for k in range(3):
+            dx[:, k] = np.bincount(j, weights=2 * (1 - wi) * push * unit[:, k], minlength=n) - np.bincount(
+                i, weights=2 * wi * push * unit[:, k], minlength=n
+            )
+        x += dx
+        np.clip(x, lo + r[:, None], hi - r[:, None], out=x)
+    return worst
+
+
+def random_packing(
+    box,
+    radius_range=None,
+    *,
+    n: int | None = None,
+    porosity: float | None = None,
+    overlap: float = 0.1,
+    distribution=None,
+    bond_factor: float = 1.0,
+    seed: int = 0,
+    max_iterations: int = 400,
+) -> Specimen:
+    """A random packing of spheres inside ``box`` with bonds between touching or overlapping spheres.
+
+    Parameters
+    ----------
+    box : (2, 3) lower and upper corners [m], or (3,) sizes (lower corner at the origin).
+    radius_range : (rmin, rmax) [m], or give ``distribution`` (see :func:`sample_radii`).
+    n : number of spheres. If omitted, chosen so that the spheres' volume fills the box to ``1 - porosity``.
+    porosity : target porosity ``1 - V_union / V_box``. The spheres are grown (radii scaled
+        together) and relaxed until the porosity is reached; the radius range scales with them.
+    overlap : largest allowed overlap of two spheres, as a fraction of the smaller radius.
+    bond_factor : spheres ``i, j`` are bonded when ``|xi - xj| <= bond_factor (ri + rj)``.
+    seed : the packing is a pure function of its arguments and the seed.
+    """
+    box = np.asarray(box, dtype=np.float64)
+    if box.shape == (3,):
+        box = np.stack([np.zeros(3), box])
+    box = box.reshape(2, 3)
+    lo, hi = box
+    size = hi - lo
+    vbox = float(np.prod(size))
+    if porosity is not None and not 0.0 < porosity < 1.0:
+        raise ValueError(f"porosity must lie in (0, 1), got {porosity}")
+    if not 0.0 <= overlap < 1.0:
+        raise ValueError(f"overlap must lie in [0, 1), got {overlap}")
+    rng = np.random.default_rng(seed)
+    if n is None:
+        if porosity is None:
+            raise ValueError("give n (number of spheres) or a target porosity")
+        probe = sample_radii(4096, radius_range, distribution, np.random.default_rng(seed + 1))
+        # overlaps take ~10% of the spheres' volume in such packings; the growth below corrects the rest
+        n = max(2, int(round(1.1 * (1.0 - porosity) * vbox / float(np.mean(sphere_volume(probe))))))
+    r = sample_radii(int(n), radius_range, distribution, rng)
+    if np.any(2 * r.max() > size):
+        raise ValueError(f"the largest sphere (diameter {2 * r.max():g} m) does not fit in the box {size.tolist()}")
+    x = lo + r[:, None] + rng.random((len(r), 3)) * (size - 2 * r[:, None])
+
+    # start with the spheres shrunk (dilute, trivially placed), then grow them in small steps,
+    # relaxing the overlaps after each: the packing stays near equilibrium as it densifies. A step
+    # that cannot be relaxed is undone and retried at half the growth, down to 0.1 %.
+    scale, growth = 0.6, 1.02
+    if _relax(x, r * scale, lo, hi, overlap, max_iterations) > RELAX_TOLERANCE:
+        raise ValueError(f"cannot place {len(r)} spheres in the box even at {scale} of their size")
+    while True:
+        if porosity is None:
+            if scale >= 1.0:
+                break
+            trial = min(1.0, scale * growth)
+        else:
+            phi = 1.0 - union_volume_pairwise(x, r * scale) / vbox
+            if phi <= porosity:
+                break
+            trial = min(scale * ((1.0 - porosity) / max(1.0 - phi, 1e-9)) ** (1 / 3), scale * growth)
+        saved = x.copy()
+        if _relax(x, r * trial, lo, hi, overlap, max_iterations) <= RELAX_TOLERANCE:
+            scale = trial
+            continue
+        x[:] = saved
+        growth = 1.0 + 0.5 * (growth - 1.0)
+        if growth < 1.001:
+            phi = 1.0 - union_volume_pairwise(x, r * scale) / vbox
+            raise ValueError(
+                f"cannot place {len(r)} spheres in the box with overlap <= {overlap} "
+                f"(jammed at porosity {phi:.3f}); use fewer spheres, a higher porosity or allow more overlap"
+            )
+    r = r * scale
+    bonds = overlapping_pairs(x, r, factor=bond_factor * (1 + 1e-9))
+    spec = Specimen(x, r, box, bonds)
+    log.info("packing: %d spheres, porosity %.4f, %d bonds", len(r), spec.porosity(), len(bonds))
+    return spec
+
+
+def bar_specimen(width: float, height: float, radius_range, *, depth: float | None = None, **kwargs) -> Specimen:
+    """A prismatic bar ``width x depth x height`` (z is the long axis) [m]; see :func:`random_packing`."""
+    depth = width if depth is None else depth
+    return random_packing([width, depth, height], radius_range, **kwargs)
+
+
+# --- files ------------------------------------------------------------------------------------
+
+
+def save_packing(specimen: Specimen, path) -> None:
+    """Write ``x, y, z, r, material`` rows (CSV with a ``# box`` header line) or an HDF5 group."""
+    path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(path, "w") as f:
+            f["positions"] = specimen.positions
+            f["radii"] = specimen.radii
+            f["box"] = specimen.box
+            f["bonds"] = specimen.bonds
+            f["material"] = specimen.material
+        return
+    header = "box " + " ".join(repr(float(v)) for v in specimen.box.ravel()) + "\nx,y,z,r,material"
+    data = np.column_stack([specimen.positions, specimen.radii, specimen.material])
+    np.savetxt(path, data, delimiter=",", header=header, fmt=["%.17g"] * 4 + ["%d"])
+
+
+def load_packing(path, *, bond_factor: float = 1.0, box=None) -> Specimen:
+    """Read a packing written by :func:`save_packing` (or any CSV of x, y, z, r[, material]).
+
+    Bonds are rebuilt from ``bond_factor`` for CSV files; HDF5 files keep their stored bonds. A
+    CSV without a ``# box`` line gets the bounding box of its spheres unless ``box`` is given.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"packing file {str(path)!r} does not exist")
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            return Specimen(f["positions"][()], f["radii"][()], f["box"][()], f["bonds"][()], f["material"][()])
+    file_box = None
+    with open(path) as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            words = line.lstrip("# ").split()
+            if words and words[0] == "box":
+                file_box = np.array([float(v) for v in words[1:7]])
+    try:
+        data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    except ValueError as err:
+        raise ValueError(f"packing file {str(path)!r}: {err}") from None
+    if data.shape[1] not in (4, 5):
+        raise ValueError(f"packing file {str(path)!r}: expected columns x,y,z,r[,material], got {data.shape[1]}")
+    x, r = data[:, :3], data[:, 3]
+    material = data[:, 4].astype(np.int64) if data.shape[1] == 5 else None
+    if box is None:
+        box = file_box if file_box is not None else np.stack([(x - r[:, None]).min(0), (x + r[:, None]).max(0)])
+    bonds = overlapping_pairs(x, r, factor=bond_factor * (1 + 1e-9))
+    return Specimen(x, r, box, bonds, material)

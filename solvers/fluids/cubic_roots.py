@@ -1,0 +1,110 @@
+"""Numba kernels of the Peng–Robinson EOS: the cubic's roots, fused density and dP/drho loops.
+
+Formulas in ``peng_robinson``'s docstring; these are per-point loops compiled on first call and
+cached on disk (``cache=True``), called by the array functions there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+GAS_CONSTANT = 8.31446261815324          # R [J/(mol K)], CODATA 2018 (exact N_A k)
+OMEGA_A = 0.4572355289213821893834601962  # exact roots of the PR critical conditions
+OMEGA_B = 0.0777960739038884559718447100
+SQRT2 = np.sqrt(2.0)
+
+
+@njit(cache=True)
+def _polished_root(Z, c2, c1, c0):
+    """Z after two Newton steps on Z^3 + c2 Z^2 + c1 Z + c0 = 0 (Horner), skipping flat points."""
+    for _ in range(2):
+        f = ((Z + c2) * Z + c1) * Z + c0
+        df = (3.0 * Z + 2.0 * c2) * Z + c1
+        if df != 0.0:
+            step = f / df
+            if abs(step) < 0.5 * abs(Z):
+                Z -= step
+    return Z
+
+
+@njit(cache=True)
+def _log_fugacity_coefficient(Z, A, B):
+    """ln phi of PR at root Z (= reduced residual Gibbs energy); +inf for roots Z <= B."""
+    if not Z > B:
+        return np.inf
+    return (Z - 1.0 - np.log(Z - B) - A / (2.0 * SQRT2 * B)
+            * np.log((Z + (1.0 + SQRT2) * B) / (Z + (1.0 - SQRT2) * B)))
+
+
+@njit(cache=True)
+def compressibility(a, b, root_code):
+    """The chosen PR root Z for A = a, B = b; root_code 0 stable, 1 liquid, 2 vapour."""
+    c2 = b - 1.0
+    c1 = a - 3.0 * b * b - 2.0 * b
+    c0 = -(a * b - b * b - b * b * b)
+    shift = c2 / 3.0                      # Z = t - c2/3 gives t^3 + p t + q = 0
+    p = c1 - c2 * shift
+    q = (2.0 * shift * shift - c1) * shift + c0   # 2 c2^3/27 - c2 c1/3 + c0
+    half_q = 0.5 * q
+    discriminant = half_q * half_q + (p / 3.0) ** 3
+    if discriminant > 0.0:                # one real root, Cardano in its stable form
+        w = -half_q - np.copysign(np.sqrt(discriminant), q)
+        u = np.copysign(abs(w) ** (1.0 / 3.0), w)
+        t = u - p / (3.0 * u) if u != 0.0 else 0.0
+        return _polished_root(t - shift, c2, c1, c0)
+    r = np.sqrt(max(-p / 3.0, 0.0))       # three real roots, trigonometric form
+    r3 = r * r * r
+    cos_arg = min(max(-half_q / r3, -1.0), 1.0) if r3 > 0.0 else 0.0
+    phi = np.arccos(cos_arg)
+    z_large = _polished_root(2.0 * r * np.cos(phi / 3.0) - shift, c2, c1, c0)
+    z_small = _polished_root(2.0 * r * np.cos((phi + 2.0 * np.pi) / 3.0) - shift, c2, c1, c0)
+    if root_code == 2 or not z_small > b:
+        return z_large
+    if root_code == 1:
+        return z_small
+    if _log_fugacity_coefficient(z_small, a, b) < _log_fugacity_coefficient(z_large, a, b):
+        return z_small
+    return z_large
+
+
+@njit(cache=True)
+def compressibility_kernel(A, B, root_code, Z):
+    """Z[i] = compressibility(A[i], B[i], root_code) for 1-D arrays."""
+    for i in range(A.size):
+        Z[i] = compressibility(A[i], B[i], root_code)
+
+
+@njit(cache=True)
+def _attraction_covolume(T, Tc, Pc, omega):
+    kappa = 0.37464 + 1.54226 * omega - 0.26992 * omega * omega
+    root_alpha = 1.0 + kappa * (1.0 - np.sqrt(T / Tc))
+    a_alpha = OMEGA_A * (GAS_CONSTANT * Tc) ** 2 / Pc * root_alpha * root_alpha
+    return a_alpha, OMEGA_B * GAS_CONSTANT * Tc / Pc
+
+
+@njit(cache=True)
+def density_kernel(P, T, Tc, Pc, omega, M, shift, root_code, rho):
+    """rho[i] = M / (Z R T / P − c) at P[i], T[i] (1-D arrays)."""
+    for i in range(P.size):
+        a_alpha, b = _attraction_covolume(T[i], Tc, Pc, omega)
+        RT = GAS_CONSTANT * T[i]
+        A = a_alpha * P[i] / (RT * RT)
+        B = b * P[i] / RT
+        Z = compressibility(A, B, root_code)
+        rho[i] = M / (Z * RT / P[i] - shift)
+
+
+@njit(cache=True)
+def dpressure_ddensity_kernel(rho, T, Tc, Pc, omega, M, shift, out):
+    """out[i] = (dP/drho)_T at rho[i], T[i]; NaN where v = M/rho + c <= b."""
+    for i in range(rho.size):
+        a_alpha, b = _attraction_covolume(T[i], Tc, Pc, omega)
+        v = M / rho[i] + shift
+        if not v > b:
+            out[i] = np.nan
+            continue
+        denominator = v * (v + b) + b * (v - b)
+        dP_dv = (-GAS_CONSTANT * T[i] / ((v - b) * (v - b))
+                 + 2.0 * a_alpha * (v + b) / (denominator * denominator))
+        out[i] = -dP_dv * M / (rho[i] * rho[i])
