@@ -155,7 +155,7 @@ def union_volume_monte_carlo(positions, radii, box, n_samples: int = 1_000_000, 
         # a sample is inside the union if it is inside its nearest-in-power-distance sphere;
         # check all spheres within rmax of the sample
         k = min(16, len(radii))
-        d, idx = tree.query(x, k=k, distance_upper_bound=rmax)
+        d, idx = tree.query(x, k=list(range(1, k + 1)), distance_upper_bound=rmax)
         valid = idx < len(radii)
         r = np.where(valid, radii[np.minimum(idx, len(radii) - 1)], 0.0)
         hits += int(np.count_nonzero(np.any(valid & (d < r), axis=1)))
@@ -302,7 +302,8 @@ def random_packing(
             phi = 1.0 - union_volume_pairwise(x, r * scale) / vbox
             if phi <= porosity:
                 break
-            trial = min(scale * ((1.0 - porosity) / max(1.0 - phi, 1e-9)) ** (1 / 3), scale * growth)
+            # aim slightly past the target so that float round-off cannot stall the growth
+            trial = min(scale * ((1.0 - porosity) / max(1.0 - phi, 1e-9)) ** (1 / 3) * (1 + 1e-6), scale * growth)
         saved = x.copy()
         if _relax(x, r * trial, lo, hi, overlap, max_iterations) <= RELAX_TOLERANCE:
             scale = trial

@@ -1,0 +1,151 @@
+"""Pure geometry of tetrahedral meshes: volumes, centroids, faces, adjacency, channel apertures.
+
+All functions take and return plain numpy arrays (nodes (N, 3) [m], cells (M, 4) int).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: boundary tags of the specimen box faces, in this order (tag index = position)
+BOUNDARY_TAGS = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+
+# the face opposite local node k of a tetrahedron
+_LOCAL_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+
+
+def tet_signed_volumes(nodes, cells):
+    """Signed volumes :math:`V = \\det[x_1 - x_0, x_2 - x_0, x_3 - x_0] / 6` [m^3]."""
+    p = nodes[cells]
+    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+
+
+def orient_positive(nodes, cells):
+    """Cells reordered so that every signed volume is >= 0 (swap two nodes where negative)."""
+    cells = np.array(cells, dtype=np.int64, copy=True)
+    neg = tet_signed_volumes(nodes, cells) < 0
+    cells[neg, 2], cells[neg, 3] = cells[neg, 3], cells[neg, 2].copy()
+    return cells
+
+
+def tet_centroids(nodes, cells):
+    """Centroids (M, 3) [m]."""
+    return nodes[cells].mean(axis=1)
+
+
+def tet_volume_gradients(nodes, cells):
+    """dV/dx of each cell with respect to each of its four nodes, (M, 4, 3) [m^2].
+
+    :math:`\\partial V / \\partial x_k = -\\tfrac{1}{3} A_k n_k`, with :math:`A_k n_k` the
+    outward area vector of the face opposite node k. Used for the volume rate
+    :math:`\\dot V = \\sum_k \\partial V/\\partial x_k \\cdot \\dot x_k`.
+    """
+    p = nodes[cells]
+    grads = np.empty(p.shape)
+    for k, (i, j, l) in enumerate(_LOCAL_FACES):
+        # outward area vector of face (i, j, l) for a positively oriented tet: 0.5 (xj - xi) x (xl - xi)
+        grads[:, k] = -np.cross(p[:, j] - p[:, i], p[:, l] - p[:, i]) / 6.0
+    return grads
+
+
+def cell_faces(cells):
+    """Unique triangular faces and the cells on each side.
+
+    Returns ``faces`` (F, 3) node triples (as in the first cell that has them, oriented outward
+    of that cell), ``face_cells`` (F, 2) with the second entry −1 for a boundary face, and
+    ``cell_face`` (M, 4): the face opposite each local node.
+    """
+    m = len(cells)
+    tri = cells[:, _LOCAL_FACES].reshape(-1, 3)  # (4M, 3), outward for positive tets
+    key = np.sort(tri, axis=1)
+    n = int(cells.max()) + 1 if m else 1
+    if n ** 3 < 2**63:  # one int64 per face: much faster to sort than rows
+        key = (key[:, 0] * n + key[:, 1]) * n + key[:, 2]
+        _, first, inverse, counts = np.unique(key, return_index=True, return_inverse=True, return_counts=True)
+    else:
+        _, first, inverse, counts = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    if np.any(counts > 2):
+        raise ValueError(f"non-manifold mesh: {int(np.sum(counts > 2))} faces are shared by more than two cells")
+    owner = np.arange(4 * m) // 4
+    nf = len(first)
+    face_cells = np.full((nf, 2), -1, dtype=np.int64)
+    face_cells[:, 0] = owner[first]
+    second = np.ones(4 * m, dtype=bool)
+    second[first] = False
+    face_cells[inverse[second], 1] = owner[second]
+    return tri[first], face_cells, inverse.reshape(m, 4)
+
+
+def triangle_area_vectors(nodes, faces):
+    """Area vectors ``0.5 (x1 - x0) x (x2 - x0)`` (F, 3) [m^2]; their norms are the face areas."""
+    p = nodes[faces]
+    return 0.5 * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+
+
+def tag_boundary_faces(nodes, faces, box, rel_tol: float = 1e-9):
+    """Tag index into :data:`BOUNDARY_TAGS` of each face lying on a box plane, −1 for the others."""
+    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    tol = rel_tol * float(np.max(box[1] - box[0]))
+    p = nodes[faces]  # (F, 3, 3)
+    tags = np.full(len(faces), -1, dtype=np.int64)
+    for axis in range(3):
+        for side in range(2):
+            on = np.all(np.abs(p[:, :, axis] - box[side, axis]) <= tol, axis=1)
+            tags[on] = 2 * axis + side
+    return tags
+
+
+def channel_geometry(nodes, faces, centroid_a, centroid_b, gamma: float = 1.0):
+    """Length, aperture and width of the channels through triangular faces.
+
+    A channel joins the centroids of the two cells sharing a face; its length is
+    :math:`L = |c_b - c_a|` [m] and its direction :math:`t = (c_b - c_a)/L`.
+
+    3D aperture (the analogue of the paper's eq. 2, :math:`h = \\gamma e \\cos(90^\\circ - \\omega)`):
+    the face is projected on the plane normal to :math:`t`; the channel is the slot whose cross
+    section has the projected area :math:`A_\\perp = A |n \\cdot t|`, with the projected triangle's
+    height over its longest side :math:`\\ell` as the gap:
+
+    .. math:: h = \\gamma \\, 2 A_\\perp / \\ell, \\qquad b = \\ell / 2, \\qquad h_0 b = A_\\perp
+
+    In 2D the face is an edge of length e and its projection normal to the centre line has length
+    :math:`e \\sin\\omega = e \\cos(90^\\circ - \\omega)`: eq. 2. On a 2D mesh extruded by a depth
+    w much larger than the gap, each edge becomes a rectangle split into two triangles, whose
+    channels have gap → :math:`e\\sin\\omega` and widths summing to → w, so the cubic-law
+    conductance :math:`\\sum h^3 b` → :math:`(\\gamma e \\sin\\omega)^3 w`: eq. 2 per unit depth.
+
+    Returns ``length`` [m], ``aperture`` h [m] and ``width`` b [m].
+    """
+    t = centroid_b - centroid_a
+    length = np.linalg.norm(t, axis=1)
+    t = t / np.maximum(length, 1e-300)[:, None]
+    p = nodes[faces]
+    # project the three vertices on the plane normal to t
+    q = p - np.einsum("fkj,fj->fk", p, t)[:, :, None] * t[:, None, :]
+    area_perp = 0.5 * np.linalg.norm(np.cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]), axis=1)
+    sides = np.stack(
+        [np.linalg.norm(q[:, 1] - q[:, 0], axis=1), np.linalg.norm(q[:, 2] - q[:, 1], axis=1), np.linalg.norm(q[:, 0] - q[:, 2], axis=1)],
+        axis=1,
+    )
+    longest = sides.max(axis=1)
+    gap = np.where(longest > 0, 2.0 * area_perp / np.maximum(longest, 1e-300), 0.0)
+    return length, gamma * gap, 0.5 * longest
+
+
+def structured_box_cells(shape):
+    """Cells of a box grid of ``shape = (nx, ny, nz)`` hexahedra, each split into six tetrahedra
+    (Kuhn split; conforming across hexahedra). Node index of grid point (i, j, k) is
+    ``(i * (ny + 1) + j) * (nz + 1) + k``."""
+    nx, ny, nz = shape
+
+    def nid(i, j, k):
+        return (i * (ny + 1) + j) * (nz + 1) + k
+
+    i, j, k = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"))
+    corner = [nid(i + (c >> 2 & 1), j + (c >> 1 & 1), k + (c & 1)) for c in range(8)]  # c = 4 dx + 2 dy + dz
+    # the six tetrahedra of the Kuhn split along the main diagonal 0 -> 7
+    paths = [(4, 6), (4, 5), (2, 6), (2, 3), (1, 5), (1, 3)]
+    tets = [np.stack([corner[0], corner[a], corner[b], corner[7]], axis=1) for a, b in paths]
+    return np.concatenate(tets)

@@ -1,0 +1,214 @@
+"""SharedMesh: the one tetrahedral mesh of solid and fluid on which all components exchange data."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.mesh import geometry as geo
+
+FLUID, SOLID = 0, 1
+
+
+def quaternion_to_matrix(q):
+    """Rotation matrices (P, 3, 3) of unit quaternions (P, 4) ordered (w, x, y, z)."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
+        ],
+        axis=1,
+    )
+
+
+@dataclass
+class MeshQuality:
+    """Worst cell of the moving mesh against its shape at build time."""
+
+    min_volume_ratio: float  #: smallest V / V_built over cells (<= 0: inverted)
+    inverted: int  #: cells of non-positive volume
+
+    def needs_remesh(self, threshold: float = 0.2) -> bool:
+        return self.inverted > 0 or self.min_volume_ratio < threshold
+
+
+class SharedMesh:
+    """A conforming tetrahedral mesh of the specimen box; every cell SOLID (owned by a particle) or FLUID.
+
+    Arrays (all numpy; N nodes, M cells, F interior faces, G boundary faces, V fluid cells, C channels):
+
+    - ``nodes`` (N, 3) [m], ``cells`` (M, 4), positively oriented; ``cell_kind`` (M,) int8 (0 fluid,
+      1 solid); ``cell_particle`` (M,) owning sphere or −1;
+    - ``volumes`` (M,) [m^3], ``centroids`` (M, 3) [m];
+    - interior faces: ``face_nodes`` (F, 3), ``face_cells`` (F, 2), ``face_area`` (F,) [m^2],
+      ``face_normal`` (F, 3) unit, from the first to the second cell, ``face_centroid`` (F, 3);
+    - boundary faces: ``boundary_nodes`` (G, 3), ``boundary_cell`` (G,), ``boundary_area`` (G,),
+      ``boundary_normal`` (G, 3) outward, ``boundary_tag`` (G,) index into
+      :data:`~cosim.mesh.geometry.BOUNDARY_TAGS` (``xmin`` … ``zmax``);
+    - ``fluid_cells`` (V,) cell index of each virtual pore, ``cell_vp`` (M,) its inverse (−1 for solid);
+    - channels (interior faces between two fluid cells): ``channel_face`` (C,), ``channel_vp`` (C, 2),
+      ``channel_length``, ``channel_aperture`` (geometric, before the reduction factor γ) and
+      ``channel_width`` (C,) [m], see :func:`~cosim.mesh.geometry.channel_geometry`;
+    - motion: ``node_particle`` (N,) sphere a node rides on (−1: fixed on the box) and
+      ``node_offset`` (N, 3), its offset from the sphere centre in the sphere's body frame at unit
+      radius scale.
+    """
+
+    def __init__(self, nodes, cells, cell_kind, cell_particle, box, node_particle=None, node_offset=None, epoch=0):
+        self.box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+        self.nodes = np.ascontiguousarray(nodes, dtype=np.float64)
+        self.cells = geo.orient_positive(self.nodes, cells)
+        self.cell_kind = np.asarray(cell_kind, dtype=np.int8)
+        self.cell_particle = np.asarray(cell_particle, dtype=np.int64)
+        m = len(self.cells)
+        if self.cell_kind.shape != (m,) or self.cell_particle.shape != (m,):
+            raise ValueError(f"cell_kind and cell_particle must have shape ({m},)")
+        if np.any((self.cell_kind == SOLID) != (self.cell_particle >= 0)):
+            raise ValueError("a cell is SOLID exactly when it has an owning particle")
+        n = len(self.nodes)
+        self.node_particle = np.full(n, -1, np.int64) if node_particle is None else np.asarray(node_particle, np.int64)
+        self.node_offset = np.zeros((n, 3)) if node_offset is None else np.asarray(node_offset, np.float64)
+        self.epoch = int(epoch)
+        self._build_topology()
+        self._update_geometry()
+        self.built_volumes = self.volumes.copy()
+
+    # --- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def structured_box(cls, box, shape, solid: bool = True):
+        """A box of ``shape`` hexahedra, each split in six tetrahedra, all SOLID (particle 0) or all FLUID.
+
+        For verification against continuum solutions (homogeneous bars) and for tests.
+        """
+        box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+        axes = [np.linspace(box[0, a], box[1, a], shape[a] + 1) for a in range(3)]
+        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        cells = geo.structured_box_cells(shape)
+        kind = np.full(len(cells), SOLID if solid else FLUID, dtype=np.int8)
+        particle = np.zeros(len(cells), dtype=np.int64) if solid else np.full(len(cells), -1, dtype=np.int64)
+        return cls(nodes, cells, kind, particle, box)
+
+    def _build_topology(self):
+        faces, face_cells, self.cell_face = geo.cell_faces(self.cells)
+        interior = face_cells[:, 1] >= 0
+        self.face_index = np.full(len(faces), -1, dtype=np.int64)  # global face -> interior / boundary index
+        self.face_index[interior] = np.arange(int(interior.sum()))
+        self.face_index[~interior] = np.arange(int((~interior).sum()))
+        self.face_interior = interior
+        self.face_nodes = faces[interior]
+        self.face_cells = face_cells[interior]
+        self.boundary_nodes = faces[~interior]
+        self.boundary_cell = face_cells[~interior, 0]
+        self.boundary_tag = geo.tag_boundary_faces(self.nodes, self.boundary_nodes, self.box)
+        self.fluid_cells = np.flatnonzero(self.cell_kind == FLUID)
+        self.cell_vp = np.full(len(self.cells), -1, dtype=np.int64)
+        self.cell_vp[self.fluid_cells] = np.arange(len(self.fluid_cells))
+        both_fluid = (self.cell_kind[self.face_cells[:, 0]] == FLUID) & (self.cell_kind[self.face_cells[:, 1]] == FLUID)
+        self.channel_face = np.flatnonzero(both_fluid)
+        self.channel_vp = self.cell_vp[self.face_cells[self.channel_face]]
+
+    def _update_geometry(self):
+        self.volumes = geo.tet_signed_volumes(self.nodes, self.cells)
+        self.centroids = geo.tet_centroids(self.nodes, self.cells)
+        av = geo.triangle_area_vectors(self.nodes, self.face_nodes)
+        self.face_area = np.linalg.norm(av, axis=1)
+        self.face_normal = av / np.maximum(self.face_area, 1e-300)[:, None]
+        self.face_centroid = self.nodes[self.face_nodes].mean(axis=1)
+        bv = geo.triangle_area_vectors(self.nodes, self.boundary_nodes)
+        self.boundary_area = np.linalg.norm(bv, axis=1)
+        self.boundary_normal = bv / np.maximum(self.boundary_area, 1e-300)[:, None]
+        self.boundary_centroid = self.nodes[self.boundary_nodes].mean(axis=1)
+        ca = self.centroids[self.face_cells[self.channel_face, 0]]
+        cb = self.centroids[self.face_cells[self.channel_face, 1]]
+        self.channel_length, self.channel_aperture, self.channel_width = geo.channel_geometry(
+            self.nodes, self.face_nodes[self.channel_face], ca, cb
+        )
+
+    # --- sizes and views -------------------------------------------------------------------
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cells)
+
+    @property
+    def n_vp(self) -> int:
+        return len(self.fluid_cells)
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.channel_face)
+
+    def entity_sizes(self) -> dict[str, int]:
+        return {"cell": self.n_cells, "vp": self.n_vp, "channel": self.n_channels}
+
+    def boundary_faces(self, tag: str) -> np.ndarray:
+        """Indices of the boundary faces tagged ``tag`` (``xmin`` … ``zmax``)."""
+        if tag not in geo.BOUNDARY_TAGS:
+            raise ValueError(f"unknown boundary {tag!r}; allowed: {', '.join(geo.BOUNDARY_TAGS)}")
+        return np.flatnonzero(self.boundary_tag == geo.BOUNDARY_TAGS.index(tag))
+
+    def solid_volume(self) -> float:
+        return float(self.volumes[self.cell_kind == SOLID].sum())
+
+    def particle_volumes(self, n_particles: int) -> np.ndarray:
+        """Solid volume of each particle's cells (P,) [m^3]."""
+        solid = self.cell_kind == SOLID
+        return np.bincount(self.cell_particle[solid], weights=self.volumes[solid], minlength=n_particles)
+
+    def cell_to_particle_mean(self, cell_values, n_particles: int) -> np.ndarray:
+        """Volume mean of a cell field over each particle's solid cells (P,); NaN for a particle with no cells."""
+        solid = self.cell_kind == SOLID
+        w = self.volumes[solid]
+        num = np.bincount(self.cell_particle[solid], weights=w * np.asarray(cell_values)[solid], minlength=n_particles)
+        den = np.bincount(self.cell_particle[solid], weights=w, minlength=n_particles)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return num / den
+
+    # --- motion ---------------------------------------------------------------------------
+
+    def node_positions(self, positions, orientations=None, radii=None, radii0=None) -> np.ndarray:
+        """Where the nodes are when their particles are at ``positions`` (P, 3) with ``orientations``
+        (P, 4) quaternions and ``radii`` (P,) (offsets scale with ``radii / radii0``). Box nodes stay."""
+        x = self.nodes.copy()
+        ride = self.node_particle >= 0
+        owner = self.node_particle[ride]
+        offset = self.node_offset[ride]
+        if radii is not None and radii0 is not None:
+            offset = offset * (np.asarray(radii)[owner] / np.asarray(radii0)[owner])[:, None]
+        if orientations is not None:
+            rot = quaternion_to_matrix(np.asarray(orientations)[owner])
+            offset = np.einsum("nij,nj->ni", rot, offset)
+        x[ride] = np.asarray(positions)[owner] + offset
+        return x
+
+    def move_nodes(self, new_nodes, dt: float) -> np.ndarray:
+        """Move the nodes to ``new_nodes`` over ``dt`` [s]; return each cell's volume rate (M,) [m^3/s]."""
+        if dt <= 0:
+            raise ValueError(f"dt must be positive, got {dt}")
+        old = self.volumes.copy()
+        self.nodes = np.ascontiguousarray(new_nodes, dtype=np.float64)
+        self._update_geometry()
+        return (self.volumes - old) / dt
+
+    def quality(self) -> MeshQuality:
+        ratio = self.volumes / np.maximum(self.built_volumes, 1e-300)
+        return MeshQuality(float(ratio.min()) if len(ratio) else 1.0, int(np.count_nonzero(self.volumes <= 0)))
+
+    # --- checks ---------------------------------------------------------------------------
+
+    def check(self) -> list[str]:
+        """Problems with the mesh as sentences; empty if it is sound."""
+        problems = []
+        if np.any(self.volumes <= 0):
+            problems.append(f"{int(np.sum(self.volumes <= 0))} cells have non-positive volume")
+        box_volume = float(np.prod(self.box[1] - self.box[0]))
+        if abs(self.volumes.sum() - box_volume) > 1e-9 * box_volume:
+            problems.append(f"cell volumes sum to {self.volumes.sum():.12g}, the box is {box_volume:.12g} m^3")
+        if np.any(self.boundary_tag < 0):
+            problems.append(f"{int(np.sum(self.boundary_tag < 0))} boundary faces lie on no box face")
+        return problems
