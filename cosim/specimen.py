@@ -203,6 +203,7 @@ def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE):
     smaller radius; stops once it is below ``tolerance``.
     """
     n = len(r)
+    np.clip(x, lo + r[:, None], hi - r[:, None], out=x)  # grown spheres must stay in the box too
     skin = 0.2 * float(np.min(r))
     ref = None
     worst = np.inf

@@ -1,0 +1,212 @@
+"""Scene: the validated description of a run, read from and written to TOML, with dotted overrides.
+
+A scene lists the physics it needs; a missing section means that physics is off::
+
+    [specimen]   size, radius_range, porosity | n, overlap, seed, bond_factor   (or file = "packing.csv")
+    [mesh]       resolution (surface points per sphere)
+    [materials.NAME]   solid constants (see cosim.materials.Material), in the order of material index
+    [mechanics] [hydraulics] [thermal]   backend = "...", then that backend's own options
+    [prescribed] field name = constant value, for fields no component writes
+    [coupling]   scheme, dt [s] (macro step), safety, order
+    [time]       end [s]
+    [output]     file, every, fields, particles, postprocess
+
+Bad input raises :class:`SceneError` whose message is one line naming the key, the value and what
+is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from cosim.fields import UnknownFieldError, field_spec
+from cosim.materials import Material
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PHYSICS = ("mechanics", "hydraulics", "thermal")
+
+
+class SceneError(ValueError):
+    """Invalid scene input; the message is one line naming the key, the value and what is allowed."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class SpecimenSection(_Strict):
+    file: str | None = Field(None, description="packing file (CSV x,y,z,r[,material] or HDF5) instead of generating one")
+    size: tuple[float, float, float] | None = Field(None, description="box edge lengths [m], lower corner at the origin")
+    radius_range: tuple[float, float] | None = Field(None, description="(rmin, rmax) [m]")
+    porosity: float | None = Field(None, gt=0, lt=1, description="target porosity [-]")
+    n: int | None = Field(None, gt=1, description="number of spheres (instead of a porosity)")
+    overlap: float = Field(0.4, ge=0, lt=1, description="largest overlap as a fraction of the smaller radius")
+    bond_factor: float = Field(1.0, gt=0, description="bond spheres with |xi - xj| <= factor (ri + rj)")
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _complete(self):
+        if self.file is None:
+            if self.size is None or self.radius_range is None:
+                raise ValueError("give file = ... or both size = [x, y, z] and radius_range = [rmin, rmax]")
+            if self.porosity is None and self.n is None:
+                raise ValueError("give porosity = ... or n = ... (number of spheres)")
+        return self
+
+
+class MeshSection(_Strict):
+    resolution: int = Field(24, ge=8, le=1000, description="surface points per sphere")
+
+
+class PhysicsSection(BaseModel):
+    """``backend`` plus that backend's own options (validated by the backend when it is built)."""
+
+    model_config = ConfigDict(extra="allow")
+    backend: str
+
+    def options(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class CouplingSection(_Strict):
+    scheme: Literal["sequential"] = "sequential"
+    dt: float = Field(gt=0, description="macro step [s]")
+    safety: float = Field(0.9, gt=0, le=1, description="sub-steps are at most safety * max_dt")
+    order: list[str] | None = Field(None, description="component order within a macro step")
+
+
+class TimeSection(_Strict):
+    end: float = Field(gt=0, description="end time [s]")
+
+
+class OutputSection(_Strict):
+    file: str | None = Field(None, description="HDF5 output file; default: <scene name>.h5 next to the scene")
+    every: int = Field(1, ge=1, description="write a frame every this many macro steps")
+    fields: list[str] | None = Field(None, description="fields to write (default: all published)")
+    particles: bool = True
+    postprocess: str | None = Field(None, description="'module:function' called with (output path, scene) after the run")
+
+    @field_validator("fields")
+    @classmethod
+    def _known(cls, names):
+        for name in names or []:
+            field_spec(name)
+        return names
+
+
+class Scene(_Strict):
+    specimen: SpecimenSection
+    mesh: MeshSection = MeshSection()
+    materials: dict[str, Material] = Field(default_factory=lambda: {"default": Material()})
+    mechanics: PhysicsSection | None = None
+    hydraulics: PhysicsSection | None = None
+    thermal: PhysicsSection | None = None
+    fluids: dict[str, Any] | None = None
+    prescribed: dict[str, Any] = Field(default_factory=dict)
+    coupling: CouplingSection
+    time: TimeSection
+    output: OutputSection = OutputSection()
+
+    @field_validator("prescribed")
+    @classmethod
+    def _prescribed_known(cls, values):
+        for name in values:
+            field_spec(name)
+        return values
+
+    @model_validator(mode="after")
+    def _some_physics(self):
+        if not self.physics():
+            raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")
+        if self.coupling.order is not None:
+            unknown = [p for p in self.coupling.order if p not in self.physics()]
+            if unknown:
+                raise ValueError(f"coupling.order names {unknown}, which are not sections of this scene ({self.physics()})")
+        return self
+
+    def physics(self) -> list[str]:
+        """The physics sections present, in the default order."""
+        return [p for p in PHYSICS if getattr(self, p) is not None]
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(_drop_none(self.model_dump(mode="json")))
+
+
+def _drop_none(obj):
+    if isinstance(obj, dict):
+        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list):
+        return [_drop_none(v) for v in obj]
+    return obj
+
+
+def _format_error(err: ValidationError) -> str:
+    e = err.errors()[0]
+    key = ".".join(str(p) for p in e["loc"]) or "scene"
+    msg = e["msg"].removeprefix("Value error, ")
+    if e["type"] == "extra_forbidden":
+        return f"{key} = {e['input']!r}: unknown key"
+    if e["type"] == "missing":
+        return f"{key}: required key is missing"
+    return f"{key} = {e['input']!r}: {msg}" if not isinstance(e["input"], dict) else f"{key}: {msg}"
+
+
+def scene_from_dict(data: dict) -> Scene:
+    """Validate a scene dictionary; :class:`SceneError` (one line) if invalid."""
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as err:
+        raise SceneError(_format_error(err)) from None
+    except UnknownFieldError as err:
+        raise SceneError(str(err)) from None
+
+
+def parse_value(text: str):
+    """A TOML value from text (``0.5``, ``true``, ``[1, 2]``, ``"x"``); a bare word is a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """A copy of ``data`` with each ``key.sub=value`` override set (tables are created as needed)."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise SceneError(f"override {item!r}: expected key=value, e.g. thermal.scheme=implicit")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = data
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise SceneError(f"override {item!r}: {p} is not a table")
+        node[parts[-1]] = parse_value(value.strip())
+    return data
+
+
+def load_scene(path, overrides: list[str] | None = None) -> Scene:
+    """Read and validate a TOML scene, with optional dotted overrides."""
+    path = Path(path)
+    if not path.exists():
+        raise SceneError(f"scene file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{path}: not valid TOML ({err})") from None
+    return scene_from_dict(apply_overrides(data, overrides or []))
+
+
+def save_scene(scene: Scene, path) -> None:
+    Path(path).write_text(scene.to_toml())

@@ -1,0 +1,1 @@
+"""Mechanics backends: the bonded discrete element model (:mod:`solvers.mechanics.dem`)."""

@@ -1,0 +1,399 @@
+"""The bonded DEM as a component of the contract in :mod:`cosim.component` (backend ``mechanics.dem``).
+
+The class only wires state to the kernels: the contact law is in :mod:`.contact_law`, the loops in
+:mod:`.kernels`, the neighbour list in :mod:`.neighbours`. Two modes:
+
+* ``dynamic``: one leapfrog step of true inertia per :meth:`DemMechanics.step`; ``max_dt`` is
+  ``safety * min sqrt(m/K)`` over the free particles (translation and rotation);
+* ``quasi_static``: a step applies the load increment (plate displacement ``v dt``, the radii from
+  the last received temperatures) and then relaxes the assembly with fictitious dynamics and
+  ``relaxation_damping`` until the unbalanced-force ratio is below ``tolerance`` (at most
+  ``max_iterations`` relaxation steps); ``max_dt`` is unlimited, the published velocity is the
+  displacement over the step divided by dt.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from cosim.component import StepTooLargeError
+from cosim.materials import Material
+from cosim.specimen import overlapping_pairs
+
+from . import kernels
+from .contact_law import critical_time_step, love_weber_stress, sphere_inertia, sphere_mass, thermal_radius
+from .neighbours import candidate_pairs, carry_history, pair_keys
+from .options import DemOptions, parse_options
+
+log = logging.getLogger(__name__)
+
+WRITES = frozenset({
+    "particle.position", "particle.velocity", "particle.angular_velocity", "particle.orientation",
+    "particle.radius", "bond.state", "assembly.stress", "assembly.broken_bonds_tension",
+    "assembly.broken_bonds_shear",
+})
+DEFAULT_REFERENCE_TEMPERATURE = 293.15  # [K], when neither the options nor the fields give one
+_DOF = {"free": 0, "fixed": 1, "velocity": 2}
+
+
+class DemMechanics:
+    """Bonded spheres with translation and rotation; see the module docstring.
+
+    Parameters: ``specimen`` (:class:`cosim.specimen.Specimen`), ``materials`` (a list indexed by
+    ``specimen.material``; default one concrete-like :class:`cosim.materials.Material`), ``options``
+    (a dict or :class:`DemOptions`).
+    """
+
+    name = "mechanics"
+
+    def __init__(self, specimen, materials=None, options: dict | DemOptions | None = None):
+        self.options = o = parse_options(options)
+        self.mode = o.mode
+        self.thermal_expansion = bool(o.thermal_expansion)
+        self.fluid_forces = bool(o.fluid_forces)
+        self.reads = frozenset(
+            (["particle.temperature"] if self.thermal_expansion else [])
+            + (["particle.fluid_force"] if self.fluid_forces else []))
+        self.writes = WRITES
+        materials = list(materials) if materials else [Material()]
+        n = specimen.n_particles
+        index = np.asarray(specimen.material, dtype=np.int64)
+        if n and index.max() >= len(materials):
+            raise ValueError(f"mechanics: sphere material index {int(index.max())} but only {len(materials)} materials given")
+
+        def prop(attr):
+            return np.array([float(getattr(m, attr)) for m in materials])[index]
+
+        self._young = prop("young_modulus")
+        ratio = prop("stiffness_ratio")
+        friction = np.tan(np.radians(prop("friction_angle")))
+        cohesion, tensile = prop("cohesion"), prop("tensile_strength")
+        self._beta = prop("thermal_expansion")
+        self._r0 = specimen.radii.copy()
+        self._r = self._r0.copy()
+        self._mass = sphere_mass(prop("density"), self._r0)
+        self._inertia = sphere_inertia(self._mass, self._r0)
+        self._x = specimen.positions.copy()
+        self._x0 = self._x.copy()
+        self._v = np.zeros((n, 3))
+        self._w = np.zeros((n, 3))
+        self._q = np.zeros((n, 4))
+        self._q[:, 0] = 1.0
+        self._force = np.zeros((n, 3))
+        self._torque = np.zeros((n, 3))
+        self._gravity = np.asarray(o.gravity, dtype=np.float64)
+        self._fluid = np.zeros((n, 3))
+        self._external = self._mass[:, None] * self._gravity[None, :]
+        self._box = specimen.box.copy()
+        self._extent0 = np.ptp(self._x, axis=0) if n else np.zeros(3)
+        self._t_ref = np.full(n, o.reference_temperature or DEFAULT_REFERENCE_TEMPERATURE)
+        self.time = 0.0
+        self.last_iterations = 0
+        self.last_unbalanced = np.nan
+
+        # pair constants from the two spheres' materials (YADE: mean nu_c, the smaller of the others)
+        def pair_props(i, j):
+            return np.column_stack([0.5 * (ratio[i] + ratio[j]), np.minimum(friction[i], friction[j]),
+                                    np.minimum(cohesion[i], cohesion[j]), np.minimum(tensile[i], tensile[j])])
+
+        self._pair_props = pair_props
+
+        # persistent pairs: the bonds, then unbonded pairs that overlap initially; sorted by key
+        bonds = np.sort(specimen.bonds.astype(np.int64), axis=1)
+        bond_keys = pair_keys(bonds[:, 0], bonds[:, 1], n)
+        overlap = overlapping_pairs(self._x, self._r0)
+        extra = overlap[~np.isin(pair_keys(overlap[:, 0], overlap[:, 1], n), bond_keys)]
+        pairs = np.concatenate([bonds, extra])
+        state = np.concatenate([np.zeros(len(bonds), np.int8), np.full(len(extra), 3, np.int8)])
+        keys = pair_keys(pairs[:, 0], pairs[:, 1], n)
+        order = np.argsort(keys, kind="stable")
+        if len(np.unique(keys)) != len(keys):
+            raise ValueError("mechanics: the specimen lists a bond twice")
+        self._bond_slot = np.argsort(order)[: len(bonds)]  # internal row of each specimen bond
+        self._persistent_keys = keys[order]
+        pairs, state = pairs[order], state[order]
+        self._n_bonds = len(bonds)
+        self._n_persistent = len(pairs)
+        self._pi = np.ascontiguousarray(pairs[:, 0])
+        self._pj = np.ascontiguousarray(pairs[:, 1])
+        self._state = state
+        d = np.linalg.norm(self._x[self._pj] - self._x[self._pi], axis=1)
+        self._u0 = self._r0[self._pi] + self._r0[self._pj] - d
+        self._props = np.ascontiguousarray(pair_props(self._pi, self._pj))
+        self._shear = np.zeros((len(pairs), 3))
+        self._fn = np.zeros(len(pairs))
+        self._break_time = np.full(len(pairs), np.nan)
+
+        # boundary groups
+        self._dof = np.zeros(n, np.int8)
+        self._v_prescribed = np.zeros((n, 3))
+        self.groups: dict[str, np.ndarray] = {}
+        for k, b in enumerate(o.boundaries):
+            name = b.name or b.region or f"group{k}"
+            if b.indices is not None:
+                idx = np.asarray(b.indices, dtype=np.int64)
+                if len(idx) and idx.max() >= n:
+                    raise ValueError(f"mechanics.boundaries[{k}].indices: particle {int(idx.max())} does not exist (P = {n})")
+            else:
+                axis = "xyz".index(b.region[0])
+                thickness = float(np.max(self._r0)) if b.thickness is None else b.thickness
+                if b.region.endswith("min"):
+                    sel = self._x[:, axis] - self._r0 <= self._box[0, axis] + thickness
+                else:
+                    sel = self._x[:, axis] + self._r0 >= self._box[1, axis] - thickness
+                idx = np.flatnonzero(sel)
+            if len(idx) == 0:
+                raise ValueError(f"mechanics.boundaries[{k}] ({name}): selects no particle; increase thickness")
+            self.groups[name] = idx
+            self._dof[idx] = _DOF[b.kind]
+            self._v_prescribed[idx] = b.velocity if b.kind == "velocity" else 0.0
+
+        # unbalanced-force ratio floor: 1e-3 of the mean bond strength T Rmin^2 (any positive value if no pairs)
+        rmin = np.minimum(self._r0[self._pi], self._r0[self._pj])
+        self._force_floor = 1e-3 * float(np.mean(self._props[:, 3] * rmin**2)) if len(rmin) else 1e-30
+        self._force_floor = max(self._force_floor, 1e-30)
+        self._skin = o.neighbour_skin * float(np.mean(self._r0)) if n else 0.0
+        self._rebuild()
+        self._max_dt = self.max_dt()
+
+    # --- contract -----------------------------------------------------------------------------
+
+    def initialize(self, mesh, fields) -> None:
+        """Declare the particle and bond sizes, take T_ref, publish the initial state (``mesh`` unused)."""
+        fields.set_size("particle", len(self._r0))
+        fields.set_size("bond", self._n_bonds)
+        if self.thermal_expansion and self.options.reference_temperature is None and "particle.temperature" in fields:
+            self._t_ref = np.array(fields["particle.temperature"], dtype=np.float64)
+        self.receive(fields)
+        self.publish(fields)
+
+    def max_dt(self) -> float:
+        if self.mode == "quasi_static":
+            return np.inf
+        self._max_dt = self.options.safety * self.critical_time_step()
+        return self._max_dt
+
+    def critical_time_step(self) -> float:
+        """``min sqrt(m/K)`` and ``min sqrt(I/Kr)`` over free particles [s] (see :func:`.critical_time_step`)."""
+        k_trans, k_rot = kernels.stiffness_sums(self._pi, self._pj, self._state, self._u0, self._props,
+                                                self._x, self._r, self._young, len(self._r))
+        free = self._dof == 0
+        dt = np.inf
+        for mass, k in ((self._mass, k_trans), (self._inertia, k_rot)):
+            sel = free & (k > 0)
+            if np.any(sel):
+                dt = min(dt, float(np.min(critical_time_step(mass[sel], k[sel]))))
+        return dt
+
+    def step(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"mechanics: step must be positive, got {dt!r}")
+        if self.mode == "quasi_static":
+            self._relax_step(dt)
+        else:
+            if dt > self._max_dt * (1 + 1e-12) and dt > self.max_dt() * (1 + 1e-12):
+                raise StepTooLargeError(
+                    f"mechanics.dem: step {dt:.4g} s exceeds the stable limit {self._max_dt:.4g} s "
+                    f"(safety {self.options.safety} x critical step min sqrt(m/K)); sub-cycle the macro step")
+            self._run(1, dt, self.time, dt, self.options.damping, 1.0, -1.0, 1)
+        self.time += dt
+
+    def receive(self, fields) -> None:
+        if self.thermal_expansion and "particle.temperature" in fields:
+            self._r = thermal_radius(self._r0, self._beta, fields["particle.temperature"], self._t_ref)
+            if 2.0 * float(np.max(self._r - self._r_ref, initial=0.0)) >= self._skin:
+                self._rebuild()
+        if self.fluid_forces and "particle.fluid_force" in fields:
+            self._fluid = np.array(fields["particle.fluid_force"], dtype=np.float64)
+        self._external = self._mass[:, None] * self._gravity[None, :] + self._fluid
+
+    def publish(self, fields) -> None:
+        fields["particle.position"] = self._x
+        fields["particle.velocity"] = self._v_published if self.mode == "quasi_static" else self._v
+        fields["particle.angular_velocity"] = self._w
+        fields["particle.orientation"] = self._q
+        fields["particle.radius"] = self._r
+        fields["bond.state"] = self.bond_state
+        fields["assembly.stress"] = self.stress()
+        tension, shear = self.broken_bond_counts()
+        fields["assembly.broken_bonds_tension"] = tension
+        fields["assembly.broken_bonds_shear"] = shear
+
+    _STATE = ("_x", "_v", "_w", "_q", "_r", "_pi", "_pj", "_state", "_u0", "_props", "_shear", "_fn",
+              "_break_time", "_x_ref", "_r_ref", "_v_prescribed", "_external", "_fluid", "_force", "_torque")
+
+    def save_state(self) -> object:
+        state = {k: getattr(self, k).copy() for k in self._STATE}
+        state.update(time=self.time, _v_published=self._v_published.copy())
+        return state
+
+    def restore_state(self, state) -> None:
+        for k in self._STATE:
+            setattr(self, k, state[k].copy())
+        self._v_published = state["_v_published"].copy()
+        self.time = state["time"]
+        self._max_dt = self.max_dt() if self.mode == "dynamic" else np.inf
+
+    def on_remesh(self, remap) -> None:
+        """The DEM keeps no cell data; nothing to move."""
+
+    # --- stepping -----------------------------------------------------------------------------
+
+    def _rebuild(self) -> None:
+        """Rebuild the candidate list from the current positions; keep persistent pairs and histories."""
+        npers = self._n_persistent
+        n = len(self._r)
+        old_keys = pair_keys(self._pi[npers:], self._pj[npers:], n)
+        cand = candidate_pairs(self._x, self._r, self._skin, self._persistent_keys)
+        new_keys = pair_keys(cand[:, 0], cand[:, 1], n)
+        shear = carry_history(old_keys, self._shear[npers:], new_keys)
+        self._pi = np.concatenate([self._pi[:npers], cand[:, 0]])
+        self._pj = np.concatenate([self._pj[:npers], cand[:, 1]])
+        self._state = np.concatenate([self._state[:npers], np.full(len(cand), 3, np.int8)])
+        self._u0 = np.concatenate([self._u0[:npers], np.zeros(len(cand))])
+        self._props = np.ascontiguousarray(np.concatenate([self._props[:npers], self._pair_props(cand[:, 0], cand[:, 1])]))
+        self._shear = np.concatenate([self._shear[:npers], shear])
+        self._fn = np.concatenate([self._fn[:npers], np.zeros(len(cand))])
+        self._break_time = np.concatenate([self._break_time[:npers], np.full(len(cand), np.nan)])
+        self._x_ref = self._x.copy()
+        self._r_ref = self._r.copy()
+        self.rebuilds = getattr(self, "rebuilds", -1) + 1
+        if not hasattr(self, "_v_published"):
+            self._v_published = np.zeros_like(self._v)
+
+    def _disp2_limit(self) -> float:
+        half = 0.5 * self._skin - float(np.max(self._r - self._r_ref, initial=0.0))
+        return max(half, 0.0) ** 2
+
+    def _run(self, n_steps, dt, time, time_per_step, damping, velocity_scale, tolerance, check_every):
+        """Advance up to ``n_steps``, rebuilding the neighbour list whenever it is due."""
+        done, ratio = 0, np.nan
+        while done < n_steps:
+            steps, ratio, _, _, rebuild = kernels.advance(
+                n_steps - done, dt, time + done * time_per_step, time_per_step, damping, velocity_scale,
+                tolerance, check_every, self._disp2_limit(), self._force_floor,
+                self._pi, self._pj, self._state, self._u0, self._props, self._shear, self._fn, self._break_time,
+                self._x, self._v, self._w, self._q, self._r, self._young, self._mass, self._inertia,
+                self._external, self._dof, self._v_prescribed, self._x_ref, self._force, self._torque)
+            done += steps
+            if rebuild:
+                self._rebuild()
+            elif ratio < tolerance:
+                break
+        self.last_iterations, self.last_unbalanced = done, ratio
+        return done, ratio
+
+    def _relax_step(self, dt: float) -> None:
+        """Quasi-static: apply the plate increment ``v dt``, then relax to the tolerance."""
+        o = self.options
+        x_start = self._x.copy()
+        moving = self._dof == 2
+        self._x[moving] += dt * self._v_prescribed[moving]
+        self._v[:] = 0.0
+        self._w[:] = 0.0
+        if np.max(np.sum((self._x - self._x_ref) ** 2, axis=1), initial=0.0) > self._disp2_limit():
+            self._rebuild()
+        h = o.safety * self.critical_time_step()
+        if not np.isfinite(h):  # nothing touches anything: nothing to relax
+            self._v_published = (self._x - x_start) / dt
+            return
+        done, ratio = self._run(o.max_iterations, h, self.time + dt, 0.0, o.relaxation_damping, 0.0, o.tolerance, 10)
+        if not ratio < o.tolerance:
+            log.warning("mechanics: quasi-static relaxation stopped at %d iterations with unbalanced-force "
+                        "ratio %.3g > tolerance %.3g", done, ratio, o.tolerance)
+        self._v_published = (self._x - x_start) / dt
+
+    # --- results ------------------------------------------------------------------------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self._x
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self._v
+
+    @property
+    def angular_velocities(self) -> np.ndarray:
+        return self._w
+
+    @property
+    def orientations(self) -> np.ndarray:
+        return self._q
+
+    @property
+    def radii(self) -> np.ndarray:
+        return self._r
+
+    @property
+    def masses(self) -> np.ndarray:
+        return self._mass
+
+    @property
+    def inertias(self) -> np.ndarray:
+        return self._inertia
+
+    @property
+    def bond_state(self) -> np.ndarray:
+        """Per specimen bond: 0 intact, 1 broken in tension, 2 broken in shear."""
+        return self._state[self._bond_slot].copy()
+
+    @property
+    def bond_break_time(self) -> np.ndarray:
+        """Per specimen bond: the time it broke [s] (NaN if intact); the macro-step end in quasi-static mode."""
+        return self._break_time[self._bond_slot].copy()
+
+    def bond_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per specimen bond: normal force [N] (compression positive) and shear force (B, 3) [N] of the last step."""
+        return self._fn[self._bond_slot].copy(), self._shear[self._bond_slot].copy()
+
+    def broken_bond_counts(self) -> tuple[int, int]:
+        state = self.bond_state
+        return int(np.count_nonzero(state == 1)), int(np.count_nonzero(state == 2))
+
+    def group_force(self, name: str) -> np.ndarray:
+        """Sum of the contact forces on a boundary group at the last step [N] (the plate reaction, negated)."""
+        return self._force[self.groups[name]].sum(axis=0)
+
+    def set_boundary_velocity(self, name: str, velocity) -> None:
+        """Change the prescribed velocity of a ``velocity`` group [m/s]."""
+        idx = self.groups[name]
+        if not np.all(self._dof[idx] == 2):
+            raise ValueError(f"mechanics: group {name!r} is not of kind 'velocity'")
+        self._v_prescribed[idx] = np.asarray(velocity, dtype=np.float64)
+
+    def volume(self) -> float:
+        """Volume for the average stress [m^3]: the specimen box stretched by the change of the centres' extent."""
+        return float(np.prod(self._box[1] - self._box[0] + np.ptp(self._x, axis=0) - self._extent0))
+
+    def stress(self) -> np.ndarray:
+        """Love-Weber average stress of the last step's pair forces [Pa], tension positive."""
+        branch = self._x[self._pj] - self._x[self._pi]
+        normal = branch / np.linalg.norm(branch, axis=1)[:, None]
+        return love_weber_stress(branch, self._fn[:, None] * normal + self._shear, self.volume())
+
+    def kinetic_energy(self, velocity=None, angular_velocity=None) -> float:
+        """``sum m v^2/2 + I w^2/2`` [J] of the given (default: current half-step) velocities."""
+        v = self._v if velocity is None else velocity
+        w = self._w if angular_velocity is None else angular_velocity
+        return 0.5 * float(np.sum(self._mass * np.sum(v * v, axis=1)) + np.sum(self._inertia * np.sum(w * w, axis=1)))
+
+    def elastic_energy(self) -> float:
+        """Spring energy of the last step's pair forces, ``sum Fn^2/(2 kn) + |Fs|^2/(2 ks)`` [J]."""
+        a, b = self._pi, self._pj
+        ya, yb, ra, rb = self._young[a], self._young[b], self._r[a], self._r[b]
+        kn = 2 * ya * ra * yb * rb / (ya * ra + yb * rb)
+        ks = self._props[:, 0] * kn
+        fs2 = np.sum(self._shear**2, axis=1)
+        return 0.5 * float(np.sum(self._fn**2 / kn) + np.sum(np.divide(fs2, ks, out=np.zeros_like(fs2), where=ks > 0)))
+
+    @property
+    def n_bonds(self) -> int:
+        return self._n_bonds
+
+    @property
+    def n_pairs(self) -> int:
+        """Pairs the force kernel visits each step (persistent pairs and contact candidates)."""
+        return len(self._pi)

@@ -1,0 +1,94 @@
+"""Options of the bonded DEM component (the ``[mechanics]`` table of a scene), validated by pydantic.
+
+A misspelt or unknown key is refused with a message naming ``mechanics.<key>`` and the allowed keys.
+Defaults and their sources:
+
+* ``damping = 0.08``: Cundall's local non-viscous damping alpha_d; "always 0.08" in Krzaczek &
+  Tejchman (2023, §2.1), where the loading velocity then does not affect the results.
+* ``safety = 0.8``: fraction of the critical step sqrt(m/K); YADE's GlobalStiffnessTimeStepper
+  default ``timestepSafetyCoefficient``.
+* ``tolerance = 1e-3``: unbalanced-force ratio for quasi-static relaxation (YADE's
+  ``unbalancedForce()``; 1e-2 is the usual "equilibrium" threshold, we take ten times tighter).
+* ``relaxation_damping = 0.3``: local damping used only for quasi-static relaxation, where the
+  dynamics is fictitious and heavier damping converges faster (alpha_d <= 0.4 is common in YADE).
+* ``neighbour_skin = 0.15``: Verlet skin for new (non-bonded) contacts, as a fraction of the mean radius.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+REGIONS = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+
+
+class BoundaryOptions(BaseModel):
+    """A particle group with a kinematic condition.
+
+    The group is the spheres reaching into the layer of ``thickness`` [m] at the box face
+    ``region`` (e.g. ``zmin``: spheres with ``z - r <= box_zmin + thickness``), or an explicit list
+    of particle ``indices``. ``kind``: ``fixed`` (no translation, no rotation), ``velocity``
+    (translation at ``velocity`` [m/s], no rotation) or ``free``.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    region: Literal["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"] | None = None
+    indices: list[int] | None = None
+    thickness: float | None = Field(None, ge=0, description="layer thickness [m]; default: the largest radius")
+    kind: Literal["fixed", "velocity", "free"] = "fixed"
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    name: str | None = None
+
+    @field_validator("indices")
+    @classmethod
+    def _nonnegative(cls, value):
+        if value is not None and any(i < 0 for i in value):
+            raise ValueError("particle indices must be >= 0")
+        return value
+
+    def model_post_init(self, __context) -> None:
+        if (self.region is None) == (self.indices is None):
+            raise ValueError("give exactly one of region (one of " + ", ".join(REGIONS) + ") or indices")
+
+
+class DemOptions(BaseModel):
+    """Options of ``mechanics.dem``; SI units."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["dynamic", "quasi_static"] = "dynamic"
+    damping: float = Field(0.08, ge=0, lt=1, description="Cundall local damping alpha_d [-]")
+    safety: float = Field(0.8, gt=0, le=1, description="max_dt = safety * min sqrt(m/K) [-]")
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    boundaries: list[BoundaryOptions] = []
+    thermal_expansion: bool | None = Field(None, description="read particle.temperature; None: from the scene")
+    fluid_forces: bool | None = Field(None, description="read particle.fluid_force; None: from the scene")
+    reference_temperature: float | None = Field(
+        None, gt=0, description="T_ref [K]; None: the initial particle.temperature, else 293.15 K")
+    neighbour_skin: float = Field(0.15, gt=0, description="Verlet skin / mean radius [-]")
+    tolerance: float = Field(1e-3, gt=0, description="quasi-static unbalanced-force ratio [-]")
+    max_iterations: int = Field(100_000, ge=1, description="quasi-static relaxation cap per step")
+    relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
+
+
+def parse_options(options: dict | DemOptions | None, section: str = "mechanics") -> DemOptions:
+    """Validate ``options``; a bad key or value raises ``ValueError`` naming ``section.<key>``."""
+    if isinstance(options, DemOptions):
+        return options
+    options = dict(options or {})
+    options.pop("backend", None)  # the scene's backend selector is not an option of the backend
+    try:
+        return DemOptions(**options)
+    except ValidationError as err:
+        lines = []
+        for e in err.errors():
+            key = ".".join(str(p) for p in (section, *e["loc"]))
+            if e["type"] == "extra_forbidden":
+                parent = DemOptions if len(e["loc"]) == 1 else BoundaryOptions
+                allowed = ", ".join(parent.model_fields)
+                lines.append(f"{key}: unknown option; allowed: {allowed}")
+            else:
+                lines.append(f"{key}: {e['msg']} (got {e.get('input')!r})")
+        raise ValueError("; ".join(lines)) from None

@@ -1,0 +1,30 @@
+"""Heat transfer on the shared mesh: finite volumes (``thermal.fvm``) and a scikit-fem P1
+cross-check (``thermal.fem``), with the same options (:class:`~solvers.thermal.options.ThermalOptions`)
+and the same Component contract.
+
+Reads (only what the scene wires): ``channel.mass_flux`` when advection is on;
+``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density`` when the fluid comes from
+hydraulics. Writes ``cell.temperature`` and ``particle.temperature`` (volume mean of each
+particle's solid cells).
+"""
+
+from __future__ import annotations
+
+from solvers.thermal.options import ThermalOptions, parse_options
+
+
+def create_fvm(options: dict | None, context=None):
+    """The ``thermal.fvm`` component from the ``[thermal]`` options and a :class:`cosim.component.BuildContext`."""
+    from solvers.thermal.fvm import FiniteVolumeHeat
+
+    return FiniteVolumeHeat(parse_options(options), context)
+
+
+def create_fem(options: dict | None, context=None):
+    """The ``thermal.fem`` component (scikit-fem P1, lumped mass): the same problem and contract."""
+    from solvers.thermal.fem import FiniteElementHeat
+
+    return FiniteElementHeat(parse_options(options), context)
+
+
+__all__ = ["ThermalOptions", "create_fem", "create_fvm", "parse_options"]

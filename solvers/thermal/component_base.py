@@ -1,0 +1,216 @@
+"""What the finite-volume and finite-element thermal components share: options, the fields they
+read and write, material properties per cell, the theta scheme, exchange, state and remeshing.
+
+A backend supplies four methods over its unknowns u (cell or node temperatures [K]):
+``_assemble() -> (capacity, K, s)``, ``_cell_values(u)``, ``_unknowns_from_cells(T_cell)`` and
+``_capacity_of_unknowns()``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from cosim.component import StepTooLargeError
+from cosim.mesh import FLUID
+from solvers.thermal.options import ThermalOptions
+from solvers.thermal.properties import fluid_cell_properties, homogenised_fluid, solid_cell_properties
+from solvers.thermal.theta_scheme import ThetaScheme
+
+log = logging.getLogger(__name__)
+
+FLUID_FIELDS = ("vp.liquid_fraction", "vp.liquid_density", "vp.gas_density")
+
+
+def hydraulics_enabled(context) -> bool:
+    """Whether the scene of ``context`` has hydraulics (a ``hydraulics`` section or attribute that is not None)."""
+    scene = getattr(context, "scene", None)
+    if scene is None:
+        return False
+    if isinstance(scene, dict):
+        return scene.get("hydraulics") is not None
+    return getattr(scene, "hydraulics", None) is not None
+
+
+class ThermalComponentBase:
+    """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
+
+    name = "thermal"
+    backend = ""
+
+    def __init__(self, options: ThermalOptions, context=None):
+        self.options = options
+        self.context = context
+        if options.backend is not None and options.backend != self.backend:
+            raise ValueError(f"thermal.backend = {options.backend!r} given to the {self.backend!r} factory")
+        hydraulics = hydraulics_enabled(context)
+        prescribed = getattr(context, "prescribed", {}) or {}
+        self.advection = options.advection if options.advection is not None else (hydraulics or "channel.mass_flux" in prescribed)
+        self.fluid_from_hydraulics = (
+            options.fluid_from_hydraulics if options.fluid_from_hydraulics is not None else hydraulics
+        )
+        reads = set()
+        if self.advection:
+            reads.add("channel.mass_flux")
+        if self.fluid_from_hydraulics:
+            reads.update(FLUID_FIELDS)
+        self.reads = frozenset(reads)
+        self.writes = frozenset({"cell.temperature", "particle.temperature"})
+        self.time = 0.0
+        self.mesh = None
+        self._scheme = ThetaScheme(options.theta, options.linear_solver)
+        self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
+        self._mass_flux = None
+        self._dirty = True
+
+    # --- properties ------------------------------------------------------------------------
+
+    @property
+    def n_particles(self) -> int:
+        specimen = getattr(self.context, "specimen", None)
+        if specimen is not None:
+            return int(specimen.n_particles)
+        return max(1, int(self.mesh.cell_particle.max()) + 1) if self.mesh.n_cells else 1
+
+    def _cell_properties(self):
+        """(lam, rho_c, c_p) per cell: conductivity, volumetric and specific heat capacity."""
+        mesh, opt = self.mesh, self.options
+        materials = getattr(self.context, "materials", None) or []
+        specimen = getattr(self.context, "specimen", None)
+        lam, rho_c = solid_cell_properties(mesh, materials, None if specimen is None else specimen.material)
+        f = opt.fluid
+        if self._fluid_state is not None and len(self._fluid_state[0]) == mesh.n_vp:
+            fraction, rho_l, rho_g = self._fluid_state
+        else:
+            fraction, rho_l, rho_g = f.liquid_fraction, f.density, f.gas_density
+        rho, lam_f, cp_f = homogenised_fluid(
+            fraction, rho_l, rho_g, f.thermal_conductivity, f.gas_thermal_conductivity, f.heat_capacity,
+            f.gas_heat_capacity, opt.heat_capacity_average,
+        )
+        fluid_cell_properties(mesh, lam, rho_c, lam_f, rho * cp_f)
+        cp = np.zeros(mesh.n_cells)
+        cp[mesh.cell_kind == FLUID] = cp_f
+        return lam, rho_c, cp
+
+    # --- the contract ----------------------------------------------------------------------
+
+    def initialize(self, mesh, fields) -> None:
+        self.mesh = mesh
+        self._geometry = (mesh.nodes, mesh.volumes)
+        self.receive(fields)
+        self._rebuild()
+        if fields is not None and "cell.temperature" in fields:
+            self.u = self._unknowns_from_cells(np.asarray(fields["cell.temperature"], dtype=np.float64))
+        else:
+            self.u = self._unknowns_from_cells(np.full(mesh.n_cells, self.options.initial_temperature))
+        if fields is not None and fields.size("cell") == mesh.n_cells and fields.size("particle") is not None:
+            self.publish(fields)  # initial values for whoever reads them before the first exchange
+
+    def _rebuild(self) -> None:
+        self.lam, self.rho_c, self.cp = self._cell_properties()
+        capacity, k_mat, source = self._assemble()
+        self._scheme.set_system(capacity, k_mat, source)
+        self._dirty = False
+
+    def _refresh(self) -> None:
+        if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
+            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved
+            self._dirty = True
+        if self._dirty:
+            self._rebuild()
+
+    def stability_limit(self) -> float:
+        """The explicit stability limit [s] (inf for implicit schemes)."""
+        self._refresh()
+        return self._scheme.explicit_limit()
+
+    def max_dt(self) -> float:
+        return self.options.safety * self.stability_limit()
+
+    def step(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"thermal.{self.backend}: dt must be positive, got {dt!r}")
+        limit = self.stability_limit()
+        if dt > limit * (1.0 + 1e-12):
+            raise StepTooLargeError(
+                f"thermal.{self.backend}: an explicit step of {dt:.6g} s exceeds the stability limit of "
+                f"{limit:.6g} s (Fourier/advection); take steps of at most max_dt() = {self.max_dt():.6g} s or "
+                f"set thermal.scheme = 'implicit'"
+            )
+        self.u = self._advance(self.u, dt)
+        self.time += dt
+
+    def _advance(self, u, dt):
+        return self._scheme.step(u, dt)
+
+    def receive(self, fields) -> None:
+        if fields is None:
+            return
+        if self.fluid_from_hydraulics and all(name in fields for name in FLUID_FIELDS):
+            state = tuple(np.array(fields[name], dtype=np.float64) for name in FLUID_FIELDS)
+            old = self._fluid_state
+            if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
+                self._fluid_state = state
+                self._dirty = True
+        if self.advection and "channel.mass_flux" in fields:
+            flux = np.array(fields["channel.mass_flux"], dtype=np.float64)
+            if self._mass_flux is None or flux.shape != self._mass_flux.shape or not np.array_equal(flux, self._mass_flux):
+                self._mass_flux = flux
+                self._dirty = True
+
+    def publish(self, fields) -> None:
+        t_cell = self.cell_temperature()
+        fields["cell.temperature"] = t_cell
+        if fields.size("particle") is None:
+            raise ValueError("thermal: the FieldStore has no particle count; set_size('particle', P) first")
+        t_particle = self.mesh.cell_to_particle_mean(t_cell, self.n_particles)
+        empty = ~np.isfinite(t_particle)
+        if np.any(empty):  # a sphere with no solid cell (swallowed by its neighbours): the mean solid temperature
+            solid = self.mesh.cell_kind != FLUID
+            t_particle[empty] = np.average(t_cell[solid], weights=self.mesh.volumes[solid]) if np.any(solid) else np.nan
+        fields["particle.temperature"] = t_particle
+
+    def save_state(self) -> object:
+        return {"u": self.u.copy(), "time": self.time}
+
+    def restore_state(self, state) -> None:
+        self.u = state["u"].copy()
+        self.time = state["time"]
+
+    def on_remesh(self, remap) -> None:
+        """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.
+
+        Energy :math:`E_c = \\rho_c c_c V_c T_c` and capacity are remapped as extensive quantities;
+        the new cell temperature is their ratio (a uniform field stays uniform), then a uniform shift
+        restores the old total energy (new and old cells may differ in heat capacity)."""
+        self._refresh()
+        t_old = self.cell_temperature()
+        c_old = self.rho_c * self.mesh.volumes
+        energy_old = float(np.dot(c_old, t_old))
+        c_remapped = np.asarray(remap.cells_extensive(c_old), dtype=np.float64)
+        e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
+        self.mesh = remap.new_mesh
+        self._geometry = (self.mesh.nodes, self.mesh.volumes)
+        if self._mass_flux is not None and len(self._mass_flux) != self.mesh.n_channels:
+            self._mass_flux = None
+        self._rebuild()
+        t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
+        self.u = self._unknowns_from_cells(t_new)
+        free = self._capacity_of_unknowns()
+        self.u = self.u + (energy_old - self.energy()) / free.sum() * (free > 0)
+
+    # --- diagnostics -----------------------------------------------------------------------
+
+    def cell_temperature(self) -> np.ndarray:
+        """Cell temperatures (M,) [K]."""
+        return self._cell_values(self.u)
+
+    def energy(self) -> float:
+        """Total thermal energy :math:`\\sum_c \\rho_c c_{p,c} V_c T_c` [J] (from 0 K)."""
+        return float(np.dot(self.rho_c * self.mesh.volumes, self.cell_temperature()))
+
+    @property
+    def factorizations(self) -> int:
+        """How many sparse LU factorisations were made so far."""
+        return self._scheme.factorizations

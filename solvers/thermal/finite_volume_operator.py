@@ -1,0 +1,197 @@
+"""Cell-centred finite-volume operators of heat conduction and advection on the shared tetrahedra.
+
+All functions take the mesh arrays and return numpy / scipy.sparse objects. The semi-discrete
+energy balance of cell i is
+
+.. math:: C_i \\, dT_i/dt = -(K T)_i + s_i, \\qquad C_i = \\rho_i c_{p,i} V_i \\; [J/K]
+
+with K [W/K] the conduction (and advection) matrix and s [W] the boundary sources.
+
+**Two-point flux, harmonic face conductance.** Across the interior face f between cells a and b
+(unit normal n from a to b, area A, normal distances of the centroids to the face plane
+:math:`d_a = (x_f - x_a)\\cdot n`, :math:`d_b = (x_b - x_f)\\cdot n`):
+
+.. math:: Q_f = G_f (T_a - T_b), \\qquad G_f = \\frac{A}{d_a/\\lambda_a + d_b/\\lambda_b}
+
+i.e. two conductors in series. It is consistent only where the centroid line
+:math:`\\delta = x_b - x_a` is parallel to n, which tetrahedra almost never satisfy (on the
+Kuhn-split box it is off by O(1) and the error does not vanish under refinement).
+
+**Non-orthogonal correction** (``nonorthogonal_correction=True``): with
+:math:`\\nabla T \\cdot n = (T_b - T_a)/(\\delta\\cdot n) + \\nabla T \\cdot k`,
+:math:`k = n - \\delta/(\\delta\\cdot n)`, the flux gets the term
+:math:`-\\lambda_f A \\, k \\cdot \\overline{\\nabla T}_f` with :math:`\\lambda_f = G_f (d_a+d_b)/A`
+and the face gradient interpolated linearly from least-squares cell gradients. The gradients are
+linear in T, so the corrected operator is still a sparse matrix (wider stencil), exact for linear
+fields, and conservative (each face flux leaves one cell and enters the other).
+
+Boundary faces: ``temperature`` (Dirichlet, the face value enters like a neighbour at distance
+:math:`d = (x_f - x_c)\\cdot n`), ``flux`` (a given heat flux q [W/m^2] into the specimen) and
+``adiabatic``; ``flux`` and ``adiabatic`` faces also constrain the least-squares gradient to
+:math:`\\lambda \\nabla T\\cdot n = q`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+ADIABATIC, TEMPERATURE, FLUX = 0, 1, 2
+KIND_CODE = {"adiabatic": ADIABATIC, "temperature": TEMPERATURE, "flux": FLUX}
+
+
+def boundary_face_conditions(mesh, boundary):
+    """Per boundary face: kind code (G,) int and value (G,) from ``boundary.items()`` (tag, condition)."""
+    from cosim.mesh.geometry import BOUNDARY_TAGS
+
+    kind = np.zeros(len(mesh.boundary_cell), dtype=np.int64)
+    value = np.zeros(len(mesh.boundary_cell))
+    for tag, cond in boundary.items():
+        faces = mesh.boundary_tag == BOUNDARY_TAGS.index(tag)
+        kind[faces] = KIND_CODE[cond.kind]
+        value[faces] = cond.value
+    return kind, value
+
+
+def face_normal_distances(mesh):
+    """Normal distances [m] of the centroids to the face planes: interior ``(d_a, d_b)`` (F,) each,
+    boundary ``d`` (G,). Always positive for a tetrahedron (its centroid is inside it)."""
+    fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
+    d_a = np.einsum("ij,ij->i", mesh.face_centroid - mesh.centroids[fa], mesh.face_normal)
+    d_b = np.einsum("ij,ij->i", mesh.centroids[fb] - mesh.face_centroid, mesh.face_normal)
+    d_bnd = np.einsum("ij,ij->i", mesh.boundary_centroid - mesh.centroids[mesh.boundary_cell], mesh.boundary_normal)
+    return d_a, d_b, d_bnd
+
+
+def harmonic_face_conductance(area, d_a, d_b, lam_a, lam_b):
+    """:math:`G = A / (d_a/\\lambda_a + d_b/\\lambda_b)` [W/K]: two half-cell conductors in series."""
+    return area / (d_a / lam_a + d_b / lam_b)
+
+
+def least_squares_gradient(mesh, kind, boundary_gamma, lam):
+    """Least-squares cell gradients as an affine map ``grad = Gmat @ T + g0``, (3M, M) and (3M,).
+
+    Rows of cell c (each in gradient units, equally weighted): every face neighbour j,
+    :math:`\\delta_j\\cdot g/|\\delta_j| = (T_j - T_c)/|\\delta_j|`; every Dirichlet face (value
+    ``T_f`` at its centroid) likewise; every flux/adiabatic face :math:`n\\cdot g = q/\\lambda_c`
+    (``boundary_gamma`` holds q [W/m^2]). Exact for linear fields. Row index of component k of
+    cell c's gradient: ``3 c + k``. The Dirichlet values enter ``g0`` through :func:`dirichlet_gradient_map`.
+    """
+    m = mesh.n_cells
+    fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
+    delta = mesh.centroids[fb] - mesh.centroids[fa]
+    inv_len2 = 1.0 / np.einsum("ij,ij->i", delta, delta)
+    bc = mesh.boundary_cell
+    dirichlet = kind == TEMPERATURE
+    dbd = mesh.boundary_centroid[dirichlet] - mesh.centroids[bc[dirichlet]]
+    dbd_inv_len2 = 1.0 / np.einsum("ij,ij->i", dbd, dbd)
+    neumann = ~dirichlet
+    nn = mesh.boundary_normal[neumann]
+
+    normal = np.zeros((m, 3, 3))
+    outer = np.einsum("ij,ik->ijk", delta, delta) * inv_len2[:, None, None]
+    np.add.at(normal, fa, outer)
+    np.add.at(normal, fb, outer)
+    np.add.at(normal, bc[dirichlet], np.einsum("ij,ik->ijk", dbd, dbd) * dbd_inv_len2[:, None, None])
+    np.add.at(normal, bc[neumann], np.einsum("ij,ik->ijk", nn, nn))
+    scale = np.trace(normal, axis1=1, axis2=2)
+    ninv = np.empty_like(normal)
+    good = np.abs(np.linalg.det(normal)) > 1e-9 * np.maximum(scale, 1e-300) ** 3
+    ninv[good] = np.linalg.inv(normal[good])
+    if not np.all(good):
+        ninv[~good] = np.linalg.pinv(normal[~good])
+
+    w_a = np.einsum("ijk,ik->ij", ninv[fa], delta) * inv_len2[:, None]  # grad_a += w_a (T_b - T_a)
+    w_b = -np.einsum("ijk,ik->ij", ninv[fb], delta) * inv_len2[:, None]  # grad_b += w_b (T_a - T_b)
+    w_d = np.einsum("ijk,ik->ij", ninv[bc[dirichlet]], dbd) * dbd_inv_len2[:, None]  # grad_c += w_d (T_f - T_c)
+    w_n = np.einsum("ijk,ik->ij", ninv[bc[neumann]], nn)  # grad_c += w_n q / lam_c
+
+    k3 = np.arange(3)
+    rows = np.concatenate([
+        (3 * fa[:, None] + k3).ravel(), (3 * fa[:, None] + k3).ravel(),
+        (3 * fb[:, None] + k3).ravel(), (3 * fb[:, None] + k3).ravel(),
+        (3 * bc[dirichlet][:, None] + k3).ravel(),
+    ])
+    cols = np.concatenate([
+        np.repeat(fb, 3), np.repeat(fa, 3), np.repeat(fa, 3), np.repeat(fb, 3), np.repeat(bc[dirichlet], 3),
+    ])
+    vals = np.concatenate([w_a.ravel(), -w_a.ravel(), w_b.ravel(), -w_b.ravel(), -w_d.ravel()])
+    gmat = sp.csr_matrix((vals, (rows, cols)), shape=(3 * m, m))
+    g0 = np.zeros(3 * m)
+    cn = bc[neumann]
+    np.add.at(g0, (3 * cn[:, None] + k3).ravel(), (w_n * (boundary_gamma[neumann] / lam[cn])[:, None]).ravel())
+    return gmat, g0, w_d
+
+
+def conduction_operator(mesh, lam, kind, value, correction: bool = True):
+    """Conduction matrix K (M, M) csr [W/K] and boundary source s (M,) [W]:
+    the net heat leaving cell i by conduction is ``(K @ T - s)[i]``.
+
+    ``lam`` (M,) cell conductivities; ``kind``, ``value`` per boundary face (see
+    :func:`boundary_face_conditions`; temperature [K] or heat flux into the specimen [W/m^2]).
+    """
+    m = mesh.n_cells
+    fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
+    d_a, d_b, d_bnd = face_normal_distances(mesh)
+    g_face = harmonic_face_conductance(mesh.face_area, d_a, d_b, lam[fa], lam[fb])
+    nf = len(fa)
+    div = sp.csr_matrix((np.r_[np.ones(nf), -np.ones(nf)], (np.r_[np.arange(nf), np.arange(nf)], np.r_[fa, fb])), shape=(nf, m))
+    k_mat = div.T @ sp.diags(g_face) @ div
+
+    bc = mesh.boundary_cell
+    dirichlet = np.flatnonzero(kind == TEMPERATURE)
+    cd = bc[dirichlet]
+    g_bnd = lam[cd] * mesh.boundary_area[dirichlet] / d_bnd[dirichlet]
+    nd = len(dirichlet)
+    sel = sp.csr_matrix((np.ones(nd), (np.arange(nd), cd)), shape=(nd, m))
+    k_mat = k_mat + sel.T @ sp.diags(g_bnd) @ sel
+    s = np.zeros(m)
+    np.add.at(s, cd, g_bnd * value[dirichlet])
+    flux = np.flatnonzero(kind == FLUX)
+    np.add.at(s, bc[flux], value[flux] * mesh.boundary_area[flux])
+
+    if correction:
+        gamma = np.where(kind == FLUX, value, 0.0)
+        gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, lam)
+        k3 = np.arange(3)
+        np.add.at(g0, (3 * cd[:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
+        # interior faces: correction flux -lambda_f A k . (beta_a g_a + beta_b g_b)
+        delta = mesh.centroids[fb] - mesh.centroids[fa]
+        dn = d_a + d_b
+        kvec = mesh.face_normal - delta / dn[:, None]
+        coef = -(g_face * dn)[:, None] * kvec  # lambda_f A = G_f (d_a + d_b)
+        beta_a, beta_b = d_b / dn, d_a / dn
+        rows = np.repeat(np.arange(nf), 6)
+        cols = np.concatenate([3 * fa[:, None] + k3, 3 * fb[:, None] + k3], axis=1).ravel()
+        vals = np.concatenate([coef * beta_a[:, None], coef * beta_b[:, None]], axis=1).ravel()
+        h_int = sp.csr_matrix((vals, (rows, cols)), shape=(nf, 3 * m))
+        # Dirichlet faces: -lambda_c A k . g_c with k = n - delta_f / (delta_f . n)
+        dbd = mesh.boundary_centroid[dirichlet] - mesh.centroids[cd]
+        kb = mesh.boundary_normal[dirichlet] - dbd / d_bnd[dirichlet][:, None]
+        coef_b = -(lam[cd] * mesh.boundary_area[dirichlet])[:, None] * kb
+        h_bnd = sp.csr_matrix((coef_b.ravel(), (np.repeat(np.arange(nd), 3), (3 * cd[:, None] + k3).ravel())), shape=(nd, 3 * m))
+        out = div.T @ h_int + sel.T @ h_bnd  # (M, 3M): heat leaving each cell per unit gradient
+        k_mat = k_mat + out @ gmat
+        s = s - out @ g0
+    return k_mat.tocsr(), s
+
+
+def upwind_advection_operator(mesh, mass_flux, specific_heat):
+    """Advection matrix (M, M) [W/K] of the upwind enthalpy inflow into FLUID cells.
+
+    For each channel c with mass flow rate :math:`\\dot m_c` [kg/s] (positive from
+    ``face_cells[channel_face[c], 0]`` to ``[.., 1]``), upwind cell u and downwind cell w:
+
+    .. math:: C_w \\, dT_w/dt \\mathrel{+}= |\\dot m_c| \\, c_{p,u} (T_u - T_w)
+
+    (``specific_heat`` (M,) [J/(kg K)]). This equals the conservative upwind enthalpy flux
+    :math:`\\sum \\dot m c_p T_{up}` of eq. 4 wherever the channel mass fluxes of a pore balance
+    (incompressible flow), and keeps a uniform temperature uniform when they do not.
+    """
+    m = mesh.n_cells
+    faces = mesh.face_cells[mesh.channel_face]
+    mdot = np.asarray(mass_flux, dtype=np.float64)
+    up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
+    down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
+    g = np.abs(mdot) * specific_heat[up]
+    return sp.csr_matrix((np.r_[g, -g], (np.r_[down, down], np.r_[down, up])), shape=(m, m))

@@ -1,0 +1,124 @@
+"""Options of the thermal component (the ``[thermal]`` table of a scene), validated by pydantic.
+
+Every key is checked: a misspelt or unknown key, or a value outside what is allowed, raises a
+:class:`ValueError` whose message names the key as ``thermal.<key>`` and what is allowed.
+
+Example (TOML)::
+
+    [thermal]
+    backend = "fvm"                 # or "fem"
+    scheme = "implicit"             # "explicit" | "implicit" (backward Euler) | "crank_nicolson"
+    initial_temperature = 323.16    # [K]
+    boundary.zmin = { kind = "temperature", value = 293.16 }
+    boundary.zmax = { kind = "flux", value = 500.0 }    # [W/m^2], positive INTO the specimen
+    fluid = { density = 998.2, thermal_conductivity = 0.598, heat_capacity = 4182.0 }
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from cosim.mesh.geometry import BOUNDARY_TAGS
+
+#: implicitness theta of each time scheme: T^{n+1} - T^n = dt [(1 - theta) f(T^n) + theta f(T^{n+1})]
+SCHEME_THETA = {"explicit": 0.0, "implicit": 1.0, "crank_nicolson": 0.5}
+
+
+class BoundaryCondition(BaseModel):
+    """One specimen face: ``temperature`` (value [K]), ``flux`` (value [W/m^2] into the specimen)
+    or ``adiabatic`` (no value)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: Literal["temperature", "flux", "adiabatic"] = "adiabatic"
+    value: float = 0.0
+
+
+class Boundary(BaseModel):
+    """Conditions by specimen face; a face not given is adiabatic."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    xmin: BoundaryCondition = BoundaryCondition()
+    xmax: BoundaryCondition = BoundaryCondition()
+    ymin: BoundaryCondition = BoundaryCondition()
+    ymax: BoundaryCondition = BoundaryCondition()
+    zmin: BoundaryCondition = BoundaryCondition()
+    zmax: BoundaryCondition = BoundaryCondition()
+
+    def items(self):
+        return [(tag, getattr(self, tag)) for tag in BOUNDARY_TAGS]
+
+
+class FluidConstants(BaseModel):
+    """Pore-fluid properties used when they do not come from the hydraulic fields
+    (liquid: water at 20 °C, 0.1 MPa; gas: air). The liquid density and the liquid fraction
+    come from ``vp.*`` when hydraulics is wired; conductivities and heat capacities are always these
+    constants (the paper keeps them constant, §3)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    density: float = Field(998.2, gt=0, description="liquid density rho_l [kg/m^3]")
+    thermal_conductivity: float = Field(0.598, gt=0, description="liquid conductivity lambda_l [W/(m K)]")
+    heat_capacity: float = Field(4182.0, gt=0, description="liquid c_p,l [J/(kg K)]")
+    liquid_fraction: float = Field(1.0, ge=0, le=1, description="liquid volume fraction when not from hydraulics [-]")
+    gas_density: float = Field(1.204, gt=0, description="gas density rho_g [kg/m^3]")
+    gas_thermal_conductivity: float = Field(0.0257, gt=0, description="gas conductivity lambda_g [W/(m K)]")
+    gas_heat_capacity: float = Field(1005.0, gt=0, description="gas c_p,g [J/(kg K)]")
+
+
+class ThermalOptions(BaseModel):
+    """The ``[thermal]`` options shared by ``thermal.fvm`` and ``thermal.fem``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    backend: Literal["fvm", "fem"] | None = Field(None, description="which solver; checked against the factory")
+    scheme: Literal["explicit", "implicit", "crank_nicolson"] = "implicit"
+    initial_temperature: float = Field(293.15, gt=0, description="uniform initial temperature [K]")
+    boundary: Boundary = Boundary()
+    advection: bool | None = Field(
+        None, description="upwind advection in fluid cells from channel.mass_flux; default: on when hydraulics is"
+    )
+    fluid_from_hydraulics: bool | None = Field(
+        None, description="read vp.liquid_fraction, vp.liquid_density, vp.gas_density; default: on when hydraulics is"
+    )
+    fluid: FluidConstants = FluidConstants()
+    heat_capacity_average: Literal["volume", "mass"] = Field(
+        "volume",
+        description="fluid c_p over phases: 'volume' = sum alpha_i c_p,i (paper eq. 5); "
+        "'mass' = sum alpha_i rho_i c_p,i / sum alpha_i rho_i (energy-consistent)",
+    )
+    nonorthogonal_correction: bool = Field(
+        True,
+        description="fvm: add the least-squares-gradient correction to the two-point flux, which makes it "
+        "consistent on tetrahedra whose centroid line is not normal to the face",
+    )
+    linear_solver: Literal["auto", "direct", "iterative"] = Field(
+        "auto",
+        description="implicit schemes: 'direct' = sparse LU (scipy SuperLU) kept while mesh, step and properties "
+        "are unchanged; 'iterative' = Jacobi-preconditioned BiCGSTAB warm-started from the last step (rtol 1e-12); "
+        "'auto' = direct up to 20,000 unknowns (a 3D LU grows too fast beyond), iterative above",
+    )
+    safety: float = Field(0.9, gt=0, le=1, description="max_dt() = safety x the explicit stability limit")
+
+    @property
+    def theta(self) -> float:
+        return SCHEME_THETA[self.scheme]
+
+
+def parse_options(options: dict | None) -> ThermalOptions:
+    """Validate ``options``; a ValueError naming ``thermal.<key>`` and what is allowed on bad input."""
+    try:
+        return ThermalOptions.model_validate(dict(options or {}))
+    except ValidationError as err:
+        first = err.errors()[0]
+        key = "thermal." + ".".join(str(p) for p in first["loc"])
+        if first["type"] == "extra_forbidden":
+            parent = ThermalOptions
+            for part in first["loc"][:-1]:
+                parent = parent.model_fields[str(part)].annotation
+            allowed = ", ".join(parent.model_fields)
+            raise ValueError(f"{key}: unknown option; allowed: {allowed}") from None
+        raise ValueError(f"{key} = {first.get('input')!r}: {first['msg']}") from None

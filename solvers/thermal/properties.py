@@ -1,0 +1,131 @@
+"""Thermal properties as pure array functions: the homogenised pore fluid (paper eq. 4–7), the
+volume averages of the equivalent solid (eq. 13–14) and the per-cell heat capacity and conductivity.
+
+Units: density [kg/m^3], conductivity [W/(m K)], specific heat [J/(kg K)], volumetric heat
+capacity rho c_p [J/(m^3 K)].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.mesh import FLUID, SOLID
+
+
+def homogenised_fluid(liquid_fraction, liquid_density, gas_density, liquid_conductivity, gas_conductivity,
+                      liquid_heat_capacity, gas_heat_capacity, heat_capacity_average: str = "volume"):
+    """Effective properties of a two-phase pore fluid, volume-averaged over the phases (paper §2.3.1).
+
+    With :math:`\\alpha_l` the liquid and :math:`\\alpha_g = 1 - \\alpha_l` the gas volume fraction:
+
+    .. math::
+
+        \\rho_{eff} = \\alpha_l \\rho_l + \\alpha_g \\rho_g, \\qquad
+        \\lambda_{eff} = \\alpha_l \\lambda_l + \\alpha_g \\lambda_g, \\qquad
+        c_{p,eff} = \\alpha_l c_{p,l} + \\alpha_g c_{p,g} \\quad \\text{(eq. 5, ``"volume"``)}
+
+    or, with ``heat_capacity_average="mass"``, the energy-consistent
+    :math:`c_{p,eff} = (\\alpha_l \\rho_l c_{p,l} + \\alpha_g \\rho_g c_{p,g}) / \\rho_{eff}`, for which
+    :math:`\\rho_{eff} c_{p,eff}` is the volume average of :math:`\\rho c_p`.
+
+    Returns ``(density, conductivity, heat_capacity)`` arrays broadcast over the inputs.
+    """
+    al = np.clip(np.asarray(liquid_fraction, dtype=np.float64), 0.0, 1.0)
+    ag = 1.0 - al
+    rho = al * liquid_density + ag * gas_density
+    lam = al * liquid_conductivity + ag * gas_conductivity
+    if heat_capacity_average == "volume":
+        cp = al * liquid_heat_capacity + ag * gas_heat_capacity
+    elif heat_capacity_average == "mass":
+        cp = (al * liquid_density * liquid_heat_capacity + ag * gas_density * gas_heat_capacity) / rho
+    else:
+        raise ValueError(f"heat_capacity_average must be 'volume' or 'mass', got {heat_capacity_average!r}")
+    return np.broadcast_to(rho, np.shape(lam)).copy(), lam, np.broadcast_to(cp, np.shape(lam)).copy()
+
+
+@dataclass(frozen=True)
+class EffectiveProperties:
+    """Volume averages of phase properties over a specimen (paper eq. 14) and eq. 13's diffusivity."""
+
+    thermal_conductivity: float  #: lambda_eff [W/(m K)]
+    heat_capacity: float  #: c_p,eff [J/(kg K)]
+    density: float  #: rho_eff [kg/m^3]
+
+    @property
+    def diffusivity(self) -> float:
+        """:math:`\\alpha_{eqv} = \\lambda_{eff} / (c_{p,eff} \\rho_{eff})` [m^2/s] (eq. 13)."""
+        return self.thermal_conductivity / (self.heat_capacity * self.density)
+
+
+def volume_averages(volumes, conductivity, heat_capacity, density) -> EffectiveProperties:
+    """Eq. 14: :math:`\\lambda_{eff} = \\frac{1}{V_r}\\sum_k \\lambda_k V_k`, likewise
+    :math:`c_{p,eff}` and :math:`\\rho_{eff}`; ``volumes`` [m^3] of the phases (or cells)."""
+    v = np.asarray(volumes, dtype=np.float64)
+    total = v.sum()
+    return EffectiveProperties(
+        float(np.dot(v, conductivity) / total), float(np.dot(v, heat_capacity) / total), float(np.dot(v, density) / total)
+    )
+
+
+def solid_for_targets(porosity, target: EffectiveProperties, fluid_conductivity, fluid_heat_capacity, fluid_density):
+    """Solid-phase values whose eq.-14 volume averages with a pore fluid of volume fraction
+    ``porosity`` give ``target``: :math:`x_s = (x_{eff} - \\phi x_f) / (1 - \\phi)` for each of
+    :math:`\\lambda, c_p, \\rho`. Raises ValueError when a value would not be positive.
+
+    Returns ``(conductivity, heat_capacity, density)`` of the solid.
+    """
+    phi = float(porosity)
+    if not 0.0 <= phi < 1.0:
+        raise ValueError(f"porosity must lie in [0, 1), got {phi}")
+    values = {
+        "thermal_conductivity": (target.thermal_conductivity - phi * fluid_conductivity) / (1 - phi),
+        "heat_capacity": (target.heat_capacity - phi * fluid_heat_capacity) / (1 - phi),
+        "density": (target.density - phi * fluid_density) / (1 - phi),
+    }
+    for name, value in values.items():
+        if value <= 0:
+            limit = getattr(target, name) / {"thermal_conductivity": fluid_conductivity, "heat_capacity": fluid_heat_capacity,
+                                              "density": fluid_density}[name]
+            raise ValueError(
+                f"no positive solid {name} gives the target at porosity {phi:.4f}: the fluid alone exceeds it "
+                f"(eq. 14 needs porosity < {limit:.4f})"
+            )
+    return values["thermal_conductivity"], values["heat_capacity"], values["density"]
+
+
+def solid_cell_properties(mesh, materials, specimen_material=None):
+    """Conductivity [W/(m K)] and volumetric heat capacity rho c_p [J/(m^3 K)] of every SOLID cell
+    from its particle's material, as (M,) arrays (NaN in fluid cells).
+
+    ``materials[k]`` has ``thermal_conductivity``, ``heat_capacity``, ``density``;
+    ``specimen_material[p]`` is particle p's material index (all 0 when None).
+    """
+    m = mesh.n_cells
+    lam = np.full(m, np.nan)
+    rho_c = np.full(m, np.nan)
+    solid = mesh.cell_kind == SOLID
+    if not np.any(solid):
+        return lam, rho_c
+    if not materials:
+        raise ValueError("thermal: the mesh has solid cells but no [materials] were given")
+    table_lam = np.array([mat.thermal_conductivity for mat in materials], dtype=np.float64)
+    table_rc = np.array([mat.density * mat.heat_capacity for mat in materials], dtype=np.float64)
+    particle = mesh.cell_particle[solid]
+    index = np.zeros(len(particle), dtype=np.int64) if specimen_material is None else np.asarray(specimen_material)[particle]
+    if index.max() >= len(materials):
+        raise ValueError(f"thermal: a particle has material {int(index.max())}, only {len(materials)} materials are given")
+    lam[solid] = table_lam[index]
+    rho_c[solid] = table_rc[index]
+    return lam, rho_c
+
+
+def fluid_cell_properties(mesh, lam, rho_c, fluid_conductivity, fluid_volumetric_heat_capacity):
+    """Fill the FLUID cells of ``lam`` and ``rho_c`` (M,) in place with per-pore values (V,) (or scalars)."""
+    fluid = mesh.cell_kind == FLUID
+    if np.any(fluid):
+        lam[fluid] = np.broadcast_to(fluid_conductivity, (int(fluid.sum()),)) if np.ndim(fluid_conductivity) else fluid_conductivity
+        rho_c[fluid] = (np.broadcast_to(fluid_volumetric_heat_capacity, (int(fluid.sum()),))
+                        if np.ndim(fluid_volumetric_heat_capacity) else fluid_volumetric_heat_capacity)
+    return lam, rho_c

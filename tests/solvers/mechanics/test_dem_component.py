@@ -1,0 +1,136 @@
+"""The DEM as a component: options, factory wiring, the contract's methods, publishing, rotation."""
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from cosim.component import BuildContext, Component, StepTooLargeError
+from cosim.fields import FieldStore
+from cosim.materials import Material
+from cosim.specimen import Specimen, random_packing
+from solvers.mechanics.dem import DemMechanics, create
+
+
+@pytest.fixture(scope="module")
+def specimen():
+    return random_packing([3e-3, 3e-3, 4e-3], (0.4e-3, 0.6e-3), n=30, overlap=0.3, seed=5)
+
+
+def test_is_a_component(specimen):
+    dem = create({}, BuildContext(specimen, [Material()]))
+    assert isinstance(dem, Component)
+    assert dem.name == "mechanics"
+    assert dem.reads == frozenset()
+    assert {"particle.position", "particle.orientation", "bond.state", "assembly.stress"} <= dem.writes
+
+
+def test_misspelt_option_names_the_key_and_the_allowed_ones(specimen):
+    with pytest.raises(ValueError, match=r"mechanics\.dampin: unknown option; allowed: .*damping"):
+        create({"dampin": 0.1}, BuildContext(specimen, [Material()]))
+    with pytest.raises(ValueError, match=r"mechanics\.mode"):
+        create({"mode": "static"}, BuildContext(specimen, [Material()]))
+    with pytest.raises(ValueError, match=r"mechanics\.boundaries\.0\.veloc"):
+        create({"boundaries": [{"region": "zmin", "veloc": [0, 0, 1]}]}, BuildContext(specimen, [Material()]))
+
+
+def test_reads_follow_the_scene(specimen):
+    ctx = BuildContext(specimen, [Material()], prescribed={"particle.temperature": 300.0})
+    assert create({}, ctx).reads == {"particle.temperature"}
+    ctx = BuildContext(specimen, [Material()], scene={"thermal": {}, "hydraulics": {}})
+    assert create({}, ctx).reads == {"particle.temperature", "particle.fluid_force"}
+    ctx = BuildContext(specimen, [Material()], scene={"thermal": {}})
+    assert create({"thermal_expansion": False}, ctx).reads == frozenset()  # an explicit option wins
+
+
+def test_initialize_without_mesh_publishes_everything(specimen):
+    dem = DemMechanics(specimen)
+    fields = FieldStore()
+    dem.initialize(None, fields)
+    assert fields.size("particle") == specimen.n_particles and fields.size("bond") == len(specimen.bonds)
+    for name in dem.writes:
+        assert name in fields
+    np.testing.assert_array_equal(fields["particle.position"], specimen.positions)
+    np.testing.assert_array_equal(fields["particle.orientation"][:, 0], 1.0)
+    assert np.all(fields["bond.state"] == 0)
+    assert np.allclose(fields["assembly.stress"], 0.0)  # stress-free initial overlapping configuration
+
+
+def test_step_too_large_raises_with_the_limit(specimen):
+    dem = DemMechanics(specimen)
+    dem.initialize(None, FieldStore())
+    limit = dem.max_dt()
+    assert 0 < limit < 1e-5
+    dem.step(limit)
+    with pytest.raises(StepTooLargeError, match="exceeds the stable limit"):
+        dem.step(1.5 * limit)
+    quasi = DemMechanics(specimen, options={"mode": "quasi_static"})
+    assert quasi.max_dt() == np.inf
+
+
+def test_save_restore_reproduces_a_run(specimen):
+    dem = DemMechanics(specimen, options={"boundaries": [
+        {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0, 0, 0.5]}]})
+    dem.initialize(None, FieldStore())
+    dt = dem.max_dt()
+    saved = dem.save_state()
+    for _ in range(300):
+        dem.step(dt)
+    first = dem.positions.copy(), dem.bond_state
+    dem.restore_state(saved)
+    for _ in range(300):
+        dem.step(dt)
+    np.testing.assert_array_equal(dem.positions, first[0])
+    np.testing.assert_array_equal(dem.bond_state, first[1])
+    assert dem.time == pytest.approx(300 * dt)  # the clock is part of the state
+
+
+def test_orientation_follows_a_free_spin():
+    # a lone sphere spinning at w about z turns its quaternion to (cos(w t/2), 0, 0, sin(w t/2))
+    spec = Specimen([[0, 0, 0]], [1e-3], [[-1e-3] * 3, [1e-3] * 3])
+    dem = DemMechanics(spec, options={"damping": 0.0})
+    dem.initialize(None, FieldStore())
+    dem.angular_velocities[0] = [0, 0, 10.0]
+    for _ in range(100):
+        dem.step(1e-3)
+    np.testing.assert_allclose(dem.orientations[0], [np.cos(0.5), 0, 0, np.sin(0.5)], atol=1e-12)
+
+
+def test_thermal_radius_and_fluid_force_are_read():
+    spec = Specimen([[0, 0, 0]], [1e-3], [[-1e-3] * 3, [1e-3] * 3])
+    dem = DemMechanics(spec, options={"thermal_expansion": True, "fluid_forces": True, "damping": 0.0})
+    fields = FieldStore()
+    fields.set_size("particle", 1)
+    fields["particle.temperature"] = [300.0]
+    dem.initialize(None, fields)  # T_ref = the initial temperature
+    fields["particle.temperature"] = [310.0]
+    fields["particle.fluid_force"] = [[1e-3, 0, 0]]
+    dem.receive(fields)
+    dem.step(1e-4)
+    dem.publish(fields)
+    assert fields["particle.radius"][0] == pytest.approx(1e-3 * (1 + 1e-5 * 10))  # r0 (1 + beta dT)
+    assert fields["particle.velocity"][0, 0] == pytest.approx(1e-3 / dem.masses[0] * 1e-4)  # F dt / m
+
+
+def test_gravity_and_fixed_layer():
+    # a bonded column under gravity on a fixed bottom layer settles; the stress is compressive in z
+    spec = random_packing([3e-3, 3e-3, 6e-3], (0.4e-3, 0.6e-3), porosity=0.35, overlap=0.4, seed=7)
+    dem = DemMechanics(spec, options={"gravity": [0, 0, -9.81], "damping": 0.3,
+                                      "boundaries": [{"region": "zmin", "kind": "fixed"}]})
+    fields = FieldStore()
+    dem.initialize(None, fields)
+    bottom = dem.groups["zmin"]
+    dt = dem.max_dt()
+    for _ in range(3000):
+        dem.step(dt)
+    dem.publish(fields)
+    assert np.all(dem.velocities[bottom] == 0) and np.all(dem.positions[bottom] == spec.positions[bottom])
+    # the fixed layer carries the weight of the free spheres bonded to it (a sphere that no bond
+    # holds falls freely; one held by a single bond rolls about it, as there are no contact moments,
+    # which a dense packing does not have); 1 %: after 3,000 steps at alpha_d = 0.3 the column has settled
+    n = spec.n_particles
+    graph = coo_matrix((np.ones(len(spec.bonds)), (spec.bonds[:, 0], spec.bonds[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    carried = np.isin(label, label[bottom]) & ~np.isin(np.arange(n), bottom)
+    assert dem.group_force("zmin")[2] == pytest.approx(-dem.masses[carried].sum() * 9.81, rel=1e-2)
+    assert fields["assembly.stress"][2, 2] < 0
