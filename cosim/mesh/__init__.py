@@ -3,5 +3,6 @@
 from cosim.mesh.geometry import BOUNDARY_TAGS
 from cosim.mesh.shared_mesh import FLUID, SOLID, MeshQuality, SharedMesh
 from cosim.mesh.builder import DEFAULT_RESOLUTION, build_mesh
+from cosim.mesh.remap import Remap, remesh
 
-__all__ = ["DEFAULT_RESOLUTION", "build_mesh", "BOUNDARY_TAGS", "FLUID", "SOLID", "MeshQuality", "SharedMesh"]
+__all__ = ["DEFAULT_RESOLUTION", "build_mesh", "Remap", "remesh", "BOUNDARY_TAGS", "FLUID", "SOLID", "MeshQuality", "SharedMesh"]

@@ -218,5 +218,6 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     node_offset[ride] = np.einsum("nji,nj->ni", rot, points[ride] - centres[owner[ride]])  # body frame: R^T (x - c)
     mesh = SharedMesh(points, cells, cell_kind, cell_particle, box, owner, node_offset, epoch=epoch)
     mesh.particle_radii_built = r_true.copy()
+    mesh.resolution = resolution
     log.info("mesh: %d nodes, %d cells (%d fluid), %d channels", len(points), mesh.n_cells, mesh.n_vp, mesh.n_channels)
     return mesh

@@ -136,3 +136,23 @@ def test_quality_flags_inverted_cells():
 def test_bad_resolution_is_refused(small_specimen):
     with pytest.raises(ValueError, match="resolution"):
         build_mesh(small_specimen, 2)
+
+
+def test_remesh_conserves_remapped_totals_exactly(small_specimen):
+    """Remesh after the spheres moved: energy and per-pore mass totals are kept to round-off,
+    a uniform intensive field stays uniform, and every new cell receives data."""
+    from cosim.mesh import remesh
+
+    s = small_specimen
+    old = build_mesh(s)
+    rng = np.random.default_rng(0)
+    moved = s.positions + rng.normal(scale=0.02 * s.radii.min(), size=s.positions.shape)
+    new, remap = remesh(old, s, moved, s.radii)
+    assert new.epoch == old.epoch + 1 and new.check() == []
+    energy = rng.random(old.n_cells) * old.volumes
+    assert np.isclose(remap.cells_extensive(energy).sum(), energy.sum(), rtol=1e-12)  # round-off
+    mass = rng.random(old.n_vp)
+    moved_mass = remap.vp_extensive(mass)
+    assert np.isclose(moved_mass.sum(), mass.sum(), rtol=1e-12) and np.all(moved_mass > 0)
+    assert np.allclose(remap.cells_intensive(np.full(old.n_cells, 300.0)), 300.0, rtol=1e-12)
+    assert np.all(np.asarray(remap.W.sum(axis=1)).ravel() > 0)

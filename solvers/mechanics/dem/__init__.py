@@ -23,8 +23,9 @@ def _scene_has(scene, section: str) -> bool:
 
 
 def create(options: dict, context) -> DemMechanics:
-    """Build the component from its ``[mechanics]`` options and a :class:`cosim.component.BuildContext`.
+    """Bonded DEM: soft spheres, cohesive bonds (YADE CohFrictMat), leapfrog, dynamic or quasi-static.
 
+    Builds a :class:`DemMechanics` from the ``[mechanics]`` options and a :class:`cosim.component.BuildContext`.
     ``thermal_expansion`` / ``fluid_forces`` left unset are switched on when the scene has a
     ``thermal`` / ``hydraulics`` section or prescribes ``particle.temperature`` / ``particle.fluid_force``.
     """

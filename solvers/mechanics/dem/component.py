@@ -23,7 +23,8 @@ from cosim.materials import Material
 from cosim.specimen import overlapping_pairs
 
 from . import kernels
-from .contact_law import critical_time_step, love_weber_stress, sphere_inertia, sphere_mass, thermal_radius
+from .contact_law import (critical_time_step, love_weber_stress, normal_stiffness, sphere_inertia, sphere_mass,
+                          spring_energy, thermal_radius)
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
 
@@ -64,7 +65,10 @@ class DemMechanics:
             raise ValueError(f"mechanics: sphere material index {int(index.max())} but only {len(materials)} materials given")
 
         def prop(attr):
-            return np.array([float(getattr(m, attr)) for m in materials])[index]
+            values = [getattr(m, attr, None) for m in materials]
+            if any(v is None for v in values):
+                raise ValueError(f"mechanics: material {values.index(None)} lacks {attr!r}, which the DEM needs")
+            return np.array(values, dtype=np.float64)[index]
 
         self._young = prop("young_modulus")
         ratio = prop("stiffness_ratio")
@@ -155,6 +159,8 @@ class DemMechanics:
         self._force_floor = 1e-3 * float(np.mean(self._props[:, 3] * rmin**2)) if len(rmin) else 1e-30
         self._force_floor = max(self._force_floor, 1e-30)
         self._skin = o.neighbour_skin * float(np.mean(self._r0)) if n else 0.0
+        self._v_published = np.zeros_like(self._v)
+        self.rebuilds = -1  #: neighbour-list rebuilds after the first build
         self._rebuild()
         self._max_dt = self.max_dt()
 
@@ -259,9 +265,7 @@ class DemMechanics:
         self._break_time = np.concatenate([self._break_time[:npers], np.full(len(cand), np.nan)])
         self._x_ref = self._x.copy()
         self._r_ref = self._r.copy()
-        self.rebuilds = getattr(self, "rebuilds", -1) + 1
-        if not hasattr(self, "_v_published"):
-            self._v_published = np.zeros_like(self._v)
+        self.rebuilds += 1
 
     def _disp2_limit(self) -> float:
         half = 0.5 * self._skin - float(np.max(self._r - self._r_ref, initial=0.0))
@@ -290,16 +294,22 @@ class DemMechanics:
         o = self.options
         x_start = self._x.copy()
         moving = self._dof == 2
-        self._x[moving] += dt * self._v_prescribed[moving]
         self._v[:] = 0.0
         self._w[:] = 0.0
-        if np.max(np.sum((self._x - self._x_ref) ** 2, axis=1), initial=0.0) > self._disp2_limit():
-            self._rebuild()
         h = o.safety * self.critical_time_step()
         if not np.isfinite(h):  # nothing touches anything: nothing to relax
+            self._x[moving] += dt * self._v_prescribed[moving]
             self._v_published = (self._x - x_start) / dt
             return
-        done, ratio = self._run(o.max_iterations, h, self.time + dt, 0.0, o.relaxation_damping, 0.0, o.tolerance, 10)
+        # the plates move by v dt in one relaxation step at velocity v dt / h, so that the incremental
+        # shear springs see the increment (a bare jump of the positions would skip its tangential part)
+        done = 0
+        if np.any(moving):
+            done, _ = self._run(1, h, self.time + dt, 0.0, o.relaxation_damping, dt / h, -1.0, 1)
+        more, ratio = self._run(o.max_iterations - done, h, self.time + dt, 0.0, o.relaxation_damping, 0.0,
+                                o.tolerance, 10)
+        done += more
+        self.last_iterations = done
         if not ratio < o.tolerance:
             log.warning("mechanics: quasi-static relaxation stopped at %d iterations with unbalanced-force "
                         "ratio %.3g > tolerance %.3g", done, ratio, o.tolerance)
@@ -383,11 +393,8 @@ class DemMechanics:
     def elastic_energy(self) -> float:
         """Spring energy of the last step's pair forces, ``sum Fn^2/(2 kn) + |Fs|^2/(2 ks)`` [J]."""
         a, b = self._pi, self._pj
-        ya, yb, ra, rb = self._young[a], self._young[b], self._r[a], self._r[b]
-        kn = 2 * ya * ra * yb * rb / (ya * ra + yb * rb)
-        ks = self._props[:, 0] * kn
-        fs2 = np.sum(self._shear**2, axis=1)
-        return 0.5 * float(np.sum(self._fn**2 / kn) + np.sum(np.divide(fs2, ks, out=np.zeros_like(fs2), where=ks > 0)))
+        kn = normal_stiffness(self._young[a], self._r[a], self._young[b], self._r[b])
+        return spring_energy(self._fn, self._shear, kn, self._props[:, 0] * kn)
 
     @property
     def n_bonds(self) -> int:

@@ -101,6 +101,17 @@ def contact_duration(effective_mass, stiffness, damping=0.0):
     return 0.5 * np.pi * (np.sqrt(m / (k * (1.0 + damping))) + np.sqrt(m / (k * (1.0 - damping))))
 
 
+def spring_energy(normal_force, shear_force, normal_stiffness, shear_stiffness):
+    """Elastic energy stored in linear contact springs [J]: ``sum Fn^2 / (2 kn) + |Fs|^2 / (2 ks)``.
+
+    Fn [N] (C,), Fs [N] (C, 3), kn, ks [N/m] (C,); a pair with ``ks = 0`` stores no shear energy.
+    """
+    fs2 = np.sum(np.asarray(shear_force) ** 2, axis=1)
+    ks = np.asarray(shear_stiffness, dtype=np.float64)
+    shear = np.divide(fs2, ks, out=np.zeros_like(fs2), where=ks > 0)
+    return 0.5 * float(np.sum(np.asarray(normal_force) ** 2 / normal_stiffness) + np.sum(shear))
+
+
 def love_weber_stress(branch, contact_force, volume):
     """Average stress of an assembly [Pa], tension positive (Love-Weber).
 

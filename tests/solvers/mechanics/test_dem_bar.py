@@ -76,7 +76,7 @@ def run_loadings(specimen, rates):
         for factor in (1.0, 0.5):
             strain, stress, dem = load(specimen, sign, rate * factor, max_strain)
             peak, peak_strain, modulus = summarise(strain, stress, sign)
-            out[name, factor] = dict(peak=peak, peak_strain=peak_strain, modulus=modulus,
+            out[name, factor] = dict(peak=peak, peak_strain=peak_strain, modulus=modulus, strain=strain, stress=stress,
                                      broken=dem.broken_bond_counts(), bonds=dem.n_bonds, ended=strain[-1])
             print(f"{name:12s} rate {rate * factor:5.3f}/s: peak {peak / 1e6:7.2f} MPa at strain {peak_strain:.2e}, "
                   f"E {modulus / 1e9:6.2f} GPa, broken (tension, shear) {out[name, factor]['broken']} of {dem.n_bonds}")
@@ -109,15 +109,16 @@ def test_tensile_peak_independent_of_loading_rate(results):
 
 def test_compressive_peak_independent_of_loading_rate(results):
     # 15 %: the compressive peak of a ~350-sphere bar follows a crack path chosen by a few of its ~500
-    # broken bonds; the halved rate changes the path, not the trend (measured 27.2, 31.0, 28.9 MPa at
-    # 1.4, 0.7, 0.35 /s: scatter, not a rate effect). The slow test repeats it at lower rates.
+    # broken bonds; the halved rate changes the path (measured 27.1, 28.2, 26.3, 29.0 MPa at 1.4, 0.7,
+    # 0.35, 0.175 /s, no trend; a last-bit change of the packing gave 27.2, 31.0, 28.9, 32.5). The slow
+    # test repeats it at lower rates.
     assert results["compression", 0.5]["peak"] == pytest.approx(results["compression", 1.0]["peak"], rel=0.15)
 
 
 @pytest.mark.slow
 def test_compression_at_lower_rates(bar):
     slow = run_loadings(bar, {"compression": SLOW_COMPRESSION_RATE})
-    # modulus as in the fast test; peak 15 %, the same path scatter (measured 28.9 and 32.5 MPa at 0.35 and
+    # modulus as in the fast test; peak 15 %, the same path scatter (measured 26.3 and 29.0 MPa at 0.35 and
     # 0.175 /s): the rate is low enough that the scatter no longer shrinks with it
     assert slow["compression", 0.5]["modulus"] == pytest.approx(slow["compression", 1.0]["modulus"], rel=3e-2)
     assert slow["compression", 0.5]["peak"] == pytest.approx(slow["compression", 1.0]["peak"], rel=0.15)
@@ -129,3 +130,25 @@ def test_strength_ratio(results):
     print(f"strength ratio compression/tension: {ratio[1.0]:.2f} (rates x1), {ratio[0.5]:.2f} (rates x0.5)")
     assert ratio[1.0] > 4  # measured 5.4-6.1; concrete 8-12, a 5-sphere-wide bar is weaker in compression
     assert ratio[0.5] == pytest.approx(ratio[1.0], rel=0.17)  # the two peaks' 2 % and 15 % combined
+
+
+def test_quasi_static_mode_matches_dynamic_elastic_response(bar, results):
+    """The same bar pulled in ``quasi_static`` mode (10 plate increments, each relaxed to the
+    unbalanced-force tolerance) reaches the stress of the dynamic run at the same strain."""
+    v = 1e-4  # [m/s] per plate; 10 steps of 5e-4 s: strain ~1.2e-4, a tenth of the tensile peak strain
+    dem = DemMechanics(bar, options={"mode": "quasi_static", "boundaries": [
+        {"region": "zmin", "kind": "velocity", "velocity": [0, 0, -v]},
+        {"region": "zmax", "kind": "velocity", "velocity": [0, 0, v]}]})
+    dem.initialize(None, FieldStore())
+    bottom, top = dem.groups["zmin"], dem.groups["zmax"]
+    gauge0 = dem.positions[top, 2].mean() - dem.positions[bottom, 2].mean()
+    for _ in range(10):
+        dem.step(5e-4)
+        assert dem.last_unbalanced < dem.options.tolerance
+    strain = (dem.positions[top, 2].mean() - dem.positions[bottom, 2].mean()) / gauge0 - 1
+    stress = 0.5 * (dem.group_force("zmin")[2] - dem.group_force("zmax")[2]) / WIDTH**2
+    dynamic = results["tension", 0.5]
+    expected = np.interp(strain, dynamic["strain"], dynamic["stress"])
+    print(f"quasi-static {stress / 1e6:.4f} MPa vs dynamic {expected / 1e6:.4f} MPa at strain {strain:.3e}")
+    # 1 %: both are the elastic equilibrium (measured 0.05 % apart); the dynamic run lags by ~1/300 of a transit
+    assert stress == pytest.approx(expected, rel=1e-2)

@@ -214,3 +214,30 @@ def test_fixed_end_chain_cracks_at_thermal_strength(mode, profile):
     # 5 % (issue 4); the shrinking radii themselves lower kn and Rmin^2 by ~0.1 %
     assert drop == pytest.approx(expected, rel=5e-2)
     assert drop == pytest.approx(expected, rel=1e-2)  # what is actually reached (also reported)
+
+
+def test_new_contact_is_frictional_only():
+    """Two never-bonded spheres pressed together and slid: repulsion kn u from zero overlap, Coulomb
+    sliding at |Fs| = mu Fn, and no force at all once apart (no cohesion: DESIGN.md §1)."""
+    spec = pair_specimen(R, R, 2 * R + 1e-7, bonded=False)
+    dem = DemMechanics(spec, options={"boundaries": [
+        {"indices": [0], "kind": "fixed"}, {"indices": [1], "kind": "velocity", "name": "grip"}]})
+    dem.initialize(None, FieldStore())
+    kn, mu, dt = MAT.young_modulus * R, np.tan(np.radians(MAT.friction_angle)), 1e-6
+    dem.set_boundary_velocity("grip", [-2e-7 / (100 * dt), 0, 0])  # close the 1e-7 gap, then 1e-7 overlap
+    for _ in range(100):
+        dem.step(dt)
+    dem.set_boundary_velocity("grip", [0, 1e-7 / dt, 0])  # slide 5e-6 m, ~30 x the elastic shear range
+    for _ in range(50):
+        dem.step(dt)
+    dem.set_boundary_velocity("grip", [0, 0, 0])
+    dem.step(dt)  # forces at the final position
+    fn, fs = dem._fn[0], np.linalg.norm(dem._shear[0])
+    overlap = 2 * R - np.linalg.norm(dem.positions[1] - dem.positions[0])
+    assert 0.9e-7 < overlap < 1e-7  # still pressed (the slide lifts the centres by ~6e-9 m)
+    assert fn == pytest.approx(kn * overlap, rel=1e-9)  # kn u, reference overlap zero
+    assert fs == pytest.approx(mu * fn, rel=1e-9)  # on the Coulomb limit after sliding
+    dem.set_boundary_velocity("grip", [1e-6 / dt, 0, 0])
+    for _ in range(5):
+        dem.step(dt)
+    assert dem._fn[0] == 0 and np.all(dem._shear[0] == 0)  # apart: nothing, not even a tensile pull
