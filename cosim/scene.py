@@ -90,7 +90,7 @@ class TimeSection(_Strict):
 
 
 class OutputSection(_Strict):
-    file: str | None = Field(None, description="HDF5 output file; default: <scene name>.h5 next to the scene")
+    file: str | None = Field(None, description="HDF5 output file; default: <scene name>.h5 in the working folder")
     every: int = Field(1, ge=1, description="write a frame every this many macro steps")
     fields: list[str] | None = Field(None, description="fields to write (default: all published)")
     particles: bool = True

@@ -98,3 +98,30 @@ def main(argv=None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def report(path, scene) -> dict:
+    """After ``cosim run scenarios/uniaxial_tension_bar.toml``: the stress-strain PNG from the run file.
+
+    Stress is the zz component of the assembly's Love-Weber stress [Pa] (tension positive); the
+    nominal strain is the plates' separation rate times time over the bar height.
+    """
+    from pathlib import Path
+
+    from cosim.io import read_run
+
+    run_data = read_run(path)
+    t = run_data["time"]
+    stress = run_data["fields"]["assembly.stress"][:, 2, 2]
+    vz = [b["velocity"][2] for b in scene.mechanics.options()["boundaries"]]
+    height = scene.specimen.size[2]
+    strain = (max(vz) - min(vz)) * t / height
+    broken = run_data["fields"]["assembly.broken_bonds_tension"] + run_data["fields"]["assembly.broken_bonds_shear"]
+    bond_count = run_data["fields"]["bond.state"].shape[1]
+    result = dict(strain=strain, stress=stress, broken_tension=broken, broken_shear=np.zeros_like(broken),
+                  n_particles=run_data["particles"]["position"].shape[1], n_bonds=bond_count)
+    png = Path(path).with_suffix(".png")
+    plot(result, png)
+    k = int(np.argmax(stress))
+    print(f"peak {stress[k] / 1e6:.2f} MPa at nominal strain {strain[k]:.3e}; {int(broken[-1])} bonds broken; wrote {png}")
+    return result
