@@ -25,6 +25,13 @@ class Run:
     mesh: object
     components: list
 
+    def remesher(self, mesh, fields):
+        """A new mesh of the packing in its current state and the Remap from ``mesh`` (for the coupler)."""
+        from cosim.mesh import remesh
+
+        return remesh(mesh, self.specimen, fields["particle.position"], fields.get("particle.radius"),
+                      fields.get("particle.orientation"), self.scene.mesh.resolution, seed=self.scene.specimen.seed)
+
 
 def build_specimen(scene: Scene) -> Specimen:
     s = scene.specimen

@@ -78,7 +78,7 @@ def cmd_run(args) -> int:
     run = build_run(scene)  # every input is validated before the output file is opened
     coupler = SequentialCoupler(run.components, dt=scene.coupling.dt, mesh=run.mesh, safety=scene.coupling.safety,
                                 order=scene.coupling.order, prescribed=prescribed_values(scene),
-                                particle_count=run.specimen.n_particles)
+                                particle_count=run.specimen.n_particles, remesher=run.remesher)
     n_steps = max(0, round(scene.time.end / scene.coupling.dt))
     show = not args.no_progress and sys.stderr.isatty()
     from tqdm import tqdm
@@ -94,7 +94,9 @@ def cmd_run(args) -> int:
         def on_step(c, record):
             bar.update(1)
             k = len(c.records)
-            if k % every == 0 or k == n_steps:
+            if record.remeshed:
+                writer.write_mesh(c.mesh)
+            if k % every == 0 or k == n_steps or record.remeshed:
                 stats = {name: (record.substeps[name], record.wall[name]) for name in record.substeps}
                 writer.write_frame(c.time, c.fields, stats)
 

@@ -50,6 +50,7 @@ class StepRecord:
     time: float
     substeps: dict[str, int] = field(default_factory=dict)
     wall: dict[str, float] = field(default_factory=dict)
+    remeshed: bool = False
 
 
 class SequentialCoupler:
@@ -60,7 +61,8 @@ class SequentialCoupler:
     """
 
     def __init__(self, components, *, dt: float, mesh=None, fields: FieldStore | None = None, safety: float = 0.9,
-                 order=None, prescribed=None, particle_count: int | None = None):
+                 order=None, prescribed=None, particle_count: int | None = None, remesher=None,
+                 remesh_threshold: float = 0.2):
         if dt <= 0:
             raise ValueError(f"coupling.dt = {dt}: must be positive")
         if not 0 < safety <= 1:
@@ -83,6 +85,8 @@ class SequentialCoupler:
                 self.fields.set_size(entity, n)
         if particle_count is not None:
             self.fields.set_size("particle", particle_count)
+        self.remesher = remesher  # (mesh, fields) -> (new mesh, Remap); None: the mesh is never rebuilt
+        self.remesh_threshold = remesh_threshold
         self.time = 0.0
         self.records: list[StepRecord] = []
         self._initialized = False
@@ -127,6 +131,9 @@ class SequentialCoupler:
             comp.publish(self.fields)
             if self.mesh is not None and "particle.position" in comp.writes:
                 self._move_mesh()
+                if self.remesher is not None and self.mesh.quality().needs_remesh(self.remesh_threshold):
+                    self._remesh()
+                    record.remeshed = True
             record.substeps[comp.name] = n
             record.wall[comp.name] = time.perf_counter() - start
         self.time += self.dt
@@ -143,6 +150,18 @@ class SequentialCoupler:
         )
         rate = self.mesh.move_nodes(nodes, self.dt)
         self.fields["cell.volume_rate"] = rate
+
+    def _remesh(self) -> None:
+        """Rebuild the mesh from the current packing; every component moves its cell data."""
+        new_mesh, remap = self.remesher(self.mesh, self.fields)
+        for entity, n in new_mesh.entity_sizes().items():
+            self.fields.set_size(entity, n)  # drops the old cell, pore and channel fields
+        self.mesh = new_mesh
+        for comp in self.components:
+            comp.on_remesh(remap)
+        for comp in self.components:
+            comp.publish(self.fields)
+        self.fields["cell.volume_rate"] = np.zeros(new_mesh.n_cells)
 
     def run(self, end: float, on_step=None):
         """Advance until ``end`` [s]; ``on_step(coupler, record)`` after every macro step."""

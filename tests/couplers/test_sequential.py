@@ -129,3 +129,79 @@ def test_end_must_be_whole_macro_steps(mesh):
     c = SequentialCoupler([Decay(1.0, 1.0)], dt=0.3, mesh=mesh)
     with pytest.raises(ValueError, match="whole number"):
         c.run(1.0)
+
+
+class Mover:
+    """Moves sphere 0 at a constant velocity (a stand-in for mechanics)."""
+
+    name = "mechanics"
+    reads = frozenset()
+    writes = frozenset({"particle.position", "particle.radius"})
+
+    def __init__(self, specimen, velocity):
+        self.x, self.r, self.v = specimen.positions.copy(), specimen.radii.copy(), np.asarray(velocity)
+
+    def initialize(self, mesh, fields):
+        pass
+
+    max_dt = lambda self: math.inf  # noqa: E731
+
+    def step(self, dt):
+        self.x[0] += self.v * dt
+
+    receive = lambda self, fields: None  # noqa: E731
+
+    def publish(self, fields):
+        fields["particle.position"] = self.x
+        fields["particle.radius"] = self.r
+
+    save_state = restore_state = on_remesh = lambda self, *a: None  # noqa: E731
+
+
+class Energy:
+    """Holds an extensive energy per cell; publishes it as a 'temperature' = energy / volume."""
+
+    name = "thermal"
+    reads = frozenset()
+    writes = frozenset({"cell.temperature"})
+
+    def initialize(self, mesh, fields):
+        self.mesh = mesh
+        self.energy = mesh.volumes * (1.0 + mesh.centroids[:, 2])
+        self.remeshes = 0
+
+    max_dt = lambda self: math.inf  # noqa: E731
+    step = receive = lambda self, *a: None  # noqa: E731
+
+    def publish(self, fields):
+        fields["cell.temperature"] = self.energy / self.mesh.volumes
+
+    def on_remesh(self, remap):
+        self.energy = remap.cells_extensive(self.energy)
+        self.mesh = remap.new_mesh
+        self.remeshes += 1
+
+    save_state = restore_state = lambda self, *a: None  # noqa: E731
+
+
+def test_degenerating_cells_trigger_a_conservative_remesh():
+    from cosim.build import Run
+    from cosim.mesh import build_mesh
+    from cosim.scene import scene_from_dict
+    from cosim.specimen import Specimen
+
+    spec = Specimen([[0.3, 0.5, 0.5], [0.7, 0.5, 0.5]], [0.15, 0.15], [[0, 0, 0], [1, 1, 1]])
+    mesh = build_mesh(spec, 24)
+    scene = scene_from_dict({"specimen": {"size": [1, 1, 1], "radius_range": [0.15, 0.15], "n": 2},
+                             "thermal": {"backend": "x"}, "coupling": {"dt": 0.1}, "time": {"end": 1.0}})
+    run = Run(scene, spec, mesh, [])
+    energy = Energy()
+    c = SequentialCoupler([Mover(spec, [0.0, 0.0, 0.3]), energy], dt=0.1, mesh=mesh, particle_count=2,
+                          remesher=run.remesher)
+    c.initialize()
+    total = energy.energy.sum()
+    c.run(1.0)
+    assert energy.remeshes >= 1 and any(r.remeshed for r in c.records)
+    assert c.mesh.epoch == energy.remeshes and c.mesh.check() == []
+    assert np.isclose(energy.energy.sum(), total, rtol=1e-12)  # the remap keeps totals to round-off
+    assert c.fields["cell.temperature"].shape == (c.mesh.n_cells,)
