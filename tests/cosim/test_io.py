@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from xml.etree import ElementTree
 
 import h5py
 import numpy as np
@@ -37,8 +38,16 @@ def test_layout_and_round_trip(tmp_path):
         assert h["fields/cell.temperature"].attrs["unit"] == "K"
         assert "numpy" in h.attrs["versions"]
         assert list(h["stats/thermal/substeps"][:]) == [2, 2, 2]
-    xdmf = path.with_suffix(".xdmf").read_text()
-    assert xdmf.count("<Grid Name=\"frame") == 3 and "cell.temperature" in xdmf
+    root = ElementTree.parse(path.with_suffix(".xdmf")).getroot()  # well-formed XML
+    grids = root.findall("./Domain/Grid/Grid")
+    assert len(grids) == 3
+    names = [a.get("Name") for a in grids[0].findall("Attribute")]
+    assert "cell.temperature" in names and "cell_kind" in names
+    # every HDF reference names a dataset that exists in the run file
+    with h5py.File(path) as h:
+        for item in root.iter("DataItem"):
+            if item.get("Format") == "HDF":
+                assert item.text.split(":", 1)[1] in h
 
 
 def test_killed_run_leaves_complete_frames(tmp_path):
