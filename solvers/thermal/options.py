@@ -98,10 +98,13 @@ class ThermalOptions(BaseModel):
     linear_solver: Literal["auto", "direct", "iterative"] = Field(
         "auto",
         description="implicit schemes: 'direct' = sparse LU (scipy SuperLU) kept while mesh, step and properties "
-        "are unchanged; 'iterative' = Jacobi-preconditioned BiCGSTAB warm-started from the last step (rtol 1e-12); "
-        "'auto' = direct up to 20,000 unknowns (a 3D LU grows too fast beyond), iterative above",
+        "are unchanged; 'iterative' = Jacobi-preconditioned BiCGSTAB from an extrapolated guess (residual 1e-10 of the right-hand side); "
+        "'auto' = direct up to 5,000 unknowns, iterative above (measured faster from 1e4 cells on; a 3D LU's fill grows too fast)",
     )
-    safety: float = Field(0.9, gt=0, le=1, description="max_dt() = safety x the explicit stability limit")
+    safety: float = Field(
+        1.0, gt=0, le=1,
+        description="max_dt() = safety x the explicit stability limit (the coupler applies coupling.safety on top)",
+    )
 
     @property
     def theta(self) -> float:

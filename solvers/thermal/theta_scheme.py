@@ -15,9 +15,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 #: ``linear_solver = "auto"`` factorises up to this many unknowns and iterates above
-DIRECT_LIMIT = 20_000
+DIRECT_LIMIT = 5_000
 #: relative residual of the iterative solve (keeps energy conservation near round-off)
-ITERATIVE_RTOL = 1e-12
+ITERATIVE_RTOL = 1e-10
 
 
 def gershgorin_explicit_limit(capacity, k_mat) -> float:
@@ -46,6 +46,7 @@ class ThetaScheme:
         self._lu = None
         self._lhs_dt = None
         self._limit = None
+        self._last_increment = None
         self.factorizations = 0  #: LU factorisations made (for tests and benchmarks)
         self.iterations = 0  #: Krylov iterations made
 
@@ -54,6 +55,7 @@ class ThetaScheme:
         self.k_mat = sp.csr_matrix(k_mat)
         self.source = np.asarray(source, dtype=np.float64)
         self._lhs = self._lu = self._lhs_dt = self._limit = None
+        self._last_increment = None
 
     def explicit_limit(self) -> float:
         """Stability limit [s] of the scheme: Gershgorin's for theta < 1/2, inf for theta >= 1/2."""
@@ -83,21 +85,61 @@ class ThetaScheme:
                 self.factorizations += 1
             else:
                 self._inv_diag = 1.0 / self._lhs.diagonal()
+                self._last_increment = None
         if self._lu is not None:
             return self._lu.solve(rhs)
         return self._iterate(rhs, u)
 
-    def _iterate(self, rhs, guess):
-        inv_diag = self._inv_diag
-        precond = spla.LinearOperator(self._lhs.shape, matvec=lambda x: inv_diag * x, dtype=np.float64)
-        count = [0]
-
-        def counter(_):
-            count[0] += 1
-
-        x, info = spla.bicgstab(self._lhs, rhs, x0=guess, rtol=ITERATIVE_RTOL, atol=0.0, M=precond, maxiter=5000,
-                                callback=counter)
-        self.iterations += count[0]
-        if info != 0:
-            raise RuntimeError(f"thermal: BiCGSTAB did not converge ({info}); try thermal.linear_solver = 'direct'")
+    def _iterate(self, rhs, u):
+        # guess by linear extrapolation u^n + (u^n - u^{n-1}) when the last step had the same system
+        last = self._last_increment
+        guess = u + last if last is not None and last.shape == u.shape else u
+        x, iterations = jacobi_bicgstab(self._lhs, rhs, guess, self._inv_diag, ITERATIVE_RTOL)
+        self.iterations += iterations
+        self._last_increment = x - u
         return x
+
+
+def _dot(a, b) -> float:
+    # einsum's own loop, not BLAS: threaded BLAS dots on a loaded machine were measured 60x slower
+    return float(np.einsum("i,i->", a, b))
+
+
+def jacobi_bicgstab(a_mat, b, x0, inv_diag, rtol: float, maxiter: int = 10_000):
+    """Solve ``a_mat x = b`` by BiCGSTAB (van der Vorst 1992) right-preconditioned with the diagonal
+    ``inv_diag``; stops when |b - A x| <= rtol |b|. Returns ``(x, iterations)``."""
+    x = np.array(x0, dtype=np.float64)
+    r = b - a_mat @ x
+    tol2 = (rtol * np.sqrt(_dot(b, b))) ** 2
+    if _dot(r, r) <= tol2:
+        return x, 0
+    r_hat = r.copy()
+    rho = alpha = omega = 1.0
+    v = np.zeros_like(b)
+    p = np.zeros_like(b)
+    for iteration in range(1, maxiter + 1):
+        rho_new = _dot(r_hat, r)
+        if rho_new == 0.0:
+            break
+        beta = (rho_new / rho) * (alpha / omega)
+        p = r + beta * (p - omega * v)
+        p_hat = inv_diag * p
+        v = a_mat @ p_hat
+        alpha = rho_new / _dot(r_hat, v)
+        s = r - alpha * v
+        x += alpha * p_hat
+        if _dot(s, s) <= tol2:
+            return x, iteration
+        s_hat = inv_diag * s
+        t = a_mat @ s_hat
+        tt = _dot(t, t)
+        omega = _dot(t, s) / tt if tt > 0 else 0.0
+        x += omega * s_hat
+        r = s - omega * t
+        rho = rho_new
+        if _dot(r, r) <= tol2:
+            return x, iteration
+        if omega == 0.0:
+            break
+    raise RuntimeError(f"thermal: BiCGSTAB did not converge in {iteration} iterations; "
+                       "try thermal.linear_solver = 'direct' or a smaller step")
