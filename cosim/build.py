@@ -40,7 +40,7 @@ def build_specimen(scene: Scene) -> Specimen:
             spec = load_packing(s.file, bond_factor=s.bond_factor)
         else:
             spec = random_packing(s.size, s.radius_range, n=s.n, porosity=s.porosity, overlap=s.overlap,
-                                  bond_factor=s.bond_factor, seed=s.seed)
+                                  bond_factor=s.bond_factor, seed=s.seed, cut=s.cut)
     except (ValueError, FileNotFoundError) as err:
         raise SceneError(f"specimen: {err}") from None
     n_mat = len(scene.materials)

@@ -53,6 +53,7 @@ class SpecimenSection(_Strict):
     overlap: float = Field(0.4, ge=0, lt=1, description="largest overlap as a fraction of the smaller radius")
     bond_factor: float = Field(1.0, gt=0, description="bond spheres with |xi - xj| <= factor (ri + rj)")
     seed: int = 0
+    cut: bool = Field(False, description="spheres may cross the box faces (a specimen cut from a larger body)")
 
     @model_validator(mode="after")
     def _complete(self):

@@ -74,11 +74,11 @@ class Specimen:
         return float(np.prod(self.box_size))
 
     def union_volume(self) -> float:
-        """Volume of the union of the spheres [m^3]: sum of spheres minus pairwise lenses."""
-        return union_volume_pairwise(self.positions, self.radii)
+        """Volume of the union of the spheres [m^3] (see :func:`union_volume`)."""
+        return union_volume(self.positions, self.radii, self.box)
 
     def porosity(self) -> float:
-        """``1 - V_union / V_box`` (spheres lie inside the box)."""
+        """``1 - V_union / V_box``, the union clipped to the box."""
         return 1.0 - self.union_volume() / self.box_volume
 
     def coordination_number(self) -> float:
@@ -141,6 +141,43 @@ def union_volume_pairwise(positions, radii) -> float:
     return total
 
 
+#: up to this overlap (fraction of the smaller radius) three spheres rarely share a point and the
+#: pairwise formula is exact to ~0.2% (checked against Monte Carlo in the tests); beyond, sample
+PAIRWISE_OVERLAP_LIMIT = 0.5
+
+
+def union_volume_quasi_random(positions, radii, box, n_points: int = 2**17) -> float:
+    """Union volume of spheres inside ``box`` from a scrambled Sobol point set [m^3] (deterministic;
+    relative error ~1e-3 at the default size)."""
+    from scipy.stats import qmc
+
+    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    u = qmc.Sobol(3, scramble=True, seed=12345).random(n_points)
+    x = box[0] + u * (box[1] - box[0])
+    tree = cKDTree(positions)
+    k = min(16, len(radii))
+    d, idx = tree.query(x, k=list(range(1, k + 1)), distance_upper_bound=float(np.max(radii)))
+    valid = idx < len(radii)
+    r = np.where(valid, radii[np.minimum(idx, len(radii) - 1)], 0.0)
+    return float(np.prod(box[1] - box[0])) * float(np.mean(np.any(valid & (d < r), axis=1)))
+
+
+def union_volume(positions, radii, box) -> float:
+    """Union volume of spheres inside ``box`` [m^3]: the pairwise formula where all spheres lie in
+    the box and no pair overlaps by more than :data:`PAIRWISE_OVERLAP_LIMIT` of its smaller radius,
+    else quasi-random sampling."""
+    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    if np.any(positions - radii[:, None] < box[0]) or np.any(positions + radii[:, None] > box[1]):
+        return union_volume_quasi_random(positions, radii, box)  # spheres cut by the box faces
+    pairs = overlapping_pairs(positions, radii)
+    if len(pairs):
+        d = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+        ri, rj = radii[pairs[:, 0]], radii[pairs[:, 1]]
+        if np.max((ri + rj - d) / np.minimum(ri, rj)) > PAIRWISE_OVERLAP_LIMIT:
+            return union_volume_quasi_random(positions, radii, box)
+    return union_volume_pairwise(positions, radii)
+
+
 def union_volume_monte_carlo(positions, radii, box, n_samples: int = 1_000_000, seed: int = 0) -> tuple[float, float]:
     """Monte Carlo estimate of the volume of the union of spheres inside ``box`` and its standard error [m^3]."""
     box = np.asarray(box, dtype=np.float64).reshape(2, 3)
@@ -193,7 +230,7 @@ def sample_radii(n: int, radius_range=None, distribution=None, rng=None) -> np.n
     return rmin + rng.random(n) * (rmax - rmin)
 
 
-def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE):
+def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE, cut=False):
     """Push overlapping pairs apart until no overlap exceeds ``max_overlap * min(ri, rj)``.
 
     Each iteration moves both spheres of every offending pair apart along their centre line by
@@ -203,7 +240,8 @@ def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE):
     smaller radius; stops once it is below ``tolerance``.
     """
     n = len(r)
-    np.clip(x, lo + r[:, None], hi - r[:, None], out=x)  # grown spheres must stay in the box too
+    inset = 0.0 if cut else r[:, None]  # cut: centres in the box; else whole spheres in the box
+    np.clip(x, lo + inset, hi - inset, out=x)  # grown spheres must stay in the box too
     skin = 0.2 * float(np.min(r))
     ref = None
     worst = np.inf
@@ -235,8 +273,11 @@ def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE):
             dx[:, k] = np.bincount(j, weights=2 * (1 - wi) * push * unit[:, k], minlength=n) - np.bincount(
                 i, weights=2 * wi * push * unit[:, k], minlength=n
             )
-        x += dx
-        np.clip(x, lo + r[:, None], hi - r[:, None], out=x)
+        # a sphere pushed by many neighbours at once would overshoot: average over its offending
+        # pairs beyond the first few (Jacobi-style under-relaxation keeps dense packings stable)
+        count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+        x += dx / np.maximum(1.0, count / 3.0)[:, None]
+        np.clip(x, lo + inset, hi - inset, out=x)
     return worst
 
 
@@ -250,6 +291,7 @@ def random_packing(
     distribution=None,
     bond_factor: float = 1.0,
     seed: int = 0,
+    cut: bool = False,
     max_iterations: int = 400,
 ) -> Specimen:
     """A random packing of spheres inside ``box`` with bonds between touching or overlapping spheres.
@@ -264,6 +306,9 @@ def random_packing(
     overlap : largest allowed overlap of two spheres, as a fraction of the smaller radius.
     bond_factor : spheres ``i, j`` are bonded when ``|xi - xj| <= bond_factor (ri + rj)``.
     seed : the packing is a pure function of its arguments and the seed.
+    cut : if true, spheres may cross the box faces (only their centres must lie inside), as in a
+        specimen cut from a larger body: no wall layer of high porosity, so lower porosities are
+        reached. The box then clips the spheres (mesh, porosity).
     """
     box = np.asarray(box, dtype=np.float64)
     if box.shape == (3,):
@@ -286,13 +331,14 @@ def random_packing(
     r = sample_radii(int(n), radius_range, distribution, rng)
     if np.any(2 * r.max() > size):
         raise ValueError(f"the largest sphere (diameter {2 * r.max():g} m) does not fit in the box {size.tolist()}")
-    x = lo + r[:, None] + rng.random((len(r), 3)) * (size - 2 * r[:, None])
+    inset = 0.0 if cut else r[:, None]
+    x = lo + inset + rng.random((len(r), 3)) * (size - 2 * inset)
 
     # start with the spheres shrunk (dilute, trivially placed), then grow them in small steps,
     # relaxing the overlaps after each: the packing stays near equilibrium as it densifies. A step
     # that cannot be relaxed is undone and retried at half the growth, down to 0.1 %.
     scale, growth = 0.6, 1.02
-    if _relax(x, r * scale, lo, hi, overlap, max_iterations) > RELAX_TOLERANCE:
+    if _relax(x, r * scale, lo, hi, overlap, max_iterations, cut=cut) > RELAX_TOLERANCE:
         raise ValueError(f"cannot place {len(r)} spheres in the box even at {scale} of their size")
     while True:
         if porosity is None:
@@ -300,19 +346,19 @@ def random_packing(
                 break
             trial = min(1.0, scale * growth)
         else:
-            phi = 1.0 - union_volume_pairwise(x, r * scale) / vbox
+            phi = 1.0 - union_volume(x, r * scale, box) / vbox
             if phi <= porosity:
                 break
             # aim slightly past the target so that float round-off cannot stall the growth
             trial = min(scale * ((1.0 - porosity) / max(1.0 - phi, 1e-9)) ** (1 / 3) * (1 + 1e-6), scale * growth)
         saved = x.copy()
-        if _relax(x, r * trial, lo, hi, overlap, max_iterations) <= RELAX_TOLERANCE:
+        if _relax(x, r * trial, lo, hi, overlap, max_iterations, cut=cut) <= RELAX_TOLERANCE:
             scale = trial
             continue
         x[:] = saved
         growth = 1.0 + 0.5 * (growth - 1.0)
         if growth < 1.001:
-            phi = 1.0 - union_volume_pairwise(x, r * scale) / vbox
+            phi = 1.0 - union_volume(x, r * scale, box) / vbox
             raise ValueError(
                 f"cannot place {len(r)} spheres in the box with overlap <= {overlap} "
                 f"(jammed at porosity {phi:.3f}); use fewer spheres, a higher porosity or allow more overlap"

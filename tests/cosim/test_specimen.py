@@ -71,3 +71,15 @@ def test_bad_input_is_named():
 def test_cannot_overfill():
     with pytest.raises(ValueError, match="cannot place"):
         random_packing([0.004] * 3, (0.001, 0.0011), n=40, overlap=0.0)
+
+
+def test_low_porosity_cut_specimen_against_monte_carlo():
+    """Spheres crossing the box faces (cut = True) and overlaps beyond the pairwise limit: the
+    porosity (quasi-random union volume, clipped to the box) agrees with plain Monte Carlo."""
+    s = random_packing([0.01, 0.01, 0.02], (0.001, 0.0015), porosity=0.1, overlap=0.6, seed=1, cut=True)
+    assert np.any(s.positions - s.radii[:, None] < s.box[0])  # some spheres do cross the faces
+    assert np.all((s.positions >= s.box[0]) & (s.positions <= s.box[1]))  # centres stay inside
+    mc, se = union_volume_monte_carlo(s.positions, s.radii, s.box, 400_000, seed=3)
+    # 4 standard errors of Monte Carlo plus 2e-3 for the Sobol estimate (2^17 points) used inside
+    assert abs((1 - mc / s.box_volume) - s.porosity()) < 4 * se / s.box_volume + 2e-3
+    assert abs(s.porosity() - 0.1) < 0.01

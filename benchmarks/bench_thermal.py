@@ -1,0 +1,123 @@
+"""Cost of the thermal backends: per cell-step for explicit and implicit steps on structured boxes
+(1e4 to 1e6 cells), and thermal.fvm vs thermal.fem at equal error on the §3 bar (eq. 11–12).
+
+    python benchmarks/bench_thermal.py                  # up to 1e6 cells
+    python benchmarks/bench_thermal.py --max-cells 2e5  # skip the largest box
+
+Timings are wall-clock, single process; ``assemble`` is the operator build (once per mesh or property
+change), ``setup`` the LU factorisation (direct) and is paid once per step size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cosim.component import BuildContext
+from cosim.fields import FieldStore
+from cosim.materials import Material
+from cosim.mesh import SharedMesh
+from solvers.thermal import create_fem, create_fvm
+from solvers.thermal.fourier import bar_cooling_fourier_series
+
+SOLID = Material(density=2422.74, thermal_conductivity=3.357, heat_capacity=929.51)  # the §3 equivalent solid
+ALPHA = 3.357 / (929.51 * 2422.74)
+ENDS = {"zmin": {"kind": "temperature", "value": 293.16}, "zmax": {"kind": "temperature", "value": 293.16}}
+
+
+def build(factory, mesh, options):
+    comp = factory(options, BuildContext(None, [SOLID]))
+    store = FieldStore(mesh.entity_sizes())
+    store.set_size("particle", 1)
+    t0 = time.perf_counter()
+    comp.initialize(mesh, store)
+    return comp, time.perf_counter() - t0
+
+
+def time_steps(comp, dt, n):
+    comp.step(dt)  # factorisation (direct) or first solve, not counted
+    t0 = time.perf_counter()
+    for _ in range(n):
+        comp.step(dt)
+    return (time.perf_counter() - t0) / n
+
+
+def per_cell_step(max_cells: float):
+    rows = []
+    for n in (12, 26, 55):
+        cells = 6 * n**3
+        if cells > max_cells:
+            rows.append((cells, "skipped (--max-cells)", "", "", "", ""))
+            continue
+        mesh = SharedMesh.structured_box([[0, 0, 0], [0.01, 0.01, 0.01]], (n, n, n))
+        options = {"initial_temperature": 323.16, "boundary": ENDS}
+        comp, assemble = build(create_fvm, mesh, {**options, "scheme": "explicit"})
+        explicit = time_steps(comp, comp.max_dt(), 20 if cells < 5e5 else 5)
+        limit = comp.max_dt()
+        for solver in ("direct", "iterative"):
+            if solver == "direct" and cells > 2e4:
+                rows.append((cells, f"implicit direct", "", "", "", "skipped: 3D LU fill (100k cells: minutes)"))
+                continue
+            imp, _ = build(create_fvm, mesh, {**options, "scheme": "implicit", "linear_solver": solver})
+            dt = 20 * limit  # a step 20x the explicit limit
+            t0 = time.perf_counter()
+            imp.step(dt)
+            setup = time.perf_counter() - t0
+            it0 = imp._scheme.iterations
+            per_step = time_steps(imp, dt, 10 if cells < 5e5 else 3)
+            its = (imp._scheme.iterations - it0) / (10 if cells < 5e5 else 3)
+            rows.append((cells, f"implicit {solver} (dt = 20 x limit)", f"{per_step / cells * 1e9:.0f}",
+                         f"{per_step * 1e3:.1f}", f"{setup:.2f}", f"{its:.0f} iterations/step" if solver == "iterative" else ""))
+        rows.insert(len(rows) - 2, (cells, "explicit", f"{explicit / cells * 1e9:.0f}", f"{explicit * 1e3:.2f}",
+                                    f"{assemble:.2f}", f"max_dt {limit:.3g} s"))
+        fem, fem_setup = build(create_fem, mesh, {**options, "scheme": "explicit"})
+        fem_step = time_steps(fem, fem.max_dt(), 20 if cells < 5e5 else 5)
+        rows.append((cells, "fem explicit (per cell)", f"{fem_step / cells * 1e9:.0f}", f"{fem_step * 1e3:.2f}",
+                     f"{fem_setup:.2f}", f"{len(mesh.nodes)} nodes, max_dt {fem.max_dt():.3g} s"))
+    print("\nCost per cell-step, thermal on structured boxes (Kuhn tetrahedra, non-orthogonal correction on)")
+    print(f"{'cells':>9}  {'step':<36} {'ns/cell-step':>13} {'ms/step':>9} {'setup s':>8}  note")
+    for r in rows:
+        print(f"{r[0]:>9}  {r[1]:<36} {r[2]:>13} {r[3]:>9} {r[4]:>8}  {r[5]}")
+
+
+def equal_error():
+    print("\nfvm vs fem on the bar (10 x 10 x 100 mm, cubes, Crank-Nicolson dt = 0.5 s, 100 s), max error vs eq. 11-12")
+    print(f"{'backend':<8} {'nz':>4} {'cells':>7} {'unknowns':>9} {'error K':>10} {'wall s':>8}")
+    results = {"fvm": [], "fem": []}
+    for nz in (20, 40, 60, 80):
+        nc = nz // 10
+        mesh = SharedMesh.structured_box([[0, 0, 0], [0.01, 0.01, 0.1]], (nc, nc, nz))
+        ref = bar_cooling_fourier_series(mesh.centroids[:, 2], 100.0, 0.1, 323.16, 293.16, ALPHA)
+        for name, factory in (("fvm", create_fvm), ("fem", create_fem)):
+            t0 = time.perf_counter()
+            comp, _ = build(factory, mesh, {"scheme": "crank_nicolson", "initial_temperature": 323.16, "boundary": ENDS})
+            for _ in range(200):
+                comp.step(0.5)
+            wall = time.perf_counter() - t0
+            err = float(np.abs(comp.cell_temperature() - ref).max())
+            unknowns = mesh.n_cells if name == "fvm" else len(mesh.nodes)
+            results[name].append((err, wall))
+            print(f"{name:<8} {nz:>4} {mesh.n_cells:>7} {unknowns:>9} {err:>10.4f} {wall:>8.2f}")
+    for target in (0.05, 0.01):
+        costs = {}
+        for name, res in results.items():
+            e, w = np.array(res).T
+            slope, icpt = np.polyfit(np.log(e), np.log(w), 1)  # wall time as a power of the error
+            costs[name] = np.exp(icpt + slope * np.log(target))
+        print(f"at {target} K: fvm {costs['fvm']:.2f} s, fem {costs['fem']:.2f} s (log-log fit of wall time vs error)")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-cells", type=float, default=1.1e6)
+    parser.add_argument("--skip-bar", action="store_true")
+    args = parser.parse_args(argv)
+    per_cell_step(args.max_cells)
+    if not args.skip_bar:
+        equal_error()
+
+
+if __name__ == "__main__":
+    main()

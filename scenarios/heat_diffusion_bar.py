@@ -1,0 +1,230 @@
+"""The paper's §3 validation: a bonded bar of spheres with water-filled pores, initially 323.16 K,
+both z ends held at 293.16 K, cooled for 100 s, against the Fourier series of eq. 11–12.
+
+**Properties.** The equivalent solid of the paper has, by the volume averages of eq. 14,
+:math:`\\lambda_{eff} = 3.357` W/(m K), :math:`c_{p,eff} = 929.51` J/(kg K),
+:math:`\\rho_{eff} = 2422.74` kg/m³ (so :math:`\\alpha_{eqv} = 1.4907\\cdot10^{-6}` m²/s, eq. 13). The
+water is fixed at :math:`\\rho_w = 1000` kg/m³ (the paper reports 1000.02–1014.28), :math:`\\lambda_w = 0.6`
+W/(m K), :math:`c_{p,w} = 4180` J/(kg K); the solid then follows from the porosity :math:`\\phi`
+(the FLUID volume fraction of the mesh) by inverting eq. 14,
+:math:`x_s = (x_{eff} - \\phi x_w)/(1 - \\phi)`:
+
+=====  ===============  ===============  ===============
+ phi    lambda_s         c_p,s            rho_s
+=====  ===============  ===============  ===============
+0.05    3.502            758.4            2497.6
+0.10    3.663            568.3            2580.8
+0.15    3.844            355.9            2673.8
+0.20    4.046            116.9            2778.4
+=====  ===============  ===============  ===============
+
+Porosity 0.3 (the jamming limit of our packings at overlap 0.4) is impossible: water alone carries
+:math:`\\phi c_{p,w} = 1254 > 929.51` J/(kg K), so eq. 14 needs :math:`\\phi < 929.51/4180 = 0.222`,
+and only :math:`\\phi \\lesssim 0.1` leaves a rock-like solid (:math:`c_{p,s}` of quartz ≈ 740,
+granite ≈ 790 J/(kg K)). The paper's "very low porosity like concrete" fits: we recommend
+:math:`\\phi \\approx 0.05` (quartz-like solid), at most 0.10. :func:`paper_solid` computes the solid
+for the actual mesh and refuses an impossible porosity with that explanation.
+
+Two modelling facts make the mesoscale bar deviate from the Fourier series even on a perfect mesh
+(the paper reports 0.98 K): the arithmetic mean of eq. 14 is the upper (Wiener) bound of the
+composite's conductivity, and :math:`\\rho_{eff} c_{p,eff}` of eq. 14 differs from the volume mean of
+:math:`\\rho c_p` that the cells store, by :math:`\\phi(\\rho_{eff} - \\rho_w)(c_{p,w} - c_{p,eff})`
+(2.8% at φ = 0.05). Both vanish as φ → 0.
+
+**Bar size.** The paper does not give it. The cooling front after 100 s is
+:math:`\\sqrt{\\alpha t} = 12.2` mm. We recommend a 10 × 10 × 50 mm bar (z the long axis) of spheres
+with radii 1.0–1.5 mm: the front spans ~5 grain diameters and ~25 cells of ~0.5 mm, the two fronts
+meet at the centre (314.3 K there after 100 s, so the whole series is tested, not just its erfc
+limit), and ~4 grains across the section give a mesoscale mix along the centre line.
+
+:func:`run_heat_diffusion_bar` runs the thermal component directly on a given mesh; the scene, CLI
+and HDF5 wiring live elsewhere.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cosim.component import BuildContext
+from cosim.fields import FieldStore
+from cosim.materials import Material
+from cosim.mesh import FLUID
+from cosim.mesh.remap import locate_points
+from solvers.thermal import create_fem, create_fvm
+from solvers.thermal.fourier import bar_cooling_fourier_series
+from solvers.thermal.properties import EffectiveProperties, solid_for_targets, volume_averages
+
+log = logging.getLogger(__name__)
+
+#: the paper's equivalent solid (§3, eq. 14)
+PAPER_EFFECTIVE = EffectiveProperties(thermal_conductivity=3.357, heat_capacity=929.51, density=2422.74)
+#: pore water [kg/m^3, W/(m K), J/(kg K)] (constant, single phase, at rest)
+WATER = {"density": 1000.0, "thermal_conductivity": 0.6, "heat_capacity": 4180.0}
+T_INITIAL, T_ENDS, DURATION = 323.16, 293.16, 100.0  # eq. 9-10 [K], [s]
+#: recommended specimen (see the module docstring) [m]
+BAR_SIZE = (0.010, 0.010, 0.050)
+RADIUS_RANGE = (1.0e-3, 1.5e-3)
+PAPER_MAX_DEVIATION = 0.98  # [K], §3
+
+
+def mesh_porosity(mesh) -> float:
+    """FLUID volume fraction of the mesh."""
+    return float(mesh.volumes[mesh.cell_kind == FLUID].sum() / mesh.volumes.sum())
+
+
+def paper_solid(porosity: float, water=WATER, target: EffectiveProperties = PAPER_EFFECTIVE) -> Material:
+    """The solid whose eq.-14 averages with ``water`` at ``porosity`` are the paper's values."""
+    lam, cp, rho = solid_for_targets(porosity, target, water["thermal_conductivity"], water["heat_capacity"],
+                                     water["density"])
+    return Material(thermal_conductivity=lam, heat_capacity=cp, density=rho)
+
+
+@dataclass
+class BarResult:
+    """What :func:`run_heat_diffusion_bar` computed."""
+
+    z: np.ndarray  #: positions along the vertical centre line [m], from zmin
+    temperature: np.ndarray  #: computed temperature there [K]
+    reference: np.ndarray  #: Fourier series (eq. 11-12) there [K]
+    max_deviation: float  #: max |temperature - reference| [K]
+    porosity: float
+    solid: Material
+    effective: EffectiveProperties  #: eq. 14 volume averages over the mesh cells
+    component: object = field(default=None, repr=False)
+    png: Path | None = None
+    backend: str = "fvm"
+    reference_consistent: np.ndarray | None = None  #: Fourier series with mean(lambda) / mean(rho c_p) [K]
+    consistent_diffusivity: float = float("nan")  #: that diffusivity [m^2/s]
+    max_deviation_consistent: float = float("nan")  #: max |temperature - reference_consistent| [K]
+
+
+def run_heat_diffusion_bar(mesh, *, solid: Material | None = None, water=WATER, backend: str = "fvm",
+                           scheme: str = "crank_nicolson", dt: float = 1.0, duration: float = DURATION,
+                           specimen=None, n_line: int = 201, png=None, options: dict | None = None) -> BarResult:
+    """Cool the bar ``mesh`` (z the long axis) from 323.16 K with both z faces at 293.16 K for
+    ``duration`` [s] and compare the centre line with the Fourier series of eq. 11–12.
+
+    ``solid`` defaults to :func:`paper_solid` at the mesh's porosity; every particle uses it.
+    The reference diffusivity is eq. 13 with the eq.-14 volume averages over the mesh's cells
+    (the paper's values when ``solid`` is the default). ``png``: where to write the plot.
+    """
+    porosity = mesh_porosity(mesh)
+    solid = paper_solid(porosity, water) if solid is None else solid
+    thermal_options = {
+        "scheme": scheme,
+        "initial_temperature": T_INITIAL,
+        "boundary": {"zmin": {"kind": "temperature", "value": T_ENDS}, "zmax": {"kind": "temperature", "value": T_ENDS}},
+        "advection": False,  # water at rest
+        "fluid": dict(water),
+        **(options or {}),
+    }
+    factory = {"fvm": create_fvm, "fem": create_fem}[backend]
+    comp = factory(thermal_options, BuildContext(specimen, [solid]))
+    n_particles = specimen.n_particles if specimen is not None else max(1, int(mesh.cell_particle.max()) + 1)
+    store = FieldStore(mesh.entity_sizes())
+    store.set_size("particle", n_particles)
+    comp.initialize(mesh, store)
+    n_steps = max(1, int(np.ceil(duration / dt - 1e-9)))
+    if scheme == "explicit":
+        n_steps = max(n_steps, int(np.ceil(duration / comp.max_dt())))
+    for _ in range(n_steps):
+        comp.step(duration / n_steps)
+    comp.publish(store)
+
+    result = centre_line_comparison(mesh, comp.cell_temperature(), solid, water, duration, backend, n_line)
+    result.component = comp
+    if png is not None:
+        result.png = plot_centre_line(result, png, duration)
+    return result
+
+
+def centre_line_comparison(mesh, cell_temperature, solid, water, duration, backend="fvm", n_line=201) -> BarResult:
+    """Temperature along the vertical centre line of ``mesh`` against the Fourier series (eq. 11-12)
+    with the eq.-14 volume averages of the mesh's cells as the equivalent solid."""
+    porosity = mesh_porosity(mesh)
+    fluid = mesh.cell_kind == FLUID
+    effective = volume_averages(
+        mesh.volumes,
+        np.where(fluid, water["thermal_conductivity"], solid.thermal_conductivity),
+        np.where(fluid, water["heat_capacity"], solid.heat_capacity),
+        np.where(fluid, water["density"], solid.density),
+    )
+    lo, hi = mesh.box
+    length = hi[2] - lo[2]
+    z = np.linspace(0.0, length, n_line)
+    centre = 0.5 * (lo + hi)
+    points = np.column_stack([np.full(n_line, centre[0]), np.full(n_line, centre[1]),
+                              lo[2] + np.clip(z, 1e-9 * length, length * (1 - 1e-9))])
+    cells = locate_points(mesh, points)
+    temperature = np.asarray(cell_temperature)[cells]
+    # a cell value is compared with the series at the cell's centroid (not at the sample point):
+    # near the held ends a cell average a millimetre inside is not the face temperature
+    z = mesh.centroids[cells, 2] - lo[2]
+    reference = bar_cooling_fourier_series(z, duration, length, T_INITIAL, T_ENDS, effective.diffusivity)
+    deviation = float(np.abs(temperature - reference).max())
+    # the energy-consistent equivalent solid: mean conductivity over the mean of rho c_p that the
+    # cells actually store (eq. 14's rho_eff c_p,eff differs from it by phi (1-phi) (rho_s-rho_w)(c_s-c_w))
+    rho_c = np.where(fluid, water["density"] * water["heat_capacity"], solid.density * solid.heat_capacity)
+    consistent = effective.thermal_conductivity / float(np.dot(mesh.volumes, rho_c) / mesh.volumes.sum())
+    reference_consistent = bar_cooling_fourier_series(z, duration, length, T_INITIAL, T_ENDS, consistent)
+    deviation_consistent = float(np.abs(temperature - reference_consistent).max())
+    log.info("heat_diffusion_bar: porosity %.4f, max deviation %.3f K (paper: %.2f K)", porosity, deviation, PAPER_MAX_DEVIATION)
+    return BarResult(z, temperature, reference, deviation, porosity, solid, effective, backend=backend,
+                     reference_consistent=reference_consistent, consistent_diffusivity=consistent,
+                     max_deviation_consistent=deviation_consistent)
+
+
+def plot_centre_line(result: BarResult, path, duration: float = DURATION) -> Path:
+    """PNG of the centre-line temperature against the Fourier series (matplotlib, Agg canvas)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot(result.z * 1e3, result.reference, "k-", label=f"Fourier series, eq. 11–12 (α = {result.effective.diffusivity:.4g} m²/s)")
+    if result.reference_consistent is not None:
+        ax.plot(result.z * 1e3, result.reference_consistent, "k--", lw=1,
+                label=f"Fourier series, α = mean λ / mean ρc_p = {result.consistent_diffusivity:.4g} m²/s")
+    ax.plot(result.z * 1e3, result.temperature, "C3.", ms=3, label=f"mesoscale model ({result.backend})")
+    ax.set_xlabel("position along the vertical centre line z [mm]")
+    ax.set_ylabel("temperature [K]")
+    ax.set_title(f"Bar cooling, t = {duration:g} s: max deviation {result.max_deviation:.2f} K "
+                 f"(paper {PAPER_MAX_DEVIATION} K)", fontsize=10)
+    ax.legend(fontsize=8, loc="lower center")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    return path
+
+
+def report(path, scene) -> BarResult:
+    """After ``cosim run scenarios/heat_diffusion_bar.toml``: the centre-line temperature of the last
+    frame against the Fourier series of eq. 11–12, its largest deviation, and a PNG beside the run file.
+
+    The reference diffusivity (eq. 13) is that of the eq.-14 volume averages over the mesh's cells,
+    i.e. the paper's values when the scene's solid matches the mesh's porosity.
+    """
+    from cosim.io import read_run
+    from cosim.mesh import SharedMesh
+
+    data = read_run(path)
+    epoch = int(data["frame_epoch"][-1])
+    m = data["mesh"][epoch]
+    box = [[0.0, 0.0, 0.0], list(scene.specimen.size)]
+    mesh = SharedMesh(m["nodes"], m["cells"], m["cell_kind"], m["cell_particle"], box)
+    cell_t = data["fields"]["cell.temperature"][-1, : mesh.n_cells]
+    solid = next(iter(scene.materials.values()))
+    fluid = scene.thermal.options().get("fluid", {})
+    water = {k: fluid.get(k, WATER[k]) for k in WATER}
+    result = centre_line_comparison(mesh, cell_t, solid, water, float(data["time"][-1]), scene.thermal.backend)
+    result.png = plot_centre_line(result, Path(path).with_suffix(".png"), float(data["time"][-1]))
+    print(f"porosity {result.porosity:.4f}, {mesh.n_cells} cells; largest deviation from the Fourier series "
+          f"with eq. 13-14: {result.max_deviation:.3f} K (paper: {PAPER_MAX_DEVIATION} K); with the energy-consistent "
+          f"diffusivity mean(lambda)/mean(rho c_p): {result.max_deviation_consistent:.3f} K; plot: {result.png}")
+    return result

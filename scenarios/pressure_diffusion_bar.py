@@ -1,0 +1,147 @@
+r"""Transient pore-pressure diffusion in a bar of fluid (hydraulics only), against its Fourier series.
+
+A bar of length L (all-fluid structured mesh of ``nx`` Kuhn-split cubes along x) holds a
+compressible liquid at ``p_low``; at t = 0 the pressure on its xmin face steps to ``p_high``, all
+other faces are impervious. Linearised, the VPN pressure obeys :math:`P_t = D P_{xx}` with
+
+.. math:: D = \frac{\partial P}{\partial \rho}\, \rho\, \frac{k_{eff}}{\mu},\qquad
+          P(x, t) = P_1 - (P_1 - P_0) \sum_{n \ge 0} \frac{4}{(2n+1)\pi}
+          \sin\frac{(2n+1)\pi x}{2L}\, e^{-((2n+1)\pi/2L)^2 D t}
+
+(Carslaw & Jaeger §3.3), where the effective permeability :math:`k_{eff} = Q \mu L / (A \Delta P)`
+of the same mesh is measured from its steady state with both end faces held (one large
+backward-Euler step of ``vpn_implicit`` reaches it). :func:`run` steps the chosen backend
+through the component contract and samples the profile at the dimensionless times
+:math:`\tau = D t / L^2`; :func:`plot` writes the profiles against the series as a PNG.
+
+    python -m scenarios.pressure_diffusion_bar [--backend vpn] [--nx 20] [--out pressure_diffusion_bar.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import numpy as np
+
+from cosim.fields import FieldStore
+from cosim.mesh import SharedMesh
+from solvers.hydraulics import create_vpn, create_vpn_implicit
+
+log = logging.getLogger(__name__)
+
+LINEAR_WATER = {"backend": "linear", "fluid": "water"}
+
+
+def series_solution(x, t, diffusivity, length, p_low, p_high, terms=400):
+    """P(x, t) [Pa] for P(x, 0) = p_low, P(0, t) = p_high, P_x(length, t) = 0 (module docstring)."""
+    x = np.asarray(x, dtype=np.float64)
+    total = np.zeros_like(x)
+    for n in range(terms):
+        lam = (2 * n + 1) * np.pi / (2 * length)
+        total += 4 / ((2 * n + 1) * np.pi) * np.sin(lam * x) * np.exp(-lam * lam * diffusivity * t)
+    return p_high - (p_high - p_low) * total
+
+
+def bar_mesh(length, nx):
+    dx = length / nx
+    return SharedMesh.structured_box([[0, 0, 0], [length, dx, dx]], (nx, 1, 1), solid=False)
+
+
+def effective_permeability(mesh, length, p_low, p_high, liquid=LINEAR_WATER, gamma=1.0):
+    """k_eff [m^2] of the bar from its steady state with xmin at p_high and xmax at p_low."""
+    comp = create_vpn_implicit({"liquid": liquid, "gamma": gamma, "initial_pressure": p_low,
+                                "boundary": {"xmin": {"kind": "pressure", "value": p_high},
+                                             "xmax": {"kind": "pressure", "value": p_low}}})
+    comp.initialize(mesh, FieldStore())
+    for _ in range(3):  # backward Euler with a step ~1e6 diffusion times is the steady solve
+        comp.step(1.0)
+    flux = comp.channel_fluxes()[0]
+    x = mesh.centroids[mesh.fluid_cells, 0]
+    xi, xj = x[mesh.channel_vp[:, 0]], x[mesh.channel_vp[:, 1]]
+    cut = 0.5 * length
+    m = flux[(xi < cut) & (xj >= cut)].sum() - flux[(xj < cut) & (xi >= cut)].sum()
+    area = (mesh.box[1, 1] - mesh.box[0, 1]) * (mesh.box[1, 2] - mesh.box[0, 2])
+    mu = comp.liquid.dynamic_viscosity(p_low, comp.options.initial_temperature)
+    return float(m / comp.liquid_density.mean() * mu * length / (area * (p_high - p_low)))
+
+
+def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05, 0.1, 0.2, 0.5), gamma=1.0,
+        implicit_steps_per_tau=1000):
+    """Run the diffusion case; returns a dict with ``x`` [m], ``times`` [s], ``taus``, ``pressure``
+    (len(taus), V) [Pa], ``series`` (same shape), ``max_error`` per time (fraction of the step),
+    ``steps``, ``wall`` [s], ``diffusivity`` [m^2/s] and ``permeability`` [m^2]."""
+    import time
+
+    mesh = bar_mesh(length, nx)
+    k = effective_permeability(mesh, length, p_low, p_high, gamma=gamma)
+    factory = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}[backend]
+    comp = factory({"liquid": LINEAR_WATER, "gamma": gamma, "initial_pressure": p_low,
+                    "boundary": {"xmin": {"kind": "pressure", "value": p_high}}})
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    T = comp.options.initial_temperature
+    rho = float(comp.liquid_density.mean())
+    diffusivity = float(comp.liquid.dpressure_ddensity(rho, T)) * rho * k / float(comp.liquid.dynamic_viscosity(p_low, T))
+    x = mesh.centroids[mesh.fluid_cells, 0]
+    implicit_dt = length**2 / diffusivity / implicit_steps_per_tau
+    profiles, exact, times, steps = [], [], [], 0
+    start = time.perf_counter()
+    for tau in taus:
+        end = tau * length**2 / diffusivity
+        while comp.time < end * (1 - 1e-12):
+            limit = comp.max_dt() if backend == "vpn" else implicit_dt
+            comp.step(min(limit, end - comp.time))
+            steps += 1
+        comp.publish(fields)
+        profiles.append(fields["vp.pressure"].copy())
+        exact.append(series_solution(x, comp.time, diffusivity, length, p_low, p_high))
+        times.append(comp.time)
+    wall = time.perf_counter() - start
+    pressure, series = np.array(profiles), np.array(exact)
+    max_error = np.max(np.abs(pressure - series), axis=1) / (p_high - p_low)
+    log.info("pressure diffusion bar (%s, nx=%d): %d steps, %.3g s, max error %s", backend, nx, steps, wall, max_error)
+    return dict(x=x, times=np.array(times), taus=np.array(taus), pressure=pressure, series=series, max_error=max_error,
+                steps=steps, wall=wall, diffusivity=diffusivity, permeability=k, length=length, backend=backend, nx=nx,
+                p_low=p_low, p_high=p_high)
+
+
+def plot(result, path) -> None:
+    """Pore pressures (dots) against the series (lines) at each sampled time, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    L = result["length"]
+    xs = np.linspace(0, L, 400)
+    order = np.argsort(result["x"])
+    for k, (tau, t) in enumerate(zip(result["taus"], result["times"])):
+        ax.plot(xs / L, series_solution(xs, t, result["diffusivity"], L, result["p_low"], result["p_high"]) / 1e6,
+                color=f"C{k}", lw=1, label=f"series, Dt/L² = {tau:g}")
+        ax.plot(result["x"][order] / L, result["pressure"][k][order] / 1e6, ".", color=f"C{k}", ms=3,
+                label=f"VPN, max err {100 * result['max_error'][k]:.2f} %")
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("pressure [MPa]")
+    ax.set_title(f"pressure diffusion, {result['backend']}, {result['nx']} cells")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description="transient pressure diffusion in a fluid bar vs the Fourier series")
+    parser.add_argument("--backend", default="vpn", choices=["vpn", "vpn_implicit"])
+    parser.add_argument("--nx", type=int, default=20)
+    parser.add_argument("--out", default="pressure_diffusion_bar.png")
+    args = parser.parse_args(argv)
+    result = run(args.nx, args.backend)
+    plot(result, args.out)
+    print(f"{args.backend}, nx={args.nx}: {result['steps']} steps in {result['wall']:.3g} s; max error "
+          + ", ".join(f"{100 * e:.2f} % at tau {t:g}" for e, t in zip(result["max_error"], result["taus"])) + f"; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
