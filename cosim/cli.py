@@ -75,11 +75,16 @@ def cmd_run(args) -> int:
     out = _output_path(scene, scene_path, args.output)
     if not out.parent.exists():
         raise SceneError(f"output {str(out)!r}: folder {str(out.parent)!r} does not exist")
-    run = build_run(scene)  # every input is validated before the output file is opened
-    coupler = SequentialCoupler(run.components, dt=scene.coupling.dt, mesh=run.mesh, safety=scene.coupling.safety,
-                                order=scene.coupling.order, prescribed=prescribed_values(scene),
-                                particle_count=run.specimen.n_particles, remesher=run.remesher)
     n_steps = max(0, round(scene.time.end / scene.coupling.dt))
+    if abs(n_steps * scene.coupling.dt - scene.time.end) > 1e-9 * scene.time.end:
+        raise SceneError(f"time.end = {scene.time.end}: not a whole number of macro steps coupling.dt = {scene.coupling.dt}")
+    run = build_run(scene)  # every input is validated before the output file is opened
+    try:
+        coupler = SequentialCoupler(run.components, dt=scene.coupling.dt, mesh=run.mesh, safety=scene.coupling.safety,
+                                    order=scene.coupling.order, prescribed=prescribed_values(scene),
+                                    particle_count=run.specimen.n_particles, remesher=run.remesher)
+    except ValueError as err:  # wiring: a read field with no writer, two writers, a bad order
+        raise SceneError(str(err)) from None
     show = not args.no_progress and sys.stderr.isatty()
     from tqdm import tqdm
 

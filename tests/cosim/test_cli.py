@@ -43,3 +43,15 @@ def test_mechanics_only_run_writes_frames_and_stats(tmp_path):
         assert substeps[0] == 0 and np.all(substeps[1:] >= 1)  # the initial frame took no step
         assert "mesh" not in f  # mechanics only: no mesh is built
         assert "[mechanics]" in f.attrs["scene"]
+
+
+def test_a_read_with_no_writer_exits_2_naming_the_field(tmp_path, capsys):
+    """Mechanics with thermal expansion forced on reads particle.temperature; nothing writes it."""
+    out = tmp_path / "never.h5"
+    code = main(["run", str(SCENARIOS / "uniaxial_tension_bar.toml"), "--set", "mechanics.thermal_expansion=true",
+                 "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "particle.temperature" in err and "no component writes" in err
+    assert not out.exists()
+    code = main(["run", str(SCENARIOS / "uniaxial_tension_bar.toml"), "--set", "time.end=1.23e-4", "-o", str(out)])
+    assert code == 2 and "whole number of macro steps" in capsys.readouterr().err and not out.exists()
