@@ -35,6 +35,8 @@ class Run:
 
 def build_specimen(scene: Scene) -> Specimen:
     s = scene.specimen
+    if not s.has_spheres():  # a structured all-fluid box: no spheres
+        return Specimen(np.zeros((0, 3)), np.zeros(0), [[0.0, 0.0, 0.0], list(s.size)])
     try:
         if s.file is not None:
             spec = load_packing(s.file, bond_factor=s.bond_factor)
@@ -67,7 +69,11 @@ def build_run(scene: Scene) -> Run:
     """Everything a run needs, validated before any output is written."""
     specimen = build_specimen(scene)
     mesh = None
-    if any(p in scene.physics() for p in MESH_PHYSICS):
+    if scene.mesh.structured is not None:
+        from cosim.mesh import SharedMesh
+
+        mesh = SharedMesh.structured_box(specimen.box, scene.mesh.structured, solid=False)
+    elif any(p in scene.physics() for p in MESH_PHYSICS):
         from cosim.mesh import build_mesh
 
         mesh = build_mesh(specimen, scene.mesh.resolution, seed=scene.specimen.seed)

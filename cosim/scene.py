@@ -58,15 +58,21 @@ class SpecimenSection(_Strict):
     @model_validator(mode="after")
     def _complete(self):
         if self.file is None:
-            if self.size is None or self.radius_range is None:
-                raise ValueError("give file = ... or both size = [x, y, z] and radius_range = [rmin, rmax]")
-            if self.porosity is None and self.n is None:
+            if self.size is None:
+                raise ValueError("give file = ... or size = [x, y, z]")
+            if self.radius_range is not None and self.porosity is None and self.n is None:
                 raise ValueError("give porosity = ... or n = ... (number of spheres)")
         return self
+
+    def has_spheres(self) -> bool:
+        return self.file is not None or self.radius_range is not None
 
 
 class MeshSection(_Strict):
     resolution: int = Field(24, ge=8, le=1000, description="surface points per sphere")
+    structured: tuple[int, int, int] | None = Field(
+        None, description="instead of a packing mesh: the box split in nx x ny x nz cubes of six "
+        "tetrahedra, all FLUID (continuum verification of the pore network; no spheres)")
 
 
 class PhysicsSection(BaseModel):
@@ -127,6 +133,10 @@ class Scene(_Strict):
 
     @model_validator(mode="after")
     def _some_physics(self):
+        if self.mesh.structured is not None and self.specimen.has_spheres():
+            raise ValueError("mesh.structured is an all-fluid box without spheres: drop specimen.radius_range / file")
+        if self.mesh.structured is None and not self.specimen.has_spheres():
+            raise ValueError("specimen: give radius_range = [rmin, rmax] (or file = ...), or set mesh.structured")
         if not self.physics():
             raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")
         if self.coupling.order is not None:

@@ -145,3 +145,41 @@ def main(argv=None) -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def report(path, scene) -> dict:
+    """After ``cosim run scenarios/pressure_diffusion_bar.toml``: every written frame against the
+    series, the largest error per frame (fraction of the pressure step) and a PNG of the profiles."""
+    from pathlib import Path
+
+    from cosim.io import read_run
+
+    data = read_run(path)
+    options = scene.hydraulics.options()
+    p_low = float(options["initial_pressure"])
+    p_high = float(options["boundary"]["xmin"]["value"])
+    length = float(scene.specimen.size[0])
+    mesh = bar_mesh(length, scene.mesh.structured[0])
+    liquid = options.get("liquid", LINEAR_WATER)
+    k = effective_permeability(mesh, length, p_low, p_high, liquid=liquid, gamma=float(options.get("gamma", 1.0)))
+    comp = create_vpn({"liquid": liquid, "initial_pressure": p_low})
+    comp.initialize(mesh, FieldStore())
+    T = comp.options.initial_temperature
+    rho = float(comp.liquid_density.mean())
+    diffusivity = float(comp.liquid.dpressure_ddensity(rho, T)) * rho * k / float(comp.liquid.dynamic_viscosity(p_low, T))
+    x = mesh.centroids[mesh.fluid_cells, 0]
+    frames = np.flatnonzero(data["time"] > 0)
+    times = data["time"][frames]
+    pressure = data["fields"]["vp.pressure"][frames]
+    series = np.array([series_solution(x, t, diffusivity, length, p_low, p_high) for t in times])
+    max_error = np.max(np.abs(pressure - series), axis=1) / (p_high - p_low)
+    pick = np.unique(np.searchsorted(times, np.array([0.05, 0.1, 0.2, 0.5]) * length**2 / diffusivity - 1e-21))
+    pick = pick[pick < len(times)]
+    result = dict(x=x, times=times[pick], taus=times[pick] * diffusivity / length**2, pressure=pressure[pick],
+                  series=series[pick], max_error=max_error[pick], diffusivity=diffusivity, permeability=k,
+                  length=length, backend=scene.hydraulics.backend, nx=scene.mesh.structured[0], p_low=p_low, p_high=p_high)
+    png = Path(path).with_suffix(".png")
+    plot(result, png)
+    print(f"{result['backend']}: max error vs the series " + ", ".join(
+        f"{100 * e:.2f} % at Dt/L^2 = {t:.3g}" for e, t in zip(result["max_error"], result["taus"])) + f"; wrote {png}")
+    return result

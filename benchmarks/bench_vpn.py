@@ -1,0 +1,98 @@
+"""Time the virtual pore network: cost per channel-step, per step at YADE-FlowEngine sizes, and
+explicit vs implicit at equal accuracy.
+
+Run:  python benchmarks/bench_vpn.py [--channels 1e4 1e5 1e6] [--steps 20]
+
+Meshes are all-fluid structured boxes (every cell a pore, ~2 channels per pore), the network shape
+of a pore-dense specimen; the step cost depends only on the pore and channel counts. "step" is
+``comp.step(comp.max_dt())`` (the flux and stability limit are evaluated once per step and shared).
+Peer: YADE FlowEngine, 8 ms per step at 2,000 spheres (~12,000 pores) and 61 ms at 9,000 spheres
+(~56,000 pores), single-threaded, on this machine class (DESIGN.md §4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cosim.fields import FieldStore
+from cosim.mesh import SharedMesh
+from solvers.hydraulics import create_vpn, create_vpn_implicit
+
+CASES = {
+    "liquid, linear EOS": {"liquid": {"backend": "linear", "fluid": "water"}},
+    "liquid, PR water": {},
+    "two-phase, PR water+air": {"initial_liquid_fraction": 0.8},
+}
+
+
+def box_mesh(n_hex):
+    """A cube of ~``n_hex`` Kuhn-split hexahedra (6 pores each), 1 mm cells."""
+    k = max(1, round(n_hex ** (1 / 3)))
+    return SharedMesh.structured_box([[0, 0, 0], [k * 1e-3] * 3], (k, k, k), solid=False)
+
+
+def time_steps(mesh, options, steps, implicit=False):
+    """Best-of-3 wall time [s] per step after a warm-up step."""
+    factory = create_vpn_implicit if implicit else create_vpn
+    comp = factory(dict(options, boundary={"xmin": {"kind": "pressure", "value": 2e5}}, gamma=0.2))
+    comp.initialize(mesh, FieldStore())
+    dt = None if not implicit else 1e-9
+    comp.step(dt or comp.max_dt())
+    best = np.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(steps):
+            comp.step(dt or comp.max_dt())
+        best = min(best, (time.perf_counter() - start) / steps)
+    return best
+
+
+def channel_step_table(channel_counts, steps):
+    print("\nVPN explicit step, cost per channel-step (structured all-fluid box)")
+    print(f"{'case':<26}{'pores':>10}{'channels':>11}{'ms/step':>10}{'ns/channel-step':>17}")
+    for target in channel_counts:
+        mesh = box_mesh(target / 11.0)  # ~11 channels per hexahedron
+        for label, options in CASES.items():
+            seconds = time_steps(mesh, options, steps)
+            print(f"{label:<26}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{1e9 * seconds / mesh.n_channels:>17.1f}")
+
+
+def peer_table(steps):
+    print("\nVPN per step at YADE FlowEngine sizes (YADE: 8 ms at ~12,000 pores, 61 ms at ~56,000 pores)")
+    print(f"{'case':<34}{'pores':>10}{'channels':>11}{'ms/step':>10}{'YADE ms':>9}")
+    for n_hex, yade in ((2000, 8.0), (9300, 61.0)):
+        mesh = box_mesh(n_hex)
+        for label, options in CASES.items():
+            seconds = time_steps(mesh, options, steps)
+            print(f"{'explicit, ' + label:<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{yade:>9.0f}")
+        seconds = time_steps(mesh, CASES["liquid, linear EOS"], steps, implicit=True)
+        print(f"{'implicit, liquid, linear EOS':<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{yade:>9.0f}")
+
+
+def equal_accuracy_table():
+    from scenarios import pressure_diffusion_bar
+
+    print("\nPressure diffusion bar (20 cells, to D t / L^2 = 0.5): explicit vs implicit at equal accuracy")
+    print(f"{'backend':<14}{'steps/tau':>10}{'steps':>8}{'wall [s]':>10}{'max error, tau 0.05 / 0.5':>28}")
+    for backend, per_tau in (("vpn", None), ("vpn_implicit", 200), ("vpn_implicit", 1000)):
+        r = pressure_diffusion_bar.run(20, backend, implicit_steps_per_tau=per_tau or 1000)
+        per = f"{per_tau}" if per_tau else "max_dt"
+        print(f"{backend:<14}{per:>10}{r['steps']:>8}{r['wall']:>10.3f}"
+              f"{100 * r['max_error'][0]:>19.2f} % / {100 * r['max_error'][-1]:.2f} %")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--channels", type=float, nargs="+", default=[1e4, 1e5, 1e6])
+    parser.add_argument("--steps", type=int, default=20)
+    args = parser.parse_args(argv)
+    channel_step_table([int(c) for c in args.channels], args.steps)
+    peer_table(args.steps)
+    equal_accuracy_table()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""Hydraulics backends: the virtual pore network, explicit (``hydraulics.vpn``) and implicit
+single phase (``hydraulics.vpn_implicit``); see :mod:`solvers.hydraulics.vpn`.
+
+Reads ``cell.volume_rate`` (and ``cell.temperature`` when the scene has thermal); writes
+``vp.pressure``, ``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density``,
+``channel.mass_flux``, ``channel.liquid_mass_flux``, ``channel.gas_mass_flux`` and
+``particle.fluid_force``.
+"""
+
+from __future__ import annotations
+
+from solvers.hydraulics.vpn.options import VpnOptions, parse_options
+
+__all__ = ["VpnOptions", "build_fluids", "create_vpn", "create_vpn_implicit", "parse_options", "resolve_phases"]
+
+
+def build_fluids(options: VpnOptions):
+    """The liquid and gas models of ``options`` (:func:`solvers.fluids.fluid_model`); a bad
+    parameter raises ValueError naming ``hydraulics.liquid`` / ``hydraulics.gas``."""
+    from solvers.fluids import fluid_model
+
+    models = []
+    for key in ("liquid", "gas"):
+        choice = getattr(options, key)
+        try:
+            models.append(fluid_model(choice.backend, choice.fluid, **choice.parameters()))
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"hydraulics.{key}: {err}") from None
+    return tuple(models)
+
+
+def resolve_phases(options: VpnOptions) -> str:
+    """"liquid" or "gas" when the initial state and every inflow hold only that phase, else "two_phase"
+    (``options.phases`` other than "auto" is taken as given)."""
+    if options.phases != "auto":
+        return options.phases
+    fractions = {options.initial_liquid_fraction}
+    for _, bc in options.boundary.items():
+        if bc.kind == "pressure" and bc.liquid_fraction is not None:
+            fractions.add(bc.liquid_fraction)
+        elif bc.kind == "mass_flow" and bc.value > 0:
+            fractions.add(1.0 if bc.phase == "liquid" else 0.0)
+    if fractions == {1.0}:
+        return "liquid"
+    if fractions == {0.0}:
+        return "gas"
+    return "two_phase"
+
+
+def _read_temperature(options: VpnOptions, context) -> bool:
+    if options.read_temperature is not None:
+        return options.read_temperature
+    scene = getattr(context, "scene", None)
+    has_thermal = scene is not None and (scene.get("thermal") if isinstance(scene, dict) else getattr(scene, "thermal", None)) is not None
+    return has_thermal or "cell.temperature" in (getattr(context, "prescribed", None) or {})
+
+
+def _common(options, context, backend):
+    opts = parse_options(options)
+    if opts.backend is not None and opts.backend != backend:
+        raise ValueError(f"hydraulics.backend = {opts.backend!r} given to the {backend!r} factory")
+    liquid, gas = build_fluids(opts)
+    specimen = getattr(context, "specimen", None)
+    n_particles = getattr(specimen, "n_particles", None)
+    return opts, liquid, gas, resolve_phases(opts), _read_temperature(opts, context), n_particles
+
+
+def create_vpn(options: dict | None, context=None):
+    """The explicit virtual pore network ``hydraulics.vpn`` from the ``[hydraulics]`` options
+    (:class:`VpnOptions`) and a :class:`cosim.component.BuildContext`."""
+    from solvers.hydraulics.vpn.component import VirtualPoreNetwork
+
+    opts, liquid, gas, phases, read_t, n_particles = _common(options, context, "vpn")
+    return VirtualPoreNetwork(opts, liquid, gas, phases, read_t, n_particles)
+
+
+def create_vpn_implicit(options: dict | None, context=None):
+    """The single-phase implicit VPN ``hydraulics.vpn_implicit`` (backward Euler on pressure,
+    Newton on the EOS, sparse LU reused); refuses a two-phase setting."""
+    from solvers.hydraulics.vpn.implicit import ImplicitPoreNetwork
+
+    opts, liquid, gas, phases, read_t, n_particles = _common(options, context, "vpn_implicit")
+    if phases == "two_phase":
+        raise ValueError("hydraulics.backend = 'vpn_implicit' is single phase: set initial_liquid_fraction and every "
+                         "inflow to 1 (liquid) or 0 (gas), or use backend = 'vpn'")
+    return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles)

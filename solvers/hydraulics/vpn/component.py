@@ -1,0 +1,373 @@
+r"""The virtual pore network as a component of the contract in :mod:`cosim.component` (``hydraulics.vpn``).
+
+State per virtual pore i (a fluid cell of the shared mesh): liquid mass :math:`m_q`, gas mass
+:math:`m_p` [kg], volume :math:`V` [m^3] and temperature T [K]; pressure P, liquid fraction
+:math:`\alpha` and phase densities follow from the masses by the equations of state at one
+pressure (:func:`solvers.fluids.split_two_phase`; closed form for a single phase).
+
+One explicit step (the paper's eq. 3, for each phase k):
+
+.. math:: m_{k,i}^{n+1} = m_{k,i}^n - \Delta t \sum_f M_{k,f}^n,\qquad
+          V_i^{n+1} = V_i^n + \Delta t\, \dot V_i
+
+with :math:`M_{k,f}` the channel mass flow rates of :mod:`.channel_flow` (cubic law single phase,
+two stratified layers otherwise; densities, viscosities and the face liquid fraction taken
+upwind) and :math:`\dot V` from ``cell.volume_rate``. Masses change only by fluxes that leave one
+pore and enter another, so each phase's total is conserved to round-off in a closed network.
+
+Time step: :meth:`VirtualPoreNetwork.max_dt` is the smallest of the limit of the linearised
+pressure equation (:func:`.network.pressure_step_limit`, with each channel's conductance the
+larger of its two possible upwind choices, so that the limit holds whichever way the flow turns),
+half the time to drain a phase from a pore at the current rate (two-phase only) and half the
+time to collapse a pore at its volume rate. ``step(dt)`` refuses ``dt`` above the last reported
+``max_dt`` with :class:`cosim.component.StepTooLargeError`; inside an accepted step, if the state
+has stiffened since (e.g. gas compressed), it takes as many sub-steps as the current limit needs
+(counted in ``internal_substeps``), so no step beyond the stability limit is ever taken.
+
+Published channel fluxes are averages over the steps since the last exchange (the mass actually
+moved, for the thermal advection); before any step, the fluxes of the current state.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from cosim.component import StepTooLargeError
+from solvers.fluids import split_two_phase
+
+from .channel_flow import cubic_law_conductance, two_layer_conductances
+from .network import (boundary_arrays, boundary_half_channels, interface_faces, net_outflow, particle_fluid_forces,
+                      pore_capacitance, pressure_step_limit)
+
+log = logging.getLogger(__name__)
+
+WRITES = frozenset({
+    "vp.pressure", "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density",
+    "channel.mass_flux", "channel.liquid_mass_flux", "channel.gas_mass_flux", "particle.fluid_force",
+})
+_STATE = ("liquid_mass", "gas_mass", "volume", "temperature", "pressure", "liquid_fraction", "liquid_density", "gas_density")
+
+
+class VirtualPoreNetwork:
+    """Explicit two-phase (or single-phase) VPN; see the module docstring.
+
+    ``options``: a validated :class:`.options.VpnOptions`; ``liquid``, ``gas``: fluid models
+    (:func:`solvers.fluids.fluid_model`); ``phases``: "liquid", "gas" or "two_phase" (resolved);
+    ``read_temperature``: take pore temperatures from ``cell.temperature``; ``n_particles``:
+    rows of ``particle.fluid_force`` if the store has no particle size yet.
+    """
+
+    name = "hydraulics"
+
+    def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None):
+        self.options = options
+        self.liquid, self.gas = liquid, gas
+        self.phases = phases
+        self.read_temperature = bool(read_temperature)
+        self.reads = frozenset({"cell.volume_rate"} | ({"cell.temperature"} if self.read_temperature else set()))
+        self.writes = WRITES
+        self.wiring_hints = {"cell.temperature": "enable [thermal] or set hydraulics.read_temperature = false"}
+        self._n_particles = n_particles
+        self.reference_pressure = options.initial_pressure if options.reference_pressure is None else options.reference_pressure
+        self.time = 0.0
+        self.internal_substeps = 0
+        self.mesh = None
+        self._promised = None
+        self._cached_rates = None
+
+    # --- set-up ---------------------------------------------------------------------------------
+
+    def initialize(self, mesh, fields) -> None:
+        """Build the network on ``mesh``, fill the pores with the initial state, publish it."""
+        for entity, n in mesh.entity_sizes().items():
+            fields.set_size(entity, n)
+        if fields.size("particle") is None:
+            fields.set_size("particle", self._n_particles if self._n_particles is not None else int(mesh.cell_particle.max(initial=-1)) + 1)
+        self._bind(mesh)
+        o = self.options
+        n = mesh.n_vp
+        self.volume = mesh.volumes[mesh.fluid_cells].astype(np.float64).copy()
+        self.temperature = np.full(n, o.initial_temperature)
+        if self.read_temperature and "cell.temperature" in fields:
+            self.temperature = np.array(fields["cell.temperature"][mesh.fluid_cells], dtype=np.float64)
+        self.volume_rate = np.zeros(n)
+        self.impose(pressure=o.initial_pressure, liquid_fraction=o.initial_liquid_fraction)
+        self.publish(fields)
+
+    def _bind(self, mesh) -> None:
+        """Topology-dependent arrays: channels, boundary half-channels, interface faces."""
+        self.mesh = mesh
+        self._i = np.ascontiguousarray(mesh.channel_vp[:, 0])
+        self._j = np.ascontiguousarray(mesh.channel_vp[:, 1])
+        self._faces = interface_faces(mesh)
+        b = boundary_arrays(mesh, self.options, self.phases)
+        self._held_faces, self._held_pressure = b["held_faces"], b["held_pressure"]
+        self._held_alpha, self._held_temperature = b["held_liquid_fraction"], b["held_temperature"]
+        self._rate_vp, self._rate_value, self._rate_liquid = b["rate_vp"], b["rate_value"], b["rate_liquid"]
+        P, T = self._held_pressure, self._held_temperature
+        self._held_rho_q = self.liquid.density(P, T) if self.phases != "gas" else np.zeros(len(P))
+        self._held_rho_p = self.gas.density(P, T) if self.phases != "liquid" else np.zeros(len(P))
+        self._held_mu_q = self.liquid.dynamic_viscosity(P, T)
+        self._held_mu_p = self.gas.dynamic_viscosity(P, T)
+        self._refresh_geometry()
+        self._reset_average()
+
+    def _refresh_geometry(self) -> None:
+        self._cached_rates = None
+        m, gamma = self.mesh, self.options.gamma
+        self._h = gamma * m.channel_aperture
+        self._b, self._L = m.channel_width, m.channel_length
+        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma)
+
+    def impose(self, pressure=None, liquid_fraction=None) -> None:
+        """Set the pores to ``pressure`` [Pa] and ``liquid_fraction`` [-] (scalars or (V,) arrays; None:
+        keep) at their current volume and temperature, recomputing the phase masses."""
+        P = np.broadcast_to(np.asarray(self.pressure if pressure is None else pressure, float), self.volume.shape).copy()
+        a = np.broadcast_to(np.asarray(self.liquid_fraction if liquid_fraction is None else liquid_fraction, float), self.volume.shape).copy()
+        if self.phases == "liquid":
+            a[:] = 1.0
+        elif self.phases == "gas":
+            a[:] = 0.0
+        T = self.temperature
+        self.liquid_mass = np.where(a > 0, a * self.volume * (self.liquid.density(P, T) if self.phases != "gas" else 0.0), 0.0)
+        self.gas_mass = np.where(a < 1, (1.0 - a) * self.volume * (self.gas.density(P, T) if self.phases != "liquid" else 0.0), 0.0)
+        self._update_state()
+        self._promised = None
+
+    # --- equations of state ---------------------------------------------------------------------
+
+    def _update_state(self) -> None:
+        """Pressure, liquid fraction and densities from the masses, volumes and temperatures."""
+        self._cached_rates = None
+        V, T = self.volume, self.temperature
+        if self.phases == "liquid":
+            self.liquid_density = self.liquid_mass / V
+            self.pressure = self.liquid.pressure(self.liquid_density, T)
+            self.liquid_fraction = np.ones_like(V)
+            self.gas_density = None  # evaluated when published
+        elif self.phases == "gas":
+            self.gas_density = self.gas_mass / V
+            self.pressure = self.gas.pressure(self.gas_density, T)
+            self.liquid_fraction = np.zeros_like(V)
+            self.liquid_density = None
+        else:
+            self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = split_two_phase(
+                self.liquid, self.gas, self.liquid_mass, self.gas_mass, V, T)
+        if not np.all(np.isfinite(self.pressure)):
+            bad = int(np.flatnonzero(~np.isfinite(self.pressure))[0])
+            raise FloatingPointError(f"hydraulics: pore {bad} has a non-finite pressure")
+
+    def _absent_density(self, model) -> np.ndarray:
+        return model.density(np.maximum(self.pressure, 1.0), self.temperature)
+
+    # --- fluxes and limits ----------------------------------------------------------------------
+
+    def _rates(self):
+        """Channel and boundary mass flow rates of both phases and the pressure-step limit now.
+
+        Returns ``(M_q, M_p, out_q, out_p, limit)``: channel fluxes (C,) [kg/s] i → j, net
+        outflows (V,) [kg/s] and the largest stable step [s].
+        """
+        P, T, V = self.pressure, self.temperature, self.volume
+        i, j, hi = self._i, self._j, self._held_vp
+        dp = P[i] - P[j]
+        up = dp >= 0.0
+        dpb = P[hi] - self._held_pressure  # > 0: out of the pore
+        upb = dpb >= 0.0
+        n = len(V)
+        phases = ("liquid", "gas") if self.phases == "two_phase" else (self.phases,)
+        mu = {k: (self.liquid if k == "liquid" else self.gas).dynamic_viscosity(P, T) for k in phases}
+        rho = {"liquid": self.liquid_density, "gas": self.gas_density}
+        held_rho = {"liquid": self._held_rho_q, "gas": self._held_rho_p}
+        held_mu = {"liquid": self._held_mu_q, "gas": self._held_mu_p}
+        if self.phases == "two_phase":
+            a = self.liquid_fraction
+            kq_i, kp_i, _ = two_layer_conductances(self._h, self._b, self._L, a[i], mu["liquid"][i], mu["gas"][i])
+            kq_j, kp_j, _ = two_layer_conductances(self._h, self._b, self._L, a[j], mu["liquid"][j], mu["gas"][j])
+            k_i, k_j = {"liquid": kq_i, "gas": kp_i}, {"liquid": kq_j, "gas": kp_j}
+            bq_i, bp_i, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, a[hi], mu["liquid"][hi], mu["gas"][hi])
+            bq_r, bp_r, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, self._held_alpha,
+                                                   self._held_mu_q, self._held_mu_p)
+            kb_i, kb_r = {"liquid": bq_i, "gas": bp_i}, {"liquid": bq_r, "gas": bp_r}
+        else:
+            k = phases[0]
+            k_i = {k: cubic_law_conductance(self._h, self._b, self._L, mu[k][i])}
+            k_j = {k: cubic_law_conductance(self._h, self._b, self._L, mu[k][j])}
+            kb_i = {k: cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])}
+            kb_r = {k: cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu[k])}
+        flux, out, s_i, s_j, s_b = {}, {}, 0.0, 0.0, 0.0
+        for k in phases:
+            r = rho[k]
+            g_i, g_j = r[i] * k_i[k], r[j] * k_j[k]  # mass conductances with i or j upwind [kg/(Pa s)]
+            flux[k] = np.where(up, g_i, g_j) * dp
+            g_pore, g_res = r[hi] * kb_i[k], held_rho[k] * kb_r[k]
+            bflux = np.where(upb, g_pore, g_res) * dpb
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_i = s_i + np.maximum(g_i, g_j) / r[i]
+                s_j = s_j + np.maximum(g_i, g_j) / r[j]
+                s_b = s_b + np.maximum(g_pore, g_res) / r[hi]
+            out[k] = net_outflow(n, i, j, flux[k], hi, bflux)
+            if len(self._rate_vp):
+                out[k] -= self._boundary_rate(k)
+        s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
+        if len(hi):
+            s += np.bincount(hi, weights=s_b, minlength=n)
+        c2q = self.liquid.dpressure_ddensity(self.liquid_density, T) if "liquid" in phases else 1.0
+        c2p = self.gas.dpressure_ddensity(self.gas_density, T) if "gas" in phases else 1.0
+        cap = pore_capacitance(V, self.liquid_fraction, self.liquid_density if "liquid" in phases else 1.0, c2q,
+                               self.gas_density if "gas" in phases else 1.0, c2p)
+        limit = pressure_step_limit(cap, np.nan_to_num(s))
+        if self.phases == "two_phase":  # no phase drained below half in one step
+            for k, m in (("liquid", self.liquid_mass), ("gas", self.gas_mass)):
+                draining = out[k] > 0.0
+                if draining.any():
+                    limit = min(limit, 0.5 * float(np.min(m[draining] / out[k][draining])))
+        shrinking = self.volume_rate < 0.0
+        if shrinking.any():
+            limit = min(limit, 0.5 * float(np.min(V[shrinking] / -self.volume_rate[shrinking])))
+        zero = np.zeros(len(i))
+        return flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit
+
+    def _boundary_rate(self, phase: str) -> np.ndarray:
+        """Net inflow (V,) [kg/s] of ``phase`` from the mass-flow faces: inflow of the face's phase,
+        outflow (negative rates) in proportion to the pore's phase masses."""
+        vp, value = self._rate_vp, self._rate_value
+        total = self.liquid_mass[vp] + self.gas_mass[vp]
+        own = self.liquid_mass[vp] if phase == "liquid" else self.gas_mass[vp]
+        inflow = np.where(value > 0, value * ((self._rate_liquid if phase == "liquid" else ~self._rate_liquid)), 0.0)
+        outflow = np.where(value < 0, value * own / np.maximum(total, 1e-300), 0.0)
+        return np.bincount(vp, weights=inflow + outflow, minlength=len(self.volume))
+
+    # --- contract -------------------------------------------------------------------------------
+
+    def _current_rates(self):
+        """:meth:`_rates` of the current state, computed once per state (max_dt and step share it)."""
+        if self._cached_rates is None:
+            self._cached_rates = self._rates()
+        return self._cached_rates
+
+    def max_dt(self) -> float:
+        self._promised = self._current_rates()[4]
+        return self._promised
+
+    def step(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
+        rates = self._current_rates()
+        if self._promised is None:
+            self._promised = rates[4]
+        if dt > self._promised * (1.0 + 1e-9):
+            raise StepTooLargeError(f"hydraulics: step {dt:.6g} s exceeds max_dt {self._promised:.6g} s "
+                                    "(stability of the explicit pressure update)")
+        remaining = dt
+        while remaining > 0.0:
+            h = min(remaining, rates[4])
+            if h < remaining * (1.0 - 1e-12):
+                self.internal_substeps += 1
+            else:
+                h = remaining
+            self._advance(h, rates)
+            remaining -= h
+            if remaining > 0.0:
+                rates = self._current_rates()
+
+    def _advance(self, h: float, rates) -> None:
+        M_q, M_p, out_q, out_p, _ = rates
+        # no clipping: the drain limit keeps masses positive, and clipping would break conservation
+        if out_q is not None:
+            self.liquid_mass = self.liquid_mass - h * out_q
+        if out_p is not None:
+            self.gas_mass = self.gas_mass - h * out_p
+        self.volume = self.volume + h * self.volume_rate
+        self._sum_q += h * M_q
+        self._sum_p += h * M_p
+        self._sum_t += h
+        self.time += h
+        self._update_state()
+
+    def _reset_average(self) -> None:
+        c = self.mesh.n_channels
+        self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
+
+    def receive(self, fields) -> None:
+        mesh = self.mesh
+        rate = fields.get("cell.volume_rate")
+        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
+        if self.read_temperature and "cell.temperature" in fields:
+            self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells].copy()
+            self._update_state()
+        self._refresh_geometry()
+        self._cached_rates = None
+        self._promised = None
+
+    def channel_fluxes(self):
+        """(liquid, gas) channel mass flow rates [kg/s]: the average since the last exchange, or now."""
+        if self._sum_t > 0.0:
+            return self._sum_q / self._sum_t, self._sum_p / self._sum_t
+        M_q, M_p, *_ = self._current_rates()
+        return M_q, M_p
+
+    def publish(self, fields) -> None:
+        M_q, M_p = self.channel_fluxes()
+        fields["vp.pressure"] = self.pressure
+        fields["vp.liquid_fraction"] = self.liquid_fraction
+        fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self._absent_density(self.liquid)
+        fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self._absent_density(self.gas)
+        fields["channel.liquid_mass_flux"] = M_q
+        fields["channel.gas_mass_flux"] = M_p
+        fields["channel.mass_flux"] = M_q + M_p
+        fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
+        self._reset_average()
+
+    def fluid_forces(self, n_particles: int) -> np.ndarray:
+        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`)."""
+        m, P = self.mesh, self.pressure
+        t = m.centroids[m.fluid_cells[self._j]] - m.centroids[m.fluid_cells[self._i]]
+        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
+        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * t
+        return particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, shear)
+
+    def save_state(self) -> object:
+        return {k: (None if getattr(self, k) is None else np.copy(getattr(self, k))) for k in _STATE} | {"time": self.time}
+
+    def restore_state(self, state) -> None:
+        for k in _STATE:
+            setattr(self, k, None if state[k] is None else np.copy(state[k]))
+        self.time = state["time"]
+        self._reset_average()
+        self._cached_rates = None
+        self._promised = None
+
+    def on_remesh(self, remap) -> None:
+        """Move the pore fluid to the new mesh, keeping each phase's total mass exactly.
+
+        The sampled overlap of :class:`cosim.mesh.Remap` is too noisy for liquid masses pore by pore
+        (on a packing mesh, remapped densities spread over 0.03–22x the true one, i.e. GPa
+        pressures); so the intensive state (P, alpha, T) is remapped as overlap means, the phase
+        masses are rebuilt from the EOS on the new volumes, and each phase is scaled by one factor
+        so that its total equals the old one to round-off. A change of the total fluid volume
+        by the re-discretisation then shows as a uniform pressure change (as in a sealed pore space).
+        """
+        old_totals = self.total_masses()
+        P = remap.vp_intensive(self.pressure)
+        alpha = np.clip(remap.vp_intensive(self.liquid_fraction), 0.0, 1.0)
+        temperature = remap.vp_intensive(self.temperature)
+        new = remap.new_mesh
+        self._bind(new)
+        self.temperature = temperature
+        self.volume = new.volumes[new.fluid_cells].astype(np.float64).copy()
+        self.volume_rate = np.zeros(new.n_vp)
+        self.liquid_mass = self.gas_mass = None
+        self.impose(pressure=P, liquid_fraction=alpha)
+        for name, total in zip(("liquid_mass", "gas_mass"), old_totals):
+            mass = getattr(self, name)
+            if mass.sum() > 0:
+                setattr(self, name, mass * (total / mass.sum()))
+        self._update_state()
+        self._promised = None
+
+    def total_masses(self) -> tuple[float, float]:
+        """Total liquid and gas mass in the pores [kg]."""
+        return float(self.liquid_mass.sum()), float(self.gas_mass.sum())

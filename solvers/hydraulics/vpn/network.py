@@ -1,0 +1,162 @@
+r"""Array functions of the pore network: boundary half-channels, pore balances, stability limit, forces.
+
+Conventions: V pores (virtual pores = fluid cells), C channels ``(i, j)`` with fluxes positive
+from i to j, boundary half-channels from a pore to a face where the pressure is held.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cosim.mesh import FLUID
+from cosim.mesh.geometry import channel_geometry
+
+__all__ = [
+    "boundary_arrays",
+    "boundary_half_channels",
+    "net_outflow",
+    "pore_capacitance",
+    "pressure_step_limit",
+    "interface_faces",
+    "particle_fluid_forces",
+]
+
+
+def boundary_arrays(mesh, options, phases: str) -> dict:
+    """The boundary conditions of ``options.boundary`` on the fluid boundary faces of ``mesh``.
+
+    Pressure faces: ``held_faces`` (indices into the boundary faces), ``held_pressure`` [Pa],
+    ``held_liquid_fraction`` [-] and ``held_temperature`` [K] of the fluid behind them (defaults:
+    the initial ones). Mass-flow faces: ``rate_vp`` (their pores), ``rate_value`` [kg/s] into the
+    specimen (the face's total shared by area) and ``rate_liquid`` (inflow is liquid).
+    """
+    fluid_boundary = np.flatnonzero(mesh.cell_vp[mesh.boundary_cell] >= 0)
+    parts = {k: [] for k in ("held_faces", "held_pressure", "held_liquid_fraction", "held_temperature",
+                             "rate_vp", "rate_value", "rate_liquid")}
+    for tag, bc in options.boundary.items():
+        faces = np.intersect1d(mesh.boundary_faces(tag), fluid_boundary)
+        ones = np.ones(len(faces))
+        if bc.kind == "pressure":
+            a = options.initial_liquid_fraction if bc.liquid_fraction is None else bc.liquid_fraction
+            t = options.initial_temperature if bc.temperature is None else bc.temperature
+            parts["held_faces"].append(faces)
+            parts["held_pressure"].append(bc.value * ones)
+            parts["held_liquid_fraction"].append({"liquid": 1.0, "gas": 0.0}.get(phases, a) * ones)
+            parts["held_temperature"].append(t * ones)
+        elif bc.kind == "mass_flow":
+            if bc.value > 0 and phases in ("liquid", "gas") and bc.phase != phases:
+                raise ValueError(f"hydraulics.boundary.{tag}: {bc.phase} inflow into a single-phase {phases} "
+                                 "network; set hydraulics.phases = 'two_phase' (or 'auto')")
+            if len(faces) == 0:
+                raise ValueError(f"hydraulics.boundary.{tag}: mass_flow on a face that touches no pore")
+            area = mesh.boundary_area[faces]
+            parts["rate_vp"].append(mesh.cell_vp[mesh.boundary_cell[faces]])
+            parts["rate_value"].append(bc.value * area / area.sum())
+            parts["rate_liquid"].append(np.full(len(faces), bc.phase == "liquid"))
+    dtypes = {"held_faces": np.int64, "rate_vp": np.int64, "rate_liquid": bool}
+    return {k: (np.concatenate(v) if v else np.zeros(0)).astype(dtypes.get(k, np.float64)) for k, v in parts.items()}
+
+
+def boundary_half_channels(mesh, faces, gamma: float):
+    r"""Half-channels from each pore to its boundary face (indices ``faces`` into the boundary faces).
+
+    The reservoir behind a face is a ghost pore mirrored through the face centroid f, at
+    :math:`c_g = 2 f - c`; the aperture and width are those of the channel c → c_g through the face
+    (:func:`cosim.mesh.geometry.channel_geometry`), the length is the half :math:`|f - c|`, since
+    the pressure is held on the face itself. Returns ``(vp, length, aperture, width)`` [-, m, m, m].
+    """
+    cells = mesh.boundary_cell[faces]
+    c = mesh.centroids[cells]
+    f = mesh.boundary_centroid[faces]
+    length, aperture, width = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
+    return mesh.cell_vp[cells], 0.5 * length, aperture, width
+
+
+def net_outflow(n_pores: int, i, j, flux, boundary_vp=None, boundary_flux=None):
+    r"""Net mass outflow of every pore, :math:`\sum_f M_f` over its channels and boundary faces [kg/s].
+
+    ``flux`` (C,) is positive from ``i`` to ``j``; ``boundary_flux`` positive out of ``boundary_vp``.
+    """
+    out = np.bincount(i, weights=flux, minlength=n_pores) - np.bincount(j, weights=flux, minlength=n_pores)
+    if boundary_vp is not None and len(boundary_vp):
+        out += np.bincount(boundary_vp, weights=boundary_flux, minlength=n_pores)
+    return out
+
+
+def pore_capacitance(volume, liquid_fraction, liquid_density, liquid_sound2, gas_density, gas_sound2):
+    r"""Volume change of the pore fluid per unit pressure at fixed masses [m^3/Pa]:
+
+    .. math:: C = V\left(\frac{\alpha}{\rho_q\, \partial_\rho P_q} + \frac{1 - \alpha}{\rho_p\, \partial_\rho P_p}\right)
+
+    (``*_sound2`` = (dP/drho)_T [Pa m^3/kg]); a phase with zero fraction contributes nothing.
+    Linearising the pore balance :math:`m_q/\rho_q + m_p/\rho_p = V` gives
+    :math:`C\, dP/dt = \sum_k \dot m_k / \rho_k - \dot V`.
+    """
+    a = np.asarray(liquid_fraction)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        liquid = np.where(a > 0.0, a / (liquid_density * liquid_sound2), 0.0)
+        gas = np.where(a < 1.0, (1.0 - a) / (gas_density * gas_sound2), 0.0)
+    return volume * (liquid + gas)
+
+
+def pressure_step_limit(capacitance, conductance_sum):
+    r"""Largest explicit step of the linearised pressure equation [s]:
+
+    .. math:: \Delta t \le \min_i C_i / S_i ,
+
+    with :math:`S_i = \sum_j \sum_k \rho_{k,up} k_{k,ij} / \rho_{k,i}` [m^3/(Pa s)] the volumetric
+    conductance around pore i. The explicit update :math:`P_i' = (1 - \Delta t S_i / C_i) P_i +
+    \Delta t \sum_j (\ldots) P_j` is then a convex combination of the old pressures (a discrete
+    maximum principle, no oscillation), and by Gershgorin the step is below the Euler stability
+    bound :math:`2/\lambda_{max}`. ``inf`` when nothing flows.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(conductance_sum > 0.0, capacitance / conductance_sum, np.inf)
+    return float(ratio.min()) if ratio.size else np.inf
+
+
+def interface_faces(mesh):
+    r"""The interior faces between a pore and a particle's solid cell.
+
+    Returns ``(face, vp, particle, sign)``: ``sign * face_normal`` points from the fluid cell into
+    the solid one, the direction in which pressure pushes the solid.
+    """
+    kind = mesh.cell_kind[mesh.face_cells]
+    fluid_first = (kind[:, 0] == FLUID) & (kind[:, 1] != FLUID)
+    fluid_second = (kind[:, 1] == FLUID) & (kind[:, 0] != FLUID)
+    face = np.concatenate([np.flatnonzero(fluid_first), np.flatnonzero(fluid_second)])
+    fluid_cell = np.concatenate([mesh.face_cells[fluid_first, 0], mesh.face_cells[fluid_second, 1]])
+    solid_cell = np.concatenate([mesh.face_cells[fluid_first, 1], mesh.face_cells[fluid_second, 0]])
+    sign = np.concatenate([np.ones(int(fluid_first.sum())), -np.ones(int(fluid_second.sum()))])
+    return face, mesh.cell_vp[fluid_cell], mesh.cell_particle[solid_cell], sign
+
+
+def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_shear_force):
+    r"""Force of the pore fluid on every particle (P, 3) [N].
+
+    Pressure: :math:`F = (P - P_{ref}) A\, n_{f \to s}` on each face between a pore and a solid
+    cell (``faces`` from :func:`interface_faces`; ``excess_pressure`` (V,) [Pa]).
+
+    Wall shear: a channel of gap h, width b and length L carries on its walls the total shear
+    :math:`(\tau_{lower} + \tau_{upper}) b L = (P_i - P_j) h b` along its centre line
+    (``channel_shear_force`` (C, 3) [N]); it is shared equally by the particles its face's nodes
+    ride on (a face all of whose nodes sit on the box gives its shear to the box, not to a particle).
+    """
+    face, vp, particle, sign = faces
+    force = np.zeros((n_particles, 3))
+    if len(face):
+        f = (excess_pressure[vp] * mesh.face_area[face] * sign)[:, None] * mesh.face_normal[face]
+        for axis in range(3):
+            force[:, axis] += np.bincount(particle, weights=f[:, axis], minlength=n_particles)[:n_particles]
+    if channel_shear_force is not None and len(channel_shear_force) and n_particles:
+        owners = mesh.node_particle[mesh.face_nodes[mesh.channel_face]]  # (C, 3)
+        riding = owners >= 0
+        count = riding.sum(axis=1)
+        share = np.where(count > 0, 1.0 / np.maximum(count, 1), 0.0)
+        for k in range(3):
+            sel = riding[:, k]
+            if sel.any():
+                w = channel_shear_force[sel] * share[sel, None]
+                for axis in range(3):
+                    force[:, axis] += np.bincount(owners[sel, k], weights=w[:, axis], minlength=n_particles)[:n_particles]
+    return force

@@ -1,0 +1,162 @@
+"""Options of the virtual pore network (the ``[hydraulics]`` table of a scene), validated by pydantic.
+
+A misspelt or unknown key, or a value outside what is allowed, raises :class:`ValueError` whose
+message names the key as ``hydraulics.<key>`` and what is allowed. Example (TOML)::
+
+    [hydraulics]
+    backend = "vpn"                     # or "vpn_implicit" (single phase)
+    gamma = 1.0                         # aperture reduction factor of eq. 2 [-]
+    initial_pressure = 101325.0         # [Pa]
+    initial_liquid_fraction = 0.8       # [-], 80 % water, 20 % air
+    initial_temperature = 293.15        # [K], the pore temperature when thermal is off
+    liquid = { backend = "peng_robinson", fluid = "water", root = "liquid" }
+    gas = { backend = "peng_robinson", fluid = "air" }
+    boundary.xmin = { kind = "pressure", value = 2e6, liquid_fraction = 1.0, temperature = 293.15 }
+    boundary.xmax = { kind = "mass_flow", value = -1e-6 }    # [kg/s] INTO the specimen
+    # faces not given: no flow
+
+Defaults and their sources:
+
+* ``gamma = 1``: the paper calibrates gamma per material (§2.2, eq. 2); 1 is the geometric aperture.
+* ``liquid``: Peng–Robinson + Péneloux water on its liquid root (the paper's EOS; the liquid root
+  because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`); ``gas``: PR air.
+* ``initial_pressure = 0.101325 MPa``, ``initial_temperature = 293.15 K``, ``initial_liquid_fraction = 1``.
+* ``phases = "auto"``: single phase (liquid or gas) when the initial state and every pressure
+  boundary hold only that phase, which skips the two-phase algebra; otherwise two-phase.
+* ``reference_pressure = None``: the initial pressure; particle forces come from P − P_ref (the
+  specimen is stress-free in its initial, fluid-filled state).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from cosim.mesh.geometry import BOUNDARY_TAGS
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FluidChoice(BaseModel):
+    """A phase's fluid model: ``backend`` and ``fluid`` of :func:`solvers.fluids.fluid_model`; any
+    further key goes to the backend (e.g. ``root``, ``bulk_modulus``, ``transport``)."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    backend: Literal["peng_robinson", "coolprop", "thermo", "linear"] = "peng_robinson"
+    fluid: Literal["water", "air"]
+
+    def parameters(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class PressureBoundary(_Strict):
+    """Pressure held on a specimen face [Pa]; fluid flowing in has this ``liquid_fraction`` [-]
+    (default: the initial one) and ``temperature`` [K] (default: the initial one)."""
+
+    kind: Literal["pressure"]
+    value: float = Field(gt=0, description="pressure [Pa]")
+    liquid_fraction: float | None = Field(None, ge=0, le=1, description="inflow liquid volume fraction [-]")
+    temperature: float | None = Field(None, gt=0, description="inflow temperature [K]")
+
+
+class MassFlowBoundary(_Strict):
+    """A total mass flow rate ``value`` [kg/s] INTO the specimen through a face, shared over its
+    fluid boundary faces by area. Inflow is of ``phase``; outflow (value < 0) takes the pore's
+    mixture in proportion to its phase masses."""
+
+    kind: Literal["mass_flow"]
+    value: float = Field(description="mass flow rate into the specimen [kg/s]")
+    phase: Literal["liquid", "gas"] = "liquid"
+
+
+class NoFlowBoundary(_Strict):
+    """An impervious face (the default)."""
+
+    kind: Literal["no_flow"] = "no_flow"
+
+
+BoundaryCondition = Annotated[Union[PressureBoundary, MassFlowBoundary, NoFlowBoundary], Field(discriminator="kind")]
+
+
+class Boundary(_Strict):
+    """Conditions by specimen face; a face not given is impervious."""
+
+    xmin: BoundaryCondition = NoFlowBoundary()
+    xmax: BoundaryCondition = NoFlowBoundary()
+    ymin: BoundaryCondition = NoFlowBoundary()
+    ymax: BoundaryCondition = NoFlowBoundary()
+    zmin: BoundaryCondition = NoFlowBoundary()
+    zmax: BoundaryCondition = NoFlowBoundary()
+
+    def items(self):
+        return [(tag, getattr(self, tag)) for tag in BOUNDARY_TAGS]
+
+
+class VpnOptions(_Strict):
+    """Options of ``hydraulics.vpn`` and ``hydraulics.vpn_implicit``; SI units."""
+
+    backend: Literal["vpn", "vpn_implicit"] | None = Field(None, description="which solver; checked by the factory")
+    gamma: float = Field(1.0, gt=0, description="aperture reduction factor gamma of eq. 2 [-]")
+    liquid: FluidChoice = FluidChoice(backend="peng_robinson", fluid="water", root="liquid")
+    gas: FluidChoice = FluidChoice(backend="peng_robinson", fluid="air")
+    phases: Literal["auto", "liquid", "gas", "two_phase"] = "auto"
+    initial_pressure: float = Field(101325.0, gt=0, description="uniform initial pore pressure [Pa]")
+    initial_liquid_fraction: float = Field(1.0, ge=0, le=1, description="uniform initial liquid fraction [-]")
+    initial_temperature: float = Field(293.15, gt=0, description="initial (and, thermal off, constant) pore temperature [K]")
+    read_temperature: bool | None = Field(None, description="read cell.temperature; None: when the scene has thermal")
+    reference_pressure: float | None = Field(None, description="particle forces from P - reference [Pa]; None: initial_pressure")
+    boundary: Boundary = Boundary()
+    # implicit backend only
+    newton_tolerance: float = Field(1e-10, gt=0, description="vpn_implicit: Newton stop, |mass residual| / pore mass [-]")
+    max_newton_iterations: int = Field(50, ge=2, description="vpn_implicit: Newton iterations per step before giving up")
+
+    def pressure_boundaries(self):
+        return [(tag, bc) for tag, bc in self.boundary.items() if bc.kind == "pressure"]
+
+
+_UNION = {"pressure": PressureBoundary, "mass_flow": MassFlowBoundary, "no_flow": NoFlowBoundary}
+
+
+def _model_at(loc) -> type[BaseModel] | None:
+    """The options model that holds the key at ``loc`` (a pydantic error location)."""
+    model: Any = VpnOptions
+    for part in loc:
+        part = str(part)
+        if isinstance(model, type) and issubclass(model, BaseModel) and part in model.model_fields:
+            annotation = model.model_fields[part].annotation
+            model = Boundary if annotation is Boundary else annotation
+            if part in BOUNDARY_TAGS:
+                model = "condition"
+        elif model == "condition" and part in _UNION:
+            model = _UNION[part]
+        else:
+            return None
+    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+
+
+def parse_options(options: dict | VpnOptions | None, section: str = "hydraulics") -> VpnOptions:
+    """Validate ``options``; a bad key or value raises ``ValueError`` naming ``section.<key>``."""
+    if isinstance(options, VpnOptions):
+        return options
+    try:
+        return VpnOptions.model_validate(dict(options or {}))
+    except ValidationError as err:
+        lines = []
+        for e in err.errors():
+            loc = [p for p in e["loc"] if str(p) not in _UNION]  # drop the union's tag from the path
+            key = ".".join(str(p) for p in (section, *loc))
+            if e["type"] == "extra_forbidden":
+                parent = _model_at(e["loc"][:-1])
+                allowed = ", ".join(parent.model_fields) if parent is not None else "see solvers.hydraulics.vpn.options"
+                lines.append(f"{key}: unknown option; allowed: {allowed}")
+            elif e["type"] == "missing":
+                lines.append(f"{key}: required")
+            elif e["type"] == "union_tag_invalid":
+                lines.append(f"{key}.kind = {e.get('input', {}).get('kind')!r}: allowed kinds: {', '.join(_UNION)}")
+            else:
+                lines.append(f"{key} = {e.get('input')!r}: {e['msg']}")
+        raise ValueError("; ".join(lines)) from None
