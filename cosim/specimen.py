@@ -281,53 +281,12 @@ def _relax(x, r, lo, hi, max_overlap, iterations, tolerance=RELAX_TOLERANCE, cut
     return worst
 
 
-def random_packing(
-    box,
-    radius_range=None,
-    *,
-    n: int | None = None,
-    porosity: float | None = None,
-    overlap: float = 0.1,
-    distribution=None,
-    bond_factor: float = 1.0,
-    seed: int = 0,
-    cut: bool = False,
-    max_iterations: int = 400,
-) -> Specimen:
-    """A random packing of spheres inside ``box`` with bonds between touching or overlapping spheres.
-
-    Parameters
-    ----------
-    box : (2, 3) lower and upper corners [m], or (3,) sizes (lower corner at the origin).
-    radius_range : (rmin, rmax) [m], or give ``distribution`` (see :func:`sample_radii`).
-    n : number of spheres. If omitted, chosen so that the spheres' volume fills the box to ``1 - porosity``.
-    porosity : target porosity ``1 - V_union / V_box``. The spheres are grown (radii scaled
-        together) and relaxed until the porosity is reached; the radius range scales with them.
-    overlap : largest allowed overlap of two spheres, as a fraction of the smaller radius.
-    bond_factor : spheres ``i, j`` are bonded when ``|xi - xj| <= bond_factor (ri + rj)``.
-    seed : the packing is a pure function of its arguments and the seed.
-    cut : if true, spheres may cross the box faces (only their centres must lie inside), as in a
-        specimen cut from a larger body: no wall layer of high porosity, so lower porosities are
-        reached. The box then clips the spheres (mesh, porosity).
-    """
-    box = np.asarray(box, dtype=np.float64)
-    if box.shape == (3,):
-        box = np.stack([np.zeros(3), box])
-    box = box.reshape(2, 3)
+def _grow_packing(n, radius_range, distribution, rng, box, porosity, overlap, cut, max_iterations):
+    """Place ``n`` spheres at random and grow them (radii scaled together) with overlap relaxation
+    until their true size (``porosity`` None) or the target porosity; returns (x, r, scale)."""
     lo, hi = box
     size = hi - lo
     vbox = float(np.prod(size))
-    if porosity is not None and not 0.0 < porosity < 1.0:
-        raise ValueError(f"porosity must lie in (0, 1), got {porosity}")
-    if not 0.0 <= overlap < 1.0:
-        raise ValueError(f"overlap must lie in [0, 1), got {overlap}")
-    rng = np.random.default_rng(seed)
-    if n is None:
-        if porosity is None:
-            raise ValueError("give n (number of spheres) or a target porosity")
-        probe = sample_radii(4096, radius_range, distribution, np.random.default_rng(seed + 1))
-        # overlaps take ~10% of the spheres' volume in such packings; the growth below corrects the rest
-        n = max(2, int(round(1.1 * (1.0 - porosity) * vbox / float(np.mean(sphere_volume(probe))))))
     r = sample_radii(int(n), radius_range, distribution, rng)
     if np.any(2 * r.max() > size):
         raise ValueError(f"the largest sphere (diameter {2 * r.max():g} m) does not fit in the box {size.tolist()}")
@@ -363,7 +322,66 @@ def random_packing(
                 f"cannot place {len(r)} spheres in the box with overlap <= {overlap} "
                 f"(jammed at porosity {phi:.3f}); use fewer spheres, a higher porosity or allow more overlap"
             )
-    r = r * scale
+    return x, r * scale, scale
+
+
+def random_packing(
+    box,
+    radius_range=None,
+    *,
+    n: int | None = None,
+    porosity: float | None = None,
+    overlap: float = 0.1,
+    distribution=None,
+    bond_factor: float = 1.0,
+    seed: int = 0,
+    cut: bool = False,
+    max_iterations: int = 400,
+) -> Specimen:
+    """A random packing of spheres inside ``box`` with bonds between touching or overlapping spheres.
+
+    Parameters
+    ----------
+    box : (2, 3) lower and upper corners [m], or (3,) sizes (lower corner at the origin).
+    radius_range : (rmin, rmax) [m], or give ``distribution`` (see :func:`sample_radii`).
+    n : number of spheres. If omitted, chosen so that the spheres' volume fills the box to ``1 - porosity``.
+    porosity : target porosity ``1 - V_union / V_box``. The spheres are grown (radii scaled
+        together) and relaxed until the porosity is reached; if that left the radius range by more
+        than 3%, the packing is redone with the number of spheres that fills it at full size.
+    overlap : largest allowed overlap of two spheres, as a fraction of the smaller radius.
+    bond_factor : spheres ``i, j`` are bonded when ``|xi - xj| <= bond_factor (ri + rj)``.
+    seed : the packing is a pure function of its arguments and the seed.
+    cut : if true, spheres may cross the box faces (only their centres must lie inside), as in a
+        specimen cut from a larger body: no wall layer of high porosity, so lower porosities are
+        reached. The box then clips the spheres (mesh, porosity).
+    """
+    box = np.asarray(box, dtype=np.float64)
+    if box.shape == (3,):
+        box = np.stack([np.zeros(3), box])
+    box = box.reshape(2, 3)
+    lo, hi = box
+    size = hi - lo
+    vbox = float(np.prod(size))
+    if porosity is not None and not 0.0 < porosity < 1.0:
+        raise ValueError(f"porosity must lie in (0, 1), got {porosity}")
+    if not 0.0 <= overlap < 1.0:
+        raise ValueError(f"overlap must lie in [0, 1), got {overlap}")
+    n_given = n is not None
+    if n is None:
+        if porosity is None:
+            raise ValueError("give n (number of spheres) or a target porosity")
+        probe = sample_radii(4096, radius_range, distribution, np.random.default_rng(seed + 1))
+        # overlaps take ~10% of the spheres' volume in such packings; the growth below corrects the rest
+        n = max(2, int(round(1.1 * (1.0 - porosity) * vbox / float(np.mean(sphere_volume(probe))))))
+    for attempt in range(3):
+        x, r, scale = _grow_packing(int(n), radius_range, distribution, np.random.default_rng(seed), box, porosity,
+                                    overlap, cut, max_iterations)
+        # with a target porosity the radii end up scaled together; if they left the requested
+        # range by more than 3%, redo with the number of spheres that fills the box at scale 1
+        if n_given or abs(scale - 1.0) <= 0.03:
+            break
+        n = max(2, int(round(n * scale**3)))
+    log.debug("packing grown to %.4f of the sampled radii", scale)
     bonds = overlapping_pairs(x, r, factor=bond_factor * (1 + 1e-9))
     spec = Specimen(x, r, box, bonds)
     log.info("packing: %d spheres, porosity %.4f, %d bonds", len(r), spec.porosity(), len(bonds))

@@ -33,7 +33,7 @@ composite's conductivity, and :math:`\\rho_{eff} c_{p,eff}` of eq. 14 differs fr
 
 **Bar size.** The paper does not give it. The cooling front after 100 s is
 :math:`\\sqrt{\\alpha t} = 12.2` mm. We recommend a 10 × 10 × 50 mm bar (z the long axis) of spheres
-with radii 1.0–1.5 mm: the front spans ~5 grain diameters and ~25 cells of ~0.5 mm, the two fronts
+with radii 1.2–1.8 mm: the front spans ~4 grain diameters and ~20 cells of ~0.6 mm, the two fronts
 meet at the centre (314.3 K there after 100 s, so the whole series is tested, not just its erfc
 limit), and ~4 grains across the section give a mesoscale mix along the centre line.
 
@@ -67,7 +67,7 @@ WATER = {"density": 1000.0, "thermal_conductivity": 0.6, "heat_capacity": 4180.0
 T_INITIAL, T_ENDS, DURATION = 323.16, 293.16, 100.0  # eq. 9-10 [K], [s]
 #: recommended specimen (see the module docstring) [m]
 BAR_SIZE = (0.010, 0.010, 0.050)
-RADIUS_RANGE = (1.0e-3, 1.5e-3)
+RADIUS_RANGE = (1.2e-3, 1.8e-3)
 PAPER_MAX_DEVIATION = 0.98  # [K], §3
 
 
