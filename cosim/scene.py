@@ -69,7 +69,7 @@ class SpecimenSection(_Strict):
 
 
 class MeshSection(_Strict):
-    resolution: int = Field(24, ge=8, le=1000, description="surface points per sphere")
+    resolution: int = Field(16, ge=8, le=1000, description="surface points per sphere (speed vs accuracy; see BENCHMARKS.md)")
     structured: tuple[int, int, int] | None = Field(
         None, description="instead of a packing mesh: the box split in nx x ny x nz cubes of six "
         "tetrahedra, all FLUID (continuum verification of the pore network; no spheres)")

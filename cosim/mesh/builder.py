@@ -24,8 +24,9 @@ from cosim.mesh.shared_mesh import FLUID, SOLID, SharedMesh, quaternion_to_matri
 
 log = logging.getLogger(__name__)
 
-#: default surface points per sphere: solid volume within ~2% of the union of the spheres
-DEFAULT_RESOLUTION = 24
+#: default surface points per sphere: solid volume within 1% of the union of the spheres, and a
+#: 10,000-sphere mesh in 16-18 s here (24 points: 0.2% and 21-34 s; see BENCHMARKS.md)
+DEFAULT_RESOLUTION = 16
 #: contact-circle samples sit up to this fraction of the sample spacing off the radical plane
 CIRCLE_OFFSET = 0.1
 
