@@ -21,6 +21,7 @@ from scipy.spatial import ConvexHull, Delaunay, cKDTree
 
 from cosim.mesh import geometry as geo
 from cosim.mesh.shared_mesh import FLUID, SOLID, SharedMesh, quaternion_to_matrix
+from cosim.sphere_volumes import overlapping_pairs
 
 log = logging.getLogger(__name__)
 
@@ -162,8 +163,6 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     keep = ~_inside_other_sphere(surf, surf_owner, centres, r, tree, rmax)
     surf, surf_owner = surf[keep], surf_owner[keep]
     # contact circles of overlapping pairs
-    from cosim.specimen import overlapping_pairs
-
     pairs = overlapping_pairs(centres, r_true)
     if len(pairs):
         # the true contact circles; each sample offset off the radical plane by a random fraction
