@@ -91,14 +91,19 @@ class SequentialCoupler:
         self.records: list[StepRecord] = []
         self._initialized = False
 
-    def initialize(self) -> None:
+    def _apply_prescribed(self, only_missing: bool = False) -> None:
         for name, value in self.prescribed.items():
+            if only_missing and name in self.fields:
+                continue
             spec = field_spec(name)
             n = self.fields.size(spec.entity)
             if n is None:
                 raise ValueError(f"prescribed {name}: the number of {spec.entity} entities is not known")
             shape = spec.shape if spec.entity == "global" else (n, *spec.shape)
             self.fields[name] = np.broadcast_to(np.asarray(value, dtype=spec.dtype), shape)
+
+    def initialize(self) -> None:
+        self._apply_prescribed()
         if self.mesh is not None:
             self.fields["cell.volume_rate"] = np.zeros(self.mesh.n_cells)
         for comp in self.components:
@@ -157,6 +162,7 @@ class SequentialCoupler:
         for entity, n in new_mesh.entity_sizes().items():
             self.fields.set_size(entity, n)  # drops the old cell, pore and channel fields
         self.mesh = new_mesh
+        self._apply_prescribed(only_missing=True)  # prescribed cell/pore values on the new rows
         for comp in self.components:
             comp.on_remesh(remap)
         for comp in self.components:
