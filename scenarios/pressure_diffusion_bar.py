@@ -66,6 +66,13 @@ def effective_permeability(mesh, length, p_low, p_high, liquid=LINEAR_WATER, gam
     return float(m / comp.liquid_density.mean() * mu * length / (area * (p_high - p_low)))
 
 
+def pressure_diffusivity(comp, permeability, p_low):
+    """D = (dP/drho) rho k / mu [m^2/s] of the component's liquid at its initial state (module docstring)."""
+    T = comp.options.initial_temperature
+    rho = float(comp.liquid_density.mean())
+    return float(comp.liquid.dpressure_ddensity(rho, T)) * rho * permeability / float(comp.liquid.dynamic_viscosity(p_low, T))
+
+
 def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05, 0.1, 0.2, 0.5), gamma=1.0,
         implicit_steps_per_tau=1000):
     """Run the diffusion case; returns a dict with ``x`` [m], ``times`` [s], ``taus``, ``pressure``
@@ -80,9 +87,7 @@ def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05,
                     "boundary": {"xmin": {"kind": "pressure", "value": p_high}}})
     fields = FieldStore()
     comp.initialize(mesh, fields)
-    T = comp.options.initial_temperature
-    rho = float(comp.liquid_density.mean())
-    diffusivity = float(comp.liquid.dpressure_ddensity(rho, T)) * rho * k / float(comp.liquid.dynamic_viscosity(p_low, T))
+    diffusivity = pressure_diffusivity(comp, k, p_low)
     x = mesh.centroids[mesh.fluid_cells, 0]
     implicit_dt = length**2 / diffusivity / implicit_steps_per_tau
     profiles, exact, times, steps = [], [], [], 0
@@ -164,9 +169,7 @@ def report(path, scene) -> dict:
     k = effective_permeability(mesh, length, p_low, p_high, liquid=liquid, gamma=float(options.get("gamma", 1.0)))
     comp = create_vpn({"liquid": liquid, "initial_pressure": p_low})
     comp.initialize(mesh, FieldStore())
-    T = comp.options.initial_temperature
-    rho = float(comp.liquid_density.mean())
-    diffusivity = float(comp.liquid.dpressure_ddensity(rho, T)) * rho * k / float(comp.liquid.dynamic_viscosity(p_low, T))
+    diffusivity = pressure_diffusivity(comp, k, p_low)
     x = mesh.centroids[mesh.fluid_cells, 0]
     frames = np.flatnonzero(data["time"] > 0)
     times = data["time"][frames]
