@@ -87,8 +87,9 @@ def _density_where_positive(model, P, T):
 
 
 def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_iterations,
-                        pore_index):
-    """Safeguarded Newton on g(ln P) = 0 for two-phase pores.
+                        pore_index, pressure_guess=None):
+    """Safeguarded Newton on g(ln P) = 0 for two-phase pores, from ``pressure_guess`` [Pa] where
+    given (finite, positive), else from the gas pressure in the volume the liquid leaves at 0.1 MPa.
 
     Returns P, rho_q, rho_p and ``unbounded``: no pressure tried made the phases fit (g < 0
     never seen), i.e. the masses exceed what the EOS can pack into V.
@@ -96,12 +97,15 @@ def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_itera
     n = m_q.size
     lo = np.full(n, -np.inf)
     hi = np.full(n, np.inf)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        v_liquid = m_q / liquid_model.density(np.full(n, 1e5), T)
-        p_guess = np.where(v_liquid < V, gas_model.pressure(m_p / (V - v_liquid), T),
-                           liquid_model.pressure(m_q / V, T))
-        x = np.log(np.where(p_guess > 0.0, p_guess, 1e5))
-    x = np.where(np.isfinite(x), x, np.log(1e5))
+    if pressure_guess is not None and np.all(np.isfinite(pressure_guess) & (pressure_guess > 0)):
+        x = np.log(pressure_guess)  # warm start (e.g. the previous step's pressures)
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            v_liquid = m_q / liquid_model.density(np.full(n, 1e5), T)
+            p_guess = np.where(v_liquid < V, gas_model.pressure(m_p / (V - v_liquid), T),
+                               liquid_model.pressure(m_q / V, T))
+            x = np.log(np.where(p_guess > 0.0, p_guess, 1e5))
+        x = np.where(np.isfinite(x), x, np.log(1e5))
     P = np.exp(x)
     rho_q = np.empty(n)
     rho_p = np.empty(n)
@@ -148,7 +152,7 @@ def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_itera
 
 
 def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *,
-                    rtol: float = 1e-13, max_iterations: int = 100):
+                    rtol: float = 1e-13, max_iterations: int = 100, pressure_guess=None):
     """Pressure and liquid fraction of pores holding liquid and gas at one pressure.
 
     Parameters
@@ -165,6 +169,10 @@ def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *
         Convergence of ln P (the Newton step or the bracket width) [-].
     max_iterations : int
         RuntimeError naming the first unconverged pore beyond this.
+    pressure_guess : array_like, optional
+        Starting pressures [Pa] (e.g. the previous step's), same shape as the masses; the
+        safeguarded Newton then needs a few iterations instead of ~10. The answer does not depend
+        on it (same tolerance).
 
     Raises
     ------
@@ -207,9 +215,12 @@ def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *
     both = ~(only_liquid | only_gas)
     unbounded = np.zeros(n, dtype=bool)      # two-phase pores no pressure could fit
     if both.any():
+        guess = None
+        if pressure_guess is not None:
+            guess = np.broadcast_to(np.asarray(pressure_guess, dtype=np.float64), shape).ravel()[both]
         Pb, rq, rp, unbounded[both] = _solve_log_pressure(
             liquid_model, gas_model, m_q[both], m_p[both], V[both], T[both], rtol,
-            max_iterations, np.flatnonzero(both))
+            max_iterations, np.flatnonzero(both), guess)
         liquid_volume = m_q[both] / (V[both] * rq)
         gas_volume = m_p[both] / (V[both] * rp)
         P[both], rho_q[both], rho_p[both] = Pb, rq, rp

@@ -153,8 +153,10 @@ class VirtualPoreNetwork:
             self.liquid_fraction = np.zeros_like(V)
             self.liquid_density = None
         else:
+            previous = getattr(self, "pressure", None)  # warm start from the last step's pressures
+            guess = previous if previous is not None and np.shape(previous) == np.shape(V) else None
             self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = split_two_phase(
-                self.liquid, self.gas, self.liquid_mass, self.gas_mass, V, T)
+                self.liquid, self.gas, self.liquid_mass, self.gas_mass, V, T, pressure_guess=guess)
         if not np.all(np.isfinite(self.pressure)):
             bad = int(np.flatnonzero(~np.isfinite(self.pressure))[0])
             raise FloatingPointError(f"hydraulics: pore {bad} has a non-finite pressure")

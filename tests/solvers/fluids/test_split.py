@@ -134,3 +134,19 @@ def test_liquid_branch_below_saturation_pressure(water_air):
     m_q, m_p = masses_from(liquid, gas, P, alpha, 1e-9, 300.0)
     with pytest.raises(ValueError, match="pore 0.*root='liquid'"):
         split_two_phase(fluid_model("peng_robinson", "water"), gas, m_q, m_p, 1e-9, 300.0)
+
+
+def test_warm_start_gives_the_same_answer(water_air):
+    """Starting from nearby (or far-off) pressures changes nothing but the iteration count:
+    the answer is the construction's (P, alpha) to the same tolerance as a cold start."""
+    liquid, gas = water_air
+    rng = np.random.default_rng(7)
+    P = 10 ** rng.uniform(5, 7.8, 500)  # 0.1-63 MPa
+    alpha = rng.uniform(1e-6, 1 - 1e-6, 500)
+    V, T = np.full(500, 1e-9), np.full(500, 300.0)
+    m_q, m_p = masses_from(liquid, gas, P, alpha, V, T)
+    cold = split_two_phase(liquid, gas, m_q, m_p, V, T)
+    for guess in (P * (1 + 1e-3), P * 50.0):
+        warm = split_two_phase(liquid, gas, m_q, m_p, V, T, pressure_guess=guess)
+        np.testing.assert_allclose(warm[0], cold[0], rtol=1e-10)  # both converge to rtol 1e-13 in ln P
+        np.testing.assert_allclose(warm[1], cold[1], rtol=1e-8, atol=1e-12)
