@@ -132,6 +132,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                         break
                 delta = 0.5 * delta
                 self._lu_key = None
+            else:
+                raise RuntimeError("hydraulics.vpn_implicit: the Newton update leaves the equation of state's "
+                                   "domain (non-positive or non-finite pressures) even damped 40 times; "
+                                   "take a smaller step")
             P = P_new
             norm_new = np.max(np.abs(R_new) / scale)
             self.newton_iterations += 1
