@@ -65,7 +65,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from couplers import SequentialCoupler
+    from couplers import SequentialCoupler, macro_steps
 
     from cosim.build import build_run, prescribed_values
     from cosim.io import RunWriter
@@ -75,9 +75,7 @@ def cmd_run(args) -> int:
     out = _output_path(scene, scene_path, args.output)
     if not out.parent.exists():
         raise SceneError(f"output {str(out)!r}: folder {str(out.parent)!r} does not exist")
-    n_steps = max(0, round(scene.time.end / scene.coupling.dt))
-    if abs(n_steps * scene.coupling.dt - scene.time.end) > 1e-9 * scene.time.end:
-        raise SceneError(f"time.end = {scene.time.end}: not a whole number of macro steps coupling.dt = {scene.coupling.dt}")
+    n_steps = macro_steps(scene.time.end, scene.coupling.dt)  # whole: the scene checked it
     run = build_run(scene)  # every input is validated before the output file is opened
     try:
         coupler = SequentialCoupler(run.components, dt=scene.coupling.dt, mesh=run.mesh, safety=scene.coupling.safety,

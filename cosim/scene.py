@@ -132,11 +132,14 @@ class Scene(_Strict):
         return values
 
     @model_validator(mode="after")
-    def _some_physics(self):
+    def _consistent(self):
         if self.mesh.structured is not None and self.specimen.has_spheres():
             raise ValueError("mesh.structured is an all-fluid box without spheres: drop specimen.radius_range / file")
         if self.mesh.structured is None and not self.specimen.has_spheres():
             raise ValueError("specimen: give radius_range = [rmin, rmax] (or file = ...), or set mesh.structured")
+        n = round(self.time.end / self.coupling.dt)
+        if abs(n * self.coupling.dt - self.time.end) > 1e-9 * self.time.end:
+            raise ValueError(f"time.end = {self.time.end} is not a whole number of macro steps coupling.dt = {self.coupling.dt}")
         if not self.physics():
             raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")
         if self.coupling.order is not None:

@@ -1,5 +1,5 @@
 """Couplers: orchestrate components through the Component contract (they never import a solver)."""
 
-from couplers.sequential import SequentialCoupler, StepRecord, WiringError, check_wiring
+from couplers.sequential import SequentialCoupler, StepRecord, WiringError, check_wiring, macro_steps
 
-__all__ = ["SequentialCoupler", "StepRecord", "WiringError", "check_wiring"]
+__all__ = ["SequentialCoupler", "StepRecord", "WiringError", "check_wiring", "macro_steps"]

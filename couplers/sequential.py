@@ -18,6 +18,14 @@ import numpy as np
 from cosim.fields import FieldStore, check_field_names, field_spec
 
 
+def macro_steps(span: float, dt: float) -> int:
+    """Number of macro steps of ``dt`` in ``span`` [s]; ValueError unless it is a whole number."""
+    n = max(0, round(span / dt))
+    if abs(n * dt - span) > 1e-9 * max(span, dt):
+        raise ValueError(f"time.end = {span} is not a whole number of macro steps coupling.dt = {dt}")
+    return n
+
+
 class WiringError(ValueError):
     """A component reads a field that no component writes and the scene does not prescribe."""
 
@@ -171,10 +179,7 @@ class SequentialCoupler:
 
     def run(self, end: float, on_step=None):
         """Advance until ``end`` [s]; ``on_step(coupler, record)`` after every macro step."""
-        n = max(0, round((end - self.time) / self.dt))
-        if abs(self.time + n * self.dt - end) > 1e-9 * max(end, self.dt):
-            raise ValueError(f"time.end = {end} is not a whole number of macro steps coupling.dt = {self.dt}")
-        for _ in range(n):
+        for _ in range(macro_steps(end - self.time, self.dt)):
             record = self.advance()
             if on_step is not None:
                 on_step(self, record)

@@ -116,9 +116,11 @@ def report(path, scene) -> dict:
     vz = [b["velocity"][2] for b in scene.mechanics.options()["boundaries"]]
     height = scene.specimen.size[2]
     strain = (max(vz) - min(vz)) * t / height
-    broken = run_data["fields"]["assembly.broken_bonds_tension"] + run_data["fields"]["assembly.broken_bonds_shear"]
+    tension = run_data["fields"]["assembly.broken_bonds_tension"]
+    shear = run_data["fields"]["assembly.broken_bonds_shear"]
+    broken = tension + shear
     bond_count = run_data["fields"]["bond.state"].shape[1]
-    result = dict(strain=strain, stress=stress, broken_tension=broken, broken_shear=np.zeros_like(broken),
+    result = dict(strain=strain, stress=stress, broken_tension=tension, broken_shear=shear,
                   n_particles=run_data["particles"]["position"].shape[1], n_bonds=bond_count)
     png = Path(path).with_suffix(".png")
     plot(result, png)
