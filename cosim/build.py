@@ -76,7 +76,7 @@ def build_run(scene: Scene) -> Run:
     elif any(p in scene.physics() for p in MESH_PHYSICS):
         from cosim.mesh import build_mesh
 
-        mesh = build_mesh(specimen, scene.mesh.resolution, seed=scene.specimen.seed)
+        mesh = build_mesh(specimen, scene.mesh.resolution, seed=scene.specimen.seed, pore_points=scene.mesh.pore_points)
         problems = mesh.check()
         if problems:
             raise RuntimeError(f"the mesh of this specimen is unsound: {problems[0]}")

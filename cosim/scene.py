@@ -3,7 +3,7 @@
 A scene lists the physics it needs; a missing section means that physics is off::
 
     [specimen]   size, radius_range, porosity | n, overlap, seed, bond_factor   (or file = "packing.csv")
-    [mesh]       resolution (surface points per sphere)
+    [mesh]       resolution (surface points per sphere), pore_points
     [materials.NAME]   solid constants (see cosim.materials.Material), in the order of material index
     [mechanics] [hydraulics] [thermal]   backend = "...", then that backend's own options
     [prescribed] field name = constant value, for fields no component writes
@@ -70,6 +70,8 @@ class SpecimenSection(_Strict):
 
 class MeshSection(_Strict):
     resolution: int = Field(16, ge=8, le=1000, description="surface points per sphere (speed vs accuracy; see BENCHMARKS.md)")
+    pore_points: bool = Field(True, description="also place points in the pore space at the surface spacing, so that "
+                              "fluid cells shrink with the resolution in every direction (see cosim.mesh.builder)")
     structured: tuple[int, int, int] | None = Field(
         None, description="instead of a packing mesh: the box split in nx x ny x nz cubes of six "
         "tetrahedra, all FLUID (continuum verification of the pore network; no spheres)")

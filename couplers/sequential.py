@@ -161,7 +161,11 @@ class SequentialCoupler:
             f.get("particle.radius"),
             getattr(self.mesh, "particle_radii_built", None),
         )
-        rate = self.mesh.move_nodes(nodes, self.dt)
+        spheres = None
+        if self.mesh.sphere_centres is not None:
+            radii = f.get("particle.radius")
+            spheres = (f["particle.position"], self.mesh.sphere_radii if radii is None else radii)
+        rate = self.mesh.move_nodes(nodes, self.dt, spheres=spheres)
         self.fields["cell.volume_rate"] = rate
 
     def _remesh(self) -> None:

@@ -48,22 +48,12 @@ def bar_mesh(length, nx):
     return SharedMesh.structured_box([[0, 0, 0], [length, dx, dx]], (nx, 1, 1), solid=False)
 
 
-def effective_permeability(mesh, length, p_low, p_high, liquid=LINEAR_WATER, gamma=1.0):
-    """k_eff [m^2] of the bar from its steady state with xmin at p_high and xmax at p_low."""
-    comp = create_vpn_implicit({"liquid": liquid, "gamma": gamma, "initial_pressure": p_low,
-                                "boundary": {"xmin": {"kind": "pressure", "value": p_high},
-                                             "xmax": {"kind": "pressure", "value": p_low}}})
-    comp.initialize(mesh, FieldStore())
-    for _ in range(3):  # backward Euler with a step ~1e6 diffusion times is the steady solve
-        comp.step(1.0)
-    flux = comp.channel_fluxes()[0]
-    x = mesh.centroids[mesh.fluid_cells, 0]
-    xi, xj = x[mesh.channel_vp[:, 0]], x[mesh.channel_vp[:, 1]]
-    cut = 0.5 * length
-    m = flux[(xi < cut) & (xj >= cut)].sum() - flux[(xj < cut) & (xi >= cut)].sum()
-    area = (mesh.box[1, 1] - mesh.box[0, 1]) * (mesh.box[1, 2] - mesh.box[0, 2])
-    mu = comp.liquid.dynamic_viscosity(p_low, comp.options.initial_temperature)
-    return float(m / comp.liquid_density.mean() * mu * length / (area * (p_high - p_low)))
+def effective_permeability(mesh, p_low, p_high, gamma=1.0):
+    """k_eff [m^2] of the bar from its steady state with xmin at p_high and xmax at p_low
+    (:func:`solvers.hydraulics.vpn.permeability.effective_permeability`)."""
+    from solvers.hydraulics.vpn.permeability import effective_permeability as steady_permeability
+
+    return steady_permeability(mesh, "x", gamma=gamma, p_high=p_high, p_low=p_low).permeability
 
 
 def pressure_diffusivity(comp, permeability, p_low):
@@ -81,7 +71,7 @@ def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05,
     import time
 
     mesh = bar_mesh(length, nx)
-    k = effective_permeability(mesh, length, p_low, p_high, gamma=gamma)
+    k = effective_permeability(mesh, p_low, p_high, gamma=gamma)
     factory = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}[backend]
     comp = factory({"liquid": LINEAR_WATER, "gamma": gamma, "initial_pressure": p_low,
                     "boundary": {"xmin": {"kind": "pressure", "value": p_high}}})
@@ -166,7 +156,7 @@ def report(path, scene) -> dict:
     length = float(scene.specimen.size[0])
     mesh = bar_mesh(length, scene.mesh.structured[0])
     liquid = options.get("liquid", LINEAR_WATER)
-    k = effective_permeability(mesh, length, p_low, p_high, liquid=liquid, gamma=float(options.get("gamma", 1.0)))
+    k = effective_permeability(mesh, p_low, p_high, gamma=float(options.get("gamma", 1.0)))
     comp = create_vpn({"liquid": liquid, "initial_pressure": p_low})
     comp.initialize(mesh, FieldStore())
     diffusivity = pressure_diffusivity(comp, k, p_low)

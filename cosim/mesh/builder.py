@@ -2,7 +2,12 @@
 
 Points: the sphere centres; a Fibonacci lattice of ``resolution`` points on each sphere surface,
 kept where it lies inside no other sphere; points on the circles where two overlapping spheres
-intersect (they trace the contact surfaces); the box corners and a grid on the box faces. A
+intersect (they trace the contact surfaces); the box corners and a grid on the box faces; and
+(``pore_points``, default) a jittered grid at the surface spacing in the pore space, at least half
+a spacing from every sphere, each riding on its nearest sphere. Without pore points the cells
+across a pore span it from surface to surface however fine the surfaces are sampled, so refining
+the resolution makes them flatter, not smaller (the pore network's permeability then does not
+converge; see tests/solvers/hydraulics/test_vpn_permeability.py). A
 Delaunay tetrahedralisation of these points (scipy/qhull) fills the box exactly. A cell is SOLID,
 owned by the sphere of smallest power distance ``|x - c|^2 - r^2`` among those containing its
 centroid, or FLUID if none does, so that the contact surface of two spheres is their radical plane.
@@ -121,6 +126,23 @@ def _box_points(box, spacing, rng):
     return np.unique(np.concatenate(pts), axis=0)
 
 
+def _pore_points(box, spacing, centres, radii, rng, margin):
+    """A jittered grid of points at ``spacing`` in the pore space, at least half a spacing from every
+    sphere surface and ``margin`` inside the box; each rides on its nearest sphere."""
+    lo, hi = box
+    axes = [np.arange(lo[a] + 0.5 * spacing, hi[a], spacing) for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    grid = grid + rng.uniform(-0.25, 0.25, grid.shape) * spacing
+    k = min(12, len(radii))
+    d, idx = cKDTree(centres).query(grid, k=k)
+    d, idx = np.asarray(d).reshape(len(grid), k), np.asarray(idx).reshape(len(grid), k)
+    surface = d - radii[idx]
+    nearest = np.argmin(surface, axis=1)
+    clear = surface[np.arange(len(grid)), nearest]
+    keep = (clear > 0.5 * spacing) & np.all((grid > lo + margin) & (grid < hi - margin), axis=1)
+    return grid[keep], idx[np.arange(len(grid)), nearest][keep]
+
+
 def classify_cells(centroids, centres, radii):
     """Owner sphere of each centroid by smallest power distance among the spheres containing it, −1 if none."""
     tree = cKDTree(centres)
@@ -135,11 +157,12 @@ def classify_cells(centroids, centres, radii):
 
 
 def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None, radii=None, orientations=None,
-               seed: int = 0, epoch: int = 0) -> SharedMesh:
+               seed: int = 0, epoch: int = 0, pore_points: bool = True) -> SharedMesh:
     """The shared mesh of ``specimen`` (optionally at its current ``positions``, ``radii``, ``orientations``).
 
     ``resolution`` is the number of surface points per sphere (the speed/accuracy knob: more
-    points follow the spheres' surfaces more closely). Each surface sample is placed at
+    points follow the spheres' surfaces more closely; with ``pore_points`` the pore space is filled
+    at the same spacing). Each surface sample is placed at
     ``surface_radius_factor(resolution)`` times the radius, so that the polyhedron of a free sphere
     has the sphere's volume, while cells are classified against the true spheres.
     """
@@ -184,6 +207,10 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     keep_s, keep_c = inside_box(surf), inside_box(circ)
     points = np.concatenate([boxp, circ[keep_c], centres, surf[keep_s]])
     owner = np.concatenate([np.full(len(boxp), -1), circ_owner[keep_c], np.arange(n_p), surf_owner[keep_s]])
+    if pore_points:
+        pore, pore_owner = _pore_points(box, spacing, centres, r_true, rng, margin)
+        points = np.concatenate([points, pore])
+        owner = np.concatenate([owner, pore_owner])
     # merge points closer than a quarter of the spacing: of each close pair keep the earlier in the
     # order box, circle, centre, surface (box points are never dropped)
     close = cKDTree(points).query_pairs(0.25 * spacing, output_type="ndarray")
@@ -218,6 +245,8 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     node_offset[ride] = np.einsum("nji,nj->ni", rot, points[ride] - centres[owner[ride]])  # body frame: R^T (x - c)
     mesh = SharedMesh(points, cells, cell_kind, cell_particle, box, owner, node_offset, epoch=epoch)
     mesh.particle_radii_built = r_true.copy()
+    mesh.set_spheres(centres, r_true)
     mesh.resolution = resolution
+    mesh.pore_points = bool(pore_points)
     log.info("mesh: %d nodes, %d cells (%d fluid), %d channels", len(points), mesh.n_cells, mesh.n_vp, mesh.n_channels)
     return mesh

@@ -6,6 +6,8 @@ All functions take and return plain numpy arrays (nodes (N, 3) [m], cells (M, 4)
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+from scipy.spatial import cKDTree
 
 #: boundary tags of the specimen box faces, in this order (tag index = position)
 BOUNDARY_TAGS = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
@@ -132,6 +134,66 @@ def channel_geometry(nodes, faces, centroid_a, centroid_b, gamma: float = 1.0):
     longest = sides.max(axis=1)
     gap = np.where(longest > 0, 2.0 * area_perp / np.maximum(longest, 1e-300), 0.0)
     return length, gamma * gap, 0.5 * longest
+
+
+def pore_gap(points, centres, radii, candidates=None, k: int = 12):
+    r"""Local gap of the pore space through each point [m]: the distances to the two nearest sphere
+    surfaces, added, :math:`H(x) = d_1 + d_2` with :math:`d = \max(|x - c| - r, 0)`.
+
+    Between two parallel walls H is their distance wherever the point lies, so channels with the
+    cubic law at aperture H carry exactly the slot's Poiseuille flow (the lubrication
+    approximation); in a tube-like pore of diameter D it gives D, which overestimates the tube's
+    conductance by at most 32/12. H depends on the packing only, not on the mesh.
+
+    ``candidates`` (n, k) are sphere indices to search (e.g. from an earlier call, for moved
+    spheres); without them the ``k`` nearest centres are taken and the search is widened for the
+    points where a farther, larger sphere could be nearer (doubling k for all points: wide radius
+    distributions cost more). Returns ``(gap, candidates)``.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).ravel()
+    if len(centres) < 2:
+        raise ValueError(f"pore_gap needs at least two spheres, got {len(centres)}")
+    if candidates is None:
+        tree = cKDTree(centres)
+        k = min(k, len(centres))
+        rmax = float(radii.max())
+        while True:
+            candidates = np.asarray(tree.query(points, k=k)[1]).reshape(len(points), k)
+            gap, second, farthest = _two_nearest_surfaces(points, centres, radii, candidates)
+            # exact unless an unsearched sphere (centre beyond the k-th, radius <= rmax) is nearer
+            # than the second-nearest surface found
+            if k == len(centres) or not np.any(farthest - rmax < second):
+                return gap, candidates
+            k = min(2 * k, len(centres))
+    return _two_nearest_surfaces(points, centres, radii, candidates)[0], candidates
+
+
+@njit(cache=True)
+def _surfaces_kernel(points, centres, radii, candidates, gap, second, farthest):
+    for p in range(points.shape[0]):
+        d1 = d2 = np.inf
+        far = 0.0
+        for k in range(candidates.shape[1]):
+            c = candidates[p, k]
+            dc = np.sqrt((points[p, 0] - centres[c, 0]) ** 2 + (points[p, 1] - centres[c, 1]) ** 2
+                         + (points[p, 2] - centres[c, 2]) ** 2)
+            far = max(far, dc)
+            d = max(dc - radii[c], 0.0)
+            if d < d1:
+                d1, d2 = d, d1
+            elif d < d2:
+                d2 = d
+        gap[p], second[p], farthest[p] = d1 + d2, d2, far
+
+
+def _two_nearest_surfaces(points, centres, radii, candidates):
+    """``d_1 + d_2`` and ``d_2`` over ``candidates`` (n, k), and the farthest candidate's centre distance (n,)."""
+    n = len(points)
+    gap, second, farthest = np.empty(n), np.empty(n), np.empty(n)
+    _surfaces_kernel(points, centres, radii, np.ascontiguousarray(candidates, dtype=np.int64), gap, second, farthest)
+    return gap, second, farthest
 
 
 def structured_box_cells(shape):

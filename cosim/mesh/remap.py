@@ -97,9 +97,11 @@ class Remap:
 
 
 def remesh(old_mesh: SharedMesh, specimen, positions, radii, orientations=None, resolution=None, seed: int = 0):
-    """A new mesh of the packing at its current state, and the :class:`Remap` from the old one."""
+    """A new mesh of the packing at its current state, and the :class:`Remap` from the old one
+    (built as the old one was: its resolution unless given, and pore points if it had them)."""
     from cosim.mesh.builder import DEFAULT_RESOLUTION, build_mesh
 
     new = build_mesh(specimen, resolution or getattr(old_mesh, "resolution", DEFAULT_RESOLUTION), positions=positions,
-                     radii=radii, orientations=orientations, seed=seed + old_mesh.epoch + 1, epoch=old_mesh.epoch + 1)
+                     radii=radii, orientations=orientations, seed=seed + old_mesh.epoch + 1, epoch=old_mesh.epoch + 1,
+                     pore_points=getattr(old_mesh, "pore_points", True))
     return new, Remap(old_mesh, new)

@@ -55,7 +55,9 @@ class SharedMesh:
       ``channel_width`` (C,) [m], see :func:`~cosim.mesh.geometry.channel_geometry`;
     - motion: ``node_particle`` (N,) sphere a node rides on (−1: fixed on the box) and
       ``node_offset`` (N, 3), its offset from the sphere centre in the sphere's body frame at unit
-      radius scale.
+      radius scale;
+    - the packing: ``sphere_centres`` (P, 3) and ``sphere_radii`` (P,) [m] where they are now
+      (None on a mesh not built from spheres), for :meth:`channel_gap` and :meth:`boundary_gap`.
     """
 
     def __init__(self, nodes, cells, cell_kind, cell_particle, box, node_particle=None, node_offset=None, epoch=0):
@@ -73,6 +75,8 @@ class SharedMesh:
         self.node_particle = np.full(n, -1, np.int64) if node_particle is None else np.asarray(node_particle, np.int64)
         self.node_offset = np.zeros((n, 3)) if node_offset is None else np.asarray(node_offset, np.float64)
         self.epoch = int(epoch)
+        self.sphere_centres = self.sphere_radii = None
+        self._gap_candidates = {}
         self._build_topology()
         self._update_geometry()
         self.built_volumes = self.volumes.copy()
@@ -169,6 +173,34 @@ class SharedMesh:
         with np.errstate(invalid="ignore", divide="ignore"):
             return num / den
 
+    # --- the pore space -------------------------------------------------------------------
+
+    def set_spheres(self, centres, radii) -> None:
+        """Where the packing's spheres are now: centres (P, 3) [m] and radii (P,) [m]."""
+        centres = np.array(centres, dtype=np.float64).reshape(-1, 3)
+        radii = np.array(radii, dtype=np.float64).ravel()
+        if len(centres) != len(radii):
+            raise ValueError(f"{len(centres)} sphere centres but {len(radii)} radii")
+        self.sphere_centres, self.sphere_radii = centres, radii
+
+    def _gap(self, key: str, points) -> np.ndarray:
+        if self.sphere_centres is None:
+            raise ValueError("this mesh was not built from a sphere packing, so it has no pore gaps "
+                             "(use apertures from the cell faces)")
+        gap, self._gap_candidates[key] = geo.pore_gap(points, self.sphere_centres, self.sphere_radii,
+                                                      self._gap_candidates.get(key))
+        return gap
+
+    def channel_gap(self) -> np.ndarray:
+        """Local gap of the pore space at each channel's face centroid (C,) [m]
+        (:func:`~cosim.mesh.geometry.pore_gap`: mesh-independent; the nearest spheres are searched
+        once and re-measured as the spheres move)."""
+        return self._gap("channel", self.face_centroid[self.channel_face])
+
+    def boundary_gap(self) -> np.ndarray:
+        """Local gap of the pore space at each boundary face centroid (G,) [m], as :meth:`channel_gap`."""
+        return self._gap("boundary", self.boundary_centroid)
+
     # --- motion ---------------------------------------------------------------------------
 
     def node_positions(self, positions, orientations=None, radii=None, radii0=None) -> np.ndarray:
@@ -186,11 +218,14 @@ class SharedMesh:
         x[ride] = np.asarray(positions)[owner] + offset
         return x
 
-    def move_nodes(self, new_nodes, dt: float) -> np.ndarray:
-        """Move the nodes to ``new_nodes`` over ``dt`` [s]; return each cell's volume rate (M,) [m^3/s]."""
+    def move_nodes(self, new_nodes, dt: float, spheres=None) -> np.ndarray:
+        """Move the nodes to ``new_nodes`` over ``dt`` [s] (and the packing to ``spheres = (centres,
+        radii)``); return each cell's volume rate (M,) [m^3/s]."""
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
         old = self.volumes.copy()
+        if spheres is not None:
+            self.set_spheres(*spheres)
         self.nodes = np.ascontiguousarray(new_nodes, dtype=np.float64)
         self._update_geometry()
         return (self.volumes - old) / dt

@@ -57,12 +57,17 @@ def compressibility(a, b, root_code):
     r3 = r * r * r
     cos_arg = min(max(-half_q / r3, -1.0), 1.0) if r3 > 0.0 else 0.0
     phi = np.arccos(cos_arg)
+    if root_code == 1:  # the liquid root, unless it is not physical (Z <= B): only what is returned is polished
+        z_small = _polished_root(2.0 * r * np.cos((phi + 2.0 * np.pi) / 3.0) - shift, c2, c1, c0)
+        if z_small > b:
+            return z_small
+        return _polished_root(2.0 * r * np.cos(phi / 3.0) - shift, c2, c1, c0)
     z_large = _polished_root(2.0 * r * np.cos(phi / 3.0) - shift, c2, c1, c0)
-    z_small = _polished_root(2.0 * r * np.cos((phi + 2.0 * np.pi) / 3.0) - shift, c2, c1, c0)
-    if root_code == 2 or not z_small > b:
+    if root_code == 2:
         return z_large
-    if root_code == 1:
-        return z_small
+    z_small = _polished_root(2.0 * r * np.cos((phi + 2.0 * np.pi) / 3.0) - shift, c2, c1, c0)
+    if not z_small > b:
+        return z_large
     if _log_fugacity_coefficient(z_small, a, b) < _log_fugacity_coefficient(z_large, a, b):
         return z_small
     return z_large
@@ -108,3 +113,72 @@ def dpressure_ddensity_kernel(rho, T, Tc, Pc, omega, M, shift, out):
         dP_dv = (-GAS_CONSTANT * T[i] / ((v - b) * (v - b))
                  + 2.0 * a_alpha * (v + b) / (denominator * denominator))
         out[i] = -dP_dv * M / (rho[i] * rho[i])
+
+
+@njit(cache=True)
+def _density_and_slope(P, T, a_alpha, b, M, shift, root_code):
+    """rho and (dP/drho)_T at P, T in one pass (as density_kernel and dpressure_ddensity_kernel),
+    given a alpha(T) and b of :func:`_attraction_covolume`."""
+    RT = GAS_CONSTANT * T
+    Z = compressibility(a_alpha * P / (RT * RT), b * P / RT, root_code)
+    rho = M / (Z * RT / P - shift)
+    v = M / rho + shift
+    if not v > b:
+        return rho, np.nan
+    denominator = v * (v + b) + b * (v - b)
+    dP_dv = -RT / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator)
+    return rho, -dP_dv * M / (rho * rho)
+
+
+@njit(cache=True)
+def split_log_pressure_kernel(m_q, m_p, V, T, x0, liquid, liquid_root, gas, gas_root, rtol, final_step2,
+                              max_iterations, step_limit, ceiling, P, rho_q, rho_p, unbounded, converged):
+    """The safeguarded Newton on g(ln P) of :mod:`solvers.fluids.two_phase`, pore by pore, for two
+    Peng–Robinson phases (``liquid``, ``gas``: arrays Tc, Pc, omega, M, shift). Each pore iterates
+    on its own, so a pore stops as soon as it has converged, with no array bookkeeping."""
+    eps4 = 4.0 * np.finfo(np.float64).eps
+    for i in range(m_q.size):
+        x, lo, hi = x0[i], -np.inf, np.inf
+        converged[i] = False
+        aq, bq = _attraction_covolume(T[i], liquid[0], liquid[1], liquid[2])
+        ap, bp = _attraction_covolume(T[i], gas[0], gas[1], gas[2])
+        for _ in range(max_iterations):
+            Pi = np.exp(x)
+            rq, sq = _density_and_slope(Pi, T[i], aq, bq, liquid[3], liquid[4], liquid_root)
+            rp, sp = _density_and_slope(Pi, T[i], ap, bp, gas[3], gas[4], gas_root)
+            P[i], rho_q[i], rho_p[i] = Pi, rq, rp
+            vq = m_q[i] / (V[i] * rq)
+            vp = m_p[i] / (V[i] * rp)
+            g = vq + vp - 1.0
+            slope = -Pi * (vq / (rq * sq) + vp / (rp * sp))
+            if g > 0.0:
+                lo = x
+            if g < 0.0:
+                hi = x
+            step = -g / slope
+            if step > step_limit:  # clipped as np.clip does (NaN stays NaN)
+                step = step_limit
+            elif step < -step_limit:
+                step = -step_limit
+            x_new = x + step
+            newton = np.isfinite(x_new) and x_new > lo and x_new < hi
+            if not newton:
+                if np.isfinite(lo) and np.isfinite(hi):
+                    x_new = 0.5 * (lo + hi)
+                elif np.isfinite(lo):
+                    x_new = lo + step_limit
+                else:
+                    x_new = hi - step_limit
+            if (abs(x_new - x) <= rtol or g == 0.0 or hi - lo <= rtol or abs(g) <= eps4
+                    or (hi == np.inf and x > ceiling)):
+                converged[i] = True
+                break
+            if newton and (x_new - x) ** 2 <= final_step2:
+                # a last Newton step this small leaves ~(step)^2 << rtol: take it, with the
+                # densities carried along their slopes (d rho / d ln P = P / (dP/drho))
+                s = x_new - x
+                P[i], rho_q[i], rho_p[i] = np.exp(x_new), rq + s * Pi / sq, rp + s * Pi / sp
+                converged[i] = True
+                break
+            x = x_new
+        unbounded[i] = hi == np.inf

@@ -18,7 +18,8 @@ i.e. the root of the volume balance, written in x = ln P,
 g decreases with P (both densities grow with pressure), so a bracket [lo, hi] in x is kept for
 every pore from the evaluated signs of g, and Newton steps that leave it are replaced by
 bisection in log space (or by a step of e^3 while one side is still open). All unconverged
-pores advance together, one vectorised density evaluation per phase and iteration. The start
+pores advance together, one vectorised density evaluation per phase and iteration; when both
+phases are Peng–Robinson, the same iteration runs compiled, pore by pore (numba). The start
 is the gas filling what the liquid leaves at 0.1 MPa (or, if the liquid alone overfills the
 pore at 0.1 MPa, the liquid compressed into the whole pore).
 
@@ -47,6 +48,11 @@ logger = logging.getLogger(__name__)
 _LOG_STEP_LIMIT = 3.0        # largest Newton step in ln P (a factor e^3 ~ 20 in P)
 _CLOSURE_TOLERANCE = 1e-9    # |V_q + V_p − V| / V accepted at the end, else ValueError
 _LOG_PRESSURE_CEILING = np.log(1e13)   # give up on fitting the masses beyond 10 TPa
+#: Peng–Robinson kernel: a Newton step s with s^2 <= _FINAL_STEP2 * rtol is the last: Newton's
+#: error after it is ~K s^2 (K = |g''/2g'| in ln P, O(1) here), i.e. 1e-3 K rtol, so it is taken
+#: without a further EOS evaluation, the densities moved along their exact slopes (an O(s^2) error
+#: as well). Not for the other backends, whose densities carry their own solver noise.
+_FINAL_STEP2 = 1e-3
 
 
 def _first_bad_index(mask: np.ndarray) -> int:
@@ -106,6 +112,8 @@ def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_itera
                                liquid_model.pressure(m_q / V, T))
             x = np.log(np.where(p_guess > 0.0, p_guess, 1e5))
         x = np.where(np.isfinite(x), x, np.log(1e5))
+    if _both_peng_robinson(liquid_model, gas_model):
+        return _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x, rtol, max_iterations, pore_index)
     P = np.exp(x)
     rho_q = np.empty(n)
     rho_p = np.empty(n)
@@ -149,6 +157,42 @@ def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_itera
                            f"{float(m_q[i])!r}, gas_mass {float(m_p[i])!r}, volume "
                            f"{float(V[i])!r}, T {float(T[i])!r})")
     return P, rho_q, rho_p, ~np.isfinite(hi)
+
+
+def _both_peng_robinson(liquid_model, gas_model) -> bool:
+    from .peng_robinson import PengRobinsonFluid
+
+    return isinstance(liquid_model, PengRobinsonFluid) and isinstance(gas_model, PengRobinsonFluid)
+
+
+def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, max_iterations, pore_index):
+    """:func:`_solve_log_pressure` for two Peng–Robinson phases: the same iteration compiled pore by
+    pore (:func:`.cubic_roots.split_log_pressure_kernel`): each pore stops when it has converged,
+    with no array bookkeeping, and takes its last small Newton step without another EOS call
+    (``_FINAL_STEP2``); 2x faster than the vectorised loop from a cold start at 2e5 pores, 1.2x
+    warm-started (``/tmp``-free measurement: tests' pores, BENCHMARKS.md)."""
+    from .cubic_roots import split_log_pressure_kernel
+    from .peng_robinson import _ROOT_CODES
+
+    def constants(model):
+        c = model.constants
+        return np.array([c.critical_temperature, c.critical_pressure, c.acentric_factor, c.molar_mass, c.shift])
+
+    n = m_q.size
+    P, rho_q, rho_p = np.empty(n), np.empty(n), np.empty(n)
+    unbounded, converged = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    split_log_pressure_kernel(m_q, m_p, V, T, np.ascontiguousarray(x0, dtype=np.float64),
+                              constants(liquid_model), _ROOT_CODES[liquid_model.root],
+                              constants(gas_model), _ROOT_CODES[gas_model.root], float(rtol),
+                              _FINAL_STEP2 * float(rtol), int(max_iterations),
+                              _LOG_STEP_LIMIT, float(_LOG_PRESSURE_CEILING), P, rho_q, rho_p, unbounded, converged)
+    if not converged.all():
+        i = int(np.flatnonzero(~converged)[0])
+        raise RuntimeError(f"split_two_phase: no convergence in {max_iterations} iterations "
+                           f"for {int((~converged).sum())} pores, first pore {pore_index[i]} (liquid_mass "
+                           f"{float(m_q[i])!r}, gas_mass {float(m_p[i])!r}, volume "
+                           f"{float(V[i])!r}, T {float(T[i])!r})")
+    return P, rho_q, rho_p, unbounded
 
 
 def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *,

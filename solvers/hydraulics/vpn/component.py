@@ -37,9 +37,9 @@ import numpy as np
 from cosim.component import StepTooLargeError
 from solvers.fluids import split_two_phase
 
-from .channel_flow import cubic_law_conductance, two_layer_conductances
-from .network import (boundary_arrays, boundary_half_channels, interface_faces, net_outflow, particle_fluid_forces,
-                      pore_capacitance, pressure_step_limit)
+from .channel_flow import cubic_law_conductance
+from .network import (boundary_arrays, boundary_half_channels, gap_apertures, interface_faces, net_outflow,
+                      particle_fluid_forces, pore_capacitance, pressure_step_limit, two_phase_rates)
 
 log = logging.getLogger(__name__)
 
@@ -116,10 +116,16 @@ class VirtualPoreNetwork:
 
     def _refresh_geometry(self) -> None:
         self._cached_rates = None
-        m, gamma = self.mesh, self.options.gamma
-        self._h = gamma * m.channel_aperture
-        self._b, self._L = m.channel_width, m.channel_length
-        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma)
+        m, gamma, aperture = self.mesh, self.options.gamma, self.options.aperture
+        if aperture == "gap" and m.sphere_centres is None:
+            raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
+                             "has no spheres (a structured mesh?): use aperture = 'face'")
+        self._L = m.channel_length
+        if aperture == "gap":
+            self._h, self._b = gap_apertures(m.channel_aperture * m.channel_width, m.channel_gap(), gamma)
+        else:
+            self._h, self._b = gamma * m.channel_aperture, m.channel_width
+        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
 
     def impose(self, pressure=None, liquid_fraction=None) -> None:
         """Set the pores to ``pressure`` [Pa] and ``liquid_fraction`` [-] (scalars or (V,) arrays; None:
@@ -138,8 +144,9 @@ class VirtualPoreNetwork:
 
     # --- equations of state ---------------------------------------------------------------------
 
-    def _update_state(self) -> None:
-        """Pressure, liquid fraction and densities from the masses, volumes and temperatures."""
+    def _update_state(self, pressure_guess=None) -> None:
+        """Pressure, liquid fraction and densities from the masses, volumes and temperatures
+        (two-phase: the split starts from ``pressure_guess``, else from the last pressures)."""
         self._cached_rates = None
         V, T = self.volume, self.temperature
         if self.phases == "liquid":
@@ -153,8 +160,8 @@ class VirtualPoreNetwork:
             self.liquid_fraction = np.zeros_like(V)
             self.liquid_density = None
         else:
-            previous = getattr(self, "pressure", None)  # warm start from the last step's pressures
-            guess = previous if previous is not None and np.shape(previous) == np.shape(V) else None
+            previous = getattr(self, "pressure", None) if pressure_guess is None else pressure_guess
+            guess = previous if previous is not None and np.shape(previous) == np.shape(V) else None  # warm start
             self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = split_two_phase(
                 self.liquid, self.gas, self.liquid_mass, self.gas_mass, V, T, pressure_guess=guess)
         if not np.all(np.isfinite(self.pressure)):
@@ -184,40 +191,39 @@ class VirtualPoreNetwork:
         rho = {"liquid": self.liquid_density, "gas": self.gas_density}
         held_rho = {"liquid": self._held_rho_q, "gas": self._held_rho_p}
         held_mu = {"liquid": self._held_mu_q, "gas": self._held_mu_p}
-        if self.phases == "two_phase":
-            a = self.liquid_fraction
-            kq_i, kp_i, _ = two_layer_conductances(self._h, self._b, self._L, a[i], mu["liquid"][i], mu["gas"][i])
-            kq_j, kp_j, _ = two_layer_conductances(self._h, self._b, self._L, a[j], mu["liquid"][j], mu["gas"][j])
-            k_i, k_j = {"liquid": kq_i, "gas": kp_i}, {"liquid": kq_j, "gas": kp_j}
-            bq_i, bp_i, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, a[hi], mu["liquid"][hi], mu["gas"][hi])
-            bq_r, bp_r, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, self._held_alpha,
-                                                   self._held_mu_q, self._held_mu_p)
-            kb_i, kb_r = {"liquid": bq_i, "gas": bp_i}, {"liquid": bq_r, "gas": bp_r}
+        if self.phases == "two_phase":  # one compiled pass (the same formulas as the branch below)
+            held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
+                    self._held_rho_q, self._held_rho_p, self._held_mu_q, self._held_mu_p)
+            fq, fp, oq, op, s = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
+                                                rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held)
+            flux, out = {"liquid": fq, "gas": fp}, {"liquid": oq, "gas": op}
+            if len(self._rate_vp):
+                for k in phases:
+                    out[k] -= self._boundary_rate(k)
         else:
             k = phases[0]
-            k_i = {k: cubic_law_conductance(self._h, self._b, self._L, mu[k][i])}
-            k_j = {k: cubic_law_conductance(self._h, self._b, self._L, mu[k][j])}
-            kb_i = {k: cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])}
-            kb_r = {k: cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu[k])}
-        flux, out, s_i, s_j, s_b = {}, {}, 0.0, 0.0, 0.0
-        for k in phases:
+            k_i = cubic_law_conductance(self._h, self._b, self._L, mu[k][i])
+            k_j = cubic_law_conductance(self._h, self._b, self._L, mu[k][j])
+            kb_i = cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])
+            kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu[k])
             r = rho[k]
-            g_i, g_j = r[i] * k_i[k], r[j] * k_j[k]  # mass conductances with i or j upwind [kg/(Pa s)]
-            flux[k] = np.where(up, g_i, g_j) * dp
-            g_pore, g_res = r[hi] * kb_i[k], held_rho[k] * kb_r[k]
+            g_i, g_j = r[i] * k_i, r[j] * k_j  # mass conductances with i or j upwind [kg/(Pa s)]
+            flux = {k: np.where(up, g_i, g_j) * dp}
+            g_pore, g_res = r[hi] * kb_i, held_rho[k] * kb_r
             bflux = np.where(upb, g_pore, g_res) * dpb
             with np.errstate(divide="ignore", invalid="ignore"):
-                s_i = s_i + np.maximum(g_i, g_j) / r[i]
-                s_j = s_j + np.maximum(g_i, g_j) / r[j]
-                s_b = s_b + np.maximum(g_pore, g_res) / r[hi]
-            out[k] = net_outflow(n, i, j, flux[k], hi, bflux)
+                s_i = np.maximum(g_i, g_j) / r[i]
+                s_j = np.maximum(g_i, g_j) / r[j]
+                s_b = np.maximum(g_pore, g_res) / r[hi]
+            out = {k: net_outflow(n, i, j, flux[k], hi, bflux)}
             if len(self._rate_vp):
                 out[k] -= self._boundary_rate(k)
-        s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
-        if len(hi):
-            s += np.bincount(hi, weights=s_b, minlength=n)
+            s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
+            if len(hi):
+                s += np.bincount(hi, weights=s_b, minlength=n)
         c2q = self.liquid.dpressure_ddensity(self.liquid_density, T) if "liquid" in phases else 1.0
         c2p = self.gas.dpressure_ddensity(self.gas_density, T) if "gas" in phases else 1.0
+        self._sound2 = (c2q, c2p)  # for the next split's predictor (_advance)
         cap = pore_capacitance(V, self.liquid_fraction, self.liquid_density if "liquid" in phases else 1.0, c2q,
                                self.gas_density if "gas" in phases else 1.0, c2p)
         limit = pressure_step_limit(cap, np.nan_to_num(s))
@@ -287,7 +293,21 @@ class VirtualPoreNetwork:
         self._sum_p += h * M_p
         self._sum_t += h
         self.time += h
-        self._update_state()
+        self._update_state(self._predicted_pressure() if self.phases == "two_phase" else None)
+
+    def _predicted_pressure(self):
+        r"""One Newton step of the pore volume balance from the last state, with its densities and
+        :math:`\partial_\rho P` (no EOS call): :math:`P + g / \sum_k m_k / (V \rho_k^2 \partial_\rho P_k)`,
+        :math:`g = \sum_k m_k / (V \rho_k) - 1`. The split then starts O(dt^2) from its root and
+        needs one Newton update instead of two or three. None if not available."""
+        c2 = getattr(self, "_sound2", None)
+        if c2 is None or self.pressure is None or np.shape(c2[0]) != np.shape(self.volume):
+            return None
+        V, rq, rp = self.volume, self.liquid_density, self.gas_density
+        vq, vp = self.liquid_mass / (V * rq), self.gas_mass / (V * rp)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            guess = self.pressure * (1.0 + (vq + vp - 1.0) / (self.pressure * (vq / (rq * c2[0]) + vp / (rp * c2[1]))))
+        return np.where(np.isfinite(guess) & (guess > 0.0), guess, self.pressure)
 
     def _reset_average(self) -> None:
         c = self.mesh.n_channels

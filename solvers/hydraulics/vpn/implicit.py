@@ -11,18 +11,29 @@ linear in the new pressures) and :math:`g_b` of the pressure-held boundary faces
 
 Newton on the equation of state: the Jacobian is :math:`J = \mathrm{diag}(V^{n+1}/\partial_\rho P)
 + \Delta t\, \mathcal{L}(g)` with :math:`\mathcal{L}` the weighted graph Laplacian. ``J`` is
-factorised (scipy SuperLU, symmetric minimum-degree ordering) once and reused as the Newton matrix over iterations and steps while
-the mesh geometry and ``dt`` are unchanged; the residual is always exact, so a stale ``J`` only
+factorised (scipy SuperLU, symmetric minimum-degree ordering) once and reused as the Newton
+matrix over iterations and steps while the mesh geometry and ``dt`` are unchanged; the residual is always exact, so a stale ``J`` only
 slows convergence, and it is refactorised when an iteration fails to halve the residual. Newton
-stops when the mass residual is below ``newton_tolerance`` of the pore's mass plus its throughput
-in the step (:math:`m_i + \Delta t\, \mathcal{L}_{ii} \max|P|`), or the pressure update below
-``newton_tolerance`` of the largest pressure. After
-convergence the masses are advanced by the fluxes at the new pressures,
-:math:`m^{n+1} = m^n - \Delta t \sum_f M_f`, which conserves the total mass exactly, and the
-pressure is recomputed from them by the EOS.
+stops when the mass residual is below ``newton_tolerance`` of the pore's mass (or, if larger, the
+round-off of its flux sum, 100 ulps of :math:`\Delta t \sum_f |M_f|`; the residual is summed from
+the fluxes, differences first), or the pressure update below ``newton_tolerance`` of the largest
+pressure. After
+convergence each pore gets the mass the EOS gives at its new pressure, and the difference between
+their total and the conservative total :math:`\sum_i m_i^n - \Delta t \sum_b M_b` (only the
+boundary fluxes change it; the difference is the summed Newton residual, within the tolerance) is shared out as one uniform pressure change; the total mass is
+thus conserved exactly. (Updating each pore's mass by its fluxes instead would be conservative pore
+by pore, but when ``dt`` exceeds a pore's relaxation time :math:`V/(g\,\partial_\rho P)` by many
+orders, as in a liquid network stepped in seconds, it turns the round-off of the flux sums into
+pressure errors of that many orders.)
 
 The scheme is unconditionally stable: ``max_dt()`` is ``inf`` and the accuracy is set by the step
 the coupler takes.
+
+:meth:`ImplicitPoreNetwork.solve_steady` goes straight to the steady state (the limit dt → ∞):
+:math:`\mathcal{L}(g) P = \sum_b g_b P_b + \dot m_{in}` with the upwind conductances
+re-evaluated at each iterate (Picard) until the pressure stops changing; this is how
+:func:`.permeability.effective_permeability` measures a network's permeability, as OpenPNM's
+Stokes flow does.
 """
 
 from __future__ import annotations
@@ -31,6 +42,7 @@ import logging
 
 import numpy as np
 from scipy import sparse
+from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 
 from .channel_flow import cubic_law_conductance
@@ -98,20 +110,31 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         V_new = self.volume + dt * self.volume_rate
         g, gb = self._conductances()
         L = self._laplacian(g, gb)
-        source = np.bincount(self._held_vp, gb * self._held_pressure, len(V_new)) + self._inflow()
         key = (dt, id(self.mesh), hash(self._h.tobytes()))  # mesh geometry and step; the rest is left to Newton
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
-        # residual relative to what the pore holds plus what flows through it in the step (the
-        # round-off floor of dt L P when dt is large)
-        scale = np.maximum(m_old + dt * L.diagonal() * p_scale, 1e-300)
+        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
+        inflow = self._inflow()
+
+        def outflow(P):
+            """Net outflow of every pore in flux form (differences first: no cancellation of L_ii P)
+            and the sum of the magnitudes of its fluxes (the scale of its round-off)."""
+            f, fb = g * (P[i] - P[j]), gb * (P[hb] - self._held_pressure)
+            out = np.bincount(i, f, n) - np.bincount(j, f, n) + np.bincount(hb, fb, n) - inflow
+            size = np.bincount(i, np.abs(f), n) + np.bincount(j, np.abs(f), n) + np.bincount(hb, np.abs(fb), n)
+            return out, size
 
         def residual(P):
-            return V_new * model.density(P, T) - m_old + dt * (L @ P - source)
+            out, size = outflow(P)
+            return V_new * model.density(P, T) - m_old + dt * out, size
 
-        R = residual(P)
-        norm = np.max(np.abs(R) / scale)
         tol = self.options.newton_tolerance
+        R, size = residual(P)
+        # residual relative to what the pore holds, or (if larger) to the round-off of its flux
+        # sum (100 ulps of the fluxes through it over the step), reached when dt is far beyond the
+        # pore's own relaxation time V / (g dP/drho)
+        scale = lambda size: np.maximum(m_old + 100.0 * np.finfo(float).eps * dt * size / tol, 1e-300)  # noqa: E731
+        norm = np.max(np.abs(R) / scale(size))
         for iteration in range(self.options.max_newton_iterations):
             if norm <= tol:
                 break
@@ -127,7 +150,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             for _ in range(40):  # damp steps that leave the EOS's domain (P <= 0, e.g. gas from a stale J)
                 P_new = P - delta
                 if np.all(P_new > 0.0):
-                    R_new = residual(P_new)
+                    R_new, size = residual(P_new)
                     if np.all(np.isfinite(R_new)):
                         break
                 delta = 0.5 * delta
@@ -137,7 +160,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                                    "domain (non-positive or non-finite pressures) even damped 40 times; "
                                    "take a smaller step")
             P = P_new
-            norm_new = np.max(np.abs(R_new) / scale)
+            norm_new = np.max(np.abs(R_new) / scale(size))
             self.newton_iterations += 1
             if np.max(np.abs(delta)) <= tol * p_scale:  # converged in pressure
                 norm = norm_new
@@ -149,11 +172,17 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             if norm > tol:
                 raise RuntimeError(f"hydraulics.vpn_implicit: Newton did not converge in "
                                    f"{self.options.max_newton_iterations} iterations (residual {norm:.3g})")
-        # conservative mass update with the fluxes at the new pressures
-        flux = g * (P[self._i] - P[self._j])
-        out = (np.bincount(self._i, flux, len(V_new)) - np.bincount(self._j, flux, len(V_new))
-               + np.bincount(self._held_vp, gb * (P[self._held_vp] - self._held_pressure), len(V_new)) - self._inflow())
-        m_new = m_old - dt * out
+        # masses: those of the EOS at the Newton pressures, plus a uniform-pressure share of the
+        # difference to the conservative total, so that the total is exactly the
+        # conservative one while each pore keeps the Newton pressure (the conservative update pore by
+        # pore turns the flux round-off, eps dt sum|M|, into pressure errors dt/tau times larger)
+        flux = g * (P[i] - P[j])
+        rho = model.density(P, T)
+        m_new = V_new * rho
+        compliance = V_new / model.dpressure_ddensity(rho, T)
+        # the total changes only by what crosses the boundary (channel fluxes cancel pairwise)
+        boundary_out = np.sum(gb * (P[hb] - self._held_pressure)) - np.sum(inflow)
+        m_new += compliance * ((np.sum(m_old) - dt * boundary_out - np.sum(m_new)) / np.sum(compliance))
         if self.phases == "liquid":
             self.liquid_mass = m_new
             self._sum_q += dt * flux
@@ -163,4 +192,63 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         self.volume = V_new
         self._sum_t += dt
         self.time += dt
+        self._update_state()
+
+    def solve_steady(self, max_iterations: int | None = None, tolerance: float | None = None) -> int:
+        """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.
+
+        Each iteration solves the linear network with the upwind mass conductances of the current
+        iterate (exact in one iteration for a liquid of constant density and viscosity). Pores not
+        connected to a pressure-held face keep their pressure (their level is not set by the flow).
+        The masses become those of the EOS at the new pressures (the steady state is not reached by
+        mass exchange, so this is not a conservative update); published fluxes are the steady ones.
+        Raises ``ValueError`` without a pressure-held face and ``RuntimeError`` if the iterations
+        do not settle (``max_iterations``, default ``max_newton_iterations``; ``tolerance``, default
+        ``newton_tolerance``, of the largest pressure).
+        """
+        if len(self._held_vp) == 0:
+            raise ValueError("hydraulics: a steady state needs a face with prescribed pressure")
+        max_iterations = self.options.max_newton_iterations if max_iterations is None else int(max_iterations)
+        tol = self.options.newton_tolerance if tolerance is None else float(tolerance)
+        n = len(self.volume)
+        P = self.pressure.copy()
+        g, gb = self._conductances()
+        open_ = g > 0.0
+        graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
+        _, label = connected_components(graph, directed=False)
+        live = np.isin(label, np.unique(label[self._held_vp[gb > 0.0]]))
+        inflow = self._inflow()
+        for iteration in range(1, max_iterations + 1):
+            L = self._laplacian(g, gb).tocsr()[live][:, live].tocsc()
+            rhs = (np.bincount(self._held_vp, gb * self._held_pressure, n) + inflow)[live]
+            # pores outside the live set are cut off: their couplings to live pores are zero
+            P_new = P.copy()
+            P_new[live] = splu(L, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}).solve(rhs)
+            if not np.all(np.isfinite(P_new[live]) & (P_new[live] > 0.0)):
+                raise RuntimeError("hydraulics: the steady state has non-positive pressures (more mass flows "
+                                   "in than the held faces can take at positive pressure?)")
+            change = float(np.max(np.abs(P_new - P)))
+            P = P_new
+            self._set_pressure(P)
+            g, gb = self._conductances()
+            if change <= tol * max(float(np.max(P)), 1.0):
+                break
+        else:
+            raise RuntimeError(f"hydraulics: the steady state did not settle in {max_iterations} iterations")
+        self._reset_average()
+        flux = g * (P[self._i] - P[self._j])
+        if self.phases == "liquid":
+            self._sum_q += flux
+        else:
+            self._sum_p += flux
+        self._sum_t = 1.0
+        return iteration
+
+    def _set_pressure(self, P) -> None:
+        V, T = self.volume, self.temperature
+        mass = V * self._model.density(P, T)
+        if self.phases == "liquid":
+            self.liquid_mass = mass
+        else:
+            self.gas_mass = mass
         self._update_state()

@@ -7,6 +7,7 @@ from i to j, boundary half-channels from a pore to a face where the pressure is 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from cosim.mesh import FLUID
 from cosim.mesh.geometry import channel_geometry
@@ -14,7 +15,9 @@ from cosim.mesh.geometry import channel_geometry
 __all__ = [
     "boundary_arrays",
     "boundary_half_channels",
+    "gap_apertures",
     "net_outflow",
+    "two_phase_rates",
     "pore_capacitance",
     "pressure_step_limit",
     "interface_faces",
@@ -57,19 +60,38 @@ def boundary_arrays(mesh, options, phases: str) -> dict:
     return {k: (np.concatenate(v) if v else np.zeros(0)).astype(dtypes.get(k, np.float64)) for k, v in parts.items()}
 
 
-def boundary_half_channels(mesh, faces, gamma: float):
+def boundary_half_channels(mesh, faces, gamma: float, aperture: str = "face"):
     r"""Half-channels from each pore to its boundary face (indices ``faces`` into the boundary faces).
 
     The reservoir behind a face is a ghost pore mirrored through the face centroid f, at
     :math:`c_g = 2 f - c`; the aperture and width are those of the channel c → c_g through the face
-    (:func:`cosim.mesh.geometry.channel_geometry`), the length is the half :math:`|f - c|`, since
-    the pressure is held on the face itself. Returns ``(vp, length, aperture, width)`` [-, m, m, m].
+    (:func:`cosim.mesh.geometry.channel_geometry`; with ``aperture = "gap"`` as in
+    :func:`gap_apertures`), the length is the half :math:`|f - c|`, since the pressure is held on
+    the face itself. Returns ``(vp, length, aperture, width)`` [-, m, m, m].
     """
     cells = mesh.boundary_cell[faces]
     c = mesh.centroids[cells]
     f = mesh.boundary_centroid[faces]
-    length, aperture, width = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
-    return mesh.cell_vp[cells], 0.5 * length, aperture, width
+    length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
+    if aperture == "gap":
+        h, b = gap_apertures(h * b, mesh.boundary_gap()[faces], gamma)
+    return mesh.cell_vp[cells], 0.5 * length, h, b
+
+
+def gap_apertures(area_perp, gap, gamma: float):
+    r"""Aperture and width of channels through faces of projected area ``area_perp`` [m^2] where the
+    pore space has the local ``gap`` [m] (:meth:`cosim.mesh.SharedMesh.channel_gap`):
+
+    .. math:: h = \gamma H, \qquad b = A_\perp / H,
+
+    so the channel's cross-section is the face's and its cubic-law conductance
+    :math:`h^3 b / (12 \mu L) = \gamma^3 H^2 A_\perp / (12 \mu L)` is a two-point flux of the local
+    permeability :math:`H^2/12`: it does not depend on the cell size. A zero gap (a face inside the
+    solid) gives a closed channel (h = 0, b = 0).
+    """
+    gap = np.asarray(gap, dtype=np.float64)
+    width = np.divide(area_perp, gap, out=np.zeros_like(gap), where=gap > 0.0)
+    return gamma * gap, width
 
 
 def net_outflow(n_pores: int, i, j, flux, boundary_vp=None, boundary_flux=None):
@@ -160,3 +182,76 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
                 for axis in range(3):
                     force[:, axis] += np.bincount(owners[sel, k], weights=w[:, axis], minlength=n_particles)[:n_particles]
     return force
+
+
+@njit(cache=True)
+def _layers(h, b, L, a, mu_q, mu_p):
+    """Scalar :func:`.channel_flow.two_layer_conductances` (same formulas, same order)."""
+    s = min(max(a, 0.0), 1.0)
+    m = mu_q / mu_p
+    eta = (s * s + m * (1.0 - s * s)) / (2.0 * (s + m * (1.0 - s)))
+    scale = h * h * h * b / L
+    c = 1.0 - s
+    return (scale / mu_q * max(s * s * (0.5 * eta - s / 6.0), 0.0),
+            scale / mu_p * max(c * c * (0.5 * (1.0 - eta) - c / 6.0), 0.0))
+
+
+@njit(cache=True)
+def _two_phase_rates_kernel(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p,
+                            hv, hh, hb, hL, hP, ha, hrho_q, hrho_p, hmu_q, hmu_p,
+                            flux_q, flux_p, out_q, out_p, s):
+    for f in range(i.size):
+        u, v = i[f], j[f]
+        dp = P[u] - P[v]
+        kq_u, kp_u = _layers(h[f], b[f], L[f], a[u], mu_q[u], mu_p[u])
+        kq_v, kp_v = _layers(h[f], b[f], L[f], a[v], mu_q[v], mu_p[v])
+        gq_u, gq_v, gp_u, gp_v = rho_q[u] * kq_u, rho_q[v] * kq_v, rho_p[u] * kp_u, rho_p[v] * kp_v
+        if dp >= 0.0:
+            fq, fp = gq_u * dp, gp_u * dp
+        else:
+            fq, fp = gq_v * dp, gp_v * dp
+        flux_q[f], flux_p[f] = fq, fp
+        out_q[u] += fq
+        out_q[v] -= fq
+        out_p[u] += fp
+        out_p[v] -= fp
+        gq, gp = max(gq_u, gq_v), max(gp_u, gp_v)
+        s[u] += gq / rho_q[u] + gp / rho_p[u]
+        s[v] += gq / rho_q[v] + gp / rho_p[v]
+    for f in range(hv.size):
+        u = hv[f]
+        dp = P[u] - hP[f]  # > 0: out of the pore
+        kq_u, kp_u = _layers(hh[f], hb[f], hL[f], a[u], mu_q[u], mu_p[u])
+        kq_r, kp_r = _layers(hh[f], hb[f], hL[f], ha[f], hmu_q[f], hmu_p[f])
+        gq_u, gp_u, gq_r, gp_r = rho_q[u] * kq_u, rho_p[u] * kp_u, hrho_q[f] * kq_r, hrho_p[f] * kp_r
+        if dp >= 0.0:
+            out_q[u] += gq_u * dp
+            out_p[u] += gp_u * dp
+        else:
+            out_q[u] += gq_r * dp
+            out_p[u] += gp_r * dp
+        s[u] += max(gq_u, gq_r) / rho_q[u] + max(gp_u, gp_r) / rho_p[u]
+
+
+def two_phase_rates(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p, held):
+    r"""Two-phase channel fluxes and pore balances in one compiled pass over the channels.
+
+    Channels (C,) from pore ``i`` to ``j`` with aperture ``h``, width ``b``, length ``L``; pore
+    (V,) pressure ``P``, liquid fraction ``a``, densities and viscosities. ``held``: the pressure
+    faces as ``(vp, h, b, L, pressure, liquid_fraction, rho_q, rho_p, mu_q, mu_p)``. Per channel
+    the two-layer conductances (:func:`.channel_flow.two_layer_conductances`) of both ends, the
+    upwind one times its density and the pressure drop gives each phase's mass flux; a held
+    face's reservoir is upwind when flow enters. Returns ``(flux_q, flux_p, out_q, out_p, s)``:
+    fluxes (C,) [kg/s], net outflows (V,) [kg/s] and the volumetric conductance sums (V,)
+    :math:`S_i` of :func:`pressure_step_limit` (larger upwind choice, both phases).
+    """
+    n, c = len(P), len(i)
+    flux_q, flux_p = np.empty(c), np.empty(c)
+    out_q, out_p, s = np.zeros(n), np.zeros(n), np.zeros(n)
+    f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)  # noqa: E731
+    hv, hh, hb, hL, hP, ha, hrq, hrp, hmq, hmp = held
+    _two_phase_rates_kernel(np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64),
+                            f64(h), f64(b), f64(L), f64(P), f64(a), f64(rho_q), f64(rho_p), f64(mu_q), f64(mu_p),
+                            np.ascontiguousarray(hv, dtype=np.int64), f64(hh), f64(hb), f64(hL), f64(hP), f64(ha),
+                            f64(hrq), f64(hrp), f64(hmq), f64(hmp), flux_q, flux_p, out_q, out_p, s)
+    return flux_q, flux_p, out_q, out_p, s

@@ -6,6 +6,7 @@ message names the key as ``hydraulics.<key>`` and what is allowed. Example (TOML
     [hydraulics]
     backend = "vpn"                     # or "vpn_implicit" (single phase)
     gamma = 1.0                         # aperture reduction factor of eq. 2 [-]
+    aperture = "face"                   # or "gap": from the pore space, mesh-independent
     initial_pressure = 101325.0         # [Pa]
     initial_liquid_fraction = 0.8       # [-], 80 % water, 20 % air
     initial_temperature = 293.15        # [K], the pore temperature when thermal is off
@@ -18,6 +19,13 @@ message names the key as ``hydraulics.<key>`` and what is allowed. Example (TOML
 Defaults and their sources:
 
 * ``gamma = 1``: the paper calibrates gamma per material (§2.2, eq. 2); 1 is the geometric aperture.
+* ``aperture = "face"``: the paper's eq. 2 (its 3D analogue, :func:`cosim.mesh.geometry.channel_geometry`):
+  apertures from the cell faces, so the network's permeability scales with the cell size squared
+  and gamma is calibrated per mesh, as in the paper. ``"gap"``: aperture = the local gap of the
+  pore space at the face (:func:`cosim.mesh.geometry.pore_gap`, the sum of the distances to the two
+  nearest sphere surfaces), width = projected face area / gap, so each channel is the face's share
+  of a slot flow and the permeability converges as the mesh is refined (needs a mesh built from a
+  packing).
 * ``liquid``: Peng–Robinson + Péneloux water on its liquid root (the paper's EOS; the liquid root
   because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`); ``gas``: PR air.
 * ``initial_pressure = 0.101325 MPa``, ``initial_temperature = 293.15 K``, ``initial_liquid_fraction = 1``.
@@ -101,6 +109,7 @@ class VpnOptions(_Strict):
 
     backend: Literal["vpn", "vpn_implicit"] | None = Field(None, description="which solver; checked by the factory")
     gamma: float = Field(1.0, gt=0, description="aperture reduction factor gamma of eq. 2 [-]")
+    aperture: Literal["face", "gap"] = Field("face", description="channel apertures from the cell faces (eq. 2) or the pore gap")
     liquid: FluidChoice = FluidChoice(backend="peng_robinson", fluid="water", root="liquid")
     gas: FluidChoice = FluidChoice(backend="peng_robinson", fluid="air")
     phases: Literal["auto", "liquid", "gas", "two_phase"] = "auto"

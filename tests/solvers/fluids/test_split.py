@@ -150,3 +150,28 @@ def test_warm_start_gives_the_same_answer(water_air):
         warm = split_two_phase(liquid, gas, m_q, m_p, V, T, pressure_guess=guess)
         np.testing.assert_allclose(warm[0], cold[0], rtol=1e-10)  # both converge to rtol 1e-13 in ln P
         np.testing.assert_allclose(warm[1], cold[1], rtol=1e-8, atol=1e-12)
+
+
+def test_compiled_peng_robinson_iteration_agrees_with_the_vectorised_one(monkeypatch):
+    """Two Peng–Robinson phases take a compiled pore-by-pore iteration; the generic vectorised
+    loop (used for the other backends) must give the same split, from cold and warm starts."""
+    import solvers.fluids.two_phase as two_phase
+
+    liquid, gas = fluid_model("peng_robinson", "water", root="liquid"), fluid_model("peng_robinson", "air")
+    rng = np.random.default_rng(3)
+    n = 2000
+    P = np.exp(rng.uniform(np.log(1e4), np.log(2e8), n))
+    alpha = rng.uniform(0.0, 1.0, n)
+    alpha[:4] = [1e-12, 1 - 1e-12, 1e-6, 0.5]
+    V, T = rng.uniform(1e-12, 1e-9, n), rng.uniform(275.0, 400.0, n)
+    m_q, m_p = masses_from(liquid, gas, P, alpha, V, T)
+    for guess in (None, P * (1 + 1e-4)):
+        compiled = split_two_phase(liquid, gas, m_q, m_p, V, T, pressure_guess=guess)
+        with monkeypatch.context() as m:
+            m.setattr(two_phase, "_both_peng_robinson", lambda *models: False)
+            vectorised = split_two_phase(liquid, gas, m_q, m_p, V, T, pressure_guess=guess)
+        # both converge to rtol 1e-13 in ln P; where the liquid fills the pore P is set by its
+        # stiffness (dlnV/dlnP = P/K), so P agrees to ~1e-11 (measured 1.7e-11), alpha to 1e-13
+        np.testing.assert_allclose(compiled[0], vectorised[0], rtol=1e-10)
+        np.testing.assert_allclose(compiled[1], vectorised[1], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(compiled[0], P, rtol=1e-9)  # and the construction's pressure

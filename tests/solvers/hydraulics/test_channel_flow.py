@@ -92,3 +92,44 @@ def test_two_layer_conductances_nonnegative_and_zero_aperture():
     assert np.all(kq >= 0) and np.all(kp >= 0) and np.all((eta >= 0) & (eta <= 1))
     Mq, Mp, lo, up = two_layer_mass_flow(1000.0, 1.0, 0.0, 1e-3, 1e-2, s, 1e-3, 1e-5, 1e5)
     assert np.all(Mq == 0) and np.all(Mp == 0) and np.all(np.isfinite(lo)) and np.all(lo == 0)
+
+
+def test_compiled_two_phase_rates_equal_the_array_formulas():
+    """network.two_phase_rates (one compiled pass) against the same fluxes assembled from
+    two_layer_conductances with numpy: upwind conductance times density times pressure drop."""
+    from solvers.hydraulics.vpn.network import net_outflow, two_phase_rates
+
+    rng = np.random.default_rng(5)
+    n, c, g = 50, 200, 10
+    i, j = rng.integers(0, n, c), rng.integers(0, n, c)
+    h, b, L = rng.uniform(1e-5, 1e-4, c), rng.uniform(1e-4, 1e-3, c), rng.uniform(1e-4, 1e-3, c)
+    P, a = rng.uniform(1e5, 1e6, n), rng.uniform(0.0, 1.0, n)
+    a[:3] = [0.0, 1.0, 0.5]
+    rq, rp = rng.uniform(990, 1010, n), rng.uniform(1, 10, n)
+    mq, mp = rng.uniform(8e-4, 1.2e-3, n), rng.uniform(1.7e-5, 1.9e-5, n)
+    hv = rng.integers(0, n, g)
+    held = (hv, rng.uniform(1e-5, 1e-4, g), rng.uniform(1e-4, 1e-3, g), rng.uniform(1e-4, 1e-3, g),
+            rng.uniform(1e5, 1e6, g), rng.uniform(0, 1, g), np.full(g, 1000.0), np.full(g, 2.0),
+            np.full(g, 1e-3), np.full(g, 1.8e-5))
+    fq, fp, oq, op, s = two_phase_rates(i, j, h, b, L, P, a, rq, rp, mq, mp, held)
+
+    kq_i, kp_i, _ = two_layer_conductances(h, b, L, a[i], mq[i], mp[i])
+    kq_j, kp_j, _ = two_layer_conductances(h, b, L, a[j], mq[j], mp[j])
+    dp = P[i] - P[j]
+    up = dp >= 0
+    _, hh, hb, hL, hP, ha, hrq, hrp, hmq, hmp = held
+    bq_i, bp_i, _ = two_layer_conductances(hh, hb, hL, a[hv], mq[hv], mp[hv])
+    bq_r, bp_r, _ = two_layer_conductances(hh, hb, hL, ha, hmq, hmp)
+    dpb = P[hv] - hP
+    for flux, out, r, k_i, k_j, kb_i, kb_r, hr in ((fq, oq, rq, kq_i, kq_j, bq_i, bq_r, hrq),
+                                                   (fp, op, rp, kp_i, kp_j, bp_i, bp_r, hrp)):
+        expected = np.where(up, r[i] * k_i, r[j] * k_j) * dp
+        bflux = np.where(dpb >= 0, r[hv] * kb_i, hr * kb_r) * dpb
+        scale = np.abs(expected).max()
+        # the same formulas in the same order; the net sums are accumulated in another order
+        np.testing.assert_allclose(flux, expected, rtol=1e-13, atol=1e-15 * scale)
+        np.testing.assert_allclose(out, net_outflow(n, i, j, expected, hv, bflux), rtol=1e-12, atol=1e-13 * scale)
+    s_expected = (np.bincount(i, np.maximum(rq[i] * kq_i, rq[j] * kq_j) / rq[i] + np.maximum(rp[i] * kp_i, rp[j] * kp_j) / rp[i], n)
+                  + np.bincount(j, np.maximum(rq[i] * kq_i, rq[j] * kq_j) / rq[j] + np.maximum(rp[i] * kp_i, rp[j] * kp_j) / rp[j], n)
+                  + np.bincount(hv, np.maximum(rq[hv] * bq_i, hrq * bq_r) / rq[hv] + np.maximum(rp[hv] * bp_i, hrp * bp_r) / rp[hv], n))
+    np.testing.assert_allclose(s, s_expected, rtol=1e-12)

@@ -126,7 +126,9 @@ def test_vanishing_aperture_gives_zero_flux_and_no_nan():
     comp.step(1.0)
     comp.publish(fields)
     assert np.all(fields["channel.mass_flux"] == 0.0)
-    assert np.array_equal(comp.pressure, P0)
+    # the masses did not change; the split recomputes P from them, from a predictor that moves by
+    # round-off, so P agrees to a few ulps (exact equality is not what the split promises)
+    np.testing.assert_allclose(comp.pressure, P0, rtol=1e-14, atol=0)
     for name in ("vp.pressure", "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density", "particle.fluid_force"):
         assert np.all(np.isfinite(fields[name]))
 

@@ -100,3 +100,49 @@ def test_remesh_of_a_packing_keeps_pressures_bounded(small_specimen, small_mesh)
     for before, after in zip(totals, comp.total_masses()):
         assert after == pytest.approx(before, rel=1e-12)  # one scale factor per phase: round-off
     assert p_range[0] * 0.9 < comp.pressure.min() and comp.pressure.max() < p_range[1] * 1.1  # fluid volume changes ~0.2 %
+
+
+def test_gap_apertures_follow_the_moving_spheres():
+    # two spheres pulled apart by a stand-in for mechanics: the coupler moves the mesh and the
+    # packing, and the network's apertures are the pore gaps of the new positions
+    import math
+
+    from cosim.mesh import build_mesh
+    from cosim.mesh.geometry import pore_gap
+    from cosim.specimen import Specimen
+
+    class Mover:
+        name, reads, writes = "mechanics", frozenset(), frozenset({"particle.position"})
+
+        def __init__(self, x):
+            self.x = np.array(x, float)
+
+        def initialize(self, mesh, fields):
+            pass
+
+        def max_dt(self):
+            return math.inf
+
+        def step(self, dt):
+            self.x[1, 0] += 1e-5 * dt  # sphere 1 moves away from sphere 0 at 10 um/s
+
+        def receive(self, fields):
+            pass
+
+        def publish(self, fields):
+            fields["particle.position"] = self.x
+
+        save_state = restore_state = on_remesh = lambda self, *a: None  # noqa: E731
+
+    spec = Specimen([[1.0e-3, 1e-3, 1e-3], [2.2e-3, 1e-3, 1e-3]], [5e-4, 5e-4], [[0, 0, 0], [3.2e-3, 2e-3, 2e-3]])
+    mesh = build_mesh(spec, 24)
+    vpn = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap"})
+    coupler = SequentialCoupler([Mover(spec.positions), vpn], dt=1.0, mesh=mesh, particle_count=2)
+    coupler.initialize()
+    before = vpn._h.copy()
+    coupler.advance()
+    np.testing.assert_allclose(mesh.sphere_centres[1, 0], 2.2e-3 + 1e-5)  # the mesh's packing moved
+    faces = mesh.face_centroid[mesh.channel_face]
+    expected, _ = pore_gap(faces, mesh.sphere_centres, mesh.sphere_radii)
+    np.testing.assert_allclose(vpn._h, expected, rtol=1e-12)  # same formula, same positions
+    assert np.max(np.abs(vpn._h - before)) > 1e-6  # and they did change (by up to the 10 um move)
