@@ -1,7 +1,7 @@
 """Time the virtual pore network: cost per channel-step, per step at YADE-FlowEngine sizes, and
 explicit vs implicit at equal accuracy.
 
-Run:  python benchmarks/bench_vpn.py [--channels 1e4 1e5 1e6] [--steps 20]
+Run:  python benchmarks/bench_vpn.py [--channels 1e4 1e5 1e6] [--steps 20] [--two-phase-parts]
 
 Meshes are all-fluid structured boxes (every cell a pore, ~2 channels per pore), the network shape
 of a pore-dense specimen; the step cost depends only on the pore and channel counts. "step" is
@@ -72,6 +72,29 @@ def peer_table(steps):
         print(f"{'implicit, liquid, linear EOS':<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{yade:>9.0f}")
 
 
+def two_phase_parts_table(steps):
+    """What each part of the two-phase speed-up gives, in one run: the compiled Peng–Robinson split
+    and the one-step pressure predictor switched off in turn (the compiled flux pass stays on)."""
+    import solvers.fluids.two_phase as two_phase
+    from solvers.hydraulics.vpn.component import VirtualPoreNetwork
+
+    compiled, predictor = two_phase._both_peng_robinson, VirtualPoreNetwork._predicted_pressure
+    print("\nVPN two-phase step, parts of the split (YADE: 8 ms at ~12,000 pores, 61 ms at ~56,000 pores)")
+    print(f"{'split':<32}{'pores':>10}{'ms/step':>10}")
+    try:
+        for n_hex in (2000, 9300):
+            mesh = box_mesh(n_hex)
+            for label, use_compiled, use_predictor in (("compiled + predictor (default)", True, True),
+                                                       ("compiled, previous pressures", True, False),
+                                                       ("vectorised, previous pressures", False, False)):
+                two_phase._both_peng_robinson = compiled if use_compiled else (lambda *models: False)
+                VirtualPoreNetwork._predicted_pressure = predictor if use_predictor else (lambda self: None)
+                seconds = time_steps(mesh, CASES["two-phase, PR water+air"], steps)
+                print(f"{label:<32}{mesh.n_vp:>10}{1e3 * seconds:>10.2f}", flush=True)
+    finally:
+        two_phase._both_peng_robinson, VirtualPoreNetwork._predicted_pressure = compiled, predictor
+
+
 def equal_accuracy_table():
     from scenarios import pressure_diffusion_bar
 
@@ -88,7 +111,11 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--channels", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--two-phase-parts", action="store_true", help="only the table of the two-phase split's parts")
     args = parser.parse_args(argv)
+    if args.two_phase_parts:
+        two_phase_parts_table(args.steps)
+        return
     channel_step_table([int(c) for c in args.channels], args.steps)
     peer_table(args.steps)
     equal_accuracy_table()

@@ -133,14 +133,10 @@ def _pore_points(box, spacing, centres, radii, rng, margin):
     axes = [np.arange(lo[a] + 0.5 * spacing, hi[a], spacing) for a in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     grid = grid + rng.uniform(-0.25, 0.25, grid.shape) * spacing
-    k = min(12, len(radii))
-    d, idx = cKDTree(centres).query(grid, k=k)
-    d, idx = np.asarray(d).reshape(len(grid), k), np.asarray(idx).reshape(len(grid), k)
-    surface = d - radii[idx]
-    nearest = np.argmin(surface, axis=1)
-    clear = surface[np.arange(len(grid)), nearest]
-    keep = (clear > 0.5 * spacing) & np.all((grid > lo + margin) & (grid < hi - margin), axis=1)
-    return grid[keep], idx[np.arange(len(grid)), nearest][keep]
+    grid = grid[np.all((grid > lo + margin) & (grid < hi - margin), axis=1)]
+    owner, clear = geo.nearest_sphere(grid, centres, radii)
+    keep = clear > 0.5 * spacing
+    return grid[keep], owner[keep]
 
 
 def classify_cells(centroids, centres, radii):
@@ -212,7 +208,7 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
         points = np.concatenate([points, pore])
         owner = np.concatenate([owner, pore_owner])
     # merge points closer than a quarter of the spacing: of each close pair keep the earlier in the
-    # order box, circle, centre, surface (box points are never dropped)
+    # order box, circle, centre, surface, pore (box points are never dropped)
     close = cKDTree(points).query_pairs(0.25 * spacing, output_type="ndarray")
     if len(close):
         drop = np.zeros(len(points), dtype=bool)

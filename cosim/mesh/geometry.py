@@ -5,6 +5,8 @@ All functions take and return plain numpy arrays (nodes (N, 3) [m], cells (M, 4)
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
@@ -136,7 +138,19 @@ def channel_geometry(nodes, faces, centroid_a, centroid_b, gamma: float = 1.0):
     return length, gamma * gap, 0.5 * longest
 
 
-def pore_gap(points, centres, radii, candidates=None, k: int = 12):
+@dataclass(frozen=True)
+class GapSearch:
+    """Which spheres :func:`pore_gap` searched for each point: ``candidates`` (n, k), the points
+    and sphere centres at that time, and ``reach`` (n,), the distance to the farthest candidate
+    then (every other sphere's centre was at least that far)."""
+
+    candidates: np.ndarray
+    points: np.ndarray
+    centres: np.ndarray
+    reach: np.ndarray
+
+
+def pore_gap(points, centres, radii, search: GapSearch | None = None, k: int = 12):
     r"""Local gap of the pore space through each point [m]: the distances to the two nearest sphere
     surfaces, added, :math:`H(x) = d_1 + d_2` with :math:`d = \max(|x - c| - r, 0)`.
 
@@ -145,38 +159,89 @@ def pore_gap(points, centres, radii, candidates=None, k: int = 12):
     approximation); in a tube-like pore of diameter D it gives D, which overestimates the tube's
     conductance by at most 32/12. H depends on the packing only, not on the mesh.
 
-    ``candidates`` (n, k) are sphere indices to search (e.g. from an earlier call, for moved
-    spheres); without them the ``k`` nearest centres are taken and the search is widened for the
-    points where a farther, larger sphere could be nearer (doubling k for all points: wide radius
-    distributions cost more). Returns ``(gap, candidates)``.
+    The ``k`` nearest centres are searched, and the search widened (k doubled for all points)
+    while a farther, larger sphere could be nearer. ``search``, from an earlier call, re-measures
+    its candidates as the points and spheres move: still exact while no point and sphere have
+    moved together by more than the margin ``reach - rmax - d_2`` of the first search; otherwise
+    (or for another number of points or spheres) the search is redone. Returns ``(gap, search)``.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).ravel()
     if len(centres) < 2:
         raise ValueError(f"pore_gap needs at least two spheres, got {len(centres)}")
-    if candidates is None:
-        tree = cKDTree(centres)
-        k = min(k, len(centres))
-        rmax = float(radii.max())
-        while True:
-            candidates = np.asarray(tree.query(points, k=k)[1]).reshape(len(points), k)
-            gap, second, farthest = _two_nearest_surfaces(points, centres, radii, candidates)
-            # exact unless an unsearched sphere (centre beyond the k-th, radius <= rmax) is nearer
-            # than the second-nearest surface found
-            if k == len(centres) or not np.any(farthest - rmax < second):
-                return gap, candidates
-            k = min(2 * k, len(centres))
-    return _two_nearest_surfaces(points, centres, radii, candidates)[0], candidates
+    rmax = float(radii.max())
+    if search is not None and search.points.shape == points.shape and search.centres.shape == centres.shape:
+        gap, second, _ = _two_nearest_surfaces(points, centres, radii, search.candidates)
+        moved = np.linalg.norm(points - search.points, axis=1) + float(np.max(np.linalg.norm(centres - search.centres, axis=1)))
+        if not np.any(search.reach - moved - rmax < second):
+            return gap, search
+    tree = cKDTree(centres)
+    chunks = [_search_chunk(tree, points[s:s + _CHUNK], centres, radii, rmax, min(k, len(centres)))
+              for s in range(0, len(points), _CHUNK)]
+    width = max((c[1].shape[1] for c in chunks), default=min(k, len(centres)))
+    candidates = np.concatenate([np.pad(c[1], ((0, 0), (0, width - c[1].shape[1])), constant_values=-1) for c in chunks]) \
+        if chunks else np.zeros((0, width), dtype=np.int64)
+    gap = np.concatenate([c[0] for c in chunks]) if chunks else np.zeros(0)
+    reach = np.concatenate([c[2] for c in chunks]) if chunks else np.zeros(0)
+    return gap, GapSearch(candidates, points.copy(), centres.copy(), reach)
 
 
-@njit(cache=True)
+_CHUNK = 1 << 17  # points per KD-tree query (bounds the (n, k) temporaries); rows of chunks
+# searched less widely are padded with -1, which the kernels skip
+
+
+def _search_chunk(tree, points, centres, radii, rmax, k):
+    """Gap, candidates and reach of one chunk of points, widening k until exact."""
+    while True:
+        candidates = np.asarray(tree.query(points, k=k)[1]).reshape(len(points), k)
+        gap, second, farthest = _two_nearest_surfaces(points, centres, radii, candidates)
+        # exact unless an unsearched sphere (centre beyond the k-th, radius <= rmax) is nearer
+        # than the second-nearest surface found
+        if k == len(centres) or not np.any(farthest - rmax < second):
+            return gap, candidates, farthest
+        k = min(2 * k, len(centres))
+
+
+def nearest_sphere(points, centres, radii):
+    """The sphere whose surface is nearest to each point (n,) and that distance, clipped at 0 (n,) [m]
+    (0: inside a sphere); exact, searched as :func:`pore_gap`."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    radii = np.asarray(radii, dtype=np.float64).ravel()
+    if len(centres) == 1:
+        return np.zeros(len(points), dtype=np.int64), np.maximum(np.linalg.norm(points - centres[0], axis=1) - radii[0], 0.0)
+    gap, search = pore_gap(points, centres, radii)
+    n = len(points)
+    index, distance = np.empty(n, dtype=np.int64), np.empty(n)
+    _nearest_kernel(points, centres, radii, np.ascontiguousarray(search.candidates), index, distance)
+    return index, distance
+
+
+@njit(cache=True, error_model="numpy")
+def _nearest_kernel(points, centres, radii, candidates, index, distance):
+    for p in range(points.shape[0]):
+        best, arg = np.inf, -1
+        for k in range(candidates.shape[1]):
+            c = candidates[p, k]
+            if c < 0:
+                continue
+            d = np.sqrt((points[p, 0] - centres[c, 0]) ** 2 + (points[p, 1] - centres[c, 1]) ** 2
+                        + (points[p, 2] - centres[c, 2]) ** 2) - radii[c]
+            if d < best:
+                best, arg = d, c
+        index[p], distance[p] = arg, max(best, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
 def _surfaces_kernel(points, centres, radii, candidates, gap, second, farthest):
     for p in range(points.shape[0]):
         d1 = d2 = np.inf
         far = 0.0
         for k in range(candidates.shape[1]):
             c = candidates[p, k]
+            if c < 0:
+                continue
             dc = np.sqrt((points[p, 0] - centres[c, 0]) ** 2 + (points[p, 1] - centres[c, 1]) ** 2
                          + (points[p, 2] - centres[c, 2]) ** 2)
             far = max(far, dc)

@@ -76,7 +76,7 @@ class SharedMesh:
         self.node_offset = np.zeros((n, 3)) if node_offset is None else np.asarray(node_offset, np.float64)
         self.epoch = int(epoch)
         self.sphere_centres = self.sphere_radii = None
-        self._gap_candidates = {}
+        self._gap_searches = {}
         self._build_topology()
         self._update_geometry()
         self.built_volumes = self.volumes.copy()
@@ -187,14 +187,14 @@ class SharedMesh:
         if self.sphere_centres is None:
             raise ValueError("this mesh was not built from a sphere packing, so it has no pore gaps "
                              "(use apertures from the cell faces)")
-        gap, self._gap_candidates[key] = geo.pore_gap(points, self.sphere_centres, self.sphere_radii,
-                                                      self._gap_candidates.get(key))
+        gap, self._gap_searches[key] = geo.pore_gap(points, self.sphere_centres, self.sphere_radii,
+                                                    self._gap_searches.get(key))
         return gap
 
     def channel_gap(self) -> np.ndarray:
         """Local gap of the pore space at each channel's face centroid (C,) [m]
         (:func:`~cosim.mesh.geometry.pore_gap`: mesh-independent; the nearest spheres are searched
-        once and re-measured as the spheres move)."""
+        once and re-measured as the spheres move, searched again when they have moved too far)."""
         return self._gap("channel", self.face_centroid[self.channel_face])
 
     def boundary_gap(self) -> np.ndarray:

@@ -115,7 +115,7 @@ def dpressure_ddensity_kernel(rho, T, Tc, Pc, omega, M, shift, out):
         out[i] = -dP_dv * M / (rho[i] * rho[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _density_and_slope(P, T, a_alpha, b, M, shift, root_code):
     """rho and (dP/drho)_T at P, T in one pass (as density_kernel and dpressure_ddensity_kernel),
     given a alpha(T) and b of :func:`_attraction_covolume`."""
@@ -130,7 +130,7 @@ def _density_and_slope(P, T, a_alpha, b, M, shift, root_code):
     return rho, -dP_dv * M / (rho * rho)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # x/0 gives inf/nan (then the safeguards), as in numpy
 def split_log_pressure_kernel(m_q, m_p, V, T, x0, liquid, liquid_root, gas, gas_root, rtol, final_step2,
                               max_iterations, step_limit, ceiling, P, rho_q, rho_p, unbounded, converged):
     """The safeguarded Newton on g(ln P) of :mod:`solvers.fluids.two_phase`, pore by pore, for two

@@ -169,8 +169,8 @@ def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, ma
     """:func:`_solve_log_pressure` for two Peng–Robinson phases: the same iteration compiled pore by
     pore (:func:`.cubic_roots.split_log_pressure_kernel`): each pore stops when it has converged,
     with no array bookkeeping, and takes its last small Newton step without another EOS call
-    (``_FINAL_STEP2``); 2x faster than the vectorised loop from a cold start at 2e5 pores, 1.2x
-    warm-started (``/tmp``-free measurement: tests' pores, BENCHMARKS.md)."""
+    (``_FINAL_STEP2``); measured 2x faster than the vectorised loop from a cold start on 2e5
+    random pores, 1.2x from a warm start (BENCHMARKS.md, fluids)."""
     from .cubic_roots import split_log_pressure_kernel
     from .peng_robinson import _ROOT_CODES
 

@@ -17,11 +17,13 @@ slows convergence, and it is refactorised when an iteration fails to halve the r
 stops when the mass residual is below ``newton_tolerance`` of the pore's mass (or, if larger, the
 round-off of its flux sum, 100 ulps of :math:`\Delta t \sum_f |M_f|`; the residual is summed from
 the fluxes, differences first), or the pressure update below ``newton_tolerance`` of the largest
-pressure. After
-convergence each pore gets the mass the EOS gives at its new pressure, and the difference between
-their total and the conservative total :math:`\sum_i m_i^n - \Delta t \sum_b M_b` (only the
-boundary fluxes change it; the difference is the summed Newton residual, within the tolerance) is shared out as one uniform pressure change; the total mass is
-thus conserved exactly. (Updating each pore's mass by its fluxes instead would be conservative pore
+pressure. After convergence each pore gets the mass the EOS gives at its new pressure, and in
+each connected part of the network the difference between their total and the conservative total
+:math:`\sum_i m_i^n - \Delta t \sum_b M_b` (only the boundary fluxes of the part change it; the
+difference is the summed Newton residual, within the tolerance) is shared out as one uniform
+pressure change of the part. The mass of every part, and so the total, is conserved exactly (a
+sealed part keeps its mass); a single pore's mass change differs from its flux divergence by its
+Newton residual. (Updating each pore's mass by its fluxes instead would be conservative pore
 by pore, but when ``dt`` exceeds a pore's relaxation time :math:`V/(g\,\partial_\rho P)` by many
 orders, as in a liquid network stepped in seconds, it turns the round-off of the flux sums into
 pressure errors of that many orders.)
@@ -62,6 +64,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         self._lu_key = None
         self.factorisations = 0
         self.newton_iterations = 0
+        self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
+        self._parts_key = None
 
     @property
     def _model(self):
@@ -90,6 +94,17 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         gb = np.where(out, rho[hb] * cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hb]),
                       held_rho * cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu))
         return g, gb
+
+    def _parts(self):
+        """Connected parts of the network through open channels (h b > 0): ``(label (V,), count)``."""
+        key = (id(self.mesh), hash(self._h.tobytes()), hash(self._b.tobytes()))
+        if self._parts_key != key:
+            n = len(self.volume)
+            open_ = (self._h > 0.0) & (self._b > 0.0)
+            graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
+            self._part_count, self._part_label = connected_components(graph, directed=False)
+            self._parts_key = key
+        return self._part_label, self._part_count
 
     def _laplacian(self, g, gb):
         n, i, j = len(self.volume), self._i, self._j
@@ -172,17 +187,21 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             if norm > tol:
                 raise RuntimeError(f"hydraulics.vpn_implicit: Newton did not converge in "
                                    f"{self.options.max_newton_iterations} iterations (residual {norm:.3g})")
-        # masses: those of the EOS at the Newton pressures, plus a uniform-pressure share of the
-        # difference to the conservative total, so that the total is exactly the
+        # masses: those of the EOS at the Newton pressures, plus a uniform-pressure share (per
+        # connected part) of the difference to the conservative total, so that the total is exactly the
         # conservative one while each pore keeps the Newton pressure (the conservative update pore by
         # pore turns the flux round-off, eps dt sum|M|, into pressure errors dt/tau times larger)
         flux = g * (P[i] - P[j])
         rho = model.density(P, T)
         m_new = V_new * rho
         compliance = V_new / model.dpressure_ddensity(rho, T)
-        # the total changes only by what crosses the boundary (channel fluxes cancel pairwise)
-        boundary_out = np.sum(gb * (P[hb] - self._held_pressure)) - np.sum(inflow)
-        m_new += compliance * ((np.sum(m_old) - dt * boundary_out - np.sum(m_new)) / np.sum(compliance))
+        # each connected part of the network changes only by what crosses the boundary into it
+        # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
+        label, parts = self._parts()
+        boundary_out = np.bincount(hb, gb * (P[hb] - self._held_pressure), n) - inflow
+        self.boundary_outflow += dt * float(np.sum(boundary_out))
+        target = np.bincount(label, m_old - dt * boundary_out, parts)
+        m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
         if self.phases == "liquid":
             self.liquid_mass = m_new
             self._sum_q += dt * flux
@@ -198,8 +217,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.
 
         Each iteration solves the linear network with the upwind mass conductances of the current
-        iterate (exact in one iteration for a liquid of constant density and viscosity). Pores not
-        connected to a pressure-held face keep their pressure (their level is not set by the flow).
+        iterate (for a liquid of constant density and viscosity the first is the answer and the
+        second confirms it). Pores not connected to a pressure-held face keep their pressure (their
+        level is not set by the flow); a mass-flow inflow into such a part has no steady state
+        and raises ``ValueError``.
         The masses become those of the EOS at the new pressures (the steady state is not reached by
         mass exchange, so this is not a conservative update); published fluxes are the steady ones.
         Raises ``ValueError`` without a pressure-held face and ``RuntimeError`` if the iterations
@@ -218,6 +239,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         _, label = connected_components(graph, directed=False)
         live = np.isin(label, np.unique(label[self._held_vp[gb > 0.0]]))
         inflow = self._inflow()
+        if np.any(np.asarray(inflow)[~live] != 0.0) if np.ndim(inflow) else False:
+            raise ValueError("hydraulics: a mass-flow face feeds pores with no path to a pressure-held face: "
+                             "no steady state")
         for iteration in range(1, max_iterations + 1):
             L = self._laplacian(g, gb).tocsr()[live][:, live].tocsc()
             rhs = (np.bincount(self._held_vp, gb * self._held_pressure, n) + inflow)[live]

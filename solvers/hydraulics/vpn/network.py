@@ -72,9 +72,11 @@ def boundary_half_channels(mesh, faces, gamma: float, aperture: str = "face"):
     cells = mesh.boundary_cell[faces]
     c = mesh.centroids[cells]
     f = mesh.boundary_centroid[faces]
-    length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
-    if aperture == "gap":
+    if aperture == "gap":  # the face's projected area from the geometric (gamma-free) slot
+        length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, 1.0)
         h, b = gap_apertures(h * b, mesh.boundary_gap()[faces], gamma)
+    else:
+        length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
     return mesh.cell_vp[cells], 0.5 * length, h, b
 
 
@@ -86,8 +88,8 @@ def gap_apertures(area_perp, gap, gamma: float):
 
     so the channel's cross-section is the face's and its cubic-law conductance
     :math:`h^3 b / (12 \mu L) = \gamma^3 H^2 A_\perp / (12 \mu L)` is a two-point flux of the local
-    permeability :math:`H^2/12`: it does not depend on the cell size. A zero gap (a face inside the
-    solid) gives a closed channel (h = 0, b = 0).
+    permeability :math:`H^2/12`: it does not depend on the cell size. A zero gap (a face centroid
+    inside two overlapping spheres) gives a closed channel (h = 0, b = 0).
     """
     gap = np.asarray(gap, dtype=np.float64)
     width = np.divide(area_perp, gap, out=np.zeros_like(gap), where=gap > 0.0)
@@ -184,7 +186,7 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
     return force
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _layers(h, b, L, a, mu_q, mu_p):
     """Scalar :func:`.channel_flow.two_layer_conductances` (same formulas, same order)."""
     s = min(max(a, 0.0), 1.0)
@@ -196,7 +198,7 @@ def _layers(h, b, L, a, mu_q, mu_p):
             scale / mu_p * max(c * c * (0.5 * (1.0 - eta) - c / 6.0), 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # x/0 gives inf/nan as numpy does (then nan_to_num), not an exception
 def _two_phase_rates_kernel(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p,
                             hv, hh, hb, hL, hP, ha, hrho_q, hrho_p, hmu_q, hmu_p,
                             flux_q, flux_p, out_q, out_p, s):

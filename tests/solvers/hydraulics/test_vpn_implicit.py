@@ -1,6 +1,7 @@
 """The implicit single-phase VPN: conservation, agreement with the explicit one, refusals, reuse.
 
-Expected values: exact conservation of the conservative flux update; the explicit backend's
+Expected values: exact conservation of each connected part's mass (the EOS masses at the Newton
+pressures, corrected per part to the total that the boundary fluxes allow); the explicit backend's
 solution of the same problem (both converge to the same network ODE as the step shrinks).
 """
 
@@ -22,7 +23,7 @@ def test_closed_network_conserves_mass():
     m0 = comp.total_masses()[0]
     for _ in range(200):
         comp.step(1e-9)
-    assert abs(comp.total_masses()[0] - m0) <= 1e-12 * m0  # conservative update: round-off only
+    assert abs(comp.total_masses()[0] - m0) <= 1e-12 * m0  # the per-part total is kept exactly: round-off only
     assert np.ptp(comp.pressure) < 1e-3 * 1e7  # and it equalises
     assert comp.factorisations <= 3  # one LU reused over steps at fixed dt and mesh
 

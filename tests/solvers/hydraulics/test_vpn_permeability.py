@@ -37,21 +37,22 @@ def test_pore_gap_search_equals_the_search_over_every_sphere():
     rng = np.random.default_rng(0)
     centres, radii = rng.uniform(0.0, 0.01, (150, 3)), rng.uniform(0.0003, 0.003, 150)
     x = rng.uniform(0.0, 0.01, (2000, 3))
-    gap, candidates = pore_gap(x, centres, radii, k=4)
+    gap, search = pore_gap(x, centres, radii, k=4)
     every, _ = pore_gap(x, centres, radii, k=len(radii))
-    assert candidates.shape[1] > 4  # it did widen
+    assert search.candidates.shape[1] > 4  # it did widen
     np.testing.assert_array_equal(gap, every)  # the same spheres, the same arithmetic
 
 
 def test_pore_gap_follows_moved_spheres():
     s = random_packing([0.01, 0.01, 0.01], (0.001, 0.0015), porosity=0.4, overlap=0.2, seed=2)
     x = np.random.default_rng(1).uniform(0.0, 0.01, (1000, 3))
-    _, candidates = pore_gap(x, s.positions, s.radii)
-    moved = s.positions + np.random.default_rng(2).normal(0.0, 1e-5, s.positions.shape)
-    again, _ = pore_gap(x, moved, s.radii, candidates=candidates)
-    fresh, _ = pore_gap(x, moved, s.radii)
-    # moves of 10 um do not change which spheres are the two nearest of a point here
-    np.testing.assert_array_equal(again, fresh)
+    _, search = pore_gap(x, s.positions, s.radii)
+    for sd in (1e-5, 1e-3):  # small moves re-measure the same candidates; large ones search again
+        moved = s.positions + np.random.default_rng(2).normal(0.0, sd, s.positions.shape)
+        again, after = pore_gap(x, moved, s.radii, search)
+        fresh, _ = pore_gap(x, moved, s.radii)
+        np.testing.assert_array_equal(again, fresh)  # exact either way
+        assert (after is search) == (sd == 1e-5)
 
 
 def test_gap_apertures_keep_the_face_cross_section_and_close_at_zero_gap():
@@ -111,16 +112,26 @@ def test_large_implicit_steps_reach_the_steady_state_without_overshoot(small_mes
     comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "initial_pressure": 1e5, "boundary": HELD_Z})
     comp.initialize(small_mesh, FieldStore())
     m0 = comp.total_masses()[0]
+    label, _ = comp._parts()
+    live = np.isin(label, label[comp._held_vp])  # the parts of the network the held faces reach
+    assert 0 < live.sum() < len(live)  # this mesh has sealed pores too
     for _ in range(3):
         comp.step(1.0)
-    # 1 Pa = 1e-5 of the drop: the total-mass correction shifts all pores by ~0.5 Pa here (the
-    # summed Newton residual over the pores' compliance)
+    # 1 Pa = 1e-5 of the drop: the mass correction of each part shifts its pores by ~0.5 Pa here
+    # (the summed Newton residual over the part's compliance)
     assert comp.pressure.min() > 1e5 - 1.0 and comp.pressure.max() < 2e5 + 1.0
+    # the total changes by what left through the held faces (net), to the round-off of the gross
+    # flow through them (in and out, each ~the flow through the mid-plane; ~30x the content here)
+    from solvers.hydraulics.vpn.permeability import flow_through_plane
+
+    gross = 2 * 3.0 * abs(flow_through_plane(small_mesh, comp._i, comp._j, comp.channel_fluxes()[0], 2, 0.01))
+    assert gross > 10 * m0
+    assert abs(comp.total_masses()[0] - (m0 - comp.boundary_outflow)) < 1e-12 * gross
+    # sealed pores neither gain nor lose: their pressure stays the initial one to round-off
+    np.testing.assert_allclose(comp.pressure[~live], 1e5, rtol=1e-9)
     stepped = comp.pressure.copy()
     comp.solve_steady()
-    live = np.abs(stepped - 1e5) > 0  # pores cut off from the held faces keep the initial pressure in both
     assert np.max(np.abs(stepped - comp.pressure)[live]) < 1.0
-    assert comp.total_masses()[0] != m0  # mass did flow in (the network is open)
 
 
 @pytest.fixture(scope="module")
@@ -161,3 +172,25 @@ def test_gap_permeability_converges_over_mesh_seeds(small_specimen):
     changes = np.abs(np.diff(means))
     assert np.all(changes[1:] < changes[:-1] / np.sqrt(2))  # at least first order at every doubling
     assert changes[-1] < 0.02 * means[-1]  # within 2 % from 96 to 192 (measured 0.9 %)
+
+
+def test_gamma_scales_interior_and_boundary_channels_alike(small_mesh):
+    # gap apertures: conductance gamma^3 H^2 A_perp / (12 mu L) through every face, a held face's
+    # half-channel included (its A_perp from the gamma-free slot of channel_geometry)
+    from cosim.mesh.geometry import channel_geometry
+
+    gamma = 0.5
+    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "gamma": gamma, "boundary": HELD_Z})
+    comp.initialize(small_mesh, FieldStore())
+    m = small_mesh
+    area = m.channel_aperture * m.channel_width
+    gap = m.channel_gap()
+    open_ = gap > 0
+    np.testing.assert_allclose((comp._h**3 * comp._b)[open_] / (gap**2 * area)[open_], gamma**3, rtol=1e-12)
+    faces = comp._held_faces
+    c = m.centroids[m.boundary_cell[faces]]
+    f = m.boundary_centroid[faces]
+    _, h0, b0 = channel_geometry(m.nodes, m.boundary_nodes[faces], c, 2 * f - c, 1.0)
+    bgap = m.boundary_gap()[faces]
+    held = bgap > 0
+    np.testing.assert_allclose((comp._held_h**3 * comp._held_b)[held] / (bgap**2 * h0 * b0)[held], gamma**3, rtol=1e-12)
