@@ -95,12 +95,17 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                       held_rho * cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu))
         return g, gb
 
-    def _parts(self):
-        """Connected parts of the network through open channels (h b > 0): ``(label (V,), count)``."""
-        key = (id(self.mesh), hash(self._h.tobytes()), hash(self._b.tobytes()))
+    def _geometry_key(self):
+        """Identifies the channel geometry (it is recomputed at every exchange, mostly unchanged)."""
+        return id(self.mesh), hash(self._h.tobytes()), hash(self._b.tobytes())
+
+    def _parts(self, key=None):
+        """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
+        ``(label (V,), count)``."""
+        key = self._geometry_key() if key is None else key
         if self._parts_key != key:
             n = len(self.volume)
-            open_ = (self._h > 0.0) & (self._b > 0.0)
+            open_ = self._h**3 * self._b > 0.0
             graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
             self._part_count, self._part_label = connected_components(graph, directed=False)
             self._parts_key = key
@@ -125,7 +130,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         V_new = self.volume + dt * self.volume_rate
         g, gb = self._conductances()
         L = self._laplacian(g, gb)
-        key = (dt, id(self.mesh), hash(self._h.tobytes()))  # mesh geometry and step; the rest is left to Newton
+        geometry = self._geometry_key()
+        key = (dt, geometry)  # mesh geometry and step; the rest is left to Newton
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
         n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
@@ -197,7 +203,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         compliance = V_new / model.dpressure_ddensity(rho, T)
         # each connected part of the network changes only by what crosses the boundary into it
         # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
-        label, parts = self._parts()
+        label, parts = self._parts(geometry)
         boundary_out = np.bincount(hb, gb * (P[hb] - self._held_pressure), n) - inflow
         self.boundary_outflow += dt * float(np.sum(boundary_out))
         target = np.bincount(label, m_old - dt * boundary_out, parts)
@@ -234,12 +240,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         n = len(self.volume)
         P = self.pressure.copy()
         g, gb = self._conductances()
-        open_ = g > 0.0
-        graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
-        _, label = connected_components(graph, directed=False)
+        label, _ = self._parts()
         live = np.isin(label, np.unique(label[self._held_vp[gb > 0.0]]))
-        inflow = self._inflow()
-        if np.any(np.asarray(inflow)[~live] != 0.0) if np.ndim(inflow) else False:
+        inflow = np.broadcast_to(self._inflow(), (n,))
+        if np.any(inflow[~live] != 0.0):
             raise ValueError("hydraulics: a mass-flow face feeds pores with no path to a pressure-held face: "
                              "no steady state")
         for iteration in range(1, max_iterations + 1):

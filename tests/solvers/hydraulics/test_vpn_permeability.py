@@ -194,3 +194,14 @@ def test_gamma_scales_interior_and_boundary_channels_alike(small_mesh):
     bgap = m.boundary_gap()[faces]
     held = bgap > 0
     np.testing.assert_allclose((comp._held_h**3 * comp._held_b)[held] / (bgap**2 * h0 * b0)[held], gamma**3, rtol=1e-12)
+
+
+def test_steady_solve_refuses_inflow_with_no_way_out():
+    # every channel closed (h^3 underflows to 0): the mass fed at xmin cannot reach the held xmax
+    mesh = SharedMesh.structured_box([[0, 0, 0], [4e-3, 1e-3, 1e-3]], (4, 1, 1), solid=False)
+    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "gamma": 1e-120,
+                                "boundary": {"xmin": {"kind": "mass_flow", "value": 1e-6},
+                                             "xmax": {"kind": "pressure", "value": 1e5}}})
+    comp.initialize(mesh, FieldStore())
+    with pytest.raises(ValueError, match="no path to a pressure-held face"):
+        comp.solve_steady()
