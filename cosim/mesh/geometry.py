@@ -205,39 +205,23 @@ def _search_chunk(tree, points, centres, radii, rmax, k):
 
 def nearest_sphere(points, centres, radii):
     """The sphere whose surface is nearest to each point (n,) and that distance, clipped at 0 (n,) [m]
-    (0: inside a sphere); exact, searched as :func:`pore_gap`."""
+    (0: inside a sphere, and the sphere is then one that contains it); exact, searched as :func:`pore_gap`."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
     radii = np.asarray(radii, dtype=np.float64).ravel()
     if len(centres) == 1:
         return np.zeros(len(points), dtype=np.int64), np.maximum(np.linalg.norm(points - centres[0], axis=1) - radii[0], 0.0)
-    gap, search = pore_gap(points, centres, radii)
-    n = len(points)
-    index, distance = np.empty(n, dtype=np.int64), np.empty(n)
-    _nearest_kernel(points, centres, radii, np.ascontiguousarray(search.candidates), index, distance)
-    return index, distance
+    _, search = pore_gap(points, centres, radii)
+    first, _, _, nearest = _surfaces(points, centres, radii, search.candidates)
+    return nearest, first
 
 
 @njit(cache=True, error_model="numpy")
-def _nearest_kernel(points, centres, radii, candidates, index, distance):
-    for p in range(points.shape[0]):
-        best, arg = np.inf, -1
-        for k in range(candidates.shape[1]):
-            c = candidates[p, k]
-            if c < 0:
-                continue
-            d = np.sqrt((points[p, 0] - centres[c, 0]) ** 2 + (points[p, 1] - centres[c, 1]) ** 2
-                        + (points[p, 2] - centres[c, 2]) ** 2) - radii[c]
-            if d < best:
-                best, arg = d, c
-        index[p], distance[p] = arg, max(best, 0.0)
-
-
-@njit(cache=True, error_model="numpy")
-def _surfaces_kernel(points, centres, radii, candidates, gap, second, farthest):
+def _surfaces_kernel(points, centres, radii, candidates, first, second, farthest, nearest):
     for p in range(points.shape[0]):
         d1 = d2 = np.inf
         far = 0.0
+        arg = -1
         for k in range(candidates.shape[1]):
             c = candidates[p, k]
             if c < 0:
@@ -247,18 +231,26 @@ def _surfaces_kernel(points, centres, radii, candidates, gap, second, farthest):
             far = max(far, dc)
             d = max(dc - radii[c], 0.0)
             if d < d1:
-                d1, d2 = d, d1
+                d1, d2, arg = d, d1, c
             elif d < d2:
                 d2 = d
-        gap[p], second[p], farthest[p] = d1 + d2, d2, far
+        first[p], second[p], farthest[p], nearest[p] = d1, d2, far, arg
+
+
+def _surfaces(points, centres, radii, candidates):
+    """Over ``candidates`` (n, k): the nearest and second-nearest surface distances d_1, d_2
+    (clipped at 0), the farthest candidate's centre distance, and the nearest sphere (n,)."""
+    n = len(points)
+    first, second, farthest, nearest = np.empty(n), np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+    _surfaces_kernel(points, centres, radii, np.ascontiguousarray(candidates, dtype=np.int64),
+                     first, second, farthest, nearest)
+    return first, second, farthest, nearest
 
 
 def _two_nearest_surfaces(points, centres, radii, candidates):
     """``d_1 + d_2`` and ``d_2`` over ``candidates`` (n, k), and the farthest candidate's centre distance (n,)."""
-    n = len(points)
-    gap, second, farthest = np.empty(n), np.empty(n), np.empty(n)
-    _surfaces_kernel(points, centres, radii, np.ascontiguousarray(candidates, dtype=np.int64), gap, second, farthest)
-    return gap, second, farthest
+    first, second, farthest, _ = _surfaces(points, centres, radii, candidates)
+    return first + second, second, farthest
 
 
 def structured_box_cells(shape):
