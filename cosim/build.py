@@ -84,5 +84,18 @@ def build_run(scene: Scene) -> Run:
     return Run(scene, specimen, mesh, components)
 
 
+def build_coupler(scene: Scene, run: Run):
+    """The coupler of ``scene.coupling.scheme`` (entry-point group ``cosim.couplers``) driving ``run``.
+
+    Wiring errors (a read field with no writer, two writers, a bad order) become a SceneError.
+    """
+    try:
+        factory = registry.get_coupler(scene.coupling.scheme)
+        return factory(run.components, scene=scene, mesh=run.mesh, prescribed=prescribed_values(scene),
+                       particle_count=run.specimen.n_particles, remesher=run.remesher)
+    except ValueError as err:
+        raise SceneError(str(err).strip().splitlines()[0]) from None
+
+
 def prescribed_values(scene: Scene) -> dict:
     return {k: np.asarray(v) for k, v in scene.prescribed.items()}

@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a scene without running it")
     val.add_argument("scene")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    sub.add_parser("list", help="list the registered component backends")
+    sub.add_parser("list", help="list the registered component backends and coupling schemes")
     return p
 
 
@@ -61,13 +61,13 @@ def cmd_list(args) -> int:
     width = max((len(n) for n, _ in rows), default=0)
     for name, doc in rows:
         print(f"{name:<{width}}  {doc}")
+    schemes = registry.couplers()
+    print("coupling schemes: " + (", ".join(sorted(schemes)) if schemes else "none installed"))
     return 0
 
 
 def cmd_run(args) -> int:
-    from couplers import SequentialCoupler, macro_steps
-
-    from cosim.build import build_run, prescribed_values
+    from cosim.build import build_coupler, build_run
     from cosim.io import RunWriter
 
     scene_path = Path(args.scene)
@@ -75,14 +75,9 @@ def cmd_run(args) -> int:
     out = _output_path(scene, scene_path, args.output)
     if not out.parent.exists():
         raise SceneError(f"output {str(out)!r}: folder {str(out.parent)!r} does not exist")
-    n_steps = macro_steps(scene.time.end, scene.coupling.dt)  # whole: the scene checked it
+    n_steps = round(scene.time.end / scene.coupling.dt)  # whole: the scene checked it
     run = build_run(scene)  # every input is validated before the output file is opened
-    try:
-        coupler = SequentialCoupler(run.components, dt=scene.coupling.dt, mesh=run.mesh, safety=scene.coupling.safety,
-                                    order=scene.coupling.order, prescribed=prescribed_values(scene),
-                                    particle_count=run.specimen.n_particles, remesher=run.remesher)
-    except ValueError as err:  # wiring: a read field with no writer, two writers, a bad order
-        raise SceneError(str(err)) from None
+    coupler = build_coupler(scene, run)
     show = not args.no_progress and sys.stderr.isatty()
     from tqdm import tqdm
 

@@ -10,6 +10,23 @@ One macro step of a sequential coupler, for each component in order::
     for _ in range(n):              # n = ceil(dt / (safety * comp.max_dt()))
         comp.step(dt / n)
     comp.publish(fields)            # give what it writes
+
+What every coupling scheme relies on (:mod:`cosim.testing` checks it for any backend):
+
+- **Initial exchange first.** Every component is initialised, then every component publishes its
+  initial values, before any component reads. A component that takes a reference from another's
+  field (the DEM's reference temperature, the pores' temperature) takes it in its first
+  :meth:`~Component.receive` from that published initial value, never from a default of its own.
+- **Exchange is pure.** ``publish`` and ``receive`` change no state: publishing twice gives the same
+  fields. Averages over sub-steps are reset at the start of the next macro step (the first ``step``
+  after a ``receive``), not by ``publish``.
+- **State is data.** ``save_state`` returns arrays and scalars only (nested in dicts, lists or
+  tuples), so that it can go into the run file as a checkpoint; ``restore_state`` then ``step``
+  gives bit-identical results to ``step``.
+- **A step that cannot be taken says so.** A component that cannot take a step (beyond its limit,
+  Newton not converged, a non-finite value) raises :class:`StepFailed` (or its subclass
+  :class:`StepTooLargeError`) with one sentence, leaving its state as before the step; the coupler
+  can then retry smaller.
 """
 
 from __future__ import annotations
@@ -34,7 +51,7 @@ class Component(Protocol):
         """Largest stable (and accurate) sub-step now [s]; ``inf`` if unlimited."""
 
     def step(self, dt: float) -> None:
-        """Advance own state by ``dt`` [s]; refuse (raise) a step it cannot take stably."""
+        """Advance own state by ``dt`` [s]; raise :class:`StepFailed`, state unchanged, if it cannot."""
 
     def receive(self, fields: FieldStore) -> None:
         """Exchange: take what it reads."""
@@ -43,7 +60,7 @@ class Component(Protocol):
         """Exchange: give what it writes."""
 
     def save_state(self) -> object:
-        """An opaque copy of the state, for fixed-point iteration and checkpoints."""
+        """A copy of the state made of arrays and scalars only, for fixed-point iteration and checkpoints."""
 
     def restore_state(self, state: object) -> None:
         """Return to a state from :meth:`save_state`."""
@@ -52,8 +69,17 @@ class Component(Protocol):
         """Move own cell data to the new mesh."""
 
 
-class StepTooLargeError(ValueError):
-    """A component was asked for a step beyond its stability limit."""
+class StepFailed(RuntimeError):
+    """A component could not take the step it was asked for; its state is as before the step.
+
+    The message is one sentence naming the component and the reason (Newton not converged after k
+    iterations, a non-finite value in field X at entity i, ...). An adaptive coupler rolls the macro
+    step back and retries it smaller.
+    """
+
+
+class StepTooLargeError(StepFailed, ValueError):
+    """A component was asked for a step beyond its stability limit (a :class:`StepFailed`)."""
 
 
 class BuildContext:

@@ -11,6 +11,11 @@ Entities and their sizes:
 ``cell``      one row per tetrahedron of the shared mesh, solid and fluid (M)
 ``vp``        one row per virtual pore = fluid cell, in the order of ``SharedMesh.fluid_cells`` (V)
 ``channel``   one row per channel = face between two fluid cells (C)
+``contact_channel``  one row per contact channel of the pore network: a channel through a contact
+              disc between two spheres, joining two fluid cells (K, in the order of
+              ``SharedMesh.contact_channel_vp``; 0 rows on a mesh that has none)
+``boundary``  one row per boundary face of the shared mesh, in the order of
+              ``SharedMesh.boundary_cell`` (solid and fluid faces alike)
 ``global``    a single value for the whole specimen
 """
 
@@ -21,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ENTITIES = ("particle", "bond", "cell", "vp", "channel", "global")
+ENTITIES = ("particle", "bond", "cell", "vp", "channel", "contact_channel", "boundary", "global")
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,15 @@ VOCABULARY: dict[str, FieldSpec] = {
         _spec("channel.mass_flux", np.float64, (), "kg/s", "total mass flow rate, positive from first to second cell"),
         _spec("channel.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate, first to second cell"),
         _spec("channel.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate, first to second cell"),
+        _spec("contact_channel.mass_flux", np.float64, (), "kg/s",
+              "total mass flow rate through a contact channel, positive from its first to its second pore"),
+        _spec("contact_channel.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate, first to second pore"),
+        _spec("contact_channel.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate, first to second pore"),
+        _spec("contact_channel.aperture", np.float64, (), "m", "hydraulic aperture h0 + opening of the contact channel"),
+        _spec("boundary.mass_flux", np.float64, (), "kg/s",
+              "fluid mass flow rate through a boundary face, positive out of the specimen (0 on solid faces)"),
+        _spec("boundary.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate out through a boundary face"),
+        _spec("boundary.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate out through a boundary face"),
         _spec("assembly.stress", np.float64, (3, 3), "Pa", "Love-Weber average stress of the assembly"),
         _spec("assembly.broken_bonds_tension", np.int64, (), "1", "bonds broken in tension so far"),
         _spec("assembly.broken_bonds_shear", np.int64, (), "1", "bonds broken in shear so far"),
@@ -149,6 +163,13 @@ class FieldStore:
 
     def get(self, name: str, default=None):
         return self._data.get(name, default) if name in self else default
+
+    def copy(self) -> "FieldStore":
+        """An independent copy: the same entity sizes and a copy of every array."""
+        other = FieldStore()
+        other._sizes = dict(self._sizes)
+        other._data = {k: v.copy() for k, v in self._data.items()}
+        return other
 
     def names(self) -> list[str]:
         return sorted(self._data)

@@ -1,4 +1,10 @@
-"""Component backends found by name through the entry-point group ``cosim.components``.
+"""Component backends and coupling schemes found by name through entry points.
+
+Components: group ``cosim.components``. Coupling schemes: group ``cosim.couplers``, registered as
+``"<scheme>" = "package.module:factory"``, called as
+``factory(components, *, scene, mesh, prescribed, particle_count, remesher) -> coupler`` (a coupler
+has ``initialize()``, ``run(end, on_step)``, ``records``, ``time``, ``fields`` and ``mesh``).
+
 
 A backend is registered as ``"<physics>.<name>" = "package.module:factory"`` (e.g.
 ``"thermal.fvm" = "solvers.thermal:create_fvm"``), so a third-party package adds one in its own
@@ -11,6 +17,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 
 GROUP = "cosim.components"
+COUPLER_GROUP = "cosim.couplers"
 
 
 def available() -> dict[str, object]:
@@ -38,3 +45,16 @@ def describe() -> list[tuple[str, str]]:
         except Exception as err:  # a broken third-party backend must not hide the others
             rows.append((name, f"(fails to load: {err})"))
     return rows
+
+
+def couplers() -> dict[str, object]:
+    """Registered coupling schemes: ``{"lie": EntryPoint, ...}`` (not imported)."""
+    return {ep.name: ep for ep in entry_points(group=COUPLER_GROUP)}
+
+
+def get_coupler(scheme: str):
+    """The factory of coupling ``scheme``; a one-line ValueError naming the allowed ones if unknown."""
+    found = couplers()
+    if scheme not in found:
+        raise ValueError(f"coupling.scheme = {scheme!r}: unknown scheme; allowed: {', '.join(sorted(found)) or 'none installed'}")
+    return found[scheme].load()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 import sys
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -88,10 +88,20 @@ class PhysicsSection(BaseModel):
 
 
 class CouplingSection(_Strict):
-    scheme: Literal["sequential"] = "sequential"
+    scheme: str = Field("lie", description="coupling scheme, registered in the entry-point group cosim.couplers")
     dt: float = Field(gt=0, description="macro step [s]")
     safety: float = Field(0.9, gt=0, le=1, description="sub-steps are at most safety * max_dt")
     order: list[str] | None = Field(None, description="component order within a macro step")
+
+    @field_validator("scheme")
+    @classmethod
+    def _registered(cls, scheme):
+        from cosim import registry
+
+        known = registry.couplers()
+        if scheme not in known:
+            raise ValueError(f"unknown coupling scheme; allowed: {', '.join(sorted(known)) or 'none installed'}")
+        return scheme
 
 
 class TimeSection(_Strict):

@@ -188,3 +188,10 @@ class SequentialCoupler:
             if on_step is not None:
                 on_step(self, record)
         return self.records
+
+
+def create_lie(components, *, scene, mesh=None, prescribed=None, particle_count=None, remesher=None):
+    """Sequential (Lie) splitting in ``coupling.order``: each component sees the others' new values."""
+    c = scene.coupling
+    return SequentialCoupler(components, dt=c.dt, mesh=mesh, safety=c.safety, order=c.order, prescribed=prescribed,
+                             particle_count=particle_count, remesher=remesher)

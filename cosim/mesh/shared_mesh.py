@@ -57,7 +57,10 @@ class SharedMesh:
       ``node_offset`` (N, 3), its offset from the sphere centre in the sphere's body frame at unit
       radius scale;
     - the packing: ``sphere_centres`` (P, 3) and ``sphere_radii`` (P,) [m] where they are now
-      (None on a mesh not built from spheres), for :meth:`channel_gap` and :meth:`boundary_gap`.
+      (None on a mesh not built from spheres), for :meth:`channel_gap` and :meth:`boundary_gap`;
+    - contact channels (channels through the contact disc of two spheres, joining two fluid cells;
+      geometry only, apertures are the pore network's): ``contact_channel_vp`` (K, 2) the two
+      virtual pores, ``contact_channel_pair`` (K, 2) the two spheres; empty (K = 0) until built.
     """
 
     def __init__(self, nodes, cells, cell_kind, cell_particle, box, node_particle=None, node_offset=None, epoch=0):
@@ -76,6 +79,8 @@ class SharedMesh:
         self.node_offset = np.zeros((n, 3)) if node_offset is None else np.asarray(node_offset, np.float64)
         self.epoch = int(epoch)
         self.sphere_centres = self.sphere_radii = None
+        self.contact_channel_vp = np.zeros((0, 2), dtype=np.int64)
+        self.contact_channel_pair = np.zeros((0, 2), dtype=np.int64)
         self._gap_searches = {}
         self._build_topology()
         self._update_geometry()
@@ -148,7 +153,8 @@ class SharedMesh:
         return len(self.channel_face)
 
     def entity_sizes(self) -> dict[str, int]:
-        return {"cell": self.n_cells, "vp": self.n_vp, "channel": self.n_channels}
+        return {"cell": self.n_cells, "vp": self.n_vp, "channel": self.n_channels,
+                "contact_channel": len(self.contact_channel_vp), "boundary": len(self.boundary_cell)}
 
     def boundary_faces(self, tag: str) -> np.ndarray:
         """Indices of the boundary faces tagged ``tag`` (``xmin`` … ``zmax``)."""
