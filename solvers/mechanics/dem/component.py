@@ -18,7 +18,7 @@ import logging
 
 import numpy as np
 
-from cosim.component import StepTooLargeError
+from cosim.component import StepFailed, StepTooLargeError
 from cosim.materials import Material
 from cosim.specimen import overlapping_pairs
 
@@ -35,7 +35,7 @@ WRITES = frozenset({
     "particle.radius", "bond.state", "assembly.stress", "assembly.broken_bonds_tension",
     "assembly.broken_bonds_shear",
 })
-DEFAULT_REFERENCE_TEMPERATURE = 293.15  # [K], when neither the options nor the fields give one
+_REPLAY_MAX = 10_000  # good steps replayed at most to undo a failed one (then a fresh snapshot)
 _DOF = {"free": 0, "fixed": 1, "velocity": 2}
 
 
@@ -92,7 +92,8 @@ class DemMechanics:
         self._external = self._mass[:, None] * self._gravity[None, :]
         self._box = specimen.box.copy()
         self._extent0 = np.ptp(self._x, axis=0) if n else np.zeros(3)
-        self._t_ref = np.full(n, o.reference_temperature or DEFAULT_REFERENCE_TEMPERATURE)
+        # T_ref: the option if given, else taken at the first receive (NaN until then; see receive)
+        self._t_ref = np.full(n, np.nan if o.reference_temperature is None else o.reference_temperature)
         self.time = 0.0
         self.last_iterations = 0
         self.last_unbalanced = np.nan
@@ -160,6 +161,7 @@ class DemMechanics:
         self._force_floor = max(self._force_floor, 1e-30)
         self._skin = o.neighbour_skin * float(np.mean(self._r0)) if n else 0.0
         self._v_published = np.zeros_like(self._v)
+        self._replay = None  # (state at the first step since the last exchange, the steps taken after it)
         self.rebuilds = -1  #: neighbour-list rebuilds after the first build
         self._rebuild()
         self._max_dt = self.max_dt()
@@ -167,12 +169,13 @@ class DemMechanics:
     # --- contract -----------------------------------------------------------------------------
 
     def initialize(self, mesh, fields) -> None:
-        """Declare the particle and bond sizes, take T_ref, publish the initial state (``mesh`` unused)."""
+        """Declare the particle and bond sizes and publish the initial state (``mesh`` unused).
+
+        Nothing is read here: by the contract's initial exchange the reference temperature is taken
+        at the first :meth:`receive`, from the temperature every component has published by then.
+        """
         fields.set_size("particle", len(self._r0))
         fields.set_size("bond", self._n_bonds)
-        if self.thermal_expansion and self.options.reference_temperature is None and "particle.temperature" in fields:
-            self._t_ref = np.array(fields["particle.temperature"], dtype=np.float64)
-        self.receive(fields)
         self.publish(fields)
 
     def max_dt(self) -> float:
@@ -194,26 +197,58 @@ class DemMechanics:
         return dt
 
     def step(self, dt: float) -> None:
-        if not dt > 0:
-            raise ValueError(f"mechanics: step must be positive, got {dt!r}")
+        """Advance by ``dt`` [s]; :class:`StepFailed` (state as before) beyond the limit or on a non-finite value."""
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"mechanics: step must be positive and finite, got {dt!r}")
+        if not np.all(np.isfinite(self._external)):
+            bad = int(np.flatnonzero(~np.isfinite(self._external).all(axis=1))[0])
+            raise StepFailed(f"mechanics.dem: the external force on particle {bad} is not finite "
+                             f"(particle.fluid_force received); the step is not taken")
+        if self.mode == "dynamic" and dt > self._max_dt * (1 + 1e-12) and dt > self.max_dt() * (1 + 1e-12):
+            raise StepTooLargeError(
+                f"mechanics.dem: step {dt:.4g} s exceeds the stable limit {self._max_dt:.4g} s "
+                f"(safety {self.options.safety} x critical step min sqrt(m/K)); sub-cycle the macro step")
+        if self._replay is None or len(self._replay[1]) >= _REPLAY_MAX:
+            self._replay = (self.save_state(), [])  # taken once per macro step: see _undo_last_step
+        self._advance(dt)
+        for attr, what in (("_x", "position"), ("_v", "velocity"), ("_w", "angular velocity")):
+            finite = np.isfinite(getattr(self, attr)).all(axis=1)
+            if not finite.all():
+                self._undo_last_step()
+                raise StepFailed(f"mechanics.dem: particle {int(np.flatnonzero(~finite)[0])} has a non-finite {what} "
+                                 f"after a step of {dt:.4g} s; the step is undone")
+        self._replay[1].append(dt)
+
+    def _advance(self, dt: float) -> None:
         if self.mode == "quasi_static":
             self._relax_step(dt)
         else:
-            if dt > self._max_dt * (1 + 1e-12) and dt > self.max_dt() * (1 + 1e-12):
-                raise StepTooLargeError(
-                    f"mechanics.dem: step {dt:.4g} s exceeds the stable limit {self._max_dt:.4g} s "
-                    f"(safety {self.options.safety} x critical step min sqrt(m/K)); sub-cycle the macro step")
             self._run(1, dt, self.time, dt, self.options.damping, 1.0, -1.0, 1)
         self.time += dt
 
+    def _undo_last_step(self) -> None:
+        """Back to the state before the failed step without copying the state at every step: restore
+        the snapshot of the first step since the last exchange and replay the good steps after it
+        (deterministic, so bit-identical)."""
+        snapshot, good = self._replay
+        self.restore_state(snapshot)
+        for h in good:
+            self._advance(h)
+        self._replay = (snapshot, good)
+
     def receive(self, fields) -> None:
+        """Take the temperatures (the first received ones are the reference, unless the options give it) and fluid forces."""
         if self.thermal_expansion and "particle.temperature" in fields:
-            self._r = thermal_radius(self._r0, self._beta, fields["particle.temperature"], self._t_ref)
+            temperature = np.asarray(fields["particle.temperature"], dtype=np.float64)
+            if np.isnan(self._t_ref).any():  # the first receive: the initial exchange's temperature
+                self._t_ref = np.where(np.isnan(self._t_ref), temperature, self._t_ref)
+            self._r = thermal_radius(self._r0, self._beta, temperature, self._t_ref)
             if 2.0 * float(np.max(self._r - self._r_ref, initial=0.0)) >= self._skin:
                 self._rebuild()
         if self.fluid_forces and "particle.fluid_force" in fields:
             self._fluid = np.array(fields["particle.fluid_force"], dtype=np.float64)
         self._external = self._mass[:, None] * self._gravity[None, :] + self._fluid
+        self._replay = None  # new inputs: the next step takes a fresh snapshot
 
     def publish(self, fields) -> None:
         fields["particle.position"] = self._x
@@ -228,7 +263,7 @@ class DemMechanics:
         fields["assembly.broken_bonds_shear"] = shear
 
     _STATE = ("_x", "_v", "_w", "_q", "_r", "_pi", "_pj", "_state", "_u0", "_props", "_shear", "_fn",
-              "_break_time", "_x_ref", "_r_ref", "_v_prescribed", "_external", "_fluid", "_force", "_torque")
+              "_break_time", "_x_ref", "_r_ref", "_v_prescribed", "_external", "_fluid", "_force", "_torque", "_t_ref")
 
     def save_state(self) -> object:
         state = {k: getattr(self, k).copy() for k in self._STATE}
@@ -239,6 +274,7 @@ class DemMechanics:
         for k in self._STATE:
             setattr(self, k, state[k].copy())
         self._v_published = state["_v_published"].copy()
+        self._replay = None
         self.time = state["time"]
         self._max_dt = self.max_dt() if self.mode == "dynamic" else np.inf
 
@@ -282,6 +318,8 @@ class DemMechanics:
                 self._x, self._v, self._w, self._q, self._r, self._young, self._mass, self._inertia,
                 self._external, self._dof, self._v_prescribed, self._x_ref, self._force, self._torque)
             done += steps
+            if not np.isfinite(self._x).all():  # no neighbour search on non-finite positions; step() reports it
+                break
             if rebuild:
                 self._rebuild()
             elif ratio < tolerance:
@@ -373,6 +411,7 @@ class DemMechanics:
         if not np.all(self._dof[idx] == 2):
             raise ValueError(f"mechanics: group {name!r} is not of kind 'velocity'")
         self._v_prescribed[idx] = np.asarray(velocity, dtype=np.float64)
+        self._replay = None
 
     def volume(self) -> float:
         """Volume for the average stress [m^3]: the specimen box stretched by the change of the centres' extent."""

@@ -66,7 +66,7 @@ class DemOptions(BaseModel):
     thermal_expansion: bool | None = Field(None, description="read particle.temperature; None: from the scene")
     fluid_forces: bool | None = Field(None, description="read particle.fluid_force; None: from the scene")
     reference_temperature: float | None = Field(
-        None, gt=0, description="T_ref [K]; None: the initial particle.temperature, else 293.15 K")
+        None, gt=0, description="T_ref [K]; None: the particle.temperature of the first receive (the initial exchange)")
     neighbour_skin: float = Field(0.15, gt=0, description="Verlet skin / mean radius [-]")
     tolerance: float = Field(1e-3, gt=0, description="quasi-static unbalanced-force ratio [-]")
     max_iterations: int = Field(100_000, ge=1, description="quasi-static relaxation cap per step")

@@ -102,7 +102,8 @@ def test_thermal_radius_and_fluid_force_are_read():
     fields = FieldStore()
     fields.set_size("particle", 1)
     fields["particle.temperature"] = [300.0]
-    dem.initialize(None, fields)  # T_ref = the initial temperature
+    dem.initialize(None, fields)
+    dem.receive(fields)  # the initial exchange: T_ref = the first received temperature
     fields["particle.temperature"] = [310.0]
     fields["particle.fluid_force"] = [[1e-3, 0, 0]]
     dem.receive(fields)
@@ -134,3 +135,65 @@ def test_gravity_and_fixed_layer():
     carried = np.isin(label, label[bottom]) & ~np.isin(np.arange(n), bottom)
     assert dem.group_force("zmin")[2] == pytest.approx(-dem.masses[carried].sum() * 9.81, rel=1e-2)
     assert fields["assembly.stress"][2, 2] < 0
+
+
+def test_reference_temperature_is_the_first_received_one(specimen):
+    """Contract, initial exchange: with no reference_temperature option T_ref is what the first
+    receive sees, so the radii are r0 at the initial exchange however warm the specimen is."""
+    dem = DemMechanics(specimen, options={"thermal_expansion": True})
+    fields = FieldStore()
+    dem.initialize(None, fields)  # reads nothing: no temperature published yet
+    fields["particle.temperature"] = np.full(specimen.n_particles, 333.16)
+    dem.receive(fields)
+    np.testing.assert_array_equal(dem.radii, specimen.radii)  # no swelling at the first exchange
+    fields["particle.temperature"] = np.full(specimen.n_particles, 343.16)
+    dem.receive(fields)
+    np.testing.assert_allclose(dem.radii, specimen.radii * (1 + Material().thermal_expansion * 10), rtol=1e-12)  # r0 (1 + beta dT), round-off
+    fixed = DemMechanics(specimen, options={"thermal_expansion": True, "reference_temperature": 293.15})
+    fixed.initialize(None, fields)
+    fixed.receive(fields)  # an explicit option wins over the first received value
+    np.testing.assert_allclose(fixed.radii, specimen.radii * (1 + Material().thermal_expansion * (343.16 - 293.15)), rtol=1e-12)  # round-off only
+
+
+def test_non_finite_force_or_motion_fails_the_step_and_keeps_the_state(specimen):
+    """Contract: StepFailed, one sentence naming the particle, and the state as before the step."""
+    from cosim.component import StepFailed
+    from cosim.testing import states_equal
+
+    dem = DemMechanics(specimen, options={"fluid_forces": True})
+    fields = FieldStore()
+    dem.initialize(None, fields)
+    force = np.zeros((specimen.n_particles, 3))
+    force[7, 1] = np.nan
+    fields["particle.fluid_force"] = force
+    dem.receive(fields)
+    before = dem.save_state()
+    with pytest.raises(StepFailed, match=r"^mechanics.dem: the external force on particle 7 is not finite"):
+        dem.step(dem.max_dt())
+    assert states_equal(before, dem.save_state()) is None
+    force[7, 1] = 0.0
+    fields["particle.fluid_force"] = force
+    dem.receive(fields)
+    dem._v[7, 2] = np.nan  # a corrupted velocity (white box): the step drives the position to NaN
+    before = dem.save_state()
+    with pytest.raises(StepFailed, match=r"^mechanics.dem: particle \d+ has a non-finite position"):
+        dem.step(dem.max_dt())
+    assert states_equal(before, dem.save_state()) is None
+
+
+def test_undoing_a_step_replays_the_good_ones_bit_identically(specimen):
+    """The DEM undoes a failed step by restoring its snapshot of the macro step's first step and
+    replaying the good steps after it (no copy at every step): the result is the state before."""
+    from cosim.testing import states_equal
+
+    dem = DemMechanics(specimen, options={"boundaries": [{"region": "zmax", "kind": "velocity", "velocity": [0, 0, 0.5]}]})
+    dem.initialize(None, FieldStore())
+    dem.receive(FieldStore())
+    dt = dem.max_dt()
+    for _ in range(5):
+        dem.step(dt)
+    before = dem.save_state()
+    dem.step(dt)
+    dem._replay[1].pop()  # as if this step had failed its check (a failed step is not listed as good)
+    dem._undo_last_step()
+    assert states_equal(before, dem.save_state()) is None

@@ -186,6 +186,7 @@ def cooled_chain(mode, profile):
     fields.set_size("particle", n)
     fields["particle.temperature"] = np.full(n, 293.15)
     dem.initialize(None, fields)
+    dem.receive(fields)  # the initial exchange: T_ref = 293.15 K
     dt = dem.max_dt() if mode == "dynamic" else 1.0
     rate = 118.0 / 20_000 if mode == "dynamic" else 0.25  # [K per step]: 20,000 dynamic steps to the crack
     drop = 0.0
