@@ -4,10 +4,12 @@ A scene lists the physics it needs; a missing section means that physics is off:
 
     [specimen]   size, radius_range, porosity | n, overlap, seed, bond_factor   (or file = "packing.csv")
     [mesh]       resolution (surface points per sphere), pore_points
+    [mesh.remesh]  quality, on_bond_break, min_interval
     [materials.NAME]   solid constants (see cosim.materials.Material), in the order of material index
     [mechanics] [hydraulics] [thermal]   backend = "...", then that backend's own options
     [prescribed] field name = constant value, for fields no component writes
-    [coupling]   scheme, dt [s] (macro step), safety, order
+    [coupling]   scheme, dt [s] (macro step), safety, order, tolerance, max_iterations, acceleration,
+                 relaxation, coupling_fields, adaptive, dt_min, dt_max, max_substeps
     [time]       end [s]
     [output]     file, every, fields, particles, postprocess
 
@@ -20,7 +22,7 @@ from __future__ import annotations
 import copy
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -68,6 +70,15 @@ class SpecimenSection(_Strict):
         return self.file is not None or self.radius_range is not None
 
 
+class RemeshSection(_Strict):
+    """When the moving mesh is rebuilt (see couplers.remesh_policy)."""
+
+    quality: float = Field(0.2, gt=0, lt=1, description="remesh when a cell's V / V_built falls (or is predicted to "
+                           "fall within the next macro step) below this [-]")
+    on_bond_break: bool = Field(True, description="remesh when bonds break (bond.state changes), to open the crack")
+    min_interval: float = Field(0.0, ge=0, description="at least this long between bond-break remeshes [s]")
+
+
 class MeshSection(_Strict):
     resolution: int = Field(16, ge=8, le=1000, description="surface points per sphere (speed vs accuracy; see BENCHMARKS.md)")
     pore_points: bool = Field(True, description="also place points in the pore space at the surface spacing, so that "
@@ -75,6 +86,7 @@ class MeshSection(_Strict):
     structured: tuple[int, int, int] | None = Field(
         None, description="instead of a packing mesh: the box split in nx x ny x nz cubes of six "
         "tetrahedra, all FLUID (continuum verification of the pore network; no spheres)")
+    remesh: RemeshSection = RemeshSection()
 
 
 class PhysicsSection(BaseModel):
@@ -88,10 +100,24 @@ class PhysicsSection(BaseModel):
 
 
 class CouplingSection(_Strict):
-    scheme: str = Field("lie", description="coupling scheme, registered in the entry-point group cosim.couplers")
-    dt: float = Field(gt=0, description="macro step [s]")
+    """``[coupling]``: the scheme and its time stepping (see couplers/ and docs/coupling.md)."""
+
+    scheme: str = Field("lie", description="coupling scheme, registered in the entry-point group cosim.couplers: "
+                        "lie, strang, jacobi, implicit")
+    dt: float = Field(gt=0, description="macro step [s] (the first one, with adaptive = true)")
     safety: float = Field(0.9, gt=0, le=1, description="sub-steps are at most safety * max_dt")
     order: list[str] | None = Field(None, description="component order within a macro step")
+    tolerance: float = Field(1e-6, gt=0, description="implicit: relative residual ||H(x) - x|| / ||H(x)|| per coupling field")
+    max_iterations: int = Field(50, ge=1, le=10_000, description="implicit: fixed-point iterations per macro step")
+    acceleration: Literal["none", "aitken", "iqn-ils"] = Field(
+        "iqn-ils", description="implicit: none (plain fixed point), aitken (dynamic relaxation) or iqn-ils (quasi-Newton)")
+    relaxation: float = Field(0.5, gt=0, le=1, description="implicit: relaxation of the first iteration (aitken, iqn-ils)")
+    coupling_fields: list[str] | None = Field(
+        None, description="implicit: fields iterated to convergence (default: every field one component writes and another reads)")
+    adaptive: bool = Field(False, description="retry a failed macro step with half the step; grow it back after successes")
+    dt_min: float | None = Field(None, gt=0, description="adaptive: smallest macro step [s] (default 1e-6 dt)")
+    dt_max: float | None = Field(None, gt=0, description="adaptive: largest macro step [s] (default dt)")
+    max_substeps: float = Field(1e6, ge=1, description="refuse a component that needs more sub-steps per macro step")
 
     @field_validator("scheme")
     @classmethod
@@ -102,6 +128,25 @@ class CouplingSection(_Strict):
         if scheme not in known:
             raise ValueError(f"unknown coupling scheme; allowed: {', '.join(sorted(known)) or 'none installed'}")
         return scheme
+
+    @field_validator("coupling_fields")
+    @classmethod
+    def _known_fields(cls, names):
+        for name in names or []:
+            field_spec(name)
+        if names is not None and not names:
+            raise ValueError("give at least one field, or leave coupling_fields out for all exchanged fields")
+        return names
+
+    @model_validator(mode="after")
+    def _steps(self):
+        dt_max = self.dt if self.dt_max is None else self.dt_max
+        dt_min = 1e-6 * self.dt if self.dt_min is None else self.dt_min
+        if dt_min > dt_max:
+            raise ValueError(f"coupling.dt_min = {dt_min} exceeds coupling.dt_max = {dt_max}: dt_min must not exceed dt_max")
+        if self.adaptive and not dt_min <= self.dt <= dt_max:
+            raise ValueError(f"coupling.dt = {self.dt} must lie in [dt_min, dt_max] = [{dt_min}, {dt_max}]")
+        return self
 
 
 class TimeSection(_Strict):
@@ -150,7 +195,7 @@ class Scene(_Strict):
         if self.mesh.structured is None and not self.specimen.has_spheres():
             raise ValueError("specimen: give radius_range = [rmin, rmax] (or file = ...), or set mesh.structured")
         n = round(self.time.end / self.coupling.dt)
-        if abs(n * self.coupling.dt - self.time.end) > 1e-9 * self.time.end:
+        if not self.coupling.adaptive and abs(n * self.coupling.dt - self.time.end) > 1e-9 * self.time.end:
             raise ValueError(f"time.end = {self.time.end} is not a whole number of macro steps coupling.dt = {self.coupling.dt}")
         if not self.physics():
             raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")

@@ -1,5 +1,16 @@
-"""Couplers: orchestrate components through the Component contract (they never import a solver)."""
+"""Couplers: orchestrate components through the Component contract (they never import a solver).
 
-from couplers.sequential import SequentialCoupler, StepRecord, WiringError, check_wiring, macro_steps
+Schemes (entry-point group ``cosim.couplers``): ``lie`` and ``strang`` (:mod:`couplers.sequential`),
+``jacobi`` (:mod:`couplers.jacobi`), ``implicit`` (:mod:`couplers.implicit`); the machinery they
+share is in :mod:`couplers.base`.
+"""
 
-__all__ = ["SequentialCoupler", "StepRecord", "WiringError", "check_wiring", "macro_steps"]
+from couplers.base import (Coupler, NonFiniteError, StepRecord, SubstepLimitError, WiringError, check_wiring,
+                           macro_steps)
+from couplers.implicit import ImplicitCoupler
+from couplers.jacobi import JacobiCoupler
+from couplers.remesh_policy import RemeshPolicy
+from couplers.sequential import SequentialCoupler, StrangCoupler
+
+__all__ = ["Coupler", "ImplicitCoupler", "JacobiCoupler", "NonFiniteError", "RemeshPolicy", "SequentialCoupler",
+           "StepRecord", "StrangCoupler", "SubstepLimitError", "WiringError", "check_wiring", "macro_steps"]

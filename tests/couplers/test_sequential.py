@@ -125,10 +125,14 @@ def test_two_writers_of_one_field_are_refused(mesh):
         SequentialCoupler([Decay(1, 1), Decay(1, 1)], dt=0.1, mesh=mesh)
 
 
-def test_end_must_be_whole_macro_steps(mesh):
+def test_the_last_step_is_shortened_to_hit_the_end_exactly(mesh):
+    """dt = 0.3 over 1.0 s: 0.3, 0.3, 0.3, then 0.1; the clock lands on 1.0 exactly, and the exact
+    decay exp(-a t) (the component's own sub-steps are exact) is reached to round-off."""
     c = SequentialCoupler([Decay(1.0, 1.0)], dt=0.3, mesh=mesh)
-    with pytest.raises(ValueError, match="whole number"):
-        c.run(1.0)
+    c.run(1.0)
+    assert [r.dt for r in c.records] == pytest.approx([0.3, 0.3, 0.3, 0.1], rel=1e-12)  # round-off of 1.0 - 0.9
+    assert c.time == 1.0 and c.records[-1].time == 1.0
+    assert np.allclose(c.fields["cell.temperature"], math.exp(-1.0), rtol=1e-12)  # round-off only
 
 
 class Mover:

@@ -1,0 +1,84 @@
+"""When the coupler rebuilds the moving mesh (``[mesh.remesh]``): before cells invert, and when bonds break.
+
+The mesh's nodes ride on their particles, so cells deform with the packing. Every cell's volume
+ratio ``q = V / V_built`` is watched at the end of each macro step:
+
+- **quality**: remesh when ``min q < quality`` or any cell has inverted (``V <= 0``);
+- **before inversion, from the trend**: each cell's ratio is extrapolated linearly over the next
+  macro step from its change over the last one, ``q_next = q + (q - q_prev) · dt_next / dt``
+  (``dt_next``: the coupler's current macro step); remesh now when ``min q_next < quality``. A
+  cell shrinking steadily is thus rebuilt one step before it would cross the threshold (and
+  before it could invert), whatever the threshold;
+- **on bond breaks** (``on_bond_break``): remesh when the number of broken bonds in ``bond.state``
+  has grown since the last remesh, so that a crack opening between two spheres gets fluid cells;
+  at most once per ``min_interval`` [s] (quality remeshes are never delayed).
+
+The policy's memory (the last ratios, broken-bond count and remesh time) lives in the coupler's
+``scheme_state`` under ``remesh.*`` keys, so that a checkpoint keeps it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class RemeshPolicy:
+    """``quality`` in (0, 1): smallest allowed V / V_built; ``on_bond_break``; ``min_interval`` [s]."""
+
+    quality: float = 0.2
+    on_bond_break: bool = True
+    min_interval: float = 0.0
+    predict: bool = True
+
+    def __post_init__(self):
+        if not 0 < self.quality < 1:
+            raise ValueError(f"mesh.remesh.quality = {self.quality}: must lie in (0, 1)")
+        if not self.min_interval >= 0:
+            raise ValueError(f"mesh.remesh.min_interval = {self.min_interval}: must be >= 0 s")
+
+    @staticmethod
+    def _broken(coupler) -> int:
+        state = coupler.fields.get("bond.state")
+        return 0 if state is None else int(np.count_nonzero(np.asarray(state) != 0))
+
+    def start(self, coupler) -> None:
+        """Remember the state after the initial exchange (or after a remesh)."""
+        s = coupler.scheme_state
+        s["remesh.last_time"] = float(coupler.time)
+        s["remesh.broken_bonds"] = self._broken(coupler)
+        s["remesh.reason"] = ""
+        if coupler.mesh is not None:
+            s["remesh.ratio"] = self.ratios(coupler.mesh)
+
+    remeshed = start
+
+    @staticmethod
+    def ratios(mesh) -> np.ndarray:
+        return mesh.volumes / np.maximum(mesh.built_volumes, 1e-300)
+
+    def should_remesh(self, coupler, dt: float) -> bool:
+        """Whether to remesh now, at the end of a macro step of ``dt`` [s]; the reason goes to
+        ``scheme_state["remesh.reason"]`` and the trend memory is updated."""
+        s = coupler.scheme_state
+        q = self.ratios(coupler.mesh)
+        previous = s.get("remesh.ratio")
+        s["remesh.ratio"] = q
+        reason = ""
+        if np.any(coupler.mesh.volumes <= 0):
+            reason = f"{int(np.count_nonzero(coupler.mesh.volumes <= 0))} cells inverted"
+        elif q.min(initial=1.0) < self.quality:
+            reason = f"cell volume ratio {q.min():.3g} < quality {self.quality}"
+        elif self.predict and previous is not None and len(previous) == len(q) and dt > 0:
+            predicted = q + (q - previous) * (coupler.dt / dt)
+            if predicted.min(initial=1.0) < self.quality:
+                reason = f"cell volume ratio predicted to fall to {predicted.min():.3g} < quality {self.quality} next step"
+        if not reason and self.on_bond_break:
+            broken = self._broken(coupler)
+            waited = coupler.time - s.get("remesh.last_time", -np.inf) >= self.min_interval * (1 - 1e-12)
+            if broken > s.get("remesh.broken_bonds", 0) and waited:
+                reason = f"{broken - s.get('remesh.broken_bonds', 0)} bonds broke"
+        s["remesh.reason"] = reason
+        return bool(reason)
