@@ -133,7 +133,10 @@ class CouplingSection(_Strict):
     @classmethod
     def _known_fields(cls, names):
         for name in names or []:
-            field_spec(name)
+            try:
+                field_spec(name)
+            except UnknownFieldError as err:
+                raise ValueError(str(err)) from None
         if names is not None and not names:
             raise ValueError("give at least one field, or leave coupling_fields out for all exchanged fields")
         return names
