@@ -1,0 +1,53 @@
+"""The initial exchange on the issue's thermal + mechanics case: a warm bonded bar with fixed ends.
+
+Before the fix the DEM took its reference temperature before thermal had published and fell back
+to 293.15 K, so a bar at 333.16 K swelled by beta * 40 K at the first exchange and its bonds broke.
+Now every component publishes before any reads, and the DEM takes T_ref at its first receive.
+"""
+
+import numpy as np
+import pytest
+
+from cosim.build import build_coupler, build_run
+from cosim.scene import scene_from_dict
+
+WARM = 333.16
+
+SCENE = {
+    "specimen": {"size": [0.004, 0.004, 0.008], "radius_range": [0.0006, 0.0009], "porosity": 0.4, "overlap": 0.4,
+                 "seed": 3},
+    "mesh": {"resolution": 8},
+    "materials": {"concrete": {"thermal_expansion": 1e-3}},  # 100 x concrete's, so that a 40 K error breaks bonds at once
+    "mechanics": {"backend": "dem", "boundaries": [{"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "fixed"}]},
+    "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": WARM,
+                "boundary": {"zmin": {"kind": "temperature", "value": 293.16}, "zmax": {"kind": "temperature", "value": 293.16}}},
+    "coupling": {"dt": 2e-5},
+    "time": {"end": 1e-4},
+}
+
+
+@pytest.mark.parametrize("scheme", ["lie", "strang", "jacobi"])
+def test_dem_reference_is_the_published_initial_temperature_and_no_bond_breaks(scheme):
+    scene = scene_from_dict({**SCENE, "coupling": {**SCENE["coupling"], "scheme": scheme}})
+    run = build_run(scene)
+    dem = next(c for c in run.components if c.name == "mechanics")
+    coupler = build_coupler(scene, run)
+    coupler.initialize()
+    assert "particle.temperature" in coupler.fields  # published by thermal before anyone read
+    coupler.advance()
+    np.testing.assert_allclose(dem._t_ref, WARM, rtol=1e-14)  # the bar's temperature (round-off of thermal's volume mean)
+    # r0 (1 + beta (T - T_ref)): within beta * 0.1 K (the held ends cool the end spheres by mK in 20 us),
+    # against beta * 40 K = 4 % with the old default T_ref
+    np.testing.assert_allclose(dem.radii, run.specimen.radii, rtol=1e-3 * 0.1)
+    coupler.run(scene.time.end)
+    assert int(np.count_nonzero(coupler.fields["bond.state"])) == 0  # no bond breaks at the first exchange
+
+
+def test_a_wrong_reference_would_break_bonds_at_once():
+    """The old fallback, T_ref = 293.15 K while the bar is at 333.16 K, forced through the option:
+    the same run then breaks bonds in its first 0.1 ms (so the test above can fail)."""
+    scene = scene_from_dict({**SCENE, "mechanics": {**SCENE["mechanics"], "reference_temperature": 293.15}})
+    run = build_run(scene)
+    coupler = build_coupler(scene, run)
+    coupler.run(scene.time.end)
+    assert int(np.count_nonzero(coupler.fields["bond.state"])) > 0
