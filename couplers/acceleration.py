@@ -13,7 +13,7 @@ IQN-ILS; Degroote et al. 2009, Uekermann 2016), written here for one process:
   ``V = [Δr_i]`` and ``W = [ΔH_i]`` of the iteration's differences (newest first) give
   ``c = argmin ‖V c + r_k‖`` (by QR of ``V``) and ``x_{k+1} = H(x_k) + W c``; the first iteration
   is a relaxation by ω_0. Columns whose QR diagonal falls below ``singularity_limit`` times
-  their norm are dropped (preCICE's QR1 filter); at most ``max_columns`` are kept; none are
+  their norm are dropped (preCICE's QR2 filter criterion; limit 1e-2); at most ``max_columns`` are kept; none are
   reused from earlier macro steps.
 
 Dot products and least squares are weighted per field by ``1 / ‖H_f‖`` of the macro step's first
@@ -75,7 +75,7 @@ class IQNILSAcceleration:
 
     name = "iqn-ils"
 
-    def __init__(self, relaxation: float = 0.5, max_columns: int = 100, singularity_limit: float = 1e-14):
+    def __init__(self, relaxation: float = 0.5, max_columns: int = 100, singularity_limit: float = 1e-2):
         self.relaxation = float(relaxation)
         self.max_columns = int(max_columns)
         self.singularity_limit = float(singularity_limit)
@@ -108,7 +108,7 @@ class IQNILSAcceleration:
 
 def least_squares_filtered(V: np.ndarray, b: np.ndarray, limit: float) -> tuple[np.ndarray, list[int]]:
     """``c = argmin ‖V c − b‖`` by QR, dropping columns (oldest first among the offending ones)
-    whose ``|R_ii| < limit · ‖V_i‖`` (nearly dependent on newer columns: preCICE's QR1 filter);
+    whose ``|R_ii| < limit · ‖V_i‖`` (nearly dependent on newer columns: preCICE's QR2 filter);
     returns ``c`` for the kept columns and their indices."""
     keep = list(range(V.shape[1]))
     while keep:

@@ -107,6 +107,29 @@ def first_non_finite(values: np.ndarray) -> int | None:
     return int(np.flatnonzero(~rows)[0])
 
 
+class FrozenFields:
+    """Copies of the fields ``names`` of a store, read like one (``[]``, ``in``, ``get``, ``size``):
+    what the components of a Jacobi or implicit step read, without copying the fields nobody reads."""
+
+    def __init__(self, store: FieldStore, names):
+        self._store = store
+        self._data = {n: store[n].copy() for n in names if n in store}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name in self._data:
+            return self._data[name]
+        return self._store[name]  # not a read field: the store's error message
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._data
+
+    def get(self, name: str, default=None):
+        return self._data.get(name, default)
+
+    def size(self, entity: str):
+        return self._store.size(entity)
+
+
 class Coupler:
     """Base of the coupling schemes; see the module docstring. Subclasses define :meth:`_macro_step`.
 
@@ -163,6 +186,7 @@ class Coupler:
         if remesh_policy is None:
             remesh_policy = RemeshPolicy(quality=0.2 if remesh_threshold is None else remesh_threshold)
         self.remesh_policy = remesh_policy
+        self.read_fields = sorted({name for c in self.components for name in c.reads})
         self.time = 0.0
         self.records: list[StepRecord] = []
         #: extra state of the scheme, arrays and scalars only (checkpointed with the coupler)

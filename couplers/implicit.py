@@ -26,7 +26,7 @@ import numpy as np
 from cosim.component import StepFailed
 
 from couplers.acceleration import make_acceleration
-from couplers.base import Coupler, StepRecord
+from couplers.base import Coupler, FrozenFields, StepRecord
 from couplers.options import coupler_options
 
 
@@ -75,6 +75,11 @@ class ImplicitCoupler(Coupler):
             self.fields[name] = x[sl].reshape(shape)
 
     def _macro_step(self, dt: float, record: StepRecord) -> None:
+        if not self.coupling_fields:  # nothing to iterate: one Jacobi pass
+            source = FrozenFields(self.fields, self.read_fields)
+            for comp in self.components:
+                self._component_step(comp, dt, record, source=source)
+            return
         start = self._snapshot()
         x, layout = self._gather()
         self.acceleration.start(self.scheme_state)
@@ -83,7 +88,7 @@ class ImplicitCoupler(Coupler):
             if k > 1:
                 self._restore(start)
                 self._scatter(x, layout)
-            source = self.fields.copy()  # x_k for the coupling fields, the values of t for the others
+            source = FrozenFields(self.fields, self.read_fields)  # x_k for the coupling fields, the values of t for the others
             for comp in self.components:
                 self._component_step(comp, dt, record, source=source)
             h, _ = self._gather()

@@ -7,7 +7,7 @@ This is the first iteration of the implicit scheme (:mod:`couplers.implicit`).
 
 from __future__ import annotations
 
-from couplers.base import Coupler, StepRecord
+from couplers.base import Coupler, FrozenFields, StepRecord
 from couplers.options import coupler_options
 
 
@@ -17,7 +17,7 @@ class JacobiCoupler(Coupler):
     scheme = "jacobi"
 
     def _macro_step(self, dt: float, record: StepRecord) -> None:
-        start = self.fields.copy()  # what every component reads
+        start = FrozenFields(self.fields, self.read_fields)  # what every component reads: the values of t
         for comp in self.components:
             self._component_step(comp, dt, record, source=start)
 
