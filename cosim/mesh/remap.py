@@ -1,11 +1,26 @@
 """Remesh from the current packing and move cell data from the old mesh to the new one, conservatively.
 
 The overlap of old and new cells is estimated by sampling: ``samples`` barycentric points in every
-old cell, each carrying ``V_old / samples`` of its volume, are located in the new mesh. The result
-is a sparse matrix ``W[new, old]`` of overlap volumes whose columns sum exactly to the old cell
-volumes, so that an extensive quantity (mass, energy) remapped as
-``q_new = W @ (q_old / V_old)`` keeps its total to round-off. Fluid quantities move only between
-fluid cells: a fluid sample that falls in a new solid cell goes to the nearest new fluid cell.
+old cell, each carrying ``V_old / samples`` of its volume, are located in the new mesh, and as many
+in every new cell are located in the old mesh (so that no new cell is left without a source). The
+result is a sparse matrix ``W[new, old]`` of overlap volumes, the mean of the estimate sampled in
+the old cells and the one sampled in the new cells, whose columns are scaled to sum exactly to the
+old cell volumes:
+
+- an extensive quantity (mass, energy) remapped as ``q_new = W @ (q_old / V_old)`` keeps its
+  total to round-off;
+- an intensive one remapped as the overlap mean ``T_new = (W @ T_old) / rowsum(W)`` is a convex
+  combination of old values, so it creates no new extrema;
+- a component whose new capacity differs from the remapped one (``ρ c V_new`` against
+  ``W @ (ρ c)_old``) restores its total with :func:`correct_total`, which spreads the difference
+  within the old bounds.
+
+The sampled overlap converges to the exact intersection volumes as ``samples`` grows (the
+Monte-Carlo error of a cell pair's overlap falls as ``samples^-1/2``; the row sums then tend to
+the new volumes). Fluid quantities move only between fluid cells:
+a fluid sample that falls in a new solid cell goes to the nearest new fluid cell; the pore
+matrix ``W_vp`` keeps the old fluid volumes as column sums (the pore space changes volume
+when it is re-discretised, so its rows cannot also match).
 """
 
 from __future__ import annotations
@@ -39,6 +54,35 @@ def locate_points(mesh: SharedMesh, points: np.ndarray, candidates: int = 24) ->
     return found
 
 
+def scale_columns(W, col_sums):
+    """``W D`` with the diagonal ``D`` that makes the column sums ``col_sums`` (to round-off)."""
+    W = sparse.csr_matrix(W, dtype=np.float64)
+    colsum = np.asarray(W.sum(axis=0)).ravel()
+    return (W @ sparse.diags(np.asarray(col_sums, dtype=np.float64) / np.maximum(colsum, 1e-300))).tocsr()
+
+
+def correct_total(values, capacity, total):
+    """``values`` shifted so that ``sum(capacity * values) = total``, without new extrema where possible.
+
+    A deficit ``dE = total - sum(c v)`` is spread in proportion to each entry's headroom to the old
+    maximum (``dE > 0``) or minimum (``dE < 0``): ``v_i += dE (v_max - v_i) / sum_j c_j (v_max - v_j)``,
+    so that the result stays in ``[v_min, v_max]`` while ``|dE|`` is at most the total headroom. If it is
+    not (a nearly uniform field whose total capacity changed), the total wins and the shift is
+    uniform (the field then moves by ``dE / sum c``, the capacity mismatch of the remesh).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    c = np.asarray(capacity, dtype=np.float64)
+    deficit = float(total - np.dot(c, v))
+    if deficit == 0.0 or not np.any(c > 0):
+        return v.copy()
+    bound = v.max() if deficit > 0 else v.min()
+    room = np.abs(bound - v) * (c > 0)
+    available = float(np.dot(c, room))
+    if available >= abs(deficit) and available > 0:
+        return v + np.sign(deficit) * abs(deficit) * room / available
+    return v + deficit / c.sum() * (c > 0)
+
+
 class Remap:
     """Moves cell and virtual-pore data from ``old_mesh`` to ``new_mesh`` (see module docstring)."""
 
@@ -51,15 +95,16 @@ class Remap:
         old_of = np.repeat(np.arange(m_old), samples)
         new_of = locate_points(new_mesh, pts)
         weight = np.repeat(old_mesh.volumes / samples, samples)
-        # reverse samples: every new cell's centroid, located in the old mesh, so that no new cell
-        # (however small) is left without a source; then columns are rescaled to the old volumes
-        back = locate_points(old_mesh, new_mesh.centroids)
-        rows = np.concatenate([new_of, np.arange(new_mesh.n_cells)])
+        # and the same from the new cells into the old mesh, so that no new cell (however small)
+        # is left without a source: the overlap estimate is the mean of the two sampled ones
+        m_new = new_mesh.n_cells
+        lam_new = rng.dirichlet(np.ones(4), size=(m_new, samples))
+        pts_new = np.einsum("cki,cij->ckj", lam_new, new_mesh.nodes[new_mesh.cells]).reshape(-1, 3)
+        back = locate_points(old_mesh, pts_new)
+        rows = np.concatenate([new_of, np.repeat(np.arange(m_new), samples)])
         cols = np.concatenate([old_of, back])
-        vals = np.concatenate([weight, new_mesh.volumes / samples])
-        W = sparse.csc_matrix((vals, (rows, cols)), shape=(new_mesh.n_cells, m_old))
-        colsum = np.asarray(W.sum(axis=0)).ravel()
-        self.W = (W @ sparse.diags(old_mesh.volumes / colsum)).tocsr()
+        vals = 0.5 * np.concatenate([weight, np.repeat(new_mesh.volumes / samples, samples)])
+        self.W = scale_columns(sparse.csr_matrix((vals, (rows, cols)), shape=(m_new, m_old)), old_mesh.volumes)
         # fluid to fluid only
         fluid_sample = old_mesh.cell_kind[old_of] == FLUID
         to_solid = fluid_sample & (new_mesh.cell_kind[new_of] != FLUID)
@@ -83,7 +128,8 @@ class Remap:
         return self.W @ (np.asarray(values) / self.old_mesh.volumes)
 
     def cells_intensive(self, values):
-        """An intensive cell quantity (e.g. temperature) as the overlap-volume mean on the new cells."""
+        """An intensive cell quantity (e.g. temperature) as the overlap-volume mean on the new cells
+        (a convex combination of old values: no new extrema)."""
         w = np.asarray(self.W.sum(axis=1)).ravel()
         return (self.W @ np.asarray(values)) / np.maximum(w, 1e-300)
 

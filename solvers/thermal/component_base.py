@@ -14,6 +14,7 @@ import numpy as np
 
 from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
+from cosim.mesh.remap import correct_total
 from solvers.thermal.options import ThermalOptions
 from solvers.thermal.properties import fluid_cell_properties, homogenised_fluid, solid_cell_properties
 from solvers.thermal.theta_scheme import ThetaScheme
@@ -182,8 +183,9 @@ class ThermalComponentBase:
         """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.
 
         Energy :math:`E_c = \\rho_c c_c V_c T_c` and capacity are remapped as extensive quantities;
-        the new cell temperature is their ratio (a uniform field stays uniform), then a uniform shift
-        restores the old total energy (new and old cells may differ in heat capacity)."""
+        the new cell temperature is their ratio (a uniform field stays uniform), then a correction
+        restores the old total energy (new and old cells may differ in heat capacity), spread within
+        the old temperature bounds where it fits (:func:`cosim.mesh.remap.correct_total`)."""
         self._refresh()
         t_old = self.cell_temperature()
         c_old = self.rho_c * self.mesh.volumes
@@ -197,8 +199,8 @@ class ThermalComponentBase:
         self._rebuild()
         t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
         self.u = self._unknowns_from_cells(t_new)
-        free = self._capacity_of_unknowns()
-        self.u = self.u + (energy_old - self.energy()) / free.sum() * (free > 0)
+        free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
+        self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
 
     # --- diagnostics -----------------------------------------------------------------------
 
