@@ -291,11 +291,11 @@ class Coupler:
         """At the end of a macro step: remesh if the policy says so (see :mod:`couplers.remesh_policy`)."""
         if self.mesh is None or self.remesher is None:
             return
-        if self.remesh_policy.should_remesh(self, dt):
-            self._remesh()
+        if self.remesh_policy.should_remesh(self, dt, record.time):
+            self._remesh(record.time)
             record.remeshed = True
 
-    def _remesh(self) -> None:
+    def _remesh(self, now: float | None = None) -> None:
         """Rebuild the mesh from the current packing; every component moves its cell data."""
         new_mesh, remap = self.remesher(self.mesh, self.fields)
         for entity, n in new_mesh.entity_sizes().items():
@@ -307,7 +307,7 @@ class Coupler:
         for comp in self.components:
             comp.publish(self.fields)
         self.fields["cell.volume_rate"] = np.zeros(new_mesh.n_cells)
-        self.remesh_policy.remeshed(self)
+        self.remesh_policy.remeshed(self, self.time if now is None else now)
 
     # --- the whole coupled state ------------------------------------------------------------
 

@@ -45,22 +45,24 @@ class RemeshPolicy:
         return 0 if state is None else int(np.count_nonzero(np.asarray(state) != 0))
 
     def start(self, coupler) -> None:
-        """Remember the state after the initial exchange (or after a remesh)."""
+        """Remember the state after the initial exchange (no remesh yet: none is waited for)."""
+        self.remeshed(coupler, -np.inf)
+
+    def remeshed(self, coupler, now: float) -> None:
+        """Remember the state after a remesh at time ``now`` [s]."""
         s = coupler.scheme_state
-        s["remesh.last_time"] = float(coupler.time)
+        s["remesh.last_time"] = float(now)
         s["remesh.broken_bonds"] = self._broken(coupler)
-        s["remesh.reason"] = ""
+        s.setdefault("remesh.reason", "")  # why the last remesh happened (kept for the record)
         if coupler.mesh is not None:
             s["remesh.ratio"] = self.ratios(coupler.mesh)
-
-    remeshed = start
 
     @staticmethod
     def ratios(mesh) -> np.ndarray:
         return mesh.volumes / np.maximum(mesh.built_volumes, 1e-300)
 
-    def should_remesh(self, coupler, dt: float) -> bool:
-        """Whether to remesh now, at the end of a macro step of ``dt`` [s]; the reason goes to
+    def should_remesh(self, coupler, dt: float, now: float) -> bool:
+        """Whether to remesh now, at the end ``now`` [s] of a macro step of ``dt`` [s]; the reason goes to
         ``scheme_state["remesh.reason"]`` and the trend memory is updated."""
         s = coupler.scheme_state
         q = self.ratios(coupler.mesh)
@@ -77,7 +79,7 @@ class RemeshPolicy:
                 reason = f"cell volume ratio predicted to fall to {predicted.min():.3g} < quality {self.quality} next step"
         if not reason and self.on_bond_break:
             broken = self._broken(coupler)
-            waited = coupler.time - s.get("remesh.last_time", -np.inf) >= self.min_interval * (1 - 1e-12)
+            waited = now - s.get("remesh.last_time", -np.inf) >= self.min_interval * (1 - 1e-12)
             if broken > s.get("remesh.broken_bonds", 0) and waited:
                 reason = f"{broken - s.get('remesh.broken_bonds', 0)} bonds broke"
         s["remesh.reason"] = reason
