@@ -141,6 +141,8 @@ class Coupler:
     """
 
     scheme = "base"
+    #: consult the remesh policy right after the mesh moved (sequential schemes), else at the end of the macro step
+    remesh_after_motion = False
 
     def __init__(self, components, *, dt: float, mesh=None, fields: FieldStore | None = None, safety: float = 0.9,
                  order=None, prescribed=None, particle_count: int | None = None, remesher=None,
@@ -262,6 +264,8 @@ class Coupler:
         self._check_finite(comp)
         if self.mesh is not None and "particle.position" in comp.writes:
             self._move_mesh(dt)
+            if self.remesh_after_motion:  # the next components see a sound mesh
+                self._maybe_remesh(record, dt)
         record.substeps[comp.name] = record.substeps.get(comp.name, 0) + n
         record.wall[comp.name] = record.wall.get(comp.name, 0.0) + clock.perf_counter() - start
 
@@ -353,7 +357,8 @@ class Coupler:
             record = StepRecord(self.time + h, h)
             try:
                 self._macro_step(h, record)
-                self._maybe_remesh(record, h)
+                if not self.remesh_after_motion:
+                    self._maybe_remesh(record, h)
                 break
             except StepFailed as err:
                 if not self.adaptive:

@@ -11,7 +11,8 @@ component's own step is second-order accurate or better. A component that takes 
 stepped twice per macro step; its sub-steps and wall time are summed in the StepRecord.
 
 After a component that writes ``particle.position`` the shared mesh follows the particles and
-``cell.volume_rate`` is published; the remesh policy is consulted at the end of the macro step.
+``cell.volume_rate`` is published, and the remesh policy is consulted at once, so that the next
+components work on a sound mesh (Jacobi and implicit consult it at the end of the macro step).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class SequentialCoupler(Coupler):
     """Lie splitting through the contract (see the module docstring and :class:`couplers.base.Coupler`)."""
 
     scheme = "lie"
+    remesh_after_motion = True
 
     def _macro_step(self, dt: float, record: StepRecord) -> None:
         for comp in self.components:
@@ -34,6 +36,7 @@ class StrangCoupler(Coupler):
     """Strang splitting: half steps around the last component's full step (module docstring)."""
 
     scheme = "strang"
+    remesh_after_motion = True
 
     def _macro_step(self, dt: float, record: StepRecord) -> None:
         *outer, last = self.components

@@ -7,8 +7,9 @@ result is a sparse matrix ``W[new, old]`` of overlap volumes, the mean of the es
 the old cells and the one sampled in the new cells, whose columns are scaled to sum exactly to the
 old cell volumes:
 
-- an extensive quantity (mass, energy) remapped as ``q_new = W @ (q_old / V_old)`` keeps its
-  total to round-off;
+- an extensive quantity (mass, energy) remapped as ``q_new = F @ q_old`` with the fractions
+  ``F = W / V_old`` (columns summing to 1) keeps its total to round-off, also from a cell that the
+  motion has inverted (its samples carry ``|V_old|``, so its fractions stay non-negative);
 - an intensive one remapped as the overlap mean ``T_new = (W @ T_old) / rowsum(W)`` is a convex
   combination of old values, so it creates no new extrema;
 - a component whose new capacity differs from the remapped one (``ρ c V_new`` against
@@ -94,7 +95,8 @@ class Remap:
         pts = np.einsum("cki,cij->ckj", lam, old_mesh.nodes[old_mesh.cells]).reshape(-1, 3)
         old_of = np.repeat(np.arange(m_old), samples)
         new_of = locate_points(new_mesh, pts)
-        weight = np.repeat(old_mesh.volumes / samples, samples)
+        # |V|: an old cell inverted by the motion still hands all its content on (see fractions below)
+        weight = np.repeat(np.abs(old_mesh.volumes) / samples, samples)
         # and the same from the new cells into the old mesh, so that no new cell (however small)
         # is left without a source: the overlap estimate is the mean of the two sampled ones
         m_new = new_mesh.n_cells
@@ -104,7 +106,11 @@ class Remap:
         rows = np.concatenate([new_of, np.repeat(np.arange(m_new), samples)])
         cols = np.concatenate([old_of, back])
         vals = 0.5 * np.concatenate([weight, np.repeat(new_mesh.volumes / samples, samples)])
-        self.W = scale_columns(sparse.csr_matrix((vals, (rows, cols)), shape=(m_new, m_old)), old_mesh.volumes)
+        #: F[new, old]: the fraction of each old cell in each new one (columns sum to 1, non-negative)
+        self.F = scale_columns(sparse.csr_matrix((vals, (rows, cols)), shape=(m_new, m_old)), np.ones(m_old))
+        #: W[new, old]: the overlap volumes F · V_old (columns sum to the old cell volumes)
+        self.W = (self.F @ sparse.diags(old_mesh.volumes)).tocsr()
+        self._W_abs = (self.F @ sparse.diags(np.abs(old_mesh.volumes))).tocsr()
         # fluid to fluid only
         fluid_sample = old_mesh.cell_kind[old_of] == FLUID
         to_solid = fluid_sample & (new_mesh.cell_kind[new_of] != FLUID)
@@ -118,28 +124,31 @@ class Remap:
         _, back_vp = cKDTree(old_mesh.centroids[old_mesh.fluid_cells]).query(new_mesh.centroids[new_mesh.fluid_cells])
         rows = np.concatenate([vp_new, np.arange(new_mesh.n_vp)])
         cols = np.concatenate([vp_old, back_vp])
-        vals = np.concatenate([weight[fluid_sample], new_mesh.volumes[new_mesh.fluid_cells] / samples])
-        W = sparse.csc_matrix((vals, (rows, cols)), shape=(new_mesh.n_vp, old_mesh.n_vp))
-        colsum = np.asarray(W.sum(axis=0)).ravel()
-        self.W_vp = (W @ sparse.diags(old_mesh.volumes[old_mesh.fluid_cells] / np.maximum(colsum, 1e-300))).tocsr()
+        vals = np.concatenate([weight[fluid_sample], np.abs(new_mesh.volumes[new_mesh.fluid_cells]) / samples])
+        W = sparse.csr_matrix((vals, (rows, cols)), shape=(new_mesh.n_vp, old_mesh.n_vp))
+        vp_volumes = old_mesh.volumes[old_mesh.fluid_cells]
+        self.F_vp = scale_columns(W, np.ones(old_mesh.n_vp))
+        self.W_vp = (self.F_vp @ sparse.diags(vp_volumes)).tocsr()
+        self._W_vp_abs = (self.F_vp @ sparse.diags(np.abs(vp_volumes))).tocsr()
 
     def cells_extensive(self, values):
         """An extensive cell quantity (per cell totals, e.g. energy [J]) on the new cells; total kept."""
-        return self.W @ (np.asarray(values) / self.old_mesh.volumes)
+        return self.F @ np.asarray(values)
 
     def cells_intensive(self, values):
         """An intensive cell quantity (e.g. temperature) as the overlap-volume mean on the new cells
         (a convex combination of old values: no new extrema)."""
-        w = np.asarray(self.W.sum(axis=1)).ravel()
-        return (self.W @ np.asarray(values)) / np.maximum(w, 1e-300)
+        w = np.asarray(self._W_abs.sum(axis=1)).ravel()
+        return (self._W_abs @ np.asarray(values)) / np.maximum(w, 1e-300)
 
     def vp_extensive(self, values):
         """An extensive pore quantity (e.g. liquid mass [kg]) on the new pores; total kept exactly."""
-        return self.W_vp @ (np.asarray(values) / self.old_mesh.volumes[self.old_mesh.fluid_cells])
+        return self.F_vp @ np.asarray(values)
 
     def vp_intensive(self, values):
-        w = np.asarray(self.W_vp.sum(axis=1)).ravel()
-        return (self.W_vp @ np.asarray(values)) / np.maximum(w, 1e-300)
+        """An intensive pore quantity as the overlap-volume mean on the new pores (no new extrema)."""
+        w = np.asarray(self._W_vp_abs.sum(axis=1)).ravel()
+        return (self._W_vp_abs @ np.asarray(values)) / np.maximum(w, 1e-300)
 
 
 def remesh(old_mesh: SharedMesh, specimen, positions, radii, orientations=None, resolution=None, seed: int = 0):
