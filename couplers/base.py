@@ -295,6 +295,10 @@ class Coupler:
         """At the end of a macro step: remesh if the policy says so (see :mod:`couplers.remesh_policy`)."""
         if self.mesh is None or self.remesher is None:
             return
+        inverted = int(np.count_nonzero(self.mesh.volumes <= 0))
+        if inverted and self.adaptive:  # limit the motion: retry smaller, so the remesh comes before inversion
+            raise StepFailed(f"mesh: {inverted} cells inverted within a motion step of {dt:.4g} s; "
+                             f"the macro step is retried smaller so that the mesh is rebuilt before")
         if self.remesh_policy.should_remesh(self, dt, record.time):
             self._remesh(record.time)
             record.remeshed = True

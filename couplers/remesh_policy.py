@@ -13,6 +13,10 @@ ratio ``q = V / V_built`` is watched at the end of each macro step:
   has grown since the last remesh, so that a crack opening between two spheres gets fluid cells;
   at most once per ``min_interval`` [s] (quality remeshes are never delayed).
 
+A motion that inverts a cell within one step cannot be seen coming; an adaptive coupler treats it
+as a failed step and retries smaller (``couplers.base.Coupler._maybe_remesh``), which limits the
+motion per step.
+
 The policy's memory (the last ratios, broken-bond count and remesh time) lives in the coupler's
 ``scheme_state`` under ``remesh.*`` keys, so that a checkpoint keeps it.
 """

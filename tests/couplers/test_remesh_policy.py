@@ -124,3 +124,22 @@ def test_bad_policy_values_name_the_key():
         RemeshPolicy(quality=1.2)
     with pytest.raises(ValueError, match=r"^mesh.remesh.min_interval = -1: must be >= 0 s$"):
         RemeshPolicy(min_interval=-1)
+
+
+def test_adaptive_steps_limit_the_motion_so_no_cell_inverts():
+    """Sphere 0 at 0.3 m/s inverts cells within one 0.1 s step. With adaptive steps an inversion
+    is a failed step: it is retried smaller, so every remesh happens before any cell inverted."""
+    spec, mesh, run = packing_run()
+    worst = []
+    c = SequentialCoupler([Squeezer(spec, [0, 0, 0.3])], dt=0.1, mesh=mesh, particle_count=2, remesher=run.remesher,
+                          remesh_policy=RemeshPolicy(quality=0.2, on_bond_break=False), adaptive=True, dt_min=1e-3)
+    original = c.remesh_policy.should_remesh
+
+    def spy(coupler, dt, now):
+        worst.append(int(np.count_nonzero(coupler.mesh.volumes <= 0)))
+        return original(coupler, dt, now)
+
+    c.remesh_policy.should_remesh = spy
+    c.run(0.3)
+    assert c.time == 0.3 and any(r.retries for r in c.records) and any(r.remeshed for r in c.records)
+    assert max(worst) == 0  # the policy never saw an inverted cell
