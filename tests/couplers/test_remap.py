@@ -82,3 +82,21 @@ def test_thermal_energy_through_a_remesh(meshes):
     t_new = comp.cell_temperature()
     assert comp.energy() == pytest.approx(e_old, rel=1e-12)  # the issue's 1e-12
     assert t_new.min() >= t_old.min() - 1e-9 and t_new.max() <= t_old.max() + 1e-9  # 1e-9 K: round-off of the correction
+
+
+def test_pore_fluid_mass_per_phase_through_a_remesh(meshes):
+    """hydraulics.vpn on_remesh, two phases (80 % water, 20 % air, linear models): each phase's total
+    mass is kept to 1e-12 (the issue's figure). (Its liquid fraction and pressure move uniformly when
+    the re-discretised pore space has another volume, as documented in the backend.)"""
+    from solvers.hydraulics import create_vpn
+
+    s, old, new, remap = meshes
+    comp = create_vpn({"liquid": {"backend": "linear", "fluid": "water"}, "gas": {"backend": "linear", "fluid": "air"},
+                       "initial_liquid_fraction": 0.8, "initial_pressure": 2e5}, BuildContext(s, [Material()]))
+    fields = FieldStore(old.entity_sizes())
+    fields.set_size("particle", s.n_particles)
+    comp.initialize(old, fields)
+    liquid, gas = comp.total_masses()
+    comp.on_remesh(remap)
+    liquid_new, gas_new = comp.total_masses()
+    assert liquid_new == pytest.approx(liquid, rel=1e-12) and gas_new == pytest.approx(gas, rel=1e-12)  # round-off
