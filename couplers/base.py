@@ -209,10 +209,12 @@ class Coupler:
             self.fields[name] = np.broadcast_to(np.asarray(value, dtype=spec.dtype), shape)
 
     def initialize(self) -> None:
-        """The initial exchange: every component initialises, then every component publishes.
+        """The initial exchange: every component initialises, then every component publishes, then
+        every component receives (the contract's "initial exchange first").
 
-        No component reads here; the first reads are the first macro step's receives, which see
-        every component's published initial values (the contract's "initial exchange first").
+        The first receive sees every component's published initial values, so a reference taken
+        there (the DEM's reference temperature) is the initial state, and it is taken before any
+        macro step, hence before any snapshot that a rollback or an implicit iteration restores.
         """
         self._apply_prescribed()
         if self.mesh is not None:
@@ -222,6 +224,8 @@ class Coupler:
         for comp in self.components:
             comp.publish(self.fields)
         self._apply_prescribed(only_missing=True)
+        for comp in self.components:
+            comp.receive(self.fields)
         self.remesh_policy.start(self)
         self._initialized = True
 

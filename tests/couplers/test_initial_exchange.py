@@ -26,7 +26,7 @@ SCENE = {
 }
 
 
-@pytest.mark.parametrize("scheme", ["lie", "strang", "jacobi"])
+@pytest.mark.parametrize("scheme", ["lie", "strang", "jacobi", "implicit"])
 def test_dem_reference_is_the_published_initial_temperature_and_no_bond_breaks(scheme):
     scene = scene_from_dict({**SCENE, "coupling": {**SCENE["coupling"], "scheme": scheme}})
     run = build_run(scene)
@@ -51,3 +51,21 @@ def test_a_wrong_reference_would_break_bonds_at_once():
     coupler = build_coupler(scene, run)
     coupler.run(scene.time.end)
     assert int(np.count_nonzero(coupler.fields["bond.state"])) > 0
+
+
+def test_implicit_iterates_the_temperature_and_restores_the_moving_mesh():
+    """Implicit on the same bar: particle.temperature is the coupling field (the DEM reads it,
+    thermal reads nothing back), so with the plain fixed point the second iteration reproduces
+    the first one's output and the step converges in 2 iterations; the mesh nodes restored at each iteration end where a
+    Lie step (thermal first) puts them, to round-off."""
+    results = {}
+    for scheme in ("implicit", "lie"):
+        order = ["thermal", "mechanics"]  # thermal steps on the unmoved mesh in both
+        scene = scene_from_dict({**SCENE, "coupling": {**SCENE["coupling"], "scheme": scheme, "order": order,
+                                                        "acceleration": "none"}})
+        run = build_run(scene)
+        coupler = build_coupler(scene, run)
+        coupler.run(4e-5)
+        results[scheme] = (coupler.mesh.nodes.copy(), coupler.records)
+    assert results["implicit"][1][0].iterations == 2 and all(r.iterations == 2 for r in results["implicit"][1])
+    np.testing.assert_array_equal(results["implicit"][0], results["lie"][0])
