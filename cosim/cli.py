@@ -1,13 +1,13 @@
 """Command line: ``cosim run SCENE.toml [--set key=value ...] [-o out.h5]``, ``cosim validate``, ``cosim list``.
 
 Exit status: 0 success, 2 bad input (one line on stderr naming the key, the value and what is
-allowed; nothing written), 1 a failure during the run (the output holds the frames written so far).
+allowed; nothing written), 3 a run that failed mid-way (its frames are kept in ``<stem>.partial.h5``;
+an earlier ``<stem>.h5`` is unchanged) or whose post-processing failed after the run file was closed.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import sys
 from pathlib import Path
@@ -25,6 +25,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value, e.g. --set thermal.scheme=implicit (repeatable)")
     run.add_argument("-o", "--output", help="output HDF5 file (default: [output] file, else <scene>.h5)")
+    run.add_argument("--restart", metavar="RUN.h5", help="continue from the last checkpoint of this run file "
+                     "(frames after it are dropped); the result is written safely to the output file")
+    run.add_argument("--overwrite", action="store_true", help="replace an existing output file not written by cosim")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("-v", "--verbose", action="store_true")
     val = sub.add_parser("validate", help="check a scene without running it")
@@ -67,50 +70,32 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from cosim.build import build_coupler, build_run
-    from cosim.io import RunWriter
+    from cosim.run import RunFailed, build, check_output_path, execute, load_restart, postprocess
 
     scene_path = Path(args.scene)
     scene = load_scene(scene_path, args.overrides)
     out = _output_path(scene, scene_path, args.output)
-    if not out.parent.exists():
-        raise SceneError(f"output {str(out)!r}: folder {str(out.parent)!r} does not exist")
-    n_steps = round(scene.time.end / scene.coupling.dt)  # whole: the scene checked it
-    run = build_run(scene)  # every input is validated before the output file is opened
-    coupler = build_coupler(scene, run)
+    check_output_path(out, scene_path, overwrite=args.overwrite)
+    restart = load_restart(args.restart) if args.restart else None
+    run, coupler = build(scene, restart)  # every input is validated before the output file is opened
+    start = 0.0 if restart is None else restart.tree["time"]
     show = not args.no_progress and sys.stderr.isatty()
     from tqdm import tqdm
 
-    bar = tqdm(total=n_steps, unit="step", disable=not show, desc=scene_path.stem)
-    with RunWriter(out, scene.to_toml(), scene.output.fields, scene.output.particles) as writer:
-        if run.mesh is not None:
-            writer.write_mesh(run.mesh)
-        coupler.initialize()
-        writer.write_frame(0.0, coupler.fields)
-        every = scene.output.every
-
-        def on_step(c, record):
-            bar.update(1)
-            k = len(c.records)
-            if record.remeshed:
-                writer.write_mesh(c.mesh)
-            if k % every == 0 or k == n_steps or record.remeshed:
-                stats = {name: (record.substeps[name], record.wall[name]) for name in record.substeps}
-                writer.write_frame(c.time, c.fields, stats)
-
-        coupler.run(scene.time.end, on_step)
+    bar = tqdm(total=round((scene.time.end - start) / scene.coupling.dt), unit="step", disable=not show,
+               desc=scene_path.stem)
+    try:
+        summary = execute(scene, run, coupler, out, restart=restart, progress=lambda c, r: bar.update(1))
+    except RunFailed as err:
+        bar.close()
+        print(f"cosim: {err}", file=sys.stderr)
+        return 3
     bar.close()
-    total = {}
-    for r in coupler.records:
-        for name, w in r.wall.items():
-            total[name] = total.get(name, 0.0) + w
-    summary = ", ".join(f"{k} {v:.2f} s" for k, v in total.items())
-    print(f"wrote {out} ({len(coupler.records)} macro steps; wall time {summary})")
-    if scene.output.postprocess:
-        module, _, func = scene.output.postprocess.partition(":")
-        report = getattr(importlib.import_module(module), func or "postprocess")
-        report(out, scene)
-    return 0
+    print(summary.text)
+    problems = summary.problems + postprocess(scene, out)
+    for line in problems:
+        print(f"cosim: {line}", file=sys.stderr)
+    return 3 if problems else 0
 
 
 def main(argv=None) -> int:

@@ -9,7 +9,7 @@ A scene lists the physics it needs; a missing section means that physics is off:
     [prescribed] field name = constant value, for fields no component writes
     [coupling]   scheme, dt [s] (macro step), safety, order
     [time]       end [s]
-    [output]     file, every, fields, particles, postprocess
+    [output]     file, every | interval, checkpoint_every, fields, particles, postprocess
 
 Bad input raises :class:`SceneError` whose message is one line naming the key, the value and what
 is allowed.
@@ -111,6 +111,10 @@ class TimeSection(_Strict):
 class OutputSection(_Strict):
     file: str | None = Field(None, description="HDF5 output file; default: <scene name>.h5 in the working folder")
     every: int = Field(1, ge=1, description="write a frame every this many macro steps")
+    interval: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                   description="instead of every: write a frame at each multiple of this time [s]")
+    checkpoint_every: int | None = Field(None, ge=1, description="write a checkpoint (for --restart) every this "
+                                         "many macro steps; the run file keeps the latest")
     fields: list[str] | None = Field(None, description="fields to write (default: all published)")
     particles: bool = True
     postprocess: str | None = Field(None, description="'module:function' called with (output path, scene) after the run")
@@ -121,6 +125,12 @@ class OutputSection(_Strict):
         for name in names or []:
             field_spec(name)
         return names
+
+    @model_validator(mode="after")
+    def _one_cadence(self):
+        if self.interval is not None and "every" in self.model_fields_set:
+            raise ValueError("give every (macro steps) or interval (seconds), not both")
+        return self
 
 
 class Scene(_Strict):

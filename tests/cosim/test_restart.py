@@ -1,0 +1,128 @@
+"""Checkpoint and restart: N steps, SIGKILL, restart, N more steps equal 2N uninterrupted steps bit for bit.
+
+The killed run is a subprocess (tests/cosim/restart_kill.py) that kills itself with SIGKILL right
+after the checkpoint of step N is on disk; the restart is `cosim run SCENE --restart <partial file>`.
+Compared bit for bit: every frame's fields and particles, the frame times, the mesh and the
+checkpoint written at step 2N by both runs (clock, fields, mesh and every component's state).
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.io import read_run, read_tree
+from cosim.testing import states_equal
+
+HERE = Path(__file__).resolve().parent
+SCENARIOS = HERE.parents[1] / "scenarios"
+
+THERMAL = """
+[specimen]
+size = [0.01, 0.01, 0.04]
+[mesh]
+structured = [2, 2, 6]
+[thermal]
+backend = "{backend}"
+scheme = "implicit"
+initial_temperature = 323.16
+advection = false
+fluid = {{ density = 1000.0, thermal_conductivity = 0.6, heat_capacity = 4180.0, liquid_fraction = 1.0 }}
+[thermal.boundary]
+zmin = {{ kind = "temperature", value = 293.16 }}
+[coupling]
+dt = 0.5
+[time]
+end = {end}
+[output]
+every = 3
+checkpoint_every = {n}
+"""
+
+
+def _kill_after(scene, out, n, overrides=()):
+    proc = subprocess.run([sys.executable, str(HERE / "restart_kill.py"), str(scene), str(out), str(n), *overrides],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -9, proc.stderr[-2000:]  # killed by SIGKILL, as asked
+
+
+def _compare(ref, got):
+    a, b = read_run(ref), read_run(got)
+    assert np.array_equal(a["time"], b["time"]) and np.array_equal(a["frame_epoch"], b["frame_epoch"])
+    for group in ("fields", "particles"):
+        assert sorted(a[group]) == sorted(b[group])
+        for name in a[group]:
+            assert np.array_equal(a[group][name], b[group][name], equal_nan=True), f"{group}/{name} differs"
+    assert sorted(a["mesh"]) == sorted(b["mesh"])
+    for e in a["mesh"]:
+        for k in a["mesh"][e]:
+            assert np.array_equal(a["mesh"][e][k], b["mesh"][e][k]), f"mesh {e} {k} differs"
+    with h5py.File(ref) as f, h5py.File(got) as g:
+        assert f["checkpoint"].attrs["frames"] == g["checkpoint"].attrs["frames"] == len(a["time"])
+        ta, tb = read_tree(f["checkpoint"]), read_tree(g["checkpoint"])
+        for t in (ta, tb):  # wall times are measured, not computed: the one part that may differ
+            t["records"]["columns"].pop("wall")
+        diff = states_equal(ta, tb, "checkpoint")
+        assert diff is None, diff
+        if "mesh/0/node_positions" in f:
+            assert np.array_equal(f["mesh/0/node_positions"][()], g["mesh/0/node_positions"][()])
+
+
+def _restart_equals_uninterrupted(tmp_path, scene, n, overrides=()):
+    sets = [x for o in overrides for x in ("--set", o)]
+    ref = tmp_path / "ref.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(ref), *sets]) == 0
+    out = tmp_path / "run.h5"
+    _kill_after(scene, out, n, overrides)
+    partial = tmp_path / "run.partial.h5"
+    assert partial.exists() and not out.exists()  # the killed run left its partial file only
+    with h5py.File(partial) as f:
+        assert f["checkpoint"].attrs["frames"] <= len(f["time"])
+    assert main(["run", str(scene), "--no-progress", "--restart", str(partial), "-o", str(out), *sets]) == 0
+    assert not partial.exists()  # renamed onto the target
+    _compare(ref, out)
+    return ref, out
+
+
+@pytest.mark.parametrize("backend", ["fvm", "fem"])
+def test_thermal_restart_after_sigkill_is_bit_identical(tmp_path, backend):
+    n = 4
+    scene = tmp_path / "heat.toml"
+    scene.write_text(THERMAL.format(backend=backend, end=2 * n * 0.5, n=n))
+    ref, out = _restart_equals_uninterrupted(tmp_path, scene, n)
+    with h5py.File(out) as f:
+        assert list(f["time"][:]) == [0.0, 1.5, 3.0, 4.0]  # steps 0, 3, 6 (every = 3) and the last, 8
+        assert f["checkpoint"].attrs["time"] == 4.0
+
+
+def test_restart_of_a_finished_run_continues_it(tmp_path, capsys):
+    """A finished run restarted with a later time.end carries on from its last checkpoint (a frame
+    at every step, so that the first run's last frame is also one of the longer run's)."""
+    n = 4
+    scene = tmp_path / "heat.toml"
+    scene.write_text(THERMAL.format(backend="fvm", end=2 * n * 0.5, n=n).replace("every = 3", "every = 1"))
+    ref = tmp_path / "ref.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(ref), "--set", "time.end=4.0"]) == 0
+    short = tmp_path / "short.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(short), "--set", "time.end=2.0"]) == 0
+    assert main(["run", str(scene), "--no-progress", "--restart", str(short), "-o", str(short),
+                 "--set", "time.end=4.0"]) == 0
+    _compare(ref, short)
+
+
+def test_restart_without_a_checkpoint_is_one_line(tmp_path, capsys):
+    scene = tmp_path / "heat.toml"
+    scene.write_text(THERMAL.format(backend="fvm", end=1.0, n=4).replace("checkpoint_every = 4", ""))
+    out = tmp_path / "a.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["run", str(scene), "--restart", str(out), "-o", str(tmp_path / "b.h5")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no checkpoint" in err and "checkpoint_every" in err
+    assert not (tmp_path / "b.h5").exists()
+    assert main(["run", str(scene), "--restart", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "b.h5")]) == 2
+    assert "no such file" in capsys.readouterr().err
