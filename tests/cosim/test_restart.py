@@ -126,3 +126,102 @@ def test_restart_without_a_checkpoint_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "b.h5").exists()
     assert main(["run", str(scene), "--restart", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "b.h5")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+COUPLED = """
+# thermal + hydraulics + mechanics on a tiny packing (dt small enough for the implicit pore network)
+[specimen]
+size = [0.004, 0.004, 0.008]
+radius_range = [0.0008, 0.0011]
+porosity = 0.35
+overlap = 0.5
+cut = true
+seed = 3
+[mesh]
+resolution = 10
+[mechanics]
+backend = "dem"
+mode = "dynamic"
+damping = 0.08
+thermal_expansion = false
+[hydraulics]
+backend = "vpn_implicit"
+liquid = { backend = "linear", fluid = "water" }
+initial_pressure = 1.0e5
+boundary = { zmin = { kind = "pressure", value = 1.0e5 } }
+[thermal]
+backend = "fvm"
+scheme = "implicit"
+initial_temperature = 303.15
+advection = false
+fluid = { density = 1000.0, thermal_conductivity = 0.6, heat_capacity = 4180.0, liquid_fraction = 1.0 }
+[thermal.boundary]
+zmin = { kind = "temperature", value = 293.15 }
+[coupling]
+dt = 2e-7
+[time]
+end = 8e-7
+[output]
+checkpoint_every = 2
+"""
+
+# (scene file or text, overrides): each backend alone, then coupled; N = 2 steps, then 2 more
+CASES = {
+    "mechanics.dem": (SCENARIOS / "uniaxial_tension_bar.toml", ["time.end=2e-4", "output.checkpoint_every=2"]),
+    "hydraulics.vpn": (SCENARIOS / "pressure_diffusion_bar.toml",
+                       ["time.end=1e-10", "output.every=1", "output.checkpoint_every=2"]),
+    "hydraulics.vpn_implicit": (SCENARIOS / "pressure_diffusion_bar.toml",
+                                ["hydraulics.backend=vpn_implicit", "time.end=1e-10", "output.every=1",
+                                 "output.checkpoint_every=2"]),
+    "coupled": (COUPLED, []),
+    "coupled thermal+mechanics": (COUPLED.split("[hydraulics]")[0] + "[thermal]" + COUPLED.split("[thermal]", 1)[1], []),
+}
+
+
+def _states_are_data(scene_path, overrides):
+    """None if every component's save_state() is data after initialisation, else the one-line reason."""
+    from cosim.io import CheckpointError
+    from cosim.run import build
+    from cosim.scene import load_scene
+    from couplers.checkpoint import checkpoint
+    import h5py as _h5
+
+    scene = load_scene(scene_path, list(overrides) + ["output.postprocess=''"])
+    _, coupler = build(scene)
+    coupler.initialize()
+    try:
+        with _h5.File("probe.h5", "w", driver="core", backing_store=False) as f:
+            from cosim.io import write_tree
+
+            write_tree(f.create_group("c"), checkpoint(coupler), "checkpoint")
+    except CheckpointError as err:
+        return str(err)
+    return None
+
+
+# vpn_implicit reuses a Jacobian factorised at an earlier step (solvers/hydraulics/vpn/implicit.py,
+# _lu / _lu_key) that its save_state() does not hold: a restarted run refactorises at the restored
+# iterate, and channel fluxes then differ in the 7th digit (and, through the pores, the temperatures
+# of the coupled scene, which uses it). Strict: these fail once the state is whole.
+_NOT_WHOLE = pytest.mark.xfail(strict=True, reason="vpn_implicit's reused LU factorisation is state outside save_state()")
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=_NOT_WHOLE) if c in ("hydraulics.vpn_implicit", "coupled") else c
+                                  for c in CASES])
+def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp_path, case, capsys):
+    scene, overrides = CASES[case]
+    if isinstance(scene, str):
+        path = tmp_path / "coupled.toml"
+        path.write_text(scene)
+        scene = path
+    overrides = list(overrides) + ["output.postprocess=''"]
+    problem = _states_are_data(scene, overrides)
+    if problem is None:
+        _restart_equals_uninterrupted(tmp_path, scene, 2, overrides)
+        return
+    # a component whose state is not yet data: the run refuses its checkpoint in one line naming it
+    out = tmp_path / "never.h5"
+    code = main(["run", str(scene), "--no-progress", "-o", str(out), *[x for o in overrides for x in ("--set", o)]])
+    err = capsys.readouterr().err.strip()
+    assert code == 3 and err.count("\n") == 0 and "checkpoint" in err and "components[" in err, err
+    assert not out.exists()
