@@ -4,8 +4,8 @@ bit for bit, and the shared mesh as such a tree.
 A tree is what ``Component.save_state()`` returns (cosim.testing.assert_state_is_data): numpy arrays
 (not of object dtype), numpy scalars, Python ``bool`` / ``int`` / ``float`` / ``complex`` / ``str`` /
 ``None``, nested in ``dict`` (string keys), ``list`` and ``tuple``. Each node is one HDF5 object with
-an attribute ``kind``; dicts keep their key order (``track_order``), member names are ``k:<key>`` with
-``%`` and ``/`` escaped. Types come back as written: a tuple as a tuple, a ``np.float32`` scalar as
+an attribute ``kind``; a dict's member names are ``k:<key>`` with ``%`` and ``/`` escaped, and its
+attribute ``keys`` keeps their order. Types come back as written: a tuple as a tuple, a ``np.float32`` scalar as
 a ``np.float32``, a 0-d array as a 0-d array.
 
 Anything else (an object, a function, a sparse matrix) raises :class:`CheckpointError` whose one
@@ -44,6 +44,7 @@ def write_tree(group: h5py.Group, tree, path: str = "state") -> None:
     if not isinstance(tree, dict):
         _fail(path, f"a {type(tree).__name__} at the root (a dict is needed)")
     group.attrs["kind"] = "dict"
+    group.attrs["keys"] = [_name(str(k)) for k in tree]  # the key order (HDF5 lists members by name)
     for k, v in tree.items():
         if not isinstance(k, str):
             _fail(f"{path}[{k!r}]", f"the key {k!r} (not a string)")
@@ -52,7 +53,7 @@ def write_tree(group: h5py.Group, tree, path: str = "state") -> None:
 
 def _write(parent: h5py.Group, name: str, value, path: str) -> None:
     if isinstance(value, dict):
-        g = parent.create_group(name, track_order=True)
+        g = parent.create_group(name)
         write_tree(g, value, path)
         return
     if isinstance(value, (list, tuple)):
@@ -90,7 +91,8 @@ def _write(parent: h5py.Group, name: str, value, path: str) -> None:
 
 def read_tree(group: h5py.Group) -> dict:
     """The dict tree written by :func:`write_tree` into ``group``."""
-    return {_key(name): _read(obj) for name, obj in group.items()}
+    names = [str(n) for n in group.attrs.get("keys", [])] or list(group)
+    return {_key(name): _read(group[name]) for name in names}
 
 
 def _read(obj):
@@ -115,12 +117,13 @@ def _read(obj):
 # --- the shared mesh as a tree ---------------------------------------------------------------
 
 _MESH_ARRAYS = ("nodes", "cells", "cell_kind", "cell_particle", "box", "node_particle", "node_offset", "built_volumes",
-                "contact_channel_vp", "contact_channel_pair")
+                "boundary_tag", "contact_channel_vp", "contact_channel_pair")
 
 
 def mesh_tree(mesh) -> dict:
-    """The current epoch of a SharedMesh as data: topology, node positions now, the reference volumes of
-    its quality measure, the packing it follows and its contact channels."""
+    """The current epoch of a SharedMesh as data: topology, node positions now, what was fixed when it
+    was built (reference volumes of its quality measure, boundary tags, which the moved nodes no
+    longer give), the packing it follows and its contact channels."""
     tree = {k: np.array(getattr(mesh, k)) for k in _MESH_ARRAYS}
     tree["epoch"] = int(mesh.epoch)
     tree["sphere_centres"] = None if mesh.sphere_centres is None else np.array(mesh.sphere_centres)
@@ -145,6 +148,7 @@ def apply_mesh_tree(mesh, tree: dict) -> None:
         raise ValueError("the checkpoint's mesh (cells, node positions) differs from the coupler's; "
                          "build the coupler on mesh_from_tree(checkpoint['mesh'])")
     mesh.built_volumes = np.array(tree["built_volumes"])
+    mesh.boundary_tag = np.array(tree["boundary_tag"])
     mesh.contact_channel_vp = np.array(tree["contact_channel_vp"])
     mesh.contact_channel_pair = np.array(tree["contact_channel_pair"])
     if tree["sphere_centres"] is not None:
