@@ -29,6 +29,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 import h5py
+import numpy as np
 
 from cosim.io import RunWriter, is_run_file, sidecar_paths, write_sidecars
 from cosim.io.checkpoint import CheckpointError, mesh_from_tree, read_tree
@@ -133,6 +134,10 @@ def build(scene, restart: Restart | None = None):
         if (run.mesh is None) != (restart.tree["mesh"] is None):
             raise SceneError(f"--restart {str(restart.path)!r}: the checkpoint and the scene disagree on the mesh")
         if run.mesh is not None:
+            saved = restart.tree["mesh"]
+            if int(saved["epoch"]) == 0 and not np.array_equal(saved["cells"], run.mesh.cells):
+                raise SceneError(f"--restart {str(restart.path)!r}: its mesh ({len(saved['cells'])} cells) is not "
+                                 f"this scene's ({run.mesh.n_cells} cells)")
             run.mesh = restart.mesh()
     return run, build_coupler(scene, run)
 
@@ -169,7 +174,11 @@ def _open(scene, run, coupler, partial: Path, restart: Restart | None, restore) 
     if not (partial.exists() and partial.resolve() == restart.path.resolve()):
         shutil.copyfile(restart.path, partial)
     coupler.initialize()
-    restore(coupler, restart.tree)
+    try:
+        restore(coupler, restart.tree)
+    except (CheckpointError, ValueError, KeyError, TypeError) as err:
+        msg = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise SceneError(f"--restart {str(restart.path)!r}: its checkpoint does not fit this scene ({msg})") from None
     return RunWriter.resume(partial, restart.frames, coupler.mesh, o.fields, o.particles,
                             scene_toml=scene.to_toml(), sidecar=False)
 

@@ -225,3 +225,17 @@ def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp
     err = capsys.readouterr().err.strip()
     assert code == 3 and err.count("\n") == 0 and "checkpoint" in err and "components[" in err, err
     assert not out.exists()
+
+
+def test_restart_with_another_scene_is_refused_in_one_line(tmp_path, capsys):
+    scene = tmp_path / "heat.toml"
+    scene.write_text(THERMAL.format(backend="fvm", end=2.0, n=4))
+    out = tmp_path / "a.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(out)]) == 0
+    capsys.readouterr()
+    for override, what in (("mesh.structured=[2,2,5]", "is not this scene's"),):
+        code = main(["run", str(scene), "--no-progress", "--restart", str(out), "-o", str(tmp_path / "b.h5"),
+                     "--set", override, "--set", "time.end=4.0"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err.count("\n") == 0 and what in err, err
+        assert not (tmp_path / "b.h5").exists()

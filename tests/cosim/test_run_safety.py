@@ -168,3 +168,30 @@ def test_frames_at_a_time_interval(tmp_path, scene):
 def test_every_and_interval_together_are_refused(tmp_path, scene, capsys):
     assert _run(scene, tmp_path / "x.h5", "--set", "output.interval=1.0", "--set", "output.every=2") == 2
     assert "not both" in _one_line(capsys)
+
+
+def test_interval_frames_land_exactly_on_stop_times_with_a_coupler_that_takes_them(tmp_path, scene):
+    """A coupler whose run(end, on_step, stop_times) shortens steps to hit each stop time gets the
+    multiples of [output] interval as stop times, and the frames fall exactly on them."""
+    from couplers.sequential import SequentialCoupler
+
+    from cosim.run import build, execute
+    from cosim.scene import load_scene
+
+    class StopTimeCoupler(SequentialCoupler):
+        def run(self, end, on_step=None, stop_times=()):
+            self.stop_times = list(stop_times)
+            step = self.dt
+            for target in sorted({*self.stop_times, end}):
+                while self.time < target * (1 - 1e-12):
+                    self.dt = min(step, target - self.time)
+                    on_step(self, self.advance())
+            return self.records
+
+    s = load_scene(scene, ["output.interval=0.7"])
+    run, coupler = build(s)
+    coupler.__class__ = StopTimeCoupler
+    execute(s, run, coupler, tmp_path / "stops.h5")
+    assert coupler.stop_times == pytest.approx([0.7, 1.4, 2.1, 2.8], rel=1e-15)  # multiples of 0.7 up to end 3
+    times = read_run(tmp_path / "stops.h5")["time"]
+    assert np.allclose(times, [0.0, 0.7, 1.4, 2.1, 2.8, 3.0], rtol=1e-14, atol=0)  # rounding of t + dt sums only
