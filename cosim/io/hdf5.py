@@ -25,6 +25,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from h5py import h5s
 
 from cosim.fields import field_spec
 
@@ -50,6 +51,15 @@ def package_versions() -> dict[str, str]:
         except PackageNotFoundError:
             pass
     return out
+
+
+def _write_row(ds, frame: int, row: np.ndarray) -> None:
+    """``ds[frame, :r0, :r1, ...] = row`` through h5py's low-level calls (half the cost of the
+    high-level indexing per frame, measured in benchmarks/bench_output.py)."""
+    arr = np.ascontiguousarray(row).reshape((1, *row.shape))
+    space = ds.id.get_space()
+    space.select_hyperslab((frame, *([0] * row.ndim)), arr.shape)
+    ds.id.write(h5s.create_simple(arr.shape), space, arr)
 
 
 class RunWriter:
@@ -172,13 +182,10 @@ class RunWriter:
         ds, shape = cached
         new = (max(shape[0], frame + 1), *[max(a, b) for a, b in zip(shape[1:], row.shape)])
         if new != shape:
-            ds.resize(new)
+            ds.id.set_extent(new)
             cached[1] = new
         # frames before this dataset existed (or rows beyond a smaller entity) keep the fill value
-        if row.shape == new[1:]:
-            ds[frame] = row
-        else:
-            ds[(frame, *[slice(0, s) for s in row.shape])] = row
+        _write_row(ds, frame, row)
 
     def write_frame(self, t: float, fields, stats: dict | None = None) -> None:
         """Write the fields of ``fields`` (a FieldStore) at time ``t`` [s], then commit the frame."""
@@ -199,10 +206,10 @@ class RunWriter:
         if self.mesh is not None:
             self._append_positions()
         # commit: extend the frame axes last, so a reader never sees a half-written frame
-        for name, value in (("frame_epoch", self.epoch), ("time", t)):
+        for name, value in (("frame_epoch", np.int64(self.epoch)), ("time", np.float64(t))):
             ds = self._handle(name)
-            ds.resize((self._frame + 1,))
-            ds[self._frame] = value
+            ds.id.set_extent((self._frame + 1,))
+            _write_row(ds, self._frame, np.asarray(value))
         self._frame += 1
         self.file.flush()
 
