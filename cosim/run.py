@@ -31,7 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from cosim.io import RunWriter, is_run_file, sidecar_paths, write_sidecars
+from cosim.io import RunWriter, is_run_file, write_sidecars
 from cosim.io.checkpoint import CheckpointError, mesh_from_tree, read_tree
 from cosim.scene import SceneError
 
@@ -244,8 +244,6 @@ def execute(scene, run, coupler, out_path, *, restart: Restart | None = None, pr
         write_sidecars(out)
     except Exception as err:  # the run file is complete; a sidecar is derived and reported
         summary.problems.append(f"the XDMF sidecar of {out} could not be written: {type(err).__name__}: {err}")
-    for p in sidecar_paths(partial).values():
-        p.unlink(missing_ok=True)
     return summary
 
 
