@@ -127,6 +127,10 @@ def build(scene, restart: Restart | None = None):
 
     run = build_run(scene)
     if restart is not None:
+        t = float(restart.tree["time"])
+        if not scene.time.end > t:
+            raise SceneError(f"time.end = {scene.time.end}: the checkpoint of {str(restart.path)!r} is at t = {t} s; "
+                             "give a later end to continue")
         names = sorted(restart.tree["components"])
         if names != sorted(c.name for c in run.components):
             raise SceneError(f"--restart {str(restart.path)!r}: its checkpoint holds {names}, "
@@ -196,7 +200,13 @@ def execute(scene, run, coupler, out_path, *, restart: Restart | None = None, pr
     end = float(scene.time.end)
     want_checkpoints = o.checkpoint_every is not None or restart is not None
     checkpoint, restore = _checkpoint_functions() if want_checkpoints else (None, None)
-    writer = _open(scene, run, coupler, partial, restart, restore)
+    try:
+        writer = _open(scene, run, coupler, partial, restart, restore)
+    except SceneError:
+        raise
+    except Exception as err:  # a component that cannot start (its initialisation failed)
+        what = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise RunFailed(f"run did not start: {what}" + (f"; {out} is unchanged" if out.exists() else "")) from err
     interval = o.interval
     next_out = [math.inf if interval is None else interval * (math.floor(coupler.time / interval + 1e-9) + 1)]
 

@@ -131,7 +131,7 @@ class RunWriter:
         if "checkpoint.new" in f:
             del f["checkpoint.new"]
         g = f.create_group("checkpoint.new")
-        write_tree(g, tree)
+        write_tree(g, tree, "checkpoint")
         g.attrs.update({"frames": self._frame, "epoch": self.epoch, **attrs})
         f.flush()
         if "checkpoint" in f:

@@ -201,12 +201,13 @@ def _states_are_data(scene_path, overrides):
 
 # vpn_implicit reuses a Jacobian factorised at an earlier step (solvers/hydraulics/vpn/implicit.py,
 # _lu / _lu_key) that its save_state() does not hold: a restarted run refactorises at the restored
-# iterate, and channel fluxes then differ in the 7th digit (and, through the pores, the temperatures
-# of the coupled scene, which uses it). Strict: these fail once the state is whole.
+# iterate, and channel fluxes then differ in the 7th digit. (In the coupled scene the mesh moves at
+# every step, so the factorisation is never reused across steps and the restart is exact.)
+# Strict: this fails once the state is whole.
 _NOT_WHOLE = pytest.mark.xfail(strict=True, reason="vpn_implicit's reused LU factorisation is state outside save_state()")
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=_NOT_WHOLE) if c in ("hydraulics.vpn_implicit", "coupled") else c
+@pytest.mark.parametrize("case", [pytest.param(c, marks=_NOT_WHOLE) if c == "hydraulics.vpn_implicit" else c
                                   for c in CASES])
 def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp_path, case, capsys):
     scene, overrides = CASES[case]
@@ -223,7 +224,7 @@ def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp
     out = tmp_path / "never.h5"
     code = main(["run", str(scene), "--no-progress", "-o", str(out), *[x for o in overrides for x in ("--set", o)]])
     err = capsys.readouterr().err.strip()
-    assert code == 3 and err.count("\n") == 0 and "checkpoint" in err and "components[" in err, err
+    assert code == 3 and err.count("\n") == 0 and "checkpoint" in err and "['components']" in err, err
     assert not out.exists()
 
 
@@ -239,3 +240,20 @@ def test_restart_with_another_scene_is_refused_in_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert code == 2 and err.count("\n") == 0 and what in err, err
         assert not (tmp_path / "b.h5").exists()
+    code = main(["run", str(scene), "--no-progress", "--restart", str(out), "-o", str(tmp_path / "b.h5")])
+    err = capsys.readouterr().err.strip()  # time.end = 2.0 is where its checkpoint already is
+    assert code == 2 and err.count("\n") == 0 and "later end" in err, err
+
+
+def test_a_state_that_is_not_data_stops_the_run_in_one_line_naming_component_and_key(tmp_path, capsys, monkeypatch):
+    from solvers.thermal.component_base import ThermalComponentBase as Base
+
+    original = Base.save_state
+    monkeypatch.setattr(Base, "save_state", lambda self: {**original(self), "solver": object()})
+    scene = tmp_path / "heat.toml"
+    scene.write_text(THERMAL.format(backend="fvm", end=2.0, n=2))
+    out = tmp_path / "a.h5"
+    assert main(["run", str(scene), "--no-progress", "-o", str(out)]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "['components']['thermal']['solver']" in err and "not data" in err, err
+    assert not out.exists() and (tmp_path / "a.partial.h5").exists()
