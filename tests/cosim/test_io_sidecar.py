@@ -87,8 +87,9 @@ def test_moving_mesh_frames_have_their_own_node_positions(tmp_path):
     _, reader = _read(sidecar_paths(path)["mesh"])
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
-    assert np.allclose(vtk_to_numpy(_at(reader, 0.0).GetPoints().GetData()).max(), 1.0, rtol=0, atol=0)
-    assert np.allclose(vtk_to_numpy(_at(reader, 2.0).GetPoints().GetData()).max(), 1.5, rtol=0, atol=0)
+    # exact: VTK reads the float64 node positions of each frame as written
+    assert np.array_equal(vtk_to_numpy(_at(reader, 0.0).GetPoints().GetData()), nodes0)
+    assert np.array_equal(vtk_to_numpy(_at(reader, 2.0).GetPoints().GetData()), nodes0 * 1.5)
 
 
 def test_mechanics_only_run_has_particle_and_bond_sidecars(tmp_path):

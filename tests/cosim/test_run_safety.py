@@ -192,6 +192,7 @@ def test_interval_frames_land_exactly_on_stop_times_with_a_coupler_that_takes_th
     run, coupler = build(s)
     coupler.__class__ = StopTimeCoupler
     execute(s, run, coupler, tmp_path / "stops.h5")
-    assert coupler.stop_times == pytest.approx([0.7, 1.4, 2.1, 2.8], rel=1e-15)  # multiples of 0.7 up to end 3
+    # the multiples of 0.7 s up to time.end = 3 s; rel 1e-15: 0.7 * k rounds differently from the literals
+    assert coupler.stop_times == pytest.approx([0.7, 1.4, 2.1, 2.8], rel=1e-15)
     times = read_run(tmp_path / "stops.h5")["time"]
     assert np.allclose(times, [0.0, 0.7, 1.4, 2.1, 2.8, 3.0], rtol=1e-14, atol=0)  # rounding of t + dt sums only
