@@ -11,6 +11,7 @@ converge; see tests/solvers/hydraulics/test_vpn_permeability.py). A
 Delaunay tetrahedralisation of these points (scipy/qhull) fills the box exactly. A cell is SOLID,
 owned by the sphere of smallest power distance ``|x - c|^2 - r^2`` among those containing its
 centroid, or FLUID if none does, so that the contact surface of two spheres is their radical plane.
+The contact channels (:mod:`cosim.mesh.contacts`) are built on the finished mesh.
 Slivers are avoided by point placement: points closer than a quarter of the sample spacing are
 merged, contact-circle samples are moved off their common plane by a random small offset (no four
 coplanar), and flat cells of coplanar box-face points are dropped (they lie on the box surface).
@@ -25,6 +26,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, Delaunay, cKDTree
 
 from cosim.mesh import geometry as geo
+from cosim.mesh.contacts import attach_contact_channels
 from cosim.mesh.shared_mesh import FLUID, SOLID, SharedMesh, quaternion_to_matrix
 from cosim.sphere_volumes import overlapping_pairs
 
@@ -244,5 +246,7 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     mesh.set_spheres(centres, r_true)
     mesh.resolution = resolution
     mesh.pore_points = bool(pore_points)
-    log.info("mesh: %d nodes, %d cells (%d fluid), %d channels", len(points), mesh.n_cells, mesh.n_vp, mesh.n_channels)
+    attach_contact_channels(mesh)
+    log.info("mesh: %d nodes, %d cells (%d fluid), %d channels, %d contact channels", len(points), mesh.n_cells,
+             mesh.n_vp, mesh.n_channels, len(mesh.contact_channel_vp))
     return mesh

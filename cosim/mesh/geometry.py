@@ -102,7 +102,9 @@ def tag_boundary_faces(nodes, faces, box, rel_tol: float = 1e-9):
 
 
 def channel_geometry(nodes, faces, centroid_a, centroid_b, gamma: float = 1.0):
-    """Length, aperture and width of the channels through triangular faces.
+    """Length, slot gap and slot width of the channels through triangular faces (geometry only:
+    the pore network's apertures, and its γ, are :mod:`solvers.hydraulics.apertures`; ``gamma``
+    here scales the returned gap and is 1 wherever the mesh calls it).
 
     A channel joins the centroids of the two cells sharing a face; its length is
     :math:`L = |c_b - c_a|` [m] and its direction :math:`t = (c_b - c_a)/L`.

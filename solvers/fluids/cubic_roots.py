@@ -38,8 +38,35 @@ def _log_fugacity_coefficient(Z, A, B):
 
 
 @njit(cache=True)
+def _tension_root(a, b, c2, c1, c0, p, half_q, discriminant, shift):
+    """The liquid root under tension (P < 0, so B < 0): v = Z R T / P > b means Z < B, and the
+    smallest such volume (the liquid branch, where P falls from +inf at v = b) is the largest real
+    root below B. NaN if there is none (no liquid at this P: below the liquid spinodal the only
+    roots left are on the mechanically unstable branch, which the caller rejects by dP/drho <= 0)."""
+    best = -np.inf
+    if discriminant > 0.0:
+        w = -half_q - np.copysign(np.sqrt(discriminant), 2.0 * half_q)
+        u = np.copysign(abs(w) ** (1.0 / 3.0), w)
+        t = u - p / (3.0 * u) if u != 0.0 else 0.0
+        z = _polished_root(t - shift, c2, c1, c0)
+        if z < b:
+            best = z
+    else:
+        r = np.sqrt(max(-p / 3.0, 0.0))
+        r3 = r * r * r
+        cos_arg = min(max(-half_q / r3, -1.0), 1.0) if r3 > 0.0 else 0.0
+        phi = np.arccos(cos_arg)
+        for k in range(3):
+            z = _polished_root(2.0 * r * np.cos((phi - 2.0 * np.pi * k) / 3.0) - shift, c2, c1, c0)
+            if z < b and z > best:
+                best = z
+    return best if best > -np.inf else np.nan
+
+
+@njit(cache=True)
 def compressibility(a, b, root_code):
-    """The chosen PR root Z for A = a, B = b; root_code 0 stable, 1 liquid, 2 vapour."""
+    """The chosen PR root Z for A = a, B = b; root_code 0 stable, 1 liquid, 2 vapour. Under tension
+    (B < 0, i.e. P < 0) only a liquid exists, whatever the code: :func:`_tension_root`."""
     c2 = b - 1.0
     c1 = a - 3.0 * b * b - 2.0 * b
     c0 = -(a * b - b * b - b * b * b)
@@ -48,6 +75,8 @@ def compressibility(a, b, root_code):
     q = (2.0 * shift * shift - c1) * shift + c0   # 2 c2^3/27 - c2 c1/3 + c0
     half_q = 0.5 * q
     discriminant = half_q * half_q + (p / 3.0) ** 3
+    if b < 0.0:
+        return _tension_root(a, b, c2, c1, c0, p, half_q, discriminant, shift)
     if discriminant > 0.0:                # one real root, Cardano in its stable form
         w = -half_q - np.copysign(np.sqrt(discriminant), q)
         u = np.copysign(abs(w) ** (1.0 / 3.0), w)
@@ -98,6 +127,11 @@ def density_kernel(P, T, Tc, Pc, omega, M, shift, root_code, rho):
         B = b * P[i] / RT
         Z = compressibility(A, B, root_code)
         rho[i] = M / (Z * RT / P[i] - shift)
+        if P[i] < 0.0:  # tension: only the mechanically stable liquid branch (dP/dv < 0), else NaN
+            v = Z * RT / P[i]
+            denominator = v * (v + b) + b * (v - b)
+            if not (v > b and -GAS_CONSTANT * T[i] / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator) < 0.0):
+                rho[i] = np.nan
 
 
 @njit(cache=True)

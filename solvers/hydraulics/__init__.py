@@ -62,7 +62,8 @@ def _common(options, context, backend):
     liquid, gas = build_fluids(opts)
     specimen = getattr(context, "specimen", None)
     n_particles = getattr(specimen, "n_particles", None)
-    return opts, liquid, gas, resolve_phases(opts), _read_temperature(opts, context), n_particles
+    reference = None if specimen is None else (specimen.positions, specimen.radii)  # the bonds' stress-free state
+    return opts, liquid, gas, resolve_phases(opts), _read_temperature(opts, context), n_particles, reference
 
 
 def create_vpn(options: dict | None, context=None):
@@ -70,8 +71,8 @@ def create_vpn(options: dict | None, context=None):
     (:class:`VpnOptions`) and a :class:`cosim.component.BuildContext`."""
     from solvers.hydraulics.vpn.component import VirtualPoreNetwork
 
-    opts, liquid, gas, phases, read_t, n_particles = _common(options, context, "vpn")
-    return VirtualPoreNetwork(opts, liquid, gas, phases, read_t, n_particles)
+    opts, liquid, gas, phases, read_t, n_particles, reference = _common(options, context, "vpn")
+    return VirtualPoreNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)
 
 
 def create_vpn_implicit(options: dict | None, context=None):
@@ -79,8 +80,8 @@ def create_vpn_implicit(options: dict | None, context=None):
     Newton on the EOS, sparse LU reused); refuses a two-phase setting."""
     from solvers.hydraulics.vpn.implicit import ImplicitPoreNetwork
 
-    opts, liquid, gas, phases, read_t, n_particles = _common(options, context, "vpn_implicit")
+    opts, liquid, gas, phases, read_t, n_particles, reference = _common(options, context, "vpn_implicit")
     if phases == "two_phase":
         raise ValueError("hydraulics.backend = 'vpn_implicit' is single phase: set initial_liquid_fraction and every "
                          "inflow to 1 (liquid) or 0 (gas), or use backend = 'vpn'")
-    return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles)
+    return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)

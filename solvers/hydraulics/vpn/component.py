@@ -34,11 +34,12 @@ import logging
 
 import numpy as np
 
-from cosim.component import StepTooLargeError
+from cosim.component import StepFailed, StepTooLargeError
 from solvers.fluids import split_two_phase
 
 from .channel_flow import cubic_law_conductance
-from .network import (boundary_arrays, boundary_half_channels, gap_apertures, interface_faces, net_outflow,
+from .channels import network_channels
+from .network import (boundary_arrays, boundary_face_outflow, boundary_half_channels, interface_faces, net_outflow,
                       particle_fluid_forces, pore_capacitance, pressure_step_limit, two_phase_rates)
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,10 @@ log = logging.getLogger(__name__)
 WRITES = frozenset({
     "vp.pressure", "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density",
     "channel.mass_flux", "channel.liquid_mass_flux", "channel.gas_mass_flux", "particle.fluid_force",
+    "contact_channel.mass_flux", "contact_channel.liquid_mass_flux", "contact_channel.gas_mass_flux",
+    "contact_channel.aperture", "boundary.mass_flux", "boundary.liquid_mass_flux", "boundary.gas_mass_flux",
 })
+_SUMS = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
 _STATE = ("liquid_mass", "gas_mass", "volume", "temperature", "pressure", "liquid_fraction", "liquid_density", "gas_density")
 
 
@@ -61,8 +65,12 @@ class VirtualPoreNetwork:
 
     name = "hydraulics"
 
-    def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None):
+    def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None,
+                 reference=None):
         self.options = options
+        #: the stress-free packing (centres (P, 3), radii (P,)) the contact openings are measured
+        #: against; None: the mesh's spheres when the network is first built
+        self._reference = None if reference is None else (np.array(reference[0], float), np.array(reference[1], float))
         self.liquid, self.gas = liquid, gas
         self.phases = phases
         self.read_temperature = bool(read_temperature)
@@ -99,13 +107,16 @@ class VirtualPoreNetwork:
     def _bind(self, mesh) -> None:
         """Topology-dependent arrays: channels, boundary half-channels, interface faces."""
         self.mesh = mesh
-        self._i = np.ascontiguousarray(mesh.channel_vp[:, 0])
-        self._j = np.ascontiguousarray(mesh.channel_vp[:, 1])
+        if self._reference is None and mesh.sphere_centres is not None:
+            self._reference = (mesh.sphere_centres.copy(), mesh.sphere_radii.copy())
+        channels = network_channels(mesh, self.options, self._reference)
+        self._i, self._j = channels.i, channels.j
         self._faces = interface_faces(mesh)
         b = boundary_arrays(mesh, self.options, self.phases)
         self._held_faces, self._held_pressure = b["held_faces"], b["held_pressure"]
         self._held_alpha, self._held_temperature = b["held_liquid_fraction"], b["held_temperature"]
         self._rate_vp, self._rate_value, self._rate_liquid = b["rate_vp"], b["rate_value"], b["rate_liquid"]
+        self._rate_faces = b["rate_faces"]
         P, T = self._held_pressure, self._held_temperature
         self._held_rho_q = self.liquid.density(P, T) if self.phases != "gas" else np.zeros(len(P))
         self._held_rho_p = self.gas.density(P, T) if self.phases != "liquid" else np.zeros(len(P))
@@ -117,14 +128,8 @@ class VirtualPoreNetwork:
     def _refresh_geometry(self) -> None:
         self._cached_rates = None
         m, gamma, aperture = self.mesh, self.options.gamma, self.options.aperture
-        if aperture == "gap" and m.sphere_centres is None:
-            raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
-                             "has no spheres (a structured mesh?): use aperture = 'face'")
-        self._L = m.channel_length
-        if aperture == "gap":
-            self._h, self._b = gap_apertures(m.channel_aperture * m.channel_width, m.channel_gap(), gamma)
-        else:
-            self._h, self._b = gamma * m.channel_aperture, m.channel_width
+        self.channels = network_channels(m, self.options, self._reference)
+        self._L, self._h, self._b = self.channels.length, self.channels.aperture, self.channels.width
         self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
 
     def impose(self, pressure=None, liquid_fraction=None) -> None:
@@ -194,9 +199,11 @@ class VirtualPoreNetwork:
         if self.phases == "two_phase":  # one compiled pass (the same formulas as the branch below)
             held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
                     self._held_rho_q, self._held_rho_p, self._held_mu_q, self._held_mu_p)
-            fq, fp, oq, op, s = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
-                                                rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held)
+            fq, fp, oq, op, s, hq, hp = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
+                                                        rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held,
+                                                        with_held=True)
             flux, out = {"liquid": fq, "gas": fp}, {"liquid": oq, "gas": op}
+            held_out = {"liquid": hq, "gas": hp}
             if len(self._rate_vp):
                 for k in phases:
                     out[k] -= self._boundary_rate(k)
@@ -211,6 +218,7 @@ class VirtualPoreNetwork:
             flux = {k: np.where(up, g_i, g_j) * dp}
             g_pore, g_res = r[hi] * kb_i, held_rho[k] * kb_r
             bflux = np.where(upb, g_pore, g_res) * dpb
+            held_out = {k: bflux}
             with np.errstate(divide="ignore", invalid="ignore"):
                 s_i = np.maximum(g_i, g_j) / r[i]
                 s_j = np.maximum(g_i, g_j) / r[j]
@@ -236,17 +244,32 @@ class VirtualPoreNetwork:
         if shrinking.any():
             limit = min(limit, 0.5 * float(np.min(V[shrinking] / -self.volume_rate[shrinking])))
         zero = np.zeros(len(i))
-        return flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit
+        boundary = {k: self._boundary_outflow(held_out.get(k, np.zeros(len(hi))), k) for k in ("liquid", "gas")}
+        return (flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
+                boundary["liquid"], boundary["gas"])
 
-    def _boundary_rate(self, phase: str) -> np.ndarray:
-        """Net inflow (V,) [kg/s] of ``phase`` from the mass-flow faces: inflow of the face's phase,
+    def _mass_flow_face_rates(self, phase: str) -> np.ndarray:
+        """Inflow [kg/s] of ``phase`` through each mass-flow face: inflow of the face's phase,
         outflow (negative rates) in proportion to the pore's phase masses."""
         vp, value = self._rate_vp, self._rate_value
-        total = self.liquid_mass[vp] + self.gas_mass[vp]
-        own = self.liquid_mass[vp] if phase == "liquid" else self.gas_mass[vp]
+        if len(vp) == 0:
+            return np.zeros(0)
+        liquid = self.liquid_mass[vp] if self.liquid_mass is not None else 0.0
+        gas = self.gas_mass[vp] if self.gas_mass is not None else 0.0
+        own = liquid if phase == "liquid" else gas
         inflow = np.where(value > 0, value * ((self._rate_liquid if phase == "liquid" else ~self._rate_liquid)), 0.0)
-        outflow = np.where(value < 0, value * own / np.maximum(total, 1e-300), 0.0)
-        return np.bincount(vp, weights=inflow + outflow, minlength=len(self.volume))
+        outflow = np.where(value < 0, value * own / np.maximum(liquid + gas, 1e-300), 0.0)
+        return inflow + outflow
+
+    def _boundary_rate(self, phase: str) -> np.ndarray:
+        """Net inflow (V,) [kg/s] of ``phase`` from the mass-flow faces (:meth:`_mass_flow_face_rates`)."""
+        return np.bincount(self._rate_vp, weights=self._mass_flow_face_rates(phase), minlength=len(self.volume))
+
+    def _boundary_outflow(self, held_outflow, phase: str) -> np.ndarray:
+        """Outflow of ``phase`` through every boundary face (G,) [kg/s], positive out
+        (:func:`.network.boundary_face_outflow`)."""
+        return boundary_face_outflow(len(self.mesh.boundary_cell), self._held_faces, held_outflow,
+                                     self._rate_faces, -self._mass_flow_face_rates(phase))
 
     # --- contract -------------------------------------------------------------------------------
 
@@ -269,20 +292,26 @@ class VirtualPoreNetwork:
         if dt > self._promised * (1.0 + 1e-9):
             raise StepTooLargeError(f"hydraulics: step {dt:.6g} s exceeds max_dt {self._promised:.6g} s "
                                     "(stability of the explicit pressure update)")
-        remaining = dt
-        while remaining > 0.0:
-            h = min(remaining, rates[4])
-            if h < remaining * (1.0 - 1e-12):
-                self.internal_substeps += 1
-            else:
-                h = remaining
-            self._advance(h, rates)
-            remaining -= h
-            if remaining > 0.0:
-                rates = self._current_rates()
+        before = self.save_state()
+        try:
+            remaining = dt
+            while remaining > 0.0:
+                h = min(remaining, rates[4])
+                if h < remaining * (1.0 - 1e-12):
+                    self.internal_substeps += 1
+                else:
+                    h = remaining
+                self._advance(h, rates)
+                remaining -= h
+                if remaining > 0.0:
+                    rates = self._current_rates()
+        except (FloatingPointError, ValueError) as err:
+            self.restore_state(before)
+            raise StepFailed(f"hydraulics.vpn: {err}; the step is not taken (try a smaller one)") from None
 
     def _advance(self, h: float, rates) -> None:
-        M_q, M_p, out_q, out_p, _ = rates
+        M_q, M_p, out_q, out_p, _, B_q, B_p = rates
+        self._start_average()
         # no clipping: the drain limit keeps masses positive, and clipping would break conservation
         if out_q is not None:
             self.liquid_mass = self.liquid_mass - h * out_q
@@ -291,6 +320,8 @@ class VirtualPoreNetwork:
         self.volume = self.volume + h * self.volume_rate
         self._sum_q += h * M_q
         self._sum_p += h * M_p
+        self._sum_bq += h * B_q
+        self._sum_bp += h * B_p
         self._sum_t += h
         self.time += h
         self._update_state(self._predicted_pressure() if self.phases == "two_phase" else None)
@@ -310,8 +341,16 @@ class VirtualPoreNetwork:
         return np.where(np.isfinite(guess) & (guess > 0.0), guess, self.pressure)
 
     def _reset_average(self) -> None:
-        c = self.mesh.n_channels
+        c, g = len(self._i), len(self.mesh.boundary_cell)
         self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
+        self._sum_bq, self._sum_bp = np.zeros(g), np.zeros(g)
+        self._reset_pending = False
+
+    def _start_average(self) -> None:
+        """At the first step after a receive: the published averages start again (publish itself
+        changes nothing, so that it can be called any number of times)."""
+        if self._reset_pending:
+            self._reset_average()
 
     def receive(self, fields) -> None:
         mesh = self.mesh
@@ -323,13 +362,23 @@ class VirtualPoreNetwork:
         self._refresh_geometry()
         self._cached_rates = None
         self._promised = None
+        self._reset_pending = True
 
     def channel_fluxes(self):
-        """(liquid, gas) channel mass flow rates [kg/s]: the average since the last exchange, or now."""
+        """(liquid, gas) channel mass flow rates (C + K,) [kg/s], face then contact channels: the
+        average over the steps since the last receive, or (before any) those of the current state."""
         if self._sum_t > 0.0:
             return self._sum_q / self._sum_t, self._sum_p / self._sum_t
         M_q, M_p, *_ = self._current_rates()
         return M_q, M_p
+
+    def boundary_fluxes(self):
+        """(liquid, gas) mass flow rates out through every boundary face (G,) [kg/s], averaged as
+        :meth:`channel_fluxes`."""
+        if self._sum_t > 0.0:
+            return self._sum_bq / self._sum_t, self._sum_bp / self._sum_t
+        rates = self._current_rates()
+        return rates[5], rates[6]
 
     def publish(self, fields) -> None:
         M_q, M_p = self.channel_fluxes()
@@ -337,28 +386,52 @@ class VirtualPoreNetwork:
         fields["vp.liquid_fraction"] = self.liquid_fraction
         fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self._absent_density(self.liquid)
         fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self._absent_density(self.gas)
-        fields["channel.liquid_mass_flux"] = M_q
-        fields["channel.gas_mass_flux"] = M_p
-        fields["channel.mass_flux"] = M_q + M_p
+        (fq, cq), (fp, cp) = self.channels.split(M_q), self.channels.split(M_p)
+        fields["channel.liquid_mass_flux"] = fq
+        fields["channel.gas_mass_flux"] = fp
+        fields["channel.mass_flux"] = fq + fp
+        fields["contact_channel.liquid_mass_flux"] = cq
+        fields["contact_channel.gas_mass_flux"] = cp
+        fields["contact_channel.mass_flux"] = cq + cp
+        fields["contact_channel.aperture"] = self.channels.split(self._h)[1]
+        B_q, B_p = self.boundary_fluxes()
+        fields["boundary.liquid_mass_flux"] = B_q
+        fields["boundary.gas_mass_flux"] = B_p
+        fields["boundary.mass_flux"] = B_q + B_p
         fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
-        self._reset_average()
 
     def fluid_forces(self, n_particles: int) -> np.ndarray:
-        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`)."""
+        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`);
+        a contact channel's wall shear goes half to each sphere of its contact."""
         m, P = self.mesh, self.pressure
         t = m.centroids[m.fluid_cells[self._j]] - m.centroids[m.fluid_cells[self._i]]
         t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
         shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * t
-        return particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, shear)
+        face_shear, contact_shear = self.channels.split(shear)
+        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear)
+        if len(contact_shear) and n_particles:
+            pair = m.contact_channel_pair
+            for side in (0, 1):
+                for axis in range(3):
+                    force[:, axis] += np.bincount(pair[:, side], weights=0.5 * contact_shear[:, axis],
+                                                  minlength=n_particles)[:n_particles]
+        return force
 
     def save_state(self) -> object:
-        return {k: (None if getattr(self, k) is None else np.copy(getattr(self, k))) for k in _STATE} | {"time": self.time}
+        """The pores' state, the running flux sums (the published averages) and the time: arrays and scalars."""
+        state = {k: (None if getattr(self, k) is None else np.copy(getattr(self, k))) for k in _STATE}
+        state.update({k: np.copy(getattr(self, k)) for k in _SUMS})
+        return state | {"sum_time": self._sum_t, "reset_pending": bool(self._reset_pending), "time": self.time,
+                        "volume_rate": np.copy(self.volume_rate)}
 
     def restore_state(self, state) -> None:
         for k in _STATE:
             setattr(self, k, None if state[k] is None else np.copy(state[k]))
+        for k in _SUMS:
+            setattr(self, k, np.copy(state[k]))
+        self._sum_t, self._reset_pending = state["sum_time"], state["reset_pending"]
+        self.volume_rate = np.copy(state["volume_rate"])
         self.time = state["time"]
-        self._reset_average()
         self._cached_rates = None
         self._promised = None
 

@@ -47,6 +47,8 @@ from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 
+from cosim.component import StepFailed
+
 from .channel_flow import cubic_law_conductance
 from .component import VirtualPoreNetwork
 
@@ -56,10 +58,11 @@ log = logging.getLogger(__name__)
 class ImplicitPoreNetwork(VirtualPoreNetwork):
     """Backward-Euler single-phase VPN; construction as :class:`.component.VirtualPoreNetwork`."""
 
-    def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None):
+    def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None,
+                 reference=None):
         if phases not in ("liquid", "gas"):
             raise ValueError(f"hydraulics.vpn_implicit is single phase; phases = {phases!r}")
-        super().__init__(options, liquid, gas, phases, read_temperature, n_particles)
+        super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
         self._lu = None
         self._lu_key = None
         self.factorisations = 0
@@ -80,17 +83,18 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
     def max_dt(self) -> float:
         return np.inf
 
-    def _conductances(self):
-        """Mass conductances of channels and held faces [kg/(Pa s)], upwind from the current state."""
+    def _conductances(self, directions=None):
+        """Mass conductances of channels and held faces [kg/(Pa s)], upwind from the current state
+        (or with the upwind ``directions = (up, out)`` given: channel i upwind, held face's pore upwind)."""
         P, T, rho = self.pressure, self.temperature, self._density()
         mu = self._model.dynamic_viscosity(P, T)
         i, j, hb = self._i, self._j, self._held_vp
-        up = P[i] >= P[j]
+        up = P[i] >= P[j] if directions is None else directions[0]
         g = np.where(up, rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
                      rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
         held_rho = self._held_rho_q if self.phases == "liquid" else self._held_rho_p
         held_mu = self._held_mu_q if self.phases == "liquid" else self._held_mu_p
-        out = P[hb] >= self._held_pressure
+        out = P[hb] >= self._held_pressure if directions is None else directions[1]
         gb = np.where(out, rho[hb] * cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hb]),
                       held_rho * cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu))
         return g, gb
@@ -122,9 +126,32 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         """Prescribed mass inflow per pore [kg/s] (single phase: all of a mass-flow face's rate)."""
         return np.bincount(self._rate_vp, self._rate_value, len(self.volume)) if len(self._rate_vp) else 0.0
 
+    def admissible(self, P) -> np.ndarray:
+        """Where the pressures ``P`` (V,) [Pa] lie in the equation of state's own domain (module
+        docstring, "Admissible pressures"): a liquid down to its spinodal (finite density, > 0, and
+        (dP/drho)_T > 0 there), a gas at P > 0."""
+        T = self.temperature
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            rho = self._model.density(P, T)
+            ok = np.isfinite(rho) & (rho > 0.0)
+            if self.phases == "gas":
+                return ok & (P > 0.0)
+            slope = self._model.dpressure_ddensity(np.where(ok, rho, 1.0), T)
+        return ok & np.isfinite(slope) & (slope > 0.0)
+
     def step(self, dt: float) -> None:
+        """One backward-Euler step; on failure (Newton stalls, or leaves the EOS's domain, or a
+        non-finite value) :class:`cosim.component.StepFailed` with the state unchanged."""
         if not dt > 0:
             raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
+        try:
+            result = self._newton_step(dt)
+        except FloatingPointError as err:
+            raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
+        self._commit(dt, *result)
+
+    def _newton_step(self, dt: float):
+        """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state."""
         model, T = self._model, self.temperature
         m_old = self._mass()
         V_new = self.volume + dt * self.volume_rate
@@ -147,52 +174,90 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
 
         def residual(P):
             out, size = outflow(P)
-            return V_new * model.density(P, T) - m_old + dt * out, size
+            with np.errstate(invalid="ignore", over="ignore"):
+                return V_new * model.density(P, T) - m_old + dt * out, size
 
         tol = self.options.newton_tolerance
         R, size = residual(P)
+        if not np.all(np.isfinite(R)):
+            raise FloatingPointError("the residual at the start of the step is not finite")
         # residual relative to what the pore holds, or (if larger) to the round-off of its flux
         # sum (100 ulps of the fluxes through it over the step), reached when dt is far beyond the
         # pore's own relaxation time V / (g dP/drho)
         scale = lambda size: np.maximum(m_old + 100.0 * np.finfo(float).eps * dt * size / tol, 1e-300)  # noqa: E731
         norm = np.max(np.abs(R) / scale(size))
+        fresh = False  # whether the factorisation in use is of the current iterate
         for iteration in range(self.options.max_newton_iterations):
             if norm <= tol:
                 break
             if self._lu is None or self._lu_key != key:
-                rho = model.density(P, T)
-                J = sparse.diags(V_new / model.dpressure_ddensity(rho, T), format="csc") + dt * L
-                # J is symmetric positive definite: a symmetric minimum-degree ordering keeps the fill
-                # ~3x below scipy's default COLAMD (solve 2 ms instead of 21 ms at 13,000 pores)
-                self._lu = splu(J, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-                self._lu_key = key
-                self.factorisations += 1
-            delta = self._lu.solve(R)
-            for _ in range(40):  # damp steps that leave the EOS's domain (P <= 0, e.g. gas from a stale J)
+                self._factorise(V_new, P, dt, L, key)
+                fresh = True
+            delta = self._solve(R)
+            # line search on the EOS's own domain: halve until every pore is admissible and the
+            # scaled residual falls (a stale matrix is refactorised at the iterate first)
+            step_ok = False
+            for _ in range(30):
                 P_new = P - delta
-                if np.all(P_new > 0.0):
-                    R_new, size = residual(P_new)
+                if np.all(self.admissible(P_new)):
+                    R_new, size_new = residual(P_new)
                     if np.all(np.isfinite(R_new)):
-                        break
+                        norm_new = np.max(np.abs(R_new) / scale(size_new))
+                        if norm_new < norm or np.max(np.abs(delta)) <= tol * p_scale:
+                            step_ok = True
+                            break
                 delta = 0.5 * delta
-                self._lu_key = None
-            else:
-                raise RuntimeError("hydraulics.vpn_implicit: the Newton update leaves the equation of state's "
-                                   "domain (non-positive or non-finite pressures) even damped 40 times; "
-                                   "take a smaller step")
-            P = P_new
-            norm_new = np.max(np.abs(R_new) / scale(size))
+            if not step_ok:
+                if not fresh:  # retry with the exact Jacobian of this iterate
+                    self._lu_key = None
+                    continue
+                raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
+                                 f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
+            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale
+            P, size = P_new, size_new
             self.newton_iterations += 1
-            if np.max(np.abs(delta)) <= tol * p_scale:  # converged in pressure
+            if converged_in_pressure:
                 norm = norm_new
                 break
             if norm_new > 0.5 * norm:
-                self._lu_key = None  # stale Jacobian: refactorise at the new iterate
+                self._lu_key = None  # slow: refactorise at the new iterate
+            fresh = False
             R, norm = R_new, norm_new
         else:
             if norm > tol:
-                raise RuntimeError(f"hydraulics.vpn_implicit: Newton did not converge in "
-                                   f"{self.options.max_newton_iterations} iterations (residual {norm:.3g})")
+                raise StepFailed(f"hydraulics.vpn_implicit: Newton did not converge in "
+                                 f"{self.options.max_newton_iterations} iterations (residual {norm:.3g}); "
+                                 "take a smaller step")
+        return P, g, gb, V_new, inflow
+
+    def _factorise(self, V_new, P, dt, L, key) -> None:
+        """Factorise the Newton matrix J = diag(V / (dP/drho)) + dt L, symmetrically Jacobi-scaled
+        (D J D with D = diag(J)^-1/2: unit diagonal, so the pivots of the symmetric-mode LU compare
+        pores of any size and stiffness alike)."""
+        model, T = self._model, self.temperature
+        rho = model.density(P, T)
+        J = sparse.diags(V_new / model.dpressure_ddensity(rho, T), format="csc") + dt * L
+        d = 1.0 / np.sqrt(J.diagonal())
+        if not np.all(np.isfinite(d)):
+            raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
+        D = sparse.diags(d, format="csc")
+        # J is symmetric positive definite: a symmetric minimum-degree ordering keeps the fill
+        # ~3x below scipy's default COLAMD (solve 2 ms instead of 21 ms at 13,000 pores)
+        self._lu = splu((D @ J @ D).tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        self._lu_scale = d
+        self._lu_key = key
+        self.factorisations += 1
+
+    def _solve(self, R):
+        d = self._lu_scale
+        return d * self._lu.solve(d * R)
+
+    def _commit(self, dt, P, g, gb, V_new, inflow) -> None:
+        """Masses from the Newton pressures, corrected per connected part (module docstring), and
+        the published sums; checked finite before any state changes."""
+        model, T = self._model, self.temperature
+        m_old = self._mass()
+        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
         # masses: those of the EOS at the Newton pressures, plus a uniform-pressure share (per
         # connected part) of the difference to the conservative total, so that the total is exactly the
         # conservative one while each pore keeps the Newton pressure (the conservative update pore by
@@ -203,21 +268,40 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         compliance = V_new / model.dpressure_ddensity(rho, T)
         # each connected part of the network changes only by what crosses the boundary into it
         # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
-        label, parts = self._parts(geometry)
-        boundary_out = np.bincount(hb, gb * (P[hb] - self._held_pressure), n) - inflow
-        self.boundary_outflow += dt * float(np.sum(boundary_out))
+        label, parts = self._parts(self._geometry_key())
+        held_out = gb * (P[hb] - self._held_pressure)
+        boundary_out = np.bincount(hb, held_out, n) - inflow
         target = np.bincount(label, m_old - dt * boundary_out, parts)
         m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
-        if self.phases == "liquid":
-            self.liquid_mass = m_new
-            self._sum_q += dt * flux
-        else:
-            self.gas_mass = m_new
-            self._sum_p += dt * flux
-        self.volume = V_new
-        self._sum_t += dt
-        self.time += dt
-        self._update_state()
+        if not (np.all(np.isfinite(m_new)) and np.all(np.isfinite(flux)) and np.all(m_new > 0.0)):
+            raise StepFailed("hydraulics.vpn_implicit: the step gives non-finite or non-positive pore masses; "
+                             "take a smaller step")
+        old = self.save_state()
+        try:
+            self._start_average()
+            if self.phases == "liquid":
+                self.liquid_mass = m_new
+                self._sum_q += dt * flux
+                self._sum_bq += dt * self._boundary_outflow(held_out, "liquid")
+            else:
+                self.gas_mass = m_new
+                self._sum_p += dt * flux
+                self._sum_bp += dt * self._boundary_outflow(held_out, "gas")
+            self.volume = V_new
+            self._sum_t += dt
+            self.time += dt
+            self.boundary_outflow += dt * float(np.sum(boundary_out))
+            self._update_state()
+        except FloatingPointError as err:
+            self.restore_state(old)
+            raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
+
+    def save_state(self) -> object:
+        return super().save_state() | {"boundary_outflow": self.boundary_outflow}
+
+    def restore_state(self, state) -> None:
+        super().restore_state(state)
+        self.boundary_outflow = state["boundary_outflow"]
 
     def solve_steady(self, max_iterations: int | None = None, tolerance: float | None = None) -> int:
         """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.
@@ -256,19 +340,36 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 raise RuntimeError("hydraulics: the steady state has non-positive pressures (more mass flows "
                                    "in than the held faces can take at positive pressure?)")
             change = float(np.max(np.abs(P_new - P)))
+            log.debug("steady iteration %d: change %.3g", iteration, change)
             P = P_new
             self._set_pressure(P)
-            g, gb = self._conductances()
-            if change <= tol * max(float(np.max(P)), 1.0):
+            # from the third iterate on, the upwind directions are frozen: in channels across which
+            # the pressure hardly differs (pores joined by several channels) they would otherwise
+            # flip between iterates and the pressures never settle; with fixed directions the
+            # iteration is a contraction in the densities alone
+            if iteration < 3:
+                directions = (P[self._i] >= P[self._j], P[self._held_vp] >= self._held_pressure)
+            g_old, gb_old = g, gb
+            g, gb = self._conductances(directions)
+            # settled when the pressures, or else the conductances they set, stop changing (pores
+            # joined to the rest only through contact channels 1e6 times narrower carry LU round-off
+            # of ~0.1 Pa that no further iterate removes, while their conductances are fixed)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                moved = max(float(np.max(np.abs(g - g_old) / np.abs(g_old), where=g_old > 0, initial=0.0)),
+                            float(np.max(np.abs(gb - gb_old) / np.abs(gb_old), where=gb_old > 0, initial=0.0)))
+            if change <= tol * max(float(np.max(P)), 1.0) or (iteration >= 2 and moved <= tol):
                 break
         else:
             raise RuntimeError(f"hydraulics: the steady state did not settle in {max_iterations} iterations")
         self._reset_average()
         flux = g * (P[self._i] - P[self._j])
+        held_out = gb * (P[self._held_vp] - self._held_pressure)
         if self.phases == "liquid":
             self._sum_q += flux
+            self._sum_bq += self._boundary_outflow(held_out, "liquid")
         else:
             self._sum_p += flux
+            self._sum_bp += self._boundary_outflow(held_out, "gas")
         self._sum_t = 1.0
         return iteration
 

@@ -11,11 +11,13 @@ from numba import njit
 
 from cosim.mesh import FLUID
 from cosim.mesh.geometry import channel_geometry
+from solvers.hydraulics.apertures import face_aperture, gap_aperture
 
 __all__ = [
     "boundary_arrays",
     "boundary_half_channels",
     "gap_apertures",
+    "boundary_face_outflow",
     "net_outflow",
     "two_phase_rates",
     "pore_capacitance",
@@ -35,7 +37,7 @@ def boundary_arrays(mesh, options, phases: str) -> dict:
     """
     fluid_boundary = np.flatnonzero(mesh.cell_vp[mesh.boundary_cell] >= 0)
     parts = {k: [] for k in ("held_faces", "held_pressure", "held_liquid_fraction", "held_temperature",
-                             "rate_vp", "rate_value", "rate_liquid")}
+                             "rate_vp", "rate_faces", "rate_value", "rate_liquid")}
     for tag, bc in options.boundary.items():
         faces = np.intersect1d(mesh.boundary_faces(tag), fluid_boundary)
         ones = np.ones(len(faces))
@@ -54,9 +56,10 @@ def boundary_arrays(mesh, options, phases: str) -> dict:
                 raise ValueError(f"hydraulics.boundary.{tag}: mass_flow on a face that touches no pore")
             area = mesh.boundary_area[faces]
             parts["rate_vp"].append(mesh.cell_vp[mesh.boundary_cell[faces]])
+            parts["rate_faces"].append(faces)
             parts["rate_value"].append(bc.value * area / area.sum())
             parts["rate_liquid"].append(np.full(len(faces), bc.phase == "liquid"))
-    dtypes = {"held_faces": np.int64, "rate_vp": np.int64, "rate_liquid": bool}
+    dtypes = {"held_faces": np.int64, "rate_vp": np.int64, "rate_faces": np.int64, "rate_liquid": bool}
     return {k: (np.concatenate(v) if v else np.zeros(0)).astype(dtypes.get(k, np.float64)) for k, v in parts.items()}
 
 
@@ -72,28 +75,16 @@ def boundary_half_channels(mesh, faces, gamma: float, aperture: str = "face"):
     cells = mesh.boundary_cell[faces]
     c = mesh.centroids[cells]
     f = mesh.boundary_centroid[faces]
-    if aperture == "gap":  # the face's projected area from the geometric (gamma-free) slot
-        length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, 1.0)
-        h, b = gap_apertures(h * b, mesh.boundary_gap()[faces], gamma)
+    length, gap, span = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c)
+    if aperture == "gap":  # the face's projected area from the geometric slot
+        h, b = gap_aperture(gap * span, mesh.boundary_gap()[faces], gamma)
     else:
-        length, h, b = channel_geometry(mesh.nodes, mesh.boundary_nodes[faces], c, 2.0 * f - c, gamma)
+        h, b = face_aperture(gap, span, gamma)
     return mesh.cell_vp[cells], 0.5 * length, h, b
 
 
-def gap_apertures(area_perp, gap, gamma: float):
-    r"""Aperture and width of channels through faces of projected area ``area_perp`` [m^2] where the
-    pore space has the local ``gap`` [m] (:meth:`cosim.mesh.SharedMesh.channel_gap`):
-
-    .. math:: h = \gamma H, \qquad b = A_\perp / H,
-
-    so the channel's cross-section is the face's and its cubic-law conductance
-    :math:`h^3 b / (12 \mu L) = \gamma^3 H^2 A_\perp / (12 \mu L)` is a two-point flux of the local
-    permeability :math:`H^2/12`: it does not depend on the cell size. A zero gap (a face centroid
-    inside two overlapping spheres) gives a closed channel (h = 0, b = 0).
-    """
-    gap = np.asarray(gap, dtype=np.float64)
-    width = np.divide(area_perp, gap, out=np.zeros_like(gap), where=gap > 0.0)
-    return gamma * gap, width
+#: the gap aperture of :func:`solvers.hydraulics.apertures.gap_aperture` (its former name here)
+gap_apertures = gap_aperture
 
 
 def net_outflow(n_pores: int, i, j, flux, boundary_vp=None, boundary_flux=None):
@@ -104,6 +95,17 @@ def net_outflow(n_pores: int, i, j, flux, boundary_vp=None, boundary_flux=None):
     out = np.bincount(i, weights=flux, minlength=n_pores) - np.bincount(j, weights=flux, minlength=n_pores)
     if boundary_vp is not None and len(boundary_vp):
         out += np.bincount(boundary_vp, weights=boundary_flux, minlength=n_pores)
+    return out
+
+
+def boundary_face_outflow(n_faces: int, held_faces, held_outflow, rate_faces=None, rate_outflow=None):
+    """Outflow of one phase through every boundary face (G,) [kg/s], positive OUT of the specimen:
+    ``held_outflow`` on the pressure faces ``held_faces``, ``rate_outflow`` on the mass-flow faces
+    ``rate_faces`` (indices into the boundary faces), 0 on all others (solid and impervious faces)."""
+    out = np.zeros(n_faces)
+    np.add.at(out, np.asarray(held_faces, dtype=np.int64), held_outflow)
+    if rate_faces is not None and len(rate_faces):
+        np.add.at(out, np.asarray(rate_faces, dtype=np.int64), rate_outflow)
     return out
 
 
@@ -201,7 +203,7 @@ def _layers(h, b, L, a, mu_q, mu_p):
 @njit(cache=True, error_model="numpy")  # x/0 gives inf/nan as numpy does (then nan_to_num), not an exception
 def _two_phase_rates_kernel(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p,
                             hv, hh, hb, hL, hP, ha, hrho_q, hrho_p, hmu_q, hmu_p,
-                            flux_q, flux_p, out_q, out_p, s):
+                            flux_q, flux_p, out_q, out_p, s, held_q, held_p):
     for f in range(i.size):
         u, v = i[f], j[f]
         dp = P[u] - P[v]
@@ -227,15 +229,16 @@ def _two_phase_rates_kernel(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p,
         kq_r, kp_r = _layers(hh[f], hb[f], hL[f], ha[f], hmu_q[f], hmu_p[f])
         gq_u, gp_u, gq_r, gp_r = rho_q[u] * kq_u, rho_p[u] * kp_u, hrho_q[f] * kq_r, hrho_p[f] * kp_r
         if dp >= 0.0:
-            out_q[u] += gq_u * dp
-            out_p[u] += gp_u * dp
+            bq, bp = gq_u * dp, gp_u * dp
         else:
-            out_q[u] += gq_r * dp
-            out_p[u] += gp_r * dp
+            bq, bp = gq_r * dp, gp_r * dp
+        held_q[f], held_p[f] = bq, bp
+        out_q[u] += bq
+        out_p[u] += bp
         s[u] += max(gq_u, gq_r) / rho_q[u] + max(gp_u, gp_r) / rho_p[u]
 
 
-def two_phase_rates(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p, held):
+def two_phase_rates(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p, held, with_held: bool = False):
     r"""Two-phase channel fluxes and pore balances in one compiled pass over the channels.
 
     Channels (C,) from pore ``i`` to ``j`` with aperture ``h``, width ``b``, length ``L``; pore
@@ -243,17 +246,19 @@ def two_phase_rates(i, j, h, b, L, P, a, rho_q, rho_p, mu_q, mu_p, held):
     faces as ``(vp, h, b, L, pressure, liquid_fraction, rho_q, rho_p, mu_q, mu_p)``. Per channel
     the two-layer conductances (:func:`.channel_flow.two_layer_conductances`) of both ends, the
     upwind one times its density and the pressure drop gives each phase's mass flux; a held
-    face's reservoir is upwind when flow enters. Returns ``(flux_q, flux_p, out_q, out_p, s)``:
-    fluxes (C,) [kg/s], net outflows (V,) [kg/s] and the volumetric conductance sums (V,)
-    :math:`S_i` of :func:`pressure_step_limit` (larger upwind choice, both phases).
+    face's reservoir is upwind when flow enters. Returns ``(flux_q, flux_p, out_q, out_p, s, held_q,
+    held_p)``: fluxes (C,) [kg/s], net outflows (V,) [kg/s], the volumetric conductance sums (V,)
+    :math:`S_i` of :func:`pressure_step_limit` (larger upwind choice, both phases) and, with
+    ``with_held``, the held faces' outflows of each phase [kg/s] (else the first five only).
     """
     n, c = len(P), len(i)
     flux_q, flux_p = np.empty(c), np.empty(c)
     out_q, out_p, s = np.zeros(n), np.zeros(n), np.zeros(n)
+    held_q, held_p = np.empty(len(held[0])), np.empty(len(held[0]))
     f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)  # noqa: E731
     hv, hh, hb, hL, hP, ha, hrq, hrp, hmq, hmp = held
     _two_phase_rates_kernel(np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64),
                             f64(h), f64(b), f64(L), f64(P), f64(a), f64(rho_q), f64(rho_p), f64(mu_q), f64(mu_p),
                             np.ascontiguousarray(hv, dtype=np.int64), f64(hh), f64(hb), f64(hL), f64(hP), f64(ha),
-                            f64(hrq), f64(hrp), f64(hmq), f64(hmp), flux_q, flux_p, out_q, out_p, s)
-    return flux_q, flux_p, out_q, out_p, s
+                            f64(hrq), f64(hrp), f64(hmq), f64(hmp), flux_q, flux_p, out_q, out_p, s, held_q, held_p)
+    return (flux_q, flux_p, out_q, out_p, s, held_q, held_p) if with_held else (flux_q, flux_p, out_q, out_p, s)

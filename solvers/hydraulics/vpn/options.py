@@ -6,6 +6,7 @@ message names the key as ``hydraulics.<key>`` and what is allowed. Example (TOML
     [hydraulics]
     backend = "vpn"                     # or "vpn_implicit" (single phase)
     gamma = 1.0                         # aperture reduction factor of eq. 2 [-]
+    contact_aperture = 1e-6             # [m] residual aperture h0 of the contact channels
     aperture = "face"                   # or "gap": from the pore space, mesh-independent
     initial_pressure = 101325.0         # [Pa]
     initial_liquid_fraction = 0.8       # [-], 80 % water, 20 % air
@@ -26,6 +27,10 @@ Defaults and their sources:
   nearest sphere surfaces), width = projected face area / gap, so each channel is the face's share
   of a slot flow and the permeability converges as the mesh is refined (needs a mesh built from a
   packing).
+* ``contact_aperture = 1e-6 m`` (h0): the residual aperture of an intact contact channel
+  (:mod:`cosim.mesh.contacts`, aperture h0 + opening); with it the intact 10%-porosity heat bar
+  has an effective permeability of about 1e-17 m^2, mid-range for concrete (docs/hydraulics_contacts.md).
+  ``contact_channels = true``: every sphere contact carries channels (false: they are closed).
 * ``liquid``: Peng–Robinson + Péneloux water on its liquid root (the paper's EOS; the liquid root
   because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`); ``gas``: PR air.
 * ``initial_pressure = 0.101325 MPa``, ``initial_temperature = 293.15 K``, ``initial_liquid_fraction = 1``.
@@ -42,6 +47,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cosim.mesh.geometry import BOUNDARY_TAGS
+from solvers.hydraulics.apertures import DEFAULT_CONTACT_APERTURE
 
 
 class _Strict(BaseModel):
@@ -110,6 +116,9 @@ class VpnOptions(_Strict):
     backend: Literal["vpn", "vpn_implicit"] | None = Field(None, description="which solver; checked by the factory")
     gamma: float = Field(1.0, gt=0, description="aperture reduction factor gamma of eq. 2 [-]")
     aperture: Literal["face", "gap"] = Field("face", description="channel apertures from the cell faces (eq. 2) or the pore gap")
+    contact_aperture: float = Field(DEFAULT_CONTACT_APERTURE, ge=0,
+                                    description="residual aperture h0 of an intact contact channel [m]")
+    contact_channels: bool = Field(True, description="channels through the sphere contacts (false: closed)")
     liquid: FluidChoice = FluidChoice(backend="peng_robinson", fluid="water", root="liquid")
     gas: FluidChoice = FluidChoice(backend="peng_robinson", fluid="air")
     phases: Literal["auto", "liquid", "gas", "two_phase"] = "auto"

@@ -186,7 +186,8 @@ def test_gamma_scales_interior_and_boundary_channels_alike(small_mesh):
     area = m.channel_aperture * m.channel_width
     gap = m.channel_gap()
     open_ = gap > 0
-    np.testing.assert_allclose((comp._h**3 * comp._b)[open_] / (gap**2 * area)[open_], gamma**3, rtol=1e-12)
+    face = slice(0, comp.channels.n_face)  # the face channels (the contact channels follow them)
+    np.testing.assert_allclose((comp._h[face]**3 * comp._b[face])[open_] / (gap**2 * area)[open_], gamma**3, rtol=1e-12)
     faces = comp._held_faces
     c = m.centroids[m.boundary_cell[faces]]
     f = m.boundary_centroid[faces]

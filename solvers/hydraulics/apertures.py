@@ -1,0 +1,83 @@
+r"""The hydraulic apertures of the pore network's channels: pure array functions [m].
+
+The mesh gives geometry only (:mod:`cosim.mesh.geometry`, :mod:`cosim.mesh.contacts`); these
+functions turn it into the apertures h and widths b of the cubic law
+:math:`M = \rho\, h^3 b\, \Delta P / (12 \mu L)`. The reduction factor γ of the paper's eq. 2 is
+applied here and nowhere else, to the face and gap apertures (the channels through the cells'
+faces); a contact channel's residual aperture h0 is itself the calibrated value, so γ does not
+scale it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["face_aperture", "gap_aperture", "contact_opening", "reference_overlap", "contact_aperture",
+           "DEFAULT_CONTACT_APERTURE"]
+
+#: default residual aperture of an intact contact h0 [m]: with it the intact heat-bar specimen
+#: (porosity 0.10) has an effective permeability of about 1e-17 m^2, the middle of the range
+#: measured on concrete (1e-18 to 1e-16 m^2); docs/hydraulics_contacts.md gives the measurement
+DEFAULT_CONTACT_APERTURE = 1.0e-6
+
+
+def face_aperture(slot_gap, slot_width, gamma: float):
+    r"""Eq. 2 of the paper in 3D: :math:`h = \gamma\, e \cos(90^\circ - \omega)`, its analogue
+    :math:`h = \gamma\, 2A_\perp/\ell`, :math:`b = \ell/2` (the slot of the face projected normal to
+    the centre line, :func:`cosim.mesh.geometry.channel_geometry`, whose ``slot_gap`` = 2A⊥/ℓ and
+    ``slot_width`` = ℓ/2 [m]). Returns ``(h, b)`` [m]."""
+    return gamma * np.asarray(slot_gap, dtype=np.float64), np.asarray(slot_width, dtype=np.float64)
+
+
+def gap_aperture(area_perp, gap, gamma: float):
+    r"""Aperture and width of channels through faces of projected area ``area_perp`` [m^2] where the
+    pore space has the local ``gap`` [m] (:meth:`cosim.mesh.SharedMesh.channel_gap`):
+
+    .. math:: h = \gamma H, \qquad b = A_\perp / H,
+
+    so the channel's cross-section is the face's and its cubic-law conductance
+    :math:`h^3 b / (12 \mu L) = \gamma^3 H^2 A_\perp / (12 \mu L)` is a two-point flux of the local
+    permeability :math:`H^2/12`: it does not depend on the cell size. A zero gap (a face centroid
+    inside two overlapping spheres) gives a closed channel (h = 0, b = 0).
+    """
+    gap = np.asarray(gap, dtype=np.float64)
+    width = np.divide(area_perp, gap, out=np.zeros_like(gap), where=gap > 0.0)
+    return gamma * gap, width
+
+
+def contact_opening(centres, radii, pairs, reference_overlap):
+    r"""Normal opening of contacts beyond their stress-free reference [m] (K,):
+
+    .. math:: w = \max\big(0,\; u_0 - u\big),\qquad u = r_a + r_b - |x_b - x_a|
+
+    with u the current overlap of the spheres ``pairs`` (K, 2) at ``centres`` (P, 3) [m] and
+    ``radii`` (P,) [m] (thermal expansion included), and :math:`u_0` the ``reference_overlap`` (K,)
+    [m] in which the contact law is stress-free (a bond keeps the overlap of its initial state, as
+    the DEM does). A contact pressed together (u > u0) has no opening.
+    """
+    centres = np.asarray(centres, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    a, b = pairs[:, 0], pairs[:, 1]
+    overlap = radii[a] + radii[b] - np.linalg.norm(centres[b] - centres[a], axis=1)
+    return np.maximum(0.0, np.asarray(reference_overlap, dtype=np.float64) - overlap)
+
+
+def reference_overlap(centres, radii, pairs):
+    r"""Stress-free overlap :math:`u_0 = \max(0, r_a + r_b - |x_b - x_a|)` [m] of ``pairs`` in the
+    reference packing (the specimen as built: bonds are stress-free there; a pair not overlapping
+    there starts as a fresh contact, u0 = 0)."""
+    centres = np.asarray(centres, dtype=np.float64)
+    radii = np.asarray(radii, dtype=np.float64)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return np.maximum(0.0, radii[pairs[:, 0]] + radii[pairs[:, 1]]
+                      - np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1))
+
+
+def contact_aperture(residual_aperture: float, opening):
+    r"""Aperture of a contact channel :math:`h = h_0 + \max(0, w)` [m]: the residual aperture
+    ``residual_aperture`` h0 of the intact contact (the matrix's micro-porosity,
+    ``hydraulics.contact_aperture``) plus the normal ``opening`` w [m] (:func:`contact_opening`)."""
+    if not residual_aperture >= 0.0:
+        raise ValueError(f"hydraulics.contact_aperture = {residual_aperture!r}: must be >= 0 [m]")
+    return residual_aperture + np.maximum(0.0, np.asarray(opening, dtype=np.float64))

@@ -1,0 +1,91 @@
+r"""The whole channel set of the pore network, from one function (:func:`network_channels`).
+
+Every backend (explicit, implicit, two-phase) takes its channels from here, so that they all see
+the same network: the *face* channels through the faces between two fluid cells (aperture from
+eq. 2 or the pore gap, :mod:`solvers.hydraulics.apertures`, times γ) followed by the *contact*
+channels through the contact sheets of touching spheres (:mod:`cosim.mesh.contacts`, aperture
+h0 + opening). A contact channel's width is its sheet's dimensionless conductance S times its
+length, so that the cubic law :math:`h^3 b / (12 \mu L) = h^3 S / (12 \mu)` is the sheet's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solvers.hydraulics.apertures import contact_aperture, contact_opening, face_aperture, gap_aperture
+
+__all__ = ["ChannelSet", "FACE", "CONTACT", "network_channels"]
+
+FACE, CONTACT = 0, 1
+
+
+@dataclass(frozen=True)
+class ChannelSet:
+    """Channels (C + K,) from pore ``i`` to pore ``j``: ``length``, ``aperture``, ``width`` [m] and
+    ``kind`` (:data:`FACE` or :data:`CONTACT`); the first ``n_face`` are the face channels in the
+    order of ``SharedMesh.channel_vp``, the rest the contact channels in the order of
+    ``SharedMesh.contact_channel_vp``."""
+
+    i: np.ndarray
+    j: np.ndarray
+    length: np.ndarray
+    aperture: np.ndarray
+    width: np.ndarray
+    kind: np.ndarray
+    n_face: int
+
+    @property
+    def n_contact(self) -> int:
+        return len(self.i) - self.n_face
+
+    def split(self, values):
+        """``values`` (C + K,) as (face part (C,), contact part (K,))."""
+        return values[: self.n_face], values[self.n_face:]
+
+
+def contact_channel_aperture(mesh, residual_aperture: float, reference=None):
+    """Aperture (K,) [m] of the mesh's contact channels: h0 plus the opening of their contact
+    against ``reference = (centres, radii)`` (the stress-free packing; None or a mesh without
+    spheres: no opening)."""
+    k = len(mesh.contact_channel_vp)
+    if reference is None or mesh.sphere_centres is None or k == 0:
+        return contact_aperture(residual_aperture, np.zeros(k))
+    from solvers.hydraulics.apertures import reference_overlap
+
+    pairs = mesh.contact_channel_pair
+    u0 = reference_overlap(reference[0], reference[1], pairs)
+    return contact_aperture(residual_aperture, contact_opening(mesh.sphere_centres, mesh.sphere_radii, pairs, u0))
+
+
+def network_channels(mesh, options, reference=None) -> ChannelSet:
+    """The channel set of ``mesh`` under ``options`` (:class:`.options.VpnOptions`: ``gamma``,
+    ``aperture`` = "face" | "gap", ``contact_aperture`` h0; ``contact_channels`` off: all closed, h = 0)
+    with contact openings against ``reference`` (see :func:`contact_channel_aperture`)."""
+    gamma = options.gamma
+    if options.aperture == "gap":
+        if mesh.sphere_centres is None:
+            raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
+                             "has no spheres (a structured mesh?): use aperture = 'face'")
+        h, b = gap_aperture(mesh.channel_aperture * mesh.channel_width, mesh.channel_gap(), gamma)
+    else:
+        h, b = face_aperture(mesh.channel_aperture, mesh.channel_width, gamma)
+    i, j, L = mesh.channel_vp[:, 0], mesh.channel_vp[:, 1], mesh.channel_length
+    parts = [(i, j, L, h, b, np.full(len(i), FACE, np.int8))]
+    if len(mesh.contact_channel_vp):
+        from cosim.mesh.contacts import contact_channel_geometry
+
+        sheets = getattr(mesh, "contact_sheets", None)
+        if sheets is not None:
+            Lc, _, bc = contact_channel_geometry(mesh, sheets)  # at the current nodes
+        else:
+            Lc, bc = mesh.contact_channel_length, mesh.contact_channel_width
+        hc = contact_channel_aperture(mesh, options.contact_aperture, reference)
+        if not options.contact_channels:
+            hc = np.zeros_like(hc)  # closed: the rows stay (one per mesh contact channel), carrying nothing
+        vp = mesh.contact_channel_vp
+        parts.append((vp[:, 0], vp[:, 1], Lc, hc, bc, np.full(len(vp), CONTACT, np.int8)))
+    cat = [np.ascontiguousarray(np.concatenate(x)) for x in zip(*parts)]
+    return ChannelSet(cat[0].astype(np.int64), cat[1].astype(np.int64), cat[2].astype(np.float64),
+                      cat[3].astype(np.float64), cat[4].astype(np.float64), cat[5], len(i))
