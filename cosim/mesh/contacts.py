@@ -11,22 +11,22 @@ contact; the cells are classified by power distance, so the sheet is the discret
 and the part of a contact buried in a third sphere c is not in it). The sheet is a slot of uniform
 aperture h; its flow is the 2D Reynolds (lubrication) equation
 :math:`\nabla\cdot(h^3/(12\mu)\,\nabla p) = 0` on the sheet, fed through its rim, where the sheet
-meets fluid cells. Discretised by two-point fluxes on the sheet's triangles:
+meets fluid cells, and closed elsewhere (edges on the box or against a third sphere). It is
+discretised by linear finite elements on the sheet's triangles (the cotangent stiffness
+:math:`K_{ab} = e_a \cdot e_b / (4A)` per triangle, e the edge opposite each node, A its area:
+consistent on any triangulation, unlike two-point fluxes between triangle centroids, which are off
+by 6% on a Kuhn-split plane). A *rim node* (a sheet node on an edge of the sheet's boundary that a
+fluid cell contains) takes the mean pressure of the pores around it, :math:`p_{rim} = W p`.
 
-* between two sheet faces sharing an edge of length e, at centroid distance d: :math:`s = e/d`;
-* from a sheet face to a fluid cell that contains one of its rim edges (an edge of this sheet
-  shared with no other face of it), at distance d from the face centroid to the edge midpoint:
-  :math:`s = e/d` divided among the fluid cells around that edge (the rim edge is taken at the
-  pressure of the pores it touches).
-
-The sheet faces have no volume, so their pressures are eliminated exactly (Kron reduction, the
-Schur complement :math:`S = C - B^T A^{-1} B` of the sheet's dimensionless Laplacian onto its rim
-pores). The reduced Laplacian's off-diagonal entries :math:`S_{rs} \ge 0` are the contact channels:
-one channel per pair of rim pores (r, s) of a contact, with cubic-law conductance
-:math:`h^3 S_{rs} / (12\mu)`. This is exact for the discretised sheet at any uniform aperture h:
-every contact carries exactly the flux its sheet would. A channel's ``length`` is the distance
-between the two pores' centroids and its ``width`` :math:`b = S_{rs} L` (so that
-:math:`h^3 b / (12 \mu L)` is its conductance).
+The sheet nodes off the rim carry no volume, so they are eliminated exactly (Kron reduction: the
+Schur complement :math:`S = K_{rr} - K_{ri} K_{ii}^{-1} K_{ir}` onto the rim nodes), and the sheet's
+dimensionless Laplacian between its rim pores is :math:`G = W^T S W` (rows summing to zero). Its
+off-diagonal entries :math:`-G_{rs}` are the contact channels: one channel per pair of rim pores
+(r, s) of a contact, cubic-law conductance :math:`h^3 S_{rs} / (12\mu)` with
+:math:`S_{rs} = \max(0, -G_{rs})` (a negative coupling, from obtuse triangles, is dropped). This is
+the sheet's own flux at any uniform aperture h. A channel's ``length`` is the distance between the
+two pores' centroids and its ``width`` :math:`b = S_{rs} L` (so that :math:`h^3 b / (12 \mu L)` is
+its conductance).
 
 The other construction, one pipe per contact joining the fluid cells around its rim (PFC's
 domain–pipe model), needs a chosen pipe width and a chosen graph among the rim pores (a ring? a
@@ -46,7 +46,7 @@ from numba import njit
 
 from cosim.mesh.shared_mesh import FLUID, SOLID
 
-__all__ = ["ContactSheets", "contact_sheets", "contact_channel_geometry", "attach_contact_channels"]
+__all__ = ["ContactSheets", "contact_sheets", "contact_channel_geometry", "attach_contact_channels", "sheet_stiffness"]
 
 _EDGES = np.array([[0, 1], [1, 2], [2, 0]])
 _TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
@@ -54,28 +54,30 @@ _TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
 
 @dataclass(frozen=True)
 class ContactSheets:
-    """The topology of the contact sheets of a mesh (fixed until remesh).
+    """The topology of the contact sheets of a mesh (fixed until remesh); S contacts.
 
-    ``pairs`` (S, 2) the two spheres of each contact (a < b); ``sheet_face`` (n,) interior faces of the
-    sheets, grouped by contact (``face_start`` (S + 1,) offsets); face–face links ``inner`` (l, 2)
-    (positions in ``sheet_face``) through edges ``inner_edge`` (l, 2) node pairs; rim links
-    ``rim_face`` (r,), ``rim_vp`` (r,), ``rim_edge`` (r, 2) and ``rim_share`` (r,) (1 / fluid cells
-    around the edge); the channels ``channel_contact`` (K,), ``channel_vp`` (K, 2) and the
-    positions of their two pores among the contact's rim pores, ``channel_local`` (K, 2).
+    ``pairs`` (S, 2) the two spheres of each contact (a < b); ``sheet_face`` (n,) interior faces of
+    the sheets, grouped by contact (``face_start`` (S + 1,) offsets); ``sheet_node`` the nodes of
+    each contact's sheet (``node_start`` offsets) and ``face_local`` (n, 3) each face's nodes among
+    them; rim links ``link_node`` / ``link_pore`` (positions among the contact's sheet nodes and
+    rim pores, ``link_start`` offsets) with ``link_weight`` (1 / pores around the node);
+    ``rim_pores`` the distinct rim pores of each contact (``rim_start`` offsets); the channels
+    ``channel_contact`` (K,), ``channel_vp`` (K, 2) and their pores' positions among the contact's
+    rim pores ``channel_local`` (K, 2).
     """
 
     pairs: np.ndarray
     sheet_face: np.ndarray
     face_start: np.ndarray
-    inner: np.ndarray
-    inner_edge: np.ndarray
-    rim_face: np.ndarray
-    rim_vp: np.ndarray
-    rim_edge: np.ndarray
-    rim_share: np.ndarray
-    rim_start: np.ndarray  #: (S + 1,) offsets of each contact's distinct rim pores in ``rim_pores``
+    sheet_node: np.ndarray
+    node_start: np.ndarray
+    face_local: np.ndarray
+    link_node: np.ndarray
+    link_pore: np.ndarray
+    link_weight: np.ndarray
+    link_start: np.ndarray
     rim_pores: np.ndarray
-    rim_local: np.ndarray  #: (r,) position of each rim link's pore among its contact's rim pores
+    rim_start: np.ndarray
     channel_contact: np.ndarray
     channel_vp: np.ndarray
     channel_local: np.ndarray
@@ -90,6 +92,19 @@ def _edge_keys(a, b, n):
     return lo * n + hi
 
 
+def _grouped_unique(group, value, n_groups):
+    """Distinct ``value`` per ``group`` (both int arrays): ``(start (n_groups + 1,), values, local)``
+    with ``local`` the position of each input among its group's distinct values."""
+    if len(group) == 0:
+        return np.zeros(n_groups + 1, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    big = int(value.max()) + 1
+    key = group.astype(np.int64) * big + value
+    uniq, inverse = np.unique(key, return_inverse=True)
+    start = np.searchsorted(uniq // big, np.arange(n_groups + 1)).astype(np.int64)
+    local = inverse.ravel() - start[group]
+    return start, (uniq % big).astype(np.int64), local.astype(np.int64)
+
+
 def contact_sheets(mesh) -> ContactSheets:
     """The contact sheets of ``mesh`` and the channels they give (module docstring); vectorised."""
     n_nodes = len(mesh.nodes)
@@ -98,73 +113,68 @@ def contact_sheets(mesh) -> ContactSheets:
     sheet = (kind[:, 0] == SOLID) & (kind[:, 1] == SOLID) & (part[:, 0] != part[:, 1])
     faces = np.flatnonzero(sheet)
     pa, pb = np.minimum(part[faces, 0], part[faces, 1]), np.maximum(part[faces, 0], part[faces, 1])
-    n_p = int(mesh.cell_particle.max(initial=-1)) + 1
-    pair_key = pa * max(n_p, 1) + pb
+    n_p = max(int(mesh.cell_particle.max(initial=-1)) + 1, 1)
+    pair_key = pa * n_p + pb
     order = np.argsort(pair_key, kind="stable")
     faces, pair_key = faces[order], pair_key[order]
     keys, face_contact = np.unique(pair_key, return_inverse=True)
-    pairs = np.stack([keys // max(n_p, 1), keys % max(n_p, 1)], axis=1).astype(np.int64)
+    face_contact = face_contact.ravel().astype(np.int64)
+    pairs = np.stack([keys // n_p, keys % n_p], axis=1).astype(np.int64)
     n_contacts = len(keys)
     face_start = np.searchsorted(face_contact, np.arange(n_contacts + 1)).astype(np.int64)
-
-    # every edge of every sheet face, keyed by (contact, edge)
     tri = mesh.face_nodes[faces]
-    ea = tri[:, _EDGES[:, 0]].ravel()
-    eb = tri[:, _EDGES[:, 1]].ravel()
-    e_face = np.repeat(np.arange(len(faces)), 3)
-    e_key = _edge_keys(ea, eb, n_nodes)
-    ce = face_contact[e_face].astype(np.int64)
-    uniq, inv, counts = np.unique(np.stack([ce, e_key], axis=1), axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    order = np.argsort(inv, kind="stable")
-    starts = np.searchsorted(inv[order], np.arange(len(uniq)))
-    first = order[starts]
-    shared = np.flatnonzero(counts >= 2)  # (> 2 would be a non-manifold sheet: its first two faces are linked)
-    second = order[starts[shared] + 1]
-    inner = np.stack([e_face[first[shared]], e_face[second]], axis=1)
-    inner_edge = np.stack([ea[first[shared]], eb[first[shared]]], axis=1)
+    node_start, sheet_node, local = _grouped_unique(np.repeat(face_contact, 3), tri.ravel(), n_contacts)
+    face_local = local.reshape(-1, 3)
 
-    # rim edges (one face of this sheet) and the fluid cells containing them
-    rim = np.flatnonzero(counts == 1)
-    rim_occ = first[rim]
+    # rim edges: edges of one face only of their sheet; the fluid cells containing them
+    ea, eb = tri[:, _EDGES[:, 0]].ravel(), tri[:, _EDGES[:, 1]].ravel()
+    e_face = np.repeat(np.arange(len(faces)), 3)
+    ce = face_contact[e_face]
+    e_key = _edge_keys(ea, eb, n_nodes)
+    _, inverse, counts = np.unique(ce * (n_nodes * n_nodes) + e_key, return_inverse=True, return_counts=True) \
+        if len(ce) else (None, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    rim = counts[inverse.ravel()] == 1 if len(ce) else np.zeros(0, bool)
     fluid = np.flatnonzero(mesh.cell_kind == FLUID)
     tet = mesh.cells[fluid]
     f_key = _edge_keys(tet[:, _TET_EDGES[:, 0]].ravel(), tet[:, _TET_EDGES[:, 1]].ravel(), n_nodes)
     f_vp = np.repeat(mesh.cell_vp[fluid], 6)
     o = np.argsort(f_key, kind="stable")
     f_key, f_vp = f_key[o], f_vp[o]
-    lo = np.searchsorted(f_key, e_key[rim_occ], side="left")
-    hi = np.searchsorted(f_key, e_key[rim_occ], side="right")
-    n_around = hi - lo
-    has = n_around > 0
-    rim_occ, lo, n_around = rim_occ[has], lo[has], n_around[has]
-    rep = np.repeat(np.arange(len(rim_occ)), n_around)
+    occ = np.flatnonzero(rim)
+    lo = np.searchsorted(f_key, e_key[occ], side="left")
+    n_around = np.searchsorted(f_key, e_key[occ], side="right") - lo
+    rep = np.repeat(np.arange(len(occ)), n_around)
     pos = lo[rep] + (np.arange(int(n_around.sum())) - np.repeat(np.cumsum(n_around) - n_around, n_around))
-    rim_face = e_face[rim_occ[rep]]
-    rim_vp = f_vp[pos].astype(np.int64)
-    rim_edge = np.stack([ea[rim_occ[rep]], eb[rim_occ[rep]]], axis=1) if len(rep) else np.zeros((0, 2), np.int64)
-    rim_share = 1.0 / n_around[rep].astype(np.float64)
-    # order rim links by contact, then the distinct rim pores of each contact
-    rim_contact = face_contact[rim_face].astype(np.int64)
-    o = np.lexsort((rim_vp, rim_contact))
-    rim_face, rim_vp, rim_edge, rim_share, rim_contact = rim_face[o], rim_vp[o], rim_edge[o], rim_share[o], rim_contact[o]
-    cv = np.unique(np.stack([rim_contact, rim_vp], axis=1), axis=0) if len(o) else np.zeros((0, 2), np.int64)
-    rim_pores = cv[:, 1].astype(np.int64)
-    rim_start = np.searchsorted(cv[:, 0], np.arange(n_contacts + 1)).astype(np.int64)
-    rim_local = (np.searchsorted(cv[:, 0] * (mesh.n_vp + 1) + cv[:, 1], rim_contact * (mesh.n_vp + 1) + rim_vp)
-                 - rim_start[rim_contact]).astype(np.int64)
+    # each rim edge's pores, for both of its nodes: (contact, node, pore), distinct
+    link_contact = np.concatenate([ce[occ[rep]]] * 2)
+    link_node_global = np.concatenate([ea[occ[rep]], eb[occ[rep]]])
+    link_vp = np.concatenate([f_vp[pos]] * 2).astype(np.int64)
+    if len(link_contact):
+        trip = np.unique(np.stack([link_contact, link_node_global, link_vp], axis=1), axis=0)
+    else:
+        trip = np.zeros((0, 3), np.int64)
+    link_contact, link_node_global, link_vp = trip[:, 0], trip[:, 1], trip[:, 2]
+    link_start = np.searchsorted(link_contact, np.arange(n_contacts + 1)).astype(np.int64)
+    # position of each link's node among its contact's sheet nodes (sheet_node is sorted per contact)
+    link_node = np.empty(len(trip), np.int64)
+    if len(trip):
+        big = n_nodes
+        link_node = np.searchsorted(np.repeat(np.arange(n_contacts), np.diff(node_start)) * big + sheet_node,
+                                    link_contact * big + link_node_global) - node_start[link_contact]
+    per_node = np.unique(link_contact * n_nodes + link_node_global, return_inverse=True, return_counts=True) \
+        if len(trip) else (None, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    link_weight = 1.0 / per_node[2][per_node[1].ravel()] if len(trip) else np.zeros(0)
+    rim_start, rim_pores, link_pore = _grouped_unique(link_contact, link_vp, n_contacts)
     # the channels: every pair of distinct rim pores of a contact
     n_rim = np.diff(rim_start)
-    n_pairs = n_rim * (n_rim - 1) // 2
-    channel_contact = np.repeat(np.arange(n_contacts), n_pairs)
+    channel_contact = np.repeat(np.arange(n_contacts), n_rim * (n_rim - 1) // 2).astype(np.int64)
     channel_local = _pair_indices(n_rim)
     base = rim_start[channel_contact]
-    channel_vp = np.stack([rim_pores[base + channel_local[:, 0]], rim_pores[base + channel_local[:, 1]]], axis=1) \
-        if len(channel_contact) else np.zeros((0, 2), np.int64)
-    return ContactSheets(pairs, faces.astype(np.int64), face_start, inner.astype(np.int64), inner_edge.astype(np.int64),
-                         rim_face.astype(np.int64), rim_vp, rim_edge.astype(np.int64), rim_share, rim_start, rim_pores,
-                         rim_local, channel_contact.astype(np.int64), channel_vp.astype(np.int64),
-                         channel_local.astype(np.int64))
+    channel_vp = np.stack([rim_pores[base + channel_local[:, 0]], rim_pores[base + channel_local[:, 1]]], axis=1)
+    return ContactSheets(pairs, faces.astype(np.int64), face_start, sheet_node, node_start,
+                         np.ascontiguousarray(face_local), link_node.astype(np.int64), link_pore, link_weight,
+                         link_start, rim_pores, rim_start, channel_contact, channel_vp.astype(np.int64),
+                         np.ascontiguousarray(channel_local))
 
 
 def _pair_indices(n_rim):
@@ -180,68 +190,80 @@ def _pair_indices(n_rim):
 
 
 @njit(cache=True)
-def _reduce_kernel(face_start, rim_start, inner_start, inner, inner_s, rimlink_start, rim_face, rim_local, rim_s,
-                   channel_start, channel_local, shape):
-    """Per contact: the Schur complement of the sheet Laplacian onto its rim pores; writes the
-    off-diagonal entries -S_rs of each channel (r, s) into ``shape``."""
+def _reduce_kernel(face_start, node_start, face_local, stiffness, link_start, link_node, link_pore, link_weight,
+                   rim_start, channel_start, channel_local, shape):
+    """Per contact: the sheet's P1 stiffness, its Schur complement onto the rim nodes, mapped to
+    the rim pores (G = W^T S W); writes max(0, -G_rs) of each channel (r, s) into ``shape``."""
     for c in range(face_start.size - 1):
-        f0, nf = face_start[c], face_start[c + 1] - face_start[c]
         nr = rim_start[c + 1] - rim_start[c]
         if nr < 2:
             continue
-        A = np.zeros((nf, nf))
-        B = np.zeros((nf, nr))
-        for k in range(inner_start[c], inner_start[c + 1]):
-            u, v, s = inner[k, 0] - f0, inner[k, 1] - f0, inner_s[k]
-            A[u, u] += s
-            A[v, v] += s
-            A[u, v] -= s
-            A[v, u] -= s
-        Cd = np.zeros(nr)
-        for k in range(rimlink_start[c], rimlink_start[c + 1]):
-            u, r, s = rim_face[k] - f0, rim_local[k], rim_s[k]
-            A[u, u] += s
-            B[u, r] -= s
-            Cd[r] += s
-        scale = 0.0
-        for u in range(nf):
-            scale = max(scale, A[u, u])
-        for u in range(nf):  # sheet pieces with no rim are singular; they carry nothing
-            A[u, u] += 1e-12 * scale + 1e-300
-        X = np.linalg.solve(A, B)
+        nn = node_start[c + 1] - node_start[c]
+        K = np.zeros((nn, nn))
+        for f in range(face_start[c], face_start[c + 1]):
+            for a in range(3):
+                for b in range(3):
+                    K[face_local[f, a], face_local[f, b]] += stiffness[f, a, b]
+        is_rim = np.zeros(nn, dtype=np.bool_)
+        for k in range(link_start[c], link_start[c + 1]):
+            is_rim[link_node[k]] = True
+        n_dir = 0
+        pos = np.empty(nn, dtype=np.int64)
+        for u in range(nn):
+            if is_rim[u]:
+                pos[u] = n_dir
+                n_dir += 1
+        n_int = 0
+        for u in range(nn):
+            if not is_rim[u]:
+                pos[u] = n_int
+                n_int += 1
+        Krr = np.zeros((n_dir, n_dir))
+        Kri = np.zeros((n_dir, n_int))
+        Kii = np.zeros((n_int, n_int))
+        for u in range(nn):
+            for v in range(nn):
+                if is_rim[u] and is_rim[v]:
+                    Krr[pos[u], pos[v]] = K[u, v]
+                elif is_rim[u]:
+                    Kri[pos[u], pos[v]] = K[u, v]
+                elif not is_rim[v]:
+                    Kii[pos[u], pos[v]] = K[u, v]
+        if n_int > 0:
+            scale = 0.0
+            for u in range(n_int):
+                scale = max(scale, abs(Kii[u, u]))
+            for u in range(n_int):  # sheet pieces with no rim are singular; they carry nothing
+                Kii[u, u] += 1e-12 * scale + 1e-300
+            S = Krr - Kri @ np.linalg.solve(Kii, np.ascontiguousarray(Kri.T))
+        else:
+            S = Krr
+        W = np.zeros((n_dir, nr))
+        for k in range(link_start[c], link_start[c + 1]):
+            W[pos[link_node[k]], link_pore[k]] += link_weight[k]
+        G = W.T @ S @ W
         for k in range(channel_start[c], channel_start[c + 1]):
-            r, s = channel_local[k, 0], channel_local[k, 1]
-            val = 0.0
-            for u in range(nf):
-                val += B[u, r] * X[u, s]
-            shape[k] = max(val, 0.0)  # -(C - B^T A^-1 B)_rs = (B^T A^-1 B)_rs (C is diagonal)
+            shape[k] = max(-G[channel_local[k, 0], channel_local[k, 1]], 0.0)
+
+
+def sheet_stiffness(nodes, triangles):
+    r"""P1 stiffness of triangles in 3D (n, 3, 3) [-]: :math:`K_{ab} = e_a \cdot e_b / (4A)` with
+    :math:`e_a` the edge vector opposite node a and A the area (the cotangent formula)."""
+    p = nodes[triangles]
+    e = np.stack([p[:, 2] - p[:, 1], p[:, 0] - p[:, 2], p[:, 1] - p[:, 0]], axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(e[:, 0], e[:, 1]), axis=1)
+    return np.einsum("fai,fbi->fab", e, e) / np.maximum(4.0 * area, 1e-300)[:, None, None]
 
 
 def contact_channel_geometry(mesh, sheets: ContactSheets):
     """Length L [m], dimensionless conductance factor S [-] and width b = S L [m] of the contact
     channels (K,) at the mesh's current nodes (module docstring)."""
-    x = mesh.nodes
-    fc = mesh.face_centroid[sheets.sheet_face]
-    e = x[sheets.inner_edge[:, 1]] - x[sheets.inner_edge[:, 0]]
-    d = np.linalg.norm(fc[sheets.inner[:, 1]] - fc[sheets.inner[:, 0]], axis=1)
-    inner_s = np.linalg.norm(e, axis=1) / np.maximum(d, 1e-300)
-    mid = 0.5 * (x[sheets.rim_edge[:, 0]] + x[sheets.rim_edge[:, 1]])
-    er = np.linalg.norm(x[sheets.rim_edge[:, 1]] - x[sheets.rim_edge[:, 0]], axis=1)
-    dr = np.linalg.norm(mid - fc[sheets.rim_face], axis=1)
-    rim_s = er / np.maximum(dr, 1e-300) * sheets.rim_share
-    n_contacts = len(sheets.pairs)
-    face_contact = np.repeat(np.arange(n_contacts), np.diff(sheets.face_start))
-    inner_contact = face_contact[sheets.inner[:, 0]] if len(sheets.inner) else np.zeros(0, np.int64)
-    o = np.argsort(inner_contact, kind="stable")
-    inner, inner_s = sheets.inner[o], inner_s[o]
-    inner_start = np.searchsorted(inner_contact[o], np.arange(n_contacts + 1))
-    rim_contact = face_contact[sheets.rim_face] if len(sheets.rim_face) else np.zeros(0, np.int64)
-    rimlink_start = np.searchsorted(rim_contact, np.arange(n_contacts + 1))  # rim links are sorted by contact
-    channel_start = np.searchsorted(sheets.channel_contact, np.arange(n_contacts + 1))
+    stiffness = sheet_stiffness(mesh.nodes, mesh.face_nodes[sheets.sheet_face])
+    channel_start = np.searchsorted(sheets.channel_contact, np.arange(len(sheets.pairs) + 1)).astype(np.int64)
     shape = np.zeros(sheets.n_channels)
-    _reduce_kernel(sheets.face_start, sheets.rim_start, inner_start.astype(np.int64), np.ascontiguousarray(inner),
-                   inner_s, rimlink_start.astype(np.int64), sheets.rim_face, sheets.rim_local, rim_s,
-                   channel_start.astype(np.int64), np.ascontiguousarray(sheets.channel_local), shape)
+    _reduce_kernel(sheets.face_start, sheets.node_start, sheets.face_local, np.ascontiguousarray(stiffness),
+                   sheets.link_start, sheets.link_node, sheets.link_pore, sheets.link_weight, sheets.rim_start,
+                   channel_start, sheets.channel_local, shape)
     c = mesh.centroids[mesh.fluid_cells]
     length = np.linalg.norm(c[sheets.channel_vp[:, 1]] - c[sheets.channel_vp[:, 0]], axis=1) \
         if sheets.n_channels else np.zeros(0)

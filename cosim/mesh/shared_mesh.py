@@ -60,7 +60,11 @@ class SharedMesh:
       (None on a mesh not built from spheres), for :meth:`channel_gap` and :meth:`boundary_gap`;
     - contact channels (channels through the contact disc of two spheres, joining two fluid cells;
       geometry only, apertures are the pore network's): ``contact_channel_vp`` (K, 2) the two
-      virtual pores, ``contact_channel_pair`` (K, 2) the two spheres; empty (K = 0) until built.
+      virtual pores, ``contact_channel_pair`` (K, 2) the two spheres, ``contact_channel_length`` (K,)
+      [m] between the pores' centroids, ``contact_channel_shape`` (K,) [-] the contact sheet's
+      dimensionless conductance S and ``contact_channel_width`` = S L (K,) [m], at build time
+      (:func:`cosim.mesh.contacts.contact_channel_geometry` gives them at the current nodes from
+      ``contact_sheets``); empty (K = 0) until built (:func:`cosim.mesh.contacts.attach_contact_channels`).
     """
 
     def __init__(self, nodes, cells, cell_kind, cell_particle, box, node_particle=None, node_offset=None, epoch=0):
@@ -81,6 +85,8 @@ class SharedMesh:
         self.sphere_centres = self.sphere_radii = None
         self.contact_channel_vp = np.zeros((0, 2), dtype=np.int64)
         self.contact_channel_pair = np.zeros((0, 2), dtype=np.int64)
+        self.contact_channel_length = self.contact_channel_shape = self.contact_channel_width = np.zeros(0)
+        self.contact_sheets = None
         self._gap_searches = {}
         self._build_topology()
         self._update_geometry()

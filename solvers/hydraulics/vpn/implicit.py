@@ -50,7 +50,9 @@ from scipy.sparse.linalg import splu
 from cosim.component import StepFailed
 
 from .channel_flow import cubic_law_conductance
+from .channels import FACE
 from .component import VirtualPoreNetwork
+from .two_level import two_level_solve
 
 log = logging.getLogger(__name__)
 
@@ -331,11 +333,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             raise ValueError("hydraulics: a mass-flow face feeds pores with no path to a pressure-held face: "
                              "no steady state")
         for iteration in range(1, max_iterations + 1):
-            L = self._laplacian(g, gb).tocsr()[live][:, live].tocsc()
-            rhs = (np.bincount(self._held_vp, gb * self._held_pressure, n) + inflow)[live]
-            # pores outside the live set are cut off: their couplings to live pores are zero
-            P_new = P.copy()
-            P_new[live] = splu(L, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}).solve(rhs)
+            # the two-level solve (.two_level): clusters of face channels joined by contact channels
+            # up to 1e12 times weaker defeat a plain LU
+            P_new, _ = two_level_solve(n, self._i, self._j, g, self.channels.kind == FACE, self._held_vp, gb,
+                                       self._held_pressure, inflow, P, live, tolerance=tol)
             if not np.all(np.isfinite(P_new[live]) & (P_new[live] > 0.0)):
                 raise RuntimeError("hydraulics: the steady state has non-positive pressures (more mass flows "
                                    "in than the held faces can take at positive pressure?)")

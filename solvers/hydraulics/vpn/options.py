@@ -6,7 +6,7 @@ message names the key as ``hydraulics.<key>`` and what is allowed. Example (TOML
     [hydraulics]
     backend = "vpn"                     # or "vpn_implicit" (single phase)
     gamma = 1.0                         # aperture reduction factor of eq. 2 [-]
-    contact_aperture = 1e-6             # [m] residual aperture h0 of the contact channels
+    contact_aperture = 5e-7             # [m] residual aperture h0 of the contact channels
     aperture = "face"                   # or "gap": from the pore space, mesh-independent
     initial_pressure = 101325.0         # [Pa]
     initial_liquid_fraction = 0.8       # [-], 80 % water, 20 % air
@@ -27,9 +27,10 @@ Defaults and their sources:
   nearest sphere surfaces), width = projected face area / gap, so each channel is the face's share
   of a slot flow and the permeability converges as the mesh is refined (needs a mesh built from a
   packing).
-* ``contact_aperture = 1e-6 m`` (h0): the residual aperture of an intact contact channel
-  (:mod:`cosim.mesh.contacts`, aperture h0 + opening); with it the intact 10%-porosity heat bar
-  has an effective permeability of about 1e-17 m^2, mid-range for concrete (docs/hydraulics_contacts.md).
+* ``contact_aperture = 5e-7 m`` (h0): the residual aperture of an intact contact channel
+  (:mod:`cosim.mesh.contacts`, aperture h0 + opening); the intact 10%-porosity heat bar then has
+  an effective permeability of 1.3e-17 m^2 (k = 106 m^-1 h0^3), mid-range for concrete
+  (docs/hydraulics_contacts.md).
   ``contact_channels = true``: every sphere contact carries channels (false: they are closed).
 * ``liquid``: Peng–Robinson + Péneloux water on its liquid root (the paper's EOS; the liquid root
   because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`); ``gas``: PR air.

@@ -45,10 +45,11 @@ def flow_through_plane(mesh, i, j, flux, axis: int, position: float) -> float:
 
 
 def effective_permeability(mesh, axis: str = "x", *, aperture: str = "face", gamma: float = 1.0,
-                           p_high: float = 2e5, p_low: float = 1e5) -> PermeabilityResult:
+                           p_high: float = 2e5, p_low: float = 1e5, **options) -> PermeabilityResult:
     """Darcy permeability of the network on ``mesh`` along ``axis`` (module docstring).
 
-    ``aperture`` and ``gamma`` as in :class:`.options.VpnOptions`. Raises ``ValueError`` for an
+    ``aperture``, ``gamma`` and any further ``options`` (e.g. ``contact_aperture``) as in
+    :class:`.options.VpnOptions`. Raises ``ValueError`` for an
     unknown axis or ``p_high <= p_low``.
     """
     from solvers.hydraulics import create_vpn_implicit
@@ -59,7 +60,7 @@ def effective_permeability(mesh, axis: str = "x", *, aperture: str = "face", gam
         raise ValueError(f"need p_high > p_low > 0, got p_high = {p_high}, p_low = {p_low}")
     a = _AXES[axis]
     comp = create_vpn_implicit({"liquid": {"backend": "linear", "fluid": "water"}, "aperture": aperture, "gamma": gamma,
-                                "initial_pressure": 0.5 * (p_high + p_low),
+                                "initial_pressure": 0.5 * (p_high + p_low), **options,
                                 "boundary": {f"{axis}min": {"kind": "pressure", "value": p_high},
                                              f"{axis}max": {"kind": "pressure", "value": p_low}}})
     comp.initialize(mesh, FieldStore())
