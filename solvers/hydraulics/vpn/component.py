@@ -421,15 +421,16 @@ class VirtualPoreNetwork:
         """The pores' state, the running flux sums (the published averages) and the time: arrays and scalars."""
         state = {k: (None if getattr(self, k) is None else np.copy(getattr(self, k))) for k in _STATE}
         state.update({k: np.copy(getattr(self, k)) for k in _SUMS})
-        return state | {"sum_time": self._sum_t, "reset_pending": bool(self._reset_pending), "time": self.time,
-                        "volume_rate": np.copy(self.volume_rate)}
+        # (whether a receive has come since the last step is exchange bookkeeping, not state: a
+        # restored network continues its saved sums until the next receive)
+        return state | {"sum_time": self._sum_t, "time": self.time, "volume_rate": np.copy(self.volume_rate)}
 
     def restore_state(self, state) -> None:
         for k in _STATE:
             setattr(self, k, None if state[k] is None else np.copy(state[k]))
         for k in _SUMS:
             setattr(self, k, np.copy(state[k]))
-        self._sum_t, self._reset_pending = state["sum_time"], state["reset_pending"]
+        self._sum_t, self._reset_pending = state["sum_time"], False
         self.volume_rate = np.copy(state["volume_rate"])
         self.time = state["time"]
         self._cached_rates = None
