@@ -54,3 +54,21 @@ def test_boundary_outflow_equals_the_loss_of_mass(factory, dt, n):
     # no contact channels on this mesh: zero rows, published all the same
     for name in ("mass_flux", "liquid_mass_flux", "gas_mass_flux", "aperture"):
         assert fields[f"contact_channel.{name}"].shape == (0,)
+
+
+@pytest.mark.parametrize("factory, dt, n", [(create_vpn, 2e-13, 20), (create_vpn_implicit, 1e-10, 3)],
+                         ids=["vpn", "vpn_implicit"])
+def test_publish_after_steps_is_pure_and_the_averages_restart_after_a_receive(factory, dt, n):
+    from cosim.testing import fields_equal, published
+
+    mesh, comp, fields, _ = _run(factory, dt, n)
+    first, second = published(comp, fields), published(comp, fields)
+    assert not fields_equal(first, second)  # a second publish gives the same averages
+    comp.receive(fields)
+    assert not fields_equal(first, published(comp, fields))  # a receive alone does not reset them
+    comp.step(dt)
+    one_step = published(comp, fields)["boundary.mass_flux"]
+    # after the receive the average is that of the one new step: the outflow at the xmax faces is
+    # the prescribed one exactly, at xmin the flux of this step alone (not the mean of n + 1)
+    np.testing.assert_allclose(one_step[mesh.boundary_faces("xmax")].sum(), 2e-9, rtol=1e-12)
+    assert not np.array_equal(one_step, first["boundary.mass_flux"])
