@@ -35,13 +35,15 @@ def eos_derivatives(model, P, T, delta_T: float = 1e-3):
 
 
 def coolprop_reference_derivatives(P, T, fluid: str = "Water"):
-    """The same three from CoolProp's HEOS (IAPWS-95 for water), its analytic derivatives."""
+    """The same three from CoolProp's HEOS (IAPWS-95 for water, on its liquid root), its analytic derivatives."""
     import CoolProp.CoolProp as CP
 
     P, T = np.broadcast_arrays(np.asarray(P, float), np.asarray(T, float))
     out = np.empty((3,) + P.shape)
     for idx in np.ndindex(P.shape):
         state = CP.AbstractState("HEOS", fluid)
+        if fluid.lower() == "water":
+            state.specify_phase(CP.iphase_liquid)  # the liquid root (metastable just above boiling)
         state.update(CP.PT_INPUTS, float(P[idx]), float(T[idx]))
         rho = state.rhomass()
         out[(0,) + idx] = rho
