@@ -3,8 +3,10 @@ single phase (``hydraulics.vpn_implicit``); see :mod:`solvers.hydraulics.vpn`.
 
 Reads ``cell.volume_rate`` (and ``cell.temperature`` when the scene has thermal); writes
 ``vp.pressure``, ``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density``,
-``channel.mass_flux``, ``channel.liquid_mass_flux``, ``channel.gas_mass_flux`` and
-``particle.fluid_force``.
+``channel.mass_flux``, ``channel.liquid_mass_flux``, ``channel.gas_mass_flux``, the same three of
+``contact_channel`` and of ``boundary`` (positive out of the specimen), ``contact_channel.aperture``
+and ``particle.fluid_force``. Channels: :func:`solvers.hydraulics.vpn.channels.network_channels`;
+apertures: :mod:`solvers.hydraulics.apertures`.
 """
 
 from __future__ import annotations

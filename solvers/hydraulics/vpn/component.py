@@ -24,8 +24,14 @@ time to collapse a pore at its volume rate. ``step(dt)`` refuses ``dt`` above th
 has stiffened since (e.g. gas compressed), it takes as many sub-steps as the current limit needs
 (counted in ``internal_substeps``), so no step beyond the stability limit is ever taken.
 
-Published channel fluxes are averages over the steps since the last exchange (the mass actually
-moved, for the thermal advection); before any step, the fluxes of the current state.
+Published fluxes -- ``channel.*`` (face channels), ``contact_channel.*`` (the contact channels of
+:mod:`cosim.mesh.contacts`, with their ``aperture``) and ``boundary.*`` (per boundary face,
+positive out of the specimen, 0 on solid and impervious faces) -- are averages over the steps
+since the last receive (the mass actually moved, for the thermal advection; their sum over the
+boundary times the time stepped is the network's loss of mass); before any step, those of the
+current state. ``publish`` changes nothing (it may be called any number of times); the averages
+start again at the first step after a receive. A step that cannot be taken (a non-finite state)
+raises :class:`cosim.component.StepFailed` with the state unchanged.
 """
 
 from __future__ import annotations

@@ -109,7 +109,9 @@ def test_large_implicit_steps_reach_the_steady_state_without_overshoot(small_mes
     # steps of 1 s are ~1e7 diffusion times of this liquid-filled bar and ~1e13 relaxation times of
     # its stiffest pore: the pressures must still stay between the held ones (backward Euler on
     # an M-matrix) and agree with the steady solve
-    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "initial_pressure": 1e5, "boundary": HELD_Z})
+    # the face channels only: pores joined through contact channels relax in ~100 s, not in 1 s
+    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "initial_pressure": 1e5, "boundary": HELD_Z,
+                                "contact_channels": False})
     comp.initialize(small_mesh, FieldStore())
     m0 = comp.total_masses()[0]
     label, _ = comp._parts()
