@@ -1,7 +1,7 @@
 """Time the virtual pore network: cost per channel-step, per step at YADE-FlowEngine sizes, and
 explicit vs implicit at equal accuracy.
 
-Run:  python benchmarks/bench_vpn.py [--channels 1e4 1e5 1e6] [--steps 20] [--two-phase-parts]
+Run:  python benchmarks/bench_vpn.py [--channels 1e4 1e5 1e6] [--steps 20] [--two-phase-parts] [--implicit]
 
 Meshes are all-fluid structured boxes (every cell a pore, ~2 channels per pore), the network shape
 of a pore-dense specimen; the step cost depends only on the pore and channel counts. "step" is
@@ -72,6 +72,27 @@ def peer_table(steps):
         print(f"{'implicit, liquid, linear EOS':<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{yade:>9.0f}")
 
 
+def implicit_table(steps):
+    """Single-phase vpn_implicit per step (1 s steps of a pressure step held at zmin, as a coupler
+    takes them): ms/step, Newton iterations and factorisations per step."""
+    print("\nvpn_implicit per step (dt = 1 s; YADE FlowEngine: 8 ms at ~12,000 pores, 61 ms at ~56,000)")
+    print(f"{'case':<34}{'pores':>10}{'channels':>11}{'ms/step':>10}{'Newton/step':>13}{'LU/step':>9}")
+    held = {"zmin": {"kind": "pressure", "value": 2e5}, "zmax": {"kind": "pressure", "value": 1e5}}
+    for n_hex in (2000, 9300):
+        mesh = box_mesh(n_hex)
+        for label, options in (("linear water", CASES["liquid, linear EOS"]), ("PR water", {})):
+            comp = create_vpn_implicit(options | {"boundary": held, "initial_pressure": 1e5})
+            comp.initialize(mesh, FieldStore())
+            comp.step(1.0)  # warm-up: first factorisation, numba
+            n0, f0 = comp.newton_iterations, comp.factorisations
+            start = time.perf_counter()
+            for _ in range(steps):
+                comp.step(1.0)
+            seconds = (time.perf_counter() - start) / steps
+            print(f"{label:<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}"
+                  f"{(comp.newton_iterations - n0) / steps:>13.2f}{(comp.factorisations - f0) / steps:>9.2f}")
+
+
 def two_phase_parts_table(steps):
     """What each part of the two-phase speed-up gives, in one run: the compiled Peng–Robinson split
     and the one-step pressure predictor switched off in turn (the compiled flux pass stays on)."""
@@ -112,7 +133,11 @@ def main(argv=None) -> None:
     parser.add_argument("--channels", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--two-phase-parts", action="store_true", help="only the table of the two-phase split's parts")
+    parser.add_argument("--implicit", action="store_true", help="only the single-phase implicit table")
     args = parser.parse_args(argv)
+    if args.implicit:
+        implicit_table(args.steps)
+        return
     if args.two_phase_parts:
         two_phase_parts_table(args.steps)
         return

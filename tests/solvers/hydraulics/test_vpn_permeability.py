@@ -141,7 +141,9 @@ def permeabilities(small_specimen):
     out = {}
     for res in (24, 48, 96):
         mesh = build_mesh(small_specimen, res)
-        out[res] = {a: effective_permeability(mesh, "z", aperture=a).permeability for a in ("gap", "face")}
+        # the face network's own convergence (contact channels closed; they add 5e-8 of k here)
+        out[res] = {a: effective_permeability(mesh, "z", aperture=a, contact_channels=False).permeability
+                    for a in ("gap", "face")}
     return out
 
 
