@@ -28,6 +28,27 @@ by pore, but when ``dt`` exceeds a pore's relaxation time :math:`V/(g\,\partial_
 orders, as in a liquid network stepped in seconds, it turns the round-off of the flux sums into
 pressure errors of that many orders.)
 
+Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
+keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
+negative (PR water: 5.5 MPa/K). Negative pressure is physics, not a failure: a liquid is
+mechanically stable, :math:`(\partial P/\partial \rho)_T > 0`, down to its *liquid spinodal*, where
+:math:`(\partial P/\partial\rho)_T = 0` on the liquid branch; beyond it no homogeneous liquid exists
+(and the Jacobian's diagonal :math:`V/\partial_\rho P` changes sign). So a pressure vector is
+admissible when every pore's density :math:`\rho(P_i, T_i)` on the liquid root is finite and
+positive with :math:`\partial_\rho P > 0` there (:meth:`ImplicitPoreNetwork.admissible`); a gas
+needs P > 0. For Peng-Robinson + Péneloux water the liquid spinodal lies at -467, -415, -346 and
+-248 MPa at 273, 293, 323 and 373 K (:math:`\partial_\rho P = 0` at 829, 810, 779, 727 kg/m^3);
+the linear model has none (admissible while rho > 0); CoolProp's IAPWS-95 returns no state under
+tension, so with it a pore in tension fails the step. Where a scene needs cavitation (real water
+boils at its saturation pressure long before the spinodal), that is phase change, not this solver.
+
+Each Newton update is a line search on that domain: halved until every pore is admissible and the
+scaled residual falls; a stale matrix is then refactorised at the iterate; if even the exact
+Jacobian's update cannot be made admissible and descending, or Newton does not converge in
+``max_newton_iterations``, the step raises :class:`cosim.component.StepFailed` and no state has
+changed (an adaptive coupler halves the step). The Newton matrix is symmetrically Jacobi-scaled
+(unit diagonal) before its LU, so that pivots compare pores of any size and stiffness alike.
+
 The scheme is unconditionally stable: ``max_dt()`` is ``inf`` and the accuracy is set by the step
 the coupler takes.
 
