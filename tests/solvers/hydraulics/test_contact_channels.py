@@ -126,3 +126,20 @@ def test_negative_residual_aperture_is_refused_naming_the_key():
         parse_options({"contact_aperture": -1e-6})
     with pytest.raises(ValueError, match="hydraulics.contact_aperture"):
         contact_aperture(-1.0, [0.0])
+
+
+def test_one_channel_set_gamma_on_the_faces_only():
+    from solvers.hydraulics.vpn.channels import CONTACT, FACE, network_channels
+
+    m, _ = _split_bar()
+    one = network_channels(m, parse_options({"gamma": 1.0, "contact_aperture": 1e-6}))
+    half = network_channels(m, parse_options({"gamma": 0.5, "contact_aperture": 1e-6}))
+    assert one.n_face == m.n_channels and one.n_contact == len(m.contact_channel_vp) > 0
+    np.testing.assert_array_equal(one.kind, np.r_[np.full(m.n_channels, FACE), np.full(one.n_contact, CONTACT)])
+    np.testing.assert_array_equal(np.c_[one.i, one.j], np.r_[m.channel_vp, m.contact_channel_vp])
+    f1, c1 = one.split(one.aperture)
+    f2, c2 = half.split(half.aperture)
+    np.testing.assert_array_equal(f2, 0.5 * f1)  # gamma scales the face apertures (eq. 2) ...
+    np.testing.assert_array_equal(c2, c1)  # ... and not h0, itself the calibrated value
+    closed = network_channels(m, parse_options({"contact_channels": False}))
+    assert closed.n_contact == one.n_contact and np.all(closed.split(closed.aperture)[1] == 0.0)
