@@ -73,3 +73,26 @@ def test_pore_temperatures_come_from_the_published_field():
 
     comp, fields = _hydraulics(create_vpn_implicit, 1.0)()
     np.testing.assert_array_equal(comp.temperature, fields["cell.temperature"][comp.mesh.fluid_cells])
+
+
+def test_pore_temperatures_published_after_initialize_set_the_initial_state():
+    # thermal initialised after hydraulics: its field arrives at the first receive, and the pores
+    # start at the initial pressure at those temperatures (not at initial_temperature's density)
+    from solvers.hydraulics import create_vpn_implicit
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [0.01, 0.0005, 0.0005]], (10, 1, 1), solid=False)
+    fields = FieldStore(mesh.entity_sizes())
+    fields.set_size("particle", 1)
+    comp = create_vpn_implicit({"liquid": {"backend": "linear", "fluid": "water"}, "read_temperature": True,
+                                "initial_pressure": 1e5, "initial_temperature": 293.15})
+    comp.initialize(mesh, fields)
+    fields["cell.temperature"] = np.full(mesh.n_cells, 333.15)
+    comp.receive(fields)
+    np.testing.assert_array_equal(comp.temperature, 333.15)
+    # 1e-11: P(rho(P)) to one ulp of rho times K/rho0, 2.2e6 * 1.1e-13 = 2.5e-7 Pa (without the
+    # re-imposed state the pores would be ~18 MPa: 293 K water sealed and heated to 333 K)
+    np.testing.assert_allclose(comp.pressure, 1e5, rtol=1e-11)
+    mass = comp.total_masses()[0]
+    fields["cell.temperature"] = np.full(mesh.n_cells, 334.15)  # later receives keep the masses
+    comp.receive(fields)
+    assert comp.total_masses()[0] == mass and comp.pressure.min() > 1e5 + 1e5  # sealed, heated by 1 K

@@ -104,8 +104,12 @@ class VirtualPoreNetwork:
         n = mesh.n_vp
         self.volume = mesh.volumes[mesh.fluid_cells].astype(np.float64).copy()
         self.temperature = np.full(n, o.initial_temperature)
+        #: whether the pores' temperatures have come from ``cell.temperature`` yet (the initial state
+        #: is then set at those temperatures: at the first receive if the field was not there yet)
+        self._temperature_read = False
         if self.read_temperature and "cell.temperature" in fields:
             self.temperature = np.array(fields["cell.temperature"][mesh.fluid_cells], dtype=np.float64)
+            self._temperature_read = True
         self.volume_rate = np.zeros(n)
         self.impose(pressure=o.initial_pressure, liquid_fraction=o.initial_liquid_fraction)
         self.publish(fields)
@@ -364,7 +368,14 @@ class VirtualPoreNetwork:
         self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
         if self.read_temperature and "cell.temperature" in fields:
             self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells].copy()
-            self._update_state()
+            if not self._temperature_read and self.time == 0.0:
+                # the initial state is the given pressure and liquid fraction at the pores' first
+                # temperatures (the thermal component's initial field), not at initial_temperature
+                o = self.options
+                self.impose(pressure=o.initial_pressure, liquid_fraction=o.initial_liquid_fraction)
+            else:
+                self._update_state()
+            self._temperature_read = True
         self._refresh_geometry()
         self._cached_rates = None
         self._promised = None
@@ -429,7 +440,8 @@ class VirtualPoreNetwork:
         state.update({k: np.copy(getattr(self, k)) for k in _SUMS})
         # (whether a receive has come since the last step is exchange bookkeeping, not state: a
         # restored network continues its saved sums until the next receive)
-        return state | {"sum_time": self._sum_t, "time": self.time, "volume_rate": np.copy(self.volume_rate)}
+        return state | {"sum_time": self._sum_t, "time": self.time, "volume_rate": np.copy(self.volume_rate),
+                        "temperature_read": bool(self._temperature_read)}
 
     def restore_state(self, state) -> None:
         for k in _STATE:
@@ -438,6 +450,7 @@ class VirtualPoreNetwork:
             setattr(self, k, np.copy(state[k]))
         self._sum_t, self._reset_pending = state["sum_time"], False
         self.volume_rate = np.copy(state["volume_rate"])
+        self._temperature_read = state["temperature_read"]
         self.time = state["time"]
         self._cached_rates = None
         self._promised = None
