@@ -179,7 +179,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         m_old = self._mass()
         V_new = self.volume + dt * self.volume_rate
         g, gb = self._conductances()
-        L = self._laplacian(g, gb)
+        L = None  # the weighted Laplacian, assembled only when a factorisation needs it
         geometry = self._geometry_key()
         key = (dt, geometry)  # mesh geometry and step; the rest is left to Newton
         P = self.pressure.copy()
@@ -214,6 +214,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             if norm <= tol:
                 break
             if self._lu is None or self._lu_key != key:
+                L = self._laplacian(g, gb) if L is None else L
                 self._factorise(V_new, P, dt, L, key)
                 fresh = True
             delta = self._solve(R)
