@@ -109,7 +109,9 @@ def test_large_implicit_steps_reach_the_steady_state_without_overshoot(small_mes
     # steps of 1 s are ~1e7 diffusion times of this liquid-filled bar and ~1e13 relaxation times of
     # its stiffest pore: the pressures must still stay between the held ones (backward Euler on
     # an M-matrix) and agree with the steady solve
-    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "initial_pressure": 1e5, "boundary": HELD_Z})
+    # the face channels only: pores joined through contact channels relax in ~100 s, not in 1 s
+    comp = create_vpn_implicit({"liquid": LINEAR_WATER, "aperture": "gap", "initial_pressure": 1e5, "boundary": HELD_Z,
+                                "contact_channels": False})
     comp.initialize(small_mesh, FieldStore())
     m0 = comp.total_masses()[0]
     label, _ = comp._parts()
@@ -139,7 +141,9 @@ def permeabilities(small_specimen):
     out = {}
     for res in (24, 48, 96):
         mesh = build_mesh(small_specimen, res)
-        out[res] = {a: effective_permeability(mesh, "z", aperture=a).permeability for a in ("gap", "face")}
+        # the face network's own convergence (contact channels closed; they add 5e-8 of k here)
+        out[res] = {a: effective_permeability(mesh, "z", aperture=a, contact_channels=False).permeability
+                    for a in ("gap", "face")}
     return out
 
 
@@ -186,7 +190,8 @@ def test_gamma_scales_interior_and_boundary_channels_alike(small_mesh):
     area = m.channel_aperture * m.channel_width
     gap = m.channel_gap()
     open_ = gap > 0
-    np.testing.assert_allclose((comp._h**3 * comp._b)[open_] / (gap**2 * area)[open_], gamma**3, rtol=1e-12)
+    face = slice(0, comp.channels.n_face)  # the face channels (the contact channels follow them)
+    np.testing.assert_allclose((comp._h[face]**3 * comp._b[face])[open_] / (gap**2 * area)[open_], gamma**3, rtol=1e-12)
     faces = comp._held_faces
     c = m.centroids[m.boundary_cell[faces]]
     f = m.boundary_centroid[faces]
