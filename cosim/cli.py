@@ -31,6 +31,9 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("scene")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     sub.add_parser("list", help="list the registered component backends and coupling schemes")
+    from cosim.study import add_parser as add_study_parser
+
+    add_study_parser(sub)
     return p
 
 
@@ -113,11 +116,17 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from cosim.study import cmd_study as run_study
+
+    return run_study(args)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if getattr(args, "verbose", False) else logging.WARNING,
                         format="%(name)s: %(message)s")
-    commands = {"run": cmd_run, "validate": cmd_validate, "list": cmd_list}
+    commands = {"run": cmd_run, "validate": cmd_validate, "list": cmd_list, "study": cmd_study}
     try:
         return commands[args.command](args)
     except SceneError as err:
