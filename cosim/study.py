@@ -31,7 +31,8 @@ cores available, one thread each), ``--scheduler ADDRESS`` an existing cluster (
 --nthreads 1 --nworkers N``), ``--serial`` one after another from this process without dask. A run
 is the same child process in every mode, so the metrics are identical. A failed run is a row with
 its status and the last line it printed; the study goes on. Outputs in ``-o`` (default
-``study/``): ``study.csv`` (and ``study.parquet`` if pyarrow is importable), ``pareto.png``,
+``study/``): ``study.csv`` (and ``study.parquet`` if pyarrow is importable), ``pareto.png`` and
+``pareto_components.png`` (error against wall time, and against the components' own time),
 ``convergence.png`` and ``orders.csv`` (see :mod:`cosim.study_report`).
 """
 
@@ -41,16 +42,14 @@ import copy
 import itertools
 import json
 import os
-import shutil
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from cosim.scene import SceneError, apply_overrides, parse_value, scene_from_dict
+from cosim.study_run import STATUS_OK, available_metrics, execute_run, load_metrics  # noqa: F401 (re-exported)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -59,7 +58,6 @@ else:  # pragma: no cover
 
 #: numeric keys whose last part is one of these are finer when smaller (all others: when larger)
 FINER_WHEN_SMALLER = ("dt", "safety")
-STATUS_OK = "ok"
 
 
 @dataclass(frozen=True)
@@ -222,109 +220,6 @@ def metrics_name(stem: str, base: dict) -> str:
     return module if module in names else stem
 
 
-def available_metrics() -> dict:
-    from importlib.metadata import entry_points
-
-    return {ep.name: ep for ep in entry_points(group="cosim.metrics")}
-
-
-def load_metrics(name: str) -> SceneMetrics | None:
-    ep = available_metrics().get(name)
-    return None if ep is None else ep.load()
-
-
-# --- one run ------------------------------------------------------------------------------------
-
-def _child_env() -> dict:
-    env = dict(os.environ)
-    for var in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")  # one thread per run: a worker is one core
-    return env
-
-
-def _last_line(path: Path) -> str:
-    lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()] if path.exists() else []
-    return lines[-1] if lines else ""
-
-
-def execute_run(spec: dict) -> dict:
-    """Run one grid point in a child ``cosim run`` and summarise its run file; never raises.
-
-    ``spec``: ``index``, ``scene`` (the scene dictionary), ``metrics`` (entry name), ``timeout``
-    [s] or None, ``keep`` (folder to copy the run file into, or None). Returns the row (status,
-    message, measurements, metric values) and the metric profile under ``"_profile"``.
-    """
-    import tomli_w
-
-    row: dict = {"run": spec["index"], "status": "failed", "message": ""}
-    folder = Path(tempfile.mkdtemp(prefix=f"cosim-study-{spec['index']:03d}-"))
-    try:
-        scene_file, run_file = folder / "scene.toml", folder / "run.h5"
-        scene_file.write_text(tomli_w.dumps(spec["scene"]))
-        cmd = [sys.executable, "-m", "cosim.cli", "run", str(scene_file), "-o", str(run_file), "--no-progress"]
-        with open(folder / "stdout.txt", "wb") as out, open(folder / "stderr.txt", "wb") as err:
-            start = time.perf_counter()
-            child = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=_child_env(), cwd=folder)
-            status, usage = _wait(child, spec.get("timeout"))
-            row["wall_time_s"] = time.perf_counter() - start
-        row["peak_memory_MB"] = usage.ru_maxrss / 1024.0 if usage is not None else float("nan")  # Linux: KiB
-        if status is None:
-            row.update(status="timeout", message=f"stopped after {spec['timeout']:g} s (--timeout)")
-            return row
-        code = os.waitstatus_to_exitcode(status)
-        if code != 0:
-            line = _last_line(folder / "stderr.txt") or _last_line(folder / "stdout.txt")
-            row.update(status="refused" if code == 2 else "failed", message=line or f"exit status {code}")
-            return row
-        row.update(run_stats(run_file))
-        metrics = load_metrics(spec["metrics"])
-        if metrics is not None:
-            values, profile = metrics.summarise(run_file, scene_from_dict(spec["scene"]))
-            row.update(values)
-            row["_profile"] = profile
-        if spec.get("keep"):
-            Path(spec["keep"]).mkdir(parents=True, exist_ok=True)
-            shutil.copy2(run_file, Path(spec["keep"]) / f"run_{spec['index']:03d}.h5")
-        row["status"] = STATUS_OK
-    except Exception as err:  # a broken run file or metric is a failed row, not a failed study
-        row.update(status="failed", message=f"{type(err).__name__}: {str(err).strip().splitlines()[0] if str(err).strip() else ''}")
-    finally:
-        shutil.rmtree(folder, ignore_errors=True)
-    return row
-
-
-def _wait(child: subprocess.Popen, timeout: float | None):
-    """``(wait status, rusage)`` of the child via ``os.wait4`` (its own peak memory); ``(None, None)``
-    if it ran past ``timeout`` [s] and was killed."""
-    deadline = None if timeout is None else time.monotonic() + timeout
-    while True:
-        pid, status, usage = os.wait4(child.pid, os.WNOHANG)
-        if pid:
-            child.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait again
-            return status, usage
-        if deadline is not None and time.monotonic() > deadline:
-            child.kill()
-            os.wait4(child.pid, 0)
-            child.returncode = -9
-            return None, None
-        time.sleep(0.02)
-
-
-def run_stats(run_file) -> dict:
-    """Per-component wall time [s] and sub-steps, summed over the frames of ``/stats``."""
-    import h5py
-    import numpy as np
-
-    out = {}
-    with h5py.File(run_file, "r") as f:
-        n = len(f["time"])
-        for comp, g in f.get("stats", {}).items():
-            out[f"time.{comp}_s"] = float(np.nansum(g["wall_time"][:n]))  # frames without stats are NaN
-            out[f"substeps.{comp}"] = int(np.sum(g["substeps"][:n]))
-        out["frames"] = n
-    return out
-
-
 # --- the study ---------------------------------------------------------------------------------
 
 def execute(plan: Plan, *, serial=False, scheduler=None, workers=None, timeout=None, keep=None, progress=True) -> list[dict]:
@@ -348,11 +243,7 @@ def execute(plan: Plan, *, serial=False, scheduler=None, workers=None, timeout=N
 
 
 def _execute_on_dask(specs, rows, bar, scheduler, workers) -> None:
-    import logging
-
-    quiet = logging.getLogger("distributed")
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)  # the cluster's own start/stop chatter is not the study's output
+    levels = _quiet_distributed()
     client = cluster = None
     try:
         client, cluster = connect(scheduler, workers)
@@ -374,7 +265,24 @@ def _execute_on_dask(specs, rows, bar, scheduler, workers) -> None:
             client.close()
         if cluster is not None:
             cluster.close()
-        quiet.setLevel(level)
+        for logger, level in levels.items():
+            logger.setLevel(level)
+
+
+def _quiet_distributed() -> dict:
+    """Raise dask.distributed's loggers to ERROR (its start/stop chatter is not the study's output);
+    returns their previous levels."""
+    import logging
+
+    try:
+        import distributed  # noqa: F401 (its loggers exist once it is imported)
+    except ImportError:
+        return {}
+    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    levels = {logging.getLogger(n): logging.getLogger(n).level for n in names}
+    for logger in levels:
+        logger.setLevel(logging.ERROR)
+    return levels
 
 
 def connect(scheduler: str | None, workers: int | None, timeout: float = 10.0):

@@ -1,6 +1,9 @@
 """The results of a ``cosim study``: errors against the chosen reference, the table (CSV, and Parquet
 if pyarrow is importable), the Pareto plot (error against wall time, the front drawn), the
-convergence plot and the fitted orders.
+convergence plot and the fitted orders. The Pareto plot comes twice: against the run's wall time
+(``pareto.png``: start-up, specimen, mesh, run and output, what a user waits for) and against the
+components' own step time (``pareto_components.png``: the solver cost alone, which start-up hides
+on small scenes).
 
 **Fitted order.** For each numeric varied key and each combination of the other varied values
 with at least two runs of finite, positive error, the slope ``p`` of the least-squares line
@@ -173,15 +176,21 @@ def pareto_front(times, errors) -> np.ndarray:
 # --- outputs ------------------------------------------------------------------------------------
 
 def columns(plan: Plan, rows: list[dict]) -> list[str]:
-    first = ["run", "status", *plan.keys, "error", "reference", "wall_time_s", "peak_memory_MB"]
+    first = ["run", "status", *plan.keys, "error", "reference", "wall_time_s", "component_time_s", "peak_memory_MB"]
     rest = sorted({c for r in rows for c in r if not c.startswith("_") and c not in first and c != "message"},
                   key=lambda c: (not c.startswith(("time.", "substeps.")), c))
     return first + rest + ["message"]
 
 
+def _cell(plan: Plan, k: int, key: str):
+    """A varied value for the table: a number as a number (typed in Parquet), anything else as given."""
+    v = plan.values[k][key]
+    return v if isinstance(v, (int, float)) and not isinstance(v, bool) else plan.points[k][key]
+
+
 def write_table(plan: Plan, rows: list[dict], out: Path) -> list[Path]:
     cols = columns(plan, rows)
-    table = [{**{k: plan.points[r["run"]][k] for k in plan.keys}, **{c: r.get(c, "") for c in cols if c not in plan.keys}}
+    table = [{**{k: _cell(plan, r["run"], k) for k in plan.keys}, **{c: r.get(c, "") for c in cols if c not in plan.keys}}
              for r in rows]
     written = [out / "study.csv"]
     with open(written[0], "w", newline="") as f:
@@ -218,11 +227,16 @@ def _label(plan: Plan, k: int) -> str:
     return ", ".join(f"{key.rsplit('.', 1)[-1]}={plan.points[k][key]}" for key in plan.keys)
 
 
-def plot_pareto(plan: Plan, rows: list[dict], reference: Reference, path: Path) -> Path | None:
-    ok = [k for k, r in enumerate(rows) if r["status"] == STATUS_OK and np.isfinite(r.get("error", math.nan)) and r["error"] > 0]
+COSTS = {"wall_time_s": "wall time of the run [s]", "component_time_s": "time in the components' steps [s]"}
+
+
+def plot_pareto(plan: Plan, rows: list[dict], reference: Reference, path: Path, cost: str = "wall_time_s") -> Path | None:
+    """Error against ``cost`` (a column of :data:`COSTS`), one point per run, the front drawn."""
+    ok = [k for k, r in enumerate(rows) if r["status"] == STATUS_OK and np.isfinite(r.get("error", math.nan)) and r["error"] > 0
+          and np.isfinite(r.get(cost, math.nan)) and r[cost] > 0]
     if not ok:
         return None
-    t = np.array([rows[k]["wall_time_s"] for k in ok])
+    t = np.array([rows[k][cost] for k in ok])
     e = np.array([rows[k]["error"] for k in ok])
     fig = _figure()
     ax = fig.add_subplot()
@@ -231,7 +245,7 @@ def plot_pareto(plan: Plan, rows: list[dict], reference: Reference, path: Path) 
         ax.annotate(_label(plan, k), (tk, ek), fontsize=6, xytext=(3, 3), textcoords="offset points")
     front = pareto_front(t, e)
     ax.step(t[front], e[front], where="post", color="C3", lw=1.2, label="Pareto front")
-    ax.set_xlabel("wall time of the run [s]")
+    ax.set_xlabel(COSTS[cost])
     ax.set_ylabel(f"{reference.error_name} (vs {reference.kind})")
     ax.set_title(f"{plan.scene_name}: error against cost", fontsize=10)
     ax.legend(fontsize=8)
@@ -307,6 +321,7 @@ def finish(plan: Plan, rows: list[dict], reference: Reference, out: Path) -> Stu
             w.writerows(orders)
         files.append(out / "orders.csv")
     for made in (plot_pareto(plan, rows, reference, out / "pareto.png"),
+                 plot_pareto(plan, rows, reference, out / "pareto_components.png", "component_time_s"),
                  plot_convergence(plan, rows, orders, reference, out / "convergence.png")):
         if made is not None:
             files.append(made)
