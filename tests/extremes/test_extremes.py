@@ -1,0 +1,94 @@
+"""The extremes matrix, fast cases: each shipped scene, shrunk, at an extreme value either runs
+stably — every written value finite and inside the bounds its own data set — or is refused with
+one line (exit 2). Never a NaN, never a traceback. The outcomes are tabled in docs/speed-accuracy.md.
+
+Bounds: the explicit pore network and the backward-Euler finite volumes are monotone (the
+discrete maximum principle; DESIGN.md, heat: "monotone at any conductivity contrast"), so a pore
+pressure stays between the initial and the held pressures and a temperature between the initial
+and the held temperatures, to round-off.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.io import read_run
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+#: the pressure bar for 10 macro steps (Dt/L^2 = 0.05), frames every 5
+PRESSURE = ["time.end=2.5e-10", "output.every=5"]
+#: the heat bar shrunk to 6 x 6 x 20 mm and 10 s, as in tests/scenarios/test_heat_diffusion_bar.py
+HEAT = ["specimen.size=[0.006, 0.006, 0.02]", "time.end=10.0", "output.every=5"]
+#: relative round-off allowed beyond a bound: sums over a few hundred cells in float64
+ROUND_OFF = 1e-9
+
+
+def run_or_refuse(scene: str, sets: list[str], tmp_path, capsys):
+    """``cosim run`` in this process; the run file's data, or None when refused with one line."""
+    out = tmp_path / "run.h5"
+    args = ["run", str(SCENARIOS / scene), "--set", "output.postprocess=''", "--no-progress", "-o", str(out)]
+    for item in sets:
+        args += ["--set", item]
+    code = main(args)
+    err = capsys.readouterr().err.strip()
+    assert code in (0, 2), f"neither a run nor a refusal (exit {code}): {err[-300:]}"
+    if code == 2:
+        assert err and err.count("\n") == 0, f"a refusal must be one line: {err}"
+        return None
+    return read_run(out)
+
+
+def assert_within(values, low, high, what):
+    values = np.asarray(values, dtype=float)
+    assert np.isfinite(values).all(), f"{what}: non-finite values"
+    span = ROUND_OFF * max(abs(low), abs(high))
+    assert values.min() >= low - span and values.max() <= high + span, (
+        f"{what} in [{values.min():.9g}, {values.max():.9g}], outside [{low}, {high}]")
+
+
+@pytest.mark.parametrize("liquid_fraction", [0.0, 1e-12, 1.0 - 1e-12, 1.0])
+def test_pore_pressure_stays_bounded_at_extreme_liquid_fractions(liquid_fraction, tmp_path, capsys):
+    data = run_or_refuse("pressure_diffusion_bar.toml", PRESSURE + [f"hydraulics.initial_liquid_fraction={liquid_fraction!r}"],
+                         tmp_path, capsys)
+    if data is None:
+        return
+    assert_within(data["fields"]["vp.pressure"], 1e5, 2e5, "vp.pressure [Pa]")
+    if "vp.liquid_fraction" in data["fields"]:
+        assert_within(data["fields"]["vp.liquid_fraction"], 0.0, 1.0, "vp.liquid_fraction")
+
+
+def test_supercritical_gas_pores_at_70_mpa(tmp_path, capsys):
+    """Air at 70-71 MPa and 293 K (far above its critical point, 3.8 MPa / 132.5 K), Peng-Robinson."""
+    sets = ["time.end=1.25e-10", "output.every=5", "hydraulics.initial_liquid_fraction=0.0", "hydraulics.initial_pressure=7.0e7",
+                       "hydraulics.boundary.xmin.value=7.1e7"]
+    data = run_or_refuse("pressure_diffusion_bar.toml", sets, tmp_path, capsys)
+    if data is not None:
+        assert_within(data["fields"]["vp.pressure"], 7.0e7, 7.1e7, "vp.pressure [Pa]")
+
+
+@pytest.mark.parametrize("sets, low, high", [
+    # temperatures near water's freezing and boiling points (the pore water's properties are constant)
+    (["thermal.initial_temperature=373.0", "thermal.boundary.zmin.value=273.2", "thermal.boundary.zmax.value=273.2"],
+     273.2, 373.0),
+], ids=["273-373K"])
+def test_heat_bar_stays_within_its_initial_and_held_temperatures(sets, low, high, tmp_path, capsys):
+    data = run_or_refuse("heat_diffusion_bar.toml", HEAT + sets, tmp_path, capsys)
+    if data is not None:
+        assert_within(data["fields"]["cell.temperature"], low, high, "cell.temperature [K]")
+
+
+@pytest.mark.parametrize("young_modulus", [pytest.param(11.0e12, marks=pytest.mark.slow, id="E-x1e3"),  # ~30x the sub-steps
+                                           pytest.param(11.0e6, id="E-x1e-3")])
+def test_tension_bar_with_a_stiff_or_soft_solid(young_modulus, tmp_path, capsys):
+    """Young's modulus x1e3 and x1e-3 of the default 11 GPa: the DEM step follows sqrt(m/K), so both
+    run (the stiff one with ~30x the sub-steps) with finite stresses and a consistent bond count."""
+    sets = ["coupling.dt=1e-5", "time.end=1e-5", f"materials.concrete.young_modulus={young_modulus!r}"]
+    data = run_or_refuse("uniaxial_tension_bar.toml", sets, tmp_path, capsys)
+    if data is None:
+        return
+    f = data["fields"]
+    assert np.isfinite(f["assembly.stress"]).all() and np.isfinite(data["particles"]["position"]).all()
+    broken = f["assembly.broken_bonds_tension"] + f["assembly.broken_bonds_shear"]
+    assert 0 <= broken.min() and broken.max() <= f["bond.state"].shape[1]
