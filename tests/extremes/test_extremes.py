@@ -92,3 +92,30 @@ def test_tension_bar_with_a_stiff_or_soft_solid(young_modulus, tmp_path, capsys)
     assert np.isfinite(f["assembly.stress"]).all() and np.isfinite(data["particles"]["position"]).all()
     broken = f["assembly.broken_bonds_tension"] + f["assembly.broken_bonds_shear"]
     assert 0 <= broken.min() and broken.max() <= f["bond.state"].shape[1]
+
+
+@pytest.mark.parametrize("factor", [0.99, 1.01])
+def test_explicit_heat_step_at_its_limit(factor):
+    """Explicit finite volumes at 0.99x and 1.01x of max_dt (the Fourier limit): 0.99x stays within
+    the initial and held temperatures; 1.01x either does too or is refused (StepFailed, state kept)."""
+    from cosim.component import BuildContext, StepFailed
+    from cosim.fields import FieldStore
+    from cosim.materials import Material
+    from cosim.mesh import SharedMesh
+    from solvers.thermal import create_fvm
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [2e-3, 2e-3, 1e-2]], (1, 1, 6))
+    fields = FieldStore(mesh.entity_sizes())
+    fields.set_size("particle", 1)
+    comp = create_fvm({"initial_temperature": 323.16, "scheme": "explicit",
+                       "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}}, BuildContext(None, [Material()]))
+    comp.initialize(mesh, fields)
+    for _ in range(50):
+        before = comp.cell_temperature().copy()
+        try:
+            comp.step(factor * comp.max_dt())
+        except StepFailed as err:
+            assert factor > 1 and str(err).count("\n") == 0
+            assert np.array_equal(comp.cell_temperature(), before)  # a refused step changes nothing
+            return
+        assert_within(comp.cell_temperature(), 293.16, 323.16, "cell.temperature [K]")
