@@ -9,8 +9,10 @@ Each run is ``cosim run`` in a child process of its own, in a temporary folder o
 afterwards unless ``--keep-runs``). Measured per run:
 
 - ``wall_time_s``: the child process from start to exit (imports, specimen, mesh, run, output);
-- ``time.<component>_s`` and ``substeps.<component>``: sums over the frames of ``/stats`` in the run
-  file (each component's own ``step`` time and sub-step count);
+- ``time.<component>_s`` and ``substeps.<component>``: each component's own ``step`` time and
+  sub-step count over the run, from ``/stats`` in the run file (which records the macro steps of
+  the written frames: with ``output.every > 1`` the mean per recorded macro step times the number
+  of macro steps, see :func:`cosim.study_run.run_stats`);
 - ``peak_memory_MB``: the peak resident set size of the run's own process (``ru_maxrss`` of the
   rusage that ``os.wait4`` returns for that child; tracemalloc is not used, it would slow the run).
 

@@ -75,10 +75,11 @@ def execute_run(spec: dict) -> dict:
             line = _last_line(folder / "stderr.txt") or _last_line(folder / "stdout.txt")
             row.update(status="refused" if code == 2 else "failed", message=line or f"exit status {code}")
             return row
-        row.update(run_stats(run_file))
+        scene = scene_from_dict(spec["scene"])
+        row.update(run_stats(run_file, round(scene.time.end / scene.coupling.dt)))
         metrics = load_metrics(spec["metrics"])
         if metrics is not None:
-            values, profile = metrics.summarise(run_file, scene_from_dict(spec["scene"]))
+            values, profile = metrics.summarise(run_file, scene)
             row.update(values)
             row["_profile"] = profile
         if spec.get("keep"):
@@ -109,18 +110,30 @@ def _wait(child: subprocess.Popen, timeout: float | None):
         time.sleep(0.02)
 
 
-def run_stats(run_file) -> dict:
-    """Per-component wall time [s] and sub-steps, summed over the frames of ``/stats``, and their
-    total ``component_time_s`` (the solvers' own time, without start-up, mesh building and output)."""
+def run_stats(run_file, macro_steps: int) -> dict:
+    """Per-component wall time [s] and sub-steps of the whole run, and their total ``component_time_s``
+    (the solvers' own time, without start-up, mesh building and output).
+
+    ``/stats`` holds the macro step of each written frame only (every ``output.every``-th, and the
+    last), so the totals are the mean over the recorded macro steps times ``macro_steps``: exact
+    with ``output.every = 1``, an estimate otherwise (exact when every macro step costs the same).
+    ``stats_sampled`` is the fraction of the macro steps recorded.
+    """
     import h5py
     import numpy as np
 
     out = {}
     with h5py.File(run_file, "r") as f:
         n = len(f["time"])
+        recorded = 0
         for comp, g in f.get("stats", {}).items():
-            out[f"time.{comp}_s"] = float(np.nansum(g["wall_time"][:n]))  # frames without stats are NaN
-            out[f"substeps.{comp}"] = int(np.sum(g["substeps"][:n]))
+            wall = g["wall_time"][:n]
+            seen = np.isfinite(wall)  # the initial frame and frames before a component's first step: NaN
+            recorded = max(recorded, int(seen.sum()))
+            scale = macro_steps / max(int(seen.sum()), 1)
+            out[f"time.{comp}_s"] = float(wall[seen].sum() * scale)
+            out[f"substeps.{comp}"] = int(round(g["substeps"][:n][seen].sum() * scale))
         out["frames"] = n
+    out["stats_sampled"] = recorded / macro_steps if macro_steps else float("nan")
     out["component_time_s"] = sum(v for k, v in out.items() if k.startswith("time."))
     return out

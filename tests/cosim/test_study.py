@@ -4,6 +4,7 @@ import csv
 import math
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -49,6 +50,17 @@ def test_serial_study_writes_table_and_reports_the_failed_run(serial_cli):
     assert float(ok["error"]) == float(ok["max_error"])
     assert int(ok["substeps.hydraulics"]) > 10 and float(ok["time.hydraulics_s"]) > 0  # from /stats: sub-cycled
     assert float(ok["wall_time_s"]) > float(ok["time.hydraulics_s"]) and float(ok["peak_memory_MB"]) > 10
+    # /stats records the written frames' macro steps only (2 of 10 here): the totals are scaled up
+    assert float(ok["stats_sampled"]) == pytest.approx(0.2)
+    every_step = out / "every_step.h5"
+    args = ["run", str(PRESSURE), "--no-progress", "-o", str(every_step), "--set", "output.every=1", "--set", "output.postprocess=''"]
+    for item in TINY[:1] + TINY[2:]:
+        args += ["--set", item]
+    assert main(args) == 0
+    with h5py.File(every_step) as f:
+        exact = int(f["stats/hydraulics/substeps"][:].sum())
+    # sub-steps per macro step vary by about one as the pressures change (max_dt follows them)
+    assert int(ok["substeps.hydraulics"]) == pytest.approx(exact, rel=0.15)
     assert failed["status"] == "failed" and "Newton did not converge" in failed["message"]
     assert failed["error"] == ""
     assert (out / "pareto.png").stat().st_size > 1000  # one ok run: a point on the Pareto plot
