@@ -182,6 +182,9 @@ def validate_point(data: dict, point: dict[str, str], specimens: dict) -> None:
         build_components(scene, specimens[key])
     except SceneError as err:
         raise SceneError(f"--vary {label}: {err}") from None
+    except Exception as err:  # a specimen or backend that fails on this input: still one line
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise SceneError(f"--vary {label}: {type(err).__name__}: {reason}") from None
 
 
 def plan_study(scene_path, vary: list[str], sets: list[str] | None = None, validate: bool = True) -> Plan:
