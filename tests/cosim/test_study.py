@@ -2,6 +2,7 @@
 
 import csv
 import math
+import time
 from pathlib import Path
 
 import h5py
@@ -161,3 +162,11 @@ def test_pareto_front_keeps_only_the_undominated_runs():
     errors = [0.5, 0.2, 0.3, 0.1, 0.2]
     assert pareto_front(times, errors).tolist() == [0, 1, 3]  # run 2 and 4 are beaten by run 1
     assert np.array_equal(pareto_front([1.0], [0.1]), [0])
+
+
+def test_a_run_past_its_timeout_is_a_timeout_row():
+    plan = plan_study(PRESSURE, ["hydraulics.gamma=1.0"])
+    start = time.perf_counter()
+    (row,) = execute(plan, serial=True, timeout=0.5, progress=False)
+    assert row["status"] == "timeout" and "--timeout" in row["message"]
+    assert time.perf_counter() - start < 10  # the child was killed, not waited for (the run takes longer)
