@@ -170,3 +170,22 @@ def test_a_run_past_its_timeout_is_a_timeout_row():
     (row,) = execute(plan, serial=True, timeout=0.5, progress=False)
     assert row["status"] == "timeout" and "--timeout" in row["message"]
     assert time.perf_counter() - start < 10  # the child was killed, not waited for (the run takes longer)
+
+
+def test_a_run_file_as_reference_gives_zero_error_against_itself(tmp_path):
+    """--reference RUN.h5: the file's own scene is read back and summarised by the scene's metrics."""
+    run = tmp_path / "reference.h5"
+    args = ["run", str(PRESSURE), "--no-progress", "-o", str(run), "--set", "output.postprocess=''"]
+    for item in TINY[:2]:
+        args += ["--set", item]
+    assert main(args) == 0
+    plan = plan_study(PRESSURE, ["hydraulics.gamma=1.0"], TINY[:2])
+    reference = resolve_reference(plan, str(run))
+    assert reference.kind == "file" and reference.error_name == "max_difference"
+    rows = [{"run": 0, "status": "ok", "_profile": reference.profile}]
+    attach_errors(plan, rows, reference)
+    assert rows[0]["error"] == 0.0 and rows[0]["reference"].startswith("file ")
+    shifted = dict(reference.profile, pressure=reference.profile["pressure"] + 0.01 * reference.profile["step"])
+    rows = [{"run": 0, "status": "ok", "_profile": shifted}]
+    attach_errors(plan, rows, reference)
+    assert rows[0]["error"] == pytest.approx(0.01)  # a uniform 1% shift of the step: exactly that, to round-off
