@@ -189,3 +189,24 @@ def test_a_run_file_as_reference_gives_zero_error_against_itself(tmp_path):
     rows = [{"run": 0, "status": "ok", "_profile": shifted}]
     attach_errors(plan, rows, reference)
     assert rows[0]["error"] == pytest.approx(0.01)  # a uniform 1% shift of the step: exactly that, to round-off
+
+
+def test_tension_modulus_is_the_slope_of_a_linear_pre_peak_curve():
+    """scenarios.metrics.secant_modulus on a synthetic curve: linear (E = 5 GPa) to the peak at
+    strain 1e-3, then softening; the fit uses only stress <= 40% of the peak, so E exactly."""
+    from scenarios.metrics import secant_modulus
+
+    strain = np.linspace(0, 2.5e-3, 51)
+    stress = np.where(strain <= 1e-3, 5e9 * strain, 5e6 - 4e9 * (strain - 1e-3))
+    assert secant_modulus(strain, stress) == pytest.approx(5e9, rel=1e-12)  # exact line through 0: round-off
+    bent = np.where(strain <= 1e-3, 5e9 * strain * (1 - 200 * strain), stress)  # curving before the peak
+    assert secant_modulus(strain, bent) < 5e9
+
+
+def test_profiles_of_different_durations_are_not_compared():
+    from scenarios.metrics import heat_compare
+
+    a = {"time": 100.0, "temperature": np.zeros(3)}
+    with pytest.raises(ValueError, match="ends at t = 50"):
+        heat_compare(dict(a, time=50.0), a)
+    assert heat_compare(dict(a, temperature=np.array([0.0, -0.5, 0.25])), a) == {"max_difference_K": 0.5}
