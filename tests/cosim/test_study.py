@@ -68,6 +68,7 @@ def test_serial_study_writes_table_and_reports_the_failed_run(serial_cli):
 
 
 def test_dask_study_gives_the_serial_results(serial_cli):
+    pytest.importorskip("distributed", reason="dask.distributed is in the test extra: pip install '.[test]'")
     _, _, serial_rows = serial_cli
     plan = plan_study(PRESSURE, TINY_VARY, TINY)
     rows = execute(plan, workers=2, progress=False)  # a LocalCluster of two processes
