@@ -2,20 +2,29 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
+import os
+import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from cosim import registry
 from cosim.component import BuildContext
-from cosim.scene import Scene, SceneError
+from cosim.scene import MAX_SPHERES, MAX_STRUCTURED_CELLS, Scene, SceneError
+from cosim.scene_errors import one_line, unknown_key_message
 from cosim.specimen import Specimen, load_packing, random_packing
 
 log = logging.getLogger(__name__)
 
 #: physics that live on the shared mesh; a scene with none of these needs no mesh
 MESH_PHYSICS = ("hydraulics", "thermal")
+
+#: cells of a packing mesh, about 2 per sphere and surface point (measured: 608 spheres at resolution
+#: 24 give 28,484 cells); the same limit as a structured mesh (mesh building takes minutes beyond it)
+CELLS_PER_SPHERE_POINT = 2.0
 
 
 @dataclass
@@ -42,9 +51,9 @@ def build_specimen(scene: Scene) -> Specimen:
             spec = load_packing(s.file, bond_factor=s.bond_factor)
         else:
             spec = random_packing(s.size, s.radius_range, n=s.n, porosity=s.porosity, overlap=s.overlap,
-                                  bond_factor=s.bond_factor, seed=s.seed, cut=s.cut)
-    except (ValueError, FileNotFoundError) as err:
-        raise SceneError(f"specimen: {err}") from None
+                                  bond_factor=s.bond_factor, seed=s.seed, cut=s.cut, max_spheres=MAX_SPHERES)
+    except (ValueError, OSError) as err:
+        raise SceneError(one_line(f"specimen: {err}")) from None
     n_mat = len(scene.materials)
     if spec.material.max(initial=0) >= n_mat:
         raise SceneError(f"specimen: material index {int(spec.material.max())} used but only {n_mat} [materials] tables given")
@@ -61,8 +70,53 @@ def build_components(scene: Scene, specimen: Specimen) -> list:
             components.append(factory(section.options(), context))
         except (ValueError, TypeError, KeyError) as err:
             msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise SceneError(msg if msg.startswith(physics) else f"{physics}: {msg}") from None
+            raise SceneError(backend_message(physics, msg)) from None
     return components
+
+
+def backend_message(physics: str, msg: str) -> str:
+    """A backend's refusal as one short line: prefixed by the physics, an unknown key with the closest valid one."""
+    msg = msg if msg.startswith(physics) else f"{physics}: {msg}"
+    first = re.split(rf"; (?={re.escape(physics)}\.)", msg)[0]  # a backend may join several errors with "; "
+    first = re.sub(r" = \{.*\}: ", ": ", first).replace("Value error, ", "")  # never dump a whole table
+    first = re.sub(r" \(got \{.*\}\)$", "", first)
+    match = re.match(r"^(\S+): unknown option; allowed: (.*)$", first)
+    if match:
+        key, allowed = match.groups()
+        return unknown_key_message(key, key.rsplit(".", 1)[-1], [a.strip() for a in allowed.split(",")])
+    return one_line(first)
+
+
+def check_prescribed(scene: Scene, components) -> None:
+    """Refuse a field set under [prescribed] that a component writes (the component would overwrite it)."""
+    for comp in components:
+        for name in sorted(set(scene.prescribed) & set(comp.writes)):
+            raise SceneError(f"prescribed.{name}: {comp.name} writes this field; remove it from [prescribed]")
+
+
+def check_postprocess(scene: Scene) -> None:
+    """Refuse an ``output.postprocess`` whose module or function does not exist (before the run, not after)."""
+    spec = scene.output.postprocess
+    if not spec:
+        return
+    module, _, func = spec.partition(":")
+    try:
+        target = getattr(importlib.import_module(module), func or "postprocess", None)
+    except Exception as err:  # an import of user code can fail in any way; the message says which
+        raise SceneError(one_line(f"output.postprocess = {spec!r}: cannot import {module!r} ({type(err).__name__}: {err})")) from None
+    if not callable(target):
+        raise SceneError(f"output.postprocess = {spec!r}: {module} has no function {func or 'postprocess'!r}")
+
+
+def check_output_folder(out: Path) -> None:
+    """Refuse an output path whose folder is missing or read-only, or that is a folder."""
+    folder = out.parent if str(out.parent) else Path(".")
+    if out.is_dir():
+        raise SceneError(f"output {str(out)!r} is a folder; give a file name such as {str(out / 'run.h5')!r}")
+    if not folder.is_dir():
+        raise SceneError(f"output folder {str(folder)!r} does not exist (make it, or give another -o)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise SceneError(f"output folder {str(folder)!r} is not writable (give another -o)")
 
 
 def build_run(scene: Scene) -> Run:
@@ -76,10 +130,15 @@ def build_run(scene: Scene) -> Run:
     elif any(p in scene.physics() for p in MESH_PHYSICS):
         from cosim.mesh import build_mesh
 
+        cells = CELLS_PER_SPHERE_POINT * specimen.n_particles * scene.mesh.resolution
+        if cells > MAX_STRUCTURED_CELLS:
+            raise SceneError(f"mesh: about {cells:.3g} cells ({specimen.n_particles} spheres x mesh.resolution = "
+                             f"{scene.mesh.resolution}); at most {MAX_STRUCTURED_CELLS:.0e}: a smaller specimen or resolution")
+
         mesh = build_mesh(specimen, scene.mesh.resolution, seed=scene.specimen.seed, pore_points=scene.mesh.pore_points)
         problems = mesh.check()
         if problems:
-            raise RuntimeError(f"the mesh of this specimen is unsound: {problems[0]}")
+            raise SceneError(one_line(f"mesh: the mesh of this specimen is unsound: {problems[0]}"))
     components = build_components(scene, specimen)
     return Run(scene, specimen, mesh, components)
 
@@ -89,12 +148,13 @@ def build_coupler(scene: Scene, run: Run):
 
     Wiring errors (a read field with no writer, two writers, a bad order) become a SceneError.
     """
+    check_prescribed(scene, run.components)
     try:
         factory = registry.get_coupler(scene.coupling.scheme)
         return factory(run.components, scene=scene, mesh=run.mesh, prescribed=prescribed_values(scene),
                        particle_count=run.specimen.n_particles, remesher=run.remesher)
     except ValueError as err:
-        raise SceneError(str(err).strip().splitlines()[0]) from None
+        raise SceneError(one_line(str(err).strip().splitlines()[0])) from None
 
 
 def prescribed_values(scene: Scene) -> dict:

@@ -1,7 +1,19 @@
 """Command line: ``cosim run SCENE.toml [--set key=value ...] [-o out.h5]``, ``cosim validate``, ``cosim list``.
 
-Exit status: 0 success, 2 bad input (one line on stderr naming the key, the value and what is
-allowed; nothing written), 1 a failure during the run (the output holds the frames written so far).
+Exit status (every failure is one line on stderr, never a traceback unless ``--debug``):
+
+* 0 success;
+* 2 bad input: the scene (a key, a value, a file that cannot be read or is not UTF-8 TOML), the
+  output path (missing or read-only folder) or the wiring; nothing was run and nothing written;
+* 3 the run failed mid-way (a component could not take a step, a solver did not converge, a value
+  became non-finite); the frames written before the failure are kept;
+* 4 the run finished and its file is complete, but its ``output.postprocess`` failed;
+* 1 an unexpected error (a bug): one line and "run with --debug for the traceback";
+* 130 interrupted (Ctrl-C).
+
+``validate`` checks everything ``run`` checks before the first step and prints the cost estimate
+(:mod:`cosim.estimate`); ``run`` prints the estimate in one line at the start and, when stderr is
+not a terminal, a progress line at most every :data:`PROGRESS_INTERVAL` seconds.
 """
 
 from __future__ import annotations
@@ -10,27 +22,57 @@ import argparse
 import importlib
 import logging
 import sys
+import time
 from pathlib import Path
 
+from cosim.component import StepFailed
 from cosim.scene import SceneError, load_scene
+from cosim.scene_errors import one_line
 
 log = logging.getLogger("cosim")
+
+EXIT_OK, EXIT_UNEXPECTED, EXIT_INPUT, EXIT_RUN_FAILED, EXIT_POSTPROCESS, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+
+#: seconds between progress lines when stderr is not a terminal
+PROGRESS_INTERVAL = 10.0
+
+
+class RunFailed(RuntimeError):
+    """A run that failed after its first step began; the frames written so far are kept."""
+
+
+class PostprocessFailed(RuntimeError):
+    """The run's file is complete, but ``output.postprocess`` failed."""
+
+
+def _version() -> str:
+    from cosim import __version__
+
+    return __version__
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cosim", description="thmcosim: thermo-hydro-mechanical co-simulation")
+    p.add_argument("--version", action="version", version=f"cosim {_version()}")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error")
+    debug = argparse.ArgumentParser(add_help=False)
+    debug.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                       help="show the traceback of an unexpected error")
     sub = p.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run a scene and write its HDF5 output")
+    run = sub.add_parser("run", help="run a scene and write its HDF5 output", parents=[debug])
     run.add_argument("scene", help="scene TOML file")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene value, e.g. --set thermal.scheme=implicit (repeatable)")
     run.add_argument("-o", "--output", help="output HDF5 file (default: [output] file, else <scene>.h5)")
-    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar or progress lines")
     run.add_argument("-v", "--verbose", action="store_true")
-    val = sub.add_parser("validate", help="check a scene without running it")
+    val = sub.add_parser("validate", help="check a scene as run does, without running it, and estimate its cost",
+                         parents=[debug])
     val.add_argument("scene")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    sub.add_parser("list", help="list the registered component backends and coupling schemes")
+    val.add_argument("-o", "--output", help="the output file run would write (its folder is checked)")
+    val.add_argument("--no-probe", action="store_true", help="no timed probe steps (no wall-time estimate)")
+    sub.add_parser("list", help="list the registered component backends and coupling schemes", parents=[debug])
     return p
 
 
@@ -42,13 +84,37 @@ def _output_path(scene, scene_path: Path, explicit: str | None) -> Path:
     return Path(scene_path.stem + ".h5")
 
 
-def cmd_validate(args) -> int:
-    from cosim.build import build_components, build_specimen
+def prepare(args):
+    """Everything ``run`` checks before its first step: (scene, output path, run, coupler).
 
-    scene = load_scene(args.scene, args.overrides)
-    specimen = build_specimen(scene)
-    build_components(scene, specimen)
-    print(f"{args.scene}: valid ({', '.join(scene.physics())}; {specimen.n_particles} spheres)")
+    The scene and its overrides, the output folder, the post-processing function, the specimen and
+    mesh sizes, every backend's options and the wiring (through :func:`cosim.build.build_coupler`).
+    """
+    from cosim.build import build_coupler, build_run, check_output_folder, check_postprocess
+
+    scene_path = Path(args.scene)
+    scene = load_scene(scene_path, args.overrides)
+    out = _output_path(scene, scene_path, args.output)
+    check_output_folder(out)
+    check_postprocess(scene)
+    try:
+        run = build_run(scene)  # every input is validated before the output file is opened
+        coupler = build_coupler(scene, run)
+    except (StepFailed, ArithmeticError, MemoryError) as err:
+        raise SceneError(one_line(f"cannot build the run: {err or type(err).__name__}")) from None
+    return scene, out, run, coupler
+
+
+def cmd_validate(args) -> int:
+    from cosim.estimate import estimate_cost
+
+    scene, out, run, coupler = prepare(args)
+    try:
+        estimate = estimate_cost(scene, run, coupler, probe=not args.no_probe)
+    except (StepFailed, ArithmeticError) as err:
+        raise RunFailed(one_line(f"the first step fails: {err or type(err).__name__}")) from None
+    print(f"{args.scene}: valid ({', '.join(scene.physics())}; {run.specimen.n_particles} spheres; output {out})")
+    print(estimate.line())
     return 0
 
 
@@ -66,22 +132,66 @@ def cmd_list(args) -> int:
     return 0
 
 
+class Progress:
+    """Macro-step progress: tqdm on a terminal, else one line at most every ``interval`` seconds on stderr."""
+
+    def __init__(self, n_steps: int, dt: float, every: int, name: str, enabled: bool = True,
+                 interval: float = PROGRESS_INTERVAL, stream=None):
+        self.n_steps, self.dt, self.every, self.interval = n_steps, dt, max(1, every), interval
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = 0
+        self.start = self._last = time.monotonic()
+        self.bar = None
+        self.lines = enabled and not _isatty(self.stream)
+        if enabled and not self.lines:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=n_steps, unit="step", desc=name, file=self.stream)
+
+    def update(self, k: int = 1) -> None:
+        self.done += k
+        if self.bar is not None:
+            self.bar.update(k)
+        elif self.lines:
+            now = time.monotonic()
+            if now - self._last >= self.interval or self.done == self.n_steps:
+                self._last = now
+                print(self.line(now), file=self.stream, flush=True)
+
+    def line(self, now: float) -> str:
+        from cosim.estimate import format_duration
+
+        elapsed = max(now - self.start, 1e-9)
+        rate = self.done / elapsed
+        left = (self.n_steps - self.done) / rate if rate > 0 else float("inf")
+        frame = self.done // self.every + (1 if self.done == self.n_steps and self.done % self.every else 0)
+        return (f"cosim: t = {self.done * self.dt:.4g} s of {self.n_steps * self.dt:.4g} s "
+                f"({100.0 * self.done / max(self.n_steps, 1):.0f}%), frame {frame}, {rate:.3g} macro steps/s, "
+                f"about {format_duration(left)} left")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _isatty(stream) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
 def cmd_run(args) -> int:
-    from cosim.build import build_coupler, build_run
+    from cosim.estimate import estimate_cost
     from cosim.io import RunWriter
 
     scene_path = Path(args.scene)
-    scene = load_scene(scene_path, args.overrides)
-    out = _output_path(scene, scene_path, args.output)
-    if not out.parent.exists():
-        raise SceneError(f"output {str(out)!r}: folder {str(out.parent)!r} does not exist")
+    scene, out, run, coupler = prepare(args)
     n_steps = round(scene.time.end / scene.coupling.dt)  # whole: the scene checked it
-    run = build_run(scene)  # every input is validated before the output file is opened
-    coupler = build_coupler(scene, run)
-    show = not args.no_progress and sys.stderr.isatty()
-    from tqdm import tqdm
-
-    bar = tqdm(total=n_steps, unit="step", disable=not show, desc=scene_path.stem)
+    estimate = estimate_cost(scene, run, coupler)
+    print(estimate.line(), file=sys.stderr, flush=True)
+    bar = Progress(n_steps, scene.coupling.dt, scene.output.every, scene_path.stem, enabled=not args.no_progress)
+    args.progress, args.out = bar, out  # what the error handler of main reports on a failure mid-way
     with RunWriter(out, scene.to_toml(), scene.output.fields, scene.output.particles) as writer:
         if run.mesh is not None:
             writer.write_mesh(run.mesh)
@@ -107,10 +217,31 @@ def cmd_run(args) -> int:
     summary = ", ".join(f"{k} {v:.2f} s" for k, v in total.items())
     print(f"wrote {out} ({len(coupler.records)} macro steps; wall time {summary})")
     if scene.output.postprocess:
-        module, _, func = scene.output.postprocess.partition(":")
-        report = getattr(importlib.import_module(module), func or "postprocess")
-        report(out, scene)
+        _postprocess(scene.output.postprocess, out, scene)
     return 0
+
+
+def _postprocess(spec: str, out: Path, scene) -> None:
+    module, _, func = spec.partition(":")
+    report = getattr(importlib.import_module(module), func or "postprocess")
+    try:
+        report(out, scene)
+    except KeyError as err:
+        raise PostprocessFailed(one_line(
+            f"postprocess {spec} failed: {err} is not in {out} (is it in output.fields?); the run file is complete")) from None
+    except Exception as err:  # user code can fail in any way; the run file is complete either way
+        raise PostprocessFailed(one_line(
+            f"postprocess {spec} failed: {type(err).__name__}: {err}; the run file {out} is complete")) from None
+
+
+def _run_failure(args, err: BaseException) -> str:
+    bar = getattr(args, "progress", None)
+    where = ""
+    if bar is not None:
+        where = f" at t = {bar.done * bar.dt:.4g} s (after {bar.done} of {bar.n_steps} macro steps)"
+    kept_in = getattr(args, "partial_output", None) or getattr(args, "out", None)  # where the run loop left the frames
+    kept = f"; the frames written so far are in {kept_in}" if kept_in else ""
+    return one_line(f"run failed{where}: {err or type(err).__name__}{kept}", 240)
 
 
 def main(argv=None) -> int:
@@ -121,8 +252,32 @@ def main(argv=None) -> int:
     try:
         return commands[args.command](args)
     except SceneError as err:
+        print(f"cosim: {one_line(err)}", file=sys.stderr)
+        return EXIT_INPUT
+    except RunFailed as err:
+        print(f"cosim: {one_line(err, 240)}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except PostprocessFailed as err:
         print(f"cosim: {err}", file=sys.stderr)
-        return 2
+        return EXIT_POSTPROCESS
+    except KeyboardInterrupt:
+        print("cosim: interrupted" + (f"; the frames written so far are in {args.out}" if getattr(args, "out", None) else ""),
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (StepFailed, ArithmeticError, MemoryError, OSError, RuntimeError) as err:
+        if getattr(args, "progress", None) is None:  # before the first step: the input cannot be run
+            if args.debug:
+                raise
+            print(f"cosim: {one_line(f'{type(err).__name__}: {err}')}", file=sys.stderr)
+            return EXIT_INPUT
+        print(f"cosim: {_run_failure(args, err)}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except Exception as err:  # a bug: one line unless --debug
+        if args.debug:
+            raise
+        print(f"cosim: unexpected {type(err).__name__}: {one_line(err, 120)} (run with --debug for the traceback)",
+              file=sys.stderr)
+        return EXIT_UNEXPECTED
 
 
 if __name__ == "__main__":  # pragma: no cover

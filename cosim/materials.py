@@ -10,14 +10,17 @@ class Material(BaseModel):
     missing says so when it is built. Defaults are concrete-like (aggregate-scale DEM of concrete,
     Nitka & Tejchman 2015 / Krzaczek & Tejchman; thermal values of dense aggregate)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    density: float = Field(2600.0, gt=0, description="sphere density rho [kg/m^3]")
-    young_modulus: float = Field(11.0e9, gt=0, description="contact modulus E_c [Pa]; kn = E_c 2 Ra Rb / (Ra + Rb)")
-    stiffness_ratio: float = Field(0.2, ge=0, description="nu_c = ks / kn [-]")
+    # Bounds: what a solid can physically be, with a margin (osmium 22.6e3 kg/m^3, aerogels ~1 kg/m^3;
+    # diamond 1.2e12 Pa, gels ~1e3 Pa; diamond 2.2e3 W/(m K); solids' c_p 100..5000 J/(kg K)). Values
+    # outside are typing slips (1e30) that would also make the DEM's or the heat solver's step vanish.
+    density: float = Field(2600.0, ge=1.0, le=1.0e5, description="sphere density rho [kg/m^3]")
+    young_modulus: float = Field(11.0e9, ge=1.0e3, le=1.0e13, description="contact modulus E_c [Pa]; kn = E_c 2 Ra Rb / (Ra + Rb)")
+    stiffness_ratio: float = Field(0.2, ge=0, le=10.0, description="nu_c = ks / kn [-]")
     friction_angle: float = Field(18.0, ge=0, lt=90, description="inter-particle friction angle mu_c [deg]")
-    cohesion: float = Field(140.0e6, ge=0, description="cohesive contact stress C [Pa]; Fs_max = C Rmin^2 + tan(mu_c) Fn")
-    tensile_strength: float = Field(26.0e6, ge=0, description="tensile contact stress T [Pa]; Fn_max = T Rmin^2")
-    thermal_expansion: float = Field(1.0e-5, ge=0, description="linear thermal expansion beta [1/K]")
-    thermal_conductivity: float = Field(3.0, gt=0, description="lambda_s [W/(m K)]")
-    heat_capacity: float = Field(850.0, gt=0, description="isobaric specific heat c_p,s [J/(kg K)]")
+    cohesion: float = Field(140.0e6, ge=0, le=1.0e11, description="cohesive contact stress C [Pa]; Fs_max = C Rmin^2 + tan(mu_c) Fn")
+    tensile_strength: float = Field(26.0e6, ge=0, le=1.0e11, description="tensile contact stress T [Pa]; Fn_max = T Rmin^2")
+    thermal_expansion: float = Field(1.0e-5, ge=0, le=1.0e-3, description="linear thermal expansion beta [1/K]")
+    thermal_conductivity: float = Field(3.0, ge=1.0e-3, le=1.0e4, description="lambda_s [W/(m K)]")
+    heat_capacity: float = Field(850.0, ge=10.0, le=1.0e5, description="isobaric specific heat c_p,s [J/(kg K)]")

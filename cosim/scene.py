@@ -20,13 +20,14 @@ from __future__ import annotations
 import copy
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from cosim.fields import UnknownFieldError, field_spec
 from cosim.materials import Material
+from cosim.scene_errors import format_validation_error, non_finite_key, one_line, unknown_key_message
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,23 +41,40 @@ class SceneError(ValueError):
     """Invalid scene input; the message is one line naming the key, the value and what is allowed."""
 
 
+#: sizes [m]: a specimen edge or sphere radius beyond this is not an aggregate-scale specimen
+MAX_LENGTH = 10.0
+#: spheres in one specimen: the DEM and the packing relaxation take hours beyond this (see BENCHMARKS.md)
+MAX_SPHERES = 200_000
+#: cells of a structured mesh (6 per cube): about 1 kB each in the solvers, so 2e6 cells ~ 2 GB
+MAX_STRUCTURED_CELLS = 2_000_000
+#: macro steps of a run: each writes statistics and may write a frame; beyond this a run never ends
+MAX_MACRO_STEPS = 10_000_000
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class SpecimenSection(_Strict):
     file: str | None = Field(None, description="packing file (CSV x,y,z,r[,material] or HDF5) instead of generating one")
-    size: tuple[float, float, float] | None = Field(None, description="box edge lengths [m], lower corner at the origin")
-    radius_range: tuple[float, float] | None = Field(None, description="(rmin, rmax) [m]")
+    size: tuple[PositiveLength, PositiveLength, PositiveLength] | None = Field(
+        None, description="box edge lengths [m], lower corner at the origin")
+    radius_range: tuple[PositiveLength, PositiveLength] | None = Field(None, description="(rmin, rmax) [m]")
     porosity: float | None = Field(None, gt=0, lt=1, description="target porosity [-]")
-    n: int | None = Field(None, gt=1, description="number of spheres (instead of a porosity)")
+    n: int | None = Field(None, gt=1, le=MAX_SPHERES, description="number of spheres (instead of a porosity)")
     overlap: float = Field(0.4, ge=0, lt=1, description="largest overlap as a fraction of the smaller radius")
     bond_factor: float = Field(1.0, gt=0, description="bond spheres with |xi - xj| <= factor (ri + rj)")
-    seed: int = 0
+    seed: int = Field(0, ge=0, description="random seed of the packing")
     cut: bool = Field(False, description="spheres may cross the box faces (a specimen cut from a larger body)")
 
     @model_validator(mode="after")
     def _complete(self):
+        if self.porosity is not None and self.n is not None:
+            raise ValueError(f"porosity = {self.porosity} and n = {self.n} exclude each other: give one")
+        if self.radius_range is not None and self.radius_range[0] > self.radius_range[1]:
+            raise ValueError(f"radius_range = {list(self.radius_range)}: need rmin <= rmax")
+        if self.file is not None and (self.size is not None or self.radius_range is not None):
+            raise ValueError("file = ... reads the packing: drop size and radius_range")
         if self.file is None:
             if self.size is None:
                 raise ValueError("give file = ... or size = [x, y, z]")
@@ -72,9 +90,21 @@ class MeshSection(_Strict):
     resolution: int = Field(16, ge=8, le=1000, description="surface points per sphere (speed vs accuracy; see BENCHMARKS.md)")
     pore_points: bool = Field(True, description="also place points in the pore space at the surface spacing, so that "
                               "fluid cells shrink with the resolution in every direction (see cosim.mesh.builder)")
-    structured: tuple[int, int, int] | None = Field(
+    structured: tuple[CubeCount, CubeCount, CubeCount] | None = Field(
         None, description="instead of a packing mesh: the box split in nx x ny x nz cubes of six "
         "tetrahedra, all FLUID (continuum verification of the pore network; no spheres)")
+
+    @field_validator("structured")
+    @classmethod
+    def _not_too_many(cls, value):
+        if value is not None and 6 * value[0] * value[1] * value[2] > MAX_STRUCTURED_CELLS:
+            cells = 6 * value[0] * value[1] * value[2]
+            raise ValueError(f"{cells:.3g} cells; at most {MAX_STRUCTURED_CELLS:.0e} (about 1 kB of memory per cell)")
+        return value
+
+
+PositiveLength = Annotated[float, Field(gt=0, le=MAX_LENGTH, allow_inf_nan=False)]
+CubeCount = Annotated[int, Field(ge=1, le=10_000)]
 
 
 class PhysicsSection(BaseModel):
@@ -119,7 +149,10 @@ class OutputSection(_Strict):
     @classmethod
     def _known(cls, names):
         for name in names or []:
-            field_spec(name)
+            try:
+                field_spec(name)
+            except UnknownFieldError as err:
+                raise ValueError(str(err)) from None
         return names
 
 
@@ -130,17 +163,47 @@ class Scene(_Strict):
     mechanics: PhysicsSection | None = None
     hydraulics: PhysicsSection | None = None
     thermal: PhysicsSection | None = None
-    fluids: dict[str, Any] | None = None
+    fluids: Any = Field(None, description="refused: the fluids are set per backend ([hydraulics] liquid/gas, [thermal] fluid)")
     prescribed: dict[str, Any] = Field(default_factory=dict)
     coupling: CouplingSection
     time: TimeSection
     output: OutputSection = OutputSection()
 
+    @field_validator("fluids")
+    @classmethod
+    def _no_fluids_table(cls, value):
+        if value is not None:
+            raise ValueError("no [fluids] table: the fluids are set per backend, "
+                             "under [hydraulics] liquid/gas and [thermal] fluid")
+        return value
+
+    @field_validator("prescribed", mode="before")
+    @classmethod
+    def _prescribed_flat(cls, values):
+        """``--set prescribed.cell.temperature=300`` nests tables; field names are dotted keys."""
+        if not isinstance(values, dict):
+            return values
+
+        def flat(node, prefix):
+            for k, v in node.items():
+                name = f"{prefix}.{k}" if prefix else str(k)
+                if isinstance(v, dict):
+                    yield from flat(v, name)
+                else:
+                    yield name, v
+
+        return dict(flat(values, ""))
+
     @field_validator("prescribed")
     @classmethod
     def _prescribed_known(cls, values):
-        for name in values:
-            field_spec(name)
+        for name, value in values.items():
+            try:
+                field_spec(name)
+            except UnknownFieldError as err:
+                raise ValueError(str(err)) from None
+            if not _numeric(value):
+                raise ValueError(f"prescribed.{name} = {value!r}: allowed: a number or a list of numbers")
         return values
 
     @model_validator(mode="after")
@@ -149,12 +212,18 @@ class Scene(_Strict):
             raise ValueError("mesh.structured is an all-fluid box without spheres: drop specimen.radius_range / file")
         if self.mesh.structured is None and not self.specimen.has_spheres():
             raise ValueError("specimen: give radius_range = [rmin, rmax] (or file = ...), or set mesh.structured")
+        if self.time.end / self.coupling.dt > MAX_MACRO_STEPS:
+            raise ValueError(f"time.end / coupling.dt = {self.time.end / self.coupling.dt:.3g} macro steps; "
+                             f"at most {MAX_MACRO_STEPS:.0e}: raise coupling.dt or lower time.end")
         n = round(self.time.end / self.coupling.dt)
         if abs(n * self.coupling.dt - self.time.end) > 1e-9 * self.time.end:
             raise ValueError(f"time.end = {self.time.end} is not a whole number of macro steps coupling.dt = {self.coupling.dt}")
         if not self.physics():
             raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")
         if self.coupling.order is not None:
+            repeated = sorted({p for p in self.coupling.order if self.coupling.order.count(p) > 1})
+            if repeated:
+                raise ValueError(f"coupling.order = {self.coupling.order} names {', '.join(repeated)} more than once")
             unknown = [p for p in self.coupling.order if p not in self.physics()]
             if unknown:
                 raise ValueError(f"coupling.order names {unknown}, which are not sections of this scene ({self.physics()})")
@@ -168,6 +237,14 @@ class Scene(_Strict):
         return tomli_w.dumps(_drop_none(self.model_dump(mode="json")))
 
 
+def _numeric(value) -> bool:
+    if isinstance(value, bool):
+        return True
+    if isinstance(value, (int, float)):
+        return True
+    return isinstance(value, list) and all(_numeric(v) for v in value)
+
+
 def _drop_none(obj):
     if isinstance(obj, dict):
         return {k: _drop_none(v) for k, v in obj.items() if v is not None}
@@ -176,25 +253,22 @@ def _drop_none(obj):
     return obj
 
 
-def _format_error(err: ValidationError) -> str:
-    e = err.errors()[0]
-    key = ".".join(str(p) for p in e["loc"]) or "scene"
-    msg = e["msg"].removeprefix("Value error, ")
-    if e["type"] == "extra_forbidden":
-        return f"{key} = {e['input']!r}: unknown key"
-    if e["type"] == "missing":
-        return f"{key}: required key is missing"
-    return f"{key} = {e['input']!r}: {msg}" if not isinstance(e["input"], dict) else f"{key}: {msg}"
-
-
 def scene_from_dict(data: dict) -> Scene:
-    """Validate a scene dictionary; :class:`SceneError` (one line) if invalid."""
+    """Validate a scene dictionary; :class:`SceneError` (one line) if invalid.
+
+    Infinities and NaN are refused anywhere in the scene (also in the backends' tables, which are
+    validated later by the backends), and a misspelt table is named with the closest valid one.
+    """
+    if not isinstance(data, dict):
+        raise SceneError(f"scene: expected a table of sections, got {type(data).__name__}")
     try:
-        return Scene.model_validate(data)
+        scene = Scene.model_validate(data)
     except ValidationError as err:
-        raise SceneError(_format_error(err)) from None
-    except UnknownFieldError as err:
-        raise SceneError(str(err)) from None
+        raise SceneError(format_validation_error(err, Scene)) from None
+    bad = non_finite_key(data)  # in the backends' tables, which the backends validate later
+    if bad is not None:
+        raise SceneError(one_line(f"{bad[0]} = {bad[1]!r}: allowed: a finite number"))
+    return scene
 
 
 def parse_value(text: str):
@@ -210,27 +284,47 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     data = copy.deepcopy(data)
     for item in overrides:
         if "=" not in item:
-            raise SceneError(f"override {item!r}: expected key=value, e.g. thermal.scheme=implicit")
+            raise SceneError(one_line(f"override {item!r}: expected key=value, e.g. thermal.scheme=implicit"))
         key, value = item.split("=", 1)
         parts = key.strip().split(".")
+        if not all(p.strip() for p in parts):
+            raise SceneError(one_line(f"override {item!r}: expected key=value with a dotted key, e.g. thermal.scheme=implicit"))
         node = data
         for p in parts[:-1]:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
-                raise SceneError(f"override {item!r}: {p} is not a table")
+                raise SceneError(one_line(f"override {item!r}: {p} is not a table"))
         node[parts[-1]] = parse_value(value.strip())
     return data
+
+
+def read_scene_text(path) -> str:
+    """The text of a scene file; SceneError (one line) if it is missing, a folder, unreadable or not UTF-8."""
+    path = Path(path)
+    if not path.exists():
+        raise SceneError(f"scene file {str(path)!r} does not exist")
+    if path.is_dir():
+        raise SceneError(f"scene {str(path)!r} is a folder; give a .toml file (see scenarios/)")
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise SceneError(one_line(f"scene file {str(path)!r}: cannot be read ({err.strerror or err})")) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw[: err.start].count(b"\n") + 1
+        raise SceneError(f"scene file {str(path)!r}: not UTF-8 text (byte 0x{raw[err.start]:02x} on line {line}); "
+                         "save it as UTF-8") from None
 
 
 def load_scene(path, overrides: list[str] | None = None) -> Scene:
     """Read and validate a TOML scene, with optional dotted overrides."""
     path = Path(path)
-    if not path.exists():
-        raise SceneError(f"scene file {str(path)!r} does not exist")
+    text = read_scene_text(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise SceneError(f"{path}: not valid TOML ({err})") from None
+        raise SceneError(one_line(f"{path}: not valid TOML ({err})")) from None
     return scene_from_dict(apply_overrides(data, overrides or []))
 
 

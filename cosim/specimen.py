@@ -238,6 +238,7 @@ def random_packing(
     seed: int = 0,
     cut: bool = False,
     max_iterations: int = 400,
+    max_spheres: int | None = None,
 ) -> Specimen:
     """A random packing of spheres inside ``box`` with bonds between touching or overlapping spheres.
 
@@ -255,6 +256,7 @@ def random_packing(
     cut : if true, spheres may cross the box faces (only their centres must lie inside), as in a
         specimen cut from a larger body: no wall layer of high porosity, so lower porosities are
         reached. The box then clips the spheres (mesh, porosity).
+    max_spheres : refuse (ValueError) before any work a packing that needs more spheres than this.
     """
     box = np.asarray(box, dtype=np.float64)
     if box.shape == (3,):
@@ -274,6 +276,9 @@ def random_packing(
         probe = sample_radii(4096, radius_range, distribution, np.random.default_rng(seed + 1))
         # overlaps take ~10% of the spheres' volume in such packings; the growth below corrects the rest
         n = max(2, int(round(1.1 * (1.0 - porosity) * vbox / float(np.mean(sphere_volume(probe))))))
+    if max_spheres is not None and n > max_spheres:
+        raise ValueError(f"about {n:.3g} spheres of radius {radius_range} m fill the box {size.tolist()} m; "
+                         f"at most {max_spheres:,}")
     for attempt in range(3):
         x, r, scale = _grow_packing(int(n), radius_range, distribution, np.random.default_rng(seed), box, porosity,
                                     overlap, cut, max_iterations)

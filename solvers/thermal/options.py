@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cosim.mesh.geometry import BOUNDARY_TAGS
 
@@ -33,7 +33,16 @@ class BoundaryCondition(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["temperature", "flux", "adiabatic"] = "adiabatic"
-    value: float = 0.0
+    value: float = Field(0.0, allow_inf_nan=False, description="[K] for temperature, [W/m^2] for flux")
+
+    @model_validator(mode="after")
+    def _bounded(self):
+        given = "value" in self.model_fields_set
+        if self.kind == "temperature" and not (given and 0 < self.value <= 1.0e4):  # 1e4 K: past any furnace
+            raise ValueError(f"kind = 'temperature' needs value = T [K], 0 < T <= 1e4 (got {self.value if given else 'none'})")
+        if self.kind == "flux" and not abs(self.value) <= 1.0e9:  # 1e9 W/m^2: 15x the Sun's surface
+            raise ValueError(f"kind = 'flux': value = {self.value} W/m^2; allowed |value| <= 1e9")
+        return self
 
 
 class Boundary(BaseModel):
@@ -60,13 +69,13 @@ class FluidConstants(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    density: float = Field(998.2, gt=0, description="liquid density rho_l [kg/m^3]")
-    thermal_conductivity: float = Field(0.598, gt=0, description="liquid conductivity lambda_l [W/(m K)]")
-    heat_capacity: float = Field(4182.0, gt=0, description="liquid c_p,l [J/(kg K)]")
+    density: float = Field(998.2, gt=0, le=1.0e5, description="liquid density rho_l [kg/m^3]")
+    thermal_conductivity: float = Field(0.598, gt=0, le=1.0e4, description="liquid conductivity lambda_l [W/(m K)]")
+    heat_capacity: float = Field(4182.0, gt=0, le=1.0e5, description="liquid c_p,l [J/(kg K)]")
     liquid_fraction: float = Field(1.0, ge=0, le=1, description="liquid volume fraction when not from hydraulics [-]")
-    gas_density: float = Field(1.204, gt=0, description="gas density rho_g [kg/m^3]")
-    gas_thermal_conductivity: float = Field(0.0257, gt=0, description="gas conductivity lambda_g [W/(m K)]")
-    gas_heat_capacity: float = Field(1005.0, gt=0, description="gas c_p,g [J/(kg K)]")
+    gas_density: float = Field(1.204, gt=0, le=1.0e5, description="gas density rho_g [kg/m^3]")
+    gas_thermal_conductivity: float = Field(0.0257, gt=0, le=1.0e4, description="gas conductivity lambda_g [W/(m K)]")
+    gas_heat_capacity: float = Field(1005.0, gt=0, le=1.0e5, description="gas c_p,g [J/(kg K)]")
 
 
 class ThermalOptions(BaseModel):
@@ -76,7 +85,7 @@ class ThermalOptions(BaseModel):
 
     backend: Literal["fvm", "fem"] | None = Field(None, description="which solver; checked against the factory")
     scheme: Literal["explicit", "implicit", "crank_nicolson"] = "implicit"
-    initial_temperature: float = Field(293.15, gt=0, description="uniform initial temperature [K]")
+    initial_temperature: float = Field(293.15, gt=0, le=1.0e4, description="uniform initial temperature [K]")
     boundary: Boundary = Boundary()
     advection: bool | None = Field(
         None, description="upwind advection in fluid cells from channel.mass_flux; default: on when hydraulics is"

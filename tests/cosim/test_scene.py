@@ -30,9 +30,9 @@ def test_overrides_set_dotted_keys_with_toml_values(tmp_path):
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("coupling.dt=-1", r"^coupling.dt = -1: Input should be greater than 0$"),
-        ("coupling.dtt=1", r"^coupling.dtt = 1: unknown key$"),
-        ("specimen.porosity=1.5", r"^specimen.porosity = 1.5: Input should be less than 1$"),
+        ("coupling.dt=-1", r"^coupling.dt = -1: allowed: a finite number > 0$"),
+        ("coupling.dtt=1", r"^coupling.dtt: unknown key; did you mean dt\?$"),
+        ("specimen.porosity=1.5", r"^specimen.porosity = 1.5: allowed: a finite number \(0, 1\)$"),
         ("output.fields=['cell.temprature']", r"did you mean cell.temperature"),
         ("coupling.order=['mechanics']", r"not sections of this scene"),
     ],

@@ -66,9 +66,9 @@ class PressureBoundary(_Strict):
     (default: the initial one) and ``temperature`` [K] (default: the initial one)."""
 
     kind: Literal["pressure"]
-    value: float = Field(gt=0, description="pressure [Pa]")
+    value: float = Field(gt=0, le=1.0e10, description="pressure [Pa]")
     liquid_fraction: float | None = Field(None, ge=0, le=1, description="inflow liquid volume fraction [-]")
-    temperature: float | None = Field(None, gt=0, description="inflow temperature [K]")
+    temperature: float | None = Field(None, gt=0, le=1.0e4, description="inflow temperature [K]")
 
 
 class MassFlowBoundary(_Strict):
@@ -77,7 +77,7 @@ class MassFlowBoundary(_Strict):
     mixture in proportion to its phase masses."""
 
     kind: Literal["mass_flow"]
-    value: float = Field(description="mass flow rate into the specimen [kg/s]")
+    value: float = Field(ge=-1.0e3, le=1.0e3, description="mass flow rate into the specimen [kg/s]")
     phase: Literal["liquid", "gas"] = "liquid"
 
 
@@ -108,20 +108,20 @@ class VpnOptions(_Strict):
     """Options of ``hydraulics.vpn`` and ``hydraulics.vpn_implicit``; SI units."""
 
     backend: Literal["vpn", "vpn_implicit"] | None = Field(None, description="which solver; checked by the factory")
-    gamma: float = Field(1.0, gt=0, description="aperture reduction factor gamma of eq. 2 [-]")
+    gamma: float = Field(1.0, gt=0, le=1.0e3, description="aperture reduction factor gamma of eq. 2 [-]")
     aperture: Literal["face", "gap"] = Field("face", description="channel apertures from the cell faces (eq. 2) or the pore gap")
     liquid: FluidChoice = FluidChoice(backend="peng_robinson", fluid="water", root="liquid")
     gas: FluidChoice = FluidChoice(backend="peng_robinson", fluid="air")
     phases: Literal["auto", "liquid", "gas", "two_phase"] = "auto"
-    initial_pressure: float = Field(101325.0, gt=0, description="uniform initial pore pressure [Pa]")
+    initial_pressure: float = Field(101325.0, gt=0, le=1.0e10, description="uniform initial pore pressure [Pa]")
     initial_liquid_fraction: float = Field(1.0, ge=0, le=1, description="uniform initial liquid fraction [-]")
-    initial_temperature: float = Field(293.15, gt=0, description="initial (and, thermal off, constant) pore temperature [K]")
+    initial_temperature: float = Field(293.15, gt=0, le=1.0e4, description="initial (and, thermal off, constant) pore temperature [K]")
     read_temperature: bool | None = Field(None, description="read cell.temperature; None: when the scene has thermal")
-    reference_pressure: float | None = Field(None, description="particle forces from P - reference [Pa]; None: initial_pressure")
+    reference_pressure: float | None = Field(None, ge=0, le=1.0e10, description="particle forces from P - reference [Pa]; None: initial_pressure")
     boundary: Boundary = Boundary()
     # implicit backend only
-    newton_tolerance: float = Field(1e-10, gt=0, description="vpn_implicit: Newton stop, |mass residual| / pore mass [-]")
-    max_newton_iterations: int = Field(50, ge=2, description="vpn_implicit: Newton iterations per step before giving up")
+    newton_tolerance: float = Field(1e-10, gt=0, lt=1, description="vpn_implicit: Newton stop, |mass residual| / pore mass [-]")
+    max_newton_iterations: int = Field(50, ge=2, le=10_000, description="vpn_implicit: Newton iterations per step before giving up")
 
     def pressure_boundaries(self):
         return [(tag, bc) for tag, bc in self.boundary.items() if bc.kind == "pressure"]

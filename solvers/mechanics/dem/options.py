@@ -36,7 +36,7 @@ class BoundaryOptions(BaseModel):
 
     region: Literal["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"] | None = None
     indices: list[int] | None = None
-    thickness: float | None = Field(None, ge=0, description="layer thickness [m]; default: the largest radius")
+    thickness: float | None = Field(None, ge=0, le=10.0, description="layer thickness [m]; default: the largest radius")
     kind: Literal["fixed", "velocity", "free"] = "fixed"
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     name: str | None = None
@@ -51,6 +51,8 @@ class BoundaryOptions(BaseModel):
     def model_post_init(self, __context) -> None:
         if (self.region is None) == (self.indices is None):
             raise ValueError("give exactly one of region (one of " + ", ".join(REGIONS) + ") or indices")
+        if self.kind == "velocity" and "velocity" not in self.model_fields_set:
+            raise ValueError("kind = 'velocity' needs velocity = [vx, vy, vz] [m/s]")
 
 
 class DemOptions(BaseModel):
@@ -66,10 +68,10 @@ class DemOptions(BaseModel):
     thermal_expansion: bool | None = Field(None, description="read particle.temperature; None: from the scene")
     fluid_forces: bool | None = Field(None, description="read particle.fluid_force; None: from the scene")
     reference_temperature: float | None = Field(
-        None, gt=0, description="T_ref [K]; None: the initial particle.temperature, else 293.15 K")
-    neighbour_skin: float = Field(0.15, gt=0, description="Verlet skin / mean radius [-]")
-    tolerance: float = Field(1e-3, gt=0, description="quasi-static unbalanced-force ratio [-]")
-    max_iterations: int = Field(100_000, ge=1, description="quasi-static relaxation cap per step")
+        None, gt=0, le=1.0e4, description="T_ref [K]; None: the initial particle.temperature, else 293.15 K")
+    neighbour_skin: float = Field(0.15, gt=0, le=10.0, description="Verlet skin / mean radius [-]")
+    tolerance: float = Field(1e-3, gt=0, lt=1, description="quasi-static unbalanced-force ratio [-]")
+    max_iterations: int = Field(100_000, ge=1, le=100_000_000, description="quasi-static relaxation cap per step")
     relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
 
 

@@ -1,0 +1,131 @@
+"""What a run will cost, known before its first step: sizes, sub-steps per macro step, wall time.
+
+The wall time comes from a short probe: each component, initialised, takes two of its sub-steps
+(the second is timed; the first pays for compilation and factorisations) from a saved state that is
+restored afterwards, so a run that probes gives the same results as one that does not (the
+contract: ``restore_state`` then ``step`` is bit-identical to ``step``). The estimate is
+
+    wall [s] ~ macro steps x sum over components of (sub-steps per macro step x wall per sub-step)
+
+which leaves out output writing and mesh motion (a lower bound for coupled runs with a moving mesh).
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import sys
+import time
+from dataclasses import dataclass, field
+
+from cosim.scene import SceneError
+
+#: a run of more sub-steps than this is refused: at the fastest ~10 us per sub-step it takes over a day
+MAX_TOTAL_SUBSTEPS = 1e10
+
+#: the probe stops after the first sub-step of a component if that took longer than this [s]
+PROBE_BUDGET = 5.0
+
+
+@dataclass
+class CostEstimate:
+    cells: int
+    pores: int
+    channels: int
+    particles: int
+    macro_steps: int
+    substeps: dict[str, int] = field(default_factory=dict)  #: per macro step, by component
+    substep_wall: dict[str, float] = field(default_factory=dict)  #: [s] per sub-step, by component (probe)
+    peak_memory_mb: float = 0.0
+
+    @property
+    def total_substeps(self) -> float:
+        return float(self.macro_steps) * sum(self.substeps.values())
+
+    def wall_time(self) -> float | None:
+        """Estimated wall time of the whole run [s], or None without a probe."""
+        if not self.substep_wall:
+            return None
+        return self.macro_steps * sum(n * self.substep_wall.get(c, 0.0) for c, n in self.substeps.items())
+
+    def line(self) -> str:
+        """The estimate in one line."""
+        sizes = f"{self.cells:,} cells, {self.pores:,} pores, {self.particles:,} spheres"
+        sub = ", ".join(f"{c} {n:,}" for c, n in self.substeps.items())
+        wall = self.wall_time()
+        when = f"; about {format_duration(wall)} wall time" if wall is not None else ""
+        return (f"estimate: {sizes}; {self.macro_steps:,} macro steps x sub-steps ({sub}){when}; "
+                f"peak memory so far {self.peak_memory_mb:,.0f} MB")
+
+
+def format_duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "forever"
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process [MB] (ru_maxrss is kB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024.0**2 if sys.platform == "darwin" else 1024.0)
+
+
+def substeps_per_macro_step(comp, dt: float, safety: float) -> int:
+    """``ceil(dt / (safety max_dt))``, as the sequential coupler sub-cycles; SceneError if max_dt is not positive."""
+    limit = comp.max_dt()
+    if not limit > 0:
+        raise SceneError(f"{comp.name}: no positive step is stable (max_dt() = {limit}); check its material and fluid values")
+    if math.isinf(limit):
+        return 1
+    n = dt / (safety * limit)
+    return max(1, math.ceil(n - 1e-12)) if n < 1e18 else int(1e18)
+
+
+def _probe(comp, fields, h: float) -> float:
+    """Wall time of one sub-step of ``h`` [s] of ``comp`` [s]; its state is restored afterwards."""
+    state = comp.save_state()
+    try:
+        comp.receive(fields)
+        start = time.perf_counter()
+        comp.step(h)
+        first = time.perf_counter() - start
+        if first > PROBE_BUDGET:
+            return first
+        start = time.perf_counter()
+        comp.step(h)
+        return time.perf_counter() - start
+    finally:
+        comp.restore_state(state)
+
+
+def estimate_cost(scene, run, coupler, probe: bool = True) -> CostEstimate:
+    """The cost of running ``coupler`` (built from ``scene`` and ``run``) to ``scene.time.end``.
+
+    Initialises the coupler if it is not yet. SceneError if the run would take more than
+    :data:`MAX_TOTAL_SUBSTEPS` sub-steps.
+    """
+    if not getattr(coupler, "_initialized", False):
+        coupler.initialize()
+    mesh = run.mesh
+    dt, safety = scene.coupling.dt, scene.coupling.safety
+    est = CostEstimate(
+        cells=mesh.n_cells if mesh is not None else 0,
+        pores=mesh.n_vp if mesh is not None else 0,
+        channels=mesh.n_channels if mesh is not None else 0,
+        particles=run.specimen.n_particles,
+        macro_steps=round(scene.time.end / dt),
+    )
+    for comp in coupler.components:
+        est.substeps[comp.name] = substeps_per_macro_step(comp, dt, safety)
+    if est.total_substeps > MAX_TOTAL_SUBSTEPS:
+        worst = max(est.substeps, key=est.substeps.get)
+        raise SceneError(f"the run needs {est.total_substeps:.3g} sub-steps ({est.macro_steps:,} macro steps x "
+                         f"{est.substeps[worst]:.3g} of {worst}); at most {MAX_TOTAL_SUBSTEPS:.0e}")
+    if probe:
+        for comp in coupler.components:
+            est.substep_wall[comp.name] = _probe(comp, coupler.fields, dt / est.substeps[comp.name])
+    est.peak_memory_mb = peak_memory_mb()
+    return est

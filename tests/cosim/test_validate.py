@@ -1,0 +1,92 @@
+"""validate checks what run checks and estimates the cost; the probe behind the estimate leaves no trace."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.build import build_coupler, build_run
+from cosim.cli import main
+from cosim.estimate import estimate_cost
+from cosim.scene import apply_overrides, load_scene, scene_from_dict
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+#: the shipped scenes shrunk to a few macro steps (the probe is a property of the contract, not of the size)
+SHRUNK = {
+    "heat_diffusion_bar.toml": ["time.end=3.0", "mesh.resolution=8", "specimen.size=[0.01, 0.01, 0.02]"],
+    "pressure_diffusion_bar.toml": ["time.end=7.5e-11"],
+    "uniaxial_tension_bar.toml": ["time.end=1.5e-4"],
+}
+
+
+def _fields_after_run(name, probe):
+    scene = load_scene(SCENARIOS / name, SHRUNK[name])
+    run = build_run(scene)
+    coupler = build_coupler(scene, run)
+    if probe:
+        estimate = estimate_cost(scene, run, coupler)
+        assert estimate.wall_time() > 0 and all(n >= 1 for n in estimate.substeps.values())
+    coupler.initialize()  # as the run loop does, probed or not
+    coupler.run(scene.time.end)
+    return {k: np.array(coupler.fields[k]) for k in coupler.fields.names()}
+
+
+@pytest.mark.parametrize("name", sorted(SHRUNK))
+def test_the_probe_leaves_the_results_bit_identical(name):
+    """The contract: restore_state then step is bit-identical to step, so probing changes nothing."""
+    plain = _fields_after_run(name, probe=False)
+    probed = _fields_after_run(name, probe=True)
+    assert plain.keys() == probed.keys()
+    for key in plain:
+        np.testing.assert_array_equal(plain[key], probed[key], err_msg=key)  # exact: same arithmetic
+
+
+def test_validate_prints_the_estimate(capsys):
+    code = main(["validate", str(SCENARIOS / "pressure_diffusion_bar.toml"), "--set", "time.end=7.5e-11"])
+    out = capsys.readouterr().out
+    assert code == 0 and "valid" in out
+    line = out.strip().splitlines()[-1]
+    assert line.startswith("estimate: 120 cells") and "3 macro steps" in line and "wall time" in line
+
+
+def test_substeps_follow_the_explicit_limit():
+    """An explicit heat scheme sub-cycles dt / (safety max_dt) times (the sequential coupler's rule)."""
+    scene = load_scene(SCENARIOS / "heat_diffusion_bar.toml", SHRUNK["heat_diffusion_bar.toml"] + ["thermal.scheme='explicit'"])
+    run = build_run(scene)
+    coupler = build_coupler(scene, run)
+    estimate = estimate_cost(scene, run, coupler, probe=False)
+    thermal = coupler.components[0]
+    expected = int(np.ceil(scene.coupling.dt / (scene.coupling.safety * thermal.max_dt()) - 1e-12))
+    assert estimate.substeps["thermal"] == expected > 1
+    assert estimate.wall_time() is None  # no probe, no wall time
+
+
+@pytest.mark.parametrize("override, message", [
+    (["coupling.dt=1e-12", "time.end=1.0"], "macro steps; at most"),  # 1e12 macro steps
+    (["thermal.scheme='explicit'", "coupling.dt=1e6", "time.end=1e12"], "sub-steps"),  # explicit at a huge step
+])
+def test_runs_that_never_end_are_refused_up_front(override, message, capsys, tmp_path):
+    code = main(["validate", str(SCENARIOS / "heat_diffusion_bar.toml"), "--no-probe",
+                 "--set", "mesh.resolution=8", "--set", "specimen.size=[0.01, 0.01, 0.02]",
+                 *[a for o in override for a in ("--set", o)]])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_validate_refuses_what_run_refuses(tmp_path, capsys):
+    """A missing output folder and a prescribed field that a component writes fail validate too."""
+    scene = str(SCENARIOS / "uniaxial_tension_bar.toml")
+    assert main(["validate", scene, "-o", str(tmp_path / "no" / "x.h5")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["validate", scene, "--set", "prescribed.particle.velocity=0.0"]) == 2
+    assert "mechanics writes this field" in capsys.readouterr().err
+    assert main(["validate", scene, "--set", "output.postprocess='scenarios.nothing_here:report'"]) == 2
+    assert "cannot import" in capsys.readouterr().err
+
+
+def test_a_scene_dictionary_with_bounds(tmp_path):
+    base = scene_from_dict(apply_overrides({"specimen": {"size": [0.01, 0.01, 0.01]}, "mesh": {"structured": [2, 2, 2]},
+                                            "hydraulics": {"backend": "vpn"}, "coupling": {"dt": 1e-9},
+                                            "time": {"end": 1e-8}}, []))
+    assert base.mesh.structured == (2, 2, 2)
