@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from cosim.scene_errors import refuse_coercion
 
 
 class Material(BaseModel):
@@ -24,3 +26,8 @@ class Material(BaseModel):
     thermal_expansion: float = Field(1.0e-5, ge=0, le=1.0e-3, description="linear thermal expansion beta [1/K]")
     thermal_conductivity: float = Field(3.0, ge=1.0e-3, le=1.0e4, description="lambda_s [W/(m K)]")
     heat_capacity: float = Field(850.0, ge=10.0, le=1.0e5, description="isobaric specific heat c_p,s [J/(kg K)]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_coercion(cls, data):
+        return refuse_coercion(cls, data)

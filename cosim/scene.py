@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from cosim.fields import UnknownFieldError, field_spec
 from cosim.materials import Material
-from cosim.scene_errors import format_validation_error, non_finite_key, one_line, unknown_key_message
+from cosim.scene_errors import format_validation_error, non_finite_key, one_line, refuse_coercion
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -53,6 +53,11 @@ MAX_MACRO_STEPS = 10_000_000
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_coercion(cls, data):
+        return refuse_coercion(cls, data)
 
 
 class SpecimenSection(_Strict):

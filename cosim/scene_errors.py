@@ -81,6 +81,31 @@ def non_finite_key(data: Any, prefix: str = "") -> tuple[str, float] | None:
     return None
 
 
+#: a refusal raised for one key of a table by :func:`refuse_coercion` starts with this marker
+_KEY_MARK = "@key "
+
+
+def _accepts(annotation, kind) -> bool:
+    if annotation is kind:
+        return True
+    return any(_accepts(a, kind) for a in typing.get_args(annotation))
+
+
+def refuse_coercion(model: type[BaseModel], data):
+    """For a ``mode="before"`` model validator: refuse ``true``/``false`` or a string where a number
+    is expected (pydantic would turn ``end = true`` into 1.0 and ``dt = "1"`` into 1.0)."""
+    if not isinstance(data, dict):
+        return data
+    for key, value in data.items():
+        field = model.model_fields.get(key)
+        if field is None or not isinstance(value, (bool, str)):
+            continue
+        numeric = _accepts(field.annotation, float) or _accepts(field.annotation, int)
+        if numeric and not _accepts(field.annotation, type(value)):
+            raise ValueError(f"{_KEY_MARK}{key} = {show_value(value)}: allowed: a number")
+    return data
+
+
 # ------------------------------------------------------------------ walking a model along an error location
 
 
@@ -228,6 +253,8 @@ def format_error_entry(e: dict, model: type[BaseModel], prefix: str = "") -> str
     if e["type"] == "missing":
         return one_line(f"{key}: required key is missing")
     explanation = _explain(e, node)
+    if explanation.startswith(_KEY_MARK):  # one key of this table (refuse_coercion)
+        return one_line(f"{key + '.' if key != 'scene' else ''}{explanation[len(_KEY_MARK):]}")
     if not loc and not prefix:  # a check across sections: its message names the keys
         return one_line(explanation)
     if isinstance(e.get("input"), dict):
