@@ -60,6 +60,10 @@ class _Strict(BaseModel):
         return refuse_coercion(cls, data)
 
 
+PositiveLength = Annotated[float, Field(gt=0, le=MAX_LENGTH, allow_inf_nan=False)]
+CubeCount = Annotated[int, Field(ge=1, le=10_000)]
+
+
 class SpecimenSection(_Strict):
     file: str | None = Field(None, description="packing file (CSV x,y,z,r[,material] or HDF5) instead of generating one")
     size: tuple[PositiveLength, PositiveLength, PositiveLength] | None = Field(
@@ -106,10 +110,6 @@ class MeshSection(_Strict):
             cells = 6 * value[0] * value[1] * value[2]
             raise ValueError(f"{cells:.3g} cells; at most {MAX_STRUCTURED_CELLS:.0e} (about 1 kB of memory per cell)")
         return value
-
-
-PositiveLength = Annotated[float, Field(gt=0, le=MAX_LENGTH, allow_inf_nan=False)]
-CubeCount = Annotated[int, Field(ge=1, le=10_000)]
 
 
 class PhysicsSection(BaseModel):
