@@ -87,8 +87,18 @@ def backend_message(physics: str, msg: str) -> str:
     return one_line(first)
 
 
-def check_prescribed(scene: Scene, components) -> None:
-    """Refuse a field set under [prescribed] that a component writes (the component would overwrite it)."""
+def check_prescribed(scene: Scene, components, mesh=None) -> None:
+    """Refuse a field set under [prescribed] that a component writes (the component would overwrite
+    it), or that lives on the mesh of a scene that has none."""
+    from cosim.fields import field_spec
+
+    sized = {"particle", "global"} | (set(mesh.entity_sizes()) if mesh is not None else set())
+    for name in scene.prescribed:
+        entity = field_spec(name).entity
+        if entity not in sized:
+            why = ("this scene has no mesh (only [thermal] or [hydraulics] build one)" if mesh is None and entity != "bond"
+                   else "their number is only known to the component that writes them")
+            raise SceneError(f"prescribed.{name}: {entity} fields cannot be prescribed here: {why}")
     for comp in components:
         for name in sorted(set(scene.prescribed) & set(comp.writes)):
             raise SceneError(f"prescribed.{name}: {comp.name} writes this field; remove it from [prescribed]")
@@ -148,7 +158,7 @@ def build_coupler(scene: Scene, run: Run):
 
     Wiring errors (a read field with no writer, two writers, a bad order) become a SceneError.
     """
-    check_prescribed(scene, run.components)
+    check_prescribed(scene, run.components, run.mesh)
     try:
         factory = registry.get_coupler(scene.coupling.scheme)
         return factory(run.components, scene=scene, mesh=run.mesh, prescribed=prescribed_values(scene),

@@ -9,7 +9,7 @@ through :func:`cosim.cli.main`, each under a timeout. The claims:
 * no traceback, ever;
 * no file outside the temporary folder is changed.
 
-The fast suite takes every mutation of the file's bytes, of ``--set`` and of ``-o``, and a sample of
+The fast suite takes every mutation of the file's bytes, of whole sections, of ``--set`` and of ``-o``, and a sample of
 :data:`FAST_SAMPLE` of the others (two commands each); ``-m slow`` runs them all. Specimens and meshes are built once per distinct input and copied (a packing is a pure
 function of its inputs and seed), which keeps the sample within about a minute.
 """
@@ -49,9 +49,9 @@ SHRINK = {
     "uniaxial_tension_bar": ["time.end=1e-4", "output.postprocess=''"],
 }
 
-#: the fast suite takes every mutation of a file's bytes, of --set and of -o, and this many of the
+#: the fast suite takes every mutation of a file's bytes, of sections, of --set and of -o, and this many of the
 #: others (two commands each); -m slow takes them all
-FAST_SAMPLE = 60
+FAST_SAMPLE = 45
 
 #: a mutation whose validate estimates a longer run than this [s] is a legitimate long run (the
 #: estimate is the up-front answer to "will it hang?"); it is validated but not run
@@ -261,7 +261,7 @@ def _estimated_wall(validate_out: str) -> float:
 
 def _is_fast_kind(case) -> bool:
     name, label, data, transform, extra = case
-    return transform is not None or bool(extra)
+    return transform is not None or bool(extra) or label.startswith("[")  # bytes, argv, whole sections
 
 
 def _fuzz(cases, tmp_path, monkeypatch):

@@ -90,3 +90,10 @@ def test_a_scene_dictionary_with_bounds(tmp_path):
                                             "hydraulics": {"backend": "vpn"}, "coupling": {"dt": 1e-9},
                                             "time": {"end": 1e-8}}, []))
     assert base.mesh.structured == (2, 2, 2)
+
+
+def test_a_prescribed_mesh_field_without_a_mesh_is_refused(capsys):
+    """Mechanics only builds no mesh, so a prescribed cell field has no rows to go to (found by the fuzz test)."""
+    code = main(["validate", str(SCENARIOS / "uniaxial_tension_bar.toml"), "--set", "prescribed.cell.temperature=300.0"])
+    err = capsys.readouterr().err
+    assert code == 2 and "prescribed.cell.temperature: cell fields cannot be prescribed here: this scene has no mesh" in err
