@@ -60,7 +60,18 @@ def build_specimen(scene: Scene) -> Specimen:
     return spec
 
 
+def check_scene_only_options(scene: Scene) -> None:
+    """Options a scene must give although a program could set them later (a velocity boundary's velocity)."""
+    if scene.mechanics is None:
+        return
+    boundaries = scene.mechanics.options().get("boundaries")
+    for i, b in enumerate(boundaries if isinstance(boundaries, list) else []):
+        if isinstance(b, dict) and b.get("kind") == "velocity" and "velocity" not in b:
+            raise SceneError(f"mechanics.boundaries.{i}: kind = 'velocity' needs velocity = [vx, vy, vz] [m/s]")
+
+
 def build_components(scene: Scene, specimen: Specimen) -> list:
+    check_scene_only_options(scene)
     context = BuildContext(specimen, scene.materials.values(), scene, scene.prescribed)
     components = []
     for physics in scene.physics():

@@ -51,8 +51,6 @@ class BoundaryOptions(BaseModel):
     def model_post_init(self, __context) -> None:
         if (self.region is None) == (self.indices is None):
             raise ValueError("give exactly one of region (one of " + ", ".join(REGIONS) + ") or indices")
-        if self.kind == "velocity" and "velocity" not in self.model_fields_set:
-            raise ValueError("kind = 'velocity' needs velocity = [vx, vy, vz] [m/s]")
 
 
 class DemOptions(BaseModel):
