@@ -6,7 +6,7 @@ Exit status (every failure is one line on stderr, never a traceback unless ``--d
 * 2 bad input: the scene (a key, a value, a file that cannot be read or is not UTF-8 TOML), the
   output path (missing or read-only folder) or the wiring; nothing was run and nothing written;
 * 3 the run failed mid-way (a component could not take a step, a solver did not converge, a value
-  became non-finite); the frames written before the failure are kept;
+  became non-finite); the frames written before the failure are kept (validate: its probe step failed);
 * 4 the run finished and its file is complete, but its ``output.postprocess`` failed;
 * 1 an unexpected error (a bug): one line and "run with --debug for the traceback";
 * 130 interrupted (Ctrl-C).
