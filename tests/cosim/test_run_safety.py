@@ -1,6 +1,6 @@
 """Output safety of `cosim run` (cosim/run.py): refused output paths, a failed or killed run never
 destroys an earlier result and keeps its frames in <stem>.partial.h5, derived files never collide
-with the run file, a post-processing failure is one line after the run file is closed (exit 3),
+with the run file, a post-processing failure is one line after the run file is closed (exit 4),
 frames at a time interval."""
 
 import os
@@ -148,9 +148,10 @@ def test_derived_files_never_collide_with_the_run_file(tmp_path, scene):
 
 def test_postprocess_failure_is_one_line_after_the_run_file_is_closed(tmp_path, scene, capsys):
     out = tmp_path / "heat.h5"
-    assert _run(scene, out, "--set", "output.postprocess='json:no_such_function'") == 3
+    # json.loads exists (so validation passes) but fails when called with (run file, scene)
+    assert _run(scene, out, "--set", "output.postprocess='json:loads'") == 4
     err = _one_line(capsys)
-    assert "postprocess" in err and "no_such_function" in err and "complete" in err
+    assert "postprocess" in err and "json:loads" in err and "complete" in err
     assert len(read_run(out)["time"]) == 7  # the run file is whole and closed
     with h5py.File(out, "r"):
         pass
