@@ -195,8 +195,8 @@ def cmd_run(args) -> int:
     scene, out, run, coupler = prepare(args, restart)
     start = 0.0 if restart is None else float(restart.tree["time"])
     n_steps = max(1, round((scene.time.end - start) / scene.coupling.dt))  # with adaptive steps, a nominal count
-    estimate = estimate_cost(scene, run, coupler, probe=restart is None)
-    print(estimate.line(), file=sys.stderr, flush=True)
+    estimate = estimate_cost(scene, run, coupler, probe=False)  # timed probes are validate's: a run starts at once
+    print(estimate.line(), flush=True)
     bar = Progress(n_steps, scene.coupling.dt, scene.output.every, scene_path.stem, enabled=not args.no_progress)
     args.progress, args.out, args.partial_output = bar, out, partial_path(out)  # for the error handler of main
     summary = execute(scene, run, coupler, out, restart=restart, progress=lambda c, r: bar.update(1))
@@ -236,7 +236,9 @@ def main(argv=None) -> int:
         print(f"cosim: {one_line(err)}", file=sys.stderr)
         return EXIT_INPUT
     except RunFailed as err:
-        print(f"cosim: {one_line(err, 240)}", file=sys.stderr)
+        bar = getattr(args, "progress", None)
+        done = f"after {bar.done} of {bar.n_steps} macro steps, " if bar is not None else ""
+        print(f"cosim: {one_line(f'run failed {done}{err}', 480)}", file=sys.stderr)  # it names two paths
         return EXIT_RUN_FAILED
     except PostprocessFailed as err:
         print(f"cosim: {err}", file=sys.stderr)

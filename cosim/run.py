@@ -274,6 +274,8 @@ def postprocess(scene, out) -> list[str]:
     try:
         report = getattr(importlib.import_module(module), func or "postprocess")
         report(out, scene)
+    except KeyError as err:  # the report reads a field the run did not write
+        return [f"postprocess {spec!r} failed: {err} is not in {out} (is it in output.fields?); the run file is complete"]
     except Exception as err:
         msg = (str(err).strip().splitlines() or [""])[0]
         return [f"postprocess {spec!r} failed ({type(err).__name__}: {msg}); the run file {out} is complete"]

@@ -73,6 +73,7 @@ def execute_run(spec: dict) -> dict:
         code = os.waitstatus_to_exitcode(status)
         if code != 0:
             line = _last_line(folder / "stderr.txt") or _last_line(folder / "stdout.txt")
+            line = line.replace(str(folder), "<run folder>")  # the same message wherever the run ran
             row.update(status="refused" if code == 2 else "failed", message=line or f"exit status {code}")
             return row
         scene = scene_from_dict(spec["scene"])
@@ -128,7 +129,8 @@ def run_stats(run_file, macro_steps: int) -> dict:
         recorded = 0
         for comp, g in f.get("stats", {}).items():
             wall = g["wall_time"][:n]
-            seen = np.isfinite(wall)  # the initial frame and frames before a component's first step: NaN
+            seen = np.isfinite(wall)  # frames before a component's first step: NaN
+            seen[0] = False  # the initial frame records no macro step (its wall time is 0)
             recorded = max(recorded, int(seen.sum()))
             scale = macro_steps / max(int(seen.sum()), 1)
             out[f"time.{comp}_s"] = float(wall[seen].sum() * scale)

@@ -215,7 +215,10 @@ class Coupler:
         The first receive sees every component's published initial values, so a reference taken
         there (the DEM's reference temperature) is the initial state, and it is taken before any
         macro step, hence before any snapshot that a rollback or an implicit iteration restores.
+        A second call does nothing (an estimate may have initialised the coupler before the run).
         """
+        if self._initialized:
+            return
         self._apply_prescribed()
         if self.mesh is not None:
             self.fields["cell.volume_rate"] = np.zeros(self.mesh.n_cells)

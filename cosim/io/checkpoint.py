@@ -117,7 +117,8 @@ def _read(obj):
 # --- the shared mesh as a tree ---------------------------------------------------------------
 
 _MESH_ARRAYS = ("nodes", "cells", "cell_kind", "cell_particle", "box", "node_particle", "node_offset", "built_volumes",
-                "boundary_tag", "contact_channel_vp", "contact_channel_pair")
+                "boundary_tag", "contact_channel_vp", "contact_channel_pair", "contact_channel_length",
+                "contact_channel_shape", "contact_channel_width")
 
 
 def mesh_tree(mesh) -> dict:
@@ -149,7 +150,12 @@ def apply_mesh_tree(mesh, tree: dict) -> None:
                          "build the coupler on mesh_from_tree(checkpoint['mesh'])")
     mesh.built_volumes = np.array(tree["built_volumes"])
     mesh.boundary_tag = np.array(tree["boundary_tag"])
-    mesh.contact_channel_vp = np.array(tree["contact_channel_vp"])
-    mesh.contact_channel_pair = np.array(tree["contact_channel_pair"])
+    for key in ("contact_channel_vp", "contact_channel_pair", "contact_channel_length", "contact_channel_shape",
+                "contact_channel_width"):
+        setattr(mesh, key, np.array(tree[key]))
+    if len(mesh.contact_channel_vp):  # the sheets are topology only: the same cells give the same sheets
+        from cosim.mesh.contacts import contact_sheets
+
+        mesh.contact_sheets = contact_sheets(mesh)
     if tree["sphere_centres"] is not None:
         mesh.set_spheres(tree["sphere_centres"], tree["sphere_radii"])

@@ -90,15 +90,16 @@ def test_a_step_that_fails_mid_run_exits_3_and_keeps_the_frames(tmp_path, capsys
 
     def failing(self, dt):
         calls["n"] += 1
-        if calls["n"] > 2 + 2 * substeps:  # the probe takes two sub-steps; fail in the third macro step
+        if calls["n"] > 2 * substeps:  # fail in the third macro step (run takes no probe steps)
             raise StepFailed("mechanics: a non-finite velocity at particle 3")
         original(self, dt)
 
     monkeypatch.setattr(DemMechanics, "step", failing)
     out = tmp_path / "bar.h5"
     code = main(["run", str(SCENARIOS / "uniaxial_tension_bar.toml"), "--set", "time.end=2.5e-4", "-o", str(out)])
-    err = capsys.readouterr().err
-    assert f"(mechanics {substeps})" in err
+    captured = capsys.readouterr()
+    err = captured.err
+    assert f"(mechanics {substeps})" in captured.out  # the estimate line, on standard output
     line = [ln for ln in err.splitlines() if "run failed" in ln]
     assert code == 3 and len(line) == 1 and "after 2 of 5 macro steps" in line[0] and "non-finite velocity" in line[0]
     assert "Traceback" not in err

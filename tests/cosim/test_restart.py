@@ -199,16 +199,8 @@ def _states_are_data(scene_path, overrides):
     return None
 
 
-# vpn_implicit reuses a Jacobian factorised at an earlier step (solvers/hydraulics/vpn/implicit.py,
-# _lu / _lu_key) that its save_state() does not hold: a restarted run refactorises at the restored
-# iterate, and channel fluxes then differ in the 7th digit. (In the coupled scene the mesh moves at
-# every step, so the factorisation is never reused across steps and the restart is exact.)
-# Strict: this fails once the state is whole.
-_NOT_WHOLE = pytest.mark.xfail(strict=True, reason="vpn_implicit's reused LU factorisation is state outside save_state()")
 
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=_NOT_WHOLE) if c == "hydraulics.vpn_implicit" else c
-                                  for c in CASES])
+@pytest.mark.parametrize("case", list(CASES))
 def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp_path, case, capsys):
     scene, overrides = CASES[case]
     if isinstance(scene, str):

@@ -162,8 +162,8 @@ def test_frames_at_a_time_interval(tmp_path, scene):
     assert _run(scene, out, "--set", "output.interval=1.0") == 0
     assert list(read_run(out)["time"]) == [0.0, 1.0, 2.0, 3.0]
     assert _run(scene, out, "--set", "output.interval=0.7") == 0
-    # today's coupler steps 0.5 s: a frame at the first step reaching each multiple of 0.7 s, and the last
-    assert list(read_run(out)["time"]) == [0.0, 1.0, 1.5, 2.5, 3.0]
+    # the coupler shortens its 0.5 s steps to land on each multiple of 0.7 s, and on the end
+    assert np.allclose(read_run(out)["time"], [0.0, 0.7, 1.4, 2.1, 2.8, 3.0], rtol=0, atol=1e-12)  # sums of steps
 
 
 def test_every_and_interval_together_are_refused(tmp_path, scene, capsys):

@@ -61,6 +61,7 @@ Stokes flow does.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 
 import numpy as np
@@ -124,7 +125,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
 
     def _geometry_key(self):
         """Identifies the channel geometry (it is recomputed at every exchange, mostly unchanged)."""
-        return id(self.mesh), hash(self._h.tobytes()), hash(self._b.tobytes())
+        return id(self.mesh), _digest(self._h, self._b)
 
     def _parts(self, key=None):
         """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
@@ -265,12 +266,29 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if not np.all(np.isfinite(d)):
             raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
         D = sparse.diags(d, format="csc")
-        # J is symmetric positive definite: a symmetric minimum-degree ordering keeps the fill
-        # ~3x below scipy's default COLAMD (solve 2 ms instead of 21 ms at 13,000 pores)
-        self._lu = splu((D @ J @ D).tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        self._lu_matrix = (D @ J @ D).tocsc()
+        self._lu = _symmetric_lu(self._lu_matrix)
         self._lu_scale = d
         self._lu_key = key
         self.factorisations += 1
+
+    def _lu_state(self):
+        """The factorised matrix as data (the factorisation is reused across steps, so a restored
+        network must continue with the same one to step bit-identically), or None."""
+        if self._lu is None or self._lu_key is None:
+            return None
+        m = self._lu_matrix
+        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0],
+                "scale": self._lu_scale.copy(), "dt": float(self._lu_key[0]), "geometry": self._lu_key[1][1]}
+
+    def _restore_lu(self, lu) -> None:
+        if lu is None:
+            self._lu = self._lu_key = None
+            return
+        self._lu_matrix = sparse.csc_matrix((lu["data"], lu["indices"], lu["indptr"]), shape=(lu["n"], lu["n"]))
+        self._lu = _symmetric_lu(self._lu_matrix)
+        self._lu_scale = np.array(lu["scale"])
+        self._lu_key = (lu["dt"], (id(self.mesh), str(lu["geometry"])))
 
     def _solve(self, R):
         d = self._lu_scale
@@ -321,11 +339,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
 
     def save_state(self) -> object:
-        return super().save_state() | {"boundary_outflow": self.boundary_outflow}
+        return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._lu_state()}
 
     def restore_state(self, state) -> None:
         super().restore_state(state)
         self.boundary_outflow = state["boundary_outflow"]
+        self._restore_lu(state.get("lu"))
 
     def solve_steady(self, max_iterations: int | None = None, tolerance: float | None = None) -> int:
         """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.
@@ -404,3 +423,17 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         else:
             self.gas_mass = mass
         self._update_state()
+
+
+def _symmetric_lu(matrix):
+    """SuperLU of a symmetric positive definite matrix: a symmetric minimum-degree ordering keeps the
+    fill ~3x below scipy's default COLAMD (solve 2 ms instead of 21 ms at 13,000 pores)."""
+    return splu(matrix, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+
+
+def _digest(*arrays) -> str:
+    """A digest of the arrays' bytes, the same in every process (Python's hash of bytes is salted)."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
