@@ -103,7 +103,7 @@ class BarResult:
 
 
 def run_heat_diffusion_bar(mesh, *, solid: Material | None = None, water=WATER, backend: str = "fvm",
-                           scheme: str = "crank_nicolson", dt: float = 1.0, duration: float = DURATION,
+                           scheme: str = "tr_bdf2", dt: float = 1.0, duration: float = DURATION,
                            specimen=None, n_line: int = 201, png=None, options: dict | None = None) -> BarResult:
     """Cool the bar ``mesh`` (z the long axis) from 323.16 K with both z faces at 293.16 K for
     ``duration`` [s] and compare the centre line with the Fourier series of eq. 11–12.

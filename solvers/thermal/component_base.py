@@ -1,9 +1,17 @@
 """What the finite-volume and finite-element thermal components share: options, the fields they
-read and write, material properties per cell, the theta scheme, exchange, state and remeshing.
+read and write, material properties per cell, the time scheme, exchange, state, a moving mesh and
+remeshing.
 
 A backend supplies four methods over its unknowns u (cell or node temperatures [K]):
-``_assemble() -> (capacity, K, s)``, ``_cell_values(u)``, ``_unknowns_from_cells(T_cell)`` and
+``_assemble() -> (capacity, K, s, limiter)`` (a monotone
+:class:`~solvers.thermal.limited_correction.CorrectionLimiter` or None), ``_cell_values(u)``, ``_unknowns_from_cells(T_cell)`` and
 ``_capacity_of_unknowns()``.
+
+**A moving mesh** (``mesh.move_nodes`` replaces ``mesh.nodes`` and ``mesh.volumes``; detected by
+identity, so free of cost): the operator is rebuilt from the current node positions and each
+unknown keeps its heat content, :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}` (a cell is a
+material volume of fixed heat capacity per volume; its heat moves with it), so the total energy is
+conserved to round-off as cells change volume.
 """
 
 from __future__ import annotations
@@ -16,11 +24,13 @@ from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
 from solvers.thermal.options import ThermalOptions
 from solvers.thermal.properties import fluid_cell_properties, homogenised_fluid, solid_cell_properties
-from solvers.thermal.theta_scheme import ThetaScheme
+from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
 FLUID_FIELDS = ("vp.liquid_fraction", "vp.liquid_density", "vp.gas_density")
+#: what advection reads: interior channels, contact channels and boundary faces [kg/s]
+FLUX_FIELDS = ("channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux")
 
 
 def hydraulics_enabled(context) -> bool:
@@ -52,16 +62,16 @@ class ThermalComponentBase:
         )
         reads = set()
         if self.advection:
-            reads.add("channel.mass_flux")
+            reads.update(FLUX_FIELDS)
         if self.fluid_from_hydraulics:
             reads.update(FLUID_FIELDS)
         self.reads = frozenset(reads)
         self.writes = frozenset({"cell.temperature", "particle.temperature"})
         self.time = 0.0
         self.mesh = None
-        self._scheme = ThetaScheme(options.theta, options.linear_solver)
+        self._scheme = TimeScheme(options.scheme, options.linear_solver, component=f"thermal.{self.backend}")
         self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
-        self._mass_flux = None
+        self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True
 
     # --- properties ------------------------------------------------------------------------
@@ -109,14 +119,19 @@ class ThermalComponentBase:
 
     def _rebuild(self) -> None:
         self.lam, self.rho_c, self.cp = self._cell_properties()
-        capacity, k_mat, source = self._assemble()
-        self._scheme.set_system(capacity, k_mat, source)
+        capacity, k_mat, source, limiter = self._assemble()
+        self._scheme.set_system(capacity, k_mat, source, limiter)
+        self._unknown_capacity = self._capacity_of_unknowns()
         self._dirty = False
 
     def _refresh(self) -> None:
         if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
-            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved
-            self._dirty = True
+            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved: keep each unknown's heat
+            old = self._unknown_capacity
+            self._rebuild()
+            new = self._capacity_of_unknowns()
+            keep = (old > 0) & (new > 0)
+            self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
         if self._dirty:
             self._rebuild()
 
@@ -153,11 +168,15 @@ class ThermalComponentBase:
             if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
                 self._fluid_state = state
                 self._dirty = True
-        if self.advection and "channel.mass_flux" in fields:
-            flux = np.array(fields["channel.mass_flux"], dtype=np.float64)
-            if self._mass_flux is None or flux.shape != self._mass_flux.shape or not np.array_equal(flux, self._mass_flux):
-                self._mass_flux = flux
-                self._dirty = True
+        if self.advection:
+            for name in FLUX_FIELDS:
+                if name not in fields:
+                    continue
+                flux = np.array(fields[name], dtype=np.float64)
+                old = self._fluxes.get(name)
+                if old is None or flux.shape != old.shape or not np.array_equal(flux, old):
+                    self._fluxes[name] = flux
+                    self._dirty = True
 
     def publish(self, fields) -> None:
         t_cell = self.cell_temperature()
@@ -192,8 +211,8 @@ class ThermalComponentBase:
         e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
         self.mesh = remap.new_mesh
         self._geometry = (self.mesh.nodes, self.mesh.volumes)
-        if self._mass_flux is not None and len(self._mass_flux) != self.mesh.n_channels:
-            self._mass_flux = None
+        sizes = self.mesh.entity_sizes()
+        self._fluxes = {name: f for name, f in self._fluxes.items() if len(f) == sizes[name.split(".")[0]]}
         self._rebuild()
         t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
         self.u = self._unknowns_from_cells(t_new)
@@ -214,3 +233,8 @@ class ThermalComponentBase:
     def factorizations(self) -> int:
         """How many sparse LU factorisations were made so far."""
         return self._scheme.factorizations
+
+    @property
+    def solver(self):
+        """The :class:`~solvers.thermal.linear_solvers.SparseSolver` (counters for tests and benchmarks)."""
+        return self._scheme.solver

@@ -7,9 +7,12 @@ nodes and cells, to cross-check ``thermal.fvm``.
 with element-wise conductivity and heat capacity (the cell's, as in the finite volumes), the mass
 lumped by row sums (equal to the quarter-volume rule above), ``temperature`` faces imposed on their
 nodes (eliminated), ``flux`` faces as the load :math:`q A / 3` per node of each face. The same
-options and theta schemes as ``thermal.fvm``; a cell's value is the mean of its four nodes. There is
-no advection (a nodal scheme has no natural place for the channel fluxes of the pore network):
-asking for it is an error.
+options and time schemes as ``thermal.fvm``; a cell's value is the mean of its four nodes.
+
+It is a **diffusion-only** cross-check: asking for advection is an error. SUPG would need a velocity
+field in the elements, and the pore network has none: its flow is a set of mass fluxes through
+cell faces (channels) and contact discs, which a nodal P1 space cannot take without inventing a
+velocity reconstruction that would be a model of its own, not a cross-check of the finite volumes.
 """
 
 from __future__ import annotations
@@ -50,7 +53,8 @@ class FiniteElementHeat(ThermalComponentBase):
         super().__init__(options, context)
         if self.advection:
             raise ValueError(
-                "thermal.fem does not model advection: set thermal.advection = false or thermal.backend = 'fvm'"
+                "thermal.advection = true: thermal.fem is a diffusion-only cross-check (the pore network's face "
+                "mass fluxes define no element velocity for SUPG); set thermal.advection = false or thermal.backend = 'fvm'"
             )
 
     def _assemble(self):
@@ -73,7 +77,7 @@ class FiniteElementHeat(ThermalComponentBase):
         k_ff = k_full[free][:, free]
         source = load[free] - k_full[free][:, self._fixed] @ fixed_value[self._fixed]
         self._node_capacity = np.where(np.isin(np.arange(n), free), capacity, 0.0)
-        return capacity[free], k_ff, source
+        return capacity[free], k_ff, source, None
 
     def _advance(self, u, dt):
         u = u.copy()

@@ -36,6 +36,8 @@ Boundary faces: ``temperature`` (Dirichlet, the face value enters like a neighbo
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -148,20 +150,50 @@ def correctable(h_faces, gmat, conductance, max_coupling: float = MAX_CORRECTION
     return sp.diags((ratio <= max_coupling).astype(np.float64)) @ h_faces
 
 
-def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):
-    """Conduction matrix K (M, M) csr [W/K] and boundary source s (M,) [W]:
-    the net heat leaving cell i by conduction is ``(K @ T - s)[i]``.
+@dataclass
+class ConductionParts:
+    """The conduction operator as face fluxes, for the linear and the limited (monotone) assembly.
 
-    ``lam`` (M,) cell conductivities; ``kind``, ``value`` per boundary face (see
-    :func:`boundary_face_conditions`; temperature [K] or heat flux into the specimen [W/m^2]).
+    Interior face f (from cell a to cell b): two-point flux :math:`G_f (T_a - T_b)` plus the
+    non-orthogonal correction flux :math:`(H_i T + h_i)_f` [W]; Dirichlet face j of cell c (held
+    at :math:`T_{f,j}`): :math:`g_j (T_c - T_{f,j}) + (H_b T + h_b)_j` leaving c; ``flux_source``
+    (M,) [W] the given heat flux q A into the cells. ``correction_int`` / ``correction_bnd`` are
+    None without the correction.
     """
+
+    div: sp.csr_matrix  #: (F, M) +1 at a, -1 at b
+    select: sp.csr_matrix  #: (D, M) 1 at the cell of each Dirichlet face
+    conductance: np.ndarray  #: G_f (F,) [W/K]
+    boundary_conductance: np.ndarray  #: g_j (D,) [W/K]
+    held: np.ndarray  #: T_f,j (D,) [K]
+    dirichlet: np.ndarray  #: boundary-face indices of the Dirichlet faces (D,)
+    flux_source: np.ndarray  #: (M,) [W]
+    correction_int: tuple | None = None  #: (H_i (F, M) csr [W/K], h_i (F,) [W])
+    correction_bnd: tuple | None = None  #: (H_b (D, M) csr [W/K], h_b (D,) [W])
+
+    def two_point_matrix(self, conductance, boundary_conductance):
+        """K (M, M) csr [W/K] and s (M,) [W] of a two-point flux with the given face conductances."""
+        k_mat = self.div.T @ sp.diags(conductance) @ self.div + self.select.T @ sp.diags(boundary_conductance) @ self.select
+        return k_mat.tocsr(), self.flux_source + self.select.T @ (boundary_conductance * self.held)
+
+    def linear_matrix(self):
+        """K and s of the two-point flux plus the (unlimited, linear) correction."""
+        k_mat, s = self.two_point_matrix(self.conductance, self.boundary_conductance)
+        if self.correction_int is not None:
+            (h_i, c_i), (h_b, c_b) = self.correction_int, self.correction_bnd
+            k_mat = (k_mat + self.div.T @ h_i + self.select.T @ h_b).tocsr()
+            s = s - self.div.T @ c_i - self.select.T @ c_b
+        return k_mat, s
+
+
+def conduction_parts(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):
+    """The :class:`ConductionParts` of the conduction operator (see :func:`conduction_operator`)."""
     m = mesh.n_cells
     fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
     d_a, d_b, d_bnd = face_normal_distances(mesh)
     g_face = harmonic_face_conductance(mesh.face_area, d_a, d_b, lam[fa], lam[fb])
     nf = len(fa)
     div = sp.csr_matrix((np.r_[np.ones(nf), -np.ones(nf)], (np.r_[np.arange(nf), np.arange(nf)], np.r_[fa, fb])), shape=(nf, m))
-    k_mat = div.T @ sp.diags(g_face) @ div
 
     bc = mesh.boundary_cell
     dirichlet = np.flatnonzero(kind == TEMPERATURE)
@@ -169,55 +201,90 @@ def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_cou
     g_bnd = lam[cd] * mesh.boundary_area[dirichlet] / d_bnd[dirichlet]
     nd = len(dirichlet)
     sel = sp.csr_matrix((np.ones(nd), (np.arange(nd), cd)), shape=(nd, m))
-    k_mat = k_mat + sel.T @ sp.diags(g_bnd) @ sel
     s = np.zeros(m)
-    np.add.at(s, cd, g_bnd * value[dirichlet])
     flux = np.flatnonzero(kind == FLUX)
     np.add.at(s, bc[flux], value[flux] * mesh.boundary_area[flux])
+    parts = ConductionParts(div, sel, g_face, g_bnd, value[dirichlet].astype(np.float64), dirichlet, s)
+    if not correction:
+        return parts
 
-    if correction:
-        gamma = np.where(kind == FLUX, value, 0.0)
-        gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, lam)
-        k3 = np.arange(3)
-        np.add.at(g0, (3 * cd[:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
-        # interior faces: correction flux -lambda_f A k . (beta_a g_a + beta_b g_b)
-        delta = mesh.centroids[fb] - mesh.centroids[fa]
-        dn = d_a + d_b
-        kvec = mesh.face_normal - delta / dn[:, None]
-        coef = -(g_face * dn)[:, None] * kvec  # lambda_f A = G_f (d_a + d_b)
-        beta_a, beta_b = d_b / dn, d_a / dn
-        rows = np.repeat(np.arange(nf), 6)
-        cols = np.concatenate([3 * fa[:, None] + k3, 3 * fb[:, None] + k3], axis=1).ravel()
-        vals = np.concatenate([coef * beta_a[:, None], coef * beta_b[:, None]], axis=1).ravel()
-        h_int = correctable(sp.csr_matrix((vals, (rows, cols)), shape=(nf, 3 * m)), gmat, g_face, max_coupling)
-        # Dirichlet faces: -lambda_c A k . g_c with k = n - delta_f / (delta_f . n)
-        dbd = mesh.boundary_centroid[dirichlet] - mesh.centroids[cd]
-        kb = mesh.boundary_normal[dirichlet] - dbd / d_bnd[dirichlet][:, None]
-        coef_b = -(lam[cd] * mesh.boundary_area[dirichlet])[:, None] * kb
-        h_bnd = sp.csr_matrix((coef_b.ravel(), (np.repeat(np.arange(nd), 3), (3 * cd[:, None] + k3).ravel())), shape=(nd, 3 * m))
-        h_bnd = correctable(h_bnd, gmat, g_bnd, max_coupling)
-        out = div.T @ h_int + sel.T @ h_bnd  # (M, 3M): heat leaving each cell per unit gradient
-        k_mat = k_mat + out @ gmat
-        s = s - out @ g0
-    return k_mat.tocsr(), s
+    gamma = np.where(kind == FLUX, value, 0.0)
+    gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, lam)
+    k3 = np.arange(3)
+    np.add.at(g0, (3 * cd[:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
+    # interior faces: correction flux -lambda_f A k . (beta_a g_a + beta_b g_b)
+    delta = mesh.centroids[fb] - mesh.centroids[fa]
+    dn = d_a + d_b
+    kvec = mesh.face_normal - delta / dn[:, None]
+    coef = -(g_face * dn)[:, None] * kvec  # lambda_f A = G_f (d_a + d_b)
+    beta_a, beta_b = d_b / dn, d_a / dn
+    rows = np.repeat(np.arange(nf), 6)
+    cols = np.concatenate([3 * fa[:, None] + k3, 3 * fb[:, None] + k3], axis=1).ravel()
+    vals = np.concatenate([coef * beta_a[:, None], coef * beta_b[:, None]], axis=1).ravel()
+    h_int = correctable(sp.csr_matrix((vals, (rows, cols)), shape=(nf, 3 * m)), gmat, g_face, max_coupling)
+    # Dirichlet faces: -lambda_c A k . g_c with k = n - delta_f / (delta_f . n)
+    dbd = mesh.boundary_centroid[dirichlet] - mesh.centroids[cd]
+    kb = mesh.boundary_normal[dirichlet] - dbd / d_bnd[dirichlet][:, None]
+    coef_b = -(lam[cd] * mesh.boundary_area[dirichlet])[:, None] * kb
+    h_bnd = sp.csr_matrix((coef_b.ravel(), (np.repeat(np.arange(nd), 3), (3 * cd[:, None] + k3).ravel())), shape=(nd, 3 * m))
+    h_bnd = correctable(h_bnd, gmat, g_bnd, max_coupling)
+    parts.correction_int = ((h_int @ gmat).tocsr(), h_int @ g0)
+    parts.correction_bnd = ((h_bnd @ gmat).tocsr(), h_bnd @ g0)
+    return parts
 
 
-def upwind_advection_operator(mesh, mass_flux, specific_heat):
-    """Advection matrix (M, M) [W/K] of the upwind enthalpy inflow into FLUID cells.
+def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):
+    """Conduction matrix K (M, M) csr [W/K] and boundary source s (M,) [W] (two-point flux plus the
+    linear non-orthogonal correction): the net heat leaving cell i by conduction is ``(K @ T - s)[i]``.
+
+    ``lam`` (M,) cell conductivities; ``kind``, ``value`` per boundary face (see
+    :func:`boundary_face_conditions`; temperature [K] or heat flux into the specimen [W/m^2]).
+    """
+    return conduction_parts(mesh, lam, kind, value, correction, max_coupling).linear_matrix()
+
+
+def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None, boundary_flux=None,
+                              held_temperature=None):
+    """Advection matrix A (M, M) [W/K] and source (M,) [W] of the upwind enthalpy inflow into FLUID cells.
 
     For each channel c with mass flow rate :math:`\\dot m_c` [kg/s] (positive from
-    ``face_cells[channel_face[c], 0]`` to ``[.., 1]``), upwind cell u and downwind cell w:
+    ``face_cells[channel_face[c], 0]`` to ``[.., 1]``), and each contact channel k (``contact_flux``
+    (K,), positive from the cell of ``mesh.contact_channel_vp[k, 0]`` to that of ``[k, 1]``), upwind
+    cell u and downwind cell w:
 
-    .. math:: C_w \\, dT_w/dt \\mathrel{+}= |\\dot m_c| \\, c_{p,u} (T_u - T_w)
+    .. math:: C_w \\, dT_w/dt \\mathrel{+}= |\\dot m| \\, c_{p,u} (T_u - T_w)
 
-    (``specific_heat`` (M,) [J/(kg K)]). This equals the conservative upwind enthalpy flux
-    :math:`\\sum \\dot m c_p T_{up}` of eq. 4 wherever the channel mass fluxes of a pore balance
+    (``specific_heat`` (M,) [J/(kg K)]). Through a boundary face j (``boundary_flux`` (G,), positive
+    OUT of the specimen) fluid enters (:math:`\\dot m_j < 0`) with the enthalpy of the face's held
+    temperature ``held_temperature[j]`` where that is finite, else of its own cell (no term):
+
+    .. math:: C_c \\, dT_c/dt \\mathrel{+}= |\\dot m_j| \\, c_{p,c} (T_{f,j} - T_c)
+
+    and leaves at its cell's temperature (no term). This is the conservative upwind enthalpy flux
+    :math:`\\sum \\dot m c_p T_{up}` of eq. 4 wherever the mass fluxes of a pore balance
     (incompressible flow), and keeps a uniform temperature uniform when they do not.
+    Returns ``(A, source)``: the net heat gained by cell i by advection is ``(source - A @ T)[i]``.
     """
     m = mesh.n_cells
     faces = mesh.face_cells[mesh.channel_face]
-    mdot = np.asarray(mass_flux, dtype=np.float64)
+    mdot = np.asarray(mass_flux, dtype=np.float64) if mass_flux is not None else np.zeros(len(faces))
+    if contact_flux is not None and len(contact_flux):
+        faces = np.concatenate([faces, mesh.fluid_cells[mesh.contact_channel_vp]])
+        mdot = np.concatenate([mdot, np.asarray(contact_flux, dtype=np.float64)])
     up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
     down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
     g = np.abs(mdot) * specific_heat[up]
-    return sp.csr_matrix((np.r_[g, -g], (np.r_[down, down], np.r_[down, up])), shape=(m, m))
+    rows, cols, vals = [down, down], [down, up], [g, -g]
+    source = np.zeros(m)
+    if boundary_flux is not None and len(boundary_flux):
+        bflux = np.asarray(boundary_flux, dtype=np.float64)
+        held = np.full(len(bflux), np.nan) if held_temperature is None else np.asarray(held_temperature, dtype=np.float64)
+        inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))
+        cells = mesh.boundary_cell[inflow]
+        gb = -bflux[inflow] * specific_heat[cells]
+        rows.append(cells)
+        cols.append(cells)
+        vals.append(gb)
+        np.add.at(source, cells, gb * held[inflow])
+    a_mat = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m))
+    return a_mat, source

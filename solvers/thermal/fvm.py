@@ -4,9 +4,14 @@ One unknown per tetrahedron (SOLID and FLUID alike), :math:`C_i dT_i/dt = s_i - 
 
 - conduction in every cell, two-point flux with harmonic face conductance plus (by default) the
   least-squares non-orthogonal correction (:mod:`solvers.thermal.finite_volume_operator`);
-- in FLUID cells, the homogenised pore fluid (paper eq. 4–7) and, when ``channel.mass_flux`` is
-  wired, upwind advection of enthalpy (no advection matrix at all when it is not);
-- boundary conditions per specimen face; theta time stepping with a reused factorisation.
+- the correction limited to a monotone one by default (:mod:`solvers.thermal.limited_correction`):
+  no new extrema at any conductivity contrast and step of the implicit scheme;
+- in FLUID cells, the homogenised pore fluid (paper eq. 4–7) and, when advection is on, upwind
+  advection of enthalpy through channels and contact channels, and the enthalpy of the fluid that
+  enters through a boundary face: at the face's held temperature where it has one, else at its
+  cell's (no term); no advection matrix at all when every flux is zero;
+- boundary conditions per specimen face; theta or TR-BDF2 time stepping
+  (:mod:`solvers.thermal.time_scheme`), residual-checked solves (:mod:`solvers.thermal.linear_solvers`).
 """
 
 from __future__ import annotations
@@ -14,7 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from solvers.thermal.component_base import ThermalComponentBase
-from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_operator, upwind_advection_operator
+from solvers.thermal.finite_volume_operator import (
+    TEMPERATURE,
+    boundary_face_conditions,
+    conduction_parts,
+    upwind_advection_operator,
+)
+from solvers.thermal.limited_correction import CorrectionLimiter
 
 
 class FiniteVolumeHeat(ThermalComponentBase):
@@ -23,12 +34,22 @@ class FiniteVolumeHeat(ThermalComponentBase):
     backend = "fvm"
 
     def _assemble(self):
-        mesh = self.mesh
-        kind, value = boundary_face_conditions(mesh, self.options.boundary)
-        k_mat, source = conduction_operator(mesh, self.lam, kind, value, self.options.nonorthogonal_correction)
-        if self.advection and self._mass_flux is not None and np.any(self._mass_flux):
-            k_mat = (k_mat + upwind_advection_operator(mesh, self._mass_flux, self.cp)).tocsr()
-        return self.rho_c * mesh.volumes, k_mat, source
+        mesh, opt = self.mesh, self.options
+        kind, value = boundary_face_conditions(mesh, opt.boundary)
+        parts = conduction_parts(mesh, self.lam, kind, value, opt.nonorthogonal_correction)
+        k_mat, source = parts.linear_matrix()
+        advection = None
+        fluxes = self._fluxes
+        if self.advection and any(np.any(f) for f in fluxes.values()):
+            held = np.where(kind == TEMPERATURE, value, np.nan)
+            advection = upwind_advection_operator(
+                mesh, fluxes.get("channel.mass_flux"), self.cp, fluxes.get("contact_channel.mass_flux"),
+                fluxes.get("boundary.mass_flux"), held,
+            )
+            k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
+        limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
+        limiter = CorrectionLimiter(parts, advection) if limited else None
+        return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):
         return u.copy()

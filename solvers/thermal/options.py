@@ -7,7 +7,7 @@ Example (TOML)::
 
     [thermal]
     backend = "fvm"                 # or "fem"
-    scheme = "implicit"             # "explicit" | "implicit" (backward Euler) | "crank_nicolson"
+    scheme = "implicit"             # "explicit" | "implicit" (backward Euler) | "crank_nicolson" | "tr_bdf2"
     initial_temperature = 323.16    # [K]
     boundary.zmin = { kind = "temperature", value = 293.16 }
     boundary.zmax = { kind = "flux", value = 500.0 }    # [W/m^2], positive INTO the specimen
@@ -22,8 +22,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from cosim.mesh.geometry import BOUNDARY_TAGS
 
-#: implicitness theta of each time scheme: T^{n+1} - T^n = dt [(1 - theta) f(T^n) + theta f(T^{n+1})]
-SCHEME_THETA = {"explicit": 0.0, "implicit": 1.0, "crank_nicolson": 0.5}
 
 
 class BoundaryCondition(BaseModel):
@@ -75,11 +73,16 @@ class ThermalOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     backend: Literal["fvm", "fem"] | None = Field(None, description="which solver; checked against the factory")
-    scheme: Literal["explicit", "implicit", "crank_nicolson"] = "implicit"
+    scheme: Literal["explicit", "implicit", "crank_nicolson", "tr_bdf2"] = Field(
+        "implicit",
+        description="time scheme: 'implicit' = backward Euler (L-stable, first order); 'tr_bdf2' = L-stable second "
+        "order; 'crank_nicolson' (second order, rings after a temperature step); 'explicit' (Fourier-limited)",
+    )
     initial_temperature: float = Field(293.15, gt=0, description="uniform initial temperature [K]")
     boundary: Boundary = Boundary()
     advection: bool | None = Field(
-        None, description="upwind advection in fluid cells from channel.mass_flux; default: on when hydraulics is"
+        None, description="upwind advection in fluid cells from channel.mass_flux, contact_channel.mass_flux and "
+        "boundary.mass_flux (inflow enthalpy); default: on when hydraulics is"
     )
     fluid_from_hydraulics: bool | None = Field(
         None, description="read vp.liquid_fraction, vp.liquid_density, vp.gas_density; default: on when hydraulics is"
@@ -95,20 +98,23 @@ class ThermalOptions(BaseModel):
         description="fvm: add the least-squares-gradient correction to the two-point flux, which makes it "
         "consistent on tetrahedra whose centroid line is not normal to the face",
     )
+    correction_limiter: Literal["monotone", "none"] = Field(
+        "monotone",
+        description="fvm, with nonorthogonal_correction: 'monotone' = flux-corrected transport between the two-point "
+        "and the corrected solution (no new extrema at any conductivity contrast or step with the implicit scheme; "
+        "two solves per stage); 'none' = the linear correction (new extrema at high contrast)",
+    )
     linear_solver: Literal["auto", "direct", "iterative"] = Field(
         "auto",
         description="implicit schemes: 'direct' = sparse LU (scipy SuperLU) kept while mesh, step and properties "
-        "are unchanged; 'iterative' = Jacobi-preconditioned BiCGSTAB from an extrapolated guess (residual 1e-10 of the right-hand side); "
-        "'auto' = direct up to 5,000 unknowns, iterative above (measured faster from 1e4 cells on; a 3D LU's fill grows too fast)",
+        "are unchanged; 'iterative' = conjugate gradients (BiCGSTAB with advection) preconditioned by classical AMG "
+        "(pyamg), residual 1e-10 of the right-hand side, checked, with fallbacks; 'auto' = direct up to 5,000 "
+        "unknowns, iterative above",
     )
     safety: float = Field(
         1.0, gt=0, le=1,
         description="max_dt() = safety x the explicit stability limit (the coupler applies coupling.safety on top)",
     )
-
-    @property
-    def theta(self) -> float:
-        return SCHEME_THETA[self.scheme]
 
 
 def parse_options(options: dict | None) -> ThermalOptions:

@@ -77,9 +77,11 @@ def test_implicit_schemes_have_no_step_limit_and_reuse_the_factorisation(scheme)
     assert comp.max_dt() == np.inf
     for _ in range(10):
         comp.step(1.0)
-    assert comp.factorizations == 1  # mesh, step and properties unchanged: one LU for ten steps
+    # mesh, step and properties unchanged: one LU for ten steps of each of the two operators of the
+    # monotone correction (the corrected and the two-point one)
+    assert comp.factorizations == 2
     comp.step(0.5)
-    assert comp.factorizations == 2  # a new step size needs a new factorisation
+    assert comp.factorizations == 4  # a new step size needs new factorisations
 
 
 def test_iterative_solver_matches_direct():

@@ -78,13 +78,15 @@ def test_solid_cell_properties_follow_the_particle_material():
 def test_options_name_the_bad_key_and_the_allowed_values():
     with pytest.raises(ValueError, match=r"thermal\.shceme: unknown option; allowed: backend, scheme"):
         parse_options({"shceme": "implicit"})
-    with pytest.raises(ValueError, match=r"thermal\.scheme = 'fast'.*'explicit', 'implicit' or 'crank_nicolson'"):
+    with pytest.raises(ValueError, match=r"thermal\.scheme = 'fast'.*'explicit', 'implicit', 'crank_nicolson' or 'tr_bdf2'"):
         parse_options({"scheme": "fast"})
     with pytest.raises(ValueError, match=r"thermal\.boundary\.zmn: unknown option; allowed: xmin, xmax"):
         parse_options({"boundary": {"zmn": {"kind": "temperature"}}})
     with pytest.raises(ValueError, match=r"thermal\.boundary\.zmin\.kind"):
         parse_options({"boundary": {"zmin": {"kind": "hot"}}})
-    assert parse_options({}).theta == 1.0 and parse_options({"scheme": "crank_nicolson"}).theta == 0.5
+    with pytest.raises(ValueError, match=r"thermal\.correction_limiter = 'vanleer'.*'monotone' or 'none'"):
+        parse_options({"correction_limiter": "vanleer"})
+    assert parse_options({}).scheme == "implicit" and parse_options({}).correction_limiter == "monotone"
 
 
 def test_factories_build_components_of_the_contract():
@@ -99,9 +101,10 @@ def test_factories_build_components_of_the_contract():
 def test_hydraulics_switches_on_advection_and_the_fluid_fields():
     context = BuildContext(None, [Material()], scene={"hydraulics": {"fluid": "water"}})
     comp = create_fvm({}, context)
-    assert comp.reads == {"channel.mass_flux", "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
+    assert comp.reads == {"channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux",
+                          "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
     assert create_fvm({"advection": False}, context).reads == {"vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
-    with pytest.raises(ValueError, match="thermal.fem does not model advection"):
+    with pytest.raises(ValueError, match="thermal.fem is a diffusion-only cross-check"):
         create_fem({}, context)
     assert create_fem({"advection": False}, context).reads == {"vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
 

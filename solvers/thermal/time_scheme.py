@@ -1,0 +1,162 @@
+"""Time schemes of :math:`C \\, du/dt = s(u) - K(u)\\, u` (C the heat capacities [J/K], K [W/K], s [W]).
+
+**Theta schemes** (``explicit`` theta = 0, ``implicit`` backward Euler theta = 1, ``crank_nicolson``
+theta = 1/2):
+
+.. math:: (C/\\Delta t + \\theta K)\\, u^{n+1} = (C/\\Delta t - (1-\\theta) K)\\, u^n + s
+
+**TR-BDF2** (Bank et al. 1985; Hosea & Shampine 1996), :math:`\\gamma = 2 - \\sqrt 2`: a trapezoidal
+stage to :math:`t_n + \\gamma \\Delta t`, then BDF2 through :math:`u^n, u^*, u^{n+1}`:
+
+.. math:: (2C/(\\gamma\\Delta t) + K)\\, u^* = (2C/(\\gamma\\Delta t) - K)\\, u^n + 2 s
+
+.. math:: (2C/(\\gamma\\Delta t) + K)\\, u^{n+1} = 2C/(\\gamma\\Delta t)\\,(a u^* - b u^n) + s, \\quad
+          a = \\frac{1}{\\gamma(2-\\gamma)},\\; b = \\frac{(1-\\gamma)^2}{\\gamma(2-\\gamma)}
+
+Second order, L-stable (its amplification factor tends to 0 for stiff modes, where Crank–Nicolson's
+tends to -1 and rings after a temperature step), both stages with the same matrix (one
+factorisation or multigrid hierarchy per step size).
+
+**Monotone correction** (:mod:`solvers.thermal.limited_correction`): given a limiter, each
+implicit stage is solved with the high-order (corrected) and the low-order (two-point) matrix and
+the two are combined by flux-corrected transport; the explicit step likewise. When the
+high-order solve fails its residual check, the low-order solution is taken (logged and counted in
+``high_order_failures``).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse as sp
+
+from cosim.component import StepFailed
+from solvers.thermal.linear_solvers import SparseSolver, is_symmetric
+
+log = logging.getLogger(__name__)
+
+GAMMA = 2.0 - np.sqrt(2.0)
+TR_BDF2_A = 1.0 / (GAMMA * (2.0 - GAMMA))
+TR_BDF2_B = (1.0 - GAMMA) ** 2 / (GAMMA * (2.0 - GAMMA))
+#: implicitness of each theta scheme
+SCHEME_THETA = {"explicit": 0.0, "implicit": 1.0, "crank_nicolson": 0.5}
+
+
+def gershgorin_explicit_limit(capacity, k_mat) -> float:
+    """Largest forward-Euler step [s] by Gershgorin's theorem:
+    :math:`\\Delta t \\le \\min_i 2 C_i / \\sum_j |K_{ij}|`. For a two-point (M-matrix) operator this
+    is the classical Fourier limit :math:`\\min_i C_i / \\sum_f G_f` up to boundary terms; with
+    advection it includes the Courant limit :math:`C_i / (\\dot m c_p)`."""
+    if k_mat.shape[0] == 0:
+        return np.inf
+    row = np.asarray(abs(k_mat).sum(axis=1)).ravel()
+    with np.errstate(divide="ignore"):
+        limits = np.where(row > 0, 2.0 * capacity / np.where(row > 0, row, 1.0), np.inf)
+    return float(limits.min())
+
+
+class TimeScheme:
+    """Steps ``u``; ``set_system`` whenever C, K or s change (``limiter``: a
+    :class:`~solvers.thermal.limited_correction.CorrectionLimiter`, or None for the linear scheme)."""
+
+    def __init__(self, scheme: str, linear_solver: str = "auto", component: str = "thermal"):
+        if scheme not in SCHEME_THETA and scheme != "tr_bdf2":
+            raise ValueError(f"thermal.scheme = {scheme!r}: allowed: {', '.join([*SCHEME_THETA, 'tr_bdf2'])}")
+        self.scheme = scheme
+        self.theta = SCHEME_THETA.get(scheme, 1.0)
+        self.solver = SparseSolver(linear_solver, component)
+        self.low_solver = SparseSolver(linear_solver, component)
+        self.component = component
+        self.capacity = self.k_mat = self.source = self.limiter = None
+        self._limit = None
+        self._version = 0
+        self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
+
+    def set_system(self, capacity, k_mat, source, limiter=None) -> None:
+        self.capacity = np.asarray(capacity, dtype=np.float64)
+        self.k_mat = sp.csr_matrix(k_mat)
+        self.source = np.asarray(source, dtype=np.float64)
+        self.limiter = limiter
+        self._low = None if limiter is None else limiter.low_order_matrix()
+        self._symmetric = {"high": is_symmetric(self.k_mat)}
+        if limiter is not None:
+            self._symmetric["low"] = is_symmetric(self._low[0])
+        self._limit = None
+        self._lhs_cache = {}
+        self._version += 1
+
+    def explicit_limit(self) -> float:
+        """Stability limit [s]: Gershgorin's for theta < 1/2 (of both operators with a limiter), inf otherwise."""
+        if self.scheme == "tr_bdf2" or self.theta >= 0.5:
+            return np.inf
+        if self._limit is None:
+            limit = gershgorin_explicit_limit(self.capacity, self.k_mat)
+            if self._low is not None:
+                limit = min(limit, gershgorin_explicit_limit(self.capacity, self._low[0]))
+            self._limit = limit / (1.0 - 2.0 * self.theta)
+        return self._limit
+
+    def _lhs(self, which: str, diag_coefficient: float, k_coefficient: float):
+        """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size."""
+        key = (which, diag_coefficient, k_coefficient)
+        if key not in self._lhs_cache:
+            self._lhs_cache = {k: v for k, v in self._lhs_cache.items() if k[0] != which}
+            k_mat = self.k_mat if which == "high" else self._low[0]
+            lhs = (sp.diags(self.capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
+            self._lhs_cache[key] = lhs
+            solver = self.solver if which == "high" else self.low_solver
+            solver.set_reference((self._version, *key), lhs, self._symmetric[which])
+        return self._lhs_cache[key]
+
+    def _implicit_stage(self, diag_coefficient, k_coefficient, rhs, guess):
+        """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` (and limit it, with a limiter)."""
+        if self.limiter is None:
+            return self.solver.solve(self._lhs("high", diag_coefficient, k_coefficient), rhs, guess)
+        # the two-point source differs from the corrected one by the correction's constant part
+        rhs_low = rhs + k_coefficient * (self._low[1] - self.source)
+        x_low = self.low_solver.solve(self._lhs("low", diag_coefficient, k_coefficient), rhs_low, guess)
+        try:
+            x_high = self.solver.solve(self._lhs("high", diag_coefficient, k_coefficient), rhs, guess)
+        except StepFailed as err:
+            self.high_order_failures += 1
+            log.warning("%s; the two-point solution is taken for this stage", err)
+            return x_low
+        return self.limiter.combine(x_high, x_low, k_coefficient / (diag_coefficient * self.capacity))
+
+    # --- the step --------------------------------------------------------------------------
+
+    def step(self, u, dt: float):
+        """u^{n+1} from u^n; raises :class:`StepFailed` (u untouched) when a solve fails."""
+        if self.scheme == "tr_bdf2":
+            x = self._tr_bdf2(u, dt)
+        elif self.theta == 0.0:
+            x = u + dt * (self.source - self.k_mat @ u) / self.capacity
+            if self.limiter is not None:
+                x_low = u + dt * (self._low[1] - self._low[0] @ u) / self.capacity
+                x = self.limiter.combine(x, x_low, dt / self.capacity, base_high=u, base_low=u)
+        else:
+            theta = self.theta
+            rhs = self.capacity / dt * u + self.source
+            if theta < 1.0:
+                rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
+            x = self._implicit_stage(1.0 / dt, theta, rhs, u)
+        if not np.all(np.isfinite(x)):
+            bad = int(np.flatnonzero(~np.isfinite(x))[0])
+            raise StepFailed(f"{self.component}: a non-finite temperature at unknown {bad} after a step of {dt:.6g} s")
+        return x
+
+    def _tr_bdf2(self, u, dt):
+        c2 = 2.0 / (GAMMA * dt)
+        rhs_tr = self.capacity * c2 * u - self.k_mat @ u + 2.0 * self.source
+        u_star = self._implicit_stage(c2, 1.0, rhs_tr, u)
+        rhs_bdf2 = self.capacity * c2 * (TR_BDF2_A * u_star - TR_BDF2_B * u) + self.source
+        return self._implicit_stage(c2, 1.0, rhs_bdf2, u_star)
+
+    @property
+    def factorizations(self) -> int:
+        return self.solver.factorizations + self.low_solver.factorizations
+
+    @property
+    def iterations(self) -> int:
+        return self.solver.iterations + self.low_solver.iterations
