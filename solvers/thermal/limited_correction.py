@@ -1,29 +1,33 @@
 """A monotone non-orthogonal correction: flux-corrected transport (Boris & Book 1973; Zalesak 1979;
-implicit form after Kuzmin & Möller) between the two-point flux and the corrected one.
+implicit form after Kuzmin & Möller) between the corrected step and a two-point backward-Euler step.
 
 The linear correction of :mod:`solvers.thermal.finite_volume_operator` adds a face flux
 :math:`Q^c_f = (H T + h)_f` with a wide stencil; its matrix has positive off-diagonals, so an
 implicit step is no M-matrix and creates new extrema at high conductivity contrast (measured on a
 packing mesh with solid 420 and water 6 W/(m K): 216 K from 333.16 K cooled towards 293.16 K).
 
-Each implicit stage :math:`a C x + k (K x - s) = r` is solved twice with the same right-hand side:
-the high-order :math:`x^H` (two-point flux plus correction) and the low-order :math:`x^L`
-(two-point flux only: an M-matrix, so :math:`x^L` obeys the discrete maximum principle under
-backward Euler). Subtracting the two equations,
+A step of any scheme with the corrected operator gives the high-order :math:`x^H`; a backward-Euler
+step with the two-point flux alone gives the low-order :math:`x^L` (an M-matrix: it obeys the
+discrete maximum principle at any step, and has no ringing). Both are conservative, so their
+difference is a divergence of face fluxes,
 
-.. math:: x^H_i = x^L_i - \\frac{k}{a C_i} \\sum_{f \\ni i} \\pm F_f, \\qquad
-          F_f = G_f\\,[(x^H_a - x^H_b) - (x^L_a - x^L_b)] + Q^c_f(x^H)
+.. math:: x^H_i = x^L_i - \\frac{\\Delta t}{C_i} \\sum_{f \\ni i} \\pm F_f, \\qquad
+          F_f = \\sum_k w_k Q^H_f(v_k) - Q^L_f(x^L)
 
-(+ out of cell a, - into cell b; Dirichlet faces alike with the held value as the other side).
-The result is :math:`x = x^L - \\frac{k}{a C} \\mathrm{div}(\\alpha F)` with Zalesak's face
-weights :math:`\\alpha_f \\in [0, 1]`: the increments into and out of each cell are scaled so that
+(+ out of cell a, - into cell b; Dirichlet faces alike with the held value as the other side;
+:math:`\\sum_k w_k Q^H(v_k)` the scheme's mean face flux over the step, e.g. :math:`Q^H(x^H)` for
+backward Euler, the mean of :math:`Q^H(u^n)` and :math:`Q^H(x^H)` for Crank–Nicolson). The result
+is :math:`x = x^L - \\frac{\\Delta t}{C} \\mathrm{div}(\\alpha F)` with Zalesak's face weights
+:math:`\\alpha_f \\in [0, 1]`: the increments into and out of each cell are scaled so that
 :math:`x_i` stays between the least and the largest :math:`x^L` of the cell, its face neighbours and
 its held faces. Thus :math:`\\alpha = 1` (smooth fields, nothing to limit) gives :math:`x^H`
-exactly, the result never leaves the low-order solution's local range (no new extrema, at any
-conductivity contrast and step under backward Euler), and energy is conserved exactly (each face's
-:math:`\\alpha_f F_f` leaves one cell and enters the other). With advection the upwind term is in
-both solves and its share of :math:`x^H - x^L` is added unlimited (the bounds are then not
-guaranteed where the correction changes the advected temperature).
+exactly; the result never leaves the low-order solution's local range, so there are no new extrema
+at any conductivity contrast and step (with every implicit scheme: the ringing of Crank–Nicolson
+and of TR-BDF2's trapezoidal stage in the stiff small cells is cut too); and energy is conserved
+exactly (each face's :math:`\\alpha_f F_f` leaves one cell and enters the other). With advection
+the upwind term is in both steps and its share of :math:`x^H - x^L` is added unlimited (the bounds
+are then not guaranteed where the correction changes the advected temperature). The explicit
+scheme is limited against the explicit two-point step (monotone within its Fourier limit).
 """
 
 from __future__ import annotations
@@ -84,28 +88,41 @@ class CorrectionLimiter:
             s = s + self.advection[1]
         return k_mat, s
 
-    def combine(self, x_high, x_low, factor, base_high=None, base_low=None):
+    def face_fluxes(self, v, corrected: bool):
+        """Conduction fluxes at the temperature ``v``: interior (F,) from a to b and Dirichlet faces (D,)
+        out of their cells [W]; the corrected (high-order) or the two-point (low-order) ones."""
+        p = self.parts
+        f_int = p.conductance * (p.div @ v)
+        f_bnd = p.boundary_conductance * (p.select @ v - p.held)
+        if corrected:
+            h_i, c_i = p.correction_int
+            h_b, c_b = p.correction_bnd
+            f_int = f_int + h_i @ v + c_i
+            f_bnd = f_bnd + h_b @ v + c_b
+        return np.concatenate([f_int, f_bnd])
+
+    def combine(self, x_high, x_low, factor, high_states, low_states, x_old=None):
         """``x`` between ``x_low`` and ``x_high``: :math:`x = x^L - \\mathrm{factor}\\, \\mathrm{div}(\\alpha F)`.
 
-        ``factor`` (M,) = k / (a C) [K/J]; the fluxes are those of the stage equations, evaluated at
-        ``base_high`` / ``base_low`` (default ``x_high`` / ``x_low``; the explicit scheme evaluates
-        both at u^n)."""
-        p = self.parts
-        bh = x_high if base_high is None else base_high
-        bl = x_low if base_low is None else base_low
-        h_i, c_i = p.correction_int
-        h_b, c_b = p.correction_bnd
-        f_int = p.conductance * (p.div @ (bh - bl)) + h_i @ bh + c_i
-        f_bnd = p.boundary_conductance * (p.select @ (bh - bl)) + h_b @ bh + c_b
+        ``factor`` (M,) = :math:`\\Delta t / C` [K/J]. A step writes
+        :math:`C (x - u^n)/\\Delta t = s - \\mathrm{div} \\sum_k w_k Q(v_k)`: ``high_states`` and
+        ``low_states`` are its ``[(w_k, v_k)]`` (backward Euler ``[(1, x)]``, Crank–Nicolson
+        ``[(1/2, u^n), (1/2, x)]``, TR-BDF2 its three states), so that
+        :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
+        flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
+        flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
         cells_a = np.concatenate([self.cell_a, self.cell_d])
         cells_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])
-        flux = np.concatenate([f_int, f_bnd])
         d_a = factor[cells_a] * flux
         d_b = np.where(cells_b >= 0, factor[np.maximum(cells_b, 0)] * flux, 0.0)
         base = x_low.copy()
         if self.advection is not None:
-            base = base - factor * (self.advection[0] @ (bh - bl))
+            difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
+            base = base - factor * (self.advection[0] @ difference)
         lower, upper = self.local_bounds(x_low)
+        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
+            lower_old, upper_old = self.local_bounds(x_old)
+            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
         alpha = zalesak_weights((d_a, d_b), cells_a, cells_b, base, lower, upper, len(x_low))
         self.weights_min = float(alpha.min()) if len(alpha) else 1.0
         self.limited_faces = int(np.count_nonzero(alpha < 1.0))

@@ -17,10 +17,10 @@ Second order, L-stable (its amplification factor tends to 0 for stiff modes, whe
 tends to -1 and rings after a temperature step), both stages with the same matrix (one
 factorisation or multigrid hierarchy per step size).
 
-**Monotone correction** (:mod:`solvers.thermal.limited_correction`): given a limiter, each
-implicit stage is solved with the high-order (corrected) and the low-order (two-point) matrix and
-the two are combined by flux-corrected transport; the explicit step likewise. When the
-high-order solve fails its residual check, the low-order solution is taken (logged and counted in
+**Monotone correction** (:mod:`solvers.thermal.limited_correction`): given a limiter, the step
+of the scheme with the corrected operator is combined by flux-corrected transport with a
+backward-Euler step of the two-point operator (one more solve per step). When the corrected solve
+fails its residual check, the two-point solution is taken (logged and counted in
 ``high_order_failures``).
 """
 
@@ -109,49 +109,60 @@ class TimeScheme:
             solver.set_reference((self._version, *key), lhs, self._symmetric[which])
         return self._lhs_cache[key]
 
-    def _implicit_stage(self, diag_coefficient, k_coefficient, rhs, guess):
-        """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` (and limit it, with a limiter)."""
-        if self.limiter is None:
-            return self.solver.solve(self._lhs("high", diag_coefficient, k_coefficient), rhs, guess)
-        # the two-point source differs from the corrected one by the correction's constant part
-        rhs_low = rhs + k_coefficient * (self._low[1] - self.source)
-        x_low = self.low_solver.solve(self._lhs("low", diag_coefficient, k_coefficient), rhs_low, guess)
-        try:
-            x_high = self.solver.solve(self._lhs("high", diag_coefficient, k_coefficient), rhs, guess)
-        except StepFailed as err:
-            self.high_order_failures += 1
-            log.warning("%s; the two-point solution is taken for this stage", err)
-            return x_low
-        return self.limiter.combine(x_high, x_low, k_coefficient / (diag_coefficient * self.capacity))
+    def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess):
+        """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` with the ``which`` ("high"/"low") operator."""
+        solver = self.solver if which == "high" else self.low_solver
+        return solver.solve(self._lhs(which, diag_coefficient, k_coefficient), rhs, guess)
 
     # --- the step --------------------------------------------------------------------------
 
     def step(self, u, dt: float):
         """u^{n+1} from u^n; raises :class:`StepFailed` (u untouched) when a solve fails."""
-        if self.scheme == "tr_bdf2":
-            x = self._tr_bdf2(u, dt)
-        elif self.theta == 0.0:
-            x = u + dt * (self.source - self.k_mat @ u) / self.capacity
-            if self.limiter is not None:
-                x_low = u + dt * (self._low[1] - self._low[0] @ u) / self.capacity
-                x = self.limiter.combine(x, x_low, dt / self.capacity, base_high=u, base_low=u)
+        if self.limiter is None:
+            x = self._high_order_step(u, dt)[0]
         else:
-            theta = self.theta
-            rhs = self.capacity / dt * u + self.source
-            if theta < 1.0:
-                rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
-            x = self._implicit_stage(1.0 / dt, theta, rhs, u)
+            x = self._limited_step(u, dt)
         if not np.all(np.isfinite(x)):
             bad = int(np.flatnonzero(~np.isfinite(x))[0])
             raise StepFailed(f"{self.component}: a non-finite temperature at unknown {bad} after a step of {dt:.6g} s")
         return x
 
-    def _tr_bdf2(self, u, dt):
-        c2 = 2.0 / (GAMMA * dt)
-        rhs_tr = self.capacity * c2 * u - self.k_mat @ u + 2.0 * self.source
-        u_star = self._implicit_stage(c2, 1.0, rhs_tr, u)
-        rhs_bdf2 = self.capacity * c2 * (TR_BDF2_A * u_star - TR_BDF2_B * u) + self.source
-        return self._implicit_stage(c2, 1.0, rhs_bdf2, u_star)
+    def _high_order_step(self, u, dt):
+        """(x, states): the scheme's step with the (corrected) operator and its ``[(w_k, v_k)]``,
+        :math:`C (x - u)/\\Delta t = \\sum_k w_k f(v_k)`."""
+        if self.scheme == "tr_bdf2":
+            c2 = 2.0 / (GAMMA * dt)
+            rhs_tr = self.capacity * c2 * u - self.k_mat @ u + 2.0 * self.source
+            u_star = self._solve("high", c2, 1.0, rhs_tr, u)
+            rhs_bdf2 = self.capacity * c2 * (TR_BDF2_A * u_star - TR_BDF2_B * u) + self.source
+            x = self._solve("high", c2, 1.0, rhs_bdf2, u_star)
+            w = 0.5 * GAMMA * TR_BDF2_A
+            return x, [(w, u), (w, u_star), (0.5 * GAMMA, x)]
+        if self.theta == 0.0:
+            return u + dt * (self.source - self.k_mat @ u) / self.capacity, [(1.0, u)]
+        theta = self.theta
+        rhs = self.capacity / dt * u + self.source
+        if theta < 1.0:
+            rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
+        x = self._solve("high", 1.0 / dt, theta, rhs, u)
+        return x, ([(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)])
+
+    def _limited_step(self, u, dt):
+        """The high-order step limited against the two-point backward-Euler (explicit: forward-Euler) step."""
+        k_low, s_low = self._low
+        if self.theta == 0.0 and self.scheme != "tr_bdf2":
+            x_low = u + dt * (s_low - k_low @ u) / self.capacity
+            low_states = [(1.0, u)]
+        else:
+            x_low = self._solve("low", 1.0 / dt, 1.0, self.capacity / dt * u + s_low, u)
+            low_states = [(1.0, x_low)]
+        try:
+            x_high, high_states = self._high_order_step(u, dt)
+        except StepFailed as err:
+            self.high_order_failures += 1
+            log.warning("%s; the two-point solution is taken for this step", err)
+            return x_low
+        return self.limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u)
 
     @property
     def factorizations(self) -> int:
