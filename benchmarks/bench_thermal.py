@@ -3,6 +3,7 @@
 
     python benchmarks/bench_thermal.py                  # up to 1e6 cells
     python benchmarks/bench_thermal.py --max-cells 2e5  # skip the largest box
+    python benchmarks/bench_thermal.py --solvers-only   # only the implicit-step solver table (30k/300k/1M)
 
 Timings are wall-clock, single process; ``assemble`` is the operator build (once per mesh or property
 change), ``setup`` the LU factorisation (direct) and is paid once per step size.
@@ -14,6 +15,8 @@ import argparse
 import time
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from cosim.component import BuildContext
 from cosim.fields import FieldStore
@@ -21,6 +24,7 @@ from cosim.materials import Material
 from cosim.mesh import SharedMesh
 from solvers.thermal import create_fem, create_fvm
 from solvers.thermal.fourier import bar_cooling_fourier_series
+from solvers.thermal.linear_solvers import ITERATIVE_RTOL, jacobi_bicgstab
 
 SOLID = Material(density=2422.74, thermal_conductivity=3.357, heat_capacity=929.51)  # the §3 equivalent solid
 ALPHA = 3.357 / (929.51 * 2422.74)
@@ -109,11 +113,64 @@ def equal_error():
         print(f"at {target} K: fvm {costs['fvm']:.2f} s, fem {costs['fem']:.2f} s (log-log fit of wall time vs error)")
 
 
+def implicit_step_solvers(max_cells: float):
+    """The backward-Euler step (dt = 20 x the explicit limit) at 30k, 300k and 1M cells: the former
+    Jacobi-BiCGSTAB and LU against the AMG-preconditioned Krylov solves, with the linear and the
+    monotone (two solves per step) correction."""
+    print("\nImplicit step (backward Euler, dt = 20 x explicit limit) on structured boxes, by linear solver")
+    print(f"{'cells':>9}  {'solver':<46} {'ms/step':>9} {'setup s':>8} {'iter/step':>9}")
+    options = {"initial_temperature": 323.16, "boundary": ENDS}
+    for n in (17, 37, 55):
+        cells = 6 * n**3
+        if cells > max_cells:
+            print(f"{cells:>9}  skipped (--max-cells)")
+            continue
+        mesh = SharedMesh.structured_box([[0, 0, 0], [0.01, 0.01, 0.01]], (n, n, n))
+        explicit, _ = build(create_fvm, mesh, {**options, "scheme": "explicit", "correction_limiter": "none"})
+        dt = 20 * explicit.max_dt()
+        scheme = explicit._scheme
+        lhs = (sp.diags(scheme.capacity / dt) + scheme.k_mat).tocsr()
+        rhs = scheme.capacity / dt * explicit.u + scheme.source
+        del explicit
+        # the former iterative path: Jacobi-preconditioned BiCGSTAB on the corrected matrix
+        t0 = time.perf_counter()
+        _, its = jacobi_bicgstab(lhs, rhs, rhs * dt / scheme.capacity, 1.0 / lhs.diagonal(), ITERATIVE_RTOL)
+        print(f"{cells:>9}  {'BiCGSTAB + Jacobi (former), linear correction':<46} {(time.perf_counter() - t0) * 1e3:>9.0f} "
+              f"{0.0:>8.2f} {its:>9}")
+        if cells <= 4e4:
+            t0 = time.perf_counter()
+            lu = spla.splu(sp.csc_matrix(lhs))
+            setup = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            lu.solve(rhs)
+            print(f"{cells:>9}  {'sparse LU (SuperLU), linear correction':<46} {(time.perf_counter() - t0) * 1e3:>9.0f} "
+                  f"{setup:>8.2f} {'':>9}")
+        else:
+            print(f"{cells:>9}  {'sparse LU (SuperLU)':<46} {'skipped: 3D LU fill (minutes, GBs)':>28}")
+        del lhs
+        for label, extra in (("AMG + Krylov, linear correction", {"correction_limiter": "none"}),
+                             ("AMG + Krylov, monotone correction (2 solves)", {})):
+            comp, _ = build(create_fvm, mesh, {**options, "scheme": "implicit", "linear_solver": "iterative", **extra})
+            t0 = time.perf_counter()
+            comp.step(dt)  # builds the hierarchies
+            setup = time.perf_counter() - t0
+            it0 = comp._scheme.iterations
+            steps = 5 if cells < 5e5 else 2
+            per_step = time_steps(comp, dt, steps)
+            its = (comp._scheme.iterations - it0) / (steps + 1)
+            print(f"{cells:>9}  {label:<46} {per_step * 1e3:>9.0f} {setup:>8.2f} {its:>9.1f}")
+            del comp
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-cells", type=float, default=1.1e6)
     parser.add_argument("--skip-bar", action="store_true")
+    parser.add_argument("--solvers-only", action="store_true")
     args = parser.parse_args(argv)
+    implicit_step_solvers(args.max_cells)
+    if args.solvers_only:
+        return
     per_cell_step(args.max_cells)
     if not args.skip_bar:
         equal_error()

@@ -100,6 +100,9 @@ class BarResult:
     reference_consistent: np.ndarray | None = None  #: Fourier series with mean(lambda) / mean(rho c_p) [K]
     consistent_diffusivity: float = float("nan")  #: that diffusivity [m^2/s]
     max_deviation_consistent: float = float("nan")  #: max |temperature - reference_consistent| [K]
+    own: "MeshDiffusivity | None" = None  #: the mesh's own effective conductivity and mean rho c_p
+    reference_own: np.ndarray | None = None  #: Fourier series with the mesh's own diffusivity [K]
+    max_deviation_own: float = float("nan")  #: max |temperature - reference_own| [K]
 
 
 def run_heat_diffusion_bar(mesh, *, solid: Material | None = None, water=WATER, backend: str = "fvm",
@@ -172,10 +175,85 @@ def centre_line_comparison(mesh, cell_temperature, solid, water, duration, backe
     consistent = effective.thermal_conductivity / float(np.dot(mesh.volumes, rho_c) / mesh.volumes.sum())
     reference_consistent = bar_cooling_fourier_series(z, duration, length, T_INITIAL, T_ENDS, consistent)
     deviation_consistent = float(np.abs(temperature - reference_consistent).max())
+    # the mesh's own effective diffusivity: steady-state conductivity of the discrete operator over mean rho c_p
+    own = mesh_diffusivity(mesh, solid, water, backend)
+    reference_own = bar_cooling_fourier_series(z, duration, length, T_INITIAL, T_ENDS, own.diffusivity)
     log.info("heat_diffusion_bar: porosity %.4f, max deviation %.3f K (paper: %.2f K)", porosity, deviation, PAPER_MAX_DEVIATION)
     return BarResult(z, temperature, reference, deviation, porosity, solid, effective, backend=backend,
                      reference_consistent=reference_consistent, consistent_diffusivity=consistent,
-                     max_deviation_consistent=deviation_consistent)
+                     max_deviation_consistent=deviation_consistent, own=own, reference_own=reference_own,
+                     max_deviation_own=float(np.abs(temperature - reference_own).max()))
+
+
+def effective_conductivity(mesh, cell_conductivity, backend: str = "fvm") -> float:
+    """The mesh's own effective conductivity [W/(m K)] along z: the steady heat flow Q [W] between the
+    zmin face held at 1 K and the zmax face at 0 K (adiabatic sides) of the discrete operator,
+    :math:`\\lambda_{mesh} = Q L / (A \\, \\Delta T)` (like the hydraulic permeability of the pore network).
+
+    ``fvm``: the finite volumes with the (linear) non-orthogonal correction, Q through the zmin faces;
+    ``fem``: P1 elements, Q the reaction at the zmin nodes. Between the harmonic and the arithmetic
+    (eq. 14) mean of ``cell_conductivity`` (the Wiener bounds) for any arrangement of the phases.
+    """
+    import scipy.sparse.linalg as spla
+
+    from solvers.thermal.finite_volume_operator import TEMPERATURE, boundary_face_conditions, conduction_parts
+    from solvers.thermal.options import parse_options
+
+    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 1.0},
+                                       "zmax": {"kind": "temperature", "value": 0.0}}}).boundary
+    kind, value = boundary_face_conditions(mesh, held)
+    lam = np.asarray(cell_conductivity, dtype=np.float64)
+    lo, hi = mesh.box
+    length, area = hi[2] - lo[2], (hi[0] - lo[0]) * (hi[1] - lo[1])
+    zmin = mesh.boundary_faces("zmin")
+    if backend == "fvm":
+        parts = conduction_parts(mesh, lam, kind, value, correction=True)
+        k_mat, s = parts.linear_matrix()
+        t = spla.splu(k_mat.tocsc()).solve(s)
+        h_b, c_b = parts.correction_bnd
+        into = parts.boundary_conductance * (parts.held - parts.select @ t) - (h_b @ t + c_b)
+        flow = float(into[np.isin(parts.dirichlet, zmin)].sum())
+    elif backend == "fem":
+        from solvers.thermal.fem import p1_conduction_matrix
+
+        k_full = p1_conduction_matrix(mesh.nodes, mesh.cells, lam)
+        fixed = np.full(len(mesh.nodes), np.nan)
+        fixed[mesh.boundary_nodes[kind == TEMPERATURE].ravel()] = np.repeat(value[kind == TEMPERATURE], 3)
+        is_fixed = np.isfinite(fixed)
+        free = np.flatnonzero(~is_fixed)
+        t = np.where(is_fixed, fixed, 0.0)
+        t[free] = spla.splu(k_full[free][:, free].tocsc()).solve(-(k_full[free][:, is_fixed] @ fixed[is_fixed]))
+        hot = np.zeros(len(mesh.nodes), dtype=bool)
+        hot[mesh.boundary_nodes[zmin].ravel()] = True
+        flow = float((k_full @ t)[hot].sum())
+    else:
+        raise ValueError(f"backend must be 'fvm' or 'fem', got {backend!r}")
+    return flow * length / area
+
+
+@dataclass
+class MeshDiffusivity:
+    """What :func:`mesh_diffusivity` measured."""
+
+    conductivity: float  #: the mesh's own lambda (steady solve) [W/(m K)]
+    arithmetic: float  #: eq. 14 volume mean of lambda (upper Wiener bound) [W/(m K)]
+    harmonic: float  #: volume harmonic mean (lower Wiener bound) [W/(m K)]
+    heat_capacity: float  #: volume mean of rho c_p that the cells store [J/(m^3 K)]
+
+    @property
+    def diffusivity(self) -> float:
+        """:math:`\\lambda_{mesh} / \\overline{\\rho c_p}` [m^2/s]."""
+        return self.conductivity / self.heat_capacity
+
+
+def mesh_diffusivity(mesh, solid: Material, water=WATER, backend: str = "fvm") -> MeshDiffusivity:
+    """The mesh's own effective diffusivity: :func:`effective_conductivity` over the volume mean of rho c_p."""
+    fluid = mesh.cell_kind == FLUID
+    lam = np.where(fluid, water["thermal_conductivity"], solid.thermal_conductivity)
+    rho_c = np.where(fluid, water["density"] * water["heat_capacity"], solid.density * solid.heat_capacity)
+    v = mesh.volumes / mesh.volumes.sum()
+    return MeshDiffusivity(effective_conductivity(mesh, lam, backend), float(v @ lam), float(1.0 / (v @ (1.0 / lam))),
+                           float(v @ rho_c))
 
 
 def plot_centre_line(result: BarResult, path, duration: float = DURATION) -> Path:
@@ -190,6 +268,9 @@ def plot_centre_line(result: BarResult, path, duration: float = DURATION) -> Pat
     if result.reference_consistent is not None:
         ax.plot(result.z * 1e3, result.reference_consistent, "k--", lw=1,
                 label=f"Fourier series, α = mean λ / mean ρc_p = {result.consistent_diffusivity:.4g} m²/s")
+    if result.reference_own is not None:
+        ax.plot(result.z * 1e3, result.reference_own, "C0:", lw=1.2,
+                label=f"Fourier series, the mesh's own α = λ_mesh / mean ρc_p = {result.own.diffusivity:.4g} m²/s")
     ax.plot(result.z * 1e3, result.temperature, "C3.", ms=3, label=f"mesoscale model ({result.backend})")
     ax.set_xlabel("position along the vertical centre line z [mm]")
     ax.set_ylabel("temperature [K]")
@@ -226,5 +307,7 @@ def report(path, scene) -> BarResult:
     result.png = plot_centre_line(result, Path(path).with_suffix(".png"), float(data["time"][-1]))
     print(f"porosity {result.porosity:.4f}, {mesh.n_cells} cells; largest deviation from the Fourier series "
           f"with eq. 13-14: {result.max_deviation:.3f} K (paper: {PAPER_MAX_DEVIATION} K); with the energy-consistent "
-          f"diffusivity mean(lambda)/mean(rho c_p): {result.max_deviation_consistent:.3f} K; plot: {result.png}")
+          f"diffusivity mean(lambda)/mean(rho c_p): {result.max_deviation_consistent:.3f} K; with the mesh's own "
+          f"conductivity (steady solve) {result.own.conductivity:.4f} W/(m K) (eq. 14 mean {result.own.arithmetic:.4f}, "
+          f"harmonic bound {result.own.harmonic:.4f}): {result.max_deviation_own:.3f} K; plot: {result.png}")
     return result

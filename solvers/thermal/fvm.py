@@ -48,7 +48,7 @@ class FiniteVolumeHeat(ThermalComponentBase):
             )
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
         limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
-        limiter = CorrectionLimiter(parts, advection) if limited else None
+        limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
         return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):

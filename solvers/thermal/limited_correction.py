@@ -19,8 +19,8 @@ difference is a divergence of face fluxes,
 backward Euler, the mean of :math:`Q^H(u^n)` and :math:`Q^H(x^H)` for Crank–Nicolson). The result
 is :math:`x = x^L - \\frac{\\Delta t}{C} \\mathrm{div}(\\alpha F)` with Zalesak's face weights
 :math:`\\alpha_f \\in [0, 1]`: the increments into and out of each cell are scaled so that
-:math:`x_i` stays between the least and the largest :math:`x^L` of the cell, its face neighbours and
-its held faces. Thus :math:`\\alpha = 1` (smooth fields, nothing to limit) gives :math:`x^H`
+:math:`x_i` stays between the least and the largest :math:`x^L` (or :math:`u^n`) of the cells
+sharing a node with it and its held faces. Thus :math:`\\alpha = 1` (smooth fields, nothing to limit) gives :math:`x^H`
 exactly; the result never leaves the low-order solution's local range, so there are no new extrema
 at any conductivity contrast and step (with every implicit scheme: the ringing of Crank–Nicolson
 and of TR-BDF2's trapezoidal stage in the stiff small cells is cut too); and energy is conserved
@@ -33,6 +33,11 @@ scheme is limited against the explicit two-point step (monotone within its Fouri
 from __future__ import annotations
 
 import numpy as np
+
+#: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
+#: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
+#: increments separately) takes only a fraction of them; each further pass applies part of the rest
+PASSES = 20
 
 
 def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cells):
@@ -65,8 +70,11 @@ class CorrectionLimiter:
     """The monotone combination of a high- and a low-order stage solution (see the module docstring)
     over :class:`~solvers.thermal.finite_volume_operator.ConductionParts` with the correction."""
 
-    def __init__(self, parts, advection=None):
+    def __init__(self, parts, advection=None, passes: int = PASSES, cells=None, n_nodes: int = 0):
         self.parts = parts
+        self.passes = int(passes)
+        self.cells = None if cells is None else np.asarray(cells)  #: (M, 4) node indices, for the bounds
+        self.n_nodes = int(n_nodes)
         self.advection = advection  #: the upwind advection matrix (M, M) or None
         div = parts.div.tocsr()
         # the two cells of each interior face: +1 at a, -1 at b
@@ -123,22 +131,42 @@ class CorrectionLimiter:
         if x_old is not None:  # also allow the range of the step's start (within the global range, too)
             lower_old, upper_old = self.local_bounds(x_old)
             lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
-        alpha = zalesak_weights((d_a, d_b), cells_a, cells_b, base, lower, upper, len(x_low))
-        self.weights_min = float(alpha.min()) if len(alpha) else 1.0
-        self.limited_faces = int(np.count_nonzero(alpha < 1.0))
         n = len(x_low)
         inner = cells_b >= 0
-        change = -np.bincount(cells_a, alpha * d_a, n) + np.bincount(cells_b[inner], (alpha * d_b)[inner], n)
-        return base + change
+        x = base
+        taken = np.zeros(len(flux))
+        for _ in range(self.passes):  # iterative limiting: each pass applies what the last one left
+            remaining = 1.0 - taken
+            alpha = zalesak_weights((remaining * d_a, remaining * d_b), cells_a, cells_b, x, lower, upper, n)
+            step = alpha * remaining
+            x = x - np.bincount(cells_a, step * d_a, n) + np.bincount(cells_b[inner], (step * d_b)[inner], n)
+            taken = taken + step
+            if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
+                break
+        self.weights_min = float(taken.min()) if len(taken) else 1.0
+        self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+        return x
 
     def local_bounds(self, x):
-        """Least and largest value (M,) of x over each cell, its face neighbours and its held faces [K]."""
-        lower, upper = x.copy(), x.copy()
-        a, b = self.cell_a, self.cell_b
-        np.minimum.at(lower, a, x[b])
-        np.minimum.at(lower, b, x[a])
-        np.maximum.at(upper, a, x[b])
-        np.maximum.at(upper, b, x[a])
+        """Least and largest value (M,) of x over each cell's vertex neighbourhood (every cell that
+        shares a node with it: the reach of the correction's least-squares stencil, so that a linear
+        field lies within its bounds on skewed tetrahedra too) and its held faces [K]."""
+        if self.cells is None:  # no node lists: the face neighbours
+            lower, upper = x.copy(), x.copy()
+            a, b = self.cell_a, self.cell_b
+            np.minimum.at(lower, a, x[b])
+            np.minimum.at(lower, b, x[a])
+            np.maximum.at(upper, a, x[b])
+            np.maximum.at(upper, b, x[a])
+        else:
+            nodes = self.cells.ravel()
+            values = np.repeat(x, self.cells.shape[1])
+            node_low = np.full(self.n_nodes, np.inf)
+            node_high = np.full(self.n_nodes, -np.inf)
+            np.minimum.at(node_low, nodes, values)
+            np.maximum.at(node_high, nodes, values)
+            lower = node_low[self.cells].min(axis=1)
+            upper = node_high[self.cells].max(axis=1)
         np.minimum.at(lower, self.cell_d, self.parts.held)
         np.maximum.at(upper, self.cell_d, self.parts.held)
         return lower, upper

@@ -72,3 +72,28 @@ def test_the_scene_runs_through_the_command_line_at_a_small_size(tmp_path, capsy
     printed = capsys.readouterr().out
     assert "largest deviation from the Fourier series" in printed
     assert out.exists() and out.with_suffix(".xdmf").exists() and out.with_suffix(".png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("backend", ["fvm", "fem"])
+def test_effective_conductivity_of_layers_is_the_wiener_bound(backend):
+    """The steady-state conductivity of the discrete operator: layers across the flow give the
+    harmonic mean (lower Wiener bound), layers along it the arithmetic mean of eq. 14 (upper)."""
+    from scenarios.heat_diffusion_bar import effective_conductivity
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [0.004, 0.004, 0.01]], (4, 4, 10))
+    series = np.where(mesh.centroids[:, 2] < 0.005, 1.0, 4.0)  # two slabs in series along z
+    parallel = np.where(mesh.centroids[:, 0] < 0.002, 1.0, 4.0)  # two slabs side by side
+    # measured 1.599995 (fvm: the correction's least-squares gradient across the jump) and 1.6 to
+    # 1e-13 (fem); 1e-5 relative covers the former
+    assert effective_conductivity(mesh, series, backend) == pytest.approx(1.0 / (0.5 / 1.0 + 0.5 / 4.0), rel=1e-5)
+    assert effective_conductivity(mesh, parallel, backend) == pytest.approx(2.5, rel=1e-12)  # exact: linear field
+    assert effective_conductivity(mesh, np.full(mesh.n_cells, 3.0), backend) == pytest.approx(3.0, rel=1e-12)
+
+
+def test_the_report_gives_the_mesh_own_diffusivity(result):
+    own = result.own
+    # Wiener bounds: harmonic <= lambda_mesh <= arithmetic (eq. 14) for any arrangement of the phases
+    assert own.harmonic <= own.conductivity <= own.arithmetic
+    assert own.arithmetic == pytest.approx(PAPER_EFFECTIVE.thermal_conductivity, rel=1e-12)
+    # the series with the mesh's own diffusivity fits the mesoscale bar better than eq. 13-14's
+    assert result.max_deviation_own < result.max_deviation, (result.max_deviation_own, result.max_deviation)
