@@ -311,3 +311,56 @@ def report(path, scene) -> BarResult:
           f"conductivity (steady solve) {result.own.conductivity:.4f} W/(m K) (eq. 14 mean {result.own.arithmetic:.4f}, "
           f"harmonic bound {result.own.harmonic:.4f}): {result.max_deviation_own:.3f} K; plot: {result.png}")
     return result
+
+
+def conductivity_study(resolutions=(12, 24, 36, 48), seeds=(1, 2, 3), porosity=0.10, size=BAR_SIZE):
+    """§3 explained: the mesh's own effective conductivity (fvm and fem steady solves) against the
+    eq.-14 arithmetic mean and the harmonic bound, by mesh resolution (seed 1) and by packing (at the
+    scene's resolution 24). Prints a table; ``python -m scenarios.heat_diffusion_bar --study``."""
+    import time
+
+    from cosim.mesh import build_mesh
+    from cosim.specimen import random_packing
+
+    print(f"{'seed':>4} {'res':>4} {'cells':>8} {'phi':>6} {'lam fvm':>8} {'lam fem':>8} {'eq.14':>7} {'harm.':>7} "
+          f"{'TPFA':>7} {'s':>5}")
+    runs = [(seeds[0], r) for r in resolutions] + [(s, 24) for s in seeds[1:]]
+    for seed, resolution in runs:
+        t0 = time.perf_counter()
+        spec = random_packing(list(size), RADIUS_RANGE, porosity=porosity, overlap=0.6, cut=True, seed=seed)
+        mesh = build_mesh(spec, resolution, seed=seed)
+        phi = mesh_porosity(mesh)
+        solid = paper_solid(phi)
+        own = {b: mesh_diffusivity(mesh, solid, WATER, b) for b in ("fvm", "fem")}
+        fluid = mesh.cell_kind == FLUID
+        lam = np.where(fluid, WATER["thermal_conductivity"], solid.thermal_conductivity)
+        tpfa = _two_point_conductivity(mesh, lam)
+        print(f"{seed:>4} {resolution:>4} {mesh.n_cells:>8} {phi:>6.4f} {own['fvm'].conductivity:>8.4f} "
+              f"{own['fem'].conductivity:>8.4f} {own['fvm'].arithmetic:>7.4f} {own['fvm'].harmonic:>7.4f} {tpfa:>7.4f} "
+              f"{time.perf_counter() - t0:>5.0f}", flush=True)
+
+
+def _two_point_conductivity(mesh, lam) -> float:
+    """:func:`effective_conductivity` of the plain two-point flux (no correction), for comparison."""
+    import scipy.sparse.linalg as spla
+
+    from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_parts
+    from solvers.thermal.options import parse_options
+
+    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 1.0},
+                                       "zmax": {"kind": "temperature", "value": 0.0}}}).boundary
+    kind, value = boundary_face_conditions(mesh, held)
+    parts = conduction_parts(mesh, lam, kind, value, correction=False)
+    k_mat, s = parts.linear_matrix()
+    t = spla.splu(k_mat.tocsc()).solve(s)
+    into = parts.boundary_conductance * (parts.held - parts.select @ t)
+    lo, hi = mesh.box
+    flow = float(into[np.isin(parts.dirichlet, mesh.boundary_faces("zmin"))].sum())
+    return flow * (hi[2] - lo[2]) / ((hi[0] - lo[0]) * (hi[1] - lo[1]))
+
+
+if __name__ == "__main__":
+    import sys
+
+    if "--study" in sys.argv:
+        conductivity_study()

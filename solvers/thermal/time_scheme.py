@@ -127,13 +127,13 @@ class TimeScheme:
             raise StepFailed(f"{self.component}: a non-finite temperature at unknown {bad} after a step of {dt:.6g} s")
         return x
 
-    def _high_order_step(self, u, dt):
+    def _high_order_step(self, u, dt, guess=None):
         """(x, states): the scheme's step with the (corrected) operator and its ``[(w_k, v_k)]``,
         :math:`C (x - u)/\\Delta t = \\sum_k w_k f(v_k)`."""
         if self.scheme == "tr_bdf2":
             c2 = 2.0 / (GAMMA * dt)
             rhs_tr = self.capacity * c2 * u - self.k_mat @ u + 2.0 * self.source
-            u_star = self._solve("high", c2, 1.0, rhs_tr, u)
+            u_star = self._solve("high", c2, 1.0, rhs_tr, u if guess is None else 0.5 * (u + guess))
             rhs_bdf2 = self.capacity * c2 * (TR_BDF2_A * u_star - TR_BDF2_B * u) + self.source
             x = self._solve("high", c2, 1.0, rhs_bdf2, u_star)
             w = 0.5 * GAMMA * TR_BDF2_A
@@ -144,7 +144,7 @@ class TimeScheme:
         rhs = self.capacity / dt * u + self.source
         if theta < 1.0:
             rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
-        x = self._solve("high", 1.0 / dt, theta, rhs, u)
+        x = self._solve("high", 1.0 / dt, theta, rhs, u if guess is None else guess)
         return x, ([(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)])
 
     def _limited_step(self, u, dt):
@@ -157,7 +157,7 @@ class TimeScheme:
             x_low = self._solve("low", 1.0 / dt, 1.0, self.capacity / dt * u + s_low, u)
             low_states = [(1.0, x_low)]
         try:
-            x_high, high_states = self._high_order_step(u, dt)
+            x_high, high_states = self._high_order_step(u, dt, guess=x_low)  # x_low: a close first guess
         except StepFailed as err:
             self.high_order_failures += 1
             log.warning("%s; the two-point solution is taken for this step", err)

@@ -42,19 +42,25 @@ def component(mesh, solver, **extra):
 
 
 @pytest.mark.parametrize("scheme", ["implicit", "tr_bdf2"])
-def test_multigrid_krylov_agrees_with_lu(scheme):
+@pytest.mark.parametrize("limiter", ["none", "monotone"])
+def test_multigrid_krylov_agrees_with_lu(scheme, limiter):
     mesh = porous_bar()
-    direct, iterative = component(mesh, "direct", scheme=scheme), component(mesh, "iterative", scheme=scheme)
+    direct = component(mesh, "direct", scheme=scheme, correction_limiter=limiter)
+    iterative = component(mesh, "iterative", scheme=scheme, correction_limiter=limiter)
     for _ in range(3):
         direct.step(0.05)
         iterative.step(0.05)
-    # a relative residual of 1e-10 times the condition number (~1e4 at contrast 70 and dt = 0.05 s) of
-    # ~300 K: ~3e-4 K at worst; measured 1.7e-6 K; 1e-5 K keeps a factor 6 over it
-    np.testing.assert_allclose(iterative.cell_temperature(), direct.cell_temperature(), rtol=0, atol=1e-5)
+    # the solves alone (linear correction): a relative residual of 1e-10 times the condition number
+    # (~1e4 at contrast 70, dt = 0.05 s) of ~300 K; measured 2.5e-7 K (implicit), 9e-8 K (tr_bdf2).
+    # With the limiter, its face weights depend on the solutions, and a 1e-7 K difference moves a
+    # weight that was at a bound: measured 1.1e-5 K / 3.9e-6 K
+    tolerance = 1e-6 if limiter == "none" else 1e-4
+    np.testing.assert_allclose(iterative.cell_temperature(), direct.cell_temperature(), rtol=0, atol=tolerance)
     solver = iterative.solver
     assert solver.iterations > 0 and solver.hierarchies == 1 and solver.factorizations == 0
-    assert iterative._scheme.low_solver.hierarchies == 1  # one hierarchy per operator, reused over the steps
     assert iterative._scheme.high_order_failures == 0
+    if limiter == "monotone":
+        assert iterative._scheme.low_solver.hierarchies == 1  # one hierarchy per operator, reused over the steps
 
 
 def test_symmetric_operators_use_conjugate_gradients():
