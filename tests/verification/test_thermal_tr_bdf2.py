@@ -35,14 +35,13 @@ def test_order_two(backend, extra):
 
 
 def test_order_two_with_the_monotone_correction():
-    # the limiter acts in the first steps after the temperature jump at the held ends (where the
-    # two-point backward-Euler bounds are tight), so the largest steps lose a little: measured errors
-    # 3.2e-3 ... 1.8e-5 K (fitted order 2.49) against 1.2e-3 ... 1.8e-5 K unlimited
+    # the limiter (vertex-neighbourhood bounds, iterated) leaves the smooth bar alone: measured errors
+    # 1.16e-3 ... 1.78e-5 K, order 2.008, the unlimited scheme's to 1e-8 K
     errors = time_errors("fvm", DTS)
     linear = time_errors("fvm", DTS[-1:], correction_limiter="none")
     order = np.polyfit(np.log(DTS), np.log(errors), 1)[0]
-    assert order > 1.9, (order, errors)  # at least second order
-    assert errors[-1] < 1.1 * linear[-1], (errors[-1], linear[-1])  # 10%: the same error at the smallest step
+    assert abs(order - 2.0) < 0.05, (order, errors)  # as the unlimited scheme
+    assert errors[-1] < 1.01 * linear[-1], (errors[-1], linear[-1])  # 1%: the same error at the smallest step
 
 
 @pytest.mark.parametrize("backend", ["fvm", "fem"])
@@ -54,9 +53,9 @@ def test_no_ringing_at_a_large_step(backend):
     reference = bar_cooling_fourier_series(mesh.centroids[:, 2], 3 * dt, LENGTH, T_INITIAL, T_END, DIFFUSIVITY)
     t = run(FACTORIES[backend], mesh, {**OPTIONS, "scheme": "tr_bdf2"}, 3 * dt, dt).cell_temperature()
     assert t.min() >= T_END - 1e-9 and t.max() <= T_INITIAL + 1e-9  # 1e-9 K: solver round-off
-    # measured 0.14 K (fem) and 1.64 K (fvm: the limiter holds it to the backward-Euler range, BE's own
-    # error is 1.30 K); against 7.2 K (fvm) and 10.6 K (fem) for Crank-Nicolson
-    assert np.abs(t - reference).max() < 2.0
+    # measured 0.14 K (fem) and 0.12 K (fvm; 0.27 K without the limiter), backward Euler 1.30 K,
+    # Crank-Nicolson 7.2 K (fvm, unlimited) and 10.6 K (fem); 0.5 K separates TR-BDF2 from both
+    assert np.abs(t - reference).max() < 0.5
     cn = run(FACTORIES[backend], mesh, {**OPTIONS, "scheme": "crank_nicolson", "correction_limiter": "none"}, 3 * dt, dt)
     assert cn.cell_temperature().min() < T_END - 1.0  # the test can fail: Crank-Nicolson rings here
 
