@@ -29,7 +29,12 @@ Two modelling facts make the mesoscale bar deviate from the Fourier series even 
 (the paper reports 0.98 K): the arithmetic mean of eq. 14 is the upper (Wiener) bound of the
 composite's conductivity, and :math:`\\rho_{eff} c_{p,eff}` of eq. 14 differs from the volume mean of
 :math:`\\rho c_p` that the cells store, by :math:`\\phi(\\rho_{eff} - \\rho_w)(c_{p,w} - c_{p,eff})`
-(2.8% at φ = 0.05). Both vanish as φ → 0.
+(2.8% at φ = 0.05). Both vanish as φ → 0. The report therefore also measures the mesh's own
+effective conductivity (:func:`effective_conductivity`: a steady solve between the two held faces,
+like the pore network's permeability) and compares the transient with the series of that
+conductivity over the volume mean of :math:`\\rho c_p` (:func:`mesh_diffusivity`); on the scene's
+packing it is 3.13–3.17 W/(m K) with the finite volumes and 3.30–3.26 with P1 elements (rising and
+falling with the resolution), against eq. 14's 3.357 (:func:`conductivity_study`, ``docs/thermal.md``).
 
 **Bar size.** The paper does not give it. The cooling front after 100 s is
 :math:`\\sqrt{\\alpha t} = 12.2` mm. We recommend a 10 × 10 × 50 mm bar (z the long axis) of spheres
