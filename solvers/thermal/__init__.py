@@ -2,7 +2,8 @@
 cross-check (``thermal.fem``), with the same options (:class:`~solvers.thermal.options.ThermalOptions`)
 and the same Component contract.
 
-Reads (only what the scene wires): ``channel.mass_flux`` when advection is on;
+Reads (only what the scene wires): ``channel.mass_flux``, ``contact_channel.mass_flux`` and
+``boundary.mass_flux`` when advection is on (thermal.fvm);
 ``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density`` when the fluid comes from
 hydraulics. Writes ``cell.temperature`` and ``particle.temperature`` (volume mean of each
 particle's solid cells).

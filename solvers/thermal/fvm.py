@@ -5,7 +5,8 @@ One unknown per tetrahedron (SOLID and FLUID alike), :math:`C_i dT_i/dt = s_i - 
 - conduction in every cell, two-point flux with harmonic face conductance plus (by default) the
   least-squares non-orthogonal correction (:mod:`solvers.thermal.finite_volume_operator`);
 - the correction limited to a monotone one by default (:mod:`solvers.thermal.limited_correction`):
-  no new extrema at any conductivity contrast and step of the implicit scheme;
+  each step bounded by a two-point backward-Euler step, so no new extrema at any conductivity
+  contrast and step, with every time scheme;
 - in FLUID cells, the homogenised pore fluid (paper eq. 4–7) and, when advection is on, upwind
   advection of enthalpy through channels and contact channels, and the enthalpy of the fluid that
   enters through a boundary face: at the face's held temperature where it has one, else at its
