@@ -4,6 +4,7 @@
     python benchmarks/bench_thermal.py                  # up to 1e6 cells
     python benchmarks/bench_thermal.py --max-cells 2e5  # skip the largest box
     python benchmarks/bench_thermal.py --solvers-only   # only the implicit-step solver table (30k/300k/1M)
+    python benchmarks/bench_thermal.py --solvers-only --boxes 55   # its 1M-cell row alone
 
 Timings are wall-clock, single process; ``assemble`` is the operator build (once per mesh or property
 change), ``setup`` the LU factorisation (direct) and is paid once per step size.
@@ -113,14 +114,14 @@ def equal_error():
         print(f"at {target} K: fvm {costs['fvm']:.2f} s, fem {costs['fem']:.2f} s (log-log fit of wall time vs error)")
 
 
-def implicit_step_solvers(max_cells: float):
+def implicit_step_solvers(max_cells: float, sizes=(17, 37, 55)):
     """The backward-Euler step (dt = 20 x the explicit limit) at 30k, 300k and 1M cells: the former
     Jacobi-BiCGSTAB and LU against the AMG-preconditioned Krylov solves, with the linear and the
     monotone (two solves per step) correction."""
     print("\nImplicit step (backward Euler, dt = 20 x explicit limit) on structured boxes, by linear solver")
     print(f"{'cells':>9}  {'solver':<46} {'ms/step':>9} {'setup s':>8} {'iter/step':>9}")
     options = {"initial_temperature": 323.16, "boundary": ENDS}
-    for n in (17, 37, 55):
+    for n in sizes:
         cells = 6 * n**3
         if cells > max_cells:
             print(f"{cells:>9}  skipped (--max-cells)")
@@ -167,8 +168,10 @@ def main(argv=None):
     parser.add_argument("--max-cells", type=float, default=1.1e6)
     parser.add_argument("--skip-bar", action="store_true")
     parser.add_argument("--solvers-only", action="store_true")
+    parser.add_argument("--boxes", type=int, nargs="+", default=[17, 37, 55],
+                        help="solver table: boxes of n^3 hexahedra (6 n^3 cells); default 17 37 55 (30k, 300k, 1M)")
     args = parser.parse_args(argv)
-    implicit_step_solvers(args.max_cells)
+    implicit_step_solvers(args.max_cells, args.boxes)
     if args.solvers_only:
         return
     per_cell_step(args.max_cells)
