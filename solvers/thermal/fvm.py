@@ -21,12 +21,15 @@ import numpy as np
 
 from solvers.thermal.component_base import ThermalComponentBase
 from solvers.thermal.finite_volume_operator import (
+    FLUX,
     TEMPERATURE,
     boundary_face_conditions,
     conduction_parts,
+    least_squares_gradient,
     upwind_advection_operator,
 )
 from solvers.thermal.limited_correction import CorrectionLimiter
+from solvers.thermal.tvd_advection import TvdCorrection
 
 
 class FiniteVolumeHeat(ThermalComponentBase):
@@ -50,6 +53,15 @@ class FiniteVolumeHeat(ThermalComponentBase):
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
         limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
         limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
+        self._explicit = None
+        channel = fluxes.get("channel.mass_flux")
+        if advection is not None and opt.advection_scheme != "upwind" and channel is not None and np.any(channel):
+            gamma = np.where(kind == FLUX, value, 0.0)
+            gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, self.lam)
+            dirichlet = np.flatnonzero(kind == TEMPERATURE)
+            k3 = np.arange(3)
+            np.add.at(g0, (3 * mesh.boundary_cell[dirichlet][:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
+            self._explicit = TvdCorrection(mesh, channel, self.cp, (gmat, g0), opt.advection_scheme)
         return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):

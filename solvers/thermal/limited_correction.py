@@ -109,7 +109,7 @@ class CorrectionLimiter:
             f_bnd = f_bnd + h_b @ v + c_b
         return np.concatenate([f_int, f_bnd])
 
-    def combine(self, x_high, x_low, factor, high_states, low_states, x_old=None):
+    def combine(self, x_high, x_low, factor, high_states, low_states, x_old=None, extra_flux=None):
         """``x`` between ``x_low`` and ``x_high``: :math:`x = x^L - \\mathrm{factor}\\, \\mathrm{div}(\\alpha F)`.
 
         ``factor`` (M,) = :math:`\\Delta t / C` [K/J]. A step writes
@@ -119,6 +119,8 @@ class CorrectionLimiter:
         :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
         flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
         flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
+        if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
+            flux[: len(extra_flux)] += extra_flux
         cells_a = np.concatenate([self.cell_a, self.cell_d])
         cells_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])
         d_a = factor[cells_a] * flux

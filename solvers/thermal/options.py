@@ -84,6 +84,11 @@ class ThermalOptions(BaseModel):
         None, description="upwind advection in fluid cells from channel.mass_flux, contact_channel.mass_flux and "
         "boundary.mass_flux (inflow enthalpy); default: on when hydraulics is"
     )
+    advection_scheme: Literal["upwind", "minmod", "van_leer"] = Field(
+        "upwind",
+        description="fvm: face temperature of the channel advection: 'upwind' (first order) or a TVD limiter "
+        "('minmod', 'van_leer': second order where smooth, as a deferred correction bounded by the monotone limiter)",
+    )
     fluid_from_hydraulics: bool | None = Field(
         None, description="read vp.liquid_fraction, vp.liquid_density, vp.gas_density; default: on when hydraulics is"
     )

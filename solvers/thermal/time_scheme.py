@@ -73,10 +73,15 @@ class TimeScheme:
         self._version = 0
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
 
-    def set_system(self, capacity, k_mat, source, limiter=None) -> None:
+    def set_system(self, capacity, k_mat, source, limiter=None, explicit=None) -> None:
+        """``explicit(u) -> (source (M,), face_flux (F,))``: a deferred correction evaluated at the
+        step's start (TVD advection), added to the source of the high-order step."""
         self.capacity = np.asarray(capacity, dtype=np.float64)
         self.k_mat = sp.csr_matrix(k_mat)
-        self.source = np.asarray(source, dtype=np.float64)
+        self.base_source = np.asarray(source, dtype=np.float64)
+        self.source = self.base_source
+        self.explicit = explicit
+        self._explicit_flux = None
         self.limiter = limiter
         self._low = None if limiter is None else limiter.low_order_matrix()
         self._symmetric = {"high": is_symmetric(self.k_mat)}
@@ -118,6 +123,9 @@ class TimeScheme:
 
     def step(self, u, dt: float):
         """u^{n+1} from u^n; raises :class:`StepFailed` (u untouched) when a solve fails."""
+        if self.explicit is not None:  # the deferred correction at u^n, constant over the step
+            extra, self._explicit_flux = self.explicit(u)
+            self.source = self.base_source + extra
         if self.limiter is None:
             x = self._high_order_step(u, dt)[0]
         else:
@@ -162,7 +170,7 @@ class TimeScheme:
             self.high_order_failures += 1
             log.warning("%s; the two-point solution is taken for this step", err)
             return x_low
-        return self.limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u)
+        return self.limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u, self._explicit_flux)
 
     @property
     def factorizations(self) -> int:

@@ -86,6 +86,8 @@ def test_options_name_the_bad_key_and_the_allowed_values():
         parse_options({"boundary": {"zmin": {"kind": "hot"}}})
     with pytest.raises(ValueError, match=r"thermal\.correction_limiter = 'vanleer'.*'monotone' or 'none'"):
         parse_options({"correction_limiter": "vanleer"})
+    with pytest.raises(ValueError, match=r"thermal\.advection_scheme = 'superbee'.*'upwind', 'minmod' or 'van_leer'"):
+        parse_options({"advection_scheme": "superbee"})
     assert parse_options({}).scheme == "implicit" and parse_options({}).correction_limiter == "monotone"
 
 
