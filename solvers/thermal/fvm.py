@@ -10,7 +10,8 @@ One unknown per tetrahedron (SOLID and FLUID alike), :math:`C_i dT_i/dt = s_i - 
 - in FLUID cells, the homogenised pore fluid (paper eq. 4–7) and, when advection is on, upwind
   advection of enthalpy through channels and contact channels, and the enthalpy of the fluid that
   enters through a boundary face: at the face's held temperature where it has one, else at its
-  cell's (no term); no advection matrix at all when every flux is zero;
+  cell's (no term); no advection matrix at all when every flux is zero; optionally TVD face
+  temperatures on the channels (:mod:`solvers.thermal.tvd_advection`);
 - boundary conditions per specimen face; theta or TR-BDF2 time stepping
   (:mod:`solvers.thermal.time_scheme`), residual-checked solves (:mod:`solvers.thermal.linear_solvers`).
 """
