@@ -1,4 +1,5 @@
-"""Time schemes of :math:`C \\, du/dt = s(u) - K(u)\\, u` (C the heat capacities [J/K], K [W/K], s [W]).
+"""Time schemes of :math:`C \\, du/dt = s - K u` (C the heat capacities [J/K], K [W/K], s [W]; a
+deferred correction such as TVD advection adds to s its value at the step's start).
 
 **Theta schemes** (``explicit`` theta = 0, ``implicit`` backward Euler theta = 1, ``crank_nicolson``
 theta = 1/2):
