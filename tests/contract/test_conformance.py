@@ -56,6 +56,7 @@ def test_dem_conforms():
     dem_dt = create({}, BuildContext(spec, [Material()])).max_dt()
     check_component(make, dt=20 * dem_dt)
 
+
 def _hydraulics(factory, dt_scale):
     """A 10-pore liquid bar, pressure held at xmin, a mass outflow at xmax; pores read the
     temperature the thermal component published at the initial exchange."""
@@ -70,6 +71,23 @@ def _hydraulics(factory, dt_scale):
                         "initial_pressure": 1e5,
                         "boundary": {"xmin": {"kind": "pressure", "value": 2e5},
                                      "xmax": {"kind": "mass_flow", "value": -1e-9}}})
+        comp.initialize(mesh, fields)
+        comp.publish(fields)
+        return comp, fields
+    return make
+
+
+def _thermal_fvm_advected(scheme):
+    def make():
+        mesh = SharedMesh.structured_box(BAR, (1, 1, 6), solid=False)
+        fields = FieldStore(mesh.entity_sizes())
+        fields.set_size("particle", 1)
+        comp = create_fvm({"initial_temperature": 323.16, "boundary": COOLED, "scheme": scheme, "advection": True},
+                          BuildContext(None, []))
+        rng = np.random.default_rng(0)
+        fields["channel.mass_flux"] = rng.normal(size=mesh.n_channels) * 1e-7
+        fields["boundary.mass_flux"] = rng.normal(size=len(mesh.boundary_cell)) * 1e-7
+        fields["contact_channel.mass_flux"] = np.zeros(0)
         comp.initialize(mesh, fields)
         comp.publish(fields)
         return comp, fields
@@ -116,3 +134,8 @@ def test_pore_temperatures_published_after_initialize_set_the_initial_state():
     fields["cell.temperature"] = np.full(mesh.n_cells, 334.15)  # later receives keep the masses
     comp.receive(fields)
     assert comp.total_masses()[0] == mass and comp.pressure.min() > 1e5 + 1e5  # sealed, heated by 1 K
+
+
+@pytest.mark.parametrize("scheme", ["tr_bdf2", "explicit"])
+def test_thermal_fvm_with_advection_and_the_monotone_correction_conforms(scheme):
+    check_component(_thermal_fvm_advected(scheme), dt=0.5)

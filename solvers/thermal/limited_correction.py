@@ -1,0 +1,174 @@
+"""A monotone non-orthogonal correction: flux-corrected transport (Boris & Book 1973; Zalesak 1979;
+implicit form after Kuzmin & Möller) between the corrected step and a two-point backward-Euler step.
+
+The linear correction of :mod:`solvers.thermal.finite_volume_operator` adds a face flux
+:math:`Q^c_f = (H T + h)_f` with a wide stencil; its matrix has positive off-diagonals, so an
+implicit step is no M-matrix and creates new extrema at high conductivity contrast (measured on a
+packing mesh with solid 420 and water 6 W/(m K): 216 K from 333.16 K cooled towards 293.16 K).
+
+A step of any scheme with the corrected operator gives the high-order :math:`x^H`; a backward-Euler
+step with the two-point flux alone gives the low-order :math:`x^L` (an M-matrix: it obeys the
+discrete maximum principle at any step, and has no ringing). Both are conservative, so their
+difference is a divergence of face fluxes,
+
+.. math:: x^H_i = x^L_i - \\frac{\\Delta t}{C_i} \\sum_{f \\ni i} \\pm F_f, \\qquad
+          F_f = \\sum_k w_k Q^H_f(v_k) - Q^L_f(x^L)
+
+(+ out of cell a, - into cell b; Dirichlet faces alike with the held value as the other side;
+:math:`\\sum_k w_k Q^H(v_k)` the scheme's mean face flux over the step, e.g. :math:`Q^H(x^H)` for
+backward Euler, the mean of :math:`Q^H(u^n)` and :math:`Q^H(x^H)` for Crank–Nicolson). The result
+is :math:`x = x^L - \\frac{\\Delta t}{C} \\mathrm{div}(\\alpha F)` with Zalesak's face weights
+:math:`\\alpha_f \\in [0, 1]`: the increments into and out of each cell are scaled so that
+:math:`x_i` stays between the least and the largest :math:`x^L` (or :math:`u^n`) of the cells
+sharing a node with it and its held faces. Thus :math:`\\alpha = 1` (smooth fields, nothing to limit) gives :math:`x^H`
+exactly; the result never leaves the low-order solution's local range, so there are no new extrema
+at any conductivity contrast and step (with every implicit scheme: the ringing of Crank–Nicolson
+and of TR-BDF2's trapezoidal stage in the stiff small cells is cut too); and energy is conserved
+exactly (each face's :math:`\\alpha_f F_f` leaves one cell and enters the other). With advection
+the upwind term is in both steps and its share of :math:`x^H - x^L` is added unlimited (the bounds
+are then not guaranteed where the correction changes the advected temperature). The explicit
+scheme is limited against the explicit two-point step (monotone within its Fourier limit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
+#: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
+#: increments separately) takes only a fraction of them; each further pass applies part of the rest
+PASSES = 20
+
+
+def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cells):
+    """Zalesak's limiter weights (F,) in [0, 1] for pairwise increments.
+
+    Face f adds ``-d_a[f]`` to cell ``cells_a[f]`` and ``+d_b[f]`` to ``cells_b[f]`` (``cells_b < 0``:
+    a boundary face, one side only), with ``increment_out_a = (d_a, d_b)`` [K]. Each cell's sum of
+    positive increments is scaled to at most ``upper - low``, of negative ones to at least
+    ``lower - low``; a face takes the smaller factor of its two sides.
+    """
+    d_a, d_b = increment_out_a
+    inner = cells_b >= 0
+    gain_a, loss_a = np.maximum(-d_a, 0.0), np.minimum(-d_a, 0.0)
+    gain_b, loss_b = np.maximum(d_b, 0.0), np.minimum(d_b, 0.0)
+    p_plus = np.bincount(cells_a, gain_a, n_cells) + np.bincount(cells_b[inner], gain_b[inner], n_cells)
+    p_minus = np.bincount(cells_a, loss_a, n_cells) + np.bincount(cells_b[inner], loss_b[inner], n_cells)
+    room_up = np.maximum(upper - low, 0.0)
+    room_down = np.minimum(lower - low, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_plus = np.where(p_plus > 0, np.minimum(1.0, room_up / p_plus), 1.0)
+        r_minus = np.where(p_minus < 0, np.minimum(1.0, room_down / p_minus), 1.0)
+    # the factor of each side: r_plus where it gains, r_minus where it loses
+    side_a = np.where(-d_a > 0, r_plus[cells_a], r_minus[cells_a])
+    cb = np.where(inner, cells_b, 0)
+    side_b = np.where(inner, np.where(d_b > 0, r_plus[cb], r_minus[cb]), 1.0)
+    return np.minimum(side_a, side_b)
+
+
+class CorrectionLimiter:
+    """The monotone combination of a high- and a low-order stage solution (see the module docstring)
+    over :class:`~solvers.thermal.finite_volume_operator.ConductionParts` with the correction."""
+
+    def __init__(self, parts, advection=None, passes: int = PASSES, cells=None, n_nodes: int = 0):
+        self.parts = parts
+        self.passes = int(passes)
+        self.cells = None if cells is None else np.asarray(cells)  #: (M, 4) node indices, for the bounds
+        self.n_nodes = int(n_nodes)
+        self.advection = advection  #: the upwind advection matrix (M, M) or None
+        div = parts.div.tocsr()
+        # the two cells of each interior face: +1 at a, -1 at b
+        coo = div.tocoo()
+        nf = div.shape[0]
+        self.cell_a = np.empty(nf, dtype=np.int64)
+        self.cell_b = np.empty(nf, dtype=np.int64)
+        self.cell_a[coo.row[coo.data > 0]] = coo.col[coo.data > 0]
+        self.cell_b[coo.row[coo.data < 0]] = coo.col[coo.data < 0]
+        self.cell_d = parts.select.tocoo().col[np.argsort(parts.select.tocoo().row)]
+        self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
+        self.limited_faces = 0  #: faces with weight < 1 in the last combination
+
+    def low_order_matrix(self):
+        """K, s of the two-point flux (plus advection): the low-order, M-matrix operator."""
+        k_mat, s = self.parts.two_point_matrix(self.parts.conductance, self.parts.boundary_conductance)
+        if self.advection is not None:
+            k_mat = (k_mat + self.advection[0]).tocsr()
+            s = s + self.advection[1]
+        return k_mat, s
+
+    def face_fluxes(self, v, corrected: bool):
+        """Conduction fluxes at the temperature ``v``: interior (F,) from a to b and Dirichlet faces (D,)
+        out of their cells [W]; the corrected (high-order) or the two-point (low-order) ones."""
+        p = self.parts
+        f_int = p.conductance * (p.div @ v)
+        f_bnd = p.boundary_conductance * (p.select @ v - p.held)
+        if corrected:
+            h_i, c_i = p.correction_int
+            h_b, c_b = p.correction_bnd
+            f_int = f_int + h_i @ v + c_i
+            f_bnd = f_bnd + h_b @ v + c_b
+        return np.concatenate([f_int, f_bnd])
+
+    def combine(self, x_high, x_low, factor, high_states, low_states, x_old=None, extra_flux=None):
+        """``x`` between ``x_low`` and ``x_high``: :math:`x = x^L - \\mathrm{factor}\\, \\mathrm{div}(\\alpha F)`.
+
+        ``factor`` (M,) = :math:`\\Delta t / C` [K/J]. A step writes
+        :math:`C (x - u^n)/\\Delta t = s - \\mathrm{div} \\sum_k w_k Q(v_k)`: ``high_states`` and
+        ``low_states`` are its ``[(w_k, v_k)]`` (backward Euler ``[(1, x)]``, Crank–Nicolson
+        ``[(1/2, u^n), (1/2, x)]``, TR-BDF2 its three states), so that
+        :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
+        flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
+        flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
+        if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
+            flux[: len(extra_flux)] += extra_flux
+        cells_a = np.concatenate([self.cell_a, self.cell_d])
+        cells_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])
+        d_a = factor[cells_a] * flux
+        d_b = np.where(cells_b >= 0, factor[np.maximum(cells_b, 0)] * flux, 0.0)
+        base = x_low.copy()
+        if self.advection is not None:
+            difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
+            base = base - factor * (self.advection[0] @ difference)
+        lower, upper = self.local_bounds(x_low)
+        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
+            lower_old, upper_old = self.local_bounds(x_old)
+            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
+        n = len(x_low)
+        inner = cells_b >= 0
+        x = base
+        taken = np.zeros(len(flux))
+        for _ in range(self.passes):  # iterative limiting: each pass applies what the last one left
+            remaining = 1.0 - taken
+            alpha = zalesak_weights((remaining * d_a, remaining * d_b), cells_a, cells_b, x, lower, upper, n)
+            step = alpha * remaining
+            x = x - np.bincount(cells_a, step * d_a, n) + np.bincount(cells_b[inner], (step * d_b)[inner], n)
+            taken = taken + step
+            if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
+                break
+        self.weights_min = float(taken.min()) if len(taken) else 1.0
+        self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+        return x
+
+    def local_bounds(self, x):
+        """Least and largest value (M,) of x over each cell's vertex neighbourhood (every cell that
+        shares a node with it: the reach of the correction's least-squares stencil, so that a linear
+        field lies within its bounds on skewed tetrahedra too) and its held faces [K]."""
+        if self.cells is None:  # no node lists: the face neighbours
+            lower, upper = x.copy(), x.copy()
+            a, b = self.cell_a, self.cell_b
+            np.minimum.at(lower, a, x[b])
+            np.minimum.at(lower, b, x[a])
+            np.maximum.at(upper, a, x[b])
+            np.maximum.at(upper, b, x[a])
+        else:
+            nodes = self.cells.ravel()
+            values = np.repeat(x, self.cells.shape[1])
+            node_low = np.full(self.n_nodes, np.inf)
+            node_high = np.full(self.n_nodes, -np.inf)
+            np.minimum.at(node_low, nodes, values)
+            np.maximum.at(node_high, nodes, values)
+            lower = node_low[self.cells].min(axis=1)
+            upper = node_high[self.cells].max(axis=1)
+        np.minimum.at(lower, self.cell_d, self.parts.held)
+        np.maximum.at(upper, self.cell_d, self.parts.held)
+        return lower, upper
