@@ -75,12 +75,14 @@ def create_vpn(options: dict | None, context=None):
 
 
 def create_vpn_implicit(options: dict | None, context=None):
-    """The single-phase implicit VPN ``hydraulics.vpn_implicit`` (backward Euler on pressure,
-    Newton on the EOS, sparse LU reused); refuses a two-phase setting."""
+    """The implicit VPN ``hydraulics.vpn_implicit``: single phase, backward Euler on pressure with
+    Newton on the EOS and a reused sparse LU (:mod:`.vpn.implicit`); two phases, backward Euler on
+    both phase masses with Newton (:mod:`.vpn.implicit_two_phase`)."""
     from solvers.hydraulics.vpn.implicit import ImplicitPoreNetwork
 
     opts, liquid, gas, phases, read_t, n_particles = _common(options, context, "vpn_implicit")
     if phases == "two_phase":
-        raise ValueError("hydraulics.backend = 'vpn_implicit' is single phase: set initial_liquid_fraction and every "
-                         "inflow to 1 (liquid) or 0 (gas), or use backend = 'vpn'")
+        from solvers.hydraulics.vpn.implicit_two_phase import ImplicitTwoPhaseNetwork
+
+        return ImplicitTwoPhaseNetwork(opts, liquid, gas, phases, read_t, n_particles)
     return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles)

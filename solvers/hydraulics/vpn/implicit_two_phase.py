@@ -1,0 +1,421 @@
+r"""Fully implicit two-phase virtual pore network (``hydraulics.vpn_implicit`` with two phases).
+
+Unknowns: the liquid and gas masses :math:`m_{q,i}, m_{p,i}` [kg] of every pore i. The pressure
+:math:`P_i` and liquid fraction :math:`\alpha_i` follow from them by the pore's volume balance at
+one pressure (:func:`solvers.fluids.split_two_phase`, on the new volume
+:math:`V_i^{n+1} = V_i^n + \Delta t \dot V_i` and the pore temperature T of the last exchange).
+Backward Euler on the paper's eq. 3 for each phase k:
+
+.. math::
+
+    R_{k,i}(m) = m_{k,i} - m_{k,i}^n + \Delta t \Big[\sum_{f \ni i} \pm F_{k,f}
+                 + \sum_{b \ni i} F_{k,b} - \dot m_{k,i}^{in}\Big] = 0,\qquad
+    F_{k,f} = \rho_k(P_u)\, k_k(\alpha_u, \mu_{q,u}, \mu_{p,u})\, (P_i - P_j),
+
+all evaluated at the new masses: :math:`k_k` are the two stratified layers' conductances of
+:mod:`.channel_flow` (cubic law in the limits :math:`\alpha` = 0, 1), with the liquid fraction,
+densities and viscosities of the upwind pore u (i if :math:`P_i \ge P_j`). A pressure-held face
+is a half-channel (:func:`.network.boundary_half_channels`) to a reservoir of the face's
+pressure, liquid fraction and temperature, upwind when fluid enters; a mass-flow face brings its
+phase in, and takes out (rate < 0) the pore's mixture, :math:`-\dot m\, m_k / (m_q + m_p)`.
+
+Newton on the 2V masses: :math:`J \delta = R`, :math:`m \leftarrow \max(m - \theta \delta, 0)`, the
+exact Jacobian of the fluxes in the masses through :math:`\partial P/\partial m_k = 1/(\rho_k C)`
+(C the pore's capacitance) and :math:`\partial\alpha/\partial m_k` and the slopes of the layer
+conductances in :math:`\alpha` (:mod:`.implicit_two_phase_algebra`; only the viscosities' pressure
+dependence is left out of J, the residual is always exact). Masses stay >= 0 by the projection; a
+step that leaves the equations of state's domain is halved (:math:`\theta`, up to 30 times). The
+LU of J (scipy SuperLU) is reused over the iterations of a step while the residual falls at
+least tenfold per iteration, refactorised otherwise. Newton stops when every
+:math:`|R_{k,i}|` is below ``newton_tolerance`` times the pore's fluid mass or, if larger, 100 ulps
+of :math:`\Delta t \sum_f G_{k,f} |P|` over its channels: a flux :math:`G (P_i - P_j)` is known only to
+an ulp of the pressures, and when :math:`\Delta t` exceeds a pore's relaxation time
+:math:`C/G` by many orders (1e-3 s against the explicit limit of 3e-12 s on a packing mesh) that
+round-off, not Newton, sets the smallest residual.
+
+Conservation: after convergence the masses are set in flux form, :math:`m^{n+1} = m^n - \Delta t\,
+\mathrm{out}(m^*)` with the fluxes of the converged iterate :math:`m^*` (i.e. :math:`m^* - R`), so
+every channel flux leaves one pore and enters the other: each phase's mass is conserved pore by
+pore and in every closed part to round-off (a value below zero of at most the Newton tolerance,
+from the residual of a vanishing phase, is set to zero and counted in ``clipped_mass``). The new
+pressures and liquid fractions come from these masses; :math:`\alpha \in [0, 1]` by construction of
+the split (masses >= 0).
+
+Stability: backward Euler with upwind mobilities is unconditionally stable (an M-matrix in the
+linearised transport, no CFL limit), so ``max_dt()`` is ``inf`` and the step is limited only by
+accuracy and by Newton converging (``StepFailed`` otherwise, the state unchanged, so that an
+adaptive coupler halves the step). Iterations: ``newton_iterations`` in all,
+``last_newton_iterations`` of the last step.
+
+Channels come from :func:`network_channels` (the mesh's face channels; contact channels join as
+rows appended to the same arrays). Published: the pore state, channel and boundary-face fluxes
+per phase (averages over the steps since the first step after the last ``receive``; before any
+step, the fluxes of the current state) and ``contact_channel.*`` (no rows until contact channels
+are in the network).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import NamedTuple
+
+import numpy as np
+from scipy.sparse.linalg import splu
+
+from cosim.component import StepFailed
+from solvers.fluids import split_two_phase
+
+from .component import WRITES as EXPLICIT_WRITES
+from .component import VirtualPoreNetwork
+from .channel_flow import two_layer_conductances
+from .implicit_two_phase_algebra import (jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes,
+                                         upwind_conductances)
+from .network import boundary_half_channels, gap_apertures
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Channels", "ImplicitTwoPhaseNetwork", "face_channels", "network_channels", "mass_flow_faces"]
+
+BOUNDARY_WRITES = frozenset({"boundary.mass_flux", "boundary.liquid_mass_flux", "boundary.gas_mass_flux"})
+CONTACT_WRITES = frozenset({"contact_channel.mass_flux", "contact_channel.liquid_mass_flux",
+                            "contact_channel.gas_mass_flux", "contact_channel.aperture"})
+WRITES = EXPLICIT_WRITES | BOUNDARY_WRITES | CONTACT_WRITES
+_LINE_SEARCH_HALVINGS = 30  # theta down to 1e-9: beyond that the step is hopeless at this dt
+
+
+class Channels(NamedTuple):
+    """Channels of the network: pore pairs ``i``, ``j`` (C,) and ``length``, ``aperture``, ``width`` (C,) [m]."""
+
+    i: np.ndarray
+    j: np.ndarray
+    length: np.ndarray
+    aperture: np.ndarray
+    width: np.ndarray
+
+
+def face_channels(mesh, gamma: float, aperture: str) -> Channels:
+    """The channels through the faces between fluid cells (``mesh.channel_vp``): eq. 2 apertures
+    times ``gamma`` (``aperture = "face"``) or the pore gap's (``"gap"``, :func:`.network.gap_apertures`)."""
+    if aperture == "gap":
+        if mesh.sphere_centres is None:
+            raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
+                             "has no spheres (a structured mesh?): use aperture = 'face'")
+        h, b = gap_apertures(mesh.channel_aperture * mesh.channel_width, mesh.channel_gap(), gamma)
+    else:
+        h, b = gamma * mesh.channel_aperture, mesh.channel_width
+    return Channels(np.ascontiguousarray(mesh.channel_vp[:, 0]), np.ascontiguousarray(mesh.channel_vp[:, 1]),
+                    np.asarray(mesh.channel_length, float), np.asarray(h, float), np.asarray(b, float))
+
+
+def network_channels(mesh, options) -> Channels:
+    """All channels of the network, face channels first (rows of ``channel.*``); contact channels,
+    when the mesh has them, are appended here as further rows (``contact_channel.*``)."""
+    return face_channels(mesh, options.gamma, options.aperture)
+
+
+def mass_flow_faces(mesh, options) -> np.ndarray:
+    """Boundary-face indices of the mass-flow faces, in the order of ``boundary_arrays``'s ``rate_*``."""
+    fluid_boundary = np.flatnonzero(mesh.cell_vp[mesh.boundary_cell] >= 0)
+    faces = [np.intersect1d(mesh.boundary_faces(tag), fluid_boundary)
+             for tag, bc in options.boundary.items() if bc.kind == "mass_flow"]
+    return np.concatenate(faces).astype(np.int64) if faces else np.zeros(0, dtype=np.int64)
+
+
+class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
+    """Fully implicit two-phase VPN (module docstring); construction as :class:`.component.VirtualPoreNetwork`."""
+
+    def __init__(self, options, liquid, gas, phases: str = "two_phase", read_temperature: bool = False,
+                 n_particles: int | None = None):
+        if phases != "two_phase":
+            raise ValueError(f"hydraulics: the implicit two-phase network needs phases = 'two_phase', got {phases!r}")
+        super().__init__(options, liquid, gas, phases, read_temperature, n_particles)
+        self.writes = WRITES
+        self.newton_iterations = 0  #: Newton iterations of all steps
+        self.last_newton_iterations = 0  #: of the last step
+        self.factorisations = 0  #: LU factorisations of the full Jacobian
+        self.pressure_solves = 0  #: Newton updates from the pressure system
+        self.steps = 0
+        self.clipped_mass = 0.0  #: mass set to zero from residual-sized negative values [kg]
+        self._reset_pending = False
+
+    # --- geometry -------------------------------------------------------------------------------
+
+    def _refresh_geometry(self) -> None:
+        self._cached_rates = None
+        self.channels = network_channels(self.mesh, self.options)
+        self._i, self._j, self._L, self._h, self._b = self.channels
+        self._n_face_channels = self.mesh.n_channels
+        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(
+            self.mesh, self._held_faces, self.options.gamma, self.options.aperture)
+        self._rate_faces = mass_flow_faces(self.mesh, self.options)
+
+    def _reset_average(self) -> None:
+        c, nb = len(self._i), len(self.mesh.boundary_cell)
+        self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
+        self._sum_bq, self._sum_bp = np.zeros(nb), np.zeros(nb)
+
+    def max_dt(self) -> float:
+        return np.inf
+
+    # --- fluxes of a state ----------------------------------------------------------------------
+
+    def _split(self, x, V, T, guess):
+        """Pore state (P, alpha, rho_q, rho_p) of the interleaved masses ``x`` (liquid, gas)."""
+        return split_two_phase(self.liquid, self.gas, x[0::2], x[1::2], V, T, pressure_guess=guess)
+
+    def _pore_state(self, y, V, T):
+        """Densities, their slopes, masses and mass derivatives of the pores at y = (P, alpha)
+        interleaved; None if a phase present has no density there (a gas at P <= 0)."""
+        P, a = y[0::2], y[1::2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rq = self.liquid.density(P, T)
+            rp = np.full(len(P), np.nan)
+            positive = P > 0.0
+            rp[positive] = self.gas.density(P[positive], T[positive])
+            c2 = np.stack([self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)])
+        ok = ((a == 0.0) | (np.isfinite(rq) & (rq > 0.0))) & ((a == 1.0) | (np.isfinite(rp) & (rp > 0.0)))
+        if not np.all(ok):
+            return None
+        m, dm = pore_masses(V, a, rq, rp, c2[0], c2[1])
+        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": np.stack([np.where(a > 0.0, rq, 0.0), np.where(a < 1.0, rp, 0.0)]),
+                "c2": np.where(np.isfinite(c2), c2, np.inf), "m": m, "dm": np.nan_to_num(dm, nan=0.0, posinf=0.0, neginf=0.0)}
+
+    def _fluxes(self, st, T, jacobian: bool):
+        """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
+        and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
+        P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
+        n, i, j, hv = len(P), self._i, self._j, self._held_vp
+        mu_q, mu_p = (np.broadcast_to(f.dynamic_viscosity(P, T), (n,)) for f in (self.liquid, self.gas))
+        dp = P[i] - P[j]
+        up = dp >= 0.0
+        u = np.where(up, i, j)
+        k_q, k_p, dk_q, dk_p = two_layer_conductance_slopes(self._h, self._b, self._L, a[u], mu_q[u], mu_p[u])
+        g, dg = upwind_conductances(np.stack([k_q, k_p]), np.stack([dk_q, dk_p]), rho[:, u], c2[:, u])
+        flux = g * dp
+        # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
+        dpb = P[hv] - self._held_pressure
+        out_b = dpb >= 0.0
+        kq_p, kp_p, dkq_p, dkp_p = two_layer_conductance_slopes(self._held_h, self._held_b, self._held_L, a[hv],
+                                                                mu_q[hv], mu_p[hv])
+        g_pore, dg_pore = upwind_conductances(np.stack([kq_p, kp_p]), np.stack([dkq_p, dkp_p]), rho[:, hv], c2[:, hv])
+        kq_r, kp_r, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, self._held_alpha,
+                                               self._held_mu_q, self._held_mu_p)
+        gb = np.where(out_b, g_pore, np.stack([self._held_rho_q * kq_r, self._held_rho_p * kp_r]))
+        dgb = np.where(out_b, dg_pore, 0.0)
+        flux_b = gb * dpb
+        # mass-flow faces: inflow of their phase, outflow of the pore's mixture
+        rv, value = self._rate_vp, self._rate_value
+        total = np.maximum(m_q[rv] + m_p[rv], 1e-300)
+        leaving = np.where(value < 0.0, -value, 0.0)
+        entering = np.where(value > 0.0, value, 0.0)
+        flux_r = np.stack([leaving * m_q[rv] / total - entering * self._rate_liquid,
+                           leaving * m_p[rv] / total - entering * ~self._rate_liquid])
+        # round-off scale of each row's flux sum: G |P| of its channels (a pressure difference is
+        # known to an ulp of the pressures, not of itself)
+        p_abs = np.maximum(np.abs(P[i]), np.abs(P[j]))
+        pb_abs = np.maximum(np.abs(P[hv]), self._held_pressure)
+        out, size = np.empty(2 * n), np.empty(2 * n)
+        for k in (0, 1):
+            out[k::2] = (np.bincount(i, flux[k], n) - np.bincount(j, flux[k], n) + np.bincount(hv, flux_b[k], n)
+                         + np.bincount(rv, flux_r[k], n))
+            size[k::2] = (np.bincount(i, g[k] * p_abs, n) + np.bincount(j, g[k] * p_abs, n)
+                          + np.bincount(hv, gb[k] * pb_abs, n) + np.bincount(rv, np.abs(flux_r[k]), n))
+        face_flux = np.zeros((2, len(self.mesh.boundary_cell)))
+        face_flux[:, self._held_faces] = flux_b
+        face_flux[:, self._rate_faces] += flux_r
+        pieces = None
+        if jacobian:
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg},
+                      {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
+                      {"vp": rv, "value": value, "mass": st["m"]})
+        return out, flux, face_flux, size, pieces
+
+    # --- the step -------------------------------------------------------------------------------
+
+    def step(self, dt: float) -> None:
+        if not dt > 0:
+            raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
+        V = self.volume + dt * self.volume_rate
+        if not np.all(V > 0.0):
+            raise StepFailed(f"hydraulics: pore {int(np.flatnonzero(~(V > 0.0))[0])} collapses within the step of {dt:.3g} s")
+        T, n = self.temperature, len(V)
+        x_old = _interleave(self.liquid_mass, self.gas_mass)
+        tol, max_iter = self.options.newton_tolerance, self.options.max_newton_iterations
+        pore_mass = np.repeat(self.liquid_mass + self.gas_mass, 2)
+        round_off = 100.0 * np.finfo(float).eps * dt / tol
+        # start: the old masses in the new volumes at the new temperatures (the current state if
+        # the volumes do not change)
+        P0, a0 = self.pressure, self.liquid_fraction
+        if np.any(self.volume_rate != 0.0):
+            try:
+                P0, a0, _, _ = self._split(x_old, V, T, self.pressure)
+            except (ValueError, RuntimeError) as err:
+                raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
+        y = _interleave(P0, a0)
+        st = self._pore_state(y, V, T)
+        if st is None:
+            raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
+        lu, previous, iterations, full = None, np.inf, 0, False
+        while True:
+            out, flux, face_flux, size, pieces = self._fluxes(st, T, jacobian=True)
+            R = _interleave(*st["m"]) - x_old + dt * out
+            norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
+            log.debug("Newton %d: residual %.3g", iterations, norm)
+            if not np.isfinite(norm):
+                raise StepFailed(f"hydraulics: non-finite mass residual at pore {_first_bad(R) // 2} (dt {dt:.3g} s)")
+            if norm <= tol:
+                break
+            if iterations >= max_iter:
+                raise StepFailed(f"hydraulics: Newton did not converge in {max_iter} iterations "
+                                 f"(residual {norm:.3g} of the pore mass, dt {dt:.3g} s)")
+            if norm > 0.1 * previous:  # slow: the full Jacobian, refactorised at this iterate
+                full, lu = True, None
+            try:
+                if full:
+                    if lu is None:
+                        lu = splu(jacobian(dt, n, st["dm"], *pieces))
+                        self.factorisations += 1
+                    delta = lu.solve(R)
+                else:
+                    delta, _ = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0], pieces[1], R)
+                    self.pressure_solves += 1
+            except RuntimeError as err:  # an exactly singular matrix
+                raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
+            if not np.all(np.isfinite(delta)):
+                raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
+            y, st = self._damped(y, delta, V, T, dt)
+            previous = norm
+            iterations += 1
+        # flux-form masses: every channel flux leaves one pore and enters the other
+        x_new = x_old - dt * out
+        negative = x_new < 0.0
+        if np.any(x_new[negative] < -tol * pore_mass[negative]):
+            k = int(np.flatnonzero(negative & (x_new < -tol * pore_mass))[0])
+            raise StepFailed(f"hydraulics: the {'liquid' if k % 2 == 0 else 'gas'} mass of pore {k // 2} turns negative "
+                             f"({x_new[k]:.3g} kg) in the step of {dt:.3g} s")
+        clipped = float(-x_new[negative].sum())
+        x_new[negative] = 0.0
+        try:
+            P, a, rq, rp = self._split(x_new, V, T, st["P"])
+        except (ValueError, RuntimeError) as err:
+            raise StepFailed(f"hydraulics: no pore state for the new masses ({err})") from None
+        if not np.all(np.isfinite(P) & np.isfinite(a)):
+            raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
+        # commit (nothing above changed the state)
+        if self._reset_pending:
+            self._reset_average()
+            self._reset_pending = False
+        self.liquid_mass, self.gas_mass = x_new[0::2].copy(), x_new[1::2].copy()
+        self.volume = V
+        self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = P, a, rq, rp
+        self._sum_q += dt * flux[0]
+        self._sum_p += dt * flux[1]
+        self._sum_bq += dt * face_flux[0]
+        self._sum_bp += dt * face_flux[1]
+        self._sum_t += dt
+        self.time += dt
+        self.clipped_mass += clipped
+        self.steps += 1
+        self.last_newton_iterations = iterations
+        self.newton_iterations += iterations
+
+    def _damped(self, y, delta, V, T, dt):
+        """``y - theta delta`` with the liquid fraction projected on [0, 1], and its pore state;
+        theta halved until every phase present has a density."""
+        theta = 1.0
+        for _ in range(_LINE_SEARCH_HALVINGS):
+            y_new = y - theta * delta
+            y_new[1::2] = np.clip(y_new[1::2], 0.0, 1.0)
+            st = self._pore_state(y_new, V, T)
+            if st is not None:
+                return y_new, st
+            theta *= 0.5
+        raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
+                         f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
+
+    # --- exchange and state ---------------------------------------------------------------------
+
+    def receive(self, fields) -> None:
+        mesh = self.mesh
+        rate = fields.get("cell.volume_rate")
+        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
+        if self.read_temperature and "cell.temperature" in fields:
+            T = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells]
+            if not np.array_equal(T, self.temperature):
+                self.temperature = T.copy()
+                self._update_state()
+        self._refresh_geometry()
+        self._reset_pending = True
+
+    def phase_fluxes(self):
+        """Channel (2, C) and boundary-face (2, NB) phase mass flow rates [kg/s]: averages since the
+        first step after the last exchange, or those of the current state before any step."""
+        if self._sum_t > 0.0:
+            return (np.stack([self._sum_q, self._sum_p]) / self._sum_t,
+                    np.stack([self._sum_bq, self._sum_bp]) / self._sum_t)
+        st = self._pore_state(_interleave(self.pressure, self.liquid_fraction), self.volume, self.temperature)
+        st["m"] = np.stack([self.liquid_mass, self.gas_mass])  # the state's own masses (mixture outflow)
+        _, flux, face_flux, _, _ = self._fluxes(st, self.temperature, jacobian=False)
+        return flux, face_flux
+
+    def channel_fluxes(self):
+        flux, _ = self.phase_fluxes()
+        c = self._n_face_channels
+        return flux[0][:c], flux[1][:c]
+
+    def publish(self, fields) -> None:
+        flux, face_flux = self.phase_fluxes()
+        c = self._n_face_channels
+        fields["vp.pressure"] = self.pressure
+        fields["vp.liquid_fraction"] = self.liquid_fraction
+        fields["vp.liquid_density"] = self.liquid_density
+        fields["vp.gas_density"] = self.gas_density
+        fields["channel.liquid_mass_flux"] = flux[0][:c]
+        fields["channel.gas_mass_flux"] = flux[1][:c]
+        fields["channel.mass_flux"] = flux[0][:c] + flux[1][:c]
+        k = fields.size("contact_channel") or 0
+        if len(flux[0]) - c != k:
+            raise ValueError(f"hydraulics: the network has {len(flux[0]) - c} contact channels, the fields {k}")
+        fields["contact_channel.liquid_mass_flux"] = flux[0][c:]
+        fields["contact_channel.gas_mass_flux"] = flux[1][c:]
+        fields["contact_channel.mass_flux"] = flux[0][c:] + flux[1][c:]
+        fields["contact_channel.aperture"] = self._h[c:]
+        fields["boundary.liquid_mass_flux"] = face_flux[0]
+        fields["boundary.gas_mass_flux"] = face_flux[1]
+        fields["boundary.mass_flux"] = face_flux[0] + face_flux[1]
+        fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
+
+    _AVERAGES = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
+
+    def save_state(self) -> object:
+        state = super().save_state()
+        state.update({k: np.copy(getattr(self, k)) for k in self._AVERAGES})
+        state.update(sum_t=self._sum_t, reset_pending=self._reset_pending)
+        return state
+
+    def restore_state(self, state) -> None:
+        super().restore_state(state)
+        for k in self._AVERAGES:
+            setattr(self, k, np.copy(state[k]))
+        self._sum_t, self._reset_pending = state["sum_t"], bool(state["reset_pending"])
+
+    def on_remesh(self, remap) -> None:
+        super().on_remesh(remap)
+        self._reset_pending = False
+
+    def total_fluxes_out(self) -> tuple[float, float]:
+        """Liquid and gas mass leaving through the boundary faces per second [kg/s] (published averages)."""
+        _, face_flux = self.phase_fluxes()
+        return float(face_flux[0].sum()), float(face_flux[1].sum())
+
+
+def _interleave(a, b):
+    out = np.empty(2 * len(a))
+    out[0::2], out[1::2] = a, b
+    return out
+
+
+def _first_bad(values) -> int:
+    bad = np.flatnonzero(~np.isfinite(values))
+    return int(bad[0]) if len(bad) else -1
