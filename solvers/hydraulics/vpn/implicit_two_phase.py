@@ -1,51 +1,55 @@
 r"""Fully implicit two-phase virtual pore network (``hydraulics.vpn_implicit`` with two phases).
 
-Unknowns: the liquid and gas masses :math:`m_{q,i}, m_{p,i}` [kg] of every pore i. The pressure
-:math:`P_i` and liquid fraction :math:`\alpha_i` follow from them by the pore's volume balance at
-one pressure (:func:`solvers.fluids.split_two_phase`, on the new volume
-:math:`V_i^{n+1} = V_i^n + \Delta t \dot V_i` and the pore temperature T of the last exchange).
-Backward Euler on the paper's eq. 3 for each phase k:
+State per pore i: the liquid and gas masses :math:`m_{q,i}, m_{p,i}` [kg]; the pressure
+:math:`P_i` and liquid fraction :math:`\alpha_i` follow from them at one pressure
+(:func:`solvers.fluids.split_two_phase`, on the new volume :math:`V_i^{n+1} = V_i^n + \Delta t
+\dot V_i` and the pore temperature T of the last exchange). Backward Euler on the paper's eq. 3
+for each phase k, with the Newton unknowns :math:`y_i = (P_i, \alpha_i)` and
+:math:`m_q = \alpha V \rho_q(P, T)`, :math:`m_p = (1 - \alpha) V \rho_p(P, T)`:
 
 .. math::
 
-    R_{k,i}(m) = m_{k,i} - m_{k,i}^n + \Delta t \Big[\sum_{f \ni i} \pm F_{k,f}
+    R_{k,i}(y) = m_{k,i}(y) - m_{k,i}^n + \Delta t \Big[\sum_{f \ni i} \pm F_{k,f}
                  + \sum_{b \ni i} F_{k,b} - \dot m_{k,i}^{in}\Big] = 0,\qquad
     F_{k,f} = \rho_k(P_u)\, k_k(\alpha_u, \mu_{q,u}, \mu_{p,u})\, (P_i - P_j),
 
-all evaluated at the new masses: :math:`k_k` are the two stratified layers' conductances of
-:mod:`.channel_flow` (cubic law in the limits :math:`\alpha` = 0, 1), with the liquid fraction,
-densities and viscosities of the upwind pore u (i if :math:`P_i \ge P_j`). A pressure-held face
-is a half-channel (:func:`.network.boundary_half_channels`) to a reservoir of the face's
-pressure, liquid fraction and temperature, upwind when fluid enters; a mass-flow face brings its
-phase in, and takes out (rate < 0) the pore's mixture, :math:`-\dot m\, m_k / (m_q + m_p)`.
+all at the new state: :math:`k_k` are the two stratified layers' conductances of
+:mod:`.channel_flow` (the cubic law at :math:`\alpha` = 0, 1), with the liquid fraction, densities
+and viscosities of the upwind pore u (i if :math:`P_i \ge P_j`). A pressure-held face is a
+half-channel (:func:`.network.boundary_half_channels`) to a reservoir of the face's pressure,
+liquid fraction and temperature, upwind when fluid enters; a mass-flow face brings its phase in,
+or takes out (rate < 0) the pore's mixture, :math:`-\dot m\, m_k / (m_q + m_p)`. The unknowns are
+(P, alpha) rather than the masses because the masses' pressure, from the split, carries the
+split's tolerance, which the fluxes multiply by :math:`\Delta t / \tau` (:math:`\tau` the pore's
+relaxation time, ~3e-12 s on a packing mesh).
 
-Newton on the 2V masses: :math:`J \delta = R`, :math:`m \leftarrow \max(m - \theta \delta, 0)`, the
-exact Jacobian of the fluxes in the masses through :math:`\partial P/\partial m_k = 1/(\rho_k C)`
-(C the pore's capacitance) and :math:`\partial\alpha/\partial m_k` and the slopes of the layer
-conductances in :math:`\alpha` (:mod:`.implicit_two_phase_algebra`; only the viscosities' pressure
-dependence is left out of J, the residual is always exact). Masses stay >= 0 by the projection; a
-step that leaves the equations of state's domain is halved (:math:`\theta`, up to 30 times). The
-LU of J (scipy SuperLU) is reused over the iterations of a step while the residual falls at
-least tenfold per iteration, refactorised otherwise. Newton stops when every
+Newton (:mod:`.implicit_two_phase_algebra`): each update solves first the pressure system (the
+Jacobian without the upwind conductances' derivatives, reduced to one volume balance per pore,
+:func:`.implicit_two_phase_algebra.pressure_newton_update`); if an iteration does not cut the
+residual tenfold, the rest of the step uses the full Jacobian (2V x 2V, exact but for
+:math:`\partial\mu/\partial P`; one SuperLU factorisation reused while the residual keeps falling
+tenfold). The liquid fraction is projected on [0, 1]; an update that leaves the equations of
+state's domain (a gas at P <= 0) is halved, up to 30 times. Newton stops when every
 :math:`|R_{k,i}|` is below ``newton_tolerance`` times the pore's fluid mass or, if larger, 100 ulps
 of :math:`\Delta t \sum_f G_{k,f} |P|` over its channels: a flux :math:`G (P_i - P_j)` is known only to
-an ulp of the pressures, and when :math:`\Delta t` exceeds a pore's relaxation time
-:math:`C/G` by many orders (1e-3 s against the explicit limit of 3e-12 s on a packing mesh) that
-round-off, not Newton, sets the smallest residual.
+an ulp of the pressures, and when :math:`\Delta t \gg \tau` that round-off, not Newton, sets the
+smallest residual.
 
 Conservation: after convergence the masses are set in flux form, :math:`m^{n+1} = m^n - \Delta t\,
-\mathrm{out}(m^*)` with the fluxes of the converged iterate :math:`m^*` (i.e. :math:`m^* - R`), so
-every channel flux leaves one pore and enters the other: each phase's mass is conserved pore by
-pore and in every closed part to round-off (a value below zero of at most the Newton tolerance,
-from the residual of a vanishing phase, is set to zero and counted in ``clipped_mass``). The new
-pressures and liquid fractions come from these masses; :math:`\alpha \in [0, 1]` by construction of
-the split (masses >= 0).
+\mathrm{out}(y^*)` with the fluxes of the converged iterate, so every channel flux leaves one pore
+and enters the other: each phase's mass is conserved in every closed part to round-off. A
+negative mass no larger than the Newton tolerance (the residual of a vanishing phase) is set to
+zero and counted in ``clipped_mass``; a larger one raises ``StepFailed``. The state then comes from
+these masses by the split, so :math:`\alpha \in [0, 1]`.
 
-Stability: backward Euler with upwind mobilities is unconditionally stable (an M-matrix in the
-linearised transport, no CFL limit), so ``max_dt()`` is ``inf`` and the step is limited only by
-accuracy and by Newton converging (``StepFailed`` otherwise, the state unchanged, so that an
-adaptive coupler halves the step). Iterations: ``newton_iterations`` in all,
-``last_newton_iterations`` of the last step.
+Stability: for frozen conductances the step's matrix :math:`C/\Delta t + \sum_k W_k \mathcal{L}_k`
+has a positive diagonal, non-positive off-diagonals and is diagonally dominant (an M-matrix), and
+implicit upwind transport of the fraction is monotone, for any :math:`\Delta t`: no CFL limit, so
+``max_dt()`` is ``inf`` and the step is set by accuracy and by Newton converging (``StepFailed``
+otherwise, the state unchanged, so that an adaptive coupler halves the step). Measured: steps of
+1e-3 to 1 s on the heat bar's packing mesh (1e9 to 1e12 explicit limits) with 1-3 iterations
+(BENCHMARKS.md). Iterations: ``newton_iterations`` in all, ``last_newton_iterations`` of the last
+step.
 
 Channels come from :func:`network_channels` (the mesh's face channels; contact channels join as
 rows appended to the same arrays). Published: the pore state, channel and boundary-face fluxes
@@ -403,11 +407,6 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
     def on_remesh(self, remap) -> None:
         super().on_remesh(remap)
         self._reset_pending = False
-
-    def total_fluxes_out(self) -> tuple[float, float]:
-        """Liquid and gas mass leaving through the boundary faces per second [kg/s] (published averages)."""
-        _, face_flux = self.phase_fluxes()
-        return float(face_flux[0].sum()), float(face_flux[1].sum())
 
 
 def _interleave(a, b):

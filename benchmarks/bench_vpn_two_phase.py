@@ -1,0 +1,110 @@
+"""The implicit two-phase VPN on the heat bar's packing mesh with the paper's §4 pore state.
+
+Run:  python benchmarks/bench_vpn_two_phase.py [--dt 1 0.1 0.01] [--end 17] [--short-dt 0.001] [--short-end 1]
+
+Specimen and mesh of ``scenarios/heat_diffusion_bar.toml`` (608 spheres, porosity 0.10,
+resolution 24); pores 80% water and 20% air (PR + Péneloux water on its liquid root, PR air) at
+0.1 MPa and 323.16 K; no flow through the faces. Cooling: the prescribed pore temperature
+:math:`T(z, t) = T_0 - 40\\,\\mathrm{K}\\,(t / 17\\,\\mathrm{s})\\,(2 z / L_z - 1)^2` (the ends fall 40 K in
+17 s, the centre stays), received at every macro step (Lie: temperature first), so that pores at
+different temperatures push fluid along the channels. Hydraulics alone: ``receive`` + ``step(dt)``
+per macro step. Prints, per step size: steps, wall time, Newton iterations per step (mean, max),
+full-Jacobian LU factorisations, the largest relative change of each phase's total mass in one
+step, the liquid-fraction range and the pressure range at the end, and the largest pressure
+difference at the end from the run with the smallest step of the same duration. The short run
+(``--short-dt`` over ``--short-end``) shows the cost per step of millisecond steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.build import build_specimen
+from cosim.fields import FieldStore
+from cosim.mesh import build_mesh
+from cosim.scene import load_scene
+from solvers.hydraulics import create_vpn_implicit
+
+SCENE = Path(__file__).resolve().parents[1] / "scenarios" / "heat_diffusion_bar.toml"
+T0, COOLING, DURATION = 323.16, 40.0, 17.0
+
+
+def heat_bar_mesh():
+    scene = load_scene(SCENE)
+    specimen = build_specimen(scene)
+    return build_mesh(specimen, scene.mesh.resolution, seed=scene.specimen.seed, pore_points=scene.mesh.pore_points)
+
+
+def cooled_temperature(mesh, t):
+    """The prescribed cell temperature at time t [K] (module docstring)."""
+    z = mesh.centroids[:, 2]
+    lz = mesh.box[1][2] - mesh.box[0][2]
+    return T0 - COOLING * (t / DURATION) * (2.0 * (z - mesh.box[0][2]) / lz - 1.0) ** 2
+
+
+def make(mesh, gamma=1.0):
+    comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
+                                "gamma": gamma, "read_temperature": True})
+    fields = FieldStore(mesh.entity_sizes())
+    fields.set_size("particle", int(mesh.cell_particle.max()) + 1)
+    fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
+    comp.initialize(mesh, fields)
+    return comp, fields
+
+
+def run(mesh, dt, end=DURATION, gamma=1.0):
+    comp, fields = make(mesh, gamma)
+    previous = comp.total_masses()
+    drift = [0.0, 0.0]
+    iterations = []
+    t, wall = 0.0, time.perf_counter()
+    lo, hi = 1.0, 0.0
+    while t < end * (1 - 1e-12):
+        h = min(dt, end - t)
+        fields["cell.temperature"] = cooled_temperature(mesh, t + h)
+        comp.receive(fields)
+        comp.step(h)
+        t += h
+        iterations.append(comp.last_newton_iterations)
+        now = comp.total_masses()
+        drift = [max(d, abs(b - a) / a) for d, a, b in zip(drift, previous, now)]
+        previous = now
+        lo, hi = min(lo, comp.liquid_fraction.min()), max(hi, comp.liquid_fraction.max())
+    wall = time.perf_counter() - wall
+    return dict(steps=len(iterations), wall=wall, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
+                factorisations=comp.factorisations, drift=drift, alpha=(lo, hi),
+                pressure=(float(comp.pressure.min()), float(comp.pressure.max())), comp=comp)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dt", type=float, nargs="+", default=[1.0, 0.1, 0.01])
+    parser.add_argument("--end", type=float, default=DURATION)
+    parser.add_argument("--short-dt", type=float, nargs="*", default=[0.001])
+    parser.add_argument("--short-end", type=float, default=1.0)
+    parser.add_argument("--gamma", type=float, default=1.0)
+    args = parser.parse_args()
+    wall = time.perf_counter()
+    mesh = heat_bar_mesh()
+    print(f"heat bar packing mesh: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
+    print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s")
+    print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'ms/step':>9}{'Newton mean':>12}{'max':>5}{'LU':>5}"
+          f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
+          f"{'dP vs finest [Pa]':>19}")
+    for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
+        runs = [(dt, run(mesh, dt, end, args.gamma)) for dt in steps]
+        finest = runs[-1][1]["comp"].pressure if runs else None
+        for dt, r in runs:
+            error = float(np.max(np.abs(r["comp"].pressure - finest)))
+            print(f"{end:>8g}{dt:>8g}{r['steps']:>7}{r['wall']:>10.2f}{1e3 * r['wall'] / r['steps']:>9.1f}{r['mean_it']:>12.2f}"
+                  f"{r['max_it']:>5}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
+                  f"{r['alpha'][0]:>11.6f}{r['alpha'][1]:>11.6f}{r['pressure'][0] / 1e6:>13.6f}{r['pressure'][1] / 1e6:>13.6f}"
+                  f"{error:>19.3g}")
+
+
+if __name__ == "__main__":
+    main()

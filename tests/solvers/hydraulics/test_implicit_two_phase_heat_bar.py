@@ -1,0 +1,119 @@
+"""The implicit two-phase VPN on the heat bar's packing mesh with the paper's §4 pore state.
+
+Specimen and mesh of scenarios/heat_diffusion_bar.toml (608 spheres, porosity 0.10, 7,234 pores,
+10,173 channels, gamma = 1: the explicit vpn's limit is ~3e-12 s there); 80% water, 20% air (PR +
+Péneloux water, PR air), 0.1 MPa; cooled by a prescribed cell.temperature whose ends fall 40 K in
+17 s (benchmarks/bench_vpn_two_phase.py). Expected values: exact conservation of each phase (flux
+form), the bounds of the liquid fraction, and the sign of the pressure change the EOS gives a
+cooled two-phase pore (gas and liquid contract: the pressure falls, more where it is colder).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.build import build_specimen
+from cosim.fields import FieldStore
+from cosim.mesh import build_mesh
+from cosim.scene import load_scene
+from solvers.hydraulics import create_vpn_implicit
+
+SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "heat_diffusion_bar.toml"
+T0, COOLING, DURATION = 323.16, 40.0, 17.0
+
+
+def cooled_temperature(mesh, t):
+    """Ends 40 K colder after 17 s, the centre unchanged: T0 - 40 K (t / 17 s) (2 z / Lz - 1)^2 [K]."""
+    z = (mesh.centroids[:, 2] - mesh.box[0][2]) / (mesh.box[1][2] - mesh.box[0][2])
+    return T0 - COOLING * (t / DURATION) * (2.0 * z - 1.0) ** 2
+
+
+@pytest.fixture(scope="module")
+def heat_bar_mesh():
+    scene = load_scene(SCENE)
+    return build_mesh(build_specimen(scene), scene.mesh.resolution, seed=scene.specimen.seed,
+                      pore_points=scene.mesh.pore_points)
+
+
+def _network(mesh):
+    comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
+                                "read_temperature": True})
+    fields = FieldStore(mesh.entity_sizes())
+    fields.set_size("particle", int(mesh.cell_particle.max()) + 1)
+    fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
+    comp.initialize(mesh, fields)
+    return comp, fields
+
+
+def _run(comp, fields, mesh, steps):
+    """Lie steps (temperature received, then the step); per step: masses, fraction range, iterations."""
+    t, record = comp.time, [comp.total_masses()]
+    bounds, iterations = [], []
+    for dt in steps:
+        fields["cell.temperature"] = cooled_temperature(mesh, t + dt)
+        comp.receive(fields)
+        comp.step(dt)
+        t += dt
+        record.append(comp.total_masses())
+        bounds.append((comp.liquid_fraction.min(), comp.liquid_fraction.max()))
+        iterations.append(comp.last_newton_iterations)
+    return record, bounds, iterations
+
+
+@pytest.fixture(scope="module")
+def cooled(heat_bar_mesh):
+    comp, fields = _network(heat_bar_mesh)
+    assert comp.mesh.n_vp > 7000 and comp.phases == "two_phase"
+    return comp, fields, _run(comp, fields, heat_bar_mesh, [1e-3] * 3 + [1.0] * 2)
+
+
+def test_steps_of_a_millisecond_and_a_second_converge(cooled):
+    comp, _, (_, _, iterations) = cooled
+    assert comp.time == pytest.approx(2.003, rel=1e-12)
+    # measured 1 iteration at 1e-3 s and 3 at 1 s (pressure-system updates; the full Jacobian is
+    # not needed); 10 leaves room for other packings without hiding a stalled Newton (limit 50)
+    assert max(iterations) <= 10, iterations
+
+
+def test_each_phase_is_conserved_every_step(cooled):
+    _, _, (masses, _, _) = cooled
+    for before, after in zip(masses, masses[1:]):
+        for b, a in zip(before, after):
+            assert abs(a - b) <= 1e-12 * b  # no faces open: flux-form update, round-off only
+
+
+def test_liquid_fraction_stays_in_unit_interval(cooled):
+    comp, _, (_, bounds, _) = cooled
+    assert all(0.0 <= lo and hi <= 1.0 for lo, hi in bounds)
+    assert comp.clipped_mass == 0.0
+
+
+def test_cooled_ends_lose_pressure(cooled):
+    comp, fields, _ = cooled
+    mesh = comp.mesh
+    comp.publish(fields)
+    z = (mesh.centroids[mesh.fluid_cells, 2] - mesh.box[0][2]) / (mesh.box[1][2] - mesh.box[0][2])
+    ends, centre = (z < 0.1) | (z > 0.9), np.abs(z - 0.5) < 0.1
+    # 4.7 K colder at the ends after 2 s: the gas alone (20 %) drops P by ~1.5 %; the centre is not cooled
+    assert np.mean(comp.pressure[ends]) < 0.99 * 1e5 < np.mean(comp.pressure[centre]) * 1.001
+    assert np.all(np.isfinite(fields["channel.mass_flux"]))
+    assert np.all(fields["boundary.mass_flux"] == 0.0)  # no faces open
+
+
+@pytest.mark.slow
+def test_seventeen_seconds_at_large_steps_match_small_steps(heat_bar_mesh):
+    # the §4 cooling at 0.1 s and 1 s steps against 0.01 s: backward Euler's O(dt) error
+    results = {}
+    for dt in (1.0, 0.1, 0.01):
+        comp, fields = _network(heat_bar_mesh)
+        masses, bounds, _ = _run(comp, fields, heat_bar_mesh, [dt] * round(DURATION / dt))
+        results[dt] = comp.pressure.copy()
+        assert all(abs(a - b) <= 1e-11 * b for a, b in zip(masses[0], masses[-1]))  # 1e-12 per step, 1700 steps
+        assert all(0.0 <= lo and hi <= 1.0 for lo, hi in bounds)
+    drop = 1e5 - results[0.01].min()
+    assert drop > 0.05e5  # 40 K colder ends: the pressure falls by more than 5 %
+    # first order: the 0.1 s run is ~10x closer to the 0.01 s run than the 1 s run
+    e1 = np.max(np.abs(results[1.0] - results[0.01]))
+    e01 = np.max(np.abs(results[0.1] - results[0.01]))
+    assert e01 < 0.25 * e1 and e01 < 0.01 * drop
