@@ -291,3 +291,43 @@ def test_collapsing_pore_raises_step_failed_and_keeps_the_state():
     assert all(np.array_equal(state[k], after[k]) for k in state)
     comp.step(0.1)  # a smaller step is taken: 10% smaller pores, their pressure up
     assert np.all(comp.pressure > 101325.0)
+
+
+def test_remesh_keeps_each_phase_total_and_the_network_runs_on():
+    from cosim.mesh import Remap
+
+    old = SharedMesh.structured_box(BOX, (2, 1, 1), solid=False)
+    new = SharedMesh.structured_box(BOX, (3, 2, 2), solid=False)
+    comp, fields = _component(old, initial_liquid_fraction=0.6, gamma=0.2)
+    comp.impose(pressure=np.linspace(1e5, 5e5, old.n_vp))
+    totals = comp.total_masses()
+    comp.on_remesh(Remap(old, new))
+    assert len(comp.pressure) == new.n_vp and comp.mesh is new
+    for before, after in zip(totals, comp.total_masses()):
+        assert after == pytest.approx(before, rel=1e-12)  # the remap rescales each phase to its total
+    comp.step(1e-6)
+    fields = FieldStore(new.entity_sizes())
+    fields.set_size("particle", 1)
+    comp.publish(fields)
+    assert fields["channel.mass_flux"].shape == (new.n_channels,)
+    assert fields["boundary.mass_flux"].shape == (len(new.boundary_cell),)
+
+
+def test_under_the_sequential_coupler_the_published_flux_moves_the_mass():
+    from cosim.component import BuildContext
+    from couplers import SequentialCoupler
+
+    mesh = SharedMesh.structured_box(BOX, (2, 1, 1), solid=False)
+    comp = create_vpn_implicit({"initial_liquid_fraction": 0.6, "gamma": 0.2}, BuildContext(None, [], scene=None))
+    coupler = SequentialCoupler([comp], dt=1e-6, mesh=mesh)
+    coupler.initialize()
+    comp.impose(pressure=np.linspace(1e5, 3e5, mesh.n_vp))
+    for _ in range(2):  # the second macro step's average must not carry the first's
+        before = np.stack([comp.liquid_mass, comp.gas_mass])
+        coupler.advance()
+        for k, name in enumerate(("channel.liquid_mass_flux", "channel.gas_mass_flux")):
+            flux = coupler.fields[name]
+            moved = -(np.bincount(comp._i, flux, mesh.n_vp) - np.bincount(comp._j, flux, mesh.n_vp)) * 1e-6
+            change = comp.liquid_mass - before[0] if k == 0 else comp.gas_mass - before[1]
+            # round-off of the pore sums against the masses moved
+            assert np.allclose(change, moved, rtol=1e-9, atol=1e-12 * np.abs(change).max())
