@@ -74,7 +74,7 @@ from .component import VirtualPoreNetwork
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import (jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes,
                                          upwind_conductances)
-from .network import boundary_half_channels, gap_apertures
+from .network import boundary_half_channels, gap_apertures, particle_fluid_forces
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +152,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(
             self.mesh, self._held_faces, self.options.gamma, self.options.aperture)
         self._rate_faces = mass_flow_faces(self.mesh, self.options)
+        if not np.array_equal(self.mesh.cell_vp[self.mesh.boundary_cell[self._rate_faces]], self._rate_vp):
+            raise RuntimeError("hydraulics: the mass-flow faces do not match boundary_arrays' rate_vp (order changed?)")
 
     def _reset_average(self) -> None:
         c, nb = len(self._i), len(self.mesh.boundary_cell)
@@ -389,6 +391,16 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         fields["boundary.gas_mass_flux"] = face_flux[1]
         fields["boundary.mass_flux"] = face_flux[0] + face_flux[1]
         fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
+
+    def fluid_forces(self, n_particles: int) -> np.ndarray:
+        """Pressure and wall-shear forces on the particles (P, 3) [N]
+        (:func:`.network.particle_fluid_forces`; the wall shear of the face channels)."""
+        m, P, c = self.mesh, self.pressure, self._n_face_channels
+        i, j = self._i[:c], self._j[:c]
+        t = m.centroids[m.fluid_cells[j]] - m.centroids[m.fluid_cells[i]]
+        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
+        shear = ((P[i] - P[j]) * self._h[:c] * self._b[:c])[:, None] * t
+        return particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, shear)
 
     _AVERAGES = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
 

@@ -331,3 +331,18 @@ def test_under_the_sequential_coupler_the_published_flux_moves_the_mass():
             change = comp.liquid_mass - before[0] if k == 0 else comp.gas_mass - before[1]
             # round-off of the pore sums against the masses moved
             assert np.allclose(change, moved, rtol=1e-9, atol=1e-12 * np.abs(change).max())
+
+
+def test_particle_forces_are_the_explicit_networks_for_the_same_state(small_mesh):
+    # the same pore state gives the same pressure and wall-shear forces (network.particle_fluid_forces)
+    rng = np.random.default_rng(2)
+    P = rng.uniform(1e5, 3e5, small_mesh.n_vp)
+    forces = []
+    for factory in (create_vpn, create_vpn_implicit):
+        comp = factory({"initial_liquid_fraction": 0.8, "phases": "two_phase"})
+        fields = FieldStore(small_mesh.entity_sizes())
+        comp.initialize(small_mesh, fields)
+        comp.impose(pressure=P)
+        forces.append(comp.fluid_forces(fields.size("particle")))
+    assert np.abs(forces[0]).max() > 0.0
+    np.testing.assert_array_equal(forces[0], forces[1])  # the same arrays through the same function
