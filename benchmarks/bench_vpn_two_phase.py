@@ -1,6 +1,7 @@
 """The implicit two-phase VPN on the heat bar's packing mesh with the paper's §4 pore state.
 
 Run:  python benchmarks/bench_vpn_two_phase.py [--dt 1 0.1 0.01] [--end 17] [--short-dt 0.001] [--short-end 1]
+      python benchmarks/bench_vpn_two_phase.py --inflow 1e6 --dt 1 0.1 0.01 --end 3 --short-dt
 
 Specimen and mesh of ``scenarios/heat_diffusion_bar.toml`` (608 spheres, porosity 0.10,
 resolution 24); pores 80% water and 20% air (PR + Péneloux water on its liquid root, PR air) at
@@ -12,7 +13,9 @@ per macro step. Prints, per step size: steps, wall time, Newton iterations per s
 full-Jacobian LU factorisations, the largest relative change of each phase's total mass in one
 step, the liquid-fraction range and the pressure range at the end, and the largest pressure
 difference at the end from the run with the smallest step of the same duration. The short run
-(``--short-dt`` over ``--short-end``) shows the cost per step of millisecond steps.
+(``--short-dt`` over ``--short-end``) shows the cost per step of millisecond steps. ``--inflow P``
+holds liquid at P [Pa] on zmin and 0.1 MPa on zmax (the faces' fluid at 323.16 K), so liquid
+flows into the parts of the network that touch zmin.
 """
 
 from __future__ import annotations
@@ -46,9 +49,11 @@ def cooled_temperature(mesh, t):
     return T0 - COOLING * (t / DURATION) * (2.0 * (z - mesh.box[0][2]) / lz - 1.0) ** 2
 
 
-def make(mesh, gamma=1.0):
+def make(mesh, gamma=1.0, inflow=None):
+    boundary = {} if inflow is None else {"zmin": {"kind": "pressure", "value": inflow, "liquid_fraction": 1.0},
+                                          "zmax": {"kind": "pressure", "value": 1e5}}
     comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
-                                "gamma": gamma, "read_temperature": True})
+                                "gamma": gamma, "read_temperature": True, "boundary": boundary})
     fields = FieldStore(mesh.entity_sizes())
     fields.set_size("particle", int(mesh.cell_particle.max()) + 1)
     fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
@@ -56,8 +61,8 @@ def make(mesh, gamma=1.0):
     return comp, fields
 
 
-def run(mesh, dt, end=DURATION, gamma=1.0):
-    comp, fields = make(mesh, gamma)
+def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None):
+    comp, fields = make(mesh, gamma, inflow)
     previous = comp.total_masses()
     drift = [0.0, 0.0]
     iterations = []
@@ -87,16 +92,18 @@ def main():
     parser.add_argument("--short-dt", type=float, nargs="*", default=[0.001])
     parser.add_argument("--short-end", type=float, default=1.0)
     parser.add_argument("--gamma", type=float, default=1.0)
+    parser.add_argument("--inflow", type=float, default=None, help="liquid held at this pressure on zmin [Pa]")
     args = parser.parse_args()
     wall = time.perf_counter()
     mesh = heat_bar_mesh()
     print(f"heat bar packing mesh: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
-    print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s")
+    print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s"
+          + ("" if args.inflow is None else f"; liquid held at {args.inflow:g} Pa on zmin, 0.1 MPa on zmax"))
     print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'ms/step':>9}{'Newton mean':>12}{'max':>5}{'LU':>5}"
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
-        runs = [(dt, run(mesh, dt, end, args.gamma)) for dt in steps]
+        runs = [(dt, run(mesh, dt, end, args.gamma, args.inflow)) for dt in steps]
         finest = runs[-1][1]["comp"].pressure if runs else None
         for dt, r in runs:
             error = float(np.max(np.abs(r["comp"].pressure - finest)))

@@ -28,8 +28,9 @@ Jacobian without the upwind conductances' derivatives, reduced to one volume bal
 :func:`.implicit_two_phase_algebra.pressure_newton_update`); if an iteration does not cut the
 residual tenfold, the rest of the step uses the full Jacobian (2V x 2V, exact but for
 :math:`\partial\mu/\partial P`; one SuperLU factorisation reused while the residual keeps falling
-tenfold). The liquid fraction is projected on [0, 1]; an update that leaves the equations of
-state's domain (a gas at P <= 0) is halved, up to 30 times. Newton stops when every
+tenfold). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
+instead; an update that leaves the equations of state's domain (a gas at P <= 0) is halved, up
+to 30 times. Newton stops when every
 :math:`|R_{k,i}|` is below ``newton_tolerance`` times the pore's fluid mass or, if larger, 100 ulps
 of :math:`\Delta t \sum_f G_{k,f} |P|` over its channels: a flux :math:`G (P_i - P_j)` is known only to
 an ulp of the pressures, and when :math:`\Delta t \gg \tau` that round-off, not Newton, sets the
@@ -40,7 +41,12 @@ Conservation: after convergence the masses are set in flux form, :math:`m^{n+1} 
 and enters the other: each phase's mass is conserved in every closed part to round-off. A
 negative mass no larger than the Newton tolerance (the residual of a vanishing phase) is set to
 zero and counted in ``clipped_mass``; a larger one raises ``StepFailed``. The state then comes from
-these masses by the split, so :math:`\alpha \in [0, 1]`.
+these masses by the split, so :math:`\alpha \in [0, 1]`. The price of pore-by-pore conservation
+is a pressure noise of up to ~100 ulps of P times :math:`\Delta t / \tau` (the accepted round-off
+residual over the pore's capacitance): negligible in gas-rich pores, it shows in liquid-rich ones
+at large steps (measured with liquid held at 1 MPa on the heat bar, pores cooled: liquid-rich
+pores scatter by ~1e-5 about the held pressure at 0.01-0.1 s steps, up to 1.4e-4 at 1 s, 3e-7 at
+1e-3 s; BENCHMARKS.md).
 
 Stability: for frozen conductances the step's matrix :math:`C/\Delta t + \sum_k W_k \mathcal{L}_k`
 has a positive diagonal, non-positive off-diagonals and is diagonally dominant (an M-matrix), and
@@ -267,7 +273,6 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
             out, flux, face_flux, size, pieces = self._fluxes(st, T, jacobian=True)
             R = _interleave(*st["m"]) - x_old + dt * out
             norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
-            log.debug("Newton %d: residual %.3g", iterations, norm)
             if not np.isfinite(norm):
                 raise StepFailed(f"hydraulics: non-finite mass residual at pore {_first_bad(R) // 2} (dt {dt:.3g} s)")
             if norm <= tol:
@@ -327,12 +332,20 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self.newton_iterations += iterations
 
     def _damped(self, y, delta, V, T, dt):
-        """``y - theta delta`` with the liquid fraction projected on [0, 1], and its pore state;
-        theta halved until every phase present has a density."""
+        """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state; theta
+        halved until every phase present has a density.
+
+        An update that would carry an interior fraction past 0 or 1 goes halfway to that bound
+        instead (a vanishing phase approaches its bound geometrically; projecting it onto the
+        bound would delete its whole mass in one iteration, and Newton then cycles between pores);
+        a fraction already on a bound stays there unless the update points inside."""
         theta = 1.0
+        a = y[1::2]
         for _ in range(_LINE_SEARCH_HALVINGS):
             y_new = y - theta * delta
-            y_new[1::2] = np.clip(y_new[1::2], 0.0, 1.0)
+            b = y_new[1::2]
+            y_new[1::2] = np.where(b > 1.0, np.where(a < 1.0, 0.5 * (a + 1.0), 1.0),
+                                   np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
             st = self._pore_state(y_new, V, T)
             if st is not None:
                 return y_new, st

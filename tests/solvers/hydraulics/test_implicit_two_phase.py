@@ -346,3 +346,18 @@ def test_particle_forces_are_the_explicit_networks_for_the_same_state(small_mesh
         forces.append(comp.fluid_forces(fields.size("particle")))
     assert np.abs(forces[0]).max() > 0.0
     np.testing.assert_array_equal(forces[0], forces[1])  # the same arrays through the same function
+
+
+def test_gas_driven_out_by_liquid_approaches_but_never_reaches_zero():
+    # liquid at 3 bar floods a half-gas bar in large steps with a tight Newton: the gas of the
+    # flooded pores shrinks towards 0 (upwind k_p ~ (1 - alpha)^2 vanishes with it) without Newton
+    # cycling on fractions pushed past 1
+    mesh = SharedMesh.structured_box(BAR, (10, 1, 1), solid=False)
+    comp, _ = _component(mesh, initial_liquid_fraction=0.5, gamma=0.02, newton_tolerance=1e-13,
+                         boundary={"xmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
+                                   "xmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 0.0}})
+    for dt in (1e-3, 1e-2, 1e-1, 1.0, 10.0):
+        comp.step(dt)
+        assert comp.last_newton_iterations <= 20  # measured 9-11 at a 1e-13 tolerance; limit 50
+    assert comp.liquid_fraction.max() > 0.99 and np.all(comp.liquid_fraction < 1.0)
+    assert np.all(comp.gas_mass > 0.0)
