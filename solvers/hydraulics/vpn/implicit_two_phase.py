@@ -30,7 +30,8 @@ residual tenfold, the rest of the step uses the full Jacobian (2V x 2V, exact bu
 :math:`\partial\mu/\partial P`; one SuperLU factorisation reused while the residual keeps falling
 tenfold). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
 instead; an update that leaves the equations of state's domain (a gas at P <= 0) is halved, up
-to 30 times. Newton stops when every
+to 30 times, and one that does not lower the residual's norm up to 6 times (a backtracking line
+search; then the best step tried is taken). Newton stops when every
 :math:`|R_{k,i}|` is below ``newton_tolerance`` times the pore's fluid mass or, if larger, 100 ulps
 of :math:`\Delta t \sum_f G_{k,f} |P|` over its channels: a flux :math:`G (P_i - P_j)` is known only to
 an ulp of the pressures, and when :math:`\Delta t \gg \tau` that round-off, not Newton, sets the
@@ -91,6 +92,7 @@ CONTACT_WRITES = frozenset({"contact_channel.mass_flux", "contact_channel.liquid
                             "contact_channel.gas_mass_flux", "contact_channel.aperture"})
 WRITES = EXPLICIT_WRITES | BOUNDARY_WRITES | CONTACT_WRITES
 _LINE_SEARCH_HALVINGS = 30  # theta down to 1e-9: beyond that the step is hopeless at this dt
+_MERIT_HALVINGS = 6  # theta down to 1/64 for a falling residual; then the best step tried
 
 
 class Channels(NamedTuple):
@@ -295,7 +297,12 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                 raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
             if not np.all(np.isfinite(delta)):
                 raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
-            y, st = self._damped(y, delta, V, T, dt)
+            def merit(trial):
+                o, _, _, sz, _ = self._fluxes(trial, T, jacobian=False)
+                r = _interleave(*trial["m"]) - x_old + dt * o
+                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300)))
+
+            y, st = self._damped(y, delta, V, T, dt, merit, norm)
             previous = norm
             iterations += 1
         # flux-form masses: every channel flux leaves one pore and enters the other
@@ -331,15 +338,16 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self.last_newton_iterations = iterations
         self.newton_iterations += iterations
 
-    def _damped(self, y, delta, V, T, dt):
-        """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state; theta
-        halved until every phase present has a density.
+    def _damped(self, y, delta, V, T, dt, merit, current):
+        """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state: theta
+        halved until every phase present has a density and the residual ``merit`` falls below
+        ``current`` (after ``_MERIT_HALVINGS`` halvings without a fall, the best step tried).
 
         An update that would carry an interior fraction past 0 or 1 goes halfway to that bound
         instead (a vanishing phase approaches its bound geometrically; projecting it onto the
         bound would delete its whole mass in one iteration, and Newton then cycles between pores);
         a fraction already on a bound stays there unless the update points inside."""
-        theta = 1.0
+        theta, tries, best = 1.0, 0, None
         a = y[1::2]
         for _ in range(_LINE_SEARCH_HALVINGS):
             y_new = y - theta * delta
@@ -348,8 +356,17 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                                    np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
             st = self._pore_state(y_new, V, T)
             if st is not None:
-                return y_new, st
+                value = merit(st)
+                if value < current:
+                    return y_new, st
+                if best is None or value < best[0]:
+                    best = (value, y_new, st)
+                tries += 1
+                if tries > _MERIT_HALVINGS:
+                    return best[1], best[2]
             theta *= 0.5
+        if best is not None:
+            return best[1], best[2]
         raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
                          f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
 
