@@ -46,8 +46,8 @@ these masses by the split, so :math:`\alpha \in [0, 1]`. The price of pore-by-po
 is a pressure noise of up to ~100 ulps of P times :math:`\Delta t / \tau` (the accepted round-off
 residual over the pore's capacitance): negligible in gas-rich pores, it shows in liquid-rich ones
 at large steps (measured with liquid held at 1 MPa on the heat bar, pores cooled: liquid-rich
-pores scatter by ~1e-5 about the held pressure at 0.01-0.1 s steps, up to 1.4e-4 at 1 s, 3e-7 at
-1e-3 s; BENCHMARKS.md).
+pores scatter by ~1e-5 about the held pressure at 0.01-0.1 s steps, ~1e-4 at 1 s, 3e-7 at 1e-3 s;
+BENCHMARKS.md).
 
 Stability: for frozen conductances the step's matrix :math:`C/\Delta t + \sum_k W_k \mathcal{L}_k`
 has a positive diagonal, non-positive off-diagonals and is diagonally dominant (an M-matrix), and
@@ -55,7 +55,7 @@ implicit upwind transport of the fraction is monotone, for any :math:`\Delta t`:
 ``max_dt()`` is ``inf`` and the step is set by accuracy and by Newton converging (``StepFailed``
 otherwise, the state unchanged, so that an adaptive coupler halves the step). Measured: steps of
 1e-3 to 1 s on the heat bar's packing mesh (1e9 to 1e12 explicit limits) with 1-3 iterations
-(BENCHMARKS.md). Iterations: ``newton_iterations`` in all, ``last_newton_iterations`` of the last
+when closed, up to 12 in the first step of liquid flooding in at 1 MPa (BENCHMARKS.md). Iterations: ``newton_iterations`` in all, ``last_newton_iterations`` of the last
 step.
 
 Channels come from :func:`network_channels` (the mesh's face channels; contact channels join as
