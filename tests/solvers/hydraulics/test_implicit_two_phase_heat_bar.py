@@ -103,7 +103,7 @@ def test_cooled_ends_lose_pressure(cooled):
 
 @pytest.mark.slow
 def test_seventeen_seconds_at_large_steps_match_small_steps(heat_bar_mesh):
-    # the §4 cooling at 0.1 s and 1 s steps against 0.01 s: backward Euler's O(dt) error
+    # the §4 cooling at 0.1 s and 1 s steps against 0.01 s
     results = {}
     for dt in (1.0, 0.1, 0.01):
         comp, fields = _network(heat_bar_mesh)
@@ -113,7 +113,8 @@ def test_seventeen_seconds_at_large_steps_match_small_steps(heat_bar_mesh):
         assert all(0.0 <= lo and hi <= 1.0 for lo, hi in bounds)
     drop = 1e5 - results[0.01].min()
     assert drop > 0.05e5  # 40 K colder ends: the pressure falls by more than 5 %
-    # first order: the 0.1 s run is ~10x closer to the 0.01 s run than the 1 s run
-    e1 = np.max(np.abs(results[1.0] - results[0.01]))
-    e01 = np.max(np.abs(results[0.1] - results[0.01]))
-    assert e01 < 0.25 * e1 and e01 < 0.01 * drop
+    # the large steps agree with 0.01 s to the update's round-off (~100 ulps of P times dt/tau,
+    # ~1 Pa at 1 s): measured 0.5 and 0.24 Pa for a 22 kPa drop; the time error here is below it
+    # (its first order is fitted on the small bar, test_implicit_two_phase.py)
+    for dt in (1.0, 0.1):
+        assert np.max(np.abs(results[dt] - results[0.01])) < 2e-4 * drop
