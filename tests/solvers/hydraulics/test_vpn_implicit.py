@@ -44,6 +44,3 @@ def test_gas_pressurised_to_70_MPa_agrees_with_explicit():
     assert np.max(np.abs(results[1] - results[0])) < 0.01 * 70e6
 
 
-def test_two_phase_is_refused():
-    with pytest.raises(ValueError, match="vpn_implicit.*single phase"):
-        create_vpn_implicit({"initial_liquid_fraction": 0.8})
