@@ -87,5 +87,5 @@ def create_vpn_implicit(options: dict | None, context=None):
     if phases == "two_phase":
         from solvers.hydraulics.vpn.implicit_two_phase import ImplicitTwoPhaseNetwork
 
-        return ImplicitTwoPhaseNetwork(opts, liquid, gas, phases, read_t, n_particles)
+        return ImplicitTwoPhaseNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)
     return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)

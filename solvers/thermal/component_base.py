@@ -192,11 +192,21 @@ class ThermalComponentBase:
         fields["particle.temperature"] = t_particle
 
     def save_state(self) -> object:
-        return {"u": self.u.copy(), "time": self.time}
+        # the heat capacity of the unknowns at the last rebuild (with the fluid properties received
+        # then): the next move of the mesh rescales the temperatures from it (each unknown keeps its heat)
+        fluid = None if self._fluid_state is None else [np.array(a) for a in self._fluid_state]
+        return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
         self.time = state["time"]
+        fluid = state.get("fluid")
+        if fluid is not None and (self._fluid_state is None
+                                  or any(not np.array_equal(a, b) for a, b in zip(fluid, self._fluid_state))):
+            self._fluid_state = tuple(np.array(a) for a in fluid)  # the pore fluid the operator was built with
+            self._dirty = True  # rebuilt at the next refresh
+        if state.get("capacity") is not None:  # the next move of the mesh rescales from it, as the run would
+            self._unknown_capacity = np.array(state["capacity"])
 
     def on_remesh(self, remap) -> None:
         """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.

@@ -168,9 +168,14 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         non-finite value) :class:`cosim.component.StepFailed` with the state unchanged."""
         if not dt > 0:
             raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
+        factorisation = (self._lu, self._lu_key, getattr(self, "_lu_matrix", None), getattr(self, "_lu_scale", None))
         try:
             result = self._newton_step(dt)
-        except FloatingPointError as err:
+        except (FloatingPointError, StepFailed) as err:
+            # the factorisation is state too (it is reused by the next step): a refused step keeps the old one
+            self._lu, self._lu_key, self._lu_matrix, self._lu_scale = factorisation
+            if isinstance(err, StepFailed):
+                raise
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
         self._commit(dt, *result)
 

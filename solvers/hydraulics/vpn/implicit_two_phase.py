@@ -58,17 +58,16 @@ otherwise, the state unchanged, so that an adaptive coupler halves the step). Me
 when closed, up to 12 in the first step of liquid flooding in at 1 MPa (BENCHMARKS.md). Iterations: ``newton_iterations`` in all, ``last_newton_iterations`` of the last
 step.
 
-Channels come from :func:`network_channels` (the mesh's face channels; contact channels join as
-rows appended to the same arrays). Published: the pore state, channel and boundary-face fluxes
-per phase (averages over the steps since the first step after the last ``receive``; before any
-step, the fluxes of the current state) and ``contact_channel.*`` (no rows until contact channels
-are in the network).
+Channels come from :func:`.channels.network_channels`, as for the other backends: the face
+channels, then the contact channels (apertures h0 + opening, refreshed at every receive).
+Published: the pore state, channel, contact-channel and boundary-face fluxes per phase (averages
+over the steps since the first step after the last ``receive``; before any step, the fluxes of
+the current state).
 """
 
 from __future__ import annotations
 
 import logging
-from typing import NamedTuple
 
 import numpy as np
 from scipy.sparse.linalg import splu
@@ -81,11 +80,10 @@ from .component import VirtualPoreNetwork
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import (jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes,
                                          upwind_conductances)
-from .network import boundary_half_channels, gap_apertures, particle_fluid_forces
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Channels", "ImplicitTwoPhaseNetwork", "face_channels", "network_channels", "mass_flow_faces"]
+__all__ = ["ImplicitTwoPhaseNetwork", "mass_flow_faces"]
 
 BOUNDARY_WRITES = frozenset({"boundary.mass_flux", "boundary.liquid_mass_flux", "boundary.gas_mass_flux"})
 CONTACT_WRITES = frozenset({"contact_channel.mass_flux", "contact_channel.liquid_mass_flux",
@@ -93,36 +91,6 @@ CONTACT_WRITES = frozenset({"contact_channel.mass_flux", "contact_channel.liquid
 WRITES = EXPLICIT_WRITES | BOUNDARY_WRITES | CONTACT_WRITES
 _LINE_SEARCH_HALVINGS = 30  # theta down to 1e-9: beyond that the step is hopeless at this dt
 _MERIT_HALVINGS = 6  # theta down to 1/64 for a falling residual; then the best step tried
-
-
-class Channels(NamedTuple):
-    """Channels of the network: pore pairs ``i``, ``j`` (C,) and ``length``, ``aperture``, ``width`` (C,) [m]."""
-
-    i: np.ndarray
-    j: np.ndarray
-    length: np.ndarray
-    aperture: np.ndarray
-    width: np.ndarray
-
-
-def face_channels(mesh, gamma: float, aperture: str) -> Channels:
-    """The channels through the faces between fluid cells (``mesh.channel_vp``): eq. 2 apertures
-    times ``gamma`` (``aperture = "face"``) or the pore gap's (``"gap"``, :func:`.network.gap_apertures`)."""
-    if aperture == "gap":
-        if mesh.sphere_centres is None:
-            raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
-                             "has no spheres (a structured mesh?): use aperture = 'face'")
-        h, b = gap_apertures(mesh.channel_aperture * mesh.channel_width, mesh.channel_gap(), gamma)
-    else:
-        h, b = gamma * mesh.channel_aperture, mesh.channel_width
-    return Channels(np.ascontiguousarray(mesh.channel_vp[:, 0]), np.ascontiguousarray(mesh.channel_vp[:, 1]),
-                    np.asarray(mesh.channel_length, float), np.asarray(h, float), np.asarray(b, float))
-
-
-def network_channels(mesh, options) -> Channels:
-    """All channels of the network, face channels first (rows of ``channel.*``); contact channels,
-    when the mesh has them, are appended here as further rows (``contact_channel.*``)."""
-    return face_channels(mesh, options.gamma, options.aperture)
 
 
 def mass_flow_faces(mesh, options) -> np.ndarray:
@@ -137,10 +105,10 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
     """Fully implicit two-phase VPN (module docstring); construction as :class:`.component.VirtualPoreNetwork`."""
 
     def __init__(self, options, liquid, gas, phases: str = "two_phase", read_temperature: bool = False,
-                 n_particles: int | None = None):
+                 n_particles: int | None = None, reference=None):
         if phases != "two_phase":
             raise ValueError(f"hydraulics: the implicit two-phase network needs phases = 'two_phase', got {phases!r}")
-        super().__init__(options, liquid, gas, phases, read_temperature, n_particles)
+        super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
         self.writes = WRITES
         self.newton_iterations = 0  #: Newton iterations of all steps
         self.last_newton_iterations = 0  #: of the last step
@@ -153,12 +121,9 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
     # --- geometry -------------------------------------------------------------------------------
 
     def _refresh_geometry(self) -> None:
-        self._cached_rates = None
-        self.channels = network_channels(self.mesh, self.options)
-        self._i, self._j, self._L, self._h, self._b = self.channels
-        self._n_face_channels = self.mesh.n_channels
-        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(
-            self.mesh, self._held_faces, self.options.gamma, self.options.aperture)
+        super()._refresh_geometry()  # the channel set (face, then contact channels) and the held half-channels
+        self._i, self._j = self.channels.i, self.channels.j
+        self._n_face_channels = self.channels.n_face
         self._rate_faces = mass_flow_faces(self.mesh, self.options)
         if not np.array_equal(self.mesh.cell_vp[self.mesh.boundary_cell[self._rate_faces]], self._rate_vp):
             raise RuntimeError("hydraulics: the mass-flow faces do not match boundary_arrays' rate_vp (order changed?)")
@@ -421,16 +386,6 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         fields["boundary.gas_mass_flux"] = face_flux[1]
         fields["boundary.mass_flux"] = face_flux[0] + face_flux[1]
         fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
-
-    def fluid_forces(self, n_particles: int) -> np.ndarray:
-        """Pressure and wall-shear forces on the particles (P, 3) [N]
-        (:func:`.network.particle_fluid_forces`; the wall shear of the face channels)."""
-        m, P, c = self.mesh, self.pressure, self._n_face_channels
-        i, j = self._i[:c], self._j[:c]
-        t = m.centroids[m.fluid_cells[j]] - m.centroids[m.fluid_cells[i]]
-        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
-        shear = ((P[i] - P[j]) * self._h[:c] * self._b[:c])[:, None] * t
-        return particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, shear)
 
     _AVERAGES = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
 

@@ -16,7 +16,8 @@ from cosim.mesh import FLUID, SharedMesh
 from solvers.hydraulics import create_vpn, create_vpn_implicit
 from solvers.hydraulics.vpn.channel_flow import two_layer_conductances
 from solvers.hydraulics.vpn.implicit import ImplicitPoreNetwork
-from solvers.hydraulics.vpn.implicit_two_phase import ImplicitTwoPhaseNetwork, network_channels
+from solvers.hydraulics.vpn.channels import network_channels
+from solvers.hydraulics.vpn.implicit_two_phase import ImplicitTwoPhaseNetwork
 from solvers.hydraulics.vpn.implicit_two_phase_algebra import jacobian, two_layer_conductance_slopes
 
 BOX = [[0, 0, 0], [4e-3, 2e-3, 2e-3]]
