@@ -1,0 +1,61 @@
+"""The test run compiles into a numba cache of its own and writes its caches into its own temporary folder.
+
+numba's ``cache=True`` does not notice an edit in a module that a cached kernel calls into, so a
+cache kept between runs can run stale machine code (tests/conftest.py explains the set-up).
+"""
+
+import importlib
+import os
+import tempfile
+
+import numba
+import numpy as np
+from numba.core.registry import CPUDispatcher
+
+#: modules holding the project's cached kernels (a module that has moved is skipped, not an error)
+KERNEL_MODULES = ["solvers.fluids.cubic_roots", "solvers.mechanics.dem.kernels", "solvers.mechanics.dem.contact_law",
+                  "solvers.hydraulics.vpn.network", "cosim.mesh.geometry"]
+
+
+def _cached_dispatchers():
+    found = []
+    for name in KERNEL_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        found += [f for f in vars(module).values() if isinstance(f, CPUDispatcher) and f._cache is not None]
+    return found
+
+
+def test_numba_cache_is_this_runs_own_temporary_folder(run_temp_dir):
+    cache = numba.config.CACHE_DIR
+    assert cache == os.environ["NUMBA_CACHE_DIR"]
+    assert os.path.commonpath([cache, run_temp_dir]) == run_temp_dir
+    assert os.path.commonpath([run_temp_dir, tempfile.gettempdir()]) == tempfile.gettempdir()
+    assert os.path.basename(run_temp_dir).startswith("thmcosim-tests-")
+    # made by this process's conftest: no other run can have left machine code in it
+    assert os.stat(run_temp_dir).st_uid == os.getuid()
+
+
+def test_every_cached_kernel_compiles_into_the_runs_cache_and_never_loads_one(run_temp_dir):
+    from solvers.fluids import fluid_model
+
+    fluid_model("peng_robinson", "water").density(np.array([1e6]), np.array([300.0]))  # compiles a kernel now
+    kernels = _cached_dispatchers()
+    assert len(kernels) >= 5, [k.__name__ for k in kernels]
+    for kernel in kernels:
+        stats = kernel.stats
+        assert stats.cache_path.startswith(numba.config.CACHE_DIR), (kernel.__name__, stats.cache_path)
+        # a hit is machine code read from disk: in a fresh folder every signature must have been compiled
+        assert sum(stats.cache_hits.values()) == 0, (kernel.__name__, stats.cache_hits)
+    assert any(sum(k.stats.cache_misses.values()) > 0 for k in kernels)  # and at least one compiled here
+    written = [f for _, _, files in os.walk(numba.config.CACHE_DIR) for f in files if f.endswith(".nbi")]
+    assert written, "compiled kernels left no index in the run's cache folder"
+
+
+def test_coolprop_tables_go_to_the_runs_folder(run_temp_dir):
+    import CoolProp.CoolProp as CP
+
+    tables = CP.get_config_string(CP.ALTERNATIVE_TABLES_DIRECTORY)
+    assert os.path.commonpath([tables, run_temp_dir]) == run_temp_dir
