@@ -11,6 +11,7 @@ import pytest
 from cosim.component import StepTooLargeError
 from cosim.fields import FieldStore
 from cosim.mesh import FLUID, SharedMesh
+from solvers.fluids.linear import LINEAR_CONSTANTS
 from solvers.hydraulics import create_vpn
 
 LINEAR_WATER = {"backend": "linear", "fluid": "water"}
@@ -169,7 +170,8 @@ def test_pressure_forces_close_on_the_box(small_mesh):
 
 
 def test_volume_rate_raises_pressure_and_keeps_mass():
-    # a pore compressed at dV/dt holds its mass; its density rises by exactly the volume ratio
+    # a pore compressed at dV/dt holds its mass; its density rises by exactly the volume ratio, and the
+    # linear EOS (solvers/fluids/linear.py docstring) turns that into P = P0 + K (rho/rho0 - 1)
     mesh = SharedMesh.structured_box(BOX, (1, 1, 1), solid=False)
     comp, fields = _component(mesh, liquid=LINEAR_WATER)
     V0 = comp.volume.copy()
@@ -177,11 +179,19 @@ def test_volume_rate_raises_pressure_and_keeps_mass():
     comp.receive(fields)
     m0 = comp.liquid_mass.copy()
     rho0 = comp.liquid_density.copy()
+    P0 = comp.pressure.copy()
     dt = min(comp.max_dt(), 1e-3)
     comp.step(dt)
-    assert np.allclose(comp.volume, V0 * (1 - dt), rtol=1e-14)
-    assert np.allclose(comp.liquid_mass.sum(), m0.sum(), rtol=1e-14)
-    assert np.allclose(comp.liquid_density.mean(), (rho0 * V0).sum() / comp.volume.sum(), rtol=1e-6)  # pores exchange, total fixed
+    # V + dt dV/dt in one product: a few ulps (cells of 2.7e-10 m^3, so atol = 0 and a relative bound)
+    np.testing.assert_allclose(comp.volume, V0 * (1 - dt), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(comp.liquid_mass, m0, rtol=1e-14, atol=0)  # uniform compression: no flux at all
+    np.testing.assert_allclose(comp.liquid_density, rho0 / (1 - dt), rtol=1e-12, atol=0)  # mass / volume, round-off
+    water = LINEAR_CONSTANTS["water"]
+    expected_rise = water.bulk_modulus * (rho0 / (1 - dt) - rho0) / water.reference_density  # K drho / rho0 [Pa]
+    assert np.all(expected_rise > 0) and np.all(comp.pressure > P0)  # the pressure does rise
+    # dt is the network's explicit limit (~3e-13 s), so drho/rho0 ~ 3e-13 carries the densities'
+    # round-off, 1.1e-16 / 3e-13 ~ 4e-4 of the rise; 2e-3 bounds it (a factor 2 or a sign is far off)
+    np.testing.assert_allclose(comp.pressure - P0, expected_rise, rtol=2e-3, atol=0)
 
 
 def test_unknown_option_names_key_and_allowed():

@@ -1,0 +1,178 @@
+"""Independent references for the terms that carry mesh motion into the pores and fluid forces onto
+the particles.
+
+* Mesh volume rate: a tetrahedron of base area A (in the plane z = 0) and apex height H has
+  :math:`V = A H / 3` wherever the apex moves in its plane, so moving the apex from height H to
+  H (1 - eps) over dt gives :math:`\\dot V = -A H \\varepsilon / (3\\,dt)` exactly.
+* A sealed pore compressed by that motion keeps its mass, so :math:`\\rho' = \\rho V / V'`; its pressure
+  follows from the EOS: exactly :math:`P' = P_0 + K(\\rho'/\\rho_0 - 1)` for the linear EOS, and
+  :math:`\\Delta P = K \\Delta V / V` to first order with :math:`K = \\rho\\, \\partial P / \\partial \\rho`
+  for Peng-Robinson water (definition of the bulk modulus).
+* Pressure force on a particle in a uniform pressure gradient G: :math:`F = -\\oint P n\\, dA = -G V_s`
+  (Gauss; Archimedes' law in a linear field). The pore pressure sits at the cell centroids, a
+  first-order offset from the wall, so the discrete force converges linearly and Richardson's
+  extrapolation of two meshes gives -G V_s.
+* Wall shear of a Poiseuille channel (parallel plates, gap h, width b, length L, pressure drop dP):
+  :math:`u(y) = \\frac{dP}{2\\mu L} y (h - y)`, :math:`\\tau_w = \\mu u'(0) = \\frac{h\\, dP}{2L}` on each wall,
+  so both walls together carry :math:`2 \\tau_w b L = dP\\, h\\, b`, along the flow.
+"""
+
+import numpy as np
+import pytest
+
+from cosim.fields import FieldStore
+from cosim.mesh import FLUID, SOLID, SharedMesh
+from solvers.fluids import fluid_model
+from solvers.fluids.linear import LINEAR_CONSTANTS
+from solvers.hydraulics import create_vpn, create_vpn_implicit
+
+FACTORIES = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}
+EDGE = 1e-3  # [m]
+BASE_AREA = EDGE * EDGE / 2  # [m^2], the right triangle (0,0,0), (a,0,0), (0,a,0)
+
+
+def single_tetrahedron(kind=FLUID):
+    nodes = np.array([[0, 0, 0], [EDGE, 0, 0], [0, EDGE, 0], [0.2 * EDGE, 0.3 * EDGE, EDGE]], float)
+    box = np.array([[0, 0, 0], [EDGE, EDGE, EDGE]], float)
+    return SharedMesh(nodes, np.array([[0, 1, 2, 3]]), np.array([kind], np.int8),
+                      np.array([-1 if kind == FLUID else 0]), box)
+
+
+def squeezed_apex(mesh, eps, shift=(0.1, -0.05)):
+    """The nodes with the apex lowered to height H (1 - eps) and moved within its plane."""
+    nodes = mesh.nodes.copy()
+    nodes[3] = [nodes[3, 0] + shift[0] * EDGE, nodes[3, 1] + shift[1] * EDGE, EDGE * (1 - eps)]
+    return nodes
+
+
+def test_mesh_volume_rate_is_the_exact_volume_change_of_a_moved_tetrahedron():
+    mesh = single_tetrahedron()
+    assert mesh.volumes[0] == pytest.approx(BASE_AREA * EDGE / 3, rel=1e-14)  # V = A H / 3, round-off
+    eps, dt = 0.03, 2e-4
+    rate = mesh.move_nodes(squeezed_apex(mesh, eps), dt)
+    expected = -BASE_AREA * EDGE * eps / 3 / dt  # [m^3/s], negative: the cell shrinks
+    # a difference of two volumes of ~1.7e-10 m^3 over dt: round-off ~1e-26 m^3 / dt; 1e-12 relative bounds it
+    np.testing.assert_allclose(rate, [expected], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(mesh.volumes, [BASE_AREA * EDGE * (1 - eps) / 3], rtol=1e-14, atol=0)
+
+
+def test_mesh_volume_rate_of_a_random_motion_matches_the_triple_product():
+    # a general check on a box mesh: every cell's rate is (det[x1-x0, x2-x0, x3-x0]' - det[...]) / (6 dt)
+    mesh = SharedMesh.structured_box([[0, 0, 0], [2e-3, 2e-3, 2e-3]], (2, 2, 2), solid=False)
+    rng = np.random.default_rng(7)
+    new = mesh.nodes + rng.uniform(-1.5e-4, 1.5e-4, mesh.nodes.shape)  # small enough to invert no cell
+    x0 = mesh.nodes[mesh.cells]
+    x1 = new[mesh.cells]
+    vol = lambda x: np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / 6  # noqa: E731
+    dt = 1e-3
+    rate = mesh.move_nodes(new, dt)
+    # cells of ~2.2e-10 m^3; round-off of the volumes ~1e-25 m^3; 1e-9 of the typical rate bounds it
+    np.testing.assert_allclose(rate, (vol(x1) - vol(x0)) / dt, rtol=0, atol=1e-9 * np.abs(vol(x0)).mean() / dt)
+
+
+def compressed_pore(backend, liquid, eps=1e-4, dt=1e-3):
+    """A sealed single-pore network whose cell is squeezed by eps of its volume through the mesh."""
+    mesh = single_tetrahedron()
+    comp = FACTORIES[backend]({"liquid": liquid})
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    v0, m0, rho0, p0 = comp.volume.copy(), comp.liquid_mass.copy(), comp.liquid_density.copy(), comp.pressure.copy()
+    fields["cell.volume_rate"] = mesh.move_nodes(squeezed_apex(mesh, eps), dt)
+    comp.receive(fields)
+    comp.step(dt)
+    return comp, mesh, v0, m0, rho0, p0
+
+
+@pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
+def test_sealed_pore_compressed_by_the_mesh_follows_the_linear_eos(backend):
+    eps = 1e-4
+    comp, mesh, v0, m0, rho0, p0 = compressed_pore(backend, {"backend": "linear", "fluid": "water"}, eps)
+    np.testing.assert_allclose(comp.volume, mesh.volumes, rtol=1e-12, atol=0)  # the pore follows the mesh
+    np.testing.assert_allclose(comp.liquid_mass, m0, rtol=1e-13, atol=0)  # sealed: no flux in or out
+    water = LINEAR_CONSTANTS["water"]
+    rho = rho0 / (1 - eps)  # mass over the exact new volume A H (1 - eps) / 3
+    expected = water.reference_pressure + water.bulk_modulus * (rho / water.reference_density - 1)
+    # dP = K eps / (1 - eps) = 218 kPa; the EOS round trip carries K eps_mach ~ 1e-6 Pa, the implicit
+    # backend's Newton stops at 1e-10 relative of its mass balance (~2e-1 Pa through K): 1e-5 of dP bounds both
+    np.testing.assert_allclose(comp.pressure - p0, expected - p0, rtol=1e-5, atol=0)
+    assert np.all(comp.pressure - p0 > 2e5)  # compression raises the pressure
+
+
+@pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
+def test_sealed_pore_compressed_by_the_mesh_gains_k_dv_over_v_peng_robinson(backend):
+    eps = 1e-5
+    comp, mesh, v0, m0, rho0, p0 = compressed_pore(backend, {"backend": "peng_robinson", "fluid": "water"}, eps)
+    water = fluid_model("peng_robinson", "water")
+    bulk = rho0 * water.dpressure_ddensity(rho0, np.full(1, 293.15))  # K = rho dP/drho [Pa]
+    expected = bulk * eps  # K dV/V to first order in eps
+    # the second-order term (K'/2 - ...) eps^2 relative to K eps is O(eps) ~ 1e-5 times a modulus
+    # derivative of order 10; 1e-3 bounds it and the Newton tolerance, a sign or factor 2 fails it
+    np.testing.assert_allclose(comp.pressure - p0, expected, rtol=1e-3, atol=0)
+    # a liquid's modulus, not a unit slip: PR water at 293 K, 0.1 MPa gives 7.3 GPa (stiffer than
+    # IAPWS-95's 2.2 GPa, a known weakness of cubic EOS for liquids)
+    assert 1e9 < bulk[0] < 1e10
+
+
+def solid_block_in_fluid(n, side=4e-3):
+    """A cube of fluid cells around a solid cube of half the side (particle 0), n^3 hexahedra."""
+    mesh = SharedMesh.structured_box([[0, 0, 0], [side, side, side]], (n, n, n), solid=False)
+    inner = np.all(np.abs(mesh.centroids - side / 2) < side / 4, axis=1)
+    kind, particle = mesh.cell_kind.copy(), mesh.cell_particle.copy()
+    kind[inner], particle[inner] = SOLID, 0
+    return SharedMesh(mesh.nodes, mesh.cells, kind, particle, mesh.box)
+
+
+def gradient_force(backend, n, gradient):
+    mesh = solid_block_in_fluid(n)
+    comp = FACTORIES[backend]({"liquid": {"backend": "linear", "fluid": "water"}})
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    comp.impose(pressure=2e5 + mesh.centroids[mesh.fluid_cells] @ gradient)
+    comp.publish(fields)
+    return fields["particle.fluid_force"][0], mesh.solid_volume()
+
+
+@pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
+def test_pressure_gradient_pushes_a_particle_with_minus_g_times_its_volume(backend):
+    gradient = np.array([1e7, -3e6, 5e6])  # [Pa/m]
+    coarse, volume = gradient_force(backend, 4, gradient)
+    fine, volume_fine = gradient_force(backend, 8, gradient)
+    assert volume == pytest.approx(volume_fine, rel=1e-12) and volume == pytest.approx(8e-9, rel=1e-12)
+    exact = -gradient * volume  # [N], Gauss: -integral of grad P over the solid
+    scale = np.linalg.norm(exact)
+    # first order: the centroid offset halves with the cells, so the error halves
+    assert np.linalg.norm(fine - exact) < 0.55 * np.linalg.norm(coarse - exact)
+    assert np.linalg.norm(fine - exact) < 0.2 * scale  # 16% at 8^3 (centroids h/4 off the wall): no gross slip
+    # Richardson's extrapolation of a first-order error: round-off only on this structured mesh
+    np.testing.assert_allclose(2 * fine - coarse, exact, rtol=0, atol=1e-10 * scale)
+
+
+def bipyramid_channel(d=1e-3):
+    """Two fluid tetrahedra sharing the triangle (0,0,0), (0,2e-3,0), (0,0,1e-3) (its nodes ride on
+    particle 0), apexes at x = -d and +d: one straight channel along x normal to its face."""
+    nodes = np.array([[0, 0, 0], [0, 2e-3, 0], [0, 0, 1e-3], [-d, 5e-4, 3e-4], [d, 5e-4, 3e-4]], float)
+    box = np.array([nodes.min(axis=0), nodes.max(axis=0)])
+    node_particle = np.array([0, 0, 0, -1, -1])
+    return SharedMesh(nodes, np.array([[0, 1, 2, 3], [0, 1, 2, 4]]), np.full(2, FLUID, np.int8), np.full(2, -1),
+                      box, node_particle=node_particle)
+
+
+@pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
+def test_wall_shear_of_a_poiseuille_channel(backend):
+    gamma = 0.5
+    mesh = bipyramid_channel()
+    comp = FACTORIES[backend]({"gamma": gamma, "liquid": {"backend": "linear", "fluid": "water"}})
+    fields = FieldStore()
+    fields.set_size("particle", 1)
+    comp.initialize(mesh, fields)
+    comp.impose(pressure=np.array([3e5, 1e5]))  # flow from pore 0 (x < 0) to pore 1 (x > 0)
+    comp.publish(fields)
+    # the channel's slot (paper eq. 2 with the face's own size): h = gamma 2 A / l, b = l / 2 with A the
+    # face area and l its longest side (closed-form geometry of this face: A = 1e-6 m^2, l = sqrt(5) mm)
+    area, longest = 0.5 * 2e-3 * 1e-3, np.sqrt(5) * 1e-3
+    h, b = gamma * 2 * area / longest, longest / 2
+    dp = comp.pressure[0] - comp.pressure[1]
+    assert dp == pytest.approx(2e5, rel=1e-12)
+    expected = np.array([dp * h * b, 0.0, 0.0])  # [N], both walls, along the flow (+x)
+    # no solid cell: the particle feels the shear only; closed-form geometry, round-off only
+    np.testing.assert_allclose(fields["particle.fluid_force"][0], expected, rtol=0, atol=1e-12 * expected[0])
