@@ -109,6 +109,24 @@ def test_thermo_backend_equals_peng_robinson(fluid):
     np.testing.assert_allclose(theirs.pressure(rho, T), ours.pressure(rho, T), rtol=1e-8)
     np.testing.assert_allclose(theirs.dpressure_ddensity(rho, T),
                                ours.dpressure_ddensity(rho, T), rtol=1e-8)
+    # the shift itself by hand (Péneloux et al. 1982 with the Rackett Z_RA = 0.29056 - 0.08775 omega of
+    # Spencer & Danner; SRK-form coefficients for water, PR-form for air, as the module docstring says),
+    # fed to thermo directly rather than through our constants' shift
+    from thermo.eos import PRTranslated
+
+    c = ours.constants
+    z_ra = 0.29056 - 0.08775 * c.acentric_factor
+    r_tc_pc = 8.31446261815324 * c.critical_temperature / c.critical_pressure  # [m^3/mol]
+    shift = {"water": 0.40768 * (0.29441 - z_ra), "air": 0.50033 * (0.25969 - z_ra)}[fluid] * r_tc_pc
+    liquid_like = P > 1e6  # one root in compressed states: no phase choice involved
+    hand = []
+    for p, t in zip(P[liquid_like], T[liquid_like]):
+        eos = PRTranslated(Tc=c.critical_temperature, Pc=c.critical_pressure, omega=c.acentric_factor, c=shift, T=t, P=p)
+        phase = eos.more_stable_phase if eos.phase == "l/g" else eos.phase
+        hand.append(c.molar_mass / (eos.V_l if phase == "l" else eos.V_g))
+    # thermo solves the cubic to round-off (measured 9e-16 above); 1e-8 as above, a wrong shift
+    # coefficient moves liquid water's density by ~1e-2
+    np.testing.assert_allclose(rho[liquid_like], hand, rtol=1e-8, atol=0)
 
 
 def test_linear_model_formula_and_inverse():

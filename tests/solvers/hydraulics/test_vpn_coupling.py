@@ -108,7 +108,6 @@ def test_gap_apertures_follow_the_moving_spheres():
     import math
 
     from cosim.mesh import build_mesh
-    from cosim.mesh.geometry import pore_gap
     from cosim.specimen import Specimen
 
     class Mover:
@@ -143,6 +142,10 @@ def test_gap_apertures_follow_the_moving_spheres():
     coupler.advance()
     np.testing.assert_allclose(mesh.sphere_centres[1, 0], 2.2e-3 + 1e-5)  # the mesh's packing moved
     faces = mesh.face_centroid[mesh.channel_face]
-    expected, _ = pore_gap(faces, mesh.sphere_centres, mesh.sphere_radii)
-    np.testing.assert_allclose(vpn._h, expected, rtol=1e-12)  # same formula, same positions
+    # by hand: with two spheres the gap is the sum of the distances to both surfaces (0 inside one)
+    centres = np.array([[1.0e-3, 1e-3, 1e-3], [2.2e-3 + 1e-5, 1e-3, 1e-3]])
+    surface = np.linalg.norm(faces[:, None, :] - centres[None], axis=2) - 5e-4
+    expected = np.maximum(surface, 0.0).sum(axis=1)  # [m], gamma = 1 (the default): h = H
+    # distances of ~1e-3 m differenced to gaps >= ~1e-6 m: round-off 1e-19 m; 1e-15 m bounds it
+    np.testing.assert_allclose(vpn._h, expected, rtol=0, atol=1e-15)
     assert np.max(np.abs(vpn._h - before)) > 1e-6  # and they did change (by up to the 10 um move)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.fields import FieldStore
+from cosim.materials import Material
 from cosim.specimen import bar_specimen
 from solvers.mechanics.dem import DemMechanics
 
@@ -88,11 +89,30 @@ def results(bar):
     return run_loadings(bar, RATES)
 
 
+def voigt_modulus(specimen, material=Material()):
+    """Affine (Voigt) uniaxial-strain modulus C_zzzz [Pa] of the bonded springs over the bar's volume."""
+    a, b = specimen.bonds.T
+    ra, rb = specimen.radii[a], specimen.radii[b]
+    kn = material.young_modulus * 2 * ra * rb / (ra + rb)
+    ks = material.stiffness_ratio * kn
+    branch = specimen.positions[b] - specimen.positions[a]
+    length = np.linalg.norm(branch, axis=1)
+    nz = branch[:, 2] / length
+    return float((length**2 * (kn * nz**4 + ks * (nz**2 - nz**4))).sum() / (WIDTH * WIDTH * HEIGHT))
+
+
 @pytest.mark.parametrize("name", ["tension", "compression"])
-def test_softens_after_peak_with_broken_bonds(results, name):
+def test_softens_after_peak_with_broken_bonds(bar, results, name):
     r = results[name, 1.0]
-    assert r["peak"] > 0 and r["modulus"] > 0
     assert sum(r["broken"]) > 0  # the peak is a failure, not the end of the loading range
+    sign = LOADINGS[name][0]
+    assert sign * r["stress"][-1] < 0.5 * r["peak"]  # softening: it fell to half the peak before the strain cap
+    # the modulus against the Voigt (affine) bound of the bar's own bonds with the paper's springs,
+    # kn = E_c 2 Ra Rb / (Ra + Rb), ks = nu_c kn: C_zzzz = sum l^2 [kn n_z^4 + ks (n_z^2 - n_z^4)] / V.
+    # An affine field is admissible, so the modulus cannot exceed it; measured 0.87 of it in tension and
+    # compression (non-affine relaxation of a random packing); 0.6 fails a halved or doubled stiffness
+    voigt = voigt_modulus(bar)
+    assert 0.6 * voigt < r["modulus"] <= voigt, (r["modulus"], voigt)
 
 
 @pytest.mark.parametrize("name", ["tension", "compression"])
