@@ -27,7 +27,7 @@ def test_every_face_is_shared_or_tagged(small_mesh):
     size = m.box[1] - m.box[0]
     for k, tag in enumerate(geo.BOUNDARY_TAGS):
         a, b = [x for x in range(3) if x != k // 2]
-        assert np.isclose(m.boundary_area[m.boundary_faces(tag)].sum(), size[a] * size[b], rtol=1e-12)
+        assert np.isclose(m.boundary_area[m.boundary_faces(tag)].sum(), size[a] * size[b], rtol=1e-12, atol=0)  # areas ~1e-4 m^2
 
 
 def test_solid_volume_is_the_union_of_spheres(small_mesh, small_specimen):
@@ -150,9 +150,9 @@ def test_remesh_conserves_remapped_totals_exactly(small_specimen):
     new, remap = remesh(old, s, moved, s.radii)
     assert new.epoch == old.epoch + 1 and new.check() == []
     energy = rng.random(old.n_cells) * old.volumes
-    assert np.isclose(remap.cells_extensive(energy).sum(), energy.sum(), rtol=1e-12)  # round-off
+    assert np.isclose(remap.cells_extensive(energy).sum(), energy.sum(), rtol=1e-12, atol=0)  # round-off (totals ~1e-6)
     mass = rng.random(old.n_vp)
     moved_mass = remap.vp_extensive(mass)
-    assert np.isclose(moved_mass.sum(), mass.sum(), rtol=1e-12) and np.all(moved_mass > 0)
-    assert np.allclose(remap.cells_intensive(np.full(old.n_cells, 300.0)), 300.0, rtol=1e-12)
+    assert np.isclose(moved_mass.sum(), mass.sum(), rtol=1e-12, atol=0) and np.all(moved_mass > 0)
+    assert np.allclose(remap.cells_intensive(np.full(old.n_cells, 300.0)), 300.0, rtol=1e-12, atol=0)
     assert np.all(np.asarray(remap.W.sum(axis=1)).ravel() > 0)

@@ -94,12 +94,13 @@ def test_lie_splitting_gives_the_exact_discrete_answer(mesh):
     c = SequentialCoupler([dec, Integrate()], dt=dt, mesh=mesh, safety=0.9)
     c.run(n * dt)
     expected = dt * sum(math.exp(-a * k * dt) for k in range(1, n + 1))
-    assert np.allclose(c.fields["vp.pressure"], expected, rtol=1e-12)  # round-off only
-    assert np.allclose(c.fields["cell.temperature"], math.exp(-a * n * dt), rtol=1e-12)
+    assert np.allclose(c.fields["vp.pressure"], expected, rtol=1e-12, atol=0)  # round-off only
+    assert np.allclose(c.fields["cell.temperature"], math.exp(-a * n * dt), rtol=1e-12, atol=0)
     # sub-cycling: n = ceil(0.1 / (0.9 * 0.03)) = 4 per macro step, recorded
     assert all(r.substeps == {"decay": 4, "integrate": 1} for r in c.records)
     assert dec.steps == 4 * n
-    assert all(r.wall["decay"] >= 0 for r in c.records)
+    # a wall time is recorded for every component of every macro step (its value is not asserted: timing)
+    assert all(set(r.wall) == {"decay", "integrate"} and all(np.isfinite(list(r.wall.values()))) for r in c.records)
 
 
 def test_order_changes_the_answer_as_lie_splitting_predicts(mesh):
