@@ -1,0 +1,271 @@
+"""Mutation testing of the physics: does the test suite notice a plausible bug?
+
+Each mutant is one exact text replacement in one source file (a flipped sign, a wrong factor, the
+wrong mean, a dropped term) and the tests that should catch it. For every mutant the repository is
+copied to a temporary folder, the replacement applied there (the working tree is never touched),
+and the tests run in the copy, with the copy's code first on the path and a fresh numba cache (so
+no machine code compiled from the original can hide the mutant). Outcomes:
+
+* ``caught``: the tests failed (what we want);
+* ``survived``: they passed: no test pins that term;
+* ``snippet not found`` / ``snippet ambiguous``: the original text is not in the file exactly once
+  (the code has moved on: update the mutant);
+* ``timeout``: the tests ran past ``--timeout`` (counted apart; a mutant that makes a loop diverge).
+
+Usage (from the repository root)::
+
+    python tools/mutate.py                 # every mutant, one at a time
+    python tools/mutate.py --list          # the mutants and their tests
+    python tools/mutate.py -k thermal      # mutants whose id contains "thermal"
+    python tools/mutate.py --baseline      # also run each mutant's tests unmutated first
+    python tools/mutate.py --markdown docs/mutation_table.md   # write the results table
+
+Exit status 0 when every mutant run was caught, 1 otherwise. See docs/mutation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+IGNORE = shutil.ignore_patterns(".git", ".venv", "__pycache__", "*.egg-info", "*.h5", "*.xdmf", "*.png",
+                                ".pytest_cache", "build", "dist")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    id: str
+    file: str  #: path relative to the repository root
+    original: str  #: exact text, present once in the file
+    replacement: str
+    tests: tuple[str, ...]  #: pytest node ids / paths run against the mutant
+    note: str = ""
+
+
+T = "tests/verification/"
+THERMAL = (T + "test_coupling_terms_thermal.py", T + "test_thermal_bar.py", T + "test_thermal_conservation.py",
+           "tests/solvers/thermal/test_thermal_properties.py")
+HYDRAULICS = (T + "test_coupling_terms_hydraulics.py", T + "test_coupling_terms_permeability.py",
+              "tests/solvers/hydraulics/test_vpn_component.py", "tests/solvers/hydraulics/test_channel_flow.py",
+              "tests/solvers/hydraulics/test_vpn_implicit.py")
+FLUIDS = ("tests/solvers/fluids/",)
+DEM = (T + "test_coupling_terms_dem.py", "tests/solvers/mechanics/test_dem_verification.py",
+       "tests/solvers/mechanics/test_dem_component.py")
+COUPLER = ("tests/couplers/test_sequential.py", T + "test_coupling_terms_coupler.py",
+           "tests/solvers/hydraulics/test_vpn_coupling.py")
+FVM, FEM, PROPS = "solvers/thermal/finite_volume_operator.py", "solvers/thermal/fem.py", "solvers/thermal/properties.py"
+VPN, IMPLICIT, NETWORK = ("solvers/hydraulics/vpn/component.py", "solvers/hydraulics/vpn/implicit.py",
+                          "solvers/hydraulics/vpn/network.py")
+LAW, KERNELS = "solvers/mechanics/dem/contact_law.py", "solvers/mechanics/dem/kernels.py"
+
+M = Mutant
+MUTANTS = [
+    # --- thermal --------------------------------------------------------------------------------
+    M("thermal.fvm.face_conductance_arithmetic", FVM, "return area / (d_a / lam_a + d_b / lam_b)",
+      "return area * 0.5 * (lam_a + lam_b) / (d_a + d_b)", THERMAL, "the wrong mean at an interface"),
+    M("thermal.fvm.flux_boundary_sign", FVM, "np.add.at(s, bc[flux], value[flux] * mesh.boundary_area[flux])",
+      "np.add.at(s, bc[flux], -value[flux] * mesh.boundary_area[flux])", THERMAL),
+    M("thermal.fvm.dirichlet_half_distance", FVM, "g_bnd = lam[cd] * mesh.boundary_area[dirichlet] / d_bnd[dirichlet]",
+      "g_bnd = lam[cd] * mesh.boundary_area[dirichlet] / (2.0 * d_bnd[dirichlet])", THERMAL),
+    M("thermal.fvm.correction_sign", FVM, "coef = -(g_face * dn)[:, None] * kvec",
+      "coef = (g_face * dn)[:, None] * kvec", THERMAL, "non-orthogonal correction added the wrong way"),
+    M("thermal.fvm.advection_downwind", FVM, "up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])",
+      "up = np.where(mdot < 0, faces[:, 0], faces[:, 1])", THERMAL),
+    M("thermal.fem.flux_load_factor_3", FEM, "value[flux] * mesh.boundary_area[flux] / 3.0, 3)",
+      "value[flux] * mesh.boundary_area[flux], 3)", THERMAL),
+    M("thermal.fem.lumped_capacity_thirds", FEM, "np.asarray(cell_capacity) / 4.0, 4)",
+      "np.asarray(cell_capacity) / 3.0, 4)", THERMAL),
+    M("thermal.theta.explicit_part_dropped", "solvers/thermal/theta_scheme.py",
+      "rhs -= (1.0 - self.theta) * (self.k_mat @ u)", "rhs -= 0.0 * (self.k_mat @ u)", THERMAL,
+      "Crank-Nicolson loses its explicit half"),
+    M("thermal.fluid_conductivity_fraction", PROPS, "lam = al * liquid_conductivity + ag * gas_conductivity",
+      "lam = al * liquid_conductivity + al * gas_conductivity", THERMAL),
+    M("thermal.solid_heat_capacity_no_density", PROPS, "[mat.density * mat.heat_capacity for mat in materials]",
+      "[mat.heat_capacity for mat in materials]", THERMAL),
+    # --- mesh -----------------------------------------------------------------------------------
+    M("mesh.volume_rate_sign", "cosim/mesh/shared_mesh.py", "return (self.volumes - old) / dt",
+      "return (old - self.volumes) / dt", HYDRAULICS + COUPLER),
+    M("mesh.channel_gap_factor", "cosim/mesh/geometry.py", "gap = np.where(longest > 0, 2.0 * area_perp",
+      "gap = np.where(longest > 0, 1.0 * area_perp", HYDRAULICS),
+    # --- hydraulics -----------------------------------------------------------------------------
+    M("hydraulics.vpn.volume_rate_sign", VPN, "self.volume = self.volume + h * self.volume_rate",
+      "self.volume = self.volume - h * self.volume_rate", HYDRAULICS),
+    M("hydraulics.vpn_implicit.volume_rate_sign", IMPLICIT, "V_new = self.volume + dt * self.volume_rate",
+      "V_new = self.volume - dt * self.volume_rate", HYDRAULICS),
+    M("hydraulics.vpn.wall_shear_sign", VPN, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
+      "shear = ((P[self._j] - P[self._i]) * self._h * self._b)", HYDRAULICS),
+    M("hydraulics.vpn.wall_shear_half", VPN, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
+      "shear = (0.5 * (P[self._i] - P[self._j]) * self._h * self._b)", HYDRAULICS, "one wall only"),
+    M("hydraulics.pressure_force_sign", NETWORK, "f = (excess_pressure[vp] * mesh.face_area[face] * sign)",
+      "f = (-excess_pressure[vp] * mesh.face_area[face] * sign)", HYDRAULICS),
+    M("hydraulics.cubic_law_12_to_6", "solvers/hydraulics/vpn/channel_flow.py", "(12.0 * np.asarray(viscosity)",
+      "(6.0 * np.asarray(viscosity)", HYDRAULICS),
+    M("hydraulics.boundary_half_length", NETWORK, "return mesh.cell_vp[cells], 0.5 * length, h, b",
+      "return mesh.cell_vp[cells], length, h, b", HYDRAULICS, "held face at the ghost pore, not the face"),
+    M("hydraulics.gap_width_doubled", NETWORK, "return gamma * gap, width", "return gamma * gap, 2.0 * width",
+      HYDRAULICS + ("tests/solvers/hydraulics/test_vpn_permeability.py",)),
+    M("hydraulics.vpn.drain_limit_dropped", VPN, "limit = min(limit, 0.5 * float(np.min(V[shrinking]",
+      "limit = min(limit, 1e300 * float(np.min(V[shrinking]", HYDRAULICS, "no step limit from shrinking pores"),
+    # --- fluids ---------------------------------------------------------------------------------
+    M("fluids.peneloux_srk_sign", "solvers/fluids/peng_robinson.py", "0.40768 * (0.29441 - z_ra)",
+      "0.40768 * (0.29441 + z_ra)", FLUIDS),
+    M("fluids.pr_repulsion_factor", "solvers/fluids/peng_robinson.py", "P = GAS_CONSTANT * T / (v - b) - a_alpha",
+      "P = GAS_CONSTANT * T / (v - 0.5 * b) - a_alpha", FLUIDS),
+    M("fluids.linear_expansion_sign", "solvers/fluids/linear.py", "                                  - c.thermal_expansion",
+      "                                  + c.thermal_expansion", FLUIDS),
+    # --- mechanics (bonded DEM) -----------------------------------------------------------------
+    M("dem.normal_stiffness_half", LAW, "return 2.0 * young_a * radius_a * young_b * radius_b",
+      "return 1.0 * young_a * radius_a * young_b * radius_b", DEM),
+    M("dem.tensile_strength_radius", LAW, "return tensile_stress * radius_min * radius_min",
+      "return tensile_stress * radius_min * radius_min * 0.5", DEM),
+    M("dem.friction_sign", LAW, "return cohesion * radius_min * radius_min + friction_coefficient * normal_force",
+      "return cohesion * radius_min * radius_min - friction_coefficient * normal_force", DEM),
+    M("dem.thermal_radius_sign", LAW, "(1.0 + np.asarray(expansion) * (np.asarray(temperature)",
+      "(1.0 - np.asarray(expansion) * (np.asarray(temperature)", DEM),
+    M("dem.inertia_factor", LAW, "return 0.4 * np.asarray(mass) * np.asarray(radius) ** 2",
+      "return 0.5 * np.asarray(mass) * np.asarray(radius) ** 2", DEM, "hollow-ish sphere"),
+    M("dem.damping_sign", KERNELS, "        return acc * (1.0 - alpha)\n", "        return acc * (1.0 + alpha)\n", DEM),
+    M("dem.shear_stiffness_dropped", KERNELS, "        ks = props[k, 0] * kn\n        # carry",
+      "        ks = 0.0 * kn\n        # carry", DEM),
+    # --- coupler --------------------------------------------------------------------------------
+    M("coupler.volume_rate_sign", "couplers/sequential.py", 'self.fields["cell.volume_rate"] = rate',
+      'self.fields["cell.volume_rate"] = -rate', COUPLER),
+    M("coupler.substep_size", "couplers/sequential.py", "h = self.dt / n", "h = self.dt / (n + 1)", COUPLER),
+    M("coupler.substep_count_floor", "couplers/sequential.py", "math.ceil(self.dt / (self.safety * limit) - 1e-12)",
+      "math.floor(self.dt / (self.safety * limit) - 1e-12)", COUPLER, "a sub-step beyond max_dt"),
+    # --- test infrastructure ----------------------------------------------------------------------
+    M("tests.numba_cache_not_fresh", "tests/conftest.py", 'os.environ["NUMBA_CACHE_DIR"] = NUMBA_CACHE_DIR  #',
+      'NUMBA_CACHE_DIR = os.environ.get("NUMBA_CACHE_DIR", "")  #', ("tests/infrastructure/test_fresh_caches.py",),
+      "the run compiles into a cache it did not create"),
+]
+del M
+
+
+def copy_repo(dest: str) -> str:
+    root = os.path.join(dest, "repo")
+    shutil.copytree(REPO, root, ignore=IGNORE)
+    return root
+
+
+def apply(root: str, mutant: Mutant) -> str | None:
+    """Apply ``mutant`` in the copy at ``root``; None when applied, else the outcome that stops it."""
+    path = os.path.join(root, mutant.file)
+    if not os.path.exists(path):
+        return "snippet not found"
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    count = text.count(mutant.original)
+    if count == 0:
+        return "snippet not found"
+    if count > 1:
+        return "snippet ambiguous"
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text.replace(mutant.original, mutant.replacement))
+    return None
+
+
+def run_tests(root: str, tests, timeout: float) -> tuple[str, float, str]:
+    """Run ``tests`` in the copy; ("passed" | "failed" | "timeout", seconds, last output line)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")  # the copy's code, not an installed one
+    env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="numba-", dir=os.path.dirname(root))
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("NUMBA_NUM_THREADS", "1")
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests]
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "timeout", time.perf_counter() - start, ""
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    last = lines[-1] if lines else proc.stderr.strip().splitlines()[-1:] or [""]
+    last = last if isinstance(last, str) else last[0]
+    return ("passed" if proc.returncode == 0 else "failed"), time.perf_counter() - start, last
+
+
+def check_imports_from(root: str) -> None:
+    """Refuse to run when the copy's packages would not be the ones imported (an install shadowing them)."""
+    env = dict(os.environ, PYTHONPATH=root)
+    out = subprocess.run([sys.executable, "-c", "import cosim, solvers, couplers; print(cosim.__file__); "
+                          "print(solvers.__file__); print(couplers.__file__)"],
+                         cwd=root, env=env, capture_output=True, text=True, check=True).stdout.split()
+    bad = [p for p in out if not os.path.abspath(p).startswith(os.path.abspath(root))]
+    if bad:
+        raise SystemExit(f"tools/mutate.py: the copy's packages are shadowed by {bad}; run from a clean environment")
+
+
+def run_mutant(mutant: Mutant, timeout: float, baseline: bool) -> dict:
+    with tempfile.TemporaryDirectory(prefix="thmcosim-mutant-") as tmp:
+        root = copy_repo(tmp)
+        check_imports_from(root)
+        if baseline:
+            status, seconds, last = run_tests(root, mutant.tests, timeout)
+            if status != "passed":
+                return dict(outcome=f"baseline {status}", seconds=seconds, detail=last)
+        stop = apply(root, mutant)
+        if stop is not None:
+            return dict(outcome=stop, seconds=0.0, detail="")
+        status, seconds, last = run_tests(root, mutant.tests, timeout)
+        outcome = {"failed": "caught", "passed": "survived", "timeout": "timeout"}[status]
+        return dict(outcome=outcome, seconds=seconds, detail=last)
+
+
+def markdown(results) -> str:
+    rows = ["| mutant | file | change | outcome | tests | s |", "|---|---|---|---|---|---|"]
+    for mutant, r in results:
+        change = f"`{mutant.original.strip()[:60]}` → `{mutant.replacement.strip()[:60]}`".replace("|", "\\|")
+        tests = ", ".join(t.split("/")[-1] for t in mutant.tests)
+        rows.append(f"| {mutant.id} | {mutant.file} | {change} | {r['outcome']} | {tests} | {r['seconds']:.0f} |")
+    counts = {}
+    for _, r in results:
+        counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1
+    summary = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
+    return "\n".join(rows) + f"\n\n{len(results)} mutants: {summary}.\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("-k", default="", help="run only mutants whose id contains this text")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--check", action="store_true", help="only check that every snippet is found once")
+    parser.add_argument("--baseline", action="store_true", help="run each mutant's tests unmutated first")
+    parser.add_argument("--timeout", type=float, default=900.0, help="seconds per test run (default 900)")
+    parser.add_argument("--markdown", help="write the results table to this file")
+    args = parser.parse_args(argv)
+    chosen = [m for m in MUTANTS if args.k in m.id]
+    if args.list:
+        for m in chosen:
+            print(f"{m.id:40s} {m.file}  [{', '.join(m.tests)}]")
+        return 0
+    if args.check:
+        bad = 0
+        for m in chosen:
+            path = os.path.join(REPO, m.file)
+            text = open(path, encoding="utf-8").read() if os.path.exists(path) else ""
+            status = {0: "snippet not found", 1: "ok"}.get(text.count(m.original), "snippet ambiguous")
+            bad += status != "ok"
+            print(f"{m.id:45s} {status}")
+        return 1 if bad else 0
+    results = []
+    for n, mutant in enumerate(chosen, 1):
+        r = run_mutant(mutant, args.timeout, args.baseline)
+        results.append((mutant, r))
+        print(f"[{n:2d}/{len(chosen)}] {mutant.id:40s} {r['outcome']:18s} {r['seconds']:6.1f} s  {r['detail']}", flush=True)
+    table = markdown(results)
+    print()
+    print(table)
+    if args.markdown:
+        with open(args.markdown, "w", encoding="utf-8") as f:
+            f.write(table)
+    return 0 if all(r["outcome"] == "caught" for _, r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
