@@ -176,3 +176,19 @@ def test_wall_shear_of_a_poiseuille_channel(backend):
     expected = np.array([dp * h * b, 0.0, 0.0])  # [N], both walls, along the flow (+x)
     # no solid cell: the particle feels the shear only; closed-form geometry, round-off only
     np.testing.assert_allclose(fields["particle.fluid_force"][0], expected, rtol=0, atol=1e-12 * expected[0])
+
+
+def test_shrinking_pore_limits_the_explicit_step_to_half_its_volume():
+    # a sealed pore shrinking at 100 %/s with nothing flowing: the only limit is the volume's own,
+    # V / |dV/dt| / 2 (no pore may lose more than half its volume in one step, so V stays positive)
+    mesh = single_tetrahedron()
+    comp = create_vpn({"liquid": {"backend": "linear", "fluid": "water"}})
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    assert comp.max_dt() == np.inf  # no channel, no volume change: nothing limits the step
+    fields["cell.volume_rate"] = -mesh.volumes
+    comp.receive(fields)
+    assert comp.max_dt() == pytest.approx(0.5, rel=1e-14)  # 0.5 V / |dV/dt| = 0.5 s, round-off
+    v0 = comp.volume.copy()
+    comp.step(comp.max_dt())
+    np.testing.assert_allclose(comp.volume, 0.5 * v0, rtol=1e-14, atol=0)
