@@ -74,3 +74,25 @@ def test_lattice_has_no_poisson_coupling(pulled_lattice):
     axial = np.abs(dem.positions[:, 2] - x0[:, 2]).max()
     # central springs across the pull stay at their length: lateral motion is relaxation residue only
     assert lateral < 1e-4 * axial, (lateral, axial)
+
+
+def test_shear_force_spins_a_sphere_by_its_moment_of_inertia():
+    # a bonded pair, sphere 0 fixed, sphere 1 sliding sideways: the shear spring's force F on sphere 1
+    # acts at the contact point, a lever l = R - u/2 from its centre towards sphere 0, so Newton's laws
+    # give dv_y = int F dt / m and dw_z = -l int F dt / I: their ratio is -l m / I whatever F(t) is, with
+    # I = 2/5 m R^2 for a solid sphere
+    spec = Specimen([[0, 0, 0], [SPACING, 0, 0]], [RADIUS, RADIUS], [[-RADIUS] * 3, [SPACING + RADIUS] * 3], [[0, 1]])
+    dem = DemMechanics(spec, [MATERIAL], options={"damping": 0.0, "boundaries": [{"indices": [0], "kind": "fixed"}]})
+    dem.initialize(None, FieldStore())
+    v0 = 1e-4  # [m/s]
+    dem.velocities[1] = [0, v0, 0]
+    dt = 0.5 * dem.max_dt()
+    for _ in range(5):
+        dem.step(dt)
+    dv, dw = dem.velocities[1, 1] - v0, dem.angular_velocities[1, 2]
+    assert dv < 0  # the spring holds the sphere back
+    lever = RADIUS - 0.5 * (2 * RADIUS - SPACING)  # to the middle of the overlap [m]
+    mass = MATERIAL.density * 4 / 3 * np.pi * RADIUS**3
+    expected = -lever * mass / (0.4 * mass * RADIUS**2)  # [1/m]
+    # the sphere moves ~1e-11 m in these steps: lever and contact plane stay put to ~1e-8; 1e-6 bounds it
+    assert dw / dv == pytest.approx(expected, rel=1e-6), (dw / dv, expected)
