@@ -63,7 +63,7 @@ def test_two_material_bar_matches_the_series_conductor(backend):
     comp = steady(backend, mesh, held)
     exact = series_conductor_profile(mesh.centroids[:, 2])
     # the exact solution is in both discrete spaces (linear per material, kink on a node plane):
-    # only the LU's round-off remains, ~1e-13 K; an arithmetic-mean face conductance errs by ~2 K
+    # only the LU's round-off remains, ~1e-12 K; an arithmetic-mean face conductance errs by 2.7 K
     np.testing.assert_allclose(comp.cell_temperature(), exact, rtol=0, atol=1e-8)
     # the heat flow through the bar is the series one, q = (T0 - T1) / (L_A/lam_A + L_B/lam_B)
     q = (T0 - T1) / (LENGTH / 2 / LAMBDA_SOLID + LENGTH / 2 / LAMBDA_WATER)
@@ -83,8 +83,8 @@ def test_flux_heated_bar_matches_fouriers_law(backend):
     heated = {"zmin": {"kind": "flux", "value": q}, "zmax": {"kind": "temperature", "value": T1}}
     comp = steady(backend, mesh, heated)
     exact = T1 + q * (LENGTH - mesh.centroids[:, 2]) / LAMBDA_SOLID  # 300 .. 313 K
-    # linear fields are exact for both schemes: round-off only; a flipped flux sign errs by ~25 K,
-    # a load of 3x the flux by ~26 K
+    # linear fields are exact for both schemes: round-off only; a flipped flux sign errs by ~27 K,
+    # a load of 3x the flux by ~27 K (q L / lambda = 13.3 K)
     np.testing.assert_allclose(comp.cell_temperature(), exact, rtol=0, atol=1e-8)
 
 
