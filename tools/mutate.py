@@ -144,7 +144,7 @@ MUTANTS = [
     M("hydraulics.vpn.volume_rate_sign.component_test", VPN, "self.volume = self.volume + h * self.volume_rate",
       "self.volume = self.volume - h * self.volume_rate",
       ("tests/solvers/hydraulics/test_vpn_component.py::test_volume_rate_raises_pressure_and_keeps_mass",)),
-    M("mesh.pore_gap_radius_twice.moving_gap_test", "cosim/mesh/geometry.py", "d = max(dc - radii[c], 0.0)",
+    M("mesh.pore_gap_radius_slip.moving_gap_test", "cosim/mesh/geometry.py", "d = max(dc - radii[c], 0.0)",
       "d = max(dc - 1.001 * radii[c], 0.0)",
       ("tests/solvers/hydraulics/test_vpn_coupling.py::test_gap_apertures_follow_the_moving_spheres",),
       "a 0.1 % radius slip in the gap"),
