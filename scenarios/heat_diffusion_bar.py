@@ -192,7 +192,7 @@ def centre_line_comparison(mesh, cell_temperature, solid, water, duration, backe
 
 def effective_conductivity(mesh, cell_conductivity, backend: str = "fvm") -> float:
     """The mesh's own effective conductivity [W/(m K)] along z: the steady heat flow Q [W] between the
-    zmin face held at 1 K and the zmax face at 0 K (adiabatic sides) of the discrete operator,
+    zmin face held 1 K above the zmax face (adiabatic sides) of the discrete operator,
     :math:`\\lambda_{mesh} = Q L / (A \\, \\Delta T)` (like the hydraulic permeability of the pore network).
 
     ``fvm``: the finite volumes with the (linear) non-orthogonal correction, Q through the zmin faces;
@@ -204,8 +204,9 @@ def effective_conductivity(mesh, cell_conductivity, backend: str = "fvm") -> flo
     from solvers.thermal.finite_volume_operator import TEMPERATURE, boundary_face_conditions, conduction_parts
     from solvers.thermal.options import parse_options
 
-    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 1.0},
-                                       "zmax": {"kind": "temperature", "value": 0.0}}}).boundary
+    # 1 K across (any absolute level: the steady flow depends on the difference only)
+    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 2.0},
+                                       "zmax": {"kind": "temperature", "value": 1.0}}}).boundary
     kind, value = boundary_face_conditions(mesh, held)
     lam = np.asarray(cell_conductivity, dtype=np.float64)
     lo, hi = mesh.box
@@ -352,8 +353,9 @@ def _two_point_conductivity(mesh, lam) -> float:
     from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_parts
     from solvers.thermal.options import parse_options
 
-    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 1.0},
-                                       "zmax": {"kind": "temperature", "value": 0.0}}}).boundary
+    # 1 K across (any absolute level: the steady flow depends on the difference only)
+    held = parse_options({"boundary": {"zmin": {"kind": "temperature", "value": 2.0},
+                                       "zmax": {"kind": "temperature", "value": 1.0}}}).boundary
     kind, value = boundary_face_conditions(mesh, held)
     parts = conduction_parts(mesh, lam, kind, value, correction=False)
     k_mat, s = parts.linear_matrix()

@@ -72,17 +72,28 @@ def _compare(ref, got):
             assert np.array_equal(f["mesh/0/node_positions"][()], g["mesh/0/node_positions"][()])
 
 
+def _cli(*args):
+    """``cosim`` in a process of its own (as a user's restart is)."""
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True, timeout=600)
+    return proc.returncode
+
+
 def _restart_equals_uninterrupted(tmp_path, scene, n, overrides=()):
+    # Every run is a process of its own that loads the numba kernels from the run's cache, written by
+    # a warm-up run first: numba's cached machine code can differ in the last bits from code compiled
+    # in the process (measured: 6e-12 relative in the DEM's stress after one macro step), so
+    # bit-identity holds between runs of the same compiled kernels, as a user's run and restart are.
     sets = [x for o in overrides for x in ("--set", o)]
+    assert _cli("run", str(scene), "--no-progress", "-o", str(tmp_path / "warm_up.h5"), *sets) == 0
     ref = tmp_path / "ref.h5"
-    assert main(["run", str(scene), "--no-progress", "-o", str(ref), *sets]) == 0
+    assert _cli("run", str(scene), "--no-progress", "-o", str(ref), *sets) == 0
     out = tmp_path / "run.h5"
     _kill_after(scene, out, n, overrides)
     partial = tmp_path / "run.partial.h5"
     assert partial.exists() and not out.exists()  # the killed run left its partial file only
     with h5py.File(partial) as f:
         assert f["checkpoint"].attrs["frames"] <= len(f["time"])
-    assert main(["run", str(scene), "--no-progress", "--restart", str(partial), "-o", str(out), *sets]) == 0
+    assert _cli("run", str(scene), "--no-progress", "--restart", str(partial), "-o", str(out), *sets) == 0
     assert not partial.exists()  # renamed onto the target
     _compare(ref, out)
     return ref, out

@@ -16,10 +16,10 @@ def scene(coupling=None, mesh_remesh=None):
 
 
 @pytest.mark.parametrize("coupling, message", [
-    ({"tolerance": 0}, r"^coupling.tolerance = 0: Input should be greater than 0$"),
-    ({"tolerance": -1e-3}, r"^coupling.tolerance = -0.001: Input should be greater than 0$"),
+    ({"tolerance": 0}, r"^coupling.tolerance = 0: allowed: a finite number > 0$"),
+    ({"tolerance": -1e-3}, r"^coupling.tolerance = -0.001: allowed: a finite number > 0$"),
     ({"max_iterations": 0}, r"^coupling.max_iterations = 0: "),
-    ({"acceleration": "anderson"}, r"^coupling.acceleration = 'anderson': Input should be 'none', 'aitken' or 'iqn-ils'$"),
+    ({"acceleration": "anderson"}, r"^coupling.acceleration = 'anderson': allowed: 'none', 'aitken' or 'iqn-ils'$"),
     ({"dt_min": 2.0, "dt_max": 1.0}, r"^coupling: coupling.dt_min = 2.0 exceeds coupling.dt_max = 1.0"),
     ({"coupling_fields": ["cell.temperatur"]}, r"^coupling.coupling_fields = \['cell.temperatur'\]: unknown field 'cell.temperatur'"),
     ({"max_substeps": 0.5}, r"^coupling.max_substeps = 0.5: "),
@@ -35,7 +35,7 @@ def test_bad_coupling_input_is_one_line_naming_the_key(coupling, message):
     ({"quality": 0}, r"^mesh.remesh.quality = 0: "),
     ({"quality": 1.5}, r"^mesh.remesh.quality = 1.5: "),
     ({"min_interval": -1}, r"^mesh.remesh.min_interval = -1: "),
-    ({"on_bond_brake": True}, r"^mesh.remesh.on_bond_brake = True: unknown key$"),
+    ({"on_bond_brake": True}, r"^mesh.remesh.on_bond_brake: unknown key; did you mean on_bond_break\?$"),
 ])
 def test_bad_remesh_input_is_one_line_naming_the_key(remesh, message):
     with pytest.raises(SceneError, match=message):

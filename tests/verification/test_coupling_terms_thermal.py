@@ -42,7 +42,10 @@ def half_water_bar(nz=8):
 
 
 def steady(backend, mesh, boundary, steps=3):
-    comp = FACTORIES[backend]({"scheme": "implicit", "boundary": boundary, "fluid": WATER}, BuildContext(None, [SOLID]))
+    options = {"scheme": "implicit", "boundary": boundary, "fluid": WATER}
+    if backend == "fvm":  # the operator itself: the monotone limiter bounds each step against a two-point
+        options["correction_limiter"] = "none"  # step, which leaves ~1e-5 K on the way to this steady state
+    comp = FACTORIES[backend](options, BuildContext(None, [SOLID]))
     comp.initialize(mesh, fields_for(mesh))
     for _ in range(steps):
         comp.step(STEADY_DT)

@@ -24,10 +24,10 @@ HELD = {"zmin": {"kind": "temperature", "value": T_IN}, "zmax": {"kind": "temper
 
 
 def darcy_fluxes(mesh, total):
-    """Mass fluxes [kg/s] of a two-point potential flow from zmin (p = 1) to zmax (p = 0), scaled to
+    """Mass fluxes [kg/s] of a two-point potential flow from zmin (p = 2) to zmax (p = 1), scaled to
     ``total`` kg/s through the bar: (channel (C,), boundary (G,) positive out). Divergence-free per cell."""
     kind, value = boundary_face_conditions(mesh, parse_options({"boundary": {
-        "zmin": {"kind": "temperature", "value": 1.0}, "zmax": {"kind": "temperature", "value": 0.0}}}).boundary)
+        "zmin": {"kind": "temperature", "value": 2.0}, "zmax": {"kind": "temperature", "value": 1.0}}}).boundary)
     parts = conduction_parts(mesh, np.ones(mesh.n_cells), kind, value, correction=False)
     k_mat, s = parts.linear_matrix()
     p = spla.splu(k_mat.tocsc()).solve(s)
