@@ -159,6 +159,12 @@ def _stats(record) -> dict:
     return {name: (record.substeps[name], record.wall[name]) for name in record.substeps}
 
 
+def _coupling_stats(record) -> dict:
+    """The macro step's length [s], fixed-point iterations and retries (a coupler's StepRecord)."""
+    return {"dt": float(getattr(record, "dt", 0.0)), "iterations": int(getattr(record, "iterations", 1)),
+            "retries": int(getattr(record, "retries", 0))}
+
+
 def _open(scene, run, coupler, partial: Path, restart: Restart | None, restore) -> RunWriter:
     o = scene.output
     if restart is None:
@@ -170,7 +176,8 @@ def _open(scene, run, coupler, partial: Path, restart: Restart | None, restore) 
             bonds = getattr(run.specimen, "bonds", None)
             if bonds is not None and len(bonds) and coupler.fields.size("bond") == len(bonds):
                 writer.write_bonds(bonds)
-            writer.write_frame(coupler.time, coupler.fields, {c.name: (0, 0.0) for c in coupler.components})
+            writer.write_frame(coupler.time, coupler.fields, {c.name: (0, 0.0) for c in coupler.components},
+                               {"dt": 0.0, "iterations": 0, "retries": 0})
         except BaseException:
             writer.close()
             raise
@@ -222,7 +229,7 @@ def execute(scene, run, coupler, out_path, *, restart: Restart | None = None, pr
             if due:
                 next_out[0] = interval * (math.floor(c.time / interval + 1e-9) + 1)
         if due or last or record.remeshed:
-            writer.write_frame(c.time, c.fields, _stats(record))
+            writer.write_frame(c.time, c.fields, _stats(record), _coupling_stats(record))
         if o.checkpoint_every is not None and k % o.checkpoint_every == 0:
             try:
                 writer.write_checkpoint(checkpoint(c), time=c.time)

@@ -128,6 +128,8 @@ def run_stats(run_file, macro_steps: int) -> dict:
         n = len(f["time"])
         recorded = 0
         for comp, g in f.get("stats", {}).items():
+            if comp == "coupling":  # the coupler's own record (dt, iterations, retries), not a component
+                continue
             wall = g["wall_time"][:n]
             seen = np.isfinite(wall)  # frames before a component's first step: NaN
             seen[0] = False  # the initial frame records no macro step (its wall time is 0)

@@ -5,7 +5,7 @@ largest centre-line temperature difference between diffusion only and diffusion 
 1.09 K, a maximum Péclet number of 24 in the fluid, a fluid velocity that "did not exceed"
 8.92e-9 m/s, a pressure varying about linearly from bottom to top, fluid densities 995.7–1012.5
 kg/m³ and 0.008 K across the mid cross-section. :func:`report` runs the diffusion-only twin of the
-scene (the same scene with ``thermal.advection = false`` and no hydraulics), and computes ours:
+scene (the same scene with ``thermal.advection = false``), and computes ours:
 
 - **centre-line difference**: the cell temperatures along the vertical centre line of both runs
   at the last frame, the largest absolute difference [K];
@@ -220,12 +220,13 @@ def plot(result: AdvectionResult, mesh, fields: dict, gamma: float, stem: Path) 
 
 
 def diffusion_twin(scene):
-    """The same scene with thermal advection off and no hydraulics (the paper's blue curve)."""
+    """The same scene with thermal advection off (the paper's blue curve). The pore network still
+    runs, so that both runs see the same pore water (density, hence heat capacity): only the
+    advection differs."""
     from cosim.scene import scene_from_dict
 
     data = scene.model_dump(mode="json")
     data = {k: v for k, v in data.items() if v is not None}
-    data.pop("hydraulics", None)
     data["thermal"]["advection"] = False
     data["output"] = {"every": data["output"].get("every", 1), "fields": ["cell.temperature"], "particles": False}
     return scene_from_dict(data)

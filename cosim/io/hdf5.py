@@ -187,8 +187,12 @@ class RunWriter:
         # frames before this dataset existed (or rows beyond a smaller entity) keep the fill value
         _write_row(ds, frame, row)
 
-    def write_frame(self, t: float, fields, stats: dict | None = None) -> None:
-        """Write the fields of ``fields`` (a FieldStore) at time ``t`` [s], then commit the frame."""
+    def write_frame(self, t: float, fields, stats: dict | None = None, coupling: dict | None = None) -> None:
+        """Write the fields of ``fields`` (a FieldStore) at time ``t`` [s], then commit the frame.
+
+        ``stats``: per component ``(sub-steps, wall time [s])`` of the frame's macro step;
+        ``coupling``: the coupler's ``dt`` [s], fixed-point ``iterations`` and ``retries`` of that step
+        (``/stats/coupling/<key>``)."""
         for name in fields.names():
             if self.only is not None and name not in self.only:
                 continue
@@ -203,6 +207,9 @@ class RunWriter:
         for comp, (substeps, wall) in (stats or {}).items():
             self._append(f"stats/{comp}/substeps", np.int64(substeps), "1", "global")
             self._append(f"stats/{comp}/wall_time", np.float64(wall), "s", "global")
+        for key, value in (coupling or {}).items():
+            unit = "s" if key == "dt" else "1"
+            self._append(f"stats/coupling/{key}", np.float64(value) if key == "dt" else np.int64(value), unit, "global")
         if self.mesh is not None:
             self._append_positions()
         # commit: extend the frame axes last, so a reader never sees a half-written frame

@@ -197,3 +197,16 @@ def test_interval_frames_land_exactly_on_stop_times_with_a_coupler_that_takes_th
     assert coupler.stop_times == pytest.approx([0.7, 1.4, 2.1, 2.8], rel=1e-15)
     times = read_run(tmp_path / "stops.h5")["time"]
     assert np.allclose(times, [0.0, 0.7, 1.4, 2.1, 2.8, 3.0], rtol=1e-14, atol=0)  # rounding of t + dt sums only
+
+
+def test_the_run_file_records_each_frames_macro_step_dt_iterations_and_retries(tmp_path, scene):
+    """/stats/coupling: the frame's macro step length, fixed-point iterations (1 for Lie) and retries."""
+    out = tmp_path / "heat.h5"
+    assert _run(scene, out) == 0
+    with h5py.File(out) as f:
+        n = len(f["time"])
+        dt, iterations, retries = (f[f"stats/coupling/{k}"][:n] for k in ("dt", "iterations", "retries"))
+    assert dt[0] == 0.0 and iterations[0] == 0 and retries[0] == 0  # the initial frame: no step
+    np.testing.assert_array_equal(dt[1:], 0.5)  # the scene's coupling.dt, every step whole
+    np.testing.assert_array_equal(iterations[1:], 1)  # Lie splitting: one pass per macro step
+    np.testing.assert_array_equal(retries[1:], 0)
