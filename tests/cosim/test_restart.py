@@ -6,6 +6,7 @@ Compared bit for bit: every frame's fields and particles, the frame times, the m
 checkpoint written at step 2N by both runs (clock, fields, mesh and every component's state).
 """
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -44,9 +45,15 @@ checkpoint_every = {n}
 """
 
 
+#: the compiled-kernel cache of the restart tests' processes: their own, written by the warm-up run
+#: (not shared with the test process, whose in-process compilations would mix into it)
+#: (beside the test run's own cache, in the run's temporary folder that tests/conftest.py removes)
+_ENV = dict(os.environ, NUMBA_CACHE_DIR=os.path.join(os.path.dirname(os.environ["NUMBA_CACHE_DIR"]), "restart-numba"))
+
+
 def _kill_after(scene, out, n, overrides=()):
     proc = subprocess.run([sys.executable, str(HERE / "restart_kill.py"), str(scene), str(out), str(n), *overrides],
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=600, env=_ENV)
     assert proc.returncode == -9, proc.stderr[-2000:]  # killed by SIGKILL, as asked
 
 
@@ -74,7 +81,8 @@ def _compare(ref, got):
 
 def _cli(*args):
     """``cosim`` in a process of its own (as a user's restart is)."""
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True, timeout=600,
+                          env=_ENV)
     return proc.returncode
 
 
@@ -189,46 +197,16 @@ CASES = {
 }
 
 
-def _states_are_data(scene_path, overrides):
-    """None if every component's save_state() is data after initialisation, else the one-line reason."""
-    from cosim.io import CheckpointError
-    from cosim.run import build
-    from cosim.scene import load_scene
-    from couplers.checkpoint import checkpoint
-    import h5py as _h5
-
-    scene = load_scene(scene_path, list(overrides) + ["output.postprocess=''"])
-    _, coupler = build(scene)
-    coupler.initialize()
-    try:
-        with _h5.File("probe.h5", "w", driver="core", backing_store=False) as f:
-            from cosim.io import write_tree
-
-            write_tree(f.create_group("c"), checkpoint(coupler), "checkpoint")
-    except CheckpointError as err:
-        return str(err)
-    return None
-
-
-
 @pytest.mark.parametrize("case", list(CASES))
-def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp_path, case, capsys):
+def test_restart_after_sigkill_is_bit_identical_for_each_backend_and_coupled(tmp_path, case):
+    # every backend's state is data (tests/contract); a state that is not is refused in one line by
+    # test_a_state_that_is_not_data_stops_the_run_in_one_line_naming_component_and_key
     scene, overrides = CASES[case]
     if isinstance(scene, str):
         path = tmp_path / "coupled.toml"
         path.write_text(scene)
         scene = path
-    overrides = list(overrides) + ["output.postprocess=''"]
-    problem = _states_are_data(scene, overrides)
-    if problem is None:
-        _restart_equals_uninterrupted(tmp_path, scene, 2, overrides)
-        return
-    # a component whose state is not yet data: the run refuses its checkpoint in one line naming it
-    out = tmp_path / "never.h5"
-    code = main(["run", str(scene), "--no-progress", "-o", str(out), *[x for o in overrides for x in ("--set", o)]])
-    err = capsys.readouterr().err.strip()
-    assert code == 3 and err.count("\n") == 0 and "checkpoint" in err and "['components']" in err, err
-    assert not out.exists()
+    _restart_equals_uninterrupted(tmp_path, scene, 2, list(overrides) + ["output.postprocess=''"])
 
 
 def test_restart_with_another_scene_is_refused_in_one_line(tmp_path, capsys):
