@@ -195,7 +195,10 @@ def cmd_run(args) -> int:
     scene, out, run, coupler = prepare(args, restart)
     start = 0.0 if restart is None else float(restart.tree["time"])
     n_steps = max(1, round((scene.time.end - start) / scene.coupling.dt))  # with adaptive steps, a nominal count
-    estimate = estimate_cost(scene, run, coupler, probe=False)  # timed probes are validate's: a run starts at once
+    try:
+        estimate = estimate_cost(scene, run, coupler, probe=restart is None)  # probe steps are restored: bit-neutral
+    except (StepFailed, ArithmeticError) as err:  # the first step cannot be taken: the run fails at once
+        raise RunFailed(one_line(f"the first step fails: {err or type(err).__name__}; nothing was written")) from None
     print(estimate.line(), flush=True)
     bar = Progress(n_steps, scene.coupling.dt, scene.output.every, scene_path.stem, enabled=not args.no_progress)
     args.progress, args.out, args.partial_output = bar, out, partial_path(out)  # for the error handler of main

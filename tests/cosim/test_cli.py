@@ -90,7 +90,7 @@ def test_a_step_that_fails_mid_run_exits_3_and_keeps_the_frames(tmp_path, capsys
 
     def failing(self, dt):
         calls["n"] += 1
-        if calls["n"] > 2 * substeps:  # fail in the third macro step (run takes no probe steps)
+        if calls["n"] > 2 + 2 * substeps:  # the probe takes two sub-steps; fail in the third macro step
             raise StepFailed("mechanics: a non-finite velocity at particle 3")
         original(self, dt)
 

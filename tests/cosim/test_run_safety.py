@@ -105,7 +105,7 @@ def test_a_failed_run_keeps_the_earlier_result_and_its_frames(tmp_path, scene, c
 
     def failing(self, dt):
         calls["n"] += 1
-        if calls["n"] == 4:
+        if calls["n"] == 2 + 4:  # after the estimate's two probe steps (restored), at the run's fourth step
             raise StepFailed("thermal: a made-up failure at the fourth step")
         return original(self, dt)
 
