@@ -48,7 +48,10 @@ checkpoint_every = {n}
 #: the compiled-kernel cache of the restart tests' processes: their own, written by the warm-up run
 #: (not shared with the test process, whose in-process compilations would mix into it)
 #: (beside the test run's own cache, in the run's temporary folder that tests/conftest.py removes)
-_ENV = dict(os.environ, NUMBA_CACHE_DIR=os.path.join(os.path.dirname(os.environ["NUMBA_CACHE_DIR"]), "restart-numba"))
+#: and every process imports this checkout's modules (numba keys its cache on the source file's path: a
+#: script run beside an installed copy of the package would otherwise compile that copy afresh)
+_ENV = dict(os.environ, NUMBA_CACHE_DIR=os.path.join(os.path.dirname(os.environ["NUMBA_CACHE_DIR"]), "restart-numba"),
+            PYTHONPATH=os.pathsep.join([str(HERE.parents[1]), *filter(None, [os.environ.get("PYTHONPATH")])]))
 
 
 def _kill_after(scene, out, n, overrides=()):
