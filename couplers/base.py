@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import math
+from abc import ABC, abstractmethod
 import time as clock
 from dataclasses import dataclass, field
 
@@ -130,7 +131,7 @@ class FrozenFields:
         return self._store.size(entity)
 
 
-class Coupler:
+class Coupler(ABC):
     """Base of the coupling schemes; see the module docstring. Subclasses define :meth:`_macro_step`.
 
     ``prescribed`` maps field names to values set once into the store before initialisation (for
@@ -352,8 +353,9 @@ class Coupler:
 
     # --- time -------------------------------------------------------------------------------
 
-    def _macro_step(self, dt: float, record: StepRecord) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abstractmethod
+    def _macro_step(self, dt: float, record: StepRecord) -> None:
+        """Advance every component over one macro step of ``dt`` [s] (the scheme)."""
 
     def advance(self, dt: float | None = None) -> StepRecord:
         """One macro step of ``dt`` (default :attr:`dt`); with ``adaptive`` a failed step is
