@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from cosim.scene_errors import refuse_coercion
+from cosim.options import refuse_coercion
 
 
 class Material(BaseModel):

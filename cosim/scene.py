@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from cosim.fields import UnknownFieldError, field_spec
 from cosim.materials import Material
-from cosim.scene_errors import format_validation_error, non_finite_key, one_line, refuse_coercion
+from cosim.options import format_validation_error, non_finite_key, one_line, refuse_coercion
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -18,17 +18,14 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from cosim.mesh.geometry import BOUNDARY_TAGS
+from cosim.options import StrictOptions, face_boundary, parse
 
 
-
-class BoundaryCondition(BaseModel):
+class BoundaryCondition(StrictOptions):
     """One specimen face: ``temperature`` (value [K]), ``flux`` (value [W/m^2] into the specimen)
     or ``adiabatic`` (no value)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["temperature", "flux", "adiabatic"] = "adiabatic"
     value: float = Field(0.0, allow_inf_nan=False, description="[K] for temperature, [W/m^2] for flux")
@@ -43,29 +40,16 @@ class BoundaryCondition(BaseModel):
         return self
 
 
-class Boundary(BaseModel):
-    """Conditions by specimen face; a face not given is adiabatic."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    xmin: BoundaryCondition = BoundaryCondition()
-    xmax: BoundaryCondition = BoundaryCondition()
-    ymin: BoundaryCondition = BoundaryCondition()
-    ymax: BoundaryCondition = BoundaryCondition()
-    zmin: BoundaryCondition = BoundaryCondition()
-    zmax: BoundaryCondition = BoundaryCondition()
-
-    def items(self):
-        return [(tag, getattr(self, tag)) for tag in BOUNDARY_TAGS]
+#: conditions by specimen face; a face not given is adiabatic
+Boundary = face_boundary(BoundaryCondition, BoundaryCondition(), "Boundary",
+                         "Conditions by specimen face; a face not given is adiabatic.")
 
 
-class FluidConstants(BaseModel):
+class FluidConstants(StrictOptions):
     """Pore-fluid properties used when they do not come from the hydraulic fields
     (liquid: water at 20 °C, 0.1 MPa; gas: air). The liquid density and the liquid fraction
     come from ``vp.*`` when hydraulics is wired; conductivities and heat capacities are always these
     constants (the paper keeps them constant, §3)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     density: float = Field(998.2, gt=0, le=1.0e5, description="liquid density rho_l [kg/m^3]")
     thermal_conductivity: float = Field(0.598, gt=0, le=1.0e4, description="liquid conductivity lambda_l [W/(m K)]")
@@ -76,10 +60,8 @@ class FluidConstants(BaseModel):
     gas_heat_capacity: float = Field(1005.0, gt=0, le=1.0e5, description="gas c_p,g [J/(kg K)]")
 
 
-class ThermalOptions(BaseModel):
+class ThermalOptions(StrictOptions):
     """The ``[thermal]`` options shared by ``thermal.fvm`` and ``thermal.fem``."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     backend: Literal["fvm", "fem"] | None = Field(None, description="which solver; checked against the factory")
     scheme: Literal["explicit", "implicit", "crank_nicolson", "tr_bdf2"] = Field(
@@ -131,17 +113,6 @@ class ThermalOptions(BaseModel):
     )
 
 
-def parse_options(options: dict | None) -> ThermalOptions:
+def parse_options(options: dict | ThermalOptions | None) -> ThermalOptions:
     """Validate ``options``; a ValueError naming ``thermal.<key>`` and what is allowed on bad input."""
-    try:
-        return ThermalOptions.model_validate(dict(options or {}))
-    except ValidationError as err:
-        first = err.errors()[0]
-        key = "thermal." + ".".join(str(p) for p in first["loc"])
-        if first["type"] == "extra_forbidden":
-            parent = ThermalOptions
-            for part in first["loc"][:-1]:
-                parent = parent.model_fields[str(part)].annotation
-            allowed = ", ".join(parent.model_fields)
-            raise ValueError(f"{key}: unknown option; allowed: {allowed}") from None
-        raise ValueError(f"{key} = {first.get('input')!r}: {first['msg']}") from None
+    return parse(ThermalOptions, options, "thermal")

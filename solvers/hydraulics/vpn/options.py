@@ -45,14 +45,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from cosim.mesh.geometry import BOUNDARY_TAGS
+from cosim.options import StrictOptions as _Strict
+from cosim.options import face_boundary, parse
 from solvers.hydraulics.apertures import DEFAULT_CONTACT_APERTURE
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class FluidChoice(BaseModel):
@@ -97,18 +94,9 @@ class NoFlowBoundary(_Strict):
 BoundaryCondition = Annotated[Union[PressureBoundary, MassFlowBoundary, NoFlowBoundary], Field(discriminator="kind")]
 
 
-class Boundary(_Strict):
-    """Conditions by specimen face; a face not given is impervious."""
-
-    xmin: BoundaryCondition = NoFlowBoundary()
-    xmax: BoundaryCondition = NoFlowBoundary()
-    ymin: BoundaryCondition = NoFlowBoundary()
-    ymax: BoundaryCondition = NoFlowBoundary()
-    zmin: BoundaryCondition = NoFlowBoundary()
-    zmax: BoundaryCondition = NoFlowBoundary()
-
-    def items(self):
-        return [(tag, getattr(self, tag)) for tag in BOUNDARY_TAGS]
+#: conditions by specimen face; a face not given is impervious
+Boundary = face_boundary(BoundaryCondition, NoFlowBoundary(), "Boundary",
+                         "Conditions by specimen face; a face not given is impervious.")
 
 
 class VpnOptions(_Strict):
@@ -137,45 +125,6 @@ class VpnOptions(_Strict):
         return [(tag, bc) for tag, bc in self.boundary.items() if bc.kind == "pressure"]
 
 
-_UNION = {"pressure": PressureBoundary, "mass_flow": MassFlowBoundary, "no_flow": NoFlowBoundary}
-
-
-def _model_at(loc) -> type[BaseModel] | None:
-    """The options model that holds the key at ``loc`` (a pydantic error location)."""
-    model: Any = VpnOptions
-    for part in loc:
-        part = str(part)
-        if isinstance(model, type) and issubclass(model, BaseModel) and part in model.model_fields:
-            annotation = model.model_fields[part].annotation
-            model = Boundary if annotation is Boundary else annotation
-            if part in BOUNDARY_TAGS:
-                model = "condition"
-        elif model == "condition" and part in _UNION:
-            model = _UNION[part]
-        else:
-            return None
-    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
-
-
 def parse_options(options: dict | VpnOptions | None, section: str = "hydraulics") -> VpnOptions:
     """Validate ``options``; a bad key or value raises ``ValueError`` naming ``section.<key>``."""
-    if isinstance(options, VpnOptions):
-        return options
-    try:
-        return VpnOptions.model_validate(dict(options or {}))
-    except ValidationError as err:
-        lines = []
-        for e in err.errors():
-            loc = [p for p in e["loc"] if str(p) not in _UNION]  # drop the union's tag from the path
-            key = ".".join(str(p) for p in (section, *loc))
-            if e["type"] == "extra_forbidden":
-                parent = _model_at(e["loc"][:-1])
-                allowed = ", ".join(parent.model_fields) if parent is not None else "see solvers.hydraulics.vpn.options"
-                lines.append(f"{key}: unknown option; allowed: {allowed}")
-            elif e["type"] == "missing":
-                lines.append(f"{key}: required")
-            elif e["type"] == "union_tag_invalid":
-                lines.append(f"{key}.kind = {e.get('input', {}).get('kind')!r}: allowed kinds: {', '.join(_UNION)}")
-            else:
-                lines.append(f"{key} = {e.get('input')!r}: {e['msg']}")
-        raise ValueError("; ".join(lines)) from None
+    return parse(VpnOptions, options, section)

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, field_validator
 
-REGIONS = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
+from cosim.mesh.geometry import BOUNDARY_TAGS as REGIONS
+from cosim.options import StrictOptions, parse
 
 
-class BoundaryOptions(BaseModel):
+class BoundaryOptions(StrictOptions):
     """A particle group with a kinematic condition.
 
     The group is the spheres reaching into the layer of ``thickness`` [m] at the box face
@@ -32,9 +33,7 @@ class BoundaryOptions(BaseModel):
     (translation at ``velocity`` [m/s], no rotation) or ``free``.
     """
 
-    model_config = ConfigDict(extra="forbid")
-
-    region: Literal["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"] | None = None
+    region: Literal[REGIONS] | None = None
     indices: list[int] | None = None
     thickness: float | None = Field(None, ge=0, le=10.0, description="layer thickness [m]; default: the largest radius")
     kind: Literal["fixed", "velocity", "free"] = "fixed"
@@ -53,10 +52,8 @@ class BoundaryOptions(BaseModel):
             raise ValueError("give exactly one of region (one of " + ", ".join(REGIONS) + ") or indices")
 
 
-class DemOptions(BaseModel):
+class DemOptions(StrictOptions):
     """Options of ``mechanics.dem``; SI units."""
-
-    model_config = ConfigDict(extra="forbid")
 
     mode: Literal["dynamic", "quasi_static"] = "dynamic"
     damping: float = Field(0.08, ge=0, lt=1, description="Cundall local damping alpha_d [-]")
@@ -75,20 +72,4 @@ class DemOptions(BaseModel):
 
 def parse_options(options: dict | DemOptions | None, section: str = "mechanics") -> DemOptions:
     """Validate ``options``; a bad key or value raises ``ValueError`` naming ``section.<key>``."""
-    if isinstance(options, DemOptions):
-        return options
-    options = dict(options or {})
-    options.pop("backend", None)  # the scene's backend selector is not an option of the backend
-    try:
-        return DemOptions(**options)
-    except ValidationError as err:
-        lines = []
-        for e in err.errors():
-            key = ".".join(str(p) for p in (section, *e["loc"]))
-            if e["type"] == "extra_forbidden":
-                parent = DemOptions if len(e["loc"]) == 1 else BoundaryOptions
-                allowed = ", ".join(parent.model_fields)
-                lines.append(f"{key}: unknown option; allowed: {allowed}")
-            else:
-                lines.append(f"{key}: {e['msg']} (got {e.get('input')!r})")
-        raise ValueError("; ".join(lines)) from None
+    return parse(DemOptions, options, section, drop=("backend",))  # the scene's selector is not an option

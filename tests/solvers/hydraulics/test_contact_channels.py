@@ -122,7 +122,7 @@ def test_opening_against_the_stress_free_reference():
 
 
 def test_negative_residual_aperture_is_refused_naming_the_key():
-    with pytest.raises(ValueError, match=r"^hydraulics\.contact_aperture = -1e-06: .*greater than or equal to 0"):
+    with pytest.raises(ValueError, match=r"^hydraulics\.contact_aperture = -1e-06: allowed: a finite number >= 0$"):
         parse_options({"contact_aperture": -1e-6})
     with pytest.raises(ValueError, match="hydraulics.contact_aperture"):
         contact_aperture(-1.0, [0.0])

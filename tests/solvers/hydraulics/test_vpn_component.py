@@ -195,7 +195,7 @@ def test_volume_rate_raises_pressure_and_keeps_mass():
 
 
 def test_unknown_option_names_key_and_allowed():
-    with pytest.raises(ValueError, match=r"hydraulics\.gama: unknown option; allowed: .*gamma"):
+    with pytest.raises(ValueError, match=r"^hydraulics\.gama: unknown key; did you mean gamma\?$"):
         create_vpn({"gama": 1.0})
     with pytest.raises(ValueError, match=r"hydraulics\.boundary\.xmin\.valu"):
         create_vpn({"boundary": {"xmin": {"kind": "pressure", "valu": 1e5}}})

@@ -26,7 +26,7 @@ def test_is_a_component(specimen):
 
 
 def test_misspelt_option_names_the_key_and_the_allowed_ones(specimen):
-    with pytest.raises(ValueError, match=r"mechanics\.dampin: unknown option; allowed: .*damping"):
+    with pytest.raises(ValueError, match=r"^mechanics\.dampin: unknown key; did you mean damping\?$"):
         create({"dampin": 0.1}, BuildContext(specimen, [Material()]))
     with pytest.raises(ValueError, match=r"mechanics\.mode"):
         create({"mode": "static"}, BuildContext(specimen, [Material()]))

@@ -76,11 +76,11 @@ def test_solid_cell_properties_follow_the_particle_material():
 
 
 def test_options_name_the_bad_key_and_the_allowed_values():
-    with pytest.raises(ValueError, match=r"thermal\.shceme: unknown option; allowed: backend, scheme"):
+    with pytest.raises(ValueError, match=r"^thermal\.shceme: unknown key; did you mean scheme\?$"):
         parse_options({"shceme": "implicit"})
     with pytest.raises(ValueError, match=r"thermal\.scheme = 'fast'.*'explicit', 'implicit', 'crank_nicolson' or 'tr_bdf2'"):
         parse_options({"scheme": "fast"})
-    with pytest.raises(ValueError, match=r"thermal\.boundary\.zmn: unknown option; allowed: xmin, xmax"):
+    with pytest.raises(ValueError, match=r"^thermal\.boundary\.zmn: unknown key; did you mean zmin\?$"):
         parse_options({"boundary": {"zmn": {"kind": "temperature"}}})
     with pytest.raises(ValueError, match=r"thermal\.boundary\.zmin\.kind"):
         parse_options({"boundary": {"zmin": {"kind": "hot"}}})
