@@ -19,8 +19,11 @@ from cosim.specimen import Specimen, load_packing, random_packing
 
 log = logging.getLogger(__name__)
 
-#: physics that live on the shared mesh; a scene with none of these needs no mesh
-MESH_PHYSICS = ("hydraulics", "thermal")
+
+def mesh_physics() -> tuple[str, ...]:
+    """Physics that live on the shared mesh (declared ``on_mesh``); a scene with none of these needs no mesh."""
+    return registry.mesh_physics()
+
 
 #: cells of a packing mesh, about 2 per sphere and surface point (measured: 608 spheres at resolution
 #: 24 give 28,484 cells); the same limit as a structured mesh (mesh building takes minutes beyond it)
@@ -70,9 +73,24 @@ def check_scene_only_options(scene: Scene) -> None:
             raise SceneError(f"mechanics.boundaries.{i}: kind = 'velocity' needs velocity = [vx, vy, vz] [m/s]")
 
 
+def build_fluids(scene: Scene) -> dict:
+    """The scene's pore fluids, each built once from its registered equation of state (entry-point
+    group ``cosim.fluids``, called as ``factory(fluid, **parameters)``); SceneError on a bad parameter."""
+    models = {}
+    for fluid, choice in scene.fluids.choices().items():
+        params = dict(choice)
+        eos = params.pop("eos")
+        try:
+            models[fluid] = registry.fluid_backends()[eos].load()(fluid, **params)
+        except (ValueError, TypeError) as err:
+            raise SceneError(one_line(f"fluids.{fluid}: equation of state {eos!r}: {err}")) from None
+    return models
+
+
 def build_components(scene: Scene, specimen: Specimen) -> list:
     check_scene_only_options(scene)
-    context = BuildContext(specimen, scene.materials.values(), scene, scene.prescribed)
+    context = BuildContext(specimen, scene.materials.values(), scene, scene.prescribed, fluids=build_fluids(scene),
+                           fluids_given="fluids" in scene.model_fields_set)
     components = []
     for physics in scene.physics():
         section = getattr(scene, physics)
@@ -148,7 +166,7 @@ def build_run(scene: Scene) -> Run:
         from cosim.mesh import SharedMesh
 
         mesh = SharedMesh.structured_box(specimen.box, scene.mesh.structured, solid=False)
-    elif any(p in scene.physics() for p in MESH_PHYSICS):
+    elif any(p in scene.physics() for p in mesh_physics()):
         from cosim.mesh import build_mesh
 
         cells = CELLS_PER_SPHERE_POINT * specimen.n_particles * scene.mesh.resolution

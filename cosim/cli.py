@@ -73,7 +73,9 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     val.add_argument("-o", "--output", help="the output file run would write (its folder is checked)")
     val.add_argument("--no-probe", action="store_true", help="no timed probe steps (no wall-time estimate)")
-    sub.add_parser("list", help="list the registered component backends and coupling schemes", parents=[debug])
+    listing = sub.add_parser("list", help="list the registered component backends and coupling schemes", parents=[debug])
+    listing.add_argument("-v", "--verbose", action="store_true",
+                         help="also what each backend declares: reads, writes, fields, material constants")
     from cosim.study import add_parser as add_study_parser
 
     add_study_parser(sub)
@@ -134,7 +136,25 @@ def cmd_list(args) -> int:
         print(f"{name:<{width}}  {doc}")
     schemes = registry.couplers()
     print("coupling schemes: " + (", ".join(sorted(schemes)) if schemes else "none installed"))
+    if getattr(args, "verbose", False):
+        print_declarations(registry)
     return 0
+
+
+def print_declarations(registry) -> None:
+    """What each registered backend declares (``cosim list -v``): section, reads, fields, material constants."""
+    for name, (package, decl) in registry.declarations().items():
+        if decl is None:
+            print(f"\n{name} ({package}): declares nothing (no fields, materials or options model of its own)")
+            continue
+        print(f"\n{name} ({package}): section [{decl.physics}]" + (", on the shared mesh" if decl.on_mesh else ""))
+        if decl.reads:
+            print("  reads: " + ", ".join(f"{r.field}{'' if r.required else ' (optional)'}" for r in decl.reads))
+        print("  writes: " + (", ".join(decl.writes) or "nothing"))
+        for spec in decl.fields:
+            print(f"  field {spec.name} [{spec.unit}] {spec.entity} {spec.shape}: {spec.description}")
+        for const in decl.materials:
+            print(f"  material {const.name} [{const.unit}] in [{const.low:g}, {const.high:g}]: {const.description}")
 
 
 class Progress:

@@ -88,10 +88,15 @@ class BuildContext:
     ``materials[k]`` is the :class:`cosim.scene.Material` of the spheres with
     ``specimen.material == k`` (the order of ``[materials.*]`` tables in the scene).
     ``prescribed`` holds field values fixed by the scene (for fields no component writes).
+    ``fluids`` are the scene's pore fluids ``{"water": FluidModel, "air": FluidModel}``, each chosen
+    once in ``[fluids]`` and shared by every backend (None: the backend's default fluids), and
+    ``fluids_given`` whether the scene chose them (a backend then refuses a second choice of its own).
     """
 
-    def __init__(self, specimen, materials, scene=None, prescribed=None):
+    def __init__(self, specimen, materials, scene=None, prescribed=None, fluids=None, fluids_given=False):
         self.specimen = specimen
         self.materials = list(materials)
         self.scene = scene
         self.prescribed = dict(prescribed or {})
+        self.fluids = None if fluids is None else dict(fluids)
+        self.fluids_given = bool(fluids_given)

@@ -1,7 +1,8 @@
 """The field vocabulary and the FieldStore through which components exchange data.
 
-Every quantity that crosses a component boundary has one name in :data:`VOCABULARY`, which
-fixes its entity (what it is one value per), dtype, per-entity shape and SI unit. A misspelt or
+Every quantity that crosses a component boundary has one name in the vocabulary
+(:func:`vocabulary`: the framework's :data:`FRAMEWORK_FIELDS` and the fields every registered
+backend declares, :class:`cosim.declaration.Declaration`), which fixes its entity (what it is one value per), dtype, per-entity shape and SI unit. A misspelt or
 unknown name is an error at the moment it is used, never a silently created new field.
 
 Entities and their sizes:
@@ -22,6 +23,7 @@ Entities and their sizes:
 from __future__ import annotations
 
 import difflib
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,47 +43,73 @@ class FieldSpec:
     description: str
 
 
-def _spec(name, dtype, shape, unit, description):
+def field(name: str, dtype, shape: tuple[int, ...], unit: str, description: str) -> FieldSpec:
+    """The spec of field ``name`` (``"<entity>.<quantity>"``; ``assembly.*`` is a ``global`` field)."""
     entity = name.split(".", 1)[0]
     if entity == "assembly":
         entity = "global"
-    return FieldSpec(name, entity, dtype, shape, unit, description)
+    if entity not in ENTITIES:
+        raise ValueError(f"field {name!r}: unknown entity {entity!r}; known: {', '.join(ENTITIES)} (or assembly)")
+    return FieldSpec(name, entity, np.dtype(dtype).type, tuple(shape), unit, description)
 
 
-VOCABULARY: dict[str, FieldSpec] = {
-    s.name: s
-    for s in (
-        _spec("particle.position", np.float64, (3,), "m", "sphere centre"),
-        _spec("particle.velocity", np.float64, (3,), "m/s", "translational velocity"),
-        _spec("particle.angular_velocity", np.float64, (3,), "rad/s", "angular velocity"),
-        _spec("particle.orientation", np.float64, (4,), "1", "unit quaternion (w, x, y, z), body to world"),
-        _spec("particle.radius", np.float64, (), "m", "current radius (thermal expansion included)"),
-        _spec("particle.temperature", np.float64, (), "K", "volume mean temperature of the particle's solid cells"),
-        _spec("particle.fluid_force", np.float64, (3,), "N", "pressure and wall-shear force of the fluid on the particle"),
-        _spec("bond.state", np.int8, (), "1", "0 intact, 1 broken in tension, 2 broken in shear"),
-        _spec("cell.temperature", np.float64, (), "K", "cell temperature"),
-        _spec("cell.volume_rate", np.float64, (), "m^3/s", "rate of change of the cell volume from mesh motion"),
-        _spec("vp.pressure", np.float64, (), "Pa", "pore pressure shared by both phases"),
-        _spec("vp.liquid_fraction", np.float64, (), "1", "liquid volume fraction of the pore"),
-        _spec("vp.liquid_density", np.float64, (), "kg/m^3", "liquid phase density"),
-        _spec("vp.gas_density", np.float64, (), "kg/m^3", "gas phase density"),
-        _spec("channel.mass_flux", np.float64, (), "kg/s", "total mass flow rate, positive from first to second cell"),
-        _spec("channel.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate, first to second cell"),
-        _spec("channel.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate, first to second cell"),
-        _spec("contact_channel.mass_flux", np.float64, (), "kg/s",
-              "total mass flow rate through a contact channel, positive from its first to its second pore"),
-        _spec("contact_channel.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate, first to second pore"),
-        _spec("contact_channel.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate, first to second pore"),
-        _spec("contact_channel.aperture", np.float64, (), "m", "hydraulic aperture h0 + opening of the contact channel"),
-        _spec("boundary.mass_flux", np.float64, (), "kg/s",
-              "fluid mass flow rate through a boundary face, positive out of the specimen (0 on solid faces)"),
-        _spec("boundary.liquid_mass_flux", np.float64, (), "kg/s", "liquid mass flow rate out through a boundary face"),
-        _spec("boundary.gas_mass_flux", np.float64, (), "kg/s", "gas mass flow rate out through a boundary face"),
-        _spec("assembly.stress", np.float64, (3, 3), "Pa", "Love-Weber average stress of the assembly"),
-        _spec("assembly.broken_bonds_tension", np.int64, (), "1", "bonds broken in tension so far"),
-        _spec("assembly.broken_bonds_shear", np.int64, (), "1", "bonds broken in shear so far"),
-    )
-}
+#: the framework's own fields: the particles the mesh rides on, and the mesh motion the coupler publishes.
+#: Every other field is declared by the backend that introduces it (:class:`cosim.declaration.Declaration`).
+FRAMEWORK_FIELDS: tuple[FieldSpec, ...] = (
+    field("particle.position", np.float64, (3,), "m", "sphere centre"),
+    field("particle.orientation", np.float64, (4,), "1", "unit quaternion (w, x, y, z), body to world"),
+    field("particle.radius", np.float64, (), "m", "current radius (thermal expansion included)"),
+    field("cell.volume_rate", np.float64, (), "m^3/s", "rate of change of the cell volume from mesh motion"),
+)
+
+
+class FieldConflictError(ValueError):
+    """Two packages declare the same field name with different specs."""
+
+
+def _differs(a: FieldSpec, b: FieldSpec) -> bool:
+    return (a.entity, np.dtype(a.dtype), a.shape, a.unit) != (b.entity, np.dtype(b.dtype), b.shape, b.unit)
+
+
+def assemble(declared) -> dict[str, FieldSpec]:
+    """The vocabulary from the framework's fields and ``declared`` ``(package, FieldSpec)`` pairs;
+    :class:`FieldConflictError` naming both packages when one name comes with two specs."""
+    vocabulary: dict[str, FieldSpec] = {s.name: s for s in FRAMEWORK_FIELDS}
+    owner = {s.name: "cosim" for s in FRAMEWORK_FIELDS}
+    for package, spec in declared:
+        old = vocabulary.get(spec.name)
+        if old is not None and _differs(old, spec):
+            raise FieldConflictError(
+                f"field {spec.name!r} is declared twice with different specs: by {owner[spec.name]} "
+                f"({old.entity}, {np.dtype(old.dtype).name}, shape {old.shape}, {old.unit}) and by {package} "
+                f"({spec.entity}, {np.dtype(spec.dtype).name}, shape {spec.shape}, {spec.unit})")
+        if old is None:
+            vocabulary[spec.name] = spec
+            owner[spec.name] = package
+    return vocabulary
+
+
+def vocabulary() -> dict[str, FieldSpec]:
+    """Every field of this installation: the framework's and those the registered backends declare."""
+    from cosim import registry
+
+    return registry.vocabulary()
+
+
+class _Vocabulary(Mapping):
+    """:func:`vocabulary` read like a dict, assembled on first use (entry points are loaded then)."""
+
+    def __getitem__(self, name):
+        return vocabulary()[name]
+
+    def __iter__(self):
+        return iter(vocabulary())
+
+    def __len__(self):
+        return len(vocabulary())
+
+
+VOCABULARY: Mapping[str, FieldSpec] = _Vocabulary()
 
 
 class UnknownFieldError(KeyError):
@@ -93,11 +121,12 @@ class UnknownFieldError(KeyError):
 
 def field_spec(name: str) -> FieldSpec:
     """The spec of ``name``; an :class:`UnknownFieldError` naming the closest known names if absent."""
+    known = vocabulary()
     try:
-        return VOCABULARY[name]
+        return known[name]
     except KeyError:
-        close = difflib.get_close_matches(name, VOCABULARY, n=3)
-        hint = f"; did you mean {', '.join(close)}?" if close else f"; known fields: {', '.join(VOCABULARY)}"
+        close = difflib.get_close_matches(name, known, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else f"; known fields: {', '.join(known)}"
         raise UnknownFieldError(f"unknown field {name!r}{hint}") from None
 
 

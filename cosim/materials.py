@@ -1,8 +1,15 @@
-"""Material constants of the solid phase, one table per material (SI units throughout)."""
+"""Material constants of the solid phase, one table per material (SI units throughout).
+
+:class:`Material` holds the constants of the built-in backends (the paper's concrete as defaults);
+a constant that a registered backend declares (:class:`cosim.declaration.MaterialConstant`) and
+that is not one of these is accepted too: :func:`material_model` adds it, with its bounds.
+"""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+import functools
+
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from cosim.options import refuse_coercion
 
@@ -31,3 +38,19 @@ class Material(BaseModel):
     @classmethod
     def _no_coercion(cls, data):
         return refuse_coercion(cls, data)
+
+
+@functools.lru_cache(maxsize=None)
+def _with(constants: tuple) -> type[Material]:
+    if not constants:
+        return Material
+    extra = {c.name: (float | None, Field(c.default, ge=c.low, le=c.high, description=f"{c.description} [{c.unit}]"))
+             for c in constants}
+    return create_model("Material", __base__=Material, __doc__=Material.__doc__, **extra)
+
+
+def material_model() -> type[Material]:
+    """:class:`Material` with every constant the registered backends declare beyond its own."""
+    from cosim import registry
+
+    return _with(tuple(c for name, c in sorted(registry.material_constants().items()) if name not in Material.model_fields))

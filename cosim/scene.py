@@ -6,7 +6,9 @@ A scene lists the physics it needs; a missing section means that physics is off:
     [mesh]       resolution (surface points per sphere), pore_points
     [mesh.remesh]  quality, on_bond_break, min_interval
     [materials.NAME]   solid constants (see cosim.materials.Material), in the order of material index
-    [mechanics] [hydraulics] [thermal]   backend = "...", then that backend's own options
+    [mechanics] [hydraulics] [thermal]   backend = "...", then that backend's own options (one section
+                 per registered physics: a package that registers "chemistry.x" adds [chemistry])
+    [fluids]     water, air: eos = "..." (registered in cosim.fluids) and its parameters, used by every backend
     [prescribed] field name = constant value, for fields no component writes
     [coupling]   scheme, dt [s] (macro step), safety, order, tolerance, max_iterations, acceleration,
                  relaxation, coupling_fields, adaptive, dt_min, dt_max, max_substeps
@@ -20,15 +22,16 @@ is allowed.
 from __future__ import annotations
 
 import copy
+import functools
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
-from cosim.fields import UnknownFieldError, field_spec
-from cosim.materials import Material
+from cosim.fields import FieldConflictError, UnknownFieldError, field_spec, vocabulary
+from cosim.materials import Material, material_model
 from cosim.options import format_validation_error, non_finite_key, one_line, refuse_coercion
 
 if sys.version_info >= (3, 11):
@@ -36,7 +39,12 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-PHYSICS = ("mechanics", "hydraulics", "thermal")
+
+def physics_sections() -> tuple[str, ...]:
+    """The scene's physics sections, one per registered physics (:func:`cosim.registry.physics_sections`)."""
+    from cosim import registry
+
+    return registry.physics_sections()
 
 
 class SceneError(ValueError):
@@ -187,6 +195,55 @@ class CouplingSection(_Strict):
         return self
 
 
+class FluidSection(BaseModel):
+    """One pore fluid: its registered equation of state ``eos`` (entry-point group ``cosim.fluids``)
+    and that backend's parameters (``root``, ``transport``, ``tabular``, reference constants, ...),
+    checked when the fluid is built (:func:`solvers.fluids.fluid_model`)."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    eos: str = Field("peng_robinson", description="equation of state, registered in cosim.fluids")
+
+    @field_validator("eos")
+    @classmethod
+    def _registered(cls, eos):
+        from cosim import registry
+
+        known = sorted(registry.fluid_backends())
+        if eos not in known:
+            raise ValueError(f"unknown equation of state; allowed: {', '.join(known) or 'none installed'}")
+        return eos
+
+    def parameters(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class FluidsSection(_Strict):
+    """``[fluids]``: the scene's pore fluids, each chosen once and used by every backend (the
+    hydraulics' liquid and gas, the thermal fluid constants). Default: Peng–Robinson + Péneloux
+    water on its liquid root (the paper's EOS) and Peng–Robinson air."""
+
+    water: FluidSection = FluidSection(eos="peng_robinson", root="liquid")
+    air: FluidSection = FluidSection(eos="peng_robinson")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _over_defaults(cls, data):
+        """A table that keeps the default equation of state keeps its default parameters too
+        (``fluids.water.transport = "coolprop"`` stays on the liquid root)."""
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        for name, given in data.items():
+            default = cls.model_fields[name].default if name in cls.model_fields else None
+            if isinstance(given, dict) and default is not None and given.get("eos", default.eos) == default.eos:
+                data[name] = {"eos": default.eos, **default.parameters(), **given}
+        return data
+
+    def choices(self) -> dict[str, dict]:
+        """``{"water": {"eos": ..., **parameters}, "air": {...}}`` (for :class:`cosim.component.BuildContext`)."""
+        return {name: {"eos": f.eos, **f.parameters()} for name, f in (("water", self.water), ("air", self.air))}
+
+
 class TimeSection(_Strict):
     end: float = Field(gt=0, description="end time [s]")
 
@@ -220,25 +277,18 @@ class OutputSection(_Strict):
 
 
 class Scene(_Strict):
+    """A validated scene. The physics sections (``mechanics``, ``hydraulics``, ``thermal``, and one
+    per further registered physics) and the material constants come from the registered backends:
+    :func:`scene_model` is this model with them; :func:`scene_from_dict` validates with it."""
+
     specimen: SpecimenSection
     mesh: MeshSection = MeshSection()
     materials: dict[str, Material] = Field(default_factory=lambda: {"default": Material()})
-    mechanics: PhysicsSection | None = None
-    hydraulics: PhysicsSection | None = None
-    thermal: PhysicsSection | None = None
-    fluids: Any = Field(None, description="refused: the fluids are set per backend ([hydraulics] liquid/gas, [thermal] fluid)")
+    fluids: FluidsSection = FluidsSection()
     prescribed: dict[str, Any] = Field(default_factory=dict)
     coupling: CouplingSection
     time: TimeSection
     output: OutputSection = OutputSection()
-
-    @field_validator("fluids")
-    @classmethod
-    def _no_fluids_table(cls, value):
-        if value is not None:
-            raise ValueError("no [fluids] table: the fluids are set per backend, "
-                             "under [hydraulics] liquid/gas and [thermal] fluid")
-        return value
 
     @field_validator("prescribed", mode="before")
     @classmethod
@@ -282,7 +332,7 @@ class Scene(_Strict):
         if not self.coupling.adaptive and abs(n * self.coupling.dt - self.time.end) > 1e-9 * self.time.end:
             raise ValueError(f"time.end = {self.time.end} is not a whole number of macro steps coupling.dt = {self.coupling.dt}")
         if not self.physics():
-            raise ValueError("no physics: add at least one of [mechanics], [hydraulics], [thermal]")
+            raise ValueError(f"no physics: add at least one of {', '.join(f'[{p}]' for p in physics_sections())}")
         if self.coupling.order is not None:
             repeated = sorted({p for p in self.coupling.order if self.coupling.order.count(p) > 1})
             if repeated:
@@ -294,10 +344,22 @@ class Scene(_Strict):
 
     def physics(self) -> list[str]:
         """The physics sections present, in the default order."""
-        return [p for p in PHYSICS if getattr(self, p) is not None]
+        return [p for p in physics_sections() if getattr(self, p, None) is not None]
 
     def to_toml(self) -> str:
         return tomli_w.dumps(_drop_none(self.model_dump(mode="json")))
+
+
+@functools.lru_cache(maxsize=None)
+def _scene_model(sections: tuple[str, ...], material: type) -> type[Scene]:
+    return create_model("Scene", __base__=Scene, __doc__=Scene.__doc__,
+                        materials=(dict[str, material], Field(default_factory=lambda: {"default": material()})),
+                        **{p: (PhysicsSection | None, None) for p in sections})
+
+
+def scene_model() -> type[Scene]:
+    """:class:`Scene` with a section per registered physics and the declared material constants."""
+    return _scene_model(physics_sections(), material_model())
 
 
 def _numeric(value) -> bool:
@@ -324,10 +386,15 @@ def scene_from_dict(data: dict) -> Scene:
     """
     if not isinstance(data, dict):
         raise SceneError(f"scene: expected a table of sections, got {type(data).__name__}")
+    try:  # the vocabulary of the registered backends: a field declared twice differently is refused here
+        vocabulary()
+    except FieldConflictError as err:
+        raise SceneError(one_line(str(err), 320)) from None
     try:
-        scene = Scene.model_validate(data)
+        model = scene_model()
+        scene = model.model_validate(data)
     except ValidationError as err:
-        raise SceneError(format_validation_error(err, Scene)) from None
+        raise SceneError(format_validation_error(err, model)) from None
     bad = non_finite_key(data)  # in the backends' tables, which the backends validate later
     if bad is not None:
         raise SceneError(one_line(f"{bad[0]} = {bad[1]!r}: allowed: a finite number"))

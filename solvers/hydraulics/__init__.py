@@ -1,7 +1,8 @@
 """Hydraulics backends: the virtual pore network, explicit (``hydraulics.vpn``) and implicit
 single phase (``hydraulics.vpn_implicit``); see :mod:`solvers.hydraulics.vpn`.
 
-Reads ``cell.volume_rate`` (and ``cell.temperature`` when the scene has thermal); writes
+Reads ``cell.volume_rate`` (and ``cell.temperature`` when a component writes it or the scene
+prescribes it, unless ``read_temperature`` says otherwise; :mod:`cosim.wiring`); writes
 ``vp.pressure``, ``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density``,
 ``channel.mass_flux``, ``channel.liquid_mass_flux``, ``channel.gas_mass_flux``, the same three of
 ``contact_channel`` and of ``boundary`` (positive out of the specimen), ``contact_channel.aperture``
@@ -11,19 +12,30 @@ apertures: :mod:`solvers.hydraulics.apertures`.
 
 from __future__ import annotations
 
+from solvers.hydraulics.declaration import DECLARATION
 from solvers.hydraulics.vpn.options import VpnOptions, parse_options
 
 __all__ = ["VpnOptions", "build_fluids", "create_vpn", "create_vpn_implicit", "parse_options", "resolve_phases"]
 
 
-def build_fluids(options: VpnOptions):
-    """The liquid and gas models of ``options`` (:func:`solvers.fluids.fluid_model`); a bad
-    parameter raises ValueError naming ``hydraulics.liquid`` / ``hydraulics.gas``."""
-    from solvers.fluids import fluid_model
+def build_fluids(options: VpnOptions, context=None):
+    """The liquid and gas models: ``hydraulics.liquid`` / ``hydraulics.gas`` when given
+    (:func:`solvers.fluids.fluid_model`), else the scene's ``[fluids]`` water and air
+    (``context.fluids``; their defaults without a context). A phase chosen both here and in the
+    scene's ``[fluids]``, or a bad parameter, raises ValueError naming the key."""
+    from solvers.fluids import fluid_model, scene_fluids
 
+    scene = getattr(context, "fluids", None)
+    given = bool(getattr(context, "fluids_given", False))
     models = []
-    for key in ("liquid", "gas"):
+    for key, fluid in (("liquid", "water"), ("gas", "air")):
         choice = getattr(options, key)
+        if choice is None:
+            models.append((scene or scene_fluids())[fluid])
+            continue
+        if given:
+            raise ValueError(f"hydraulics.{key}: the scene chooses its fluids once, in [fluids]; "
+                             f"set fluids.{choice.fluid} there and drop hydraulics.{key}")
         try:
             models.append(fluid_model(choice.backend, choice.fluid, **choice.parameters()))
         except (ValueError, TypeError) as err:
@@ -49,23 +61,15 @@ def resolve_phases(options: VpnOptions) -> str:
     return "two_phase"
 
 
-def _read_temperature(options: VpnOptions, context) -> bool:
-    if options.read_temperature is not None:
-        return options.read_temperature
-    scene = getattr(context, "scene", None)
-    has_thermal = scene is not None and (scene.get("thermal") if isinstance(scene, dict) else getattr(scene, "thermal", None)) is not None
-    return has_thermal or "cell.temperature" in (getattr(context, "prescribed", None) or {})
-
-
 def _common(options, context, backend):
     opts = parse_options(options)
     if opts.backend is not None and opts.backend != backend:
         raise ValueError(f"hydraulics.backend = {opts.backend!r} given to the {backend!r} factory")
-    liquid, gas = build_fluids(opts)
+    liquid, gas = build_fluids(opts, context)
     specimen = getattr(context, "specimen", None)
     n_particles = getattr(specimen, "n_particles", None)
     reference = None if specimen is None else (specimen.positions, specimen.radii)  # the bonds' stress-free state
-    return opts, liquid, gas, resolve_phases(opts), _read_temperature(opts, context), n_particles, reference
+    return opts, liquid, gas, resolve_phases(opts), opts.read_temperature, n_particles, reference
 
 
 def create_vpn(options: dict | None, context=None):
@@ -89,3 +93,7 @@ def create_vpn_implicit(options: dict | None, context=None):
 
         return ImplicitTwoPhaseNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)
     return ImplicitPoreNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)
+
+
+create_vpn.declaration = DECLARATION
+create_vpn_implicit.declaration = DECLARATION

@@ -2,15 +2,16 @@
 cross-check (``thermal.fem``), with the same options (:class:`~solvers.thermal.options.ThermalOptions`)
 and the same Component contract.
 
-Reads (only what the scene wires): ``channel.mass_flux``, ``contact_channel.mass_flux`` and
-``boundary.mass_flux`` when advection is on (thermal.fvm);
-``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density`` when the fluid comes from
-hydraulics. Writes ``cell.temperature`` and ``particle.temperature`` (volume mean of each
+Reads (what the coupler finds a source for, :mod:`cosim.wiring`, unless an option says otherwise):
+``channel.mass_flux``, ``contact_channel.mass_flux`` and ``boundary.mass_flux`` when advection is
+on (thermal.fvm); ``vp.liquid_fraction``, ``vp.liquid_density``, ``vp.gas_density`` when the fluid
+comes from hydraulics. Writes ``cell.temperature`` and ``particle.temperature`` (volume mean of each
 particle's solid cells).
 """
 
 from __future__ import annotations
 
+from solvers.thermal.declaration import DECLARATION
 from solvers.thermal.options import ThermalOptions, parse_options
 
 
@@ -27,5 +28,8 @@ def create_fem(options: dict | None, context=None):
 
     return FiniteElementHeat(parse_options(options), context)
 
+
+create_fvm.declaration = DECLARATION
+create_fem.declaration = DECLARATION
 
 __all__ = ["ThermalOptions", "create_fem", "create_fvm", "parse_options"]
