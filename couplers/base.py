@@ -29,17 +29,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cosim import registry
 from cosim.component import StepFailed
 from cosim.fields import FieldStore, check_field_names, field_spec
+from cosim.wiring import WiringError, resolve_reads, unsourced_message
 
 from couplers.remesh_policy import RemeshPolicy
 
 #: steps within this fraction of the macro step of a stop time are merged into it (no sliver step)
 TIME_EPS = 1e-9
-
-
-class WiringError(ValueError):
-    """A component reads a field that no component writes and the scene does not prescribe."""
 
 
 class SubstepLimitError(StepFailed):
@@ -50,10 +48,13 @@ class NonFiniteError(StepFailed):
     """A component published a non-finite value."""
 
 
-def check_wiring(components, prescribed=(), provided=()) -> None:
-    """Refuse, with one sentence, a set of components where a read field has no source.
+def check_wiring(components, prescribed=(), provided=(), backends=None) -> None:
+    """Connect the optional reads that have a source (:func:`cosim.wiring.resolve_reads`), then
+    refuse, with one sentence, a set of components where a read field has no source.
 
-    ``provided`` are fields the coupler itself publishes (``cell.volume_rate`` with a mesh).
+    ``provided`` are fields the coupler itself publishes (``cell.volume_rate`` with a mesh);
+    ``backends`` maps a component name to its registered backend, whose declaration gives the
+    sentence (:class:`cosim.declaration.Read`).
     """
     written = {}
     for comp in components:
@@ -63,12 +64,12 @@ def check_wiring(components, prescribed=(), provided=()) -> None:
             if name in written:
                 raise WiringError(f"{name} is written by both {written[name]} and {comp.name}; only one component may write a field")
             written[name] = comp.name
+    resolve_reads(components, prescribed, provided)
     for comp in components:
         for name in sorted(comp.reads):
             if name not in written and name not in prescribed and name not in provided:
-                hint = getattr(comp, "wiring_hints", {}).get(name)
-                advice = hint or "enable the component that writes it or set it under [prescribed]"
-                raise WiringError(f"{comp.name} reads {name}, which no component writes and the scene does not prescribe: {advice}")
+                backend = (backends or {}).get(comp.name)
+                raise WiringError(unsourced_message(comp, name, registry.declaration(backend) if backend else None))
 
 
 def macro_steps(span: float, dt: float) -> int:
@@ -164,7 +165,8 @@ class Coupler(ABC):
             components = [by_name[n] for n in order] + [c for c in components if c.name not in order]
         self.components = list(components)
         self.prescribed = dict(prescribed or {})
-        check_wiring(self.components, self.prescribed, provided={"cell.volume_rate"} if mesh is not None else ())
+        check_wiring(self.components, self.prescribed, provided={"cell.volume_rate"} if mesh is not None else (),
+                     backends=backends)
         self.dt = float(dt)
         self.safety = float(safety)
         self.adaptive = bool(adaptive)
@@ -292,7 +294,7 @@ class Coupler(ABC):
     def _move_mesh(self, dt: float) -> None:
         f = self.fields
         nodes = self.mesh.node_positions(f["particle.position"], f.get("particle.orientation"), f.get("particle.radius"),
-                                         getattr(self.mesh, "particle_radii_built", None))
+                                         self.mesh.particle_radii_built)
         spheres = None
         if self.mesh.sphere_centres is not None:
             radii = f.get("particle.radius")

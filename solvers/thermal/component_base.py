@@ -23,50 +23,29 @@ import numpy as np
 from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
 from cosim.mesh.remap import correct_total
-from solvers.thermal.options import ThermalOptions
+from cosim.wiring import SwitchedReads
+from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
+from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import fluid_cell_properties, homogenised_fluid, solid_cell_properties
 from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
-FLUID_FIELDS = ("vp.liquid_fraction", "vp.liquid_density", "vp.gas_density")
-#: what advection reads: interior channels, contact channels and boundary faces [kg/s]
-FLUX_FIELDS = ("channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux")
-
-
-def hydraulics_enabled(context) -> bool:
-    """Whether the scene of ``context`` has hydraulics (a ``hydraulics`` section or attribute that is not None)."""
-    scene = getattr(context, "scene", None)
-    if scene is None:
-        return False
-    if isinstance(scene, dict):
-        return scene.get("hydraulics") is not None
-    return getattr(scene, "hydraulics", None) is not None
-
-
-class ThermalComponentBase:
+class ThermalComponentBase(SwitchedReads):
     """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
 
     name = "thermal"
     backend = ""
 
     def __init__(self, options: ThermalOptions, context=None):
-        self.options = options
+        self.options = options = resolve_fluid(options, context)  # one water: the scene's [fluids]
         self.context = context
         if options.backend is not None and options.backend != self.backend:
             raise ValueError(f"thermal.backend = {options.backend!r} given to the {self.backend!r} factory")
-        hydraulics = hydraulics_enabled(context)
-        prescribed = getattr(context, "prescribed", {}) or {}
-        self.advection = options.advection if options.advection is not None else (hydraulics or "channel.mass_flux" in prescribed)
-        self.fluid_from_hydraulics = (
-            options.fluid_from_hydraulics if options.fluid_from_hydraulics is not None else hydraulics
-        )
-        reads = set()
-        if self.advection:
-            reads.update(FLUX_FIELDS)
-        if self.fluid_from_hydraulics:
-            reads.update(FLUID_FIELDS)
-        self.reads = frozenset(reads)
+        # advection and the fluid state from the pore network: read when the coupler finds a writer
+        # (cosim.wiring), unless the option says true or false
+        self._set_switches({"advection": (options.advection, FLUX_FIELDS),
+                            "fluid_from_hydraulics": (options.fluid_from_hydraulics, FLUID_FIELDS)})
         self.writes = frozenset({"cell.temperature", "particle.temperature"})
         self.time = 0.0
         self.mesh = None

@@ -51,6 +51,13 @@ class FiniteElementHeat(ThermalComponentBase):
 
     def __init__(self, options, context=None):
         super().__init__(options, context)
+        self._refuse_advection()
+
+    def connect(self, connected) -> None:
+        super().connect(connected)
+        self._refuse_advection()
+
+    def _refuse_advection(self) -> None:
         if self.advection:
             raise ValueError(
                 "thermal.advection = true: thermal.fem is a diffusion-only cross-check (the pore network's face "

@@ -41,6 +41,7 @@ import logging
 import numpy as np
 
 from cosim.component import StepFailed, StepTooLargeError
+from cosim.wiring import SwitchedReads
 from solvers.fluids import split_two_phase
 
 from .channel_flow import cubic_law_conductance
@@ -60,7 +61,7 @@ _SUMS = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
 _STATE = ("liquid_mass", "gas_mass", "volume", "temperature", "pressure", "liquid_fraction", "liquid_density", "gas_density")
 
 
-class VirtualPoreNetwork:
+class VirtualPoreNetwork(SwitchedReads):
     """Explicit two-phase (or single-phase) VPN; see the module docstring.
 
     ``options``: a validated :class:`.options.VpnOptions`; ``liquid``, ``gas``: fluid models
@@ -79,10 +80,9 @@ class VirtualPoreNetwork:
         self._reference = None if reference is None else (np.array(reference[0], float), np.array(reference[1], float))
         self.liquid, self.gas = liquid, gas
         self.phases = phases
-        self.read_temperature = bool(read_temperature)
-        self.reads = frozenset({"cell.volume_rate"} | ({"cell.temperature"} if self.read_temperature else set()))
+        # pore temperatures from cell.temperature: when the coupler finds a writer, unless set (cosim.wiring)
+        self._set_switches({"read_temperature": (read_temperature, ("cell.temperature",))}, always={"cell.volume_rate"})
         self.writes = WRITES
-        self.wiring_hints = {"cell.temperature": "enable [thermal] or set hydraulics.read_temperature = false"}
         self._n_particles = n_particles
         self.reference_pressure = options.initial_pressure if options.reference_pressure is None else options.reference_pressure
         self.time = 0.0

@@ -19,6 +19,7 @@ import logging
 import numpy as np
 
 from cosim.component import StepFailed, StepTooLargeError
+from cosim.wiring import SwitchedReads
 from cosim.materials import Material
 from cosim.specimen import overlapping_pairs
 
@@ -39,7 +40,7 @@ _REPLAY_MAX = 10_000  # good steps replayed at most to undo a failed one (then a
 _DOF = {"free": 0, "fixed": 1, "velocity": 2}
 
 
-class DemMechanics:
+class DemMechanics(SwitchedReads):
     """Bonded spheres with translation and rotation; see the module docstring.
 
     Parameters: ``specimen`` (:class:`cosim.specimen.Specimen`), ``materials`` (a list indexed by
@@ -52,11 +53,9 @@ class DemMechanics:
     def __init__(self, specimen, materials=None, options: dict | DemOptions | None = None):
         self.options = o = parse_options(options)
         self.mode = o.mode
-        self.thermal_expansion = bool(o.thermal_expansion)
-        self.fluid_forces = bool(o.fluid_forces)
-        self.reads = frozenset(
-            (["particle.temperature"] if self.thermal_expansion else [])
-            + (["particle.fluid_force"] if self.fluid_forces else []))
+        # thermal expansion and fluid forces: on when the coupler finds a source, unless set (cosim.wiring)
+        self._set_switches({"thermal_expansion": (o.thermal_expansion, ("particle.temperature",)),
+                            "fluid_forces": (o.fluid_forces, ("particle.fluid_force",))})
         self.writes = WRITES
         materials = list(materials) if materials else [Material()]
         n = specimen.n_particles

@@ -34,13 +34,18 @@ def test_misspelt_option_names_the_key_and_the_allowed_ones(specimen):
         create({"boundaries": [{"region": "zmin", "veloc": [0, 0, 1]}]}, BuildContext(specimen, [Material()]))
 
 
-def test_reads_follow_the_scene(specimen):
-    ctx = BuildContext(specimen, [Material()], prescribed={"particle.temperature": 300.0})
-    assert create({}, ctx).reads == {"particle.temperature"}
-    ctx = BuildContext(specimen, [Material()], scene={"thermal": {}, "hydraulics": {}})
-    assert create({}, ctx).reads == {"particle.temperature", "particle.fluid_force"}
-    ctx = BuildContext(specimen, [Material()], scene={"thermal": {}})
-    assert create({"thermal_expansion": False}, ctx).reads == frozenset()  # an explicit option wins
+def test_optional_reads_are_connected_by_the_coupler_and_explicit_options_win(specimen):
+    # the DEM never looks at the scene: unset switches are optional reads, connected from what has a source
+    dem = create({}, BuildContext(specimen, [Material()]))
+    assert dem.reads == frozenset() and dem.optional_reads == {"particle.temperature", "particle.fluid_force"}
+    dem.connect({"particle.temperature"})  # e.g. prescribed, or written by thermal
+    assert dem.reads == {"particle.temperature"} and dem.thermal_expansion and not dem.fluid_forces
+    dem = create({}, BuildContext(specimen, [Material()]))
+    dem.connect({"particle.temperature", "particle.fluid_force"})
+    assert dem.reads == {"particle.temperature", "particle.fluid_force"}
+    dem = create({"thermal_expansion": False}, BuildContext(specimen, [Material()]))
+    dem.connect({"particle.temperature"})
+    assert dem.reads == frozenset() and dem.optional_reads == {"particle.fluid_force"}  # an explicit option wins
 
 
 def test_initialize_without_mesh_publishes_everything(specimen):
