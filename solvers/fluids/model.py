@@ -137,10 +137,16 @@ class CoolPropTransport:
 
 
 def make_transport(fluid: str, transport="constant"):
-    """The transport object for ``fluid``: "constant" (the table above), "coolprop",
-    or a ready ``ConstantTransport`` / ``CoolPropTransport`` instance."""
+    """The transport object for ``fluid``: "constant" (the table above), "coolprop", a ready
+    ``ConstantTransport`` / ``CoolPropTransport`` instance, or a dict of the three constants."""
     if isinstance(transport, (ConstantTransport, CoolPropTransport)):
         return transport
+    if isinstance(transport, dict):  # a scene's table of the three constants
+        try:
+            return ConstantTransport(**transport)
+        except TypeError as error:
+            raise ValueError(f"transport = {transport}: {error}; give dynamic_viscosity [Pa s], "
+                             "thermal_conductivity [W/(m K)] and isobaric_heat_capacity [J/(kg K)]") from None
     if transport == "constant":
         return DEFAULT_TRANSPORT[fluid]
     if transport == "coolprop":

@@ -11,7 +11,7 @@ Example (TOML)::
     initial_temperature = 323.16    # [K]
     boundary.zmin = { kind = "temperature", value = 293.16 }
     boundary.zmax = { kind = "flux", value = 500.0 }    # [W/m^2], positive INTO the specimen
-    fluid = { density = 998.2, thermal_conductivity = 0.598, heat_capacity = 4182.0 }
+    fluid = { density = 998.2, thermal_conductivity = 0.598, heat_capacity = 4182.0 }   # default: [fluids] water
 """
 
 from __future__ import annotations
@@ -46,18 +46,30 @@ Boundary = face_boundary(BoundaryCondition, BoundaryCondition(), "Boundary",
 
 
 class FluidConstants(StrictOptions):
-    """Pore-fluid properties used when they do not come from the hydraulic fields
-    (liquid: water at 20 °C, 0.1 MPa; gas: air). The liquid density and the liquid fraction
-    come from ``vp.*`` when hydraulics is wired; conductivities and heat capacities are always these
-    constants (the paper keeps them constant, §3)."""
+    """Pore-fluid properties used when they do not come from the hydraulic fields. A constant not
+    given here is the scene's ``[fluids]`` water (liquid) or air (gas) at 0.101325 MPa and the
+    initial temperature (:meth:`resolved`), so that one water serves every backend. The liquid
+    density and the liquid fraction come from ``vp.*`` when hydraulics is wired; conductivities and
+    heat capacities are always these constants (the paper keeps them constant, §3)."""
 
-    density: float = Field(998.2, gt=0, le=1.0e5, description="liquid density rho_l [kg/m^3]")
-    thermal_conductivity: float = Field(0.598, gt=0, le=1.0e4, description="liquid conductivity lambda_l [W/(m K)]")
-    heat_capacity: float = Field(4182.0, gt=0, le=1.0e5, description="liquid c_p,l [J/(kg K)]")
+    density: float | None = Field(None, gt=0, le=1.0e5, description="liquid density rho_l [kg/m^3]")
+    thermal_conductivity: float | None = Field(None, gt=0, le=1.0e4, description="liquid conductivity lambda_l [W/(m K)]")
+    heat_capacity: float | None = Field(None, gt=0, le=1.0e5, description="liquid c_p,l [J/(kg K)]")
     liquid_fraction: float = Field(1.0, ge=0, le=1, description="liquid volume fraction when not from hydraulics [-]")
-    gas_density: float = Field(1.204, gt=0, le=1.0e5, description="gas density rho_g [kg/m^3]")
-    gas_thermal_conductivity: float = Field(0.0257, gt=0, le=1.0e4, description="gas conductivity lambda_g [W/(m K)]")
-    gas_heat_capacity: float = Field(1005.0, gt=0, le=1.0e5, description="gas c_p,g [J/(kg K)]")
+    gas_density: float | None = Field(None, gt=0, le=1.0e5, description="gas density rho_g [kg/m^3]")
+    gas_thermal_conductivity: float | None = Field(None, gt=0, le=1.0e4, description="gas conductivity lambda_g [W/(m K)]")
+    gas_heat_capacity: float | None = Field(None, gt=0, le=1.0e5, description="gas c_p,g [J/(kg K)]")
+
+    def resolved(self, water, air, temperature: float, pressure: float = 101325.0) -> "FluidConstants":
+        """Every constant not given, from the fluid models ``water`` and ``air`` at (``pressure`` [Pa],
+        ``temperature`` [K]): rho(P, T), lambda(P, T), c_p(P, T)."""
+        update = {}
+        for prefix, model in (("", water), ("gas_", air)):
+            for key, value in (("density", model.density), ("thermal_conductivity", model.thermal_conductivity),
+                               ("heat_capacity", model.isobaric_heat_capacity)):
+                if getattr(self, prefix + key) is None:
+                    update[prefix + key] = float(value(pressure, temperature))
+        return self.model_copy(update=update)
 
 
 class ThermalOptions(StrictOptions):
@@ -116,3 +128,16 @@ class ThermalOptions(StrictOptions):
 def parse_options(options: dict | ThermalOptions | None) -> ThermalOptions:
     """Validate ``options``; a ValueError naming ``thermal.<key>`` and what is allowed on bad input."""
     return parse(ThermalOptions, options, "thermal")
+
+
+def resolve_fluid(options: ThermalOptions, context=None) -> ThermalOptions:
+    """``options`` with every fluid constant not given taken from the scene's ``[fluids]``
+    (``context.fluids``; their defaults without one) at the initial temperature."""
+    fluid = options.fluid
+    if None in (fluid.density, fluid.thermal_conductivity, fluid.heat_capacity, fluid.gas_density,
+                fluid.gas_thermal_conductivity, fluid.gas_heat_capacity):
+        from solvers.fluids import scene_fluids
+
+        models = getattr(context, "fluids", None) or scene_fluids()
+        fluid = fluid.resolved(models["water"], models["air"], options.initial_temperature)
+    return options.model_copy(update={"fluid": fluid})

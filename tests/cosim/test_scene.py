@@ -75,7 +75,9 @@ SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[2] / "scenari
         ("specimen.porosity=1.0", r"^specimen.porosity = 1.0: allowed: a finite number \(0, 1\)$"),
         ("specimen.n=100", r"^specimen: porosity = 0.1 and n = 100 exclude each other"),
         ("specimen.radius_range=[0.002, 0.001]", r"need rmin <= rmax"),
-        ("fluids.water.density=1000.0", r"^fluids: no \[fluids\] table: the fluids are set per backend, under \[hydraulics\]"),
+        ("fluids.water.eos=nonsense", r"^fluids.water.eos = 'nonsense': unknown equation of state; allowed: coolprop, linear, "
+                                      r"peng_robinson, thermo$"),
+        ("fluids.wat.eos='linear'", r"^fluids.wat: unknown key; did you mean water\?$"),
         ("therml.scheme='implicit'", r"^therml: unknown key; did you mean thermal\?$"),
         ("specimn.seed=1", r"^specimn: unknown key; did you mean specimen\?$"),
         ("coupling.dts=1.0", r"^coupling.dts: unknown key; did you mean dt\?$"),

@@ -32,8 +32,10 @@ Defaults and their sources:
   an effective permeability of 1.3e-17 m^2 (k = 106 m^-1 h0^3), mid-range for concrete
   (docs/hydraulics_contacts.md).
   ``contact_channels = true``: every sphere contact carries channels (false: they are closed).
-* ``liquid``: Peng–Robinson + Péneloux water on its liquid root (the paper's EOS; the liquid root
-  because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`); ``gas``: PR air.
+* ``liquid`` / ``gas``: the scene's ``[fluids]`` water and air (:class:`cosim.scene.FluidsSection`,
+  shared with every backend; default Peng–Robinson + Péneloux water on its liquid root, the paper's
+  EOS, the liquid root because the VPN has no phase change, see :mod:`solvers.fluids.two_phase`,
+  and PR air). Given here, they choose this backend's fluids when the scene has no ``[fluids]``.
 * ``initial_pressure = 0.101325 MPa``, ``initial_temperature = 293.15 K``, ``initial_liquid_fraction = 1``.
 * ``phases = "auto"``: single phase (liquid or gas) when the initial state and every pressure
   boundary hold only that phase, which skips the two-phase algebra; otherwise two-phase.
@@ -45,7 +47,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from cosim.options import StrictOptions as _Strict
 from cosim.options import face_boundary, parse
@@ -58,8 +60,18 @@ class FluidChoice(BaseModel):
 
     model_config = ConfigDict(extra="allow", frozen=True)
 
-    backend: Literal["peng_robinson", "coolprop", "thermo", "linear"] = "peng_robinson"
+    backend: str = "peng_robinson"
     fluid: Literal["water", "air"]
+
+    @field_validator("backend")
+    @classmethod
+    def _registered(cls, backend):
+        from cosim import registry
+
+        known = sorted(registry.fluid_backends())
+        if backend not in known:
+            raise ValueError(f"allowed: {', '.join(known) or 'none installed'} (registered in cosim.fluids)")
+        return backend
 
     def parameters(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
@@ -108,8 +120,8 @@ class VpnOptions(_Strict):
     contact_aperture: float = Field(DEFAULT_CONTACT_APERTURE, ge=0,
                                     description="residual aperture h0 of an intact contact channel [m]")
     contact_channels: bool = Field(True, description="channels through the sphere contacts (false: closed)")
-    liquid: FluidChoice = FluidChoice(backend="peng_robinson", fluid="water", root="liquid")
-    gas: FluidChoice = FluidChoice(backend="peng_robinson", fluid="air")
+    liquid: FluidChoice | None = Field(None, description="the liquid's model; None: the scene's [fluids] water")
+    gas: FluidChoice | None = Field(None, description="the gas's model; None: the scene's [fluids] air")
     phases: Literal["auto", "liquid", "gas", "two_phase"] = "auto"
     initial_pressure: float = Field(101325.0, gt=0, le=1.0e10, description="uniform initial pore pressure [Pa]")
     initial_liquid_fraction: float = Field(1.0, ge=0, le=1, description="uniform initial liquid fraction [-]")

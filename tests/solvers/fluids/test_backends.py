@@ -29,7 +29,7 @@ def test_every_backend_satisfies_the_interface(backend, fluid):
 
 def test_unknown_names_give_one_line_value_errors():
     """Expected: construction: the message names the allowed values."""
-    with pytest.raises(ValueError, match="allowed: peng_robinson, coolprop, thermo, linear") as e:
+    with pytest.raises(ValueError, match="allowed: coolprop, linear, peng_robinson, thermo") as e:
         fluid_model("srk", "water")
     assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="allowed: water, air"):

@@ -101,14 +101,24 @@ def test_factories_build_components_of_the_contract():
 
 
 def test_hydraulics_switches_on_advection_and_the_fluid_fields():
-    context = BuildContext(None, [Material()], scene={"hydraulics": {"fluid": "water"}})
+    # what hydraulics writes, as the coupler passes it to connect (cosim.wiring.resolve_reads)
+    from solvers.hydraulics.declaration import DECLARATION as HYDRAULICS
+
+    written = frozenset(HYDRAULICS.writes)
+    fluid = {"vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
+    context = BuildContext(None, [Material()])
     comp = create_fvm({}, context)
-    assert comp.reads == {"channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux",
-                          "vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
-    assert create_fvm({"advection": False}, context).reads == {"vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
+    assert comp.reads == frozenset()  # nothing connected yet: no advection, constant fluid
+    comp.connect(written & comp.optional_reads)
+    assert comp.reads == {"channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux"} | fluid
+    comp = create_fvm({"advection": False}, context)
+    comp.connect(written & comp.optional_reads)
+    assert comp.reads == fluid
     with pytest.raises(ValueError, match="thermal.fem is a diffusion-only cross-check"):
-        create_fem({}, context)
-    assert create_fem({"advection": False}, context).reads == {"vp.liquid_fraction", "vp.liquid_density", "vp.gas_density"}
+        create_fem({}, context).connect(written)
+    comp = create_fem({"advection": False}, context)
+    comp.connect(written & comp.optional_reads)
+    assert comp.reads == fluid
 
 
 def test_fluid_properties_come_from_the_hydraulic_fields():
@@ -118,7 +128,7 @@ def test_fluid_properties_come_from_the_hydraulic_fields():
     kind = base.cell_kind.copy()
     kind[::2] = FLUID
     mesh = SharedMesh(base.nodes, base.cells, kind, np.where(kind == FLUID, -1, 0), base.box)
-    comp = create_fvm({"advection": False}, BuildContext(None, [Material()], scene={"hydraulics": {}}))
+    comp = create_fvm({"advection": False, "fluid_from_hydraulics": True}, BuildContext(None, [Material()]))
     store = FieldStore(mesh.entity_sizes())
     store.set_size("particle", 1)
     store["vp.liquid_fraction"] = np.full(mesh.n_vp, 0.5)
@@ -126,13 +136,18 @@ def test_fluid_properties_come_from_the_hydraulic_fields():
     store["vp.gas_density"] = np.full(mesh.n_vp, 1.2)
     comp.initialize(mesh, store)
     fluid = mesh.fluid_cells
-    # eq. 5 with the constants of thermal.fluid (liquid c_p 4182, gas 1005) and the hydraulic densities
-    np.testing.assert_allclose(comp.rho_c[fluid], (0.5 * 1010 + 0.5 * 1.2) * (0.5 * 4182.0 + 0.5 * 1005.0))
-    np.testing.assert_allclose(comp.lam[fluid], 0.5 * 0.598 + 0.5 * 0.0257)
+    # eq. 5 with the default fluids' constants (the [fluids] water and air: solvers.fluids.model's constant
+    # transport, liquid c_p 4184, gas 1006, lambda 0.598 and 0.0259) and the hydraulic densities
+    from solvers.fluids.model import DEFAULT_TRANSPORT
+
+    water, air = DEFAULT_TRANSPORT["water"], DEFAULT_TRANSPORT["air"]
+    assert (water.isobaric_heat_capacity, air.isobaric_heat_capacity) == (4184.0, 1006.0)
+    np.testing.assert_allclose(comp.rho_c[fluid], (0.5 * 1010 + 0.5 * 1.2) * (0.5 * 4184.0 + 0.5 * 1006.0))
+    np.testing.assert_allclose(comp.lam[fluid], 0.5 * 0.598 + 0.5 * 0.0259)
     store["vp.liquid_fraction"] = np.full(mesh.n_vp, 1.0)
     comp.receive(store)
     comp.step(1.0)  # the new properties take effect on the next step
-    np.testing.assert_allclose(comp.rho_c[fluid], 1010.0 * 4182.0)
+    np.testing.assert_allclose(comp.rho_c[fluid], 1010.0 * 4184.0)
 
 
 def test_particle_temperature_is_the_volume_mean_of_its_solid_cells():
