@@ -156,7 +156,7 @@ def remesh(old_mesh: SharedMesh, specimen, positions, radii, orientations=None, 
     (built as the old one was: its resolution unless given, and pore points if it had them)."""
     from cosim.mesh.builder import DEFAULT_RESOLUTION, build_mesh
 
-    new = build_mesh(specimen, resolution or getattr(old_mesh, "resolution", DEFAULT_RESOLUTION), positions=positions,
+    new = build_mesh(specimen, resolution or old_mesh.resolution or DEFAULT_RESOLUTION, positions=positions,
                      radii=radii, orientations=orientations, seed=seed + old_mesh.epoch + 1, epoch=old_mesh.epoch + 1,
-                     pore_points=getattr(old_mesh, "pore_points", True))
+                     pore_points=old_mesh.pore_points)
     return new, Remap(old_mesh, new)

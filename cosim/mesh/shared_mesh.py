@@ -64,7 +64,12 @@ class SharedMesh:
       [m] between the pores' centroids, ``contact_channel_shape`` (K,) [-] the contact sheet's
       dimensionless conductance S and ``contact_channel_width`` = S L (K,) [m], at build time
       (:func:`cosim.mesh.contacts.contact_channel_geometry` gives them at the current nodes from
-      ``contact_sheets``); empty (K = 0) until built (:func:`cosim.mesh.contacts.attach_contact_channels`).
+      ``contact_sheets``); empty (K = 0) until built (:func:`cosim.mesh.contacts.attach_contact_channels`);
+    - how it was built (set by :func:`cosim.mesh.build_mesh`; the defaults are those of a mesh not
+      built from a packing): ``particle_radii_built`` (P,) [m] the sphere radii the node offsets are
+      scaled to (None: the offsets are absolute), ``resolution`` the surface points per sphere (None)
+      and ``pore_points`` whether points were placed in the pore space (True, the builder's default),
+      which a remesh repeats.
     """
 
     def __init__(self, nodes, cells, cell_kind, cell_particle, box, node_particle=None, node_offset=None, epoch=0):
@@ -87,6 +92,9 @@ class SharedMesh:
         self.contact_channel_pair = np.zeros((0, 2), dtype=np.int64)
         self.contact_channel_length = self.contact_channel_shape = self.contact_channel_width = np.zeros(0)
         self.contact_sheets = None
+        self.particle_radii_built: np.ndarray | None = None
+        self.resolution: int | None = None
+        self.pore_points: bool = True
         self._gap_searches = {}
         self._build_topology()
         self._update_geometry()

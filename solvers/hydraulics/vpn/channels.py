@@ -76,7 +76,7 @@ def network_channels(mesh, options, reference=None) -> ChannelSet:
     if len(mesh.contact_channel_vp):
         from cosim.mesh.contacts import contact_channel_geometry
 
-        sheets = getattr(mesh, "contact_sheets", None)
+        sheets = mesh.contact_sheets
         if sheets is not None:
             Lc, _, bc = contact_channel_geometry(mesh, sheets)  # at the current nodes
         else:
