@@ -42,8 +42,8 @@ with radii 1.2–1.8 mm: the front spans ~4 grain diameters and ~20 cells of ~0.
 meet at the centre (314.3 K there after 100 s, so the whole series is tested, not just its erfc
 limit), and ~4 grains across the section give a mesoscale mix along the centre line.
 
-:func:`run_heat_diffusion_bar` runs the thermal component directly on a given mesh; the scene, CLI
-and HDF5 wiring live elsewhere.
+:func:`run_heat_diffusion_bar` runs the scene file on a given mesh through its coupler, as ``cosim run``
+does on the scene's own mesh; :func:`analyse` compares a run file with the series for both.
 """
 
 from __future__ import annotations
@@ -54,12 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.component import BuildContext
-from cosim.fields import FieldStore
 from cosim.materials import Material
 from cosim.mesh import FLUID
 from cosim.mesh.remap import locate_points
-from solvers.thermal import create_fem, create_fvm
 from solvers.thermal.fourier import bar_cooling_fourier_series
 from solvers.thermal.properties import EffectiveProperties, solid_for_targets, volume_averages
 
@@ -108,45 +105,78 @@ class BarResult:
     own: "MeshDiffusivity | None" = None  #: the mesh's own effective conductivity and mean rho c_p
     reference_own: np.ndarray | None = None  #: Fourier series with the mesh's own diffusivity [K]
     max_deviation_own: float = float("nan")  #: max |temperature - reference_own| [K]
+    time: float | None = None  #: the compared frame's time [s]
+    n_cells: int = 0  #: cells of the mesh
+
+
+def bar_scene(mesh, *, solid: Material | None = None, water=WATER, backend: str = "fvm", scheme: str | None = None,
+              dt: float = 1.0, duration: float = DURATION, options: dict | None = None):
+    """``scenarios/heat_diffusion_bar.toml`` for the bar ``mesh``: its box, ``solid`` (default
+    :func:`paper_solid` at the mesh's porosity), ``water``, ``backend``, ``scheme`` (default: the
+    scene file's), ``duration`` [s] in whole macro steps of at most ``dt`` [s], extra thermal ``options``."""
+    from scenarios.runner import scenario_scene
+
+    solid = paper_solid(mesh_porosity(mesh), water) if solid is None else solid
+    n_steps = max(1, int(np.ceil(duration / dt - 1e-9)))
+    lo, hi = np.asarray(mesh.box, dtype=np.float64)
+    thermal = {"backend": backend, "fluid": dict(water), **(options or {})}
+    if scheme is not None:
+        thermal["scheme"] = scheme
+    return scenario_scene("heat_diffusion_bar", {
+        "specimen": {"size": (hi - lo).tolist()},
+        "materials": {"solid": solid.model_dump()},
+        "thermal": thermal,
+        "coupling": {"dt": duration / n_steps},
+        "time": {"end": duration},
+        "output": {"every": n_steps},
+    })
 
 
 def run_heat_diffusion_bar(mesh, *, solid: Material | None = None, water=WATER, backend: str = "fvm",
-                           scheme: str = "tr_bdf2", dt: float = 1.0, duration: float = DURATION,
-                           specimen=None, n_line: int = 201, png=None, options: dict | None = None) -> BarResult:
+                           scheme: str | None = None, dt: float = 1.0, duration: float = DURATION,
+                           specimen=None, n_line: int = 201, png=None, options: dict | None = None,
+                           out=None) -> BarResult:
     """Cool the bar ``mesh`` (z the long axis) from 323.16 K with both z faces at 293.16 K for
     ``duration`` [s] and compare the centre line with the Fourier series of eq. 11–12.
 
+    The scene is ``scenarios/heat_diffusion_bar.toml`` on this mesh (:func:`bar_scene`; ``scheme``
+    defaults to the scene file's), run by its coupler into the run file ``out`` (default: a
+    temporary one) and compared by :func:`analyse`, as ``cosim run`` and :func:`report` do.
     ``solid`` defaults to :func:`paper_solid` at the mesh's porosity; every particle uses it.
     The reference diffusivity is eq. 13 with the eq.-14 volume averages over the mesh's cells
     (the paper's values when ``solid`` is the default). ``png``: where to write the plot.
     """
-    porosity = mesh_porosity(mesh)
-    solid = paper_solid(porosity, water) if solid is None else solid
-    thermal_options = {
-        "scheme": scheme,
-        "initial_temperature": T_INITIAL,
-        "boundary": {"zmin": {"kind": "temperature", "value": T_ENDS}, "zmax": {"kind": "temperature", "value": T_ENDS}},
-        "advection": False,  # water at rest
-        "fluid": dict(water),
-        **(options or {}),
-    }
-    factory = {"fvm": create_fvm, "fem": create_fem}[backend]
-    comp = factory(thermal_options, BuildContext(specimen, [solid]))
-    n_particles = specimen.n_particles if specimen is not None else max(1, int(mesh.cell_particle.max()) + 1)
-    store = FieldStore(mesh.entity_sizes())
-    store.set_size("particle", n_particles)
-    comp.initialize(mesh, store)
-    n_steps = max(1, int(np.ceil(duration / dt - 1e-9)))
-    if scheme == "explicit":
-        n_steps = max(n_steps, int(np.ceil(duration / comp.max_dt())))
-    for _ in range(n_steps):
-        comp.step(duration / n_steps)
-    comp.publish(store)
+    from scenarios.runner import run_file, run_scene
 
-    result = centre_line_comparison(mesh, comp.cell_temperature(), solid, water, duration, backend, n_line)
-    result.component = comp
+    scene = bar_scene(mesh, solid=solid, water=water, backend=backend, scheme=scheme, dt=dt, duration=duration,
+                      options=options)
+    with run_file(out) as path:
+        ran = run_scene(scene, path, mesh=mesh, specimen=specimen)
+        result = analyse(path, scene, mesh, n_line)
+    result.component = ran.component("thermal")
     if png is not None:
-        result.png = plot_centre_line(result, png, duration)
+        result.png = plot_centre_line(result, png, result.time)
+    return result
+
+
+def analyse(path, scene, mesh=None, n_line: int = 201) -> BarResult:
+    """The last frame of the run file ``path`` of ``scene`` against the Fourier series
+    (:func:`centre_line_comparison`), on ``mesh`` (default: the run file's last mesh, in the scene's box)."""
+    from cosim.io import read_run
+    from cosim.mesh import SharedMesh
+
+    data = read_run(path)
+    if mesh is None:
+        m = data["mesh"][int(data["frame_epoch"][-1])]
+        box = [[0.0, 0.0, 0.0], list(scene.specimen.size)]
+        mesh = SharedMesh(m["nodes"], m["cells"], m["cell_kind"], m["cell_particle"], box)
+    cell_t = data["fields"]["cell.temperature"][-1, : mesh.n_cells]
+    solid = next(iter(scene.materials.values()))
+    fluid = scene.thermal.options().get("fluid", {})
+    water = {k: fluid.get(k, WATER[k]) for k in WATER}
+    time = float(data["time"][-1])
+    result = centre_line_comparison(mesh, cell_t, solid, water, time, scene.thermal.backend, n_line)
+    result.time, result.n_cells = time, mesh.n_cells
     return result
 
 
@@ -297,21 +327,9 @@ def report(path, scene) -> BarResult:
     The reference diffusivity (eq. 13) is that of the eq.-14 volume averages over the mesh's cells,
     i.e. the paper's values when the scene's solid matches the mesh's porosity.
     """
-    from cosim.io import read_run
-    from cosim.mesh import SharedMesh
-
-    data = read_run(path)
-    epoch = int(data["frame_epoch"][-1])
-    m = data["mesh"][epoch]
-    box = [[0.0, 0.0, 0.0], list(scene.specimen.size)]
-    mesh = SharedMesh(m["nodes"], m["cells"], m["cell_kind"], m["cell_particle"], box)
-    cell_t = data["fields"]["cell.temperature"][-1, : mesh.n_cells]
-    solid = next(iter(scene.materials.values()))
-    fluid = scene.thermal.options().get("fluid", {})
-    water = {k: fluid.get(k, WATER[k]) for k in WATER}
-    result = centre_line_comparison(mesh, cell_t, solid, water, float(data["time"][-1]), scene.thermal.backend)
-    result.png = plot_centre_line(result, Path(path).with_suffix(".png"), float(data["time"][-1]))
-    print(f"porosity {result.porosity:.4f}, {mesh.n_cells} cells; largest deviation from the Fourier series "
+    result = analyse(path, scene)
+    result.png = plot_centre_line(result, Path(path).with_suffix(".png"), result.time)
+    print(f"porosity {result.porosity:.4f}, {result.n_cells} cells; largest deviation from the Fourier series "
           f"with eq. 13-14: {result.max_deviation:.3f} K (paper: {PAPER_MAX_DEVIATION} K); with the energy-consistent "
           f"diffusivity mean(lambda)/mean(rho c_p): {result.max_deviation_consistent:.3f} K; with the mesh's own "
           f"conductivity (steady solve) {result.own.conductivity:.4f} W/(m K) (eq. 14 mean {result.own.arithmetic:.4f}, "

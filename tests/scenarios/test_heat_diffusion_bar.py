@@ -41,7 +41,8 @@ def test_properties_reproduce_the_paper_averages(result):
 def test_centre_line_follows_the_fourier_series(result):
     assert result.z.min() < 0.001 and result.z.max() > 0.049  # centroids of the cells on the line, end to end
     assert np.all((result.temperature > T_ENDS - 0.5) & (result.temperature < T_INITIAL + 0.5))
-    # single-cell 1 mm pores at 5% scatter the cells on the line: measured 1.02 K (the paper reports 0.98 K);
+    # single-cell 1 mm pores at 5% scatter the cells on the line: measured 0.84 K with the scene file's backward
+    # Euler (0.87 K with tr_bdf2; the paper reports 0.98 K);
     # 1.6 K still catches a 20% error in the diffusivity (which moves the profile by 2.3-2.5 K)
     assert result.max_deviation < 1.6, result.max_deviation
     assert result.png.exists() and result.png.stat().st_size > 10_000
