@@ -10,9 +10,10 @@ other faces are impervious. Linearised, the VPN pressure obeys :math:`P_t = D P_
 
 (Carslaw & Jaeger §3.3), where the effective permeability :math:`k_{eff} = Q \mu L / (A \Delta P)`
 of the same mesh is measured from its steady state with both end faces held (one large
-backward-Euler step of ``vpn_implicit`` reaches it). :func:`run` steps the chosen backend
-through the component contract and samples the profile at the dimensionless times
-:math:`\tau = D t / L^2`; :func:`plot` writes the profiles against the series as a PNG.
+backward-Euler step of ``vpn_implicit`` reaches it). :func:`run` runs the scene file for the
+chosen backend through its coupler and samples the profile at the dimensionless times
+:math:`\tau = D t / L^2` (:func:`analyse`, also the report of ``cosim run``); :func:`plot` writes the
+profiles against the series as a PNG.
 
     python -m scenarios.pressure_diffusion_bar [--backend vpn] [--nx 20] [--out pressure_diffusion_bar.png]
 """
@@ -26,7 +27,7 @@ import numpy as np
 
 from cosim.fields import FieldStore
 from cosim.mesh import SharedMesh
-from solvers.hydraulics import create_vpn, create_vpn_implicit
+from solvers.hydraulics import create_vpn
 
 log = logging.getLogger(__name__)
 
@@ -63,42 +64,57 @@ def pressure_diffusivity(comp, permeability, p_low):
     return float(comp.liquid.dpressure_ddensity(rho, T)) * rho * permeability / float(comp.liquid.dynamic_viscosity(p_low, T))
 
 
-def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05, 0.1, 0.2, 0.5), gamma=1.0,
-        implicit_steps_per_tau=1000):
-    """Run the diffusion case; returns a dict with ``x`` [m], ``times`` [s], ``taus``, ``pressure``
-    (len(taus), V) [Pa], ``series`` (same shape), ``max_error`` per time (fraction of the step),
-    ``steps``, ``wall`` [s], ``diffusivity`` [m^2/s] and ``permeability`` [m^2]."""
-    import time
+def bar_scene(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, gamma=1.0, changes=None):
+    """``scenarios/pressure_diffusion_bar.toml`` for a bar of ``nx`` cells along ``length`` [m], the
+    ``backend``, the pressures [Pa] and ``gamma``; ``changes`` merged last (a dict shaped like the TOML)."""
+    from scenarios.runner import merge, scenario_scene
 
-    mesh = bar_mesh(length, nx)
-    k = effective_permeability(mesh, p_low, p_high, gamma=gamma)
-    factory = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}[backend]
-    comp = factory({"liquid": LINEAR_WATER, "gamma": gamma, "initial_pressure": p_low,
-                    "boundary": {"xmin": {"kind": "pressure", "value": p_high}}})
-    fields = FieldStore()
-    comp.initialize(mesh, fields)
-    diffusivity = pressure_diffusivity(comp, k, p_low)
-    x = mesh.centroids[mesh.fluid_cells, 0]
-    implicit_dt = length**2 / diffusivity / implicit_steps_per_tau
-    profiles, exact, times, steps = [], [], [], 0
-    start = time.perf_counter()
-    for tau in taus:
-        end = tau * length**2 / diffusivity
-        while comp.time < end * (1 - 1e-12):
-            limit = comp.max_dt() if backend == "vpn" else implicit_dt
-            comp.step(min(limit, end - comp.time))
-            steps += 1
-        comp.publish(fields)
-        profiles.append(fields["vp.pressure"].copy())
-        exact.append(series_solution(x, comp.time, diffusivity, length, p_low, p_high))
-        times.append(comp.time)
-    wall = time.perf_counter() - start
-    pressure, series = np.array(profiles), np.array(exact)
-    max_error = np.max(np.abs(pressure - series), axis=1) / (p_high - p_low)
-    log.info("pressure diffusion bar (%s, nx=%d): %d steps, %.3g s, max error %s", backend, nx, steps, wall, max_error)
-    return dict(x=x, times=np.array(times), taus=np.array(taus), pressure=pressure, series=series, max_error=max_error,
-                steps=steps, wall=wall, diffusivity=diffusivity, permeability=k, length=length, backend=backend, nx=nx,
-                p_low=p_low, p_high=p_high)
+    dx = length / nx
+    return scenario_scene("pressure_diffusion_bar", merge({
+        "specimen": {"size": [length, dx, dx]},
+        "mesh": {"structured": [nx, 1, 1]},
+        "hydraulics": {"backend": backend, "gamma": gamma, "initial_pressure": p_low,
+                       "boundary": {"xmin": {"kind": "pressure", "value": p_high}}},
+    }, changes or {}))
+
+
+def scene_diffusivity(scene):
+    """``(D [m^2/s], k_eff [m^2], mesh)`` of the pressure bar ``scene`` (module docstring)."""
+    options = scene.hydraulics.options()
+    p_low = float(options["initial_pressure"])
+    p_high = float(options["boundary"]["xmin"]["value"])
+    mesh = bar_mesh(float(scene.specimen.size[0]), scene.mesh.structured[0])
+    k = effective_permeability(mesh, p_low, p_high, gamma=float(options.get("gamma", 1.0)))
+    comp = create_vpn({"liquid": options.get("liquid", LINEAR_WATER), "initial_pressure": p_low})
+    comp.initialize(mesh, FieldStore())
+    return pressure_diffusivity(comp, k, p_low), k, mesh
+
+
+def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05, 0.1, 0.2, 0.5), gamma=1.0,
+        implicit_steps_per_tau=1000, out=None):
+    """Run the diffusion case: the scene file for this bar (:func:`bar_scene`) with macro steps of
+    ``L^2 / (D implicit_steps_per_tau)`` (the explicit VPN sub-cycles inside them) to the last of
+    ``taus``, through its coupler into the run file ``out`` (default: a temporary one), analysed by
+    :func:`analyse`. Returns its dict plus ``steps`` (the backend's sub-steps) and ``wall`` [s]."""
+    from scenarios.runner import run_file, run_scene
+
+    base = bar_scene(nx, backend, length=length, p_low=p_low, p_high=p_high, gamma=gamma)
+    diffusivity, _, _ = scene_diffusivity(base)
+    steps = np.asarray(taus, dtype=np.float64) * implicit_steps_per_tau
+    if not np.allclose(steps, np.round(steps), rtol=0, atol=1e-9):
+        raise ValueError(f"taus = {tuple(taus)}: each tau times implicit_steps_per_tau = {implicit_steps_per_tau} "
+                         "must be a whole number of macro steps")
+    dt = length**2 / diffusivity / implicit_steps_per_tau
+    scene = bar_scene(nx, backend, length=length, p_low=p_low, p_high=p_high, gamma=gamma, changes={
+        "coupling": {"dt": dt}, "time": {"end": float(np.round(steps).max()) * dt},
+        "output": {"every": 1, "fields": ["vp.pressure"]}})
+    with run_file(out) as path:
+        ran = run_scene(scene, path)
+        result = analyse(path, scene, taus)
+    result.update(steps=ran.substeps("hydraulics"), wall=float(sum(ran.summary.wall.values())))
+    log.info("pressure diffusion bar (%s, nx=%d): %d steps, %.3g s, max error %s", backend, nx, result["steps"],
+             result["wall"], result["max_error"])
+    return result
 
 
 def plot(result, path) -> None:
@@ -142,11 +158,11 @@ if __name__ == "__main__":
     main()
 
 
-def report(path, scene) -> dict:
-    """After ``cosim run scenarios/pressure_diffusion_bar.toml``: every written frame against the
-    series, the largest error per frame (fraction of the pressure step) and a PNG of the profiles."""
-    from pathlib import Path
-
+def analyse(path, scene, taus=(0.05, 0.1, 0.2, 0.5)) -> dict:
+    """The run file ``path`` of ``scene`` against the series: the frames at (or first after) the
+    dimensionless times ``taus``, as a dict with ``x`` [m], ``times`` [s], ``taus``, ``pressure``
+    (len, V) [Pa], ``series`` (same shape), ``max_error`` per time (fraction of the pressure step),
+    ``diffusivity`` [m^2/s], ``permeability`` [m^2] and the bar's parameters."""
     from cosim.io import read_run
 
     data = read_run(path)
@@ -154,23 +170,28 @@ def report(path, scene) -> dict:
     p_low = float(options["initial_pressure"])
     p_high = float(options["boundary"]["xmin"]["value"])
     length = float(scene.specimen.size[0])
-    mesh = bar_mesh(length, scene.mesh.structured[0])
-    liquid = options.get("liquid", LINEAR_WATER)
-    k = effective_permeability(mesh, p_low, p_high, gamma=float(options.get("gamma", 1.0)))
-    comp = create_vpn({"liquid": liquid, "initial_pressure": p_low})
-    comp.initialize(mesh, FieldStore())
-    diffusivity = pressure_diffusivity(comp, k, p_low)
+    diffusivity, k, mesh = scene_diffusivity(scene)
     x = mesh.centroids[mesh.fluid_cells, 0]
     frames = np.flatnonzero(data["time"] > 0)
     times = data["time"][frames]
     pressure = data["fields"]["vp.pressure"][frames]
     series = np.array([series_solution(x, t, diffusivity, length, p_low, p_high) for t in times])
     max_error = np.max(np.abs(pressure - series), axis=1) / (p_high - p_low)
-    pick = np.unique(np.searchsorted(times, np.array([0.05, 0.1, 0.2, 0.5]) * length**2 / diffusivity - 1e-21))
+    targets = np.asarray(taus, dtype=np.float64) * length**2 / diffusivity
+    pick = np.unique(np.searchsorted(times, targets * (1 - 1e-9)))
     pick = pick[pick < len(times)]
-    result = dict(x=x, times=times[pick], taus=times[pick] * diffusivity / length**2, pressure=pressure[pick],
-                  series=series[pick], max_error=max_error[pick], diffusivity=diffusivity, permeability=k,
-                  length=length, backend=scene.hydraulics.backend, nx=scene.mesh.structured[0], p_low=p_low, p_high=p_high)
+    return dict(x=x, times=times[pick], taus=times[pick] * diffusivity / length**2, pressure=pressure[pick],
+                series=series[pick], max_error=max_error[pick], diffusivity=diffusivity, permeability=k,
+                length=length, backend=scene.hydraulics.backend, nx=scene.mesh.structured[0], p_low=p_low, p_high=p_high)
+
+
+def report(path, scene) -> dict:
+    """After ``cosim run scenarios/pressure_diffusion_bar.toml``: every written frame against the
+    series, the largest error at Dt/L^2 = 0.05, 0.1, 0.2, 0.5 (fraction of the pressure step) and a
+    PNG of the profiles."""
+    from pathlib import Path
+
+    result = analyse(path, scene)
     png = Path(path).with_suffix(".png")
     plot(result, png)
     print(f"{result['backend']}: max error vs the series " + ", ".join(
