@@ -35,10 +35,13 @@ def merge(base: dict, changes: dict) -> dict:
     return out
 
 
-def scenario_scene(name: str, changes: dict | None = None, overrides: list[str] | None = None) -> Scene:
-    """The validated scene of ``scenarios/<name>.toml`` with ``changes`` merged and ``overrides`` set."""
-    data = tomllib.loads(read_scene_text(SCENARIOS / f"{name}.toml"))
-    return scene_from_dict(apply_overrides(merge(data, changes or {}), overrides or []))
+def scenario_scene(name: str, changes: dict | None = None, overrides: list[str] | None = None,
+                   replace: dict | None = None) -> Scene:
+    """The validated scene of ``scenarios/<name>.toml`` with ``changes`` merged, the sections in
+    ``replace`` replaced whole (e.g. ``{"materials": {...}}``) and ``overrides`` set."""
+    data = merge(tomllib.loads(read_scene_text(SCENARIOS / f"{name}.toml")), changes or {})
+    data.update(copy.deepcopy(replace or {}))
+    return scene_from_dict(apply_overrides(data, overrides or []))
 
 
 def specimen_of_mesh(mesh) -> Specimen:

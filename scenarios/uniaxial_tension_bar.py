@@ -1,9 +1,10 @@
 """Uniaxial tension of a bonded concrete-like bar between velocity-driven plates (bonded DEM only).
 
-:func:`run` builds the bar (:func:`cosim.specimen.bar_specimen`), pulls the sphere layers at its
-two ends apart at a nominal strain rate and returns the stress-strain curve; :func:`main` writes it
-as a PNG. Stress is the mean plate reaction over the cross-section [Pa], tension positive; strain is
-the change of the distance between the two plates' mean centres over its initial value.
+:func:`run` runs the scene file for a given bar through its coupler, pulling the sphere layers at
+its two ends apart at a nominal strain rate, and returns the stress-strain curve of :func:`analyse`
+(also the report of ``cosim run``); :func:`main` writes it as a PNG. Stress is the zz component of
+the assembly's Love-Weber stress [Pa], tension positive; strain is the nominal one, the plates'
+separation over the bar height.
 
     python -m scenarios.uniaxial_tension_bar [--out uniaxial_tension_bar.png]
 """
@@ -15,55 +16,53 @@ import logging
 
 import numpy as np
 
-from cosim.fields import FieldStore
-from cosim.specimen import bar_specimen
-from solvers.mechanics.dem import DemMechanics
-
 log = logging.getLogger(__name__)
 
 
-def run(width=5e-3, height=10e-3, radius_range=(0.4e-3, 0.6e-3), *, porosity=0.3, overlap=0.4, seed=2,
-        strain_rate=0.7, max_strain=3e-3, stop_fraction=0.5, materials=None, options=None, sample_every=10,
-        sign=1):
-    """Load the bar until the stress falls below ``stop_fraction`` of its peak or ``|strain| > max_strain``.
+def bar_scene(width=5e-3, height=10e-3, radius_range=(0.4e-3, 0.6e-3), *, porosity=0.3, overlap=0.4, seed=2,
+              strain_rate=0.7, max_strain=3e-3, materials=None, options=None, sample_dt=5e-6, sign=1):
+    """``scenarios/uniaxial_tension_bar.toml`` for a ``width x width x height`` bar [m] pulled (``sign =
+    -1``: pushed) at the nominal ``strain_rate`` [1/s] (plates at ``strain_rate * height / 2`` each)
+    until ``|strain| >= max_strain``, a frame every ``sample_dt`` [s]; ``options`` are extra
+    ``mechanics`` options, ``materials`` a list of :class:`cosim.materials.Material` (default the scene's)."""
+    from scenarios.runner import scenario_scene
 
-    ``strain_rate`` [1/s] sets the plate speeds ``strain_rate * height / 2`` each; ``sign = -1``
-    compresses instead. ``options`` are extra ``mechanics`` options. Returns a dict of arrays
-    ``time`` [s], ``strain`` [-], ``stress`` [Pa], ``broken_tension``, ``broken_shear`` and the
-    scalars ``peak_stress`` [Pa], ``peak_strain``, ``n_particles``, ``n_bonds``.
-    """
-    specimen = bar_specimen(width, height, radius_range, porosity=porosity, overlap=overlap, seed=seed)
     v = sign * strain_rate * height / 2
-    opts = dict(options or {})
-    opts["boundaries"] = [{"region": "zmin", "kind": "velocity", "velocity": [0, 0, -v]},
-                          {"region": "zmax", "kind": "velocity", "velocity": [0, 0, v]}]
-    dem = DemMechanics(specimen, materials, opts)
-    dem.initialize(None, FieldStore())
-    bottom, top = dem.groups["zmin"], dem.groups["zmax"]
-    gauge0 = dem.positions[top, 2].mean() - dem.positions[bottom, 2].mean()
-    area = width * (specimen.box_size[1])
-    rows = []
-    peak, step, dt = 0.0, 0, 0.0
-    while True:
-        if step % 500 == 0:
-            dt = 0.9 * dem.max_dt()  # new contacts stiffen the assembly
-        dem.step(dt)
-        step += 1
-        if step % sample_every:
-            continue
-        strain = (dem.positions[top, 2].mean() - dem.positions[bottom, 2].mean()) / gauge0 - 1
-        stress = 0.5 * (dem.group_force("zmin")[2] - dem.group_force("zmax")[2]) / area
-        rows.append((dem.time, strain, stress, *dem.broken_bond_counts()))
-        peak = max(peak, sign * stress)
-        if sign * stress < stop_fraction * peak or sign * strain > max_strain:
-            break
-    t, e, s, bt, bs = (np.array(c) for c in zip(*rows))
-    k = int(np.argmax(sign * s))
-    log.info("uniaxial bar: %d spheres, %d bonds, peak %.3g Pa at strain %.3g after %d steps",
-             specimen.n_particles, len(specimen.bonds), s[k], e[k], step)
-    return dict(time=t, strain=e, stress=s, broken_tension=bt.astype(np.int64), broken_shear=bs.astype(np.int64),
-                peak_stress=float(s[k]), peak_strain=float(e[k]), n_particles=specimen.n_particles,
-                n_bonds=len(specimen.bonds))
+    n_steps = max(1, int(np.ceil(max_strain / strain_rate / sample_dt - 1e-9)))
+    mechanics = dict(options or {})
+    mechanics["boundaries"] = [{"region": "zmin", "kind": "velocity", "velocity": [0.0, 0.0, -v]},
+                               {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, v]}]
+    replace = {} if materials is None else {"materials": {f"material_{k}": m.model_dump() for k, m in enumerate(materials)}}
+    return scenario_scene("uniaxial_tension_bar", {
+        "specimen": {"size": [width, width, height], "radius_range": list(radius_range), "porosity": porosity,
+                     "overlap": overlap, "seed": seed},
+        "mechanics": mechanics,
+        "coupling": {"dt": sample_dt},
+        "time": {"end": n_steps * sample_dt},
+    }, replace=replace)
+
+
+def run(width=5e-3, height=10e-3, radius_range=(0.4e-3, 0.6e-3), *, porosity=0.3, overlap=0.4, seed=2,
+        strain_rate=0.7, max_strain=3e-3, stop_fraction=0.5, materials=None, options=None, sample_dt=5e-6,
+        sign=1, out=None):
+    """Load the bar (:func:`bar_scene`, the scene file through its coupler into the run file ``out``,
+    default a temporary one) to ``|strain| = max_strain``; the curve of :func:`analyse` ends where the
+    stress falls below ``stop_fraction`` of its peak.
+
+    Returns a dict of arrays ``time`` [s], ``strain`` [-], ``stress`` [Pa], ``broken_tension``,
+    ``broken_shear`` and the scalars ``peak_stress`` [Pa], ``peak_strain``, ``n_particles``, ``n_bonds``.
+    """
+    from scenarios.runner import run_file, run_scene
+
+    scene = bar_scene(width, height, radius_range, porosity=porosity, overlap=overlap, seed=seed,
+                      strain_rate=strain_rate, max_strain=max_strain, materials=materials, options=options,
+                      sample_dt=sample_dt, sign=sign)
+    with run_file(out) as path:
+        run_scene(scene, path)
+        result = analyse(path, scene, stop_fraction)
+    log.info("uniaxial bar: %d spheres, %d bonds, peak %.3g Pa at strain %.3g", result["n_particles"],
+             result["n_bonds"], result["peak_stress"], result["peak_strain"])
+    return result
 
 
 def plot(result, path) -> None:
@@ -100,30 +99,44 @@ if __name__ == "__main__":
     main()
 
 
-def report(path, scene) -> dict:
-    """After ``cosim run scenarios/uniaxial_tension_bar.toml``: the stress-strain PNG from the run file.
+def analyse(path, scene, stop_fraction=None) -> dict:
+    """The stress-strain curve of the run file ``path`` of ``scene`` (the dict of :func:`run`).
 
     Stress is the zz component of the assembly's Love-Weber stress [Pa] (tension positive); the
-    nominal strain is the plates' separation rate times time over the bar height.
+    nominal strain is the plates' separation rate times time over the bar height. With
+    ``stop_fraction`` the curve ends at the first frame after the peak whose stress (in the loading
+    direction) is below ``stop_fraction`` of the peak.
     """
-    from pathlib import Path
-
     from cosim.io import read_run
 
     run_data = read_run(path)
     t = run_data["time"]
     stress = run_data["fields"]["assembly.stress"][:, 2, 2]
-    vz = [b["velocity"][2] for b in scene.mechanics.options()["boundaries"]]
-    height = scene.specimen.size[2]
-    strain = (max(vz) - min(vz)) * t / height
-    tension = run_data["fields"]["assembly.broken_bonds_tension"]
-    shear = run_data["fields"]["assembly.broken_bonds_shear"]
-    broken = tension + shear
-    bond_count = run_data["fields"]["bond.state"].shape[1]
-    result = dict(strain=strain, stress=stress, broken_tension=tension, broken_shear=shear,
-                  n_particles=run_data["particles"]["position"].shape[1], n_bonds=bond_count)
+    vz = {b["region"]: b["velocity"][2] for b in scene.mechanics.options()["boundaries"]}
+    strain = (vz["zmax"] - vz["zmin"]) * t / scene.specimen.size[2]
+    sign = 1.0 if vz["zmax"] >= vz["zmin"] else -1.0
+    tension = run_data["fields"]["assembly.broken_bonds_tension"].reshape(len(t))
+    shear = run_data["fields"]["assembly.broken_bonds_shear"].reshape(len(t))
+    end = len(t)
+    if stop_fraction is not None:
+        k = int(np.argmax(sign * stress))
+        below = np.flatnonzero(sign * stress[k:] < stop_fraction * sign * stress[k])
+        end = k + int(below[0]) + 1 if below.size else len(t)
+    k = int(np.argmax(sign * stress[:end]))
+    return dict(time=t[:end], strain=strain[:end], stress=stress[:end], broken_tension=tension[:end],
+                broken_shear=shear[:end], peak_stress=float(stress[k]), peak_strain=float(strain[k]),
+                n_particles=run_data["particles"]["position"].shape[1], n_bonds=run_data["fields"]["bond.state"].shape[1])
+
+
+def report(path, scene) -> dict:
+    """After ``cosim run scenarios/uniaxial_tension_bar.toml``: the stress-strain PNG from the run file
+    (:func:`analyse`)."""
+    from pathlib import Path
+
+    result = analyse(path, scene)
     png = Path(path).with_suffix(".png")
     plot(result, png)
-    k = int(np.argmax(stress))
-    print(f"peak {stress[k] / 1e6:.2f} MPa at nominal strain {strain[k]:.3e}; {int(broken[-1])} bonds broken; wrote {png}")
+    broken = result["broken_tension"] + result["broken_shear"]
+    print(f"peak {result['peak_stress'] / 1e6:.2f} MPa at nominal strain {result['peak_strain']:.3e}; "
+          f"{int(broken[-1])} bonds broken; wrote {png}")
     return result
