@@ -232,27 +232,24 @@ def diffusion_twin(scene):
     return scene_from_dict(data)
 
 
-def run_twin(scene, out: Path) -> np.ndarray:
-    """Run ``scene``'s diffusion-only twin into ``out``; its last cell temperatures."""
-    from cosim.io import read_run
-    from cosim.run import build, execute
+def run_twin(scene, out: Path):
+    """Run ``scene``'s diffusion-only twin through its coupler into ``out``; its
+    :class:`scenarios.runner.ScenarioRun` (the built run, its mesh, the run file)."""
+    from scenarios.runner import run_scene
 
-    twin = diffusion_twin(scene)
-    run, coupler = build(twin)
-    execute(twin, run, coupler, out)
-    return read_run(out)["fields"]["cell.temperature"][-1]
+    return run_scene(diffusion_twin(scene), out)
 
 
 def report(path, scene) -> AdvectionResult:
     """After ``cosim run scenarios/advection_cooling_bar.toml``: run the diffusion-only twin beside the
     run file (``<stem>.diffusion.h5``), print the paper's numbers next to ours, write three PNGs."""
-    from cosim.build import build_run
     from cosim.io import read_run
 
     path = Path(path)
     stem = path.with_suffix("")
-    twin_temperature = run_twin(scene, stem.with_name(stem.name + ".diffusion.h5"))
-    mesh = build_run(scene).mesh  # the same deterministic mesh, with its contact-channel geometry
+    twin = run_twin(scene, stem.with_name(stem.name + ".diffusion.h5"))
+    twin_temperature = read_run(twin.path)["fields"]["cell.temperature"][-1]
+    mesh = twin.run.mesh  # the scene's own deterministic mesh (the twin differs only in thermal.advection)
     data = read_run(path)
     fields = data["fields"]
     result = analyse(mesh, fields, twin_temperature, scene)
