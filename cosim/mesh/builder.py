@@ -57,7 +57,9 @@ def surface_radius_factor(n: int) -> float:
 
 
 def random_rotations(n: int, rng) -> np.ndarray:
-    """``n`` uniformly random rotation matrices (n, 3, 3) (from random unit quaternions)."""
+    """``n`` uniformly random rotation matrices (n, 3, 3): quaternions of four normal deviates each,
+    normalised (uniform on the unit 3-sphere, hence Haar-uniform rotations; the draw order of
+    ``rng`` keeps meshes reproducible from their seed) and turned into matrices by scipy's Rotation."""
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return quaternion_to_matrix(q)

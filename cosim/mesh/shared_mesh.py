@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cosim.mesh import geometry as geo
 
@@ -12,17 +13,12 @@ FLUID, SOLID = 0, 1
 
 
 def quaternion_to_matrix(q):
-    """Rotation matrices (P, 3, 3) of unit quaternions (P, 4) ordered (w, x, y, z)."""
-    q = np.asarray(q, dtype=np.float64)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-        ],
-        axis=1,
-    )
+    """Rotation matrices (P, 3, 3) of unit quaternions (P, 4) ordered (w, x, y, z), scalar first
+    (:class:`scipy.spatial.transform.Rotation`; a quaternion and its negative give the same matrix)."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    if len(q) == 0:
+        return np.zeros((0, 3, 3))
+    return Rotation.from_quat(q, scalar_first=True).as_matrix()
 
 
 @dataclass
