@@ -18,7 +18,10 @@ old cell volumes:
 
 The sampled overlap converges to the exact intersection volumes as ``samples`` grows (the
 Monte-Carlo error of a cell pair's overlap falls as ``samples^-1/2``; the row sums then tend to
-the new volumes). Fluid quantities move only between fluid cells:
+the new volumes). Points are located by :func:`find_cells` (cKDTree candidates and a barycentric test with a
+tolerance for points on faces); a sample in no cell of the other mesh (the meshes do not cover the
+same space) goes to the cell of nearest centroid, is counted in :attr:`Remap.misses` and logged as
+a warning. Fluid quantities move only between fluid cells:
 a fluid sample that falls in a new solid cell goes to the nearest new fluid cell; the pore
 matrix ``W_vp`` keeps the old fluid volumes as column sums (the pore space changes volume
 when it is re-discretised, so its rows cannot also match).
@@ -26,33 +29,82 @@ when it is re-discretised, so its rows cannot also match).
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
 from cosim.mesh.shared_mesh import FLUID, SharedMesh
 
+log = logging.getLogger(__name__)
 
-def locate_points(mesh: SharedMesh, points: np.ndarray, candidates: int = 24) -> np.ndarray:
-    """Index of a cell of ``mesh`` containing each point (barycentric test over the cells with the
-    nearest centroids); the nearest centroid's cell where none of the candidates contains it."""
+
+#: a point is in a cell when all its barycentric coordinates are >= -FACE_TOLERANCE (dimensionless):
+#: a point on a shared face or edge (coordinates 0 up to round-off, ~1e-16 times the cell's aspect)
+#: is then found in one of its cells; 1e-10 of a 1 mm cell is 0.1 nm
+FACE_TOLERANCE = 1e-10
+#: the search widens from the ``candidates`` nearest centroids by this factor per round, up to MAX_CANDIDATES
+WIDEN, MAX_CANDIDATES = 4, 1536
+
+
+def find_cells(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE, candidates: int = 24) -> np.ndarray:
+    """The cell of ``mesh`` containing each point (n,), -1 where none does (a miss).
+
+    Barycentric test (all four coordinates >= -``tolerance``) over the cells with the nearest
+    centroids (scipy's cKDTree), ``candidates`` at first, then for the points not yet found
+    ``WIDEN`` times more per round up to ``MAX_CANDIDATES``; a point outside the nodes' bounding box
+    (by more than ``tolerance`` of its size) is a miss without a search. Of a point on a shared face
+    the cell with the nearer centroid is returned.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    found = np.full(len(points), -1, dtype=np.int64)
+    if mesh.n_cells == 0 or len(points) == 0:
+        return found
+    lo, hi = mesh.nodes.min(axis=0), mesh.nodes.max(axis=0)
+    slack = tolerance * float(np.max(hi - lo))
+    todo = np.flatnonzero(np.all((points >= lo - slack) & (points <= hi + slack), axis=1))
     tree = cKDTree(mesh.centroids)
-    k = min(candidates, mesh.n_cells)
-    _, idx = tree.query(points, k=list(range(1, k + 1)))
-    found = idx[:, 0].copy()
-    done = np.zeros(len(points), dtype=bool)
     p = mesh.nodes[mesh.cells]  # (M, 4, 3)
-    t = np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1))
-    inv = np.linalg.inv(t)
-    for j in range(k):  # a handful of candidate rounds, each vectorised over all points
-        c = idx[:, j]
-        lam = np.einsum("nij,nj->ni", inv[c], points - p[c, 0])
-        ok = ~done & (lam >= -1e-10).all(axis=1) & (lam.sum(axis=1) <= 1 + 1e-10)
-        found[ok] = c[ok]
-        done |= ok
-        if done.all():
-            break
+    inv = np.linalg.inv(np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1)))
+    searched, k = 0, min(candidates, mesh.n_cells)
+    while todo.size and k > searched:
+        _, idx = tree.query(points[todo], k=list(range(searched + 1, k + 1)))
+        done = np.zeros(len(todo), dtype=bool)
+        for j in range(idx.shape[1]):  # candidate rounds, each vectorised over the points
+            c = idx[:, j]
+            lam = np.einsum("nij,nj->ni", inv[c], points[todo] - p[c, 0])
+            ok = ~done & (lam >= -tolerance).all(axis=1) & (lam.sum(axis=1) <= 1 + tolerance)
+            found[todo[ok]] = c[ok]
+            done |= ok
+            if done.all():
+                break
+        todo = todo[~done]
+        searched, k = k, min(WIDEN * k, MAX_CANDIDATES, mesh.n_cells)
     return found
+
+
+def locate_points(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE) -> np.ndarray:
+    """The cell of ``mesh`` containing each point (:func:`find_cells`); ValueError (one line, with
+    the count and the first such point) if any point lies in no cell."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    cells = find_cells(mesh, points, tolerance=tolerance)
+    missed = np.flatnonzero(cells < 0)
+    if missed.size:
+        x = points[missed[0]]
+        raise ValueError(f"{missed.size} of {len(points)} points lie in no cell of the mesh "
+                         f"(the first at ({x[0]:.6g}, {x[1]:.6g}, {x[2]:.6g}) m); every point must lie in the mesh's box")
+    return cells
+
+
+def nearest_cells(mesh: SharedMesh, points, cells) -> tuple[np.ndarray, int]:
+    """``cells`` with each miss (-1) replaced by the cell of the nearest centroid, and the number of misses."""
+    cells = np.asarray(cells, dtype=np.int64).copy()
+    missed = cells < 0
+    if missed.any():
+        _, cells[missed] = cKDTree(mesh.centroids).query(np.asarray(points)[missed])
+    return cells, int(missed.sum())
 
 
 def scale_columns(W, col_sums):
@@ -84,6 +136,23 @@ def correct_total(values, capacity, total):
     return v + deficit / c.sum() * (c > 0)
 
 
+@dataclass(frozen=True)
+class RemapMisses:
+    """Samples of a :class:`Remap` that lay in no cell of the other mesh: where the two meshes do not
+    cover the same space (the old one's nodes, riding on particles, moved out of the box, or its
+    cells turned inside out). Each went to the other mesh's cell of nearest centroid, so totals are
+    kept; their share bounds the part of the remap that is not an overlap."""
+
+    old_in_new: int  #: old-cell samples in no new cell
+    old_samples: int
+    new_in_old: int  #: new-cell samples in no old cell
+    new_samples: int
+
+    @property
+    def total(self) -> int:
+        return self.old_in_new + self.new_in_old
+
+
 class Remap:
     """Moves cell and virtual-pore data from ``old_mesh`` to ``new_mesh`` (see module docstring)."""
 
@@ -94,7 +163,7 @@ class Remap:
         lam = rng.dirichlet(np.ones(4), size=(m_old, samples))
         pts = np.einsum("cki,cij->ckj", lam, old_mesh.nodes[old_mesh.cells]).reshape(-1, 3)
         old_of = np.repeat(np.arange(m_old), samples)
-        new_of = locate_points(new_mesh, pts)
+        new_of, missed_new = nearest_cells(new_mesh, pts, find_cells(new_mesh, pts))
         # |V|: an old cell inverted by the motion still hands all its content on (see fractions below)
         weight = np.repeat(np.abs(old_mesh.volumes) / samples, samples)
         # and the same from the new cells into the old mesh, so that no new cell (however small)
@@ -102,7 +171,13 @@ class Remap:
         m_new = new_mesh.n_cells
         lam_new = rng.dirichlet(np.ones(4), size=(m_new, samples))
         pts_new = np.einsum("cki,cij->ckj", lam_new, new_mesh.nodes[new_mesh.cells]).reshape(-1, 3)
-        back = locate_points(old_mesh, pts_new)
+        back, missed_old = nearest_cells(old_mesh, pts_new, find_cells(old_mesh, pts_new))
+        #: samples that lay in no cell of the other mesh and went to its cell of nearest centroid
+        self.misses = RemapMisses(missed_new, len(pts), missed_old, len(pts_new))
+        if missed_new or missed_old:
+            log.warning("remap: %d of %d old-cell samples lie in no new cell and %d of %d new-cell samples in no "
+                        "old cell; each went to the cell of nearest centroid (totals are kept)",
+                        missed_new, len(pts), missed_old, len(pts_new))
         rows = np.concatenate([new_of, np.repeat(np.arange(m_new), samples)])
         cols = np.concatenate([old_of, back])
         vals = 0.5 * np.concatenate([weight, np.repeat(new_mesh.volumes / samples, samples)])
