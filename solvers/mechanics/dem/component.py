@@ -20,11 +20,11 @@ import numpy as np
 
 from cosim.component import StepFailed, StepTooLargeError
 from cosim.materials import Material
-from cosim.specimen import overlapping_pairs
 
 from . import kernels
-from .contact_law import (critical_time_step, love_weber_stress, normal_stiffness, sphere_inertia, sphere_mass,
-                          spring_energy, thermal_radius)
+from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
+from .contact_law import (STIFFNESS_RATIO, TENSILE_STRENGTH, critical_time_step, love_weber_stress, normal_stiffness,
+                          sphere_inertia, sphere_mass, spring_energy, thermal_radius)
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
 
@@ -36,7 +36,6 @@ WRITES = frozenset({
     "assembly.broken_bonds_shear",
 })
 _REPLAY_MAX = 10_000  # good steps replayed at most to undo a failed one (then a fresh snapshot)
-_DOF = {"free": 0, "fixed": 1, "velocity": 2}
 
 
 class DemMechanics:
@@ -60,24 +59,31 @@ class DemMechanics:
         self.writes = WRITES
         materials = list(materials) if materials else [Material()]
         n = specimen.n_particles
-        index = np.asarray(specimen.material, dtype=np.int64)
-        if n and index.max() >= len(materials):
-            raise ValueError(f"mechanics: sphere material index {int(index.max())} but only {len(materials)} materials given")
+        self._constants = sphere_constants(materials, specimen.material)
+        self._init_particles(specimen)
+        self._init_pairs(specimen)
+        held = boundary_groups(o.boundaries, self._x, self._r0, self._box)
+        self.groups: dict[str, np.ndarray] = held.groups
+        self._dof, self._v_prescribed = held.dof, held.v_prescribed
+        # unbalanced-force ratio floor: 1e-3 of the mean bond strength T Rmin^2 (any positive value if no pairs)
+        rmin = np.minimum(self._r0[self._pi], self._r0[self._pj])
+        tensile = self._props[:, TENSILE_STRENGTH]
+        self._force_floor = 1e-3 * float(np.mean(tensile * rmin**2)) if len(rmin) else 1e-30
+        self._force_floor = max(self._force_floor, 1e-30)
+        self._skin = o.neighbour_skin * float(np.mean(self._r0)) if n else 0.0
+        self._v_published = np.zeros_like(self._v)
+        self._replay = None  # (state at the first step since the last exchange, the steps taken after it)
+        self.rebuilds = -1  #: neighbour-list rebuilds after the first build
+        self._rebuild()
+        self._max_dt = self.max_dt()
 
-        def prop(attr):
-            values = [getattr(m, attr, None) for m in materials]
-            if any(v is None for v in values):
-                raise ValueError(f"mechanics: material {values.index(None)} lacks {attr!r}, which the DEM needs")
-            return np.array(values, dtype=np.float64)[index]
-
-        self._young = prop("young_modulus")
-        ratio = prop("stiffness_ratio")
-        friction = np.tan(np.radians(prop("friction_angle")))
-        cohesion, tensile = prop("cohesion"), prop("tensile_strength")
-        self._beta = prop("thermal_expansion")
+    def _init_particles(self, specimen) -> None:
+        """Per-sphere state and constants: at rest, unrotated, radii as built, gravity as external force."""
+        o, c, n = self.options, self._constants, specimen.n_particles
+        self._young, self._beta = c.young, c.thermal_expansion
         self._r0 = specimen.radii.copy()
         self._r = self._r0.copy()
-        self._mass = sphere_mass(prop("density"), self._r0)
+        self._mass = sphere_mass(c.density, self._r0)
         self._inertia = sphere_inertia(self._mass, self._r0)
         self._x = specimen.positions.copy()
         self._x0 = self._x.copy()
@@ -98,73 +104,24 @@ class DemMechanics:
         self.last_iterations = 0
         self.last_unbalanced = np.nan
 
-        # pair constants from the two spheres' materials (YADE: mean nu_c, the smaller of the others)
-        def pair_props(i, j):
-            return np.column_stack([0.5 * (ratio[i] + ratio[j]), np.minimum(friction[i], friction[j]),
-                                    np.minimum(cohesion[i], cohesion[j]), np.minimum(tensile[i], tensile[j])])
-
-        self._pair_props = pair_props
-
-        # persistent pairs: the bonds, then unbonded pairs that overlap initially; sorted by key
-        bonds = np.sort(specimen.bonds.astype(np.int64), axis=1)
-        bond_keys = pair_keys(bonds[:, 0], bonds[:, 1], n)
-        overlap = overlapping_pairs(self._x, self._r0)
-        extra = overlap[~np.isin(pair_keys(overlap[:, 0], overlap[:, 1], n), bond_keys)]
-        pairs = np.concatenate([bonds, extra])
-        state = np.concatenate([np.zeros(len(bonds), np.int8), np.full(len(extra), 3, np.int8)])
-        keys = pair_keys(pairs[:, 0], pairs[:, 1], n)
-        order = np.argsort(keys, kind="stable")
-        if len(np.unique(keys)) != len(keys):
-            raise ValueError("mechanics: the specimen lists a bond twice")
-        self._bond_slot = np.argsort(order)[: len(bonds)]  # internal row of each specimen bond
-        self._persistent_keys = keys[order]
-        pairs, state = pairs[order], state[order]
-        self._n_bonds = len(bonds)
-        self._n_persistent = len(pairs)
-        self._pi = np.ascontiguousarray(pairs[:, 0])
-        self._pj = np.ascontiguousarray(pairs[:, 1])
-        self._state = state
+    def _init_pairs(self, specimen) -> None:
+        """The persistent pairs (bonds, then initially overlapping unbonded pairs), stress-free as built."""
+        pairs = persistent_pairs(specimen.bonds, self._x, self._r0)
+        self._bond_slot = pairs.bond_slot  # internal row of each specimen bond
+        self._persistent_keys = pairs.keys
+        self._n_bonds = len(pairs.bond_slot)
+        self._n_persistent = len(pairs.keys)
+        self._pi, self._pj, self._state = pairs.pi, pairs.pj, pairs.state
         d = np.linalg.norm(self._x[self._pj] - self._x[self._pi], axis=1)
         self._u0 = self._r0[self._pi] + self._r0[self._pj] - d
-        self._props = np.ascontiguousarray(pair_props(self._pi, self._pj))
-        self._shear = np.zeros((len(pairs), 3))
-        self._fn = np.zeros(len(pairs))
-        self._break_time = np.full(len(pairs), np.nan)
+        self._props = np.ascontiguousarray(self._pair_props(self._pi, self._pj))
+        self._shear = np.zeros((len(self._pi), 3))
+        self._fn = np.zeros(len(self._pi))
+        self._break_time = np.full(len(self._pi), np.nan)
 
-        # boundary groups
-        self._dof = np.zeros(n, np.int8)
-        self._v_prescribed = np.zeros((n, 3))
-        self.groups: dict[str, np.ndarray] = {}
-        for k, b in enumerate(o.boundaries):
-            name = b.name or b.region or f"group{k}"
-            if b.indices is not None:
-                idx = np.asarray(b.indices, dtype=np.int64)
-                if len(idx) and idx.max() >= n:
-                    raise ValueError(f"mechanics.boundaries[{k}].indices: particle {int(idx.max())} does not exist (P = {n})")
-            else:
-                axis = "xyz".index(b.region[0])
-                thickness = float(np.max(self._r0)) if b.thickness is None else b.thickness
-                if b.region.endswith("min"):
-                    sel = self._x[:, axis] - self._r0 <= self._box[0, axis] + thickness
-                else:
-                    sel = self._x[:, axis] + self._r0 >= self._box[1, axis] - thickness
-                idx = np.flatnonzero(sel)
-            if len(idx) == 0:
-                raise ValueError(f"mechanics.boundaries[{k}] ({name}): selects no particle; increase thickness")
-            self.groups[name] = idx
-            self._dof[idx] = _DOF[b.kind]
-            self._v_prescribed[idx] = b.velocity if b.kind == "velocity" else 0.0
-
-        # unbalanced-force ratio floor: 1e-3 of the mean bond strength T Rmin^2 (any positive value if no pairs)
-        rmin = np.minimum(self._r0[self._pi], self._r0[self._pj])
-        self._force_floor = 1e-3 * float(np.mean(self._props[:, 3] * rmin**2)) if len(rmin) else 1e-30
-        self._force_floor = max(self._force_floor, 1e-30)
-        self._skin = o.neighbour_skin * float(np.mean(self._r0)) if n else 0.0
-        self._v_published = np.zeros_like(self._v)
-        self._replay = None  # (state at the first step since the last exchange, the steps taken after it)
-        self.rebuilds = -1  #: neighbour-list rebuilds after the first build
-        self._rebuild()
-        self._max_dt = self.max_dt()
+    def _pair_props(self, i, j) -> np.ndarray:
+        """The kernels' pair table of the pairs ``(i, j)`` (:func:`.assembly.pair_constants`)."""
+        return pair_constants(self._constants, i, j)
 
     # --- contract -----------------------------------------------------------------------------
 
@@ -433,7 +390,7 @@ class DemMechanics:
         """Spring energy of the last step's pair forces, ``sum Fn^2/(2 kn) + |Fs|^2/(2 ks)`` [J]."""
         a, b = self._pi, self._pj
         kn = normal_stiffness(self._young[a], self._r[a], self._young[b], self._r[b])
-        return spring_energy(self._fn, self._shear, kn, self._props[:, 0] * kn)
+        return spring_energy(self._fn, self._shear, kn, self._props[:, STIFFNESS_RATIO] * kn)
 
     @property
     def n_bonds(self) -> int:

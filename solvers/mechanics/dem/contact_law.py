@@ -12,6 +12,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+#: columns of the kernels' pair table ``props`` (N, PAIR_CONSTANTS): ks/kn [-], tan of the friction
+#: angle [-], bond cohesion C [Pa], bond tensile strength T [Pa] (module constants, so numba
+#: compiles them in)
+STIFFNESS_RATIO, FRICTION, COHESION, TENSILE_STRENGTH = 0, 1, 2, 3
+PAIR_CONSTANTS = 4
+
 
 @njit(cache=True)
 def normal_stiffness(young_a, radius_a, young_b, radius_b):

@@ -9,7 +9,8 @@ Data layout (struct of arrays, float64 unless said):
 * pairs (N): ``pi, pj`` int64 with the force on ``pj`` along ``n = (xj - xi)/|xj - xi|``;
   ``state`` int8: 0 intact bond, 1 bond broken in tension, 2 bond broken in shear, 3 never bonded;
   ``u0`` reference overlap [m]; ``props`` (N, 4): ks/kn, tan(friction angle), cohesion C [Pa],
-  tensile strength T [Pa]; ``shear`` (N, 3) shear force on ``pj`` [N] (incremental, history);
+  tensile strength T [Pa] (columns ``STIFFNESS_RATIO, FRICTION, COHESION, TENSILE_STRENGTH`` of
+  :mod:`.contact_law`); ``shear`` (N, 3) shear force on ``pj`` [N] (incremental, history);
   ``fn`` normal force [N] (output, compression positive); ``break_time`` [s].
 
 The shear force is incremental (YADE's ScGeom): each step the previous shear force is carried to
@@ -23,7 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .contact_law import normal_stiffness, shear_bond_strength, tensile_bond_strength
+from .contact_law import (COHESION, FRICTION, STIFFNESS_RATIO, TENSILE_STRENGTH, normal_stiffness,
+                          shear_bond_strength, tensile_bond_strength)
 
 
 @njit(cache=True, fastmath=True)
@@ -57,7 +59,7 @@ def pair_forces(pi, pj, state, u0, props, shear, fn, break_time, x, v, w, r, you
         nz = dz / dist
         u = r[a] + r[b] - dist
         kn = normal_stiffness(young[a], r[a], young[b], r[b])
-        ks = props[k, 0] * kn
+        ks = props[k, STIFFNESS_RATIO] * kn
         # carry the shear force to the new tangent plane, keep its magnitude, spin it about n
         sx = shear[k, 0]
         sy = shear[k, 1]
@@ -98,9 +100,9 @@ def pair_forces(pi, pj, state, u0, props, shear, fn, break_time, x, v, w, r, you
         f = kn * (u - u0[k])
         rmin = min(r[a], r[b])
         if st == 0:
-            if -f > tensile_bond_strength(props[k, 3], rmin):
+            if -f > tensile_bond_strength(props[k, TENSILE_STRENGTH], rmin):
                 st = 1
-            elif sx * sx + sy * sy + sz * sz > shear_bond_strength(props[k, 2], rmin, props[k, 1], f) ** 2:
+            elif sx * sx + sy * sy + sz * sz > shear_bond_strength(props[k, COHESION], rmin, props[k, FRICTION], f) ** 2:
                 st = 2
             if st != 0:
                 state[k] = st
@@ -116,7 +118,7 @@ def pair_forces(pi, pj, state, u0, props, shear, fn, break_time, x, v, w, r, you
                 sy = 0.0
                 sz = 0.0
             else:
-                limit = props[k, 1] * f
+                limit = props[k, FRICTION] * f
                 s2 = sx * sx + sy * sy + sz * sz
                 if s2 > limit * limit:
                     scale = limit / np.sqrt(s2)
@@ -287,7 +289,7 @@ def stiffness_sums(pi, pj, state, u0, props, x, r, young, n_particles):
             if d2 >= reach * reach:
                 continue
         kn = normal_stiffness(young[a], r[a], young[b], r[b])
-        ks = props[k, 0] * kn
+        ks = props[k, STIFFNESS_RATIO] * kn
         k_trans[a] += max(kn, ks)
         k_trans[b] += max(kn, ks)
         k_rot[a] += ks * r[a] * r[a]
