@@ -156,48 +156,43 @@ def classify_cells(centroids, centres, radii):
     return np.where(power[np.arange(len(centroids)), best] < 0, owner, -1)
 
 
-def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None, radii=None, orientations=None,
-               seed: int = 0, epoch: int = 0, pore_points: bool = True) -> SharedMesh:
-    """The shared mesh of ``specimen`` (optionally at its current ``positions``, ``radii``, ``orientations``).
-
-    ``resolution`` is the number of surface points per sphere (the speed/accuracy knob: more
-    points follow the spheres' surfaces more closely; with ``pore_points`` the pore space is filled
-    at the same spacing). Each surface sample is placed at
-    ``surface_radius_factor(resolution)`` times the radius, so that the polyhedron of a free sphere
-    has the sphere's volume, while cells are classified against the true spheres.
-    """
-    if resolution < 4:
-        raise ValueError(f"resolution must be at least 4 surface points per sphere, got {resolution}")
-    centres = np.asarray(specimen.positions if positions is None else positions, dtype=np.float64)
-    r_true = np.asarray(specimen.radii if radii is None else radii, dtype=np.float64)
-    # the mesh makes a polyhedron of each sphere; inflate it so that it keeps the sphere's volume
-    r = r_true * surface_radius_factor(resolution)
-    box = specimen.box
+def _surface_points(centres, r, resolution, rng, tree):
+    """Samples on each (inflated) sphere surface that lie inside no other sphere, and their owners.
+    Each sphere gets a randomly rotated Fibonacci lattice (no global alignment)."""
     n_p = len(r)
-    rng = np.random.default_rng(seed)
-    spacing = float(np.mean(r)) * np.sqrt(4 * np.pi / resolution)  # mean distance of surface samples
-
-    tree = cKDTree(centres)
-    rmax = float(r.max())
-    # surface samples: each sphere gets a randomly rotated Fibonacci lattice (no global alignment)
     dirs = np.einsum("pij,kj->pki", random_rotations(n_p, rng), fibonacci_sphere(resolution))
     surf = (centres[:, None, :] + r[:, None, None] * dirs).reshape(-1, 3)
     surf_owner = np.repeat(np.arange(n_p), resolution)
-    keep = ~_inside_other_sphere(surf, surf_owner, centres, r, tree, rmax)
-    surf, surf_owner = surf[keep], surf_owner[keep]
-    # contact circles of overlapping pairs
+    keep = ~_inside_other_sphere(surf, surf_owner, centres, r, tree, float(r.max()))
+    return surf[keep], surf_owner[keep]
+
+
+def _contact_circle_points(centres, r, r_true, spacing, rng, tree):
+    """Samples on the true contact circles of overlapping pairs (owned by the pair's first sphere),
+    each offset off the radical plane by a random fraction of at most CIRCLE_OFFSET of the spacing,
+    so that no four are coplanar (a Delaunay of cocircular points has flat, zero-volume tetrahedra)."""
     pairs = overlapping_pairs(centres, r_true)
-    if len(pairs):
-        # the true contact circles; each sample offset off the radical plane by a random fraction
-        # of at most CIRCLE_OFFSET of the spacing, so that no four are coplanar (a Delaunay of
-        # cocircular points has flat, zero-volume tetrahedra)
-        circ, circ_pair, circ_normal = _circle_points(centres, r_true, pairs, spacing)
-        circ = circ + (CIRCLE_OFFSET * spacing * rng.uniform(-1.0, 1.0, len(circ)))[:, None] * circ_normal
-        a, b = pairs[circ_pair, 0], pairs[circ_pair, 1]
-        keep = ~_inside_other_sphere(circ, a, centres, r, tree, rmax, also=b)
-        circ, circ_owner = circ[keep], a[keep]
-    else:
-        circ, circ_owner = np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    if not len(pairs):
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    circ, circ_pair, circ_normal = _circle_points(centres, r_true, pairs, spacing)
+    circ = circ + (CIRCLE_OFFSET * spacing * rng.uniform(-1.0, 1.0, len(circ)))[:, None] * circ_normal
+    a, b = pairs[circ_pair, 0], pairs[circ_pair, 1]
+    keep = ~_inside_other_sphere(circ, a, centres, r, tree, float(r.max()), also=b)
+    return circ[keep], a[keep]
+
+
+def mesh_points(centres, r_true, box, resolution: int, rng, pore_points: bool = True):
+    """The points of the Delaunay tetrahedralisation and the particle each rides on (-1: a box point):
+    box points, contact-circle samples, sphere centres, surface samples (placed at
+    ``surface_radius_factor(resolution)`` times the radius) and, with ``pore_points``, pore samples;
+    of two points closer than a quarter of the spacing the earlier in that order is kept."""
+    # the mesh makes a polyhedron of each sphere; inflate it so that it keeps the sphere's volume
+    r = r_true * surface_radius_factor(resolution)
+    n_p = len(r)
+    spacing = float(np.mean(r)) * np.sqrt(4 * np.pi / resolution)  # mean distance of surface samples
+    tree = cKDTree(centres)
+    surf, surf_owner = _surface_points(centres, r, resolution, rng, tree)
+    circ, circ_owner = _contact_circle_points(centres, r, r_true, spacing, rng, tree)
     boxp = _box_points(box, max(float(np.mean(r)), spacing), rng)
     lo, hi = box
     # interior points keep a distance from the box faces (a point a hair's breadth from a face
@@ -219,10 +214,16 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
         drop[close.max(axis=1)] = True
         drop[: len(boxp)] = False
         points, owner = points[~drop], owner[~drop]
+    return points, owner
 
+
+def _tetrahedralise(points, owner, box):
+    """Delaunay tetrahedra (qhull) of ``points``, positively oriented, without the flat cells made
+    only of box points on one box face (coplanar face-grid points); unused points are dropped.
+    Returns ``(points, owner, cells)``."""
+    lo, hi = box
     tri = Delaunay(points, qhull_options="Qbb Qc Qz Q12")
     cells = geo.orient_positive(points, tri.simplices.astype(np.int64))
-    # flat cells made only of box points lie on the box surface (coplanar face-grid points): drop
     vol = geo.tet_signed_volumes(points, cells)
     on_one_face = np.zeros(len(cells), dtype=bool)
     tol = 1e-12 * float(np.max(hi - lo))
@@ -234,15 +235,42 @@ def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None
     used = np.unique(cells)
     remap_nodes = np.full(len(points), -1, dtype=np.int64)
     remap_nodes[used] = np.arange(len(used))
-    points, owner, cells = points[used], owner[used], remap_nodes[cells]
+    return points[used], owner[used], remap_nodes[cells]
 
-    cell_particle = classify_cells(geo.tet_centroids(points, cells), centres, r_true)
-    cell_kind = np.where(cell_particle >= 0, SOLID, FLUID).astype(np.int8)
+
+def _body_frame_offsets(points, owner, centres, orientations=None):
+    """Each riding node's offset from its particle's centre in the particle's body frame,
+    ``R^T (x - c)`` [m] (zero for box nodes); ``orientations`` (P, 4) quaternions, default unrotated."""
+    n_p = len(centres)
     q = np.tile([1.0, 0, 0, 0], (n_p, 1)) if orientations is None else np.asarray(orientations, dtype=np.float64)
     node_offset = np.zeros((len(points), 3))
     ride = owner >= 0
     rot = quaternion_to_matrix(q[owner[ride]])
-    node_offset[ride] = np.einsum("nji,nj->ni", rot, points[ride] - centres[owner[ride]])  # body frame: R^T (x - c)
+    node_offset[ride] = np.einsum("nji,nj->ni", rot, points[ride] - centres[owner[ride]])
+    return node_offset
+
+
+def build_mesh(specimen, resolution: int = DEFAULT_RESOLUTION, *, positions=None, radii=None, orientations=None,
+               seed: int = 0, epoch: int = 0, pore_points: bool = True) -> SharedMesh:
+    """The shared mesh of ``specimen`` (optionally at its current ``positions``, ``radii``, ``orientations``).
+
+    ``resolution`` is the number of surface points per sphere (the speed/accuracy knob: more
+    points follow the spheres' surfaces more closely; with ``pore_points`` the pore space is filled
+    at the same spacing). Each surface sample is placed at
+    ``surface_radius_factor(resolution)`` times the radius, so that the polyhedron of a free sphere
+    has the sphere's volume, while cells are classified against the true spheres.
+    """
+    if resolution < 4:
+        raise ValueError(f"resolution must be at least 4 surface points per sphere, got {resolution}")
+    centres = np.asarray(specimen.positions if positions is None else positions, dtype=np.float64)
+    r_true = np.asarray(specimen.radii if radii is None else radii, dtype=np.float64)
+    box = specimen.box
+    rng = np.random.default_rng(seed)
+    points, owner = mesh_points(centres, r_true, box, resolution, rng, pore_points)
+    points, owner, cells = _tetrahedralise(points, owner, box)
+    cell_particle = classify_cells(geo.tet_centroids(points, cells), centres, r_true)
+    cell_kind = np.where(cell_particle >= 0, SOLID, FLUID).astype(np.int8)
+    node_offset = _body_frame_offsets(points, owner, centres, orientations)
     mesh = SharedMesh(points, cells, cell_kind, cell_particle, box, owner, node_offset, epoch=epoch)
     mesh.particle_radii_built = r_true.copy()
     mesh.set_spheres(centres, r_true)
