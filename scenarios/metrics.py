@@ -30,13 +30,6 @@ HEAT_LINE_POINTS = 201
 MODULUS_STRESS_FRACTION = 0.4
 
 
-def _last_mesh(data, box):
-    from cosim.mesh import SharedMesh
-
-    m = data["mesh"][int(data["frame_epoch"][-1])]
-    return SharedMesh(m["nodes"], m["cells"], m["cell_kind"], m["cell_particle"], box)
-
-
 def _check_same_time(profile, reference) -> None:
     t, t_ref = float(profile["time"]), float(reference["time"])
     if abs(t - t_ref) > 1e-9 * max(abs(t_ref), 1e-300):
@@ -47,20 +40,12 @@ def _check_same_time(profile, reference) -> None:
 
 def heat_summarise(path, scene):
     """Centre line at the last frame against the Fourier series (eq. 11-12) [K]."""
-    from cosim.io import read_run
-    from scenarios.heat_diffusion_bar import WATER, centre_line_comparison
+    from scenarios.heat_diffusion_bar import analyse
 
-    data = read_run(path)
-    mesh = _last_mesh(data, [[0.0, 0.0, 0.0], list(scene.specimen.size)])
-    cell_t = data["fields"]["cell.temperature"][-1, : mesh.n_cells]
-    solid = next(iter(scene.materials.values()))
-    fluid = scene.thermal.options().get("fluid", {})
-    water = {k: fluid.get(k, WATER[k]) for k in WATER}
-    t_end = float(data["time"][-1])
-    res = centre_line_comparison(mesh, cell_t, solid, water, t_end, scene.thermal.backend, HEAT_LINE_POINTS)
+    res = analyse(path, scene, n_line=HEAT_LINE_POINTS)
     values = {"max_deviation_K": res.max_deviation, "max_deviation_consistent_K": res.max_deviation_consistent,
-              "porosity": res.porosity, "cells": mesh.n_cells}
-    return values, {"time": t_end, "temperature": np.asarray(res.temperature, dtype=float)}
+              "porosity": res.porosity, "cells": res.n_cells}
+    return values, {"time": res.time, "temperature": np.asarray(res.temperature, dtype=float)}
 
 
 def heat_compare(profile, reference):
