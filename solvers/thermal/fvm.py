@@ -52,7 +52,9 @@ class FiniteVolumeHeat(ThermalComponentBase):
                 fluxes.get("boundary.mass_flux"), held,
             )
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
-        limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
+        # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
+        tvd = self.advection and opt.advection_scheme != "upwind"
+        limited = opt.correction_limiter == "monotone" and (opt.nonorthogonal_correction or tvd)
         limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
         self._explicit = None
         channel = fluxes.get("channel.mass_flux")

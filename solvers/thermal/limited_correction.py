@@ -102,7 +102,7 @@ class CorrectionLimiter:
         p = self.parts
         f_int = p.conductance * (p.div @ v)
         f_bnd = p.boundary_conductance * (p.select @ v - p.held)
-        if corrected:
+        if corrected and p.correction_int is not None:  # without the correction: the TVD step alone is limited
             h_i, c_i = p.correction_int
             h_b, c_b = p.correction_bnd
             f_int = f_int + h_i @ v + c_i
