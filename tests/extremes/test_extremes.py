@@ -1,6 +1,7 @@
 """The extremes matrix, fast cases: each shipped scene, shrunk, at an extreme value either runs
 stably — every written value finite and inside the bounds its own data set — or is refused with
-one line (exit 2). Never a NaN, never a traceback. The outcomes are tabled in docs/speed-accuracy.md.
+one line (exit 2, or exit 3 for a run refused at its first step). Never a NaN, never a traceback.
+The outcomes are tabled in docs/extremes.md.
 
 Bounds: the explicit pore network and the backward-Euler finite volumes are monotone (the
 discrete maximum principle; DESIGN.md, heat: "monotone at any conductivity contrast"), so a pore
@@ -23,19 +24,24 @@ PRESSURE = ["time.end=2.5e-10", "output.every=5"]
 HEAT = ["specimen.size=[0.006, 0.006, 0.02]", "time.end=10.0", "output.every=5"]
 #: relative round-off allowed beyond a bound: sums over a few hundred cells in float64
 ROUND_OFF = 1e-9
+#: the refusal lines of this process's runs, latest last
+REFUSALS: list[str] = []
 
 
-def run_or_refuse(scene: str, sets: list[str], tmp_path, capsys):
-    """``cosim run`` in this process; the run file's data, or None when refused with one line."""
+def run_or_refuse(scene: str, sets: list[str], tmp_path, capsys, refusals=(2,)):
+    """``cosim run`` in this process; the run file's data, or None when refused with one line
+    (exit 2, bad input; with ``refusals=(2, 3)`` also a run refused at its first step, exit 3)."""
     out = tmp_path / "run.h5"
     args = ["run", str(SCENARIOS / scene), "--set", "output.postprocess=''", "--no-progress", "-o", str(out)]
     for item in sets:
         args += ["--set", item]
     code = main(args)
     err = capsys.readouterr().err.strip()
-    assert code in (0, 2), f"neither a run nor a refusal (exit {code}): {err[-300:]}"
-    if code == 2:
-        assert err and err.count("\n") == 0, f"a refusal must be one line: {err}"
+    assert code in (0, *refusals), f"neither a run nor a refusal (exit {code}): {err[-300:]}"
+    if code != 0:
+        lines = [line for line in err.splitlines() if not line.startswith("estimate:")]  # the cost estimate's line
+        assert len(lines) == 1 and lines[0], f"a refusal must be one line: {err}"
+        REFUSALS.append(lines[0])
         return None
     return read_run(out)
 
@@ -119,3 +125,35 @@ def test_explicit_heat_step_at_its_limit(factor):
             assert np.array_equal(comp.cell_temperature(), before)  # a refused step changes nothing
             return
         assert_within(comp.cell_temperature(), 293.16, 323.16, "cell.temperature [K]")
+
+
+# --- cases found failing before, re-checked ------------------------------------------------------
+
+def test_conductivity_contrast_1e4_stays_within_its_temperatures(tmp_path, capsys):
+    """Solid 6000 W/(m K) against water 0.6 (contrast 1e4) on the packing mesh: once 1.25 K below the
+    held 293.16 K with backward Euler; the monotone correction (limited_correction.py) bounds it."""
+    sets = HEAT + ["materials.solid.thermal_conductivity=6000.0"]
+    data = run_or_refuse("heat_diffusion_bar.toml", sets, tmp_path, capsys)
+    assert data is not None  # it must run: the limiter makes the case stable, not refused
+    assert_within(data["fields"]["cell.temperature"], 293.16, 323.16, "cell.temperature [K]")
+
+
+def test_a_1e13_pa_pressure_step_is_refused_naming_the_key(tmp_path, capsys):
+    """A held pressure of 1e13 Pa (once: no refusal, 10 macro steps not done after 60 s) is refused
+    by the option model, above its 1e10 Pa limit; 1e10 Pa itself runs, bounded."""
+    assert run_or_refuse("pressure_diffusion_bar.toml", PRESSURE + ["hydraulics.boundary.xmin.value=1e13"],
+                         tmp_path, capsys) is None
+    assert REFUSALS[-1].startswith("cosim: hydraulics.boundary.xmin.value = 10000000000000.0: "), REFUSALS[-1]
+    data = run_or_refuse("pressure_diffusion_bar.toml", PRESSURE + ["hydraulics.boundary.xmin.value=1e10"], tmp_path, capsys)
+    assert data is not None
+    assert_within(data["fields"]["vp.pressure"], 1e5, 1e10, "vp.pressure [Pa]")
+
+
+def test_a_macro_step_1e8_times_the_explicit_network_limit_is_refused(tmp_path, capsys):
+    """coupling.dt = 2.5e-3 s on the pressure bar: ~1e10 explicit sub-steps of 2.8e-13 s. Once it ran
+    on (stopped by hand); now refused at its first step, more than coupling.max_substeps = 1e6, in one
+    sentence that names the implicit backend (exit 3, nothing stepped)."""
+    sets = ["coupling.dt=2.5e-3", "time.end=2.5e-3"]
+    assert run_or_refuse("pressure_diffusion_bar.toml", sets, tmp_path, capsys, refusals=(3,)) is None
+    assert "coupling.max_substeps" in REFUSALS[-1] and "vpn_implicit" in REFUSALS[-1], REFUSALS[-1]
+    assert "after 0 of 1 macro steps" in REFUSALS[-1]
