@@ -12,6 +12,10 @@ Each scene's :class:`cosim.study.SceneMetrics` is registered by scene name in th
   Carslaw & Jaeger §3.3 over the written frames, and at the last frame, as a fraction of the
   pressure step [-]; against a reference run, the largest difference at the last frame, the
   reference profile interpolated linearly along x [-].
+- ``advection_cooling_bar`` (no analytic solution with the flow): the heat bar's centre line at the
+  last frame; its ``max_deviation_K`` is then the distance from the *diffusion-only* series (how
+  much the flow changes the bar); against a reference run, the largest difference of the two
+  centre lines [K].
 - ``uniaxial_tension_bar`` (no analytic solution): the peak of the zz Love-Weber stress [Pa], the
   nominal strain there, the modulus (least-squares slope of stress over nominal strain through
   the origin, over the frames before the peak below 40% of it) [Pa] and the broken bonds; against
@@ -154,3 +158,4 @@ def tension_compare(profile, reference):
 heat_diffusion_bar = SceneMetrics(heat_summarise, heat_compare, "max_deviation_K", "max_difference_K")
 pressure_diffusion_bar = SceneMetrics(pressure_summarise, pressure_compare, "max_error", "max_difference")
 uniaxial_tension_bar = SceneMetrics(tension_summarise, tension_compare, None, "peak_stress_rel_error")
+advection_cooling_bar = SceneMetrics(heat_summarise, heat_compare, None, "max_difference_K")
