@@ -242,7 +242,9 @@ def plot_pareto(plan: Plan, rows: list[dict], reference: Reference, path: Path, 
     ax = fig.add_subplot()
     ax.loglog(t, e, "o", color="C0", ms=5)
     for tk, ek, k in zip(t, e, ok):
-        ax.annotate(_label(plan, k), (tk, ek), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        note = ax.annotate(_label(plan, k), (tk, ek), fontsize=6, xytext=(3, 3), textcoords="offset points",
+                           annotation_clip=False)
+        note.set_in_layout(False)  # long labels must not squeeze the axes in tight_layout
     front = pareto_front(t, e)
     ax.step(t[front], e[front], where="post", color="C3", lw=1.2, label="Pareto front")
     ax.set_xlabel(COSTS[cost])
