@@ -3,11 +3,15 @@
 Each mutation (a misspelt key, a wrong type, a zero / negative / NaN / infinite / huge value, a bad
 path, a file that is not UTF-8, a bad ``--set``) of a shipped scene, shrunk to a couple of macro
 steps, is given to ``cosim validate`` and to a tiny ``cosim run`` in a temporary folder, in-process
-through :func:`cosim.cli.main`, each under a timeout. The claims:
+through :func:`cosim.cli.main`, each under a CPU-time limit (and a wall-time backstop). The claims:
 
 * the exit status is 2 with exactly one short line on stderr (and a refused run writes no file), or 0;
 * no traceback, ever;
-* no file outside the temporary folder is changed.
+* nothing is written outside the test's own folders: the repository is unchanged, the commands'
+  temporary folder (a private ``TMPDIR`` inside the test's ``tmp_path``, inherited by any child
+  process) is left empty, and the working folder holds only the scenes and what a run writes
+  beside its ``-o`` target. Only paths this test's process tree writes are compared, so other
+  processes writing to ``/tmp`` (or other tests to pytest's base folder) cannot trip the check.
 
 The fast suite takes every mutation of the file's bytes, of whole sections, of ``--set`` and of ``-o``, and a sample of
 :data:`FAST_SAMPLE` of the others (two commands each); ``-m slow`` runs them all. Specimens and meshes are built once per distinct input and copied (a packing is a pure
@@ -24,6 +28,8 @@ import os
 import random
 import re
 import signal
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -57,8 +63,14 @@ FAST_SAMPLE = 45
 #: estimate is the up-front answer to "will it hang?"); it is validated but not run
 LONGEST_RUN = 10.0
 
-#: seconds one command may take: a tiny run of a shrunk scene takes a few seconds on a shared core
+#: CPU seconds one command may use: a tiny run of a shrunk scene uses a few (a hang that computes
+#: runs into it); counted in the process's CPU time (ITIMER_PROF), so other jobs on a shared
+#: machine cannot make a sound command time out
 TIMEOUT = 60
+
+#: wall seconds one command may take: the backstop for a hang that waits rather than computes,
+#: ten times TIMEOUT so that a command slowed tenfold by a loaded machine still passes
+WALL_TIMEOUT = 600
 
 #: longest error line: the 160-character message plus "cosim: "
 MAX_LINE = 170
@@ -179,24 +191,28 @@ class CommandTimedOut(BaseException):
 
 
 def _on_alarm(signum, frame):
-    raise CommandTimedOut()
+    raise CommandTimedOut("CPU" if signum == signal.SIGPROF else "wall")
 
 
 def _invoke(argv):
     err, out = io.StringIO(), io.StringIO()
-    previous = signal.signal(signal.SIGALRM, _on_alarm)
-    signal.alarm(TIMEOUT)
+    previous = signal.signal(signal.SIGALRM, _on_alarm), signal.signal(signal.SIGPROF, _on_alarm)
+    signal.setitimer(signal.ITIMER_PROF, TIMEOUT)
+    signal.alarm(WALL_TIMEOUT)
     try:
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
             try:
                 code = main(argv)
             except SystemExit as stop:  # argparse's own usage errors
                 code = stop.code
-    except CommandTimedOut:
-        pytest.fail(f"timed out after {TIMEOUT} s: cosim {' '.join(argv)}")
+    except CommandTimedOut as stop:
+        limit = f"{TIMEOUT} s of CPU" if str(stop) == "CPU" else f"{WALL_TIMEOUT} s of wall time"
+        pytest.fail(f"timed out after {limit}: cosim {' '.join(argv)}")
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
+        signal.signal(signal.SIGALRM, previous[0])
+        signal.signal(signal.SIGPROF, previous[1])
     return code, out.getvalue(), err.getvalue()
 
 
@@ -264,14 +280,35 @@ def _is_fast_kind(case) -> bool:
     return transform is not None or bool(extra) or label.startswith("[")  # bytes, argv, whole sections
 
 
+def _private_temp(tmp_path, monkeypatch) -> Path:
+    """A fresh folder as the process's (and its children's) temporary folder."""
+    private = tmp_path / "tmp"
+    private.mkdir()
+    monkeypatch.setenv("TMPDIR", str(private))
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
+    return private
+
+
+def _stray_files(work: Path, stems) -> list[str]:
+    """Files in ``work`` that are neither a scene nor written beside a scene's own target
+    (``<stem>.h5``, ``<stem>.partial.h5``, ``<stem>.xdmf``, ...)."""
+    stray = []
+    for path in work.rglob("*"):
+        if path.is_file() and path.name.split(".")[0] not in stems:
+            stray.append(str(path.relative_to(work)))
+    return stray
+
+
 def _fuzz(cases, tmp_path, monkeypatch):
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
+    private = _private_temp(tmp_path, monkeypatch)
     before_repo = _snapshot(ROOT)
-    before_tmp = set(os.listdir(tmp_path.parent))
+    stems = set()
     for i, (name, label, data, transform, extra) in enumerate(cases):
         scene = work / f"{name}_{i}.toml"
+        stems.add(scene.stem)
         raw = tomli_w.dumps(data).encode() if data is not None else b""
         scene.write_bytes(transform(raw) if transform else raw)
         target = work / (extra[1] if extra[:1] == ["-o"] else f"{name}_{i}.h5")
@@ -284,8 +321,11 @@ def _fuzz(cases, tmp_path, monkeypatch):
                 argv += ["--no-progress"] + ([] if "-o" in extra else ["-o", str(target)])
             code, out, err = _invoke(argv)
             _check(label, command, argv, code, out, err, target, existed)
-    assert _snapshot(ROOT) == before_repo, "a file outside the temporary folder changed"
-    assert set(os.listdir(tmp_path.parent)) == before_tmp
+    changed = sorted(p for p, *_ in _snapshot(ROOT) ^ before_repo)
+    assert not changed, f"files in the repository changed (by a command, or edited meanwhile): {changed[:5]}"
+    assert not os.listdir(private), f"left in the temporary folder: {sorted(os.listdir(private))[:5]}"
+    stray = _stray_files(work, stems)
+    assert not stray, f"written beside no target: {stray[:5]}"
 
 
 def test_fuzz_sample(tmp_path, monkeypatch, built_once):
@@ -299,3 +339,20 @@ def test_fuzz_sample(tmp_path, monkeypatch, built_once):
 @pytest.mark.slow
 def test_fuzz_all(tmp_path, monkeypatch, built_once):
     _fuzz(_all_mutations(), tmp_path, monkeypatch)
+
+
+@pytest.mark.parametrize("leak, message", [
+    (lambda: tempfile.mkstemp(suffix=".h5"), "left in the temporary folder"),  # a temp file not removed
+    (lambda: Path("stray.h5").write_bytes(b"x"), "written beside no target"),  # an output beside no -o target
+], ids=["temporary file", "stray output"])
+def test_the_write_checks_catch_a_command_that_leaves_a_file(tmp_path, monkeypatch, leak, message):
+    # a stand-in for the command line that refuses the scene properly but leaves a file behind
+    def leaky_main(argv):
+        leak()
+        print("cosim: refused", file=sys.stderr)
+        return 2
+
+    monkeypatch.setattr(sys.modules[__name__], "main", leaky_main)
+    case = next(c for c in _all_mutations() if c[1] == "empty")
+    with pytest.raises(AssertionError, match=message):
+        _fuzz([case], tmp_path, monkeypatch)
