@@ -16,7 +16,7 @@ Usage (from the repository root)::
 
     python tools/mutate.py                 # every mutant, one at a time
     python tools/mutate.py --list          # the mutants and their tests
-    python tools/mutate.py -k thermal      # mutants whose id contains "thermal"
+    python tools/mutate.py -k thermal      # mutants whose id contains "thermal" (-k repeatable)
     python tools/mutate.py --baseline      # also run each mutant's tests unmutated first
     python tools/mutate.py --markdown docs/mutation_table.md   # write the results table
 
@@ -64,6 +64,18 @@ FVM, FEM, PROPS = "solvers/thermal/finite_volume_operator.py", "solvers/thermal/
 VPN, IMPLICIT, NETWORK = ("solvers/hydraulics/vpn/component.py", "solvers/hydraulics/vpn/implicit.py",
                           "solvers/hydraulics/vpn/network.py")
 LAW, KERNELS = "solvers/mechanics/dem/contact_law.py", "solvers/mechanics/dem/kernels.py"
+SCHEME, FCT, TVD = ("solvers/thermal/time_scheme.py", "solvers/thermal/limited_correction.py",
+                    "solvers/thermal/tvd_advection.py")
+APERTURES, TWO_PHASE = "solvers/hydraulics/apertures.py", "solvers/hydraulics/vpn/implicit_two_phase.py"
+BASE, ACCELERATION = "couplers/base.py", "couplers/acceleration.py"
+TR_BDF2 = (T + "test_thermal_tr_bdf2.py",)
+MONOTONE = (T + "test_thermal_monotone.py", T + "test_thermal_tr_bdf2.py::test_order_two_with_the_monotone_correction")
+ADVECTION = (T + "test_thermal_advection_tvd.py", T + "test_thermal_open_bar.py")
+CONTACTS = ("tests/solvers/hydraulics/test_contact_channels.py",)
+TWO_PHASE_TESTS = ("tests/solvers/hydraulics/test_implicit_two_phase.py",)
+BOUNDARY_FLUX = ("tests/solvers/hydraulics/test_boundary_flux.py", "tests/solvers/hydraulics/test_implicit_two_phase.py")
+SCHEMES = ("tests/couplers/test_schemes.py",)
+ADAPTIVE = ("tests/couplers/test_adaptive.py",)
 
 M = Mutant
 MUTANTS = [
@@ -82,8 +94,8 @@ MUTANTS = [
       "value[flux] * mesh.boundary_area[flux], 3)", THERMAL),
     M("thermal.fem.lumped_capacity_thirds", FEM, "np.asarray(cell_capacity) / 4.0, 4)",
       "np.asarray(cell_capacity) / 3.0, 4)", THERMAL),
-    M("thermal.theta.explicit_part_dropped", "solvers/thermal/theta_scheme.py",
-      "rhs -= (1.0 - self.theta) * (self.k_mat @ u)", "rhs -= 0.0 * (self.k_mat @ u)", THERMAL,
+    M("thermal.theta.explicit_part_dropped", SCHEME,
+      "rhs = rhs - (1.0 - theta) * (self.k_mat @ u)", "rhs = rhs - 0.0 * (self.k_mat @ u)", THERMAL,
       "Crank-Nicolson loses its explicit half"),
     M("thermal.fluid_conductivity_fraction", PROPS, "lam = al * liquid_conductivity + ag * gas_conductivity",
       "lam = al * liquid_conductivity + al * gas_conductivity", THERMAL),
@@ -109,7 +121,7 @@ MUTANTS = [
       "(6.0 * np.asarray(viscosity)", HYDRAULICS),
     M("hydraulics.boundary_half_length", NETWORK, "return mesh.cell_vp[cells], 0.5 * length, h, b",
       "return mesh.cell_vp[cells], length, h, b", HYDRAULICS, "held face at the ghost pore, not the face"),
-    M("hydraulics.gap_width_doubled", NETWORK, "return gamma * gap, width", "return gamma * gap, 2.0 * width",
+    M("hydraulics.gap_width_doubled", APERTURES, "return gamma * gap, width", "return gamma * gap, 2.0 * width",
       HYDRAULICS + ("tests/solvers/hydraulics/test_vpn_permeability.py",)),
     M("hydraulics.vpn.drain_limit_dropped", VPN, "limit = min(limit, 0.5 * float(np.min(V[shrinking]",
       "limit = min(limit, 1e300 * float(np.min(V[shrinking]", HYDRAULICS, "no step limit from shrinking pores"),
@@ -135,11 +147,55 @@ MUTANTS = [
     M("dem.shear_stiffness_dropped", KERNELS, "        ks = props[k, 0] * kn\n        # carry",
       "        ks = 0.0 * kn\n        # carry", DEM),
     # --- coupler --------------------------------------------------------------------------------
-    M("coupler.volume_rate_sign", "couplers/sequential.py", 'self.fields["cell.volume_rate"] = rate',
-      'self.fields["cell.volume_rate"] = -rate', COUPLER),
-    M("coupler.substep_size", "couplers/sequential.py", "h = self.dt / n", "h = self.dt / (n + 1)", COUPLER),
-    M("coupler.substep_count_floor", "couplers/sequential.py", "math.ceil(self.dt / (self.safety * limit) - 1e-12)",
-      "math.floor(self.dt / (self.safety * limit) - 1e-12)", COUPLER, "a sub-step beyond max_dt"),
+    M("coupler.volume_rate_sign", BASE, 'self.fields["cell.volume_rate"] = self.mesh.move_nodes(',
+      'self.fields["cell.volume_rate"] = -self.mesh.move_nodes(', COUPLER),
+    M("coupler.substep_size", BASE, "        h = dt / n\n", "        h = dt / (n + 1)\n", COUPLER),
+    M("coupler.substep_count_floor", BASE, "return max(1, math.ceil(need - 1e-12))",
+      "return max(1, math.floor(need - 1e-12))", COUPLER, "a sub-step beyond max_dt"),
+    # --- added with the code since the first list (TR-BDF2, FCT, TVD, inflow, contacts, two-phase
+    # implicit, boundary fluxes, acceleration, adaptive steps) -------------------------------------
+    M("thermal.tr_bdf2.weight_b_not_squared", SCHEME, "TR_BDF2_B = (1.0 - GAMMA) ** 2 / (GAMMA * (2.0 - GAMMA))",
+      "TR_BDF2_B = (1.0 - GAMMA) / (GAMMA * (2.0 - GAMMA))", TR_BDF2, "the BDF2 stage's weight of u^n"),
+    M("thermal.tr_bdf2.trapezoid_source_once", SCHEME, "- self.k_mat @ u + 2.0 * self.source",
+      "- self.k_mat @ u + self.source", TR_BDF2, "the trapezoidal stage takes the source once, not twice"),
+    M("thermal.fct.bounds_of_high_order", FCT, "lower, upper = self.local_bounds(x_low)",
+      "lower, upper = self.local_bounds(x_high)", MONOTONE, "bounds from the corrected (overshooting) step"),
+    M("thermal.fct.gain_loss_factor_swapped", FCT, "side_a = np.where(-d_a > 0, r_plus[cells_a], r_minus[cells_a])",
+      "side_a = np.where(-d_a > 0, r_minus[cells_a], r_plus[cells_a])", MONOTONE),
+    M("thermal.tvd.ratio_factor", TVD, "r = np.where(flat, 1.0, 2.0 * np.einsum(",
+      "r = np.where(flat, 1.0, 1.0 * np.einsum(", ADVECTION, "the ratio of Darwish & Moukalled without its 2"),
+    M("thermal.tvd.correction_sign", TVD, "phi = 0.5 * self.g * flux_limiter(r, self.limiter) * delta",
+      "phi = -0.5 * self.g * flux_limiter(r, self.limiter) * delta", ADVECTION, "anti-diffusion turned diffusion"),
+    M("thermal.tvd.van_leer_denominator", TVD, "return (r + np.abs(r)) / (1.0 + np.abs(r))",
+      "return (r + np.abs(r)) / (2.0 + np.abs(r))", ADVECTION),
+    M("thermal.inflow_enthalpy_outflow_faces", FVM, "inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))",
+      "inflow = np.flatnonzero((bflux > 0) & np.isfinite(held))", ADVECTION, "held enthalpy where fluid leaves"),
+    M("hydraulics.contact.h0_dropped", APERTURES, "return residual_aperture + np.maximum(0.0, np.asarray(opening",
+      "return 0.0 * residual_aperture + np.maximum(0.0, np.asarray(opening", CONTACTS),
+    M("hydraulics.contact.opening_sign", APERTURES,
+      "np.maximum(0.0, np.asarray(reference_overlap, dtype=np.float64) - overlap)",
+      "np.maximum(0.0, overlap - np.asarray(reference_overlap, dtype=np.float64))", CONTACTS,
+      "opens when pressed together"),
+    M("hydraulics.two_phase.downwind_channels", TWO_PHASE, "        up = dp >= 0.0\n", "        up = dp < 0.0\n",
+      TWO_PHASE_TESTS, "phase conductances of the downwind pore"),
+    M("hydraulics.two_phase.held_face_downwind", TWO_PHASE, "out_b = dpb >= 0.0", "out_b = dpb < 0.0",
+      TWO_PHASE_TESTS, "the reservoir's state on outflow, the pore's on inflow"),
+    M("hydraulics.vpn.boundary_mass_flux_sign", VPN, 'fields["boundary.mass_flux"] = B_q + B_p',
+      'fields["boundary.mass_flux"] = -(B_q + B_p)', BOUNDARY_FLUX, "published positive into the specimen"),
+    M("hydraulics.two_phase.boundary_mass_flux_sign", TWO_PHASE,
+      'fields["boundary.mass_flux"] = face_flux[0] + face_flux[1]',
+      'fields["boundary.mass_flux"] = -(face_flux[0] + face_flux[1])', BOUNDARY_FLUX),
+    M("coupler.aitken_omega_sign", ACCELERATION, "self.omega = -self.omega * float((self.previous * weight) @ dr)",
+      "self.omega = self.omega * float((self.previous * weight) @ dr)", SCHEMES),
+    M("coupler.aitken_first_relaxation", ACCELERATION, "np.copysign(min(self.initial, abs(self.omega)), self.omega)",
+      "np.copysign(max(self.initial, abs(self.omega)), self.omega)", SCHEMES, "preCICE's cap on the first omega"),
+    M("coupler.iqn_ils_update_sign", ACCELERATION, "return h + np.column_stack(self.W) @ c",
+      "return h - np.column_stack(self.W) @ c", SCHEMES),
+    M("coupler.adaptive_not_halved", BASE, "h, retries, nominal = h / 2, retries + 1, True",
+      "h, retries, nominal = h / 1.5, retries + 1, True", ADAPTIVE),
+    M("coupler.adaptive_step_not_kept", BASE, "self.dt = h if retries else min(self.dt_max, h * self.growth)",
+      "self.dt = self.dt if retries else min(self.dt_max, h * self.growth)", ADAPTIVE,
+      "the halved step is not carried to the next macro step"),
     # --- the strengthened assertions of existing tests, each on its own ---------------------------
     M("hydraulics.vpn.volume_rate_sign.component_test", VPN, "self.volume = self.volume + h * self.volume_rate",
       "self.volume = self.volume - h * self.volume_rate",
@@ -245,14 +301,15 @@ def markdown(results) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("-k", default="", help="run only mutants whose id contains this text")
+    parser.add_argument("-k", action="append", default=[],
+                        help="run only mutants whose id contains this text (repeat for several)")
     parser.add_argument("--list", action="store_true", help="list the mutants and exit")
     parser.add_argument("--check", action="store_true", help="only check that every snippet is found once")
     parser.add_argument("--baseline", action="store_true", help="run each mutant's tests unmutated first")
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per test run (default 900)")
     parser.add_argument("--markdown", help="write the results table to this file")
     args = parser.parse_args(argv)
-    chosen = [m for m in MUTANTS if args.k in m.id]
+    chosen = [m for m in MUTANTS if not args.k or any(k in m.id for k in args.k)]
     if args.list:
         for m in chosen:
             print(f"{m.id:40s} {m.file}  [{', '.join(m.tests)}]")
