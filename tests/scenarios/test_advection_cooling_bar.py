@@ -64,3 +64,47 @@ def test_the_effect_grows_with_the_pressure_drop(runs):
     # the pressure falls from the inflow to the outflow end (the slices' volume means; at this coarse
     # mesh the pores sealed from the network go into tension as they cool, so no straight line)
     assert full.pressure_profile[0] > full.pressure_profile[len(full.pressure_profile) // 2] > full.pressure_profile[-1]
+
+
+@pytest.fixture(scope="module")
+def balances(tmp_path_factory):
+    """The shrunk scene booked by :class:`scenarios.balance.BalanceMonitor`. The unlimited
+    non-orthogonal correction and the direct solver: with the monotone limiter the conduction
+    through the held faces is the limiter's internal face weights (not observable from outside),
+    and an iterative solve leaves a residual of 1e-10 of the right-hand side, ~1e-8 of the
+    energy change here."""
+    from scenarios.balance import BalanceMonitor
+
+    scene = load_scene(SCENE, SHRUNK + ["thermal.correction_limiter=none", "thermal.linear_solver=direct"])
+    run, coupler = build(scene)
+    coupler.initialize()
+    monitor = BalanceMonitor(coupler).attach()
+    execute(scene, run, coupler, tmp_path_factory.mktemp("balance") / "balance.h5", progress=monitor.on_step)
+    return monitor.result()
+
+
+def test_mass_per_phase_of_the_whole_network_balances(balances):
+    # stored change of the pore masses = -(boundary mass fluxes x macro step) summed (measured 3e-13:
+    # the network's commit makes each connected part's total exactly the conservative one)
+    liquid, gas = balances["liquid"], balances["gas"]
+    assert liquid.boundary > 0 and liquid.relative < 1e-10  # water enters: cooling contracts it
+    assert gas.stored == gas.boundary == 0.0  # single phase: no gas
+
+
+def test_energy_of_the_whole_specimen_balances(balances):
+    """Stored change of sum C T = conduction through the faces + enthalpy in - out, to the terms the
+    operator splitting leaves (scenarios/balance.py): measured 1.26e-4 relative, all of it the
+    accumulation booked at T^{n+1} against the capacity change booked at T^n (c_p dM dT)."""
+    e = balances["energy"]
+    parts = e.parts
+    assert e.boundary < 0 and e.stored < 0  # the bar cools
+    # the thermal step itself closes on the fluxes booked (LU round-off; measured 7e-14)
+    assert abs(parts["step"]) < 1e-10 * e.scale
+    # the pore masses change by the net inflow of the fluxes thermal advected with, to the network's
+    # Newton tolerance (measured 1.7e-9; the initial exchange booked with 998 instead of 992 kg/m^3
+    # water made it 5.5e-2)
+    assert abs(parts["mismatch"]) < 1e-8 * e.scale
+    # nothing else: the residual is the three named parts to round-off
+    assert abs(e.residual - parts["step"] - parts["lag"] - parts["mismatch"]) < 1e-10 * e.scale
+    # the splitting lag is c_p dM dT per step: small but not round-off (measured 1.26e-4)
+    assert 1e-6 < parts["lag"] / e.scale < 1e-3

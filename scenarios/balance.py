@@ -1,0 +1,247 @@
+r"""Mass per phase and energy balances of a whole coupled run, from the components' states.
+
+A :class:`BalanceMonitor` is attached to a built coupler before the run (``execute(...,
+progress=monitor.on_step)``); it books every macro step and every thermal sub-step, and
+:meth:`BalanceMonitor.result` gives both balances.
+
+**Mass per phase k (liquid, gas) of the whole pore network** [kg]:
+
+.. math:: M_k(t) - M_k(0) = -\sum_n \Delta t_n \sum_{j} \dot m_{k,j}^n
+
+with :math:`M_k = \sum_i m_{k,i}` the pore masses of the hydraulics state and :math:`\dot m_{k,j}^n`
+the ``boundary.<k>_mass_flux`` of face j published for macro step n (its mean over the step's
+sub-steps, positive out of the specimen) [kg/s].
+
+**Energy of the whole specimen** [J], from 0 K, :math:`E = \sum_c C_c T_c` with
+:math:`C_c = \rho_c c_{p,c} V_c` the heat capacity of cell c with the pore water it holds then:
+
+.. math:: E(t) - E(0) = \sum_n \Delta t_n \,\big(Q^n_{cond} + H^n_{in} - H^n_{out}\big)
+
+- :math:`Q_{cond}` [W]: conduction into the specimen through its boundary faces, the thermal
+  scheme's own face fluxes (two-point plus the non-orthogonal correction at the held faces;
+  heat flux q A on flux faces), at the step's end state for backward Euler (theta schemes: the
+  theta-weighted mean of start and end);
+- :math:`H_{in} = \sum_{j:\dot m_j<0} |\dot m_j| c_p T_{f,j}` the enthalpy of the water entering
+  through held faces, :math:`H_{out} = \sum_{j:\dot m_j>0} \dot m_j c_p T_c` that of the water
+  leaving at its cell's temperature [W] (the boundary mass fluxes the thermal step used).
+
+The energy residual is split into two parts (each returned):
+
+- ``step``: the thermal step's own closure, :math:`\sum_c C_c (T^{n+1}_c - T^n_c) =
+  \Delta t\, \mathbf 1^T (s - K T)` with the capacities of that step: round-off of the linear
+  solve (checks the fluxes booked above are the scheme's);
+- ``splitting``: the rest, :math:`\sum_c (C^{n+1}_c - C^n_c) T^n_c` (the capacity of a pore changes
+  with the mass the hydraulics moved into it, at the temperature of the start of the thermal step)
+  plus :math:`\Delta t \sum_c c_p T^{n+1}_c\, \mathrm{net}_c` (the upwind advection's
+  non-conservative term: the heat of the mass accumulated in cell c at its end temperature).
+  Both would cancel if every pore's mass change equalled its net inflow and were booked at one
+  temperature; they are booked at :math:`T^n` and :math:`T^{n+1}`, so the rest is of order
+  :math:`c_p \Delta M \Delta T` per step.
+
+Only the finite-volume thermal backend with a theta scheme is booked (the finite-element one's
+unknowns are nodes; TR-BDF2's stage is not observable), and with the monotone limiter the
+conduction through the held faces is exact only where the limiter leaves the boundary faces
+unlimited (``limited_faces`` counts the steps where it limited any face).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PHASES = ("liquid", "gas")
+
+
+@dataclass
+class Balance:
+    """One balance: stored change, what crossed the boundary, their difference and its relative size."""
+
+    stored: float  #: change of the stored amount [kg or J]
+    boundary: float  #: integral of the boundary terms [kg or J]
+    scale: float  #: the size the residual is measured against: max(|stored|, sum of |terms|) [kg or J]
+    parts: dict = field(default_factory=dict)  #: named parts of the residual [kg or J]
+
+    @property
+    def residual(self) -> float:
+        return self.stored - self.boundary
+
+    @property
+    def relative(self) -> float:
+        return abs(self.residual) / self.scale if self.scale > 0 else 0.0
+
+    def line(self, name: str) -> str:
+        parts = "".join(f", {k} {v:.3e}" for k, v in self.parts.items())
+        return (f"{name}: stored change {self.stored:.6e}, through the boundary {self.boundary:.6e}, "
+                f"residual {self.residual:.3e} ({self.relative:.2e} relative{parts})")
+
+
+def _by_name(coupler, name):
+    return next((c for c in coupler.components if c.name == name), None)
+
+
+def _network_mass(hydraulics):
+    """Total pore mass per phase [kg] of a hydraulics component's state (0 for an absent phase)."""
+    return {k: float(np.sum(getattr(hydraulics, f"{k}_mass", None) if getattr(hydraulics, f"{k}_mass", None) is not None
+                            else 0.0)) for k in PHASES}
+
+
+class BalanceMonitor:
+    """Books mass and energy over a coupled run (module docstring); attach before the run starts."""
+
+    def __init__(self, coupler):
+        self.coupler = coupler
+        self.hydraulics = _by_name(coupler, "hydraulics")
+        self.thermal = _by_name(coupler, "thermal")
+        self._mass0 = None
+        self.mass_out = {k: 0.0 for k in PHASES}  # integral of the boundary outflow [kg]
+        self.mass_abs = {k: 0.0 for k in PHASES}
+        self._pending = []  # thermal sub-steps of the macro step under way (dropped on a rollback)
+        self.energy = {"stored": 0.0, "conduction": 0.0, "enthalpy_in": 0.0, "enthalpy_out": 0.0,
+                       "step": 0.0, "splitting": 0.0, "mismatch": 0.0,
+                       "lag": 0.0, "abs": 0.0}
+        self.limited_steps = 0
+        self._parts_key = None
+        if self.thermal is not None:
+            self._wrap_thermal()
+
+    # --- thermal sub-steps -----------------------------------------------------------------
+
+    def _wrap_thermal(self):
+        comp = self.thermal
+        if getattr(comp, "backend", "") != "fvm":
+            raise ValueError(f"energy balance: thermal.backend = {comp.backend!r}; only 'fvm' is booked")
+        if comp.options.scheme == "tr_bdf2":
+            raise ValueError("energy balance: thermal.scheme = 'tr_bdf2' is not booked (its stage is internal); "
+                             "use a theta scheme")
+        step, restore = comp.step, comp.restore_state
+
+        def booked_step(dt):
+            u, c_old = comp.u.copy(), np.array(comp._scheme.capacity)
+            step(dt)
+            self._pending.append(self._book(dt, u, c_old))
+
+        def booked_restore(state):
+            self._pending.clear()
+            restore(state)
+
+        comp.step, comp.restore_state = booked_step, booked_restore
+
+    def _conduction_parts(self):
+        from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_parts
+
+        comp = self.thermal
+        key = (comp._scheme._version, id(comp.mesh))
+        if key != self._parts_key:
+            kind, value = boundary_face_conditions(comp.mesh, comp.options.boundary)
+            self._parts = (conduction_parts(comp.mesh, comp.lam, kind, value, comp.options.nonorthogonal_correction),
+                           np.where(kind == 1, value, np.nan))
+            self._parts_key = key
+        return self._parts
+
+    def _conduction_in(self, parts, v) -> float:
+        """Heat entering through the boundary faces [W] at temperatures v (the scheme's face fluxes)."""
+        out = parts.boundary_conductance * (parts.select @ v - parts.held)
+        if parts.correction_bnd is not None:
+            h_b, c_b = parts.correction_bnd
+            out = out + h_b @ v + c_b
+        return float(parts.flux_source.sum() - out.sum())
+
+    def _book(self, dt, u, c_old) -> dict:
+        comp, scheme = self.thermal, self.thermal._scheme
+        x, c_new = comp.u, scheme.capacity
+        theta = scheme.theta
+        parts, held = self._conduction_parts()
+        states = [(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)]
+        q_cond = sum(w * self._conduction_in(parts, v) for w, v in states)
+        total = sum(w * float(np.sum(scheme.source - scheme.k_mat @ v)) for w, v in states)  # 1^T (s - K T)
+        h_in = h_out = 0.0
+        bflux = comp._fluxes.get("boundary.mass_flux") if comp.advection else None
+        if bflux is not None and np.any(bflux):
+            cells = comp.mesh.boundary_cell
+            cp = comp.cp[cells]
+            inflow, outflow = bflux < 0, bflux > 0
+            t_in = np.where(np.isfinite(held), held, np.nan)
+            for w, v in states:
+                h_in += w * float(np.sum(-bflux[inflow] * cp[inflow] * np.where(np.isnan(t_in[inflow]), v[cells[inflow]],
+                                                                                 t_in[inflow])))
+                h_out += w * float(np.sum(bflux[outflow] * cp[outflow] * v[cells[outflow]]))
+        # the splitting part, explained: the capacity change against the net inflow of the step's fluxes
+        # (mismatch) and the advection's accumulation booked at the end temperature, not the start's (lag)
+        net = dt * comp.cp * self._net_inflow()
+        mean = sum(w * v for w, v in states)
+        limiter = scheme.limiter
+        limited = limiter is not None and limiter.limited_faces > 0
+        return {"mismatch": float(np.dot(c_new - c_old - net, u)), "lag": float(np.dot(net, u - mean)),
+                "stored": float(np.dot(c_new, x) - np.dot(c_old, u)),
+                "closure": float(np.dot(c_new, x - u)) - dt * total,
+                "jump": float(np.dot(c_new - c_old, u)),
+                "conduction": dt * q_cond, "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out,
+                "advection": dt * (total - q_cond), "limited": limited}
+
+    def _net_inflow(self):
+        """Net mass inflow [kg/s] of every cell by the fluxes of the thermal step (channels, contact
+        channels, boundary faces)."""
+        comp = self.thermal
+        mesh, f = comp.mesh, comp._fluxes
+        net = np.zeros(mesh.n_cells)
+        pairs = [(mesh.face_cells[mesh.channel_face], f.get("channel.mass_flux"))]
+        if len(getattr(mesh, "contact_channel_vp", ())):
+            pairs.append((mesh.fluid_cells[mesh.contact_channel_vp], f.get("contact_channel.mass_flux")))
+        for cells, flux in pairs:
+            if flux is not None:
+                net -= np.bincount(cells[:, 0], flux, mesh.n_cells)
+                net += np.bincount(cells[:, 1], flux, mesh.n_cells)
+        if f.get("boundary.mass_flux") is not None:
+            net -= np.bincount(mesh.boundary_cell, f["boundary.mass_flux"], mesh.n_cells)
+        return net if comp.advection else np.zeros(mesh.n_cells)
+
+    # --- macro steps -----------------------------------------------------------------------
+
+    def _start(self):
+        if self.hydraulics is not None:
+            self._mass0 = _network_mass(self.hydraulics)
+
+    def on_step(self, coupler, record) -> None:
+        """The ``progress`` callback of :func:`cosim.run.execute`: books the macro step just taken."""
+        if self.hydraulics is not None:
+            f = coupler.fields
+            for k in PHASES:
+                name = f"boundary.{k}_mass_flux"
+                if name in f:
+                    flux = np.asarray(f[name], dtype=np.float64)
+                    self.mass_out[k] += record.dt * float(flux.sum())
+                    self.mass_abs[k] += record.dt * float(np.abs(flux).sum())
+        e = self.energy
+        for s in self._pending:
+            e["stored"] += s["stored"]
+            e["conduction"] += s["conduction"]
+            e["enthalpy_in"] += s["enthalpy_in"]
+            e["enthalpy_out"] += s["enthalpy_out"]
+            e["step"] += s["closure"]
+            e["splitting"] += s["jump"] + s["advection"] - (s["enthalpy_in"] - s["enthalpy_out"])
+            e["mismatch"] += s["mismatch"]
+            e["lag"] += s["lag"]
+            e["abs"] += abs(s["conduction"]) + abs(s["enthalpy_in"]) + abs(s["enthalpy_out"])
+            self.limited_steps += bool(s["limited"])
+        self._pending.clear()
+
+    def attach(self):
+        """Call after ``coupler.initialize()`` (or let :meth:`progress` do it): the initial masses."""
+        self._start()
+        return self
+
+    def result(self) -> dict[str, Balance]:
+        """``{"liquid": Balance, "gas": Balance, "energy": Balance}`` (the ones the run has)."""
+        out = {}
+        if self.hydraulics is not None and self._mass0 is not None:
+            now = _network_mass(self.hydraulics)
+            for k in PHASES:
+                stored = now[k] - self._mass0[k]
+                out[k] = Balance(stored, -self.mass_out[k], max(abs(stored), self.mass_abs[k]))
+        if self.thermal is not None:
+            e = self.energy
+            boundary = e["conduction"] + e["enthalpy_in"] - e["enthalpy_out"]
+            out["energy"] = Balance(e["stored"], boundary, max(abs(e["stored"]), e["abs"]),
+                                    {k: e[k] for k in ("step", "splitting", "lag", "mismatch")})
+        return out
