@@ -204,15 +204,19 @@ def plot(result: AdvectionResult, mesh, fields: dict, gamma: float, stem: Path) 
     slab = np.abs(mid[:, 1] - ymid) < 0.05 * (hi[1] - lo[1])
     unit = direction / np.maximum(np.linalg.norm(direction, axis=1), 1e-300)[:, None]
     flux = np.concatenate([fields["channel.mass_flux"][-1], fields.get("contact_channel.mass_flux", np.zeros((1, 0)))[-1]])
-    vec = (np.sign(flux) * v)[:, None] * unit
+    # arrows of one length (the direction of the flow), coloured by log10 of the speed: the speeds span
+    # many decades, so arrows scaled by speed show only the fastest channels
+    moving = slab & (v > 0)
+    vec = np.sign(flux)[:, None] * unit
     fig = _figure((4.0, 7.0))
     ax = fig.add_subplot()
-    q = ax.quiver(mid[slab, 0] * 1e3, mid[slab, 2] * 1e3, vec[slab, 0], vec[slab, 2], np.abs(v[slab]), cmap="viridis")
-    fig.colorbar(q, ax=ax, label="channel velocity [m/s]")
+    q = ax.quiver(mid[moving, 0] * 1e3, mid[moving, 2] * 1e3, vec[moving, 0], vec[moving, 2], np.log10(v[moving]),
+                  cmap="viridis", angles="xy", scale_units="xy", scale=1.0, width=0.006)
+    fig.colorbar(q, ax=ax, label="log10 channel velocity [m/s]")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]")
     ax.set_aspect("equal")
-    ax.set_title("fluid velocity, mid-plane y = 5 mm", fontsize=9)
+    ax.set_title("flow direction in the mid-plane y = 5 mm\n(arrows 1 mm long)", fontsize=9)
     fig.tight_layout()
     paths.append(stem.with_name(stem.name + ".velocity.png"))
     fig.savefig(paths[-1])
