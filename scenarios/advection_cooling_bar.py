@@ -23,7 +23,7 @@ scene (the same scene with ``thermal.advection = false``), and computes ours:
 
 The paper's numbers cannot all hold at once: a velocity of 8.92e-9 m/s carries the water 0.9 µm in
 100 s and, on a 50 mm bar, gives a Péclet number of 0.003 (not 24), an advective heat flux
-:math:`\rho_w c_w u \Delta T` of 1e-3 W/m² against ~10³ W/m² of conduction, and no visible change of
+:math:`\rho_w c_w u \Delta T` of 1.1 W/m² against ~8e3 W/m² of conduction at the fronts, and no visible change of
 the temperature. The report therefore calibrates the one free hydraulic parameter, the residual
 contact aperture h0, to the paper's headline result (1.09 K), and reports the velocity that this
 needs next to the paper's 8.92e-9 m/s.
