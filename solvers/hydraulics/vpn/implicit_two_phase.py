@@ -78,8 +78,8 @@ from solvers.fluids import split_two_phase
 from .component import WRITES as EXPLICIT_WRITES
 from .component import VirtualPoreNetwork
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import (jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes,
-                                         upwind_conductances)
+from .implicit_two_phase_algebra import (PressureFactor, jacobian, pore_masses, pressure_newton_update,
+                                         two_layer_conductance_slopes, upwind_conductances)
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,11 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self.pressure_solves = 0  #: Newton updates from the pressure system
         self.steps = 0
         self.clipped_mass = 0.0  #: mass set to zero from residual-sized negative values [kg]
+        self.pressure_factorisations = 0  #: LU factorisations of the pressure system
         self._reset_pending = False
+        #: the pressure system's factorisation, reused (as GMRES preconditioner) over iterations and
+        #: steps; state, since the next step's result depends on it in the last bits
+        self._pressure_factor = None
 
     # --- geometry -------------------------------------------------------------------------------
 
@@ -215,6 +219,14 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
     def step(self, dt: float) -> None:
         if not dt > 0:
             raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
+        factor = self._pressure_factor
+        try:
+            self._step(dt)
+        except StepFailed:
+            self._pressure_factor = factor  # a refused step keeps the factorisation it started with
+            raise
+
+    def _step(self, dt: float) -> None:
         V = self.volume + dt * self.volume_rate
         if not np.all(V > 0.0):
             raise StepFailed(f"hydraulics: pore {int(np.flatnonzero(~(V > 0.0))[0])} collapses within the step of {dt:.3g} s")
@@ -236,8 +248,9 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         if st is None:
             raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
         lu, previous, iterations, full = None, np.inf, 0, False
+        fluxes = self._fluxes(st, T, jacobian=True)
         while True:
-            out, flux, face_flux, size, pieces = self._fluxes(st, T, jacobian=True)
+            out, flux, face_flux, size, pieces = fluxes
             R = _interleave(*st["m"]) - x_old + dt * out
             norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
             if not np.isfinite(norm):
@@ -256,18 +269,23 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                         self.factorisations += 1
                     delta = lu.solve(R)
                 else:
-                    delta, _ = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0], pieces[1], R)
+                    reuse = self._pressure_factor
+                    delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
+                                                                          pieces[1], R, reuse=reuse)
                     self.pressure_solves += 1
+                    self.pressure_factorisations += self._pressure_factor is not reuse
             except RuntimeError as err:  # an exactly singular matrix
                 raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
             if not np.all(np.isfinite(delta)):
                 raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
             def merit(trial):
-                o, _, _, sz, _ = self._fluxes(trial, T, jacobian=False)
+                """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
+                trial_fluxes = self._fluxes(trial, T, jacobian=True)
+                o, sz = trial_fluxes[0], trial_fluxes[3]
                 r = _interleave(*trial["m"]) - x_old + dt * o
-                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300)))
+                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
 
-            y, st = self._damped(y, delta, V, T, dt, merit, norm)
+            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
             previous = norm
             iterations += 1
         # flux-form masses: every channel flux leaves one pore and enters the other
@@ -311,7 +329,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         An update that would carry an interior fraction past 0 or 1 goes halfway to that bound
         instead (a vanishing phase approaches its bound geometrically; projecting it onto the
         bound would delete its whole mass in one iteration, and Newton then cycles between pores);
-        a fraction already on a bound stays there unless the update points inside."""
+        a fraction already on a bound stays there unless the update points inside. ``merit(state)``
+        gives ``(norm, fluxes)``; returns ``(y, state, fluxes)`` of the step taken."""
         theta, tries, best = 1.0, 0, None
         a = y[1::2]
         for _ in range(_LINE_SEARCH_HALVINGS):
@@ -321,17 +340,17 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                                    np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
             st = self._pore_state(y_new, V, T)
             if st is not None:
-                value = merit(st)
+                value, fluxes = merit(st)
                 if value < current:
-                    return y_new, st
+                    return y_new, st, fluxes
                 if best is None or value < best[0]:
-                    best = (value, y_new, st)
+                    best = (value, y_new, st, fluxes)
                 tries += 1
                 if tries > _MERIT_HALVINGS:
-                    return best[1], best[2]
+                    return best[1:]
             theta *= 0.5
         if best is not None:
-            return best[1], best[2]
+            return best[1:]
         raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
                          f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
 
@@ -393,6 +412,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         state = super().save_state()
         state.update({k: np.copy(getattr(self, k)) for k in self._AVERAGES})
         state.update(sum_t=self._sum_t, reset_pending=self._reset_pending)
+        factor = self._pressure_factor
+        state["pressure_factor"] = None if factor is None else factor.as_data()
         return state
 
     def restore_state(self, state) -> None:
@@ -400,10 +421,21 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         for k in self._AVERAGES:
             setattr(self, k, np.copy(state[k]))
         self._sum_t, self._reset_pending = state["sum_t"], bool(state["reset_pending"])
+        data = state.get("pressure_factor")
+        current = self._pressure_factor
+        if data is None or current is None or not _same_matrix(current.matrix, data):
+            self._pressure_factor = PressureFactor.from_data(data)
 
     def on_remesh(self, remap) -> None:
         super().on_remesh(remap)
         self._reset_pending = False
+        self._pressure_factor = None  # another network
+
+
+def _same_matrix(matrix, data) -> bool:
+    """Whether the CSC ``matrix`` is the one saved as ``data`` (:meth:`PressureFactor.as_data`)."""
+    return (matrix.shape[0] == int(data["n"]) and np.array_equal(matrix.indptr, data["indptr"])
+            and np.array_equal(matrix.indices, data["indices"]) and np.array_equal(matrix.data, data["data"]))
 
 
 def _interleave(a, b):

@@ -21,6 +21,9 @@ __all__ = [
     "upwind_conductances",
     "jacobian",
     "pressure_newton_update",
+    "pressure_matrix",
+    "PressureFactor",
+    "solve_pressure_system",
 ]
 
 
@@ -149,7 +152,7 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
                              shape=(2 * n_pores, 2 * n_pores)).tocsc()
 
 
-def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R):
+def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None):
     r"""Newton update from the pressure system: the Jacobian without the derivatives of the upwind
     conductances (the terms :math:`(P_i - P_j)\, \partial G/\partial y`, which vanish as the pores
     equilibrate) and of the mass-flow faces' mixture, reduced to one equation per pore.
@@ -167,13 +170,32 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     \Delta t (\mathcal{L}_q \delta P))/(V \rho_q)` from the liquid row. A pore whose gas has no
     density (liquid alone at P <= 0) keeps its fraction and balances its liquid row. The residual
     stays exact, so this is an inexact Newton: it converges linearly at the rate of the dropped
-    terms. Returns the interleaved update (2V,) and the matrix's LU (scipy SuperLU).
+    terms.
+
+    ``reuse``: a :class:`PressureFactor` of an earlier pressure matrix (an earlier iterate or step)
+    to precondition GMRES on this one (:func:`solve_pressure_system`); None factorises afresh.
+    Returns the interleaved update (2V,) and the factor used (the given one or a new one).
     """
     i, j, g = channels["i"], channels["j"], channels["g"]
     hv, gb = boundary["vp"], boundary["g"]
     n = n_pores
     gas_ok = np.isfinite(gas_density) & (gas_density > 0.0)
     w = np.stack([1.0 / liquid_density, np.where(gas_ok, 1.0 / np.where(gas_ok, gas_density, 1.0), 0.0)])
+    A = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb)
+    Rq, Rp = R[0::2], R[1::2]
+    dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse)
+    gq = dt * g[0]
+    flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
+              + np.bincount(hv, dt * gb[0] * dP[hv], n))
+    da = np.where(gas_ok, (Rq - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
+    delta = np.empty(2 * n)
+    delta[0::2], delta[1::2] = dP, da
+    return delta, factor
+
+
+def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb):
+    r"""The volume-balance matrix :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` (V, V) [m^3/Pa] of
+    :func:`pressure_newton_update` (rows weighted by ``w`` (2, V) = 1/rho of each phase), CSC."""
     capacitance = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
     diag = capacitance.copy()
     rows, cols, vals = [], [], []
@@ -186,16 +208,102 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     rows.append(np.arange(n))
     cols.append(np.arange(n))
     vals.append(diag)
-    A = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsc()
-    # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
-    # keeps the fill low, as for the single-phase network
-    lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
-    Rq, Rp = R[0::2], R[1::2]
-    dP = lu.solve(w[0] * Rq + w[1] * Rp)
-    gq = dt * g[0]
-    flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
-              + np.bincount(hv, dt * gb[0] * dP[hv], n))
-    da = np.where(gas_ok, (Rq - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
-    delta = np.empty(2 * n)
-    delta[0::2], delta[1::2] = dP, da
-    return delta, lu
+    return sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsc()
+
+
+class PressureFactor:
+    """A SuperLU factorisation of a pressure matrix, with the matrix it was made from (kept so that a
+    saved state can rebuild the identical factorisation: splu is deterministic)."""
+
+    def __init__(self, matrix):
+        self.matrix = matrix.tocsc()
+        # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
+        # keeps the fill low, as for the single-phase network
+        self.lu = splu(self.matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
+
+    def as_data(self) -> dict:
+        m = self.matrix
+        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
+
+    @classmethod
+    def from_data(cls, data):
+        if data is None:
+            return None
+        n = int(data["n"])
+        return cls(sparse.csc_matrix((np.array(data["data"]), np.array(data["indices"]), np.array(data["indptr"])),
+                                     shape=(n, n)))
+
+
+#: GMRES stop on a reused factorisation: relative 2-norm residual of the Jacobi-scaled pressure
+#: system. The Newton residual is always exact, so this sets only how much of the Newton update is
+#: lost (a fraction 1e-12 of it: far below the Newton tolerance 1e-10 of the pores' masses)
+REUSE_RTOL = 1e-12
+#: GMRES iterations on a reused factorisation before a fresh one is cheaper (a solve costs ~1/10
+#: of a factorisation on the packing meshes)
+REUSE_MAX_ITERATIONS = 6
+
+
+def solve_pressure_system(A, b, reuse=None):
+    r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
+    earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
+    :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
+    right-preconditioned with the earlier LU, accepted at a relative residual below
+    :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
+    a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
+    slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
+    slowly varying state), so one factorisation serves many solves."""
+    if reuse is not None and reuse.matrix.shape == A.shape:
+        d = 1.0 / np.sqrt(np.abs(A.diagonal()))
+        if np.all(np.isfinite(d)):
+            scaled = sparse.diags(d) @ A @ sparse.diags(d)
+            y = _preconditioned_gmres(scaled, d * b, lambda v: reuse.lu.solve(v / d) / d, REUSE_RTOL,
+                                      REUSE_MAX_ITERATIONS)
+            if y is not None:
+                return d * y, reuse
+    factor = PressureFactor(A)
+    return factor.lu.solve(b), factor
+
+
+def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations):
+    r"""Right-preconditioned GMRES from x = 0 (modified Gram-Schmidt, no restart): the x of the
+    Krylov space of :math:`A M^{-1}` minimising :math:`\|b - A x\|`, or None if the relative
+    residual (checked on the true residual once the estimate is below it) is not below ``rtol``
+    within ``max_iterations``, or the mean rate of the iterations so far would not get it there."""
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros_like(b)
+    n = len(b)
+    norm_a = float(abs(A).sum(axis=0).max())  # ||A||_1, the scale of |A| |x|
+    basis = np.empty((max_iterations + 1, n))
+    pre = np.empty((max_iterations, n))
+    H = np.zeros((max_iterations + 1, max_iterations))
+    basis[0] = b / beta
+    for k in range(max_iterations):
+        pre[k] = apply_inverse(basis[k])
+        v = A @ pre[k]
+        for m in range(k + 1):
+            H[m, k] = basis[m] @ v
+            v -= H[m, k] * basis[m]
+        H[k + 1, k] = np.linalg.norm(v)
+        e = np.zeros(k + 2)
+        e[0] = beta
+        y = np.linalg.lstsq(H[: k + 2, : k + 1], e, rcond=None)[0]
+        estimate = np.linalg.norm(H[: k + 2, : k + 1] @ y - e)
+        if estimate <= rtol * beta or H[k + 1, k] == 0.0:
+            x = y @ pre[: k + 1]
+            r = float(np.linalg.norm(b - A @ x))
+            # accepted at the relative residual, or at the round-off floor of any backward-stable
+            # solve (normwise backward error: 64 ulps of |A| |x| + |b|; an ill-conditioned system
+            # cannot get below it, and the direct LU reaches no further)
+            floor = 64.0 * np.finfo(float).eps * (norm_a * float(np.linalg.norm(x)) + beta)
+            if np.all(np.isfinite(x)) and (r <= rtol * beta or r <= floor):
+                return x
+            if H[k + 1, k] == 0.0:
+                return None
+        # give up early when the mean reduction per iteration so far cannot reach rtol in time
+        # (a preconditioner from a matrix that has changed much: a fresh factorisation is cheaper)
+        rate = (estimate / beta) ** (1.0 / (k + 1))
+        if not (rate < 1.0 and rate ** (max_iterations - k - 1) * estimate <= rtol * beta):
+            return None
+        basis[k + 1] = v / H[k + 1, k]
+    return None
