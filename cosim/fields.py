@@ -142,9 +142,11 @@ def check_field_names(names, who: str = "") -> None:
 class FieldStore:
     """Named arrays of the vocabulary, checked for name, dtype and shape on every write.
 
-    Entity sizes are declared with :meth:`set_size` (the mesh and the specimen do this); a write
-    whose leading dimension disagrees with its entity's size is an error. Changing the size of an
-    entity (after a remesh) drops that entity's fields, since their rows no longer mean anything.
+    Entity sizes are declared with :meth:`set_size` (the coupler does this from the mesh and the
+    specimen; a component may declare an entity the coupler does not know, such as ``bond``); a
+    write whose leading dimension disagrees with its entity's size is an error. Changing the size of
+    an entity that holds fields is refused unless the caller drops them (``drop=True``: the coupler
+    after a remesh, since their rows no longer mean anything).
     """
 
     def __init__(self, sizes: dict[str, int] | None = None):
@@ -153,14 +155,23 @@ class FieldStore:
         for entity, n in (sizes or {}).items():
             self.set_size(entity, n)
 
-    def set_size(self, entity: str, n: int) -> None:
+    def set_size(self, entity: str, n: int, *, drop: bool = False) -> None:
+        """Declare that ``entity`` has ``n`` rows. Setting the size it already has does nothing; a new
+        size would leave that entity's fields meaningless, so it is refused while the store holds any,
+        unless ``drop`` (the coupler after a remesh, or restoring a checkpoint): then they are dropped."""
         if entity not in ENTITIES:
             raise ValueError(f"unknown entity {entity!r}; known: {', '.join(ENTITIES)}")
         n = int(n)
-        if self._sizes.get(entity) != n:
-            self._sizes[entity] = n
-            for name in [k for k in self._data if VOCABULARY[k].entity == entity]:
-                del self._data[name]
+        old = self._sizes.get(entity)
+        if old == n:
+            return
+        held = [k for k in self._data if vocabulary()[k].entity == entity]
+        if held and not drop:
+            raise ValueError(f"the {entity} entity has {old} rows and holds {', '.join(sorted(held))}; resizing it "
+                             f"to {n} would drop them: only the coupler resizes an entity (after a remesh)")
+        self._sizes[entity] = n
+        for name in held:
+            del self._data[name]
 
     def size(self, entity: str) -> int | None:
         return self._sizes.get(entity)

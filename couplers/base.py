@@ -317,7 +317,7 @@ class Coupler(ABC):
         """Rebuild the mesh from the current packing; every component moves its cell data."""
         new_mesh, remap = self.remesher(self.mesh, self.fields)
         for entity, n in new_mesh.entity_sizes().items():
-            self.fields.set_size(entity, n)  # drops the old cell, pore and channel fields
+            self.fields.set_size(entity, n, drop=True)  # the old cell, pore and channel fields go
         self.mesh = new_mesh
         self._apply_prescribed(only_missing=True)  # prescribed cell/pore values on the new rows
         for comp in self.components:

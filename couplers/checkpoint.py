@@ -56,7 +56,7 @@ def restore(coupler, tree: dict) -> None:
     elif (coupler.mesh is None) != (tree["mesh"] is None):
         raise CheckpointError("the checkpoint and the scene disagree on whether there is a mesh")
     for entity, n in tree["fields"]["sizes"].items():
-        coupler.fields.set_size(entity, n)
+        coupler.fields.set_size(entity, n, drop=True)  # the saved fields replace the store's
     for name, value in tree["fields"]["data"].items():
         coupler.fields[name] = value
     for comp in coupler.components:

@@ -20,13 +20,20 @@ def test_store_checks_shape_and_entity_size():
     assert f["particle.position"].dtype == np.float64
 
 
-def test_resizing_an_entity_drops_its_fields_only():
+def test_resizing_an_entity_that_holds_fields_is_refused_unless_they_are_dropped():
     f = FieldStore({"cell": 3, "particle": 2})
     f["cell.temperature"] = [1.0, 2.0, 3.0]
     f["particle.radius"] = [1.0, 1.0]
-    f.set_size("cell", 4)
-    assert "cell.temperature" not in f
+    f.set_size("cell", 3)  # the size it has: nothing happens
+    assert "cell.temperature" in f
+    with pytest.raises(ValueError, match=r"^the cell entity has 3 rows and holds cell.temperature; resizing it to 4"):
+        f.set_size("cell", 4)
+    assert f.size("cell") == 3 and "cell.temperature" in f  # refused: unchanged
+    f.set_size("cell", 4, drop=True)  # the coupler after a remesh
+    assert "cell.temperature" not in f and f.size("cell") == 4
     assert "particle.radius" in f
+    f.set_size("bond", 5)  # a first size drops nothing
+    assert f.size("bond") == 5
 
 
 def test_check_field_names_names_the_component():
