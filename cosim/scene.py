@@ -347,7 +347,10 @@ class Scene(_Strict):
         return [p for p in physics_sections() if getattr(self, p, None) is not None]
 
     def to_toml(self) -> str:
-        return tomli_w.dumps(_drop_none(self.model_dump(mode="json")))
+        data = self.model_dump(mode="json")
+        if "fluids" not in self.model_fields_set:  # the defaults: read back, the scene still has not chosen its fluids
+            data.pop("fluids")
+        return tomli_w.dumps(_drop_none(data))
 
 
 @functools.lru_cache(maxsize=None)

@@ -52,3 +52,14 @@ def test_a_transport_table_keeps_the_default_equation_of_state_and_its_root():
 def test_bad_or_repeated_fluid_choices_are_refused_in_one_line(change, message):
     with pytest.raises(SceneError, match=message):
         _components({**BASE, **change})
+
+
+def test_a_saved_scene_reads_back_with_the_same_fluid_choice():
+    import tomllib
+
+    own = {**BASE, "hydraulics": {"backend": "vpn", "liquid": {"backend": "linear", "fluid": "water"}}}
+    again = scene_from_dict(tomllib.loads(scene_from_dict(own).to_toml()))
+    assert "fluids" not in again.model_fields_set  # its hydraulics.liquid is still the one choice
+    assert type(_components(again.model_dump(exclude={"fluids"}))["hydraulics"].liquid).__name__ == "LinearFluid"
+    chosen = scene_from_dict(tomllib.loads(scene_from_dict({**BASE, "fluids": {"water": {"eos": "linear"}}}).to_toml()))
+    assert chosen.fluids.water.eos == "linear" and "fluids" in chosen.model_fields_set
