@@ -83,7 +83,7 @@ def test_dask_study_gives_the_serial_results(serial_cli):
 def test_bad_vary_key_or_value_exits_2_with_one_line_before_any_run(tmp_path, capsys):
     out = tmp_path / "never"
     cases = [("hydraulics.gama=1,2", "gama"), ("mesh.resolutio=16,24", "resolutio"),
-             ("hydraulics.gamma=1,-1", "greater than 0"), ("coupling.dt=2.5e-11,abc", "abc"),
+             ("hydraulics.gamma=1,-1", "hydraulics.gamma = -1: allowed: a finite number (0, 1000]"), ("coupling.dt=2.5e-11,abc", "abc"),
              ("hydraulics.backend=vpn,vpm", "vpm"), ("mesh.resolution", "KEY=V1,V2")]
     for vary, named in cases:
         code = main(["study", str(PRESSURE), "--vary", vary, "--serial", "-o", str(out)])
