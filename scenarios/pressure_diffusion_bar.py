@@ -105,9 +105,11 @@ def run(nx=20, backend="vpn", *, length=1e-2, p_low=1e5, p_high=2e5, taus=(0.05,
         raise ValueError(f"taus = {tuple(taus)}: each tau times implicit_steps_per_tau = {implicit_steps_per_tau} "
                          "must be a whole number of macro steps")
     dt = length**2 / diffusivity / implicit_steps_per_tau
+    steps = np.round(steps).astype(np.int64)
+    every = int(np.gcd.reduce(steps))  # a frame at each of the taus (and at the steps between them)
     scene = bar_scene(nx, backend, length=length, p_low=p_low, p_high=p_high, gamma=gamma, changes={
-        "coupling": {"dt": dt}, "time": {"end": float(np.round(steps).max()) * dt},
-        "output": {"every": 1, "fields": ["vp.pressure"]}})
+        "coupling": {"dt": dt}, "time": {"end": float(steps.max()) * dt},
+        "output": {"every": every, "fields": ["vp.pressure"]}})
     with run_file(out) as path:
         ran = run_scene(scene, path)
         result = analyse(path, scene, taus)

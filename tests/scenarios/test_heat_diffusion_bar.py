@@ -98,3 +98,21 @@ def test_the_report_gives_the_mesh_own_diffusivity(result):
     assert own.arithmetic == pytest.approx(PAPER_EFFECTIVE.thermal_conductivity, rel=1e-12)
     # the series with the mesh's own diffusivity fits the mesoscale bar better than eq. 13-14's
     assert result.max_deviation_own < result.max_deviation, (result.max_deviation_own, result.max_deviation)
+
+
+def test_the_python_entry_point_runs_the_scene_file_as_written():
+    """run_heat_diffusion_bar builds its run from scenarios/heat_diffusion_bar.toml: the time scheme
+    is the file's (backward Euler, chosen there because Crank-Nicolson rings), not a default of its
+    own, and only the mesh-dependent entries differ (box, solid, step count)."""
+    from cosim.scene import load_scene
+    from scenarios.heat_diffusion_bar import bar_scene
+    from scenarios.runner import SCENARIOS
+
+    file_scene = load_scene(SCENARIOS / "heat_diffusion_bar.toml")
+    mesh = porous_bar()
+    scene = bar_scene(mesh, dt=3.0, duration=10.0)
+    assert scene.thermal.options()["scheme"] == file_scene.thermal.options()["scheme"] == "implicit"
+    assert scene.thermal.options()["boundary"] == file_scene.thermal.options()["boundary"]
+    assert scene.specimen.size == pytest.approx([0.004, 0.004, 0.05], rel=1e-15)  # the mesh's box [m]
+    assert scene.coupling.dt == pytest.approx(2.5) and scene.time.end == 10.0  # 4 whole steps of at most 3 s
+    assert bar_scene(mesh, scheme="tr_bdf2").thermal.options()["scheme"] == "tr_bdf2"
