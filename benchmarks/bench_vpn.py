@@ -123,7 +123,7 @@ def equal_accuracy_table():
     print(f"{'backend':<14}{'steps/tau':>10}{'steps':>8}{'wall [s]':>10}{'max error, tau 0.05 / 0.5':>28}")
     for backend, per_tau in (("vpn", None), ("vpn_implicit", 200), ("vpn_implicit", 1000)):
         r = pressure_diffusion_bar.run(20, backend, implicit_steps_per_tau=per_tau or 1000)
-        per = f"{per_tau}" if per_tau else "max_dt"
+        per = f"{per_tau}" if per_tau else "0.9max_dt"  # explicit: the coupler's sub-steps (safety 0.9)
         print(f"{backend:<14}{per:>10}{r['steps']:>8}{r['wall']:>10.3f}"
               f"{100 * r['max_error'][0]:>19.2f} % / {100 * r['max_error'][-1]:.2f} %")
 
