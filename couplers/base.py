@@ -230,14 +230,6 @@ class Coupler(ABC):
         self._apply_prescribed(only_missing=True)
         for comp in self.components:
             comp.receive(self.fields)
-        # a component may settle its initial state on that receive (the pores take their state at
-        # thermal's first temperatures: water at 323 K is 992 kg/m^3, not the 998 it published at
-        # 293 K); publish and receive once more, so that the initial frame and every component's
-        # start (thermal's heat capacity of the pore water) hold the settled states
-        for comp in self.components:
-            comp.publish(self.fields)
-        for comp in self.components:
-            comp.receive(self.fields)
         self.remesh_policy.start(self)
         self._initialized = True
 

@@ -38,6 +38,10 @@ The energy residual is split into two parts (each returned):
   temperature; they are booked at :math:`T^n` and :math:`T^{n+1}`, so the rest is of order
   :math:`c_p \Delta M \Delta T` per step.
 
+E(0) is booked with the pore water as the network holds it after the initial exchange (part
+``initial_exchange``: thermal's first operator still holds the water the network published before
+it settled at thermal's first temperatures).
+
 Only the finite-volume thermal backend with a theta scheme is booked (the finite-element one's
 unknowns are nodes; TR-BDF2's stage is not observable), and with the monotone limiter the
 conduction through the held faces is exact only where the limiter leaves the boundary faces
@@ -99,7 +103,7 @@ class BalanceMonitor:
         self._pending = []  # thermal sub-steps of the macro step under way (dropped on a rollback)
         self.energy = {"stored": 0.0, "conduction": 0.0, "enthalpy_in": 0.0, "enthalpy_out": 0.0,
                        "step": 0.0, "splitting": 0.0, "mismatch": 0.0,
-                       "lag": 0.0, "abs": 0.0}
+                       "lag": 0.0, "abs": 0.0, "initial_exchange": 0.0}
         self.limited_steps = 0
         self._parts_key = None
         if self.thermal is not None:
@@ -201,6 +205,32 @@ class BalanceMonitor:
     def _start(self):
         if self.hydraulics is not None:
             self._mass0 = _network_mass(self.hydraulics)
+        if self.thermal is not None:
+            self.energy["initial_exchange"] = self._settled_capacity_change()
+
+    def _settled_capacity_change(self) -> float:
+        """Energy [J] by which thermal's initial heat capacity of the pore water misses the water the
+        network holds after the initial exchange: the network publishes its initial state before it
+        receives thermal's first temperatures and settles at them, so thermal's first operator holds
+        the water of the network's default temperature until the first step (E(0) is booked with the
+        settled water)."""
+        from solvers.thermal.properties import homogenised_fluid
+
+        comp, h = self.thermal, self.hydraulics
+        stale = comp._fluid_state
+        if h is None or stale is None or getattr(h, "liquid_density", None) is None:
+            return 0.0
+        f, opt = comp.options.fluid, comp.options
+        gas = h.gas_density if getattr(h, "gas_density", None) is not None else stale[2]
+
+        def rho_cp(fraction, rho_l, rho_g):
+            rho, _, cp = homogenised_fluid(fraction, rho_l, rho_g, f.thermal_conductivity, f.gas_thermal_conductivity,
+                                           f.heat_capacity, f.gas_heat_capacity, opt.heat_capacity_average)
+            return rho * cp
+
+        fluid = comp.mesh.fluid_cells
+        change = (rho_cp(h.liquid_fraction, h.liquid_density, gas) - rho_cp(*stale)) * comp.mesh.volumes[fluid]
+        return float(np.dot(change, comp.u[fluid]))
 
     def on_step(self, coupler, record) -> None:
         """The ``progress`` callback of :func:`cosim.run.execute`: books the macro step just taken."""
@@ -214,6 +244,10 @@ class BalanceMonitor:
                     self.mass_abs[k] += record.dt * float(np.abs(flux).sum())
         e = self.energy
         for s in self._pending:
+            if not e.get("first_booked"):  # E(0) with the settled pore water (see _settled_capacity_change)
+                s = dict(s, stored=s["stored"] - e["initial_exchange"], jump=s["jump"] - e["initial_exchange"],
+                         mismatch=s["mismatch"] - e["initial_exchange"])
+                e["first_booked"] = True
             e["stored"] += s["stored"]
             e["conduction"] += s["conduction"]
             e["enthalpy_in"] += s["enthalpy_in"]
@@ -243,5 +277,5 @@ class BalanceMonitor:
             e = self.energy
             boundary = e["conduction"] + e["enthalpy_in"] - e["enthalpy_out"]
             out["energy"] = Balance(e["stored"], boundary, max(abs(e["stored"]), e["abs"]),
-                                    {k: e[k] for k in ("step", "splitting", "lag", "mismatch")})
+                                    {k: e[k] for k in ("step", "splitting", "lag", "mismatch", "initial_exchange")})
         return out

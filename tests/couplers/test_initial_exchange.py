@@ -70,35 +70,3 @@ def test_implicit_iterates_the_temperature_and_restores_the_moving_mesh():
     assert results["implicit"][1][0].iterations == 2 and all(r.iterations == 2 for r in results["implicit"][1])
     np.testing.assert_array_equal(results["implicit"][0], results["lie"][0])
 
-
-WARM_POROUS = {
-    "specimen": {"size": [0.004, 0.004, 0.008], "radius_range": [0.0006, 0.0009], "porosity": 0.4, "overlap": 0.4,
-                 "seed": 3},
-    "mesh": {"resolution": 8},
-    "materials": {"concrete": {}},
-    "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"}, "initial_pressure": 1e5},
-    "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": 323.16, "advection": False,
-                "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}},
-    "coupling": {"dt": 1.0},
-    "time": {"end": 1.0},
-}
-
-
-def test_the_initial_fields_hold_the_states_settled_by_the_initial_exchange():
-    """The pores take their initial state at thermal's first temperature (323.16 K) on the first
-    receive, after they published one at their own default (293.15 K). The initial fields (the t = 0
-    frame) and thermal's heat capacity of the pore water must be those of the settled state: the
-    linear water at 0.1 MPa is 992.0 kg/m^3 at 323.16 K against 998.2 at 293.15 K, a 0.6% step in
-    the water's heat capacity (4 J of the 71 J the shrunk advection bar loses in 20 s)."""
-    scene = scene_from_dict(WARM_POROUS)
-    run = build_run(scene)
-    coupler = build_coupler(scene, run)
-    coupler.initialize()
-    hydraulics, thermal = (next(c for c in coupler.components if c.name == n) for n in ("hydraulics", "thermal"))
-    assert np.array_equal(coupler.fields["vp.liquid_density"], hydraulics.liquid_density)
-    assert hydraulics.liquid_density.max() < 995.0  # the warm state, not 998 at 293 K
-    fluid = run.mesh.fluid_cells
-    # thermal's capacity of a water cell is rho_w c_w V with the settled density (round-off)
-    expected = hydraulics.liquid_density * thermal.options.fluid.heat_capacity * run.mesh.volumes[fluid]
-    thermal.max_dt()  # the operator as the first step's sub-step count sees it
-    assert np.allclose(thermal._scheme.capacity[fluid], expected, rtol=1e-12)

@@ -101,9 +101,12 @@ def test_energy_of_the_whole_specimen_balances(balances):
     # the thermal step itself closes on the fluxes booked (LU round-off; measured 7e-14)
     assert abs(parts["step"]) < 1e-10 * e.scale
     # the pore masses change by the net inflow of the fluxes thermal advected with, to the network's
-    # Newton tolerance (measured 1.7e-9; the initial exchange booked with 998 instead of 992 kg/m^3
-    # water made it 5.5e-2)
+    # Newton tolerance (measured 1.7e-9; E(0) booked with thermal's first pore water, 998 instead of
+    # the settled 992 kg/m^3, made it 5.5e-2)
     assert abs(parts["mismatch"]) < 1e-8 * e.scale
+    # that first pore water: the network published its state at 293.15 K before it settled at thermal's
+    # 323.16 K (measured -4.07 J: 0.6% of the water's heat capacity at ~323 K)
+    assert -0.1 < parts["initial_exchange"] / e.scale < -0.01
     # nothing else: the residual is the three named parts to round-off
     assert abs(e.residual - parts["step"] - parts["lag"] - parts["mismatch"]) < 1e-10 * e.scale
     # the splitting lag is c_p dM dT per step: small but not round-off (measured 1.26e-4)
