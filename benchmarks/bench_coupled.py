@@ -1,0 +1,138 @@
+"""A coupled THM step (bonded DEM + pore network + heat) on ~2,000 and ~9,000 sphere packings, against YADE.
+
+    python benchmarks/bench_coupled.py [--sizes 2000 9000] [--steps N] [--substeps K]
+
+The specimen is a cube from the scene's packing generator (radii 0.5-0.8 mm, porosity 0.3, overlap
+0.4, seed 1), with one shared mesh (``mesh.resolution`` points per sphere, default 8); the three
+components are ``mechanics.dem`` (dynamic, bottom fixed, top pulled at 0.01 m/s), ``hydraulics.vpn_implicit``
+(linear water, 0.2 MPa across z) and ``thermal.fvm`` (implicit, advection, the bottom held 30 K
+colder), coupled by Lie splitting through the contract, the mesh following the particles.
+
+Two figures per packing (wall time per macro step, best of 3 chunks, single thread):
+
+- **YADE's step**: the macro step is one DEM step (at its max_dt) and the flow and heat components
+  step with it, as YADE's FlowEngine + ThermalEngine run every iteration. The peer: YADE
+  2023.02a's FlowEngine + ThermalEngine, 17.5 ms (2k) and 122 ms (9k spheres) per step single-threaded
+  on this machine class; the target is at least 5 times faster.
+- **the sub-cycled step**: the macro step is ``K`` DEM steps (``--substeps``, default 100); the DEM
+  sub-cycles, flow and heat take one implicit step each (what a scene runs); per macro step and per
+  DEM sub-step.
+
+Also printed: where the YADE-like step's time goes, per component (the coupler's StepRecord wall
+times, which include each component's receive and publish), and the rest (mesh motion, checks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+SIZES = {2_000: 0.0153, 9_000: 0.0250}  # target spheres -> cube edge [m] at porosity 0.3 (bench_dem.py)
+REPEATS = 3
+
+
+def scene(edge, resolution, dt):
+    from cosim.scene import scene_from_dict
+
+    return scene_from_dict({
+        "specimen": {"size": [edge] * 3, "radius_range": [0.5e-3, 0.8e-3], "porosity": 0.3, "overlap": 0.4, "seed": 1},
+        "mesh": {"resolution": resolution},
+        "materials": {"concrete": {}},
+        "mechanics": {"backend": "dem", "mode": "dynamic", "boundaries": [
+            {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
+        "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
+                       "initial_pressure": 1e5, "initial_liquid_fraction": 1.0,
+                       "boundary": {"zmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
+                                    "zmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}}},
+        "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": 323.16, "advection": True,
+                    "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}},
+        "coupling": {"dt": dt},
+        "time": {"end": 1000 * dt},
+    })
+
+
+def timed(coupler, steps):
+    """Per macro step, best of REPEATS chunks: wall time [s], CPU time of this process [s] (on a
+    shared, loaded machine the CPU time of a single-threaded run is the figure of an unloaded
+    core), and the components' share of the wall time [s]."""
+    coupler.advance()  # warm-up (compilation, first factorisations)
+    best, best_cpu, share = np.inf, np.inf, {}
+    for _ in range(REPEATS):
+        n0 = len(coupler.records)
+        start, cpu = time.perf_counter(), time.process_time()
+        for _ in range(steps):
+            coupler.advance()
+        wall = (time.perf_counter() - start) / steps
+        best_cpu = min(best_cpu, (time.process_time() - cpu) / steps)
+        if wall < best:
+            best = wall
+            share = {}
+            for r in coupler.records[n0:]:
+                for name, w in r.wall.items():
+                    share[name] = share.get(name, 0.0) + w / steps
+    return best, share, best_cpu
+
+
+def case(target, edge, resolution, steps, substeps):
+    """One packing: built once; each timing drives a fresh coupler over the same components
+    (re-initialised by its initial exchange)."""
+    from cosim.build import build_coupler, build_run
+
+    t0 = time.process_time()
+    run = build_run(scene(edge, resolution, 1e-7))
+    build_time = time.process_time() - t0
+    print(f"built {run.specimen.n_particles} spheres, {run.mesh.n_cells} cells in {build_time:.1f} s CPU", flush=True)
+    dem = next(c for c in run.components if c.name == "mechanics")
+    out = {"spheres": run.specimen.n_particles, "cells": run.mesh.n_cells, "pores": run.mesh.n_vp,
+           "bonds": len(run.specimen.bonds), "build": build_time}
+    for key, k in (("yade", 1), ("sub", substeps)):
+        coupler = build_coupler(scene(edge, resolution, 1e-7), run)
+        coupler.initialize()
+        dt_dem = dem.max_dt()
+        out.setdefault("dt_dem", dt_dem)
+        coupler.dt = k * coupler.safety * dt_dem * (1.0 - 1e-9)  # k DEM sub-steps of safety x max_dt
+        out[key] = timed(coupler, steps if k == 1 else max(1, steps // 5))
+        print(f"  {key}: {out[key]}", flush=True)
+        out[key + "_substeps"] = dict(coupler.records[-1].substeps)
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
+    parser.add_argument("--steps", type=int, default=10, help="macro steps per timed chunk (YADE-like step)")
+    parser.add_argument("--substeps", type=int, default=100, help="DEM steps per macro step of the sub-cycled step")
+    parser.add_argument("--resolution", type=int, default=8)
+    args = parser.parse_args(argv)
+    peer = {2_000: 17.5e-3, 9_000: 122e-3}
+    rows = []
+    for t in args.sizes:
+        rows.append(case(t, SIZES[t], args.resolution, args.steps, args.substeps))
+        print(f"case {t}: {rows[-1]}", flush=True)
+    print(f"coupled step (dem + vpn_implicit + thermal.fvm, Lie), single thread, best of {REPEATS} chunks; "
+          f"YADE 2023.02a FlowEngine + ThermalEngine: 17.5 / 122 ms per step")
+    print("| spheres | bonds | cells | pores | DEM dt [s] | YADE-like step, wall (CPU) [ms] | YADE [ms] | speed-up (CPU) | "
+          f"sub-cycled macro step ({args.substeps} DEM steps), wall (CPU) [ms] | per DEM sub-step, CPU [ms] | "
+          "specimen + mesh + components [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for t, r in zip(args.sizes, rows):
+        (y, _, y_cpu), (sub, _, sub_cpu) = r["yade"], r["sub"]
+        ref = peer.get(t, float("nan"))
+        print(f"| {r['spheres']} | {r['bonds']} | {r['cells']} | {r['pores']} | {r['dt_dem']:.3g} | {y * 1e3:.1f} ({y_cpu * 1e3:.1f}) | "
+              f"{ref * 1e3:.1f} | {ref / y_cpu:.2f}x | {sub * 1e3:.1f} ({sub_cpu * 1e3:.1f}) | {sub_cpu / args.substeps * 1e3:.3f} | "
+              f"{r['build']:.1f} |")
+    print("\nwhere the time of one YADE-like step goes [ms] (component wall times include receive + publish):")
+    for t, r in zip(args.sizes, rows):
+        y, share, _ = r["yade"]
+        rest = y - sum(share.values())
+        print(f"  {r['spheres']} spheres: " + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in share.items())
+              + f", coupler (mesh motion, checks) {rest * 1e3:.1f}; sub-steps {r['yade_substeps']}")
+        y2, share2, _ = r["sub"]
+        print(f"  {r['spheres']} spheres, sub-cycled: " + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in share2.items())
+              + f", coupler {(y2 - sum(share2.values())) * 1e3:.1f}; sub-steps {r['sub_substeps']}")
+
+
+if __name__ == "__main__":
+    main()
