@@ -261,7 +261,7 @@ class BalanceMonitor:
         self._pending.clear()
 
     def attach(self):
-        """Call after ``coupler.initialize()`` (or let :meth:`progress` do it): the initial masses."""
+        """Call after ``coupler.initialize()`` and before the first step: the initial masses and E(0)."""
         self._start()
         return self
 
