@@ -24,7 +24,8 @@ from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
 from cosim.mesh.remap import correct_total
 from solvers.thermal.options import ThermalOptions
-from solvers.thermal.properties import fluid_cell_properties, homogenised_fluid, solid_cell_properties
+from solvers.thermal.properties import (fluid_cell_properties, homogenised_fluid, solid_cell_properties,
+                                        solid_density_factor, particle_solid_volumes)
 from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
@@ -90,6 +91,7 @@ class ThermalComponentBase:
         materials = getattr(self.context, "materials", None) or []
         specimen = getattr(self.context, "specimen", None)
         lam, rho_c = solid_cell_properties(mesh, materials, None if specimen is None else specimen.material)
+        rho_c *= solid_density_factor(mesh, getattr(self, "_reference_volumes", None))  # each sphere keeps its mass
         f = opt.fluid
         if self._fluid_state is not None and len(self._fluid_state[0]) == mesh.n_vp:
             fraction, rho_l, rho_g = self._fluid_state
@@ -108,6 +110,8 @@ class ThermalComponentBase:
 
     def initialize(self, mesh, fields) -> None:
         self.mesh = mesh
+        # each particle's solid volume at which the materials' densities hold (it keeps its mass after)
+        self._reference_volumes = particle_solid_volumes(mesh) if np.any(mesh.cell_kind != FLUID) else None
         self._geometry = (mesh.nodes, mesh.volumes)
         self.receive(fields)
         self._rebuild()
@@ -195,11 +199,14 @@ class ThermalComponentBase:
         # the heat capacity of the unknowns at the last rebuild (with the fluid properties received
         # then): the next move of the mesh rescales the temperatures from it (each unknown keeps its heat)
         fluid = None if self._fluid_state is None else [np.array(a) for a in self._fluid_state]
-        return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid}
+        return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
+                "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy()}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
         self.time = state["time"]
+        if state.get("reference_volumes") is not None:
+            self._reference_volumes = np.array(state["reference_volumes"], dtype=np.float64)
         fluid = state.get("fluid")
         if fluid is not None and (self._fluid_state is None
                                   or any(not np.array_equal(a, b) for a, b in zip(fluid, self._fluid_state))):

@@ -95,6 +95,40 @@ def solid_for_targets(porosity, target: EffectiveProperties, fluid_conductivity,
     return values["thermal_conductivity"], values["heat_capacity"], values["density"]
 
 
+def particle_solid_volumes(mesh, n_particles: int | None = None) -> np.ndarray:
+    """Per particle, the volume of its SOLID cells (P,) [m^3]."""
+    solid = mesh.cell_kind == SOLID
+    n = int(mesh.cell_particle[solid].max()) + 1 if n_particles is None and np.any(solid) else int(n_particles or 0)
+    return np.bincount(mesh.cell_particle[solid], weights=mesh.volumes[solid], minlength=n)
+
+
+def solid_density_factor(mesh, reference_volumes) -> np.ndarray:
+    r"""Per cell, the factor on the solid density that keeps each particle's mass as its cells change volume.
+
+    A sphere that shrinks or swells (thermally, :math:`r = r_0 (1 + \beta (T - T_{ref}))`) keeps its
+    mass: its density is :math:`\rho_0 V_{p,0} / V_p` with :math:`V_p` the volume of its solid cells
+    now and :math:`V_{p,0}` at the start, so the heat capacity :math:`\rho c_p V_p` of the particle
+    does not change, through a motion and through a remesh. (At a fixed :math:`\rho c_p` a sphere
+    cooled by 1 K with :math:`\beta = 8.3 \cdot 10^{-4}` /K loses 0.25% of its volume and would be
+    reheated by 0.25% of its absolute temperature, 0.9 K at 370 K.)
+
+    ``reference_volumes`` (P,) [m^3]: :func:`particle_solid_volumes` of the initial mesh. Returns
+    :math:`V_{p,0} / V_p` in SOLID cells and 1 elsewhere (everywhere when ``reference_volumes`` is None).
+    """
+    factor = np.ones(mesh.n_cells)
+    if reference_volumes is None:
+        return factor
+    ref = np.asarray(reference_volumes, dtype=np.float64)
+    now = particle_solid_volumes(mesh, len(ref))
+    if len(now) != len(ref):
+        return factor
+    solid = mesh.cell_kind == SOLID
+    p = mesh.cell_particle[solid]
+    ok = (ref[p] > 0) & (now[p] > 0)
+    factor[solid] = np.where(ok, ref[p] / np.where(ok, now[p], 1.0), 1.0)
+    return factor
+
+
 def solid_cell_properties(mesh, materials, specimen_material=None):
     """Conductivity [W/(m K)] and volumetric heat capacity rho c_p [J/(m^3 K)] of every SOLID cell
     from its particle's material, as (M,) arrays (NaN in fluid cells).
