@@ -1,0 +1,279 @@
+r"""The paper's thermal contraction test (Krzaczek & Tejchman, §4): a bonded bar with fixed ends cooled until it cracks.
+
+The scene (scenarios/thermal_contraction_bar.toml, where the conditions are derived) is the §3 bar
+with 80% water / 20% air in its pores, both end layers of spheres fixed (no translation, no
+rotation), cooled from both ends; the spheres shrink as :math:`r = r_0 (1 + \beta (T - T_{ref}))`
+with :math:`\beta = 8.3 \cdot 10^{-4}` 1/K, the fixed ends keep the bar from shortening and its
+bonds go into tension. A fixed-end chain cracks when its mean cooling reaches
+:math:`\Delta T = T / (2 E_c \beta)` (tests/solvers/mechanics), here 26 MPa / (2 x 11 GPa x 8.3e-4)
+= 1.42 K: the crack timing tests the thermal field.
+
+:func:`report` reads the run file and computes, next to the paper's values:
+
+- **broken bonds** in tension and in shear over time (``assembly.broken_bonds_*``);
+- **the macro-crack**: broken bonds between spheres that are not both in a fixed end layer, binned
+  along z in windows of one median diameter; the crack is the window with most of them, its
+  **time** the first frame at which that window holds half of its final count, its **position**
+  the distance of the window centre from the nearer end (paper: one tensile crack near the top edge);
+- **d50**: twice the median sphere radius at the start and at the end (paper 6.032 -> 5.837 mm,
+  3.2%; the initial temperature is inferred from it in the TOML, so its change is not a
+  prediction) and the diameter reduction per sphere along the bar (paper: smallest mid-bar);
+- **temperature**: the highest sphere temperature at the end and its z (paper 333.44 K near the
+  crack edge), the centre line (spheres within one d50 of the axis) and the mid-section (spheres
+  within d50/2 of the plane x = centre);
+- **pore pressure** in the damaged zone: the pores of the last mesh within d50/2 of the crack
+  plane, their lowest and their volume-mean pressure at the end, and their drop from the
+  initial 0.1 MPa (paper: 0.0116 MPa, 0.0884 below the initial).
+
+PNGs: ``<run>_diameter.png``, ``<run>_temperature.png``, ``<run>_broken_bonds.png``, ``<run>_pressure.png``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+PAPER = {"d50_initial": 6.032e-3, "d50_final": 5.837e-3, "max_temperature": 333.44, "crack_pressure": 0.0116e6,
+         "pressure_drop": 0.0884e6}
+
+
+def end_layer_spheres(z, radius, z_min, z_max) -> np.ndarray:
+    """Spheres reaching into the layer of one largest radius at either end (the DEM's fixed groups)."""
+    thickness = float(np.max(radius))
+    return (z - radius <= z_min + thickness) | (z + radius >= z_max - thickness)
+
+
+def macro_crack(bonds, positions0, radius0, states, times, box) -> dict:
+    """The window of one median diameter along z holding the most broken bonds not within the fixed ends.
+
+    ``bonds`` (B, 2), ``positions0`` (P, 3) and ``radius0`` (P,) of the initial packing, ``states``
+    (F, B) bond states per frame (0 intact, 1 tension, 2 shear), ``times`` (F,). Returns its
+    centre z [m], distance from the nearer end [m], time [s] and the broken counts in it.
+    """
+    z_min, z_max = box[0][2], box[1][2]
+    ends = end_layer_spheres(positions0[:, 2], radius0, z_min, z_max)
+    free = ~(ends[bonds[:, 0]] & ends[bonds[:, 1]])
+    mid = 0.5 * (positions0[bonds[:, 0], 2] + positions0[bonds[:, 1], 2])
+    width = 2.0 * float(np.median(radius0))
+    final = (states[-1] != 0) & free
+    centres = np.linspace(z_min + width / 2, z_max - width / 2, 200)
+    counts = np.array([np.count_nonzero(final & (np.abs(mid - c) <= width / 2)) for c in centres])
+    k = int(np.argmax(counts))
+    zc = float(centres[k])
+    inside = free & (np.abs(mid - zc) <= width / 2)
+    per_frame = np.count_nonzero((states != 0) & inside[None, :], axis=1)
+    half = np.flatnonzero(per_frame >= max(1, per_frame[-1] / 2))
+    return dict(z=zc, from_end=min(zc - z_min, z_max - zc), width=width,
+                time=float(times[half[0]]) if len(half) and per_frame[-1] else float("nan"),
+                tension=int(np.count_nonzero(inside & (states[-1] == 1))),
+                shear=int(np.count_nonzero(inside & (states[-1] == 2))),
+                free_broken=int(np.count_nonzero(final)), mid=mid, free=free)
+
+
+def last_mesh_pores(data):
+    """Centroids (n_vp, 3) [m] and volumes (n_vp,) [m^3] of the fluid cells of the last frame's mesh."""
+    epoch = int(data["frame_epoch"][-1])
+    mesh = data["mesh"][epoch]
+    fluid = mesh["cell_kind"] == 0
+    p = mesh["nodes"][mesh["cells"][fluid]]
+    vol = np.abs(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]))) / 6.0
+    return p.mean(axis=1), vol
+
+
+def analyse(data: dict, bonds: np.ndarray, box) -> dict:
+    """The §4 numbers from a run file read by :func:`cosim.io.read_run` (see the module docstring)."""
+    f = data["fields"]
+    t = data["time"]
+    x0, x1 = f["particle.position"][0], f["particle.position"][-1]
+    r0, r1 = f["particle.radius"][0], f["particle.radius"][-1]
+    temp = f["particle.temperature"][-1]
+    crack = macro_crack(bonds, x0, r0, f["bond.state"], t, box)
+    d50 = 2.0 * float(np.median(r0))
+    centre = 0.5 * (np.asarray(box[0]) + np.asarray(box[1]))
+    axis = np.hypot(x1[:, 0] - centre[0], x1[:, 1] - centre[1]) <= d50
+    k = int(np.argmax(temp))
+    pressure = f["vp.pressure"][-1]
+    pores, volumes = last_mesh_pores(data)
+    n_vp = len(volumes)
+    pressure = pressure[:n_vp]
+    zone = np.abs(pores[:, 2] - crack["z"]) <= crack["width"] / 2
+    p_initial = float(np.nanmean(f["vp.pressure"][0]))
+    zone_mean = float(np.average(pressure[zone], weights=volumes[zone])) if np.any(zone) else float("nan")
+    return dict(
+        time=t, broken_tension=f["assembly.broken_bonds_tension"].ravel(), broken_shear=f["assembly.broken_bonds_shear"].ravel(),
+        crack=crack, d50_initial=d50, d50_final=2.0 * float(np.median(r1)),
+        reduction=1.0 - r1 / r0, z=x1[:, 2] - box[0][2], x=x1, temperature=temp,
+        max_temperature=float(temp[k]), max_temperature_z=float(x1[k, 2] - box[0][2]),
+        centre_line=(x1[axis, 2] - box[0][2], temp[axis]), mid_section=np.abs(x1[:, 0] - centre[0]) <= d50 / 2,
+        pores=pores, pressure=pressure, zone=zone, initial_pressure=p_initial,
+        zone_min_pressure=float(np.min(pressure[zone])) if np.any(zone) else float("nan"), zone_mean_pressure=zone_mean,
+        min_pressure_over_time=np.nanmin(f["vp.pressure"], axis=1))
+
+
+def table(result: dict) -> str:
+    c = result["crack"]
+    rows = [
+        ("macro-crack: distance from the nearer end [mm]", "near the top edge", f"{c['from_end'] * 1e3:.1f} (z = {c['z'] * 1e3:.1f})"),
+        ("macro-crack: time it formed [s]", "-", f"{c['time']:.4g}"),
+        ("broken bonds in the crack window, tension / shear", "tension", f"{c['tension']} / {c['shear']}"),
+        ("broken bonds in all, tension / shear", "-", f"{int(result['broken_tension'][-1])} / {int(result['broken_shear'][-1])}"),
+        ("d50 initial [mm] (the §3 packing)", "6.032", f"{result['d50_initial'] * 1e3:.3f}"),
+        ("d50 final [mm]", "5.837", f"{result['d50_final'] * 1e3:.3f}"),
+        ("d50 relative reduction [%]", f"{(1 - 5.837 / 6.032) * 100:.2f}",
+         f"{(1 - result['d50_final'] / result['d50_initial']) * 100:.2f}"),
+        ("highest sphere temperature at the end [K]", "333.44", f"{result['max_temperature']:.2f} (z = {result['max_temperature_z'] * 1e3:.1f} mm)"),
+        ("lowest pore pressure in the crack zone [MPa]", "0.0116", f"{result['zone_min_pressure'] / 1e6:.4f}"),
+        ("mean pore pressure in the crack zone [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
+        ("drop of the crack-zone mean from the initial [MPa]", "0.0884", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
+    ]
+    w = max(len(r[0]) for r in rows)
+    lines = [f"{'quantity':<{w}}  {'paper':>18}  here"]
+    lines += [f"{a:<{w}}  {b:>18}  {c_}" for a, b, c_ in rows]
+    return "\n".join(lines)
+
+
+def plot(result: dict, stem: Path) -> list[Path]:
+    """The four PNGs of the module docstring."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    zc = result["crack"]["z"] * 1e3 - 0.0
+
+    def save(fig, name):
+        path = stem.with_name(f"{stem.name}_{name}.png")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    sc = ax.scatter(result["reduction"] * 100, result["z"] * 1e3, c=result["x"][:, 0] * 1e3, s=10, cmap="viridis")
+    ax.axhline(zc, color="C3", lw=0.8, ls="--", label="macro-crack window")
+    ax.set_xlabel("diameter reduction 1 - d/d0 [%]")
+    ax.set_ylabel("z [mm]")
+    fig.colorbar(sc, ax=ax, label="x [mm]")
+    ax.legend(loc="best", fontsize=8)
+    save(fig, "diameter")
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4.5))
+    mid = result["mid_section"]
+    sc = a1.scatter(result["x"][mid, 1] * 1e3, result["z"][mid] * 1e3, c=result["temperature"][mid], s=25, cmap="inferno")
+    fig.colorbar(sc, ax=a1, label="sphere temperature [K]")
+    a1.set_xlabel("y [mm]")
+    a1.set_ylabel("z [mm]")
+    a1.set_title("mid-section (|x - x_c| < d50/2)")
+    z, temp = result["centre_line"]
+    order = np.argsort(z)
+    a2.plot(temp[order], z[order] * 1e3, "o-", ms=3)
+    a2.axhline(zc, color="C3", lw=0.8, ls="--")
+    a2.set_xlabel("sphere temperature [K]")
+    a2.set_ylabel("z [mm]")
+    a2.set_title("centre line (spheres within d50 of the axis)")
+    save(fig, "temperature")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    t = np.maximum(result["time"], 1e-6)
+    ax.semilogx(t, result["broken_tension"], label="tension")
+    ax.semilogx(t, result["broken_shear"], label="shear")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("broken bonds")
+    ax.legend()
+    save(fig, "broken_bonds")
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
+    a1.scatter(result["pressure"] / 1e6, result["pores"][:, 2] * 1e3 - 0.0, s=2, alpha=0.5)
+    a1.axhline(zc, color="C3", lw=0.8, ls="--")
+    a1.set_xlabel("pore pressure at the end [MPa]")
+    a1.set_ylabel("z [mm]")
+    a2.semilogx(t, result["min_pressure_over_time"] / 1e6)
+    a2.set_xlabel("time [s]")
+    a2.set_ylabel("lowest pore pressure [MPa]")
+    save(fig, "pressure")
+    return paths
+
+
+def report(path, scene) -> dict:
+    """After ``cosim run scenarios/thermal_contraction_bar.toml``: the table next to the paper and the PNGs."""
+    from cosim.build import build_specimen
+    from cosim.io import read_run
+
+    data = read_run(path)
+    specimen = build_specimen(scene)  # deterministic: the run's bonds and box
+    result = analyse(data, np.asarray(specimen.bonds, dtype=np.int64), specimen.box)
+    result["pngs"] = plot(result, Path(path).with_suffix(""))
+    print(table(result))
+    print("wrote " + ", ".join(str(p) for p in result["pngs"]))
+    return result
+
+
+def run_coupled(scene_path, overrides=(), on_step=None, on_start=None):
+    """Build ``scene_path`` with ``overrides`` (``key=value``) and run it to its end in memory; returns the coupler.
+
+    ``on_start(coupler)`` after the initial exchange, ``on_step(coupler, record)`` after every macro step."""
+    from cosim.run import build
+    from cosim.scene import load_scene
+
+    scene = load_scene(scene_path, list(overrides))
+    _, coupler = build(scene)
+    coupler.initialize()
+    if on_start is not None:
+        on_start(coupler)
+    coupler.run(float(scene.time.end), on_step)
+    return coupler
+
+
+def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
+    """The same scene run to ``end`` [s] with the DEM quasi-static and dynamic: the quasi-static error.
+
+    Returns per mode the broken bonds (tension, shear), the assembly's zz stress [Pa], the positions,
+    and the differences: positions (largest and RMS [m], and relative to the largest displacement of
+    the dynamic run), stress, broken bonds.
+    """
+    import time
+
+    out = {}
+    for mode in ("quasi_static", "dynamic"):
+        start = time.perf_counter()
+        c = run_coupled(scene_path, [f"time.end={end}", f"mechanics.mode={mode}", *extra])
+        mech = next(comp for comp in c.components if comp.name == "mechanics")
+        out[mode] = dict(broken=mech.broken_bond_counts(), stress=float(mech.stress()[2, 2]),
+                         positions=mech.positions.copy(), initial=mech._x0.copy(), wall=time.perf_counter() - start,
+                         bond_state=mech.bond_state)
+    q, d = out["quasi_static"], out["dynamic"]
+    diff = np.linalg.norm(q["positions"] - d["positions"], axis=1)
+    moved = np.linalg.norm(d["positions"] - d["initial"], axis=1)
+    out["position_max"] = float(diff.max())
+    out["position_rms"] = float(np.sqrt(np.mean(diff**2)))
+    out["dynamic_displacement_max"] = float(moved.max())
+    out["bonds_differing"] = int(np.count_nonzero(q["bond_state"] != d["bond_state"]))
+    return out
+
+
+def main(argv=None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description="§4 thermal contraction: quasi-static vs dynamic DEM on a shortened run")
+    parser.add_argument("--scene", default=str(Path(__file__).with_suffix(".toml")))
+    parser.add_argument("--end", type=float, default=0.01, help="shortened run [s]")
+    parser.add_argument("--set", action="append", default=[], help="extra scene override key=value")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    r = compare_mechanics_modes(args.scene, args.end, args.set)
+    for mode in ("quasi_static", "dynamic"):
+        m = r[mode]
+        print(f"{mode:>12}: broken tension/shear {m['broken'][0]}/{m['broken'][1]}, stress_zz {m['stress'] / 1e6:.4g} MPa, "
+              f"wall {m['wall']:.1f} s")
+    print(f"positions: largest difference {r['position_max'] * 1e6:.3g} um, RMS {r['position_rms'] * 1e6:.3g} um "
+          f"(largest dynamic displacement {r['dynamic_displacement_max'] * 1e6:.3g} um); "
+          f"bonds in a different state: {r['bonds_differing']}")
+
+
+if __name__ == "__main__":
+    main()

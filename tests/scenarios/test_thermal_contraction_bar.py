@@ -1,0 +1,70 @@
+"""The §4 thermal contraction scene, shrunk: a 8 x 8 x 16 mm bar of the same packing rule, 10 ms.
+
+scenarios/thermal_contraction_bar.toml with a shorter bar (about 150 spheres), a coarser mesh and
+10 ms of cooling (the crack of a fixed-end bar comes when its mean cooling reaches
+T / (2 E_c beta) = 1.42 K; the mean cooling of a bar held at its ends grows as sqrt(t) / L, so on
+16 mm it comes ~10x sooner than on 50 mm). What is checked, from the physics:
+- the bar cracks, in tension (broken bonds between free spheres, tension not shear);
+- the crack's pores lose pressure: below the initial 0.1 MPa and below the median pore;
+- each phase's mass of the whole coupled run (pores closed to flow on every face, remeshes remapped
+  conservatively) is conserved to 1e-10 relative.
+An energy balance of the whole run is not checked: the held ends exchange heat at a rate the
+thermal component does not publish (its total energy alone is not conserved).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios.thermal_contraction_bar import end_layer_spheres, macro_crack, run_coupled
+
+SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
+SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.01", "coupling.dt_max=0.002"]
+
+
+@pytest.fixture(scope="module")
+def cracked():
+    masses = []
+
+    def on_step(c, record):
+        masses.append(next(x for x in c.components if x.name == "hydraulics").total_masses())
+
+    c = run_coupled(SCENE, SHRUNK, on_step, lambda c: on_step(c, None))
+    mech = next(x for x in c.components if x.name == "mechanics")
+    hyd = next(x for x in c.components if x.name == "hydraulics")
+    return c, mech, hyd, masses
+
+
+def test_the_bar_cracks_in_tension(cracked):
+    c, mech, _, _ = cracked
+    x0, r0 = mech._x0, mech._r0
+    bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
+    state = mech.bond_state
+    ends = end_layer_spheres(x0[:, 2], r0, c.mesh.box[0][2], c.mesh.box[1][2])
+    free = ~(ends[bonds[:, 0]] & ends[bonds[:, 1]])
+    tension, shear = np.count_nonzero(free & (state == 1)), np.count_nonzero(free & (state == 2))
+    # a crack across the bar breaks at least one bond per sphere of a cross-section (~10 here)
+    assert tension >= 5, (tension, shear)
+    assert tension > 3 * shear, (tension, shear)  # tension-driven: a few shear breaks at the crack tip at most
+
+
+def test_the_crack_pores_lose_pressure(cracked):
+    c, mech, hyd, _ = cracked
+    bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
+    crack = macro_crack(bonds, mech._x0, mech._r0, mech.bond_state[None, :], np.array([c.time]), c.mesh.box)
+    z = c.mesh.centroids[c.mesh.fluid_cells, 2]
+    zone = np.abs(z - crack["z"]) <= crack["width"] / 2
+    p = hyd.pressure
+    assert np.any(zone)
+    # the crack opens pore volume in a closed bar: its pores fall below the start and below the
+    # median pore (cooling alone lowers every two-phase pore a little, colder ends more)
+    assert np.mean(p[zone]) < 1e5 and np.mean(p[zone]) < np.median(p), (np.mean(p[zone]), np.median(p))
+
+
+def test_each_phase_mass_is_conserved(cracked):
+    _, _, _, masses = cracked
+    m = np.array(masses)
+    # 1e-10 relative: closed faces, flux-form balances and conservative remaps (round-off ~1e-15 per step)
+    assert np.abs(m[:, 0] / m[0, 0] - 1).max() < 1e-10
+    assert np.abs(m[:, 1] / m[0, 1] - 1).max() < 1e-10
