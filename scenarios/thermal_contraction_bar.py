@@ -111,7 +111,18 @@ def analyse(data: dict, bonds: np.ndarray, box) -> dict:
         centre_line=(x1[axis, 2] - box[0][2], temp[axis]), mid_section=np.abs(x1[:, 0] - centre[0]) <= d50 / 2,
         pores=pores, pressure=pressure, zone=zone, initial_pressure=p_initial,
         zone_min_pressure=float(np.min(pressure[zone])) if np.any(zone) else float("nan"), zone_mean_pressure=zone_mean,
-        min_pressure_over_time=np.nanmin(f["vp.pressure"], axis=1))
+        min_pressure_over_time=np.nanmin(f["vp.pressure"], axis=1),
+        advective_bound=advective_heat_bound(f))
+
+
+def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span: float = 38.95) -> float:
+    """Largest over frames of ``sum |M| c_l dT`` [W]: all channel mass fluxes carrying water across the
+    whole cooling ``dT`` (an upper bound of the advective heat flow the scene leaves out)."""
+    total = 0.0
+    for name in ("channel.mass_flux", "contact_channel.mass_flux"):
+        if name in fields:
+            total = total + np.nansum(np.abs(fields[name]), axis=1)
+    return float(np.max(total * heat_capacity * temperature_span)) if np.ndim(total) else 0.0
 
 
 def table(result: dict) -> str:
@@ -129,6 +140,7 @@ def table(result: dict) -> str:
         ("lowest pore pressure in the crack zone [MPa]", "0.0116", f"{result['zone_min_pressure'] / 1e6:.4f}"),
         ("mean pore pressure in the crack zone [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
         ("drop of the crack-zone mean from the initial [MPa]", "0.0884", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
+        ("advective heat flow bound sum |M| c_l dT [W] (left out)", "-", f"{result['advective_bound']:.3g}"),
     ]
     w = max(len(r[0]) for r in rows)
     lines = [f"{'quantity':<{w}}  {'paper':>18}  here"]

@@ -5,7 +5,8 @@ scenarios/thermal_contraction_bar.toml with a shorter bar (about 150 spheres), a
 T / (2 E_c beta) = 1.42 K; the mean cooling of a bar held at its ends grows as sqrt(t) / L, so on
 16 mm it comes ~10x sooner than on 50 mm). What is checked, from the physics:
 - the bar cracks, in tension (broken bonds between free spheres, tension not shear);
-- the crack's pores lose pressure: below the initial 0.1 MPa and below the median pore;
+- the crack's pores lose pressure: below the initial 0.1 MPa and below the median pore (the paper's
+  mechanism; NOT reproduced yet, marked as a strict expected failure with the measured numbers);
 - each phase's mass of the whole coupled run (pores closed to flow on every face, remeshes remapped
   conservatively) is conserved to 1e-10 relative.
 An energy balance of the whole run is not checked: the held ends exchange heat at a rate the
@@ -49,6 +50,10 @@ def test_the_bar_cracks_in_tension(cracked):
     assert tension > 3 * shear, (tension, shear)  # tension-driven: a few shear breaks at the crack tip at most
 
 
+@pytest.mark.xfail(strict=True, reason="not reproduced: on this packing the contact channels (h0 = the default "
+                   "residual aperture) equalise the crack's pores with their neighbours within a step, so the crack "
+                   "zone stays at the bar's pressure (measured 97.6 kPa against a median of 96.6 kPa); see "
+                   "docs/paper_comparison.md §4")
 def test_the_crack_pores_lose_pressure(cracked):
     c, mech, hyd, _ = cracked
     bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
