@@ -110,8 +110,10 @@ class ThermalComponentBase:
 
     def initialize(self, mesh, fields) -> None:
         self.mesh = mesh
-        # each particle's solid volume at which the materials' densities hold (it keeps its mass after)
-        self._reference_volumes = particle_solid_volumes(mesh) if np.any(mesh.cell_kind != FLUID) else None
+        # on a packing mesh, each sphere's solid volume at which the materials' densities hold (the
+        # sphere keeps its mass after); a mesh without spheres keeps rho c_p per volume
+        packing = getattr(mesh, "sphere_radii", None) is not None and np.any(mesh.cell_kind != FLUID)
+        self._reference_volumes = particle_solid_volumes(mesh) if packing else None
         self._geometry = (mesh.nodes, mesh.volumes)
         self.receive(fields)
         self._rebuild()
