@@ -116,8 +116,9 @@ def analyse(data: dict, bonds: np.ndarray, box) -> dict:
 
 
 def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span: float = 38.95) -> float:
-    """Largest over frames of ``sum |M| c_l dT`` [W]: all channel mass fluxes carrying water across the
-    whole cooling ``dT`` (an upper bound of the advective heat flow the scene leaves out)."""
+    """Largest over frames of ``sum |M| c_l dT`` [W]: every channel's mass flux carrying water across the
+    whole cooling ``dT`` (a loose upper bound of the advective heat flow the scene leaves out: most of
+    these fluxes join pores at nearly one temperature)."""
     total = 0.0
     for name in ("channel.mass_flux", "contact_channel.mass_flux"):
         if name in fields:
@@ -140,7 +141,7 @@ def table(result: dict) -> str:
         ("lowest pore pressure in the crack zone [MPa]", "0.0116", f"{result['zone_min_pressure'] / 1e6:.4f}"),
         ("mean pore pressure in the crack zone [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
         ("drop of the crack-zone mean from the initial [MPa]", "0.0884", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
-        ("advective heat flow bound sum |M| c_l dT [W] (left out)", "-", f"{result['advective_bound']:.3g}"),
+        ("loose bound of the advection left out, sum |M| c_l 39 K [W]", "-", f"{result['advective_bound']:.3g}"),
     ]
     w = max(len(r[0]) for r in rows)
     lines = [f"{'quantity':<{w}}  {'paper':>18}  here"]
