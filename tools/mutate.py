@@ -74,8 +74,8 @@ ADVECTION = (T + "test_thermal_advection_tvd.py", T + "test_thermal_open_bar.py"
 CONTACTS = ("tests/solvers/hydraulics/test_contact_channels.py",)
 TWO_PHASE_TESTS = ("tests/solvers/hydraulics/test_implicit_two_phase.py",)
 BOUNDARY_FLUX = ("tests/solvers/hydraulics/test_boundary_flux.py", "tests/solvers/hydraulics/test_implicit_two_phase.py")
-SCHEMES = ("tests/couplers/test_schemes.py",)
-ADAPTIVE = ("tests/couplers/test_adaptive.py",)
+SCHEMES = ("tests/couplers/test_schemes.py", T + "test_coupler_relaxation_and_step_size.py")
+ADAPTIVE = ("tests/couplers/test_adaptive.py", T + "test_coupler_relaxation_and_step_size.py")
 
 M = Mutant
 MUTANTS = [
