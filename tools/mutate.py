@@ -289,7 +289,8 @@ def run_mutant(mutant: Mutant, timeout: float, baseline: bool) -> dict:
 def markdown(results) -> str:
     rows = ["| mutant | file | change | outcome | tests | s |", "|---|---|---|---|---|---|"]
     for mutant, r in results:
-        change = f"`{mutant.original.strip()[:60]}` → `{mutant.replacement.strip()[:60]}`".replace("|", "\\|")
+        change = f"`{mutant.original.strip()[:60]}` → `{mutant.replacement.strip()[:60]}`"
+        change = change.replace("|", "\\|").replace("\n", "\\n")  # one table row per mutant
         tests = ", ".join(t.split("/")[-1] for t in mutant.tests)
         rows.append(f"| {mutant.id} | {mutant.file} | {change} | {r['outcome']} | {tests} | {r['seconds']:.0f} |")
     counts = {}
