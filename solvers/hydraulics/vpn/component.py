@@ -36,6 +36,7 @@ raises :class:`cosim.component.StepFailed` with the state unchanged.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 
 import numpy as np
@@ -132,12 +133,19 @@ class VirtualPoreNetwork:
         self._held_rho_p = self.gas.density(P, T) if self.phases != "liquid" else np.zeros(len(P))
         self._held_mu_q = self.liquid.dynamic_viscosity(P, T)
         self._held_mu_p = self.gas.dynamic_viscosity(P, T)
+        self._geometry_digest = None  # a new mesh: refresh in full
         self._refresh_geometry()
         self._reset_average()
 
     def _refresh_geometry(self) -> None:
+        """Channels and held half-channels at the mesh's current nodes and spheres (recomputed only
+        when those have changed since the last refresh: the contact sheets' geometry is costly)."""
         self._cached_rates = None
         m, gamma, aperture = self.mesh, self.options.gamma, self.options.aperture
+        key = _geometry_digest(m)
+        if key == getattr(self, "_geometry_digest", None):
+            return
+        self._geometry_digest = key
         self.channels = network_channels(m, self.options, self._reference)
         self._L, self._h, self._b = self.channels.length, self.channels.aperture, self.channels.width
         self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
@@ -486,3 +494,13 @@ class VirtualPoreNetwork:
     def total_masses(self) -> tuple[float, float]:
         """Total liquid and gas mass in the pores [kg]."""
         return float(self.liquid_mass.sum()), float(self.gas_mass.sum())
+
+
+def _geometry_digest(mesh) -> tuple:
+    """Identifies what the channel geometry depends on between remeshes (a new topology rebinds the
+    network): the mesh object, its nodes and its spheres (a digest of their bytes)."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (mesh.nodes, mesh.sphere_centres, mesh.sphere_radii):
+        if a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    return id(mesh), mesh.cells.shape, h.hexdigest()
