@@ -25,7 +25,10 @@ relaxation time, ~3e-12 s on a packing mesh).
 
 Newton (:mod:`.implicit_two_phase_algebra`): each update solves first the pressure system (the
 Jacobian without the upwind conductances' derivatives, reduced to one volume balance per pore,
-:func:`.implicit_two_phase_algebra.pressure_newton_update`); if an iteration does not cut the
+:func:`.implicit_two_phase_algebra.pressure_newton_update`; its LU is reused over iterations and
+steps as the preconditioner of a GMRES on the current matrix, and refactorised only when that does
+not converge in a few iterations, :func:`.implicit_two_phase_algebra.solve_pressure_system`; the
+factorised matrix is part of the saved state); if an iteration does not cut the
 residual tenfold, the rest of the step uses the full Jacobian (2V x 2V, exact but for
 :math:`\partial\mu/\partial P`; one SuperLU factorisation reused while the residual keeps falling
 tenfold). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
@@ -78,7 +81,7 @@ from solvers.fluids import split_two_phase
 from .component import WRITES as EXPLICIT_WRITES
 from .component import VirtualPoreNetwork
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import (PressureFactor, jacobian, pore_masses, pressure_newton_update,
+from .implicit_two_phase_algebra import (PressureFactor, PressurePattern, jacobian, pore_masses, pressure_newton_update,
                                          two_layer_conductance_slopes, upwind_conductances)
 
 log = logging.getLogger(__name__)
@@ -131,6 +134,14 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self._rate_faces = mass_flow_faces(self.mesh, self.options)
         if not np.array_equal(self.mesh.cell_vp[self.mesh.boundary_cell[self._rate_faces]], self._rate_vp):
             raise RuntimeError("hydraulics: the mass-flow faces do not match boundary_arrays' rate_vp (order changed?)")
+
+    def _pressure_pattern(self) -> PressurePattern:
+        """The pressure matrix's sparsity for the current channels (rebuilt when they change)."""
+        pattern = getattr(self, "_pattern", None)
+        n = len(self.volume)
+        if pattern is None or pattern.key != (n, self._i.tobytes(), self._j.tobytes()):
+            pattern = self._pattern = PressurePattern(n, self._i, self._j)
+        return pattern
 
     def _reset_average(self) -> None:
         c, nb = len(self._i), len(self.mesh.boundary_cell)
@@ -271,7 +282,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                 else:
                     reuse = self._pressure_factor
                     delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
-                                                                          pieces[1], R, reuse=reuse)
+                                                                          pieces[1], R, reuse=reuse,
+                                                                          pattern=self._pressure_pattern())
                     self.pressure_solves += 1
                     self.pressure_factorisations += self._pressure_factor is not reuse
             except RuntimeError as err:  # an exactly singular matrix

@@ -22,6 +22,7 @@ __all__ = [
     "jacobian",
     "pressure_newton_update",
     "pressure_matrix",
+    "PressurePattern",
     "PressureFactor",
     "solve_pressure_system",
 ]
@@ -152,7 +153,8 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
                              shape=(2 * n_pores, 2 * n_pores)).tocsc()
 
 
-def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None):
+def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None,
+                           pattern=None):
     r"""Newton update from the pressure system: the Jacobian without the derivatives of the upwind
     conductances (the terms :math:`(P_i - P_j)\, \partial G/\partial y`, which vanish as the pores
     equilibrate) and of the mass-flow faces' mixture, reduced to one equation per pore.
@@ -174,14 +176,14 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
 
     ``reuse``: a :class:`PressureFactor` of an earlier pressure matrix (an earlier iterate or step)
     to precondition GMRES on this one (:func:`solve_pressure_system`); None factorises afresh.
-    Returns the interleaved update (2V,) and the factor used (the given one or a new one).
+    ``pattern``: the matrix's :class:`PressurePattern` (built if None). Returns the interleaved update (2V,) and the factor used (the given one or a new one).
     """
     i, j, g = channels["i"], channels["j"], channels["g"]
     hv, gb = boundary["vp"], boundary["g"]
     n = n_pores
     gas_ok = np.isfinite(gas_density) & (gas_density > 0.0)
     w = np.stack([1.0 / liquid_density, np.where(gas_ok, 1.0 / np.where(gas_ok, gas_density, 1.0), 0.0)])
-    A = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb)
+    A = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern)
     Rq, Rp = R[0::2], R[1::2]
     dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse)
     gq = dt * g[0]
@@ -193,22 +195,44 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     return delta, factor
 
 
-def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb):
+def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None):
     r"""The volume-balance matrix :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` (V, V) [m^3/Pa] of
-    :func:`pressure_newton_update` (rows weighted by ``w`` (2, V) = 1/rho of each phase), CSC."""
+    :func:`pressure_newton_update` (rows weighted by ``w`` (2, V) = 1/rho of each phase), CSC, on
+    ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None)."""
+    pattern = PressurePattern(n, i, j) if pattern is None else pattern
     capacitance = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
     diag = capacitance.copy()
-    rows, cols, vals = [], [], []
+    vals = []
     for k in (0, 1):
         gk = dt * g[k]
         diag += w[k] * (np.bincount(i, gk, n) + np.bincount(j, gk, n) + np.bincount(hv, dt * gb[k], n))
-        rows += [i, j]
-        cols += [j, i]
         vals += [-w[k][i] * gk, -w[k][j] * gk]
-    rows.append(np.arange(n))
-    cols.append(np.arange(n))
     vals.append(diag)
-    return sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsc()
+    return pattern.matrix(np.concatenate(vals))
+
+
+class PressurePattern:
+    """The CSC sparsity of the pressure matrix of a channel set (pores ``n``, channels ``i -> j``):
+    where each entry of the assembly order (liquid i->j, j->i, gas i->j, j->i, then the diagonal)
+    lands in the CSC data (duplicates, from both phases and parallel channels, are summed), so that
+    a matrix is assembled by one ``bincount`` with no sort."""
+
+    def __init__(self, n, i, j):
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        diag = np.arange(n, dtype=np.int64)
+        rows = np.concatenate([i, j, i, j, diag])
+        cols = np.concatenate([j, i, j, i, diag])
+        unique, self.position = np.unique(cols * n + rows, return_inverse=True)
+        self.n, self.nnz = n, len(unique)
+        self.indices = (unique % n).astype(np.int32)
+        self.indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int32)
+        self.columns = (unique // n).astype(np.int64)
+        self.key = (n, i.tobytes(), j.tobytes())
+
+    def matrix(self, values):
+        """The CSC matrix of ``values`` in assembly order."""
+        data = np.bincount(self.position, values, self.nnz)
+        return sparse.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
 
 class PressureFactor:
@@ -255,7 +279,8 @@ def solve_pressure_system(A, b, reuse=None):
     if reuse is not None and reuse.matrix.shape == A.shape:
         d = 1.0 / np.sqrt(np.abs(A.diagonal()))
         if np.all(np.isfinite(d)):
-            scaled = sparse.diags(d) @ A @ sparse.diags(d)
+            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+            scaled = sparse.csc_matrix((A.data * d[A.indices] * d[columns], A.indices, A.indptr), shape=A.shape)
             y = _preconditioned_gmres(scaled, d * b, lambda v: reuse.lu.solve(v / d) / d, REUSE_RTOL,
                                       REUSE_MAX_ITERATIONS)
             if y is not None:
