@@ -33,8 +33,10 @@ def build_fluids(options: VpnOptions):
 
 def resolve_phases(options: VpnOptions) -> str:
     """"liquid" or "gas" when the initial state and every inflow hold only that phase, else "two_phase"
-    (``options.phases`` other than "auto" is taken as given)."""
+    (``options.phases`` other than "auto" is taken as given, once checked against the initial state
+    and the inflows: ``ValueError`` naming the key that holds the other phase)."""
     if options.phases != "auto":
+        _check_single_phase(options)
         return options.phases
     fractions = {options.initial_liquid_fraction}
     for _, bc in options.boundary.items():
@@ -47,6 +49,23 @@ def resolve_phases(options: VpnOptions) -> str:
     if fractions == {0.0}:
         return "gas"
     return "two_phase"
+
+
+def _check_single_phase(options: VpnOptions) -> None:
+    """A single-phase network ("liquid": liquid fraction 1; "gas": 0) refuses an initial state or an
+    inflow that holds the other phase, in one line naming the key."""
+    if options.phases not in ("liquid", "gas"):
+        return
+    want = 1.0 if options.phases == "liquid" else 0.0
+    allowed = f'phases = "{options.phases}" allows only {want:g} (or set phases = "two_phase" or "auto")'
+    if options.initial_liquid_fraction != want:
+        raise ValueError(f"hydraulics.initial_liquid_fraction = {options.initial_liquid_fraction:g}: {allowed}")
+    for tag, bc in options.boundary.items():
+        if bc.kind == "pressure" and bc.liquid_fraction is not None and bc.liquid_fraction != want:
+            raise ValueError(f"hydraulics.boundary.{tag}.liquid_fraction = {bc.liquid_fraction:g}: {allowed}")
+        if bc.kind == "mass_flow" and bc.value > 0 and bc.phase != options.phases:
+            raise ValueError(f'hydraulics.boundary.{tag}.phase = "{bc.phase}": phases = "{options.phases}" '
+                             f'takes in only "{options.phases}" (or set phases = "two_phase" or "auto")')
 
 
 def _read_temperature(options: VpnOptions, context) -> bool:
