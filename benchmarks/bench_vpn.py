@@ -72,25 +72,35 @@ def peer_table(steps):
         print(f"{'implicit, liquid, linear EOS':<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}{yade:>9.0f}")
 
 
-def implicit_table(steps):
-    """Single-phase vpn_implicit per step (1 s steps of a pressure step held at zmin, as a coupler
-    takes them): ms/step, Newton iterations and factorisations per step."""
-    print("\nvpn_implicit per step (dt = 1 s; YADE FlowEngine: 8 ms at ~12,000 pores, 61 ms at ~56,000)")
-    print(f"{'case':<34}{'pores':>10}{'channels':>11}{'ms/step':>10}{'Newton/step':>13}{'LU/step':>9}")
+def implicit_table(steps, sizes=(2000, 9300)):
+    """vpn_implicit per step, as a coupler takes them: single phase at 1 s steps of a pressure step
+    held at zmin; two phases (80% water, 20% air, PR) at 1e-3 s and 0.1 s steps with liquid held at
+    0.2 MPa on zmin (flowing in) and 0.1 MPa on zmax. ms/step (CPU time of this process, which a
+    shared machine's load disturbs less than wall time), Newton iterations and LU factorisations
+    per step (two phases: of the pressure system + of the full Jacobian)."""
+    print("\nvpn_implicit per step (YADE FlowEngine, single phase: 8 ms at ~12,000 pores, 61 ms at ~56,000)")
+    print(f"{'case':<34}{'dt [s]':>7}{'pores':>8}{'channels':>10}{'ms/step':>9}{'Newton/step':>13}{'LU/step':>9}")
     held = {"zmin": {"kind": "pressure", "value": 2e5}, "zmax": {"kind": "pressure", "value": 1e5}}
-    for n_hex in (2000, 9300):
+    held2 = {"zmin": {"kind": "pressure", "value": 2e5, "liquid_fraction": 1.0},
+             "zmax": {"kind": "pressure", "value": 1e5}}
+    cases = (("linear water", CASES["liquid, linear EOS"] | {"boundary": held}, 1.0),
+             ("PR water", {"boundary": held}, 1.0),
+             ("two-phase, PR water+air", {"boundary": held2, "initial_liquid_fraction": 0.8}, 1e-3),
+             ("two-phase, PR water+air", {"boundary": held2, "initial_liquid_fraction": 0.8}, 0.1))
+    for n_hex in sizes:
         mesh = box_mesh(n_hex)
-        for label, options in (("linear water", CASES["liquid, linear EOS"]), ("PR water", {})):
-            comp = create_vpn_implicit(options | {"boundary": held, "initial_pressure": 1e5})
+        for label, options, dt in cases:
+            comp = create_vpn_implicit(options | {"initial_pressure": 1e5})
             comp.initialize(mesh, FieldStore())
-            comp.step(1.0)  # warm-up: first factorisation, numba
-            n0, f0 = comp.newton_iterations, comp.factorisations
-            start = time.perf_counter()
+            comp.step(dt)  # warm-up: first factorisation, numba
+            lu = lambda: comp.factorisations + getattr(comp, "pressure_factorisations", 0)  # noqa: E731
+            n0, f0 = comp.newton_iterations, lu()
+            start = time.process_time()
             for _ in range(steps):
-                comp.step(1.0)
-            seconds = (time.perf_counter() - start) / steps
-            print(f"{label:<34}{mesh.n_vp:>10}{mesh.n_channels:>11}{1e3 * seconds:>10.2f}"
-                  f"{(comp.newton_iterations - n0) / steps:>13.2f}{(comp.factorisations - f0) / steps:>9.2f}")
+                comp.step(dt)
+            seconds = (time.process_time() - start) / steps
+            print(f"{label:<34}{dt:>7g}{mesh.n_vp:>8}{mesh.n_channels:>10}{1e3 * seconds:>9.2f}"
+                  f"{(comp.newton_iterations - n0) / steps:>13.2f}{(lu() - f0) / steps:>9.2f}", flush=True)
 
 
 def two_phase_parts_table(steps):

@@ -9,8 +9,9 @@ resolution 24); pores 80% water and 20% air (PR + Péneloux water on its liquid 
 :math:`T(z, t) = T_0 - 40\\,\\mathrm{K}\\,(t / 17\\,\\mathrm{s})\\,(2 z / L_z - 1)^2` (the ends fall 40 K in
 17 s, the centre stays), received at every macro step (Lie: temperature first), so that pores at
 different temperatures push fluid along the channels. Hydraulics alone: ``receive`` + ``step(dt)``
-per macro step. Prints, per step size: steps, wall time, Newton iterations per step (mean, max),
-full-Jacobian LU factorisations, the largest relative change of each phase's total mass in one
+per macro step. Prints, per step size: steps, wall and CPU time (the CPU time of this process is
+less disturbed by a shared machine's load), Newton iterations per step (mean, max), LU
+factorisations of the pressure system ("LU p") and of the full Jacobian ("LU"), the largest relative change of each phase's total mass in one
 step, the liquid-fraction range and the pressure range at the end, and the largest pressure
 difference at the end from the run with the smallest step of the same duration. The short run
 (``--short-dt`` over ``--short-end``) shows the cost per step of millisecond steps. ``--inflow P``
@@ -66,7 +67,7 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None):
     previous = comp.total_masses()
     drift = [0.0, 0.0]
     iterations = []
-    t, wall = 0.0, time.perf_counter()
+    t, wall, cpu = 0.0, time.perf_counter(), time.process_time()
     lo, hi = 1.0, 0.0
     while t < end * (1 - 1e-12):
         h = min(dt, end - t)
@@ -79,8 +80,8 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None):
         drift = [max(d, abs(b - a) / a) for d, a, b in zip(drift, previous, now)]
         previous = now
         lo, hi = min(lo, comp.liquid_fraction.min()), max(hi, comp.liquid_fraction.max())
-    wall = time.perf_counter() - wall
-    return dict(steps=len(iterations), wall=wall, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    return dict(steps=len(iterations), wall=wall, cpu=cpu, pressure_lu=comp.pressure_factorisations, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
                 factorisations=comp.factorisations, drift=drift, alpha=(lo, hi),
                 pressure=(float(comp.pressure.min()), float(comp.pressure.max())), comp=comp)
 
@@ -99,7 +100,8 @@ def main():
     print(f"heat bar packing mesh: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
     print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s"
           + ("" if args.inflow is None else f"; liquid held at {args.inflow:g} Pa on zmin, 0.1 MPa on zmax"))
-    print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'ms/step':>9}{'Newton mean':>12}{'max':>5}{'LU':>5}"
+    print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'CPU [s]':>9}{'CPU ms/step':>12}{'Newton mean':>12}"
+          f"{'max':>5}{'LU p':>6}{'LU':>5}"
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
@@ -107,8 +109,8 @@ def main():
         finest = runs[-1][1]["comp"].pressure if runs else None
         for dt, r in runs:
             error = float(np.max(np.abs(r["comp"].pressure - finest)))
-            print(f"{end:>8g}{dt:>8g}{r['steps']:>7}{r['wall']:>10.2f}{1e3 * r['wall'] / r['steps']:>9.1f}{r['mean_it']:>12.2f}"
-                  f"{r['max_it']:>5}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
+            print(f"{end:>8g}{dt:>8g}{r['steps']:>7}{r['wall']:>10.2f}{r['cpu']:>9.2f}{1e3 * r['cpu'] / r['steps']:>12.1f}"
+                  f"{r['mean_it']:>12.2f}{r['max_it']:>5}{r['pressure_lu']:>6}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
                   f"{r['alpha'][0]:>11.6f}{r['alpha'][1]:>11.6f}{r['pressure'][0] / 1e6:>13.6f}{r['pressure'][1] / 1e6:>13.6f}"
                   f"{error:>19.3g}")
 
