@@ -119,7 +119,7 @@ def two_phase_parts_table(steps):
                                                        ("compiled, previous pressures", True, False),
                                                        ("vectorised, previous pressures", False, False)):
                 two_phase._both_peng_robinson = compiled if use_compiled else (lambda *models: False)
-                VirtualPoreNetwork._predicted_pressure = predictor if use_predictor else (lambda self: None)
+                VirtualPoreNetwork._predicted_pressure = predictor if use_predictor else (lambda self, c2: None)
                 seconds = time_steps(mesh, CASES["two-phase, PR water+air"], steps)
                 print(f"{label:<32}{mesh.n_vp:>10}{1e3 * seconds:>10.2f}", flush=True)
     finally:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from typing import NamedTuple
 
 import numpy as np
 
@@ -196,12 +197,9 @@ class VirtualPoreNetwork:
 
     # --- fluxes and limits ----------------------------------------------------------------------
 
-    def _rates(self):
-        """Channel and boundary mass flow rates of both phases and the pressure-step limit now.
-
-        Returns ``(M_q, M_p, out_q, out_p, limit)``: channel fluxes (C,) [kg/s] i → j, net
-        outflows (V,) [kg/s] and the largest stable step [s].
-        """
+    def _rates(self) -> "Rates":
+        """Channel and boundary mass flow rates of both phases and the pressure-step limit of the
+        current state, as :class:`Rates` (no side effect)."""
         P, T, V = self.pressure, self.temperature, self.volume
         i, j, hi = self._i, self._j, self._held_vp
         dp = P[i] - P[j]
@@ -249,7 +247,6 @@ class VirtualPoreNetwork:
                 s += np.bincount(hi, weights=s_b, minlength=n)
         c2q = self.liquid.dpressure_ddensity(self.liquid_density, T) if "liquid" in phases else 1.0
         c2p = self.gas.dpressure_ddensity(self.gas_density, T) if "gas" in phases else 1.0
-        self._sound2 = (c2q, c2p)  # for the next split's predictor (_advance)
         cap = pore_capacitance(V, self.liquid_fraction, self.liquid_density if "liquid" in phases else 1.0, c2q,
                                self.gas_density if "gas" in phases else 1.0, c2p)
         limit = pressure_step_limit(cap, np.nan_to_num(s))
@@ -263,8 +260,8 @@ class VirtualPoreNetwork:
             limit = min(limit, 0.5 * float(np.min(V[shrinking] / -self.volume_rate[shrinking])))
         zero = np.zeros(len(i))
         boundary = {k: self._boundary_outflow(held_out.get(k, np.zeros(len(hi))), k) for k in ("liquid", "gas")}
-        return (flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
-                boundary["liquid"], boundary["gas"])
+        return Rates(flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
+                     boundary["liquid"], boundary["gas"], (c2q, c2p))
 
     def _mass_flow_face_rates(self, phase: str) -> np.ndarray:
         """Inflow [kg/s] of ``phase`` through each mass-flow face: inflow of the face's phase,
@@ -298,7 +295,7 @@ class VirtualPoreNetwork:
         return self._cached_rates
 
     def max_dt(self) -> float:
-        self._promised = self._current_rates()[4]
+        self._promised = self._current_rates().max_dt
         return self._promised
 
     def step(self, dt: float) -> None:
@@ -306,7 +303,7 @@ class VirtualPoreNetwork:
             raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
         rates = self._current_rates()
         if self._promised is None:
-            self._promised = rates[4]
+            self._promised = rates.max_dt
         if dt > self._promised * (1.0 + 1e-9):
             raise StepTooLargeError(f"hydraulics: step {dt:.6g} s exceeds max_dt {self._promised:.6g} s "
                                     "(stability of the explicit pressure update)")
@@ -314,7 +311,7 @@ class VirtualPoreNetwork:
         try:
             remaining = dt
             while remaining > 0.0:
-                h = min(remaining, rates[4])
+                h = min(remaining, rates.max_dt)
                 if h < remaining * (1.0 - 1e-12):
                     self.internal_substeps += 1
                 else:
@@ -327,8 +324,8 @@ class VirtualPoreNetwork:
             self.restore_state(before)
             raise StepFailed(f"hydraulics.vpn: {err}; the step is not taken (try a smaller one)") from None
 
-    def _advance(self, h: float, rates) -> None:
-        M_q, M_p, out_q, out_p, _, B_q, B_p = rates
+    def _advance(self, h: float, rates: "Rates") -> None:
+        M_q, M_p, out_q, out_p, _, B_q, B_p, sound2 = rates
         self._start_average()
         # no clipping: the drain limit keeps masses positive, and clipping would break conservation
         if out_q is not None:
@@ -342,14 +339,14 @@ class VirtualPoreNetwork:
         self._sum_bp += h * B_p
         self._sum_t += h
         self.time += h
-        self._update_state(self._predicted_pressure() if self.phases == "two_phase" else None)
+        self._update_state(self._predicted_pressure(sound2) if self.phases == "two_phase" else None)
 
-    def _predicted_pressure(self):
+    def _predicted_pressure(self, c2):
         r"""One Newton step of the pore volume balance from the last state, with its densities and
         :math:`\partial_\rho P` (no EOS call): :math:`P + g / \sum_k m_k / (V \rho_k^2 \partial_\rho P_k)`,
         :math:`g = \sum_k m_k / (V \rho_k) - 1`. The split then starts O(dt^2) from its root and
-        needs one Newton update instead of two or three. None if not available."""
-        c2 = getattr(self, "_sound2", None)
+        needs one Newton update instead of two or three. ``c2`` = the (dP/drho)_T of both phases
+        at the last state (:attr:`Rates.sound2`). None if not available."""
         if c2 is None or self.pressure is None or np.shape(c2[0]) != np.shape(self.volume):
             return None
         V, rq, rp = self.volume, self.liquid_density, self.gas_density
@@ -403,7 +400,7 @@ class VirtualPoreNetwork:
         if self._sum_t > 0.0:
             return self._sum_bq / self._sum_t, self._sum_bp / self._sum_t
         rates = self._current_rates()
-        return rates[5], rates[6]
+        return rates.liquid_boundary, rates.gas_boundary
 
     def publish(self, fields) -> None:
         M_q, M_p = self.channel_fluxes()
@@ -494,6 +491,19 @@ class VirtualPoreNetwork:
     def total_masses(self) -> tuple[float, float]:
         """Total liquid and gas mass in the pores [kg]."""
         return float(self.liquid_mass.sum()), float(self.gas_mass.sum())
+
+
+class Rates(NamedTuple):
+    """Mass flow rates of a pore state (:meth:`VirtualPoreNetwork._rates`)."""
+
+    liquid_flux: np.ndarray  #: channel fluxes (C,) i -> j [kg/s]
+    gas_flux: np.ndarray
+    liquid_out: np.ndarray | None  #: net outflow of every pore (V,) [kg/s]; None for an absent phase
+    gas_out: np.ndarray | None
+    max_dt: float  #: the largest stable explicit step [s]
+    liquid_boundary: np.ndarray  #: outflow through every boundary face (G,) [kg/s]
+    gas_boundary: np.ndarray
+    sound2: tuple  #: (dP/drho)_T of liquid and gas [Pa m^3/kg], for the next split's predictor
 
 
 def _geometry_digest(mesh) -> tuple:
