@@ -4,8 +4,9 @@ Specimen and mesh of scenarios/heat_diffusion_bar.toml (608 spheres, porosity 0.
 10,173 channels, gamma = 1: the explicit vpn's limit is ~3e-12 s there); 80% water, 20% air (PR +
 Péneloux water, PR air), 0.1 MPa; cooled by a prescribed cell.temperature whose ends fall 40 K in
 17 s (benchmarks/bench_vpn_two_phase.py). Expected values: exact conservation of each phase (flux
-form), the bounds of the liquid fraction, and the sign of the pressure change the EOS gives a
-cooled two-phase pore (gas and liquid contract: the pressure falls, more where it is colder).
+form), the bounds of the liquid fraction, the sign of the pressure change the EOS gives a
+cooled two-phase pore (gas and liquid contract: the pressure falls, more where it is colder), and
+backward Euler's first order in dt over the 17 s (slow test).
 """
 
 from pathlib import Path
@@ -113,8 +114,14 @@ def test_seventeen_seconds_at_large_steps_match_small_steps(heat_bar_mesh):
         assert all(0.0 <= lo and hi <= 1.0 for lo, hi in bounds)
     drop = 1e5 - results[0.01].min()
     assert drop > 0.05e5  # 40 K colder ends: the pressure falls by more than 5 %
-    # the large steps agree with 0.01 s to the update's round-off (~100 ulps of P times dt/tau,
-    # ~1 Pa at 1 s): measured 0.5 and 0.24 Pa for a 22 kPa drop; the time error here is below it
-    # (its first order is fitted on the small bar, test_implicit_two_phase.py)
-    for dt in (1.0, 0.1):
-        assert np.max(np.abs(results[dt] - results[0.01])) < 2e-4 * drop
+    # With contact channels the network percolates (one part holds 99.97 % of the pore volume), so
+    # the pressure differences the uneven cooling makes relax by flow along the whole bar, and the
+    # 1 s step carries backward Euler's first-order time error (a smooth field, ~17 Pa over most
+    # pores), far above the update's round-off (~1 Pa). Without them the 189 sealed parts followed
+    # the temperature quasi-statically and only round-off was left. So: first order against 0.01 s,
+    # e(dt) ~ C (dt - 0.01), i.e. e(1) / e(0.1) = 0.99 / 0.09 = 11 (measured 78.7 / 7.27 Pa = 10.8;
+    # 8-14 allows the ~1 Pa round-off on e(0.1) and the O(dt^2) remainder, and rejects order 0 or 2)
+    e1, e01 = (float(np.max(np.abs(results[dt] - results[0.01]))) for dt in (1.0, 0.1))
+    assert 8.0 < e1 / e01 < 14.0, (e1, e01)
+    # and small against the cooling's drop at 1 s steps: measured 0.36 % of 22 kPa (1 %: under 3x)
+    assert e1 < 0.01 * drop
