@@ -79,8 +79,8 @@ def test_mass_flow_boundary_injects_its_rate(factory):
 
 def test_gas_inflow_into_single_phase_liquid_is_refused():
     mesh = SharedMesh.structured_box(BOX, (1, 1, 1), solid=False)
-    comp = create_vpn({"phases": "liquid", "boundary": {"xmin": {"kind": "mass_flow", "value": 1e-9, "phase": "gas"}}})
-    with pytest.raises(ValueError, match="hydraulics.boundary.xmin"):
+    with pytest.raises(ValueError, match="hydraulics.boundary.xmin"):  # refused by the factory already
+        comp = create_vpn({"phases": "liquid", "boundary": {"xmin": {"kind": "mass_flow", "value": 1e-9, "phase": "gas"}}})
         comp.initialize(mesh, FieldStore())
 
 
