@@ -12,7 +12,7 @@ from solvers.hydraulics import create_vpn, create_vpn_implicit
 SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "pressure_diffusion_bar.toml"
 
 CASES = [
-    ({"contact_aperture": -1e-6}, r"^hydraulics\.contact_aperture = -1e-06: .*greater than or equal to 0"),
+    ({"contact_aperture": -1e-6}, r"^hydraulics\.contact_aperture = -1e-06: allowed: a finite number >= 0"),
     ({"phases": "liquid", "initial_liquid_fraction": 0.5},
      r'^hydraulics\.initial_liquid_fraction = 0\.5: phases = "liquid" allows only 1'),
     ({"phases": "gas", "initial_liquid_fraction": 1.0},
