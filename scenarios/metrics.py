@@ -127,7 +127,7 @@ def tension_curve(path, scene):
     vz = [b["velocity"][2] for b in scene.mechanics.options()["boundaries"]]
     strain = (max(vz) - min(vz)) * t / scene.specimen.size[2]
     broken = data["fields"]["assembly.broken_bonds_tension"] + data["fields"]["assembly.broken_bonds_shear"]
-    return strain, stress, int(broken[-1])
+    return strain, stress, int(np.ravel(broken[-1])[0])  # (frames, 1): one assembly
 
 
 def secant_modulus(strain, stress, fraction=MODULUS_STRESS_FRACTION) -> float:

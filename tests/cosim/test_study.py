@@ -211,3 +211,17 @@ def test_profiles_of_different_durations_are_not_compared():
     with pytest.raises(ValueError, match="ends at t = 50"):
         heat_compare(dict(a, time=50.0), a)
     assert heat_compare(dict(a, temperature=np.array([0.0, -0.5, 0.25])), a) == {"max_difference_K": 0.5}
+
+
+def test_tension_metrics_read_a_real_run_file(tmp_path):
+    """scenarios.metrics.tension_summarise on a two-step run of the tension bar: the run file's
+    assembly fields are (frames, 1) and (frames, 3, 3); the values come out as plain numbers."""
+    from cosim.scene import load_scene
+    from scenarios.metrics import tension_summarise
+
+    run = tmp_path / "tension.h5"
+    assert main(["run", str(TENSION), "--no-progress", "-o", str(run), "--set", "output.postprocess=''",
+                 "--set", "time.end=1e-4"]) == 0
+    values, profile = tension_summarise(run, load_scene(TENSION))
+    assert isinstance(values["broken_bonds"], int) and values["broken_bonds"] == 0  # 1e-4 s: far below the peak
+    assert values["peak_stress_Pa"] > 0 and profile["peak_stress"] == values["peak_stress_Pa"]
