@@ -52,10 +52,6 @@ class FiniteVolumeHeat(ThermalComponentBase):
                 fluxes.get("boundary.mass_flux"), held,
             )
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
-        # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
-        tvd = self.advection and opt.advection_scheme != "upwind"
-        limited = opt.correction_limiter == "monotone" and (opt.nonorthogonal_correction or tvd)
-        limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
         self._explicit = None
         channel = fluxes.get("channel.mass_flux")
         if advection is not None and opt.advection_scheme != "upwind" and channel is not None and np.any(channel):
@@ -65,6 +61,10 @@ class FiniteVolumeHeat(ThermalComponentBase):
             k3 = np.arange(3)
             np.add.at(g0, (3 * mesh.boundary_cell[dirichlet][:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
             self._explicit = TvdCorrection(mesh, channel, self.cp, (gmat, g0), opt.advection_scheme)
+        # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
+        corrected = opt.nonorthogonal_correction or self._explicit is not None
+        limited = corrected and opt.correction_limiter == "monotone"
+        limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
         return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):
