@@ -5,7 +5,8 @@ remeshing.
 A backend supplies four methods over its unknowns u (cell or node temperatures [K]):
 ``_assemble() -> (capacity, K, s, limiter)`` (a monotone
 :class:`~solvers.thermal.limited_correction.CorrectionLimiter` or None), ``_cell_values(u)``, ``_unknowns_from_cells(T_cell)`` and
-``_capacity_of_unknowns()``.
+``_capacity_of_unknowns()``; and optionally ``_unknown_points()`` (their coordinates, for the
+nested-dissection order of sparse LU factors).
 
 **A moving mesh** (``mesh.move_nodes`` replaces ``mesh.nodes`` and ``mesh.volumes``; detected by
 identity, so free of cost): the operator is rebuilt from the current node positions and each
@@ -121,7 +122,7 @@ class ThermalComponentBase:
     def _rebuild(self) -> None:
         self.lam, self.rho_c, self.cp = self._cell_properties()
         capacity, k_mat, source, limiter = self._assemble()
-        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None))
+        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points())
         self._unknown_capacity = self._capacity_of_unknowns()
         self._dirty = False
 
@@ -135,6 +136,10 @@ class ThermalComponentBase:
             self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
         if self._dirty:
             self._rebuild()
+
+    def _unknown_points(self):
+        """Coordinates (N, 3) [m] of the unknowns (for the ordering of sparse LU factors), or None."""
+        return None
 
     def stability_limit(self) -> float:
         """The explicit stability limit [s] (inf for implicit schemes)."""

@@ -99,3 +99,6 @@ class FiniteElementHeat(ThermalComponentBase):
 
     def _capacity_of_unknowns(self):
         return self._node_capacity
+
+    def _unknown_points(self):
+        return self.mesh.nodes[self._free]  # the step solves for the free nodes

@@ -1,11 +1,21 @@
 """Sparse linear solves of the implicit thermal steps, residual-checked, from the field's libraries.
 
-``direct``: sparse LU (scipy SuperLU), reused while the matrix is the same object.
+``direct``: sparse LU (scipy SuperLU), in a nested-dissection order when the unknowns' coordinates
+are given (:mod:`solvers.thermal.ordering`; SuperLU's COLAMD otherwise).
 ``iterative``: scipy's Krylov solvers (conjugate gradients for a symmetric matrix, BiCGSTAB
-otherwise) preconditioned by one V-cycle of classical (Ruge–Stüben) algebraic multigrid (pyamg),
-the hierarchy built once from a reference matrix (the two-point operator at the current step size)
-and reused for every solve with that step size, also for the limited-correction matrices of the
-Picard iterations, which are spectrally close to it.
+otherwise) preconditioned by one V-cycle of classical (Ruge–Stüben) algebraic multigrid (pyamg).
+
+**Reuse across steps.** A factorisation or hierarchy is kept with the matrix it was built from (the
+reference). The same matrix is solved with it directly (LU) or as the preconditioner (AMG). A changed
+matrix of the same size, within :data:`REUSE_MAX_CHANGE` of the reference in the Frobenius norm (the
+advection matrix changes with the pore network's fluxes, the heat capacity with the pore water's
+density, by ~1e-4 per step in the coupled scenes), is solved with the reference's factors: by
+iterative refinement with the old LU (each step one pair of triangular solves, converging at the
+rate :math:`\\|I - LU_{old}^{-1}A\\| \\approx` the relative change, so two or three steps), or by the
+Krylov method preconditioned with the old hierarchy. When that takes more than
+:data:`REUSE_REFACTOR_AFTER` refinement steps (LU) or twice the iterations of the hierarchy's first
+solve plus :data:`REUSE_SLACK` (AMG), the factors are rebuilt for the next solve; when the matrix
+changed more than that (a new step size), or refinement does not converge, at once.
 
 Every solution is checked: finite, and :math:`|b - A x| \\le` :data:`ACCEPT_RTOL` :math:`|b|`. A
 failed iterative solve is retried with a hierarchy built from the matrix itself, then by LU when
@@ -22,11 +32,15 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from cosim.component import StepFailed
+from solvers.thermal.ordering import OrderedLU
 
 log = logging.getLogger(__name__)
 
-#: ``linear_solver = "auto"`` factorises up to this many unknowns and iterates above
-DIRECT_LIMIT = 5_000
+#: ``linear_solver = "auto"`` factorises up to this many unknowns and iterates above. Measured on the
+#: §3 bar (28,484 cells, corrected step matrix, nested dissection): 1.2 s to factorise once, 25 ms
+#: per solve, against ~200 ms per AMG-BiCGSTAB solve; the factors hold ~35x the matrix's entries
+#: (about 200 MB at 28k cells, growing as N^(4/3)) and take O(N^2) to build, hence a limit
+DIRECT_LIMIT = 40_000
 #: relative residual the Krylov solver aims at (keeps energy conservation near round-off)
 ITERATIVE_RTOL = 1e-10
 #: a solution is accepted when its true residual is below this (10x the Krylov target: the
@@ -35,6 +49,19 @@ ACCEPT_RTOL = 1e-9
 #: a failed iterative solve falls back to LU up to this many unknowns (3D LU fill: ~1 min at 2e5)
 FALLBACK_DIRECT_LIMIT = 200_000
 MAX_ITERATIONS = 500
+#: refinement with reused LU factors goes on to this relative residual: that of a fresh factorisation
+#: (measured 1.4e-14 to 3.1e-14 on the §3 bar's step matrices), so that a reused factorisation keeps
+#: the energy of a step to round-off as a fresh one does (a residual r changes the energy by dt sum(r))
+REFINE_RTOL = 1e-13
+#: a matrix within this relative Frobenius distance of the reference reuses its factors as a preconditioner
+REUSE_MAX_CHANGE = 0.05
+#: refinement steps with an old LU before the matrix is factorised (at the largest change, 0.05, ~6 are needed)
+REUSE_MAX_ITERATIONS = 10
+#: a solve that needed more refinement steps than this refactorises for the next one (an LU solve
+#: costs ~1/50 of a factorisation at 28k cells, so a few extra steps are cheaper than new factors)
+REUSE_REFACTOR_AFTER = 4
+#: AMG: a reused hierarchy is rebuilt once a solve takes more than 2x its first count plus this
+REUSE_SLACK = 4
 
 
 def is_symmetric(a_mat) -> bool:
@@ -51,32 +78,39 @@ def relative_residual(a_mat, x, b) -> float:
     return float(np.linalg.norm(b - a_mat @ x)) / (norm_b if norm_b > 0 else 1.0)
 
 
+def relative_change(a_mat, reference) -> float:
+    """:math:`\\|A - A_{ref}\\|_F / \\|A_{ref}\\|_F` (inf for another shape)."""
+    if a_mat.shape != reference.shape:
+        return np.inf
+    norm = spla.norm(reference)
+    return float(spla.norm(a_mat - reference) / norm) if norm > 0 else np.inf
+
+
 class SparseSolver:
-    """Solves ``A x = b`` for the thermal steps; see the module docstring."""
+    """Solves ``A x = b`` for the thermal steps; see the module docstring. ``points`` (N, 3): the
+    unknowns' coordinates, for the nested-dissection order of the LU (None: COLAMD)."""
 
     def __init__(self, mode: str = "auto", component: str = "thermal"):
         self.mode = mode
         self.component = component
-        self._reference_key = None
-        self._preconditioner = None
-        self._symmetric = True
+        self.points = None
         self._lu = None
-        self._lu_matrix = None
+        self._lu_matrix = None  #: the matrix the LU was built from
+        self._amg_matrix = None  #: the matrix the hierarchy was built from
+        self._preconditioner = None
+        self._amg_iterations = None  #: iterations of the hierarchy's first solve
+        self._symmetric = None  #: (matrix, whether it is symmetric) of the last iterative solve
         self.factorizations = 0  #: LU factorisations made (for tests and benchmarks)
         self.iterations = 0  #: Krylov iterations made
         self.hierarchies = 0  #: AMG hierarchies built
+        self.reuses = 0  #: solves of a changed matrix with older factors as the preconditioner
 
     def direct(self, n: int) -> bool:
         return n <= DIRECT_LIMIT if self.mode == "auto" else self.mode == "direct"
 
-    def set_reference(self, key, a_ref, symmetric: bool) -> None:
-        """The matrix whose AMG hierarchy preconditions the solves until ``key`` changes."""
-        if key == self._reference_key:
-            return
-        self._reference_key = key
-        self._symmetric = symmetric
-        self._preconditioner = None
-        self._reference = a_ref
+    def set_points(self, points) -> None:
+        """The unknowns' coordinates (N, 3) [m] for the LU's ordering (factors are kept: same unknowns)."""
+        self.points = None if points is None else np.asarray(points, dtype=np.float64)
 
     def _amg(self, a_mat):
         import pyamg
@@ -86,10 +120,18 @@ class SparseSolver:
 
     def _factorise(self, a_mat):
         if self._lu_matrix is not a_mat:
-            self._lu = spla.splu(sp.csc_matrix(a_mat))
+            if self.points is not None and len(self.points) == a_mat.shape[0]:
+                self._lu = OrderedLU(a_mat, self.points)
+            else:
+                self._lu = spla.splu(sp.csc_matrix(a_mat))
             self._lu_matrix = a_mat
             self.factorizations += 1
         return self._lu
+
+    def _is_symmetric(self, a_mat) -> bool:
+        if self._symmetric is None or self._symmetric[0] is not a_mat:
+            self._symmetric = (a_mat, is_symmetric(a_mat))
+        return self._symmetric[1]
 
     def _krylov(self, a_mat, b, x0, preconditioner):
         count = [0]
@@ -97,33 +139,83 @@ class SparseSolver:
         def callback(_):
             count[0] += 1
 
-        method = spla.cg if self._symmetric else spla.bicgstab
+        method = spla.cg if self._is_symmetric(a_mat) else spla.bicgstab
         x, _info = method(a_mat, b, x0=x0, rtol=ITERATIVE_RTOL, atol=0.0, maxiter=MAX_ITERATIONS, M=preconditioner,
                           callback=callback)
         self.iterations += count[0]
-        return x
+        return x, count[0]
+
+    def _refine(self, a_mat, b, x0):
+        """``(x, iterations)``: iterative refinement of ``x0`` with the reference's LU,
+        :math:`x \\leftarrow x + (LU)^{-1}(b - A x)` (converging at the rate of
+        :math:`\\|I - (LU)^{-1} A\\|`, about the relative change of A), until
+        :math:`|b - A x| \\le` :data:`REFINE_RTOL` :math:`|b|`; x is None after
+        :data:`REUSE_MAX_ITERATIONS`, or when a step does not halve the residual."""
+        x = np.array(x0, dtype=np.float64)
+        norm_b = float(np.linalg.norm(b)) or 1.0
+        r = b - a_mat @ x
+        last = float(np.linalg.norm(r))
+        for count in range(1, REUSE_MAX_ITERATIONS + 1):
+            x += self._lu.solve(r)
+            r = b - a_mat @ x
+            self.iterations += 1
+            norm_r = float(np.linalg.norm(r))
+            if not np.isfinite(norm_r) or norm_r > 0.5 * last:  # diverging or stagnating
+                break
+            if norm_r <= REFINE_RTOL * norm_b:
+                return x, count
+            last = norm_r
+        return None, count
+
+    def _reusable(self, a_mat, reference) -> bool:
+        return reference is not None and relative_change(a_mat, reference) <= REUSE_MAX_CHANGE
 
     def solve(self, a_mat, b, x0):
         """x with ``A x = b`` (residual-checked); raises :class:`StepFailed` when no solve succeeds."""
-        n = len(b)
-        if self.direct(n):
-            x = self._factorise(a_mat).solve(b)
-            residual = relative_residual(a_mat, x, b)
-            if residual <= ACCEPT_RTOL:
+        if self.direct(len(b)):
+            return self._solve_direct(a_mat, b, x0)
+        return self._solve_iterative(a_mat, b, x0)
+
+    def _solve_direct(self, a_mat, b, x0):
+        if self._lu_matrix is not a_mat and self._reusable(a_mat, self._lu_matrix):
+            x, count = self._refine(a_mat, b, x0)
+            if x is not None:
+                self.reuses += 1
+                if count > REUSE_REFACTOR_AFTER:  # the factors have aged: new ones for the next solve
+                    self._lu_matrix = None
                 return x
-            raise StepFailed(f"{self.component}: the sparse LU solve left a relative residual of {residual:.3g} "
-                             f"(at most {ACCEPT_RTOL:g} accepted); the step matrix is singular or badly scaled")
-        if self._preconditioner is None:
-            self._preconditioner = self._amg(self._reference)
-        x = self._krylov(a_mat, b, x0, self._preconditioner)
+            log.debug("%s: refinement with the previous LU did not converge in %d iterations; refactorising",
+                      self.component, count)
+        x = self._factorise(a_mat).solve(b)
         residual = relative_residual(a_mat, x, b)
         if residual <= ACCEPT_RTOL:
             return x
-        log.info("%s: AMG-preconditioned Krylov left residual %.3g; retrying with the matrix's own hierarchy",
-                 self.component, residual)
-        x = self._krylov(a_mat, b, x0, self._amg(a_mat))
+        raise StepFailed(f"{self.component}: the sparse LU solve left a relative residual of {residual:.3g} "
+                         f"(at most {ACCEPT_RTOL:g} accepted); the step matrix is singular or badly scaled")
+
+    def _solve_iterative(self, a_mat, b, x0):
+        n = len(b)
+        fresh = self._amg_matrix is a_mat
+        if not fresh and not self._reusable(a_mat, self._amg_matrix):
+            self._preconditioner, self._amg_matrix, self._amg_iterations = self._amg(a_mat), a_mat, None
+            fresh = True
+        x, count = self._krylov(a_mat, b, x0, self._preconditioner)
         residual = relative_residual(a_mat, x, b)
         if residual <= ACCEPT_RTOL:
+            if self._amg_iterations is None:
+                self._amg_iterations = count
+            elif not fresh:
+                self.reuses += 1
+                if count > 2 * self._amg_iterations + REUSE_SLACK:  # drifted: a new hierarchy for the next solve
+                    self._amg_matrix = None
+            return x
+        log.info("%s: AMG-preconditioned Krylov left residual %.3g; retrying with the matrix's own hierarchy",
+                 self.component, residual)
+        self._preconditioner, self._amg_matrix, self._amg_iterations = self._amg(a_mat), a_mat, None
+        x, count = self._krylov(a_mat, b, x0, self._preconditioner)
+        residual = relative_residual(a_mat, x, b)
+        if residual <= ACCEPT_RTOL:
+            self._amg_iterations = count
             return x
         if n <= FALLBACK_DIRECT_LIMIT:
             log.info("%s: Krylov residual %.3g; falling back to sparse LU", self.component, residual)

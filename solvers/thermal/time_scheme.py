@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cosim.component import StepFailed
-from solvers.thermal.linear_solvers import SparseSolver, is_symmetric
+from solvers.thermal.linear_solvers import SparseSolver
 
 log = logging.getLogger(__name__)
 
@@ -71,12 +71,16 @@ class TimeScheme:
         self.component = component
         self.capacity = self.k_mat = self.source = self.limiter = None
         self._limit = None
-        self._version = 0
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
 
-    def set_system(self, capacity, k_mat, source, limiter=None, explicit=None) -> None:
+    def set_system(self, capacity, k_mat, source, limiter=None, explicit=None, points=None) -> None:
         """``explicit(u) -> (source (M,), face_flux (F,))``: a deferred correction evaluated at the
-        step's start (TVD advection), added to the source of the high-order step."""
+        step's start (TVD advection), added to the source of the high-order step. ``points`` (N, 3):
+        the unknowns' coordinates, for the ordering of sparse LU factors. The solvers keep their
+        factors, and reuse them for the new matrices while these stay close (see
+        :mod:`solvers.thermal.linear_solvers`)."""
+        self.solver.set_points(points)
+        self.low_solver.set_points(points)
         self.capacity = np.asarray(capacity, dtype=np.float64)
         self.k_mat = sp.csr_matrix(k_mat)
         self.base_source = np.asarray(source, dtype=np.float64)
@@ -85,12 +89,8 @@ class TimeScheme:
         self._explicit_flux = None
         self.limiter = limiter
         self._low = None if limiter is None else limiter.low_order_matrix()
-        self._symmetric = {"high": is_symmetric(self.k_mat)}
-        if limiter is not None:
-            self._symmetric["low"] = is_symmetric(self._low[0])
         self._limit = None
         self._lhs_cache = {}
-        self._version += 1
 
     def explicit_limit(self) -> float:
         """Stability limit [s]: Gershgorin's for theta < 1/2 (of both operators with a limiter), inf otherwise."""
@@ -111,8 +111,6 @@ class TimeScheme:
             k_mat = self.k_mat if which == "high" else self._low[0]
             lhs = (sp.diags(self.capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
             self._lhs_cache[key] = lhs
-            solver = self.solver if which == "high" else self.low_solver
-            solver.set_reference((self._version, *key), lhs, self._symmetric[which])
         return self._lhs_cache[key]
 
     def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess):
