@@ -37,6 +37,7 @@ Boundary faces: ``temperature`` (Dirichlet, the face value enters like a neighbo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -176,14 +177,24 @@ class ConductionParts:
         k_mat = self.div.T @ sp.diags(conductance) @ self.div + self.select.T @ sp.diags(boundary_conductance) @ self.select
         return k_mat.tocsr(), self.flux_source + self.select.T @ (boundary_conductance * self.held)
 
-    def linear_matrix(self):
-        """K and s of the two-point flux plus the (unlimited, linear) correction."""
-        k_mat, s = self.two_point_matrix(self.conductance, self.boundary_conductance)
+    @cached_property
+    def plain(self):
+        """K, s of the plain two-point flux (:meth:`two_point_matrix` of the face conductances), built once."""
+        return self.two_point_matrix(self.conductance, self.boundary_conductance)
+
+    @cached_property
+    def _linear(self):
+        k_mat, s = self.plain
         if self.correction_int is not None:
             (h_i, c_i), (h_b, c_b) = self.correction_int, self.correction_bnd
             k_mat = (k_mat + self.div.T @ h_i + self.select.T @ h_b).tocsr()
             s = s - self.div.T @ c_i - self.select.T @ c_b
         return k_mat, s
+
+    def linear_matrix(self):
+        """K and s of the two-point flux plus the (unlimited, linear) correction (built once; not to be
+        changed in place)."""
+        return self._linear
 
 
 def conduction_parts(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):

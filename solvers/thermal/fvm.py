@@ -38,10 +38,37 @@ class FiniteVolumeHeat(ThermalComponentBase):
 
     backend = "fvm"
 
+    def _conduction(self, kind, value):
+        """``(parts, limiter)``: the conduction operator and (monotone correction) the limiter without
+        advection, rebuilt only when the mesh, its nodes or the cell conductivities change (the pore
+        water's density changes only the heat capacity, the fluxes only the advection matrix)."""
+        mesh, opt = self.mesh, self.options
+        cached = getattr(self, "_conduction_cache", None)
+        if cached is not None and cached[0] is mesh and cached[1] is mesh.nodes and np.array_equal(cached[2], self.lam):
+            return cached[3][0], cached[3][1]
+        parts = conduction_parts(mesh, self.lam, kind, value, opt.nonorthogonal_correction)
+        limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
+        limiter = CorrectionLimiter(parts, None, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
+        self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter])
+        return parts, limiter
+
+    def _tvd_gradient(self, kind, value):
+        """The least-squares gradient map ``(Gmat, g0)`` of the TVD correction (with its Dirichlet
+        values), kept with the conduction operator it belongs to."""
+        store = self._conduction_cache[3]
+        if len(store) == 2:
+            gamma = np.where(kind == FLUX, value, 0.0)
+            gmat, g0, w_d = least_squares_gradient(self.mesh, kind, gamma, self.lam)
+            dirichlet = np.flatnonzero(kind == TEMPERATURE)
+            k3 = np.arange(3)
+            np.add.at(g0, (3 * self.mesh.boundary_cell[dirichlet][:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
+            store.append((gmat, g0))
+        return store[2]
+
     def _assemble(self):
         mesh, opt = self.mesh, self.options
         kind, value = boundary_face_conditions(mesh, opt.boundary)
-        parts = conduction_parts(mesh, self.lam, kind, value, opt.nonorthogonal_correction)
+        parts, limiter = self._conduction(kind, value)
         k_mat, source = parts.linear_matrix()
         advection = None
         fluxes = self._fluxes
@@ -52,17 +79,12 @@ class FiniteVolumeHeat(ThermalComponentBase):
                 fluxes.get("boundary.mass_flux"), held,
             )
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
-        limited = opt.nonorthogonal_correction and opt.correction_limiter == "monotone"
-        limiter = CorrectionLimiter(parts, advection, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
+        if limiter is not None:
+            limiter = limiter.with_advection(advection)
         self._explicit = None
         channel = fluxes.get("channel.mass_flux")
         if advection is not None and opt.advection_scheme != "upwind" and channel is not None and np.any(channel):
-            gamma = np.where(kind == FLUX, value, 0.0)
-            gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, self.lam)
-            dirichlet = np.flatnonzero(kind == TEMPERATURE)
-            k3 = np.arange(3)
-            np.add.at(g0, (3 * mesh.boundary_cell[dirichlet][:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
-            self._explicit = TvdCorrection(mesh, channel, self.cp, (gmat, g0), opt.advection_scheme)
+            self._explicit = TvdCorrection(mesh, channel, self.cp, self._tvd_gradient(kind, value), opt.advection_scheme)
         return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):
@@ -73,3 +95,6 @@ class FiniteVolumeHeat(ThermalComponentBase):
 
     def _capacity_of_unknowns(self):
         return self.rho_c * self.mesh.volumes
+
+    def _unknown_points(self):
+        return self.mesh.centroids

@@ -32,7 +32,11 @@ scheme is limited against the explicit two-point step (monotone within its Fouri
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
+
+from solvers.thermal.limiter_kernels import iterative_zalesak, vertex_bounds
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
 #: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
@@ -66,6 +70,23 @@ def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cell
     return np.minimum(side_a, side_b)
 
 
+def iterative_zalesak_arrays(cells_a, cells_b, d_a, d_b, x, lower, upper, passes):
+    """The array form of :func:`solvers.thermal.limiter_kernels.iterative_zalesak` (the reference of
+    its test): ``passes`` applications of :func:`zalesak_weights` to what the last one left."""
+    n = len(x)
+    inner = cells_b >= 0
+    taken = np.zeros(len(d_a))
+    for _ in range(passes):  # iterative limiting: each pass applies what the last one left
+        remaining = 1.0 - taken
+        alpha = zalesak_weights((remaining * d_a, remaining * d_b), cells_a, cells_b, x, lower, upper, n)
+        step = alpha * remaining
+        x = x - np.bincount(cells_a, step * d_a, n) + np.bincount(cells_b[inner], (step * d_b)[inner], n)
+        taken = taken + step
+        if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
+            break
+    return x, taken
+
+
 class CorrectionLimiter:
     """The monotone combination of a high- and a low-order stage solution (see the module docstring)
     over :class:`~solvers.thermal.finite_volume_operator.ConductionParts` with the correction."""
@@ -73,7 +94,7 @@ class CorrectionLimiter:
     def __init__(self, parts, advection=None, passes: int = PASSES, cells=None, n_nodes: int = 0):
         self.parts = parts
         self.passes = int(passes)
-        self.cells = None if cells is None else np.asarray(cells)  #: (M, 4) node indices, for the bounds
+        self.cells = None if cells is None else np.ascontiguousarray(cells)  #: (M, 4) node indices, for the bounds
         self.n_nodes = int(n_nodes)
         self.advection = advection  #: the upwind advection matrix (M, M) or None
         div = parts.div.tocsr()
@@ -85,12 +106,20 @@ class CorrectionLimiter:
         self.cell_a[coo.row[coo.data > 0]] = coo.col[coo.data > 0]
         self.cell_b[coo.row[coo.data < 0]] = coo.col[coo.data < 0]
         self.cell_d = parts.select.tocoo().col[np.argsort(parts.select.tocoo().row)]
+        self.faces_a = np.concatenate([self.cell_a, self.cell_d])  #: interior then Dirichlet faces: their cell a
+        self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
 
+    def with_advection(self, advection):
+        """This limiter (same parts and faces) with another upwind advection matrix (or None)."""
+        other = copy.copy(self)
+        other.advection = advection
+        return other
+
     def low_order_matrix(self):
         """K, s of the two-point flux (plus advection): the low-order, M-matrix operator."""
-        k_mat, s = self.parts.two_point_matrix(self.parts.conductance, self.parts.boundary_conductance)
+        k_mat, s = self.parts.plain
         if self.advection is not None:
             k_mat = (k_mat + self.advection[0]).tocsr()
             s = s + self.advection[1]
@@ -121,8 +150,7 @@ class CorrectionLimiter:
         flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
         if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
             flux[: len(extra_flux)] += extra_flux
-        cells_a = np.concatenate([self.cell_a, self.cell_d])
-        cells_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])
+        cells_a, cells_b = self.faces_a, self.faces_b
         d_a = factor[cells_a] * flux
         d_b = np.where(cells_b >= 0, factor[np.maximum(cells_b, 0)] * flux, 0.0)
         base = x_low.copy()
@@ -133,18 +161,7 @@ class CorrectionLimiter:
         if x_old is not None:  # also allow the range of the step's start (within the global range, too)
             lower_old, upper_old = self.local_bounds(x_old)
             lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
-        n = len(x_low)
-        inner = cells_b >= 0
-        x = base
-        taken = np.zeros(len(flux))
-        for _ in range(self.passes):  # iterative limiting: each pass applies what the last one left
-            remaining = 1.0 - taken
-            alpha = zalesak_weights((remaining * d_a, remaining * d_b), cells_a, cells_b, x, lower, upper, n)
-            step = alpha * remaining
-            x = x - np.bincount(cells_a, step * d_a, n) + np.bincount(cells_b[inner], (step * d_b)[inner], n)
-            taken = taken + step
-            if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
-                break
+        x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, base, lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
         return x
@@ -161,14 +178,7 @@ class CorrectionLimiter:
             np.maximum.at(upper, a, x[b])
             np.maximum.at(upper, b, x[a])
         else:
-            nodes = self.cells.ravel()
-            values = np.repeat(x, self.cells.shape[1])
-            node_low = np.full(self.n_nodes, np.inf)
-            node_high = np.full(self.n_nodes, -np.inf)
-            np.minimum.at(node_low, nodes, values)
-            np.maximum.at(node_high, nodes, values)
-            lower = node_low[self.cells].min(axis=1)
-            upper = node_high[self.cells].max(axis=1)
+            lower, upper = vertex_bounds(self.cells, x, self.n_nodes)
         np.minimum.at(lower, self.cell_d, self.parts.held)
         np.maximum.at(upper, self.cell_d, self.parts.held)
         return lower, upper
