@@ -25,7 +25,10 @@ import numpy as np
 RESOLUTIONS = (12, 24, 48, 96)
 SEEDS = (1, 2, 3)
 #: (label, backend, options): what runs on each mesh
-CASES = (("fvm monotone", "fvm", {}), ("fvm linear", "fvm", {"correction_limiter": "none"}), ("fem", "fem", {}))
+#: (sparse LU for all: at 92k cells 1 GB of factors but ~5x faster than the AMG solves over 100 steps)
+CASES = (("fvm monotone", "fvm", {"linear_solver": "direct"}),
+         ("fvm linear", "fvm", {"correction_limiter": "none", "linear_solver": "direct"}),
+         ("fem", "fem", {"linear_solver": "direct"}))
 
 
 def done_keys(path: Path) -> set:
