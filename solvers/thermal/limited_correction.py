@@ -36,12 +36,15 @@ import copy
 
 import numpy as np
 
-from solvers.thermal.limiter_kernels import iterative_zalesak, vertex_bounds
+from solvers.thermal.limiter_kernels import iterative_zalesak, repair_bounds, vertex_bounds
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
 #: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
 #: increments separately) takes only a fraction of them; each further pass applies part of the rest
 PASSES = 20
+#: a repaired value may pass its bound by this fraction of the largest bound (the round-off of the
+#: transfers, ~1e-16 relative each; 1e-12 of 300 K is 3e-10 K, inside the 1e-9 K of the tests)
+BOUND_SLACK = 1e-12
 
 
 def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cells):
@@ -91,8 +94,10 @@ class CorrectionLimiter:
     """The monotone combination of a high- and a low-order stage solution (see the module docstring)
     over :class:`~solvers.thermal.finite_volume_operator.ConductionParts` with the correction."""
 
-    def __init__(self, parts, advection=None, passes: int = PASSES, cells=None, n_nodes: int = 0):
+    def __init__(self, parts, advection=None, passes: int = PASSES, cells=None, n_nodes: int = 0, method: str = "repair"):
         self.parts = parts
+        self.method = method  #: "repair" (the high-order step, repaired where it leaves its bounds) or "fct"
+        self.repair_failures = 0  #: steps where the repair left a violation and flux-corrected transport was used
         self.passes = int(passes)
         self.cells = None if cells is None else np.ascontiguousarray(cells)  #: (M, 4) node indices, for the bounds
         self.n_nodes = int(n_nodes)
@@ -161,6 +166,13 @@ class CorrectionLimiter:
         if x_old is not None:  # also allow the range of the step's start (within the global range, too)
             lower_old, upper_old = self.local_bounds(x_old)
             lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
+        if self.method == "repair":
+            x, transfers = repair_bounds(x_high, 1.0 / factor, lower, upper, self.cell_a, self.cell_b, self.passes)
+            slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
+            if np.all((x <= upper + slack) & (x >= lower - slack)):
+                self.limited_faces, self.weights_min = transfers, 1.0
+                return x
+            self.repair_failures += 1  # a violation whose neighbours had no room: flux-corrected transport
         x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, base, lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))

@@ -110,3 +110,94 @@ def vertex_bounds(cells, x, n_nodes):
         lower[c] = lo
         upper[c] = hi
     return lower, upper
+
+
+@njit(cache=True, error_model="numpy")
+def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
+    """``(x, transfers)``: ``x_high`` with each cell outside ``[lower, upper]`` brought back by moving its
+    excess heat through its interior faces to (or from) neighbours inside their bounds.
+
+    A cell above its upper bound holds the excess :math:`E_i = w_i (x_i - upper_i) > 0` (``weight``
+    w = C/Δt or any positive multiple of the heat capacities; below: :math:`E_i = w_i (x_i - lower_i) < 0`).
+    A face neighbour j within its bounds can take :math:`R^+_j = w_j (upper_j - x_j)` or give
+    :math:`R^-_j = w_j (x_j - lower_j)`; cell i asks each neighbour for its share
+    :math:`q_{ij} = \\min(1, |E_i| / \\sum_k R_k) R_j`, and a neighbour asked by several cells scales
+    the requests to its room. Each transfer t adds ``t / w`` to one cell and removes it from the other,
+    so the energy is unchanged to round-off, no cell leaves its bounds (a neighbour takes at most
+    its room up and gives at most its room down), and a violating cell moves towards its bound
+    without passing it. ``passes`` rounds (a round resolves every violation whose neighbours have the
+    room). ``transfers`` counts the faces that carried heat."""
+    n = x_high.shape[0]
+    nf = cells_a.shape[0]
+    x = x_high.copy()
+    excess = np.zeros(n)
+    room_up = np.zeros(n)
+    room_down = np.zeros(n)
+    room_sum = np.zeros(n)
+    asked_up = np.zeros(n)
+    asked_down = np.zeros(n)
+    moved = np.zeros(nf, dtype=np.bool_)
+    for _ in range(passes):
+        violations = 0
+        for i in range(n):
+            excess[i] = 0.0
+            room_up[i] = 0.0
+            room_down[i] = 0.0
+            room_sum[i] = 0.0
+            asked_up[i] = 0.0
+            asked_down[i] = 0.0
+            if x[i] > upper[i]:
+                excess[i] = weight[i] * (x[i] - upper[i])
+                violations += 1
+            elif x[i] < lower[i]:
+                excess[i] = weight[i] * (x[i] - lower[i])
+                violations += 1
+            else:
+                room_up[i] = weight[i] * (upper[i] - x[i])
+                room_down[i] = weight[i] * (x[i] - lower[i])
+        if violations == 0:
+            break
+        for f in range(nf):
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            if excess[a] > 0:
+                room_sum[a] += room_up[b]
+            elif excess[a] < 0:
+                room_sum[a] += room_down[b]
+            if excess[b] > 0:
+                room_sum[b] += room_up[a]
+            elif excess[b] < 0:
+                room_sum[b] += room_down[a]
+        for f in range(nf):  # what each violator asks of each neighbour
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            for i, j in ((a, b), (b, a)):
+                if excess[i] > 0 and room_sum[i] > 0:
+                    asked_up[j] += min(1.0, excess[i] / room_sum[i]) * room_up[j]
+                elif excess[i] < 0 and room_sum[i] > 0:
+                    asked_down[j] += min(1.0, -excess[i] / room_sum[i]) * room_down[j]
+        for f in range(nf):  # the transfers, each neighbour's requests scaled to its room
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            for i, j in ((a, b), (b, a)):
+                if excess[i] > 0 and room_sum[i] > 0 and room_up[j] > 0:
+                    t = min(1.0, excess[i] / room_sum[i]) * room_up[j] * min(1.0, room_up[j] / asked_up[j])
+                    x[i] -= t / weight[i]
+                    x[j] += t / weight[j]
+                    moved[f] = True
+                elif excess[i] < 0 and room_sum[i] > 0 and room_down[j] > 0:
+                    t = min(1.0, -excess[i] / room_sum[i]) * room_down[j] * min(1.0, room_down[j] / asked_down[j])
+                    x[i] += t / weight[i]
+                    x[j] -= t / weight[j]
+                    moved[f] = True
+    transfers = 0
+    for f in range(nf):
+        if moved[f]:
+            transfers += 1
+    return x, transfers

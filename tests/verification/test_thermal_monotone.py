@@ -70,3 +70,33 @@ def test_the_limited_correction_conserves_energy(packing):
     assert limiter.limited_faces > 0  # the limiter acted (so this checks its fluxes, not just the linear ones)
     # 1e-12 relative: LU solves and the flux sums at round-off of ~3e6 J
     assert abs(comp.energy() - e0) <= 1e-12 * abs(e0), (comp.energy() - e0) / e0
+
+
+def test_the_limiter_changes_the_corrected_step_only_around_the_cells_it_would_push_out_of_bounds(packing):
+    # "limit only where an extremum would be created": one backward-Euler step from the same start with
+    # the linear and the monotone correction; the corrected solution x_H is kept bit for bit except in
+    # the cells outside their bounds and the face neighbours that took their excess heat (the former
+    # flux-corrected transport from the two-point step changed ~4,000 faces here, and moved the §3 bar's
+    # centre line 1.4 K off the linear correction's)
+    spec, mesh = packing
+    solid = Material(density=2600.0, thermal_conductivity=420.0, heat_capacity=800.0)
+    steps = {}
+    start = None
+    for limiter in ("monotone", "none"):
+        comp = create_fvm({"initial_temperature": T_HOT, "boundary": ENDS, "scheme": "implicit", "advection": False,
+                           "fluid": WATER, "correction_limiter": limiter}, BuildContext(spec, [solid]))
+        comp.initialize(mesh, fields_for(mesh, spec.n_particles))
+        if start is None:  # a cooled state within the bounds, from which the linear correction steps out of them
+            comp.step(1.0)
+            start = comp.u.copy()
+        comp.u = start.copy()
+        comp.step(1.0)
+        steps[limiter] = comp
+    lin, mono = steps["none"].cell_temperature(), steps["monotone"].cell_temperature()
+    limiter = steps["monotone"]._scheme.limiter
+    assert limiter.repair_failures == 0 and limiter.limited_faces > 0  # repaired, not by the fallback
+    changed = np.flatnonzero(lin != mono)
+    assert 0 < len(changed) < 0.02 * mesh.n_cells, len(changed)  # measured: 15 of 2,667 cells
+    assert lin.min() < T_COLD - 1e-3  # the linear correction does leave the range in this step
+    assert mono.min() >= T_COLD - BOUND and mono.max() <= T_HOT + BOUND
+    assert abs(steps["monotone"].energy() - steps["none"].energy()) <= 1e-12 * steps["none"].energy()  # heat moved, not made
