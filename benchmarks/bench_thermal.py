@@ -5,6 +5,7 @@
     python benchmarks/bench_thermal.py --max-cells 2e5  # skip the largest box
     python benchmarks/bench_thermal.py --solvers-only   # only the implicit-step solver table (30k/300k/1M)
     python benchmarks/bench_thermal.py --solvers-only --boxes 55   # its 1M-cell row alone
+    python benchmarks/bench_thermal.py --scene          # the step on the §3 scene mesh (28k cells) only
 
 Timings are wall-clock, single process; ``assemble`` is the operator build (once per mesh or property
 change), ``setup`` the LU factorisation (direct) and is paid once per step size.
@@ -163,14 +164,64 @@ def implicit_step_solvers(max_cells: float, sizes=(17, 37, 55)):
             del comp
 
 
+def scene_step(steps: int = 20):
+    """The thermal step on the §3 scene's mesh (scenarios/heat_diffusion_bar.toml: 28,484 cells, backward
+    Euler, dt = 1 s): fixed properties (the heat scene), and with the pore water's density changed by
+    1e-4 each step (as in the coupled scenes: the step matrix changes every step), CPU and wall time per
+    step after the first (which factorises), for the monotone and the linear correction."""
+    from cosim.mesh import build_mesh
+    from cosim.specimen import random_packing
+    from scenarios.heat_diffusion_bar import BAR_SIZE, RADIUS_RANGE, WATER
+
+    spec = random_packing(list(BAR_SIZE), RADIUS_RANGE, porosity=0.10, overlap=0.6, cut=True, seed=1)
+    mesh = build_mesh(spec, 24, seed=1)
+    solid = Material(thermal_conductivity=3.66333, heat_capacity=568.344, density=2580.822)  # the scene's
+    print(f"\nThermal step on the §3 scene mesh ({mesh.n_cells} cells), backward Euler, dt = 1 s, {steps} steps")
+    print(f"{'correction':<10} {'properties':<26} {'first step cpu s':>16} {'cpu ms/step':>12} {'wall ms/step':>13} "
+          f"{'LU':>3} {'reuses':>6}")
+    for limiter in ("monotone", "none"):
+        for changing in (False, True):
+            options = {"scheme": "implicit", "initial_temperature": 323.16, "advection": False, "fluid": dict(WATER),
+                       "fluid_from_hydraulics": changing, "correction_limiter": limiter,
+                       "boundary": {"zmin": {"kind": "temperature", "value": 293.16},
+                                    "zmax": {"kind": "temperature", "value": 293.16}}}
+            comp = create_fvm(options, BuildContext(spec, [solid]))
+            store = FieldStore(mesh.entity_sizes())
+            store.set_size("particle", spec.n_particles)
+            density = WATER["density"]
+            if changing:
+                store["vp.liquid_fraction"] = np.ones(mesh.n_vp)
+                store["vp.gas_density"] = np.full(mesh.n_vp, 1.2)
+                store["vp.liquid_density"] = np.full(mesh.n_vp, density)
+            comp.initialize(mesh, store)
+            c0 = time.process_time()
+            comp.step(1.0)
+            first = time.process_time() - c0
+            c0, t0 = time.process_time(), time.perf_counter()
+            for _ in range(steps):
+                if changing:
+                    density *= 1.0 + 1e-4
+                    store["vp.liquid_density"] = np.full(mesh.n_vp, density)
+                    comp.receive(store)
+                comp.step(1.0)
+            cpu, wall = (time.process_time() - c0) / steps, (time.perf_counter() - t0) / steps
+            label = "pore water density +1e-4/step" if changing else "fixed"
+            print(f"{limiter:<10} {label:<26} {first:>16.2f} {cpu * 1e3:>12.0f} {wall * 1e3:>13.0f} "
+                  f"{comp.factorizations:>3} {comp._scheme.solver.reuses + comp._scheme.low_solver.reuses:>6}", flush=True)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-cells", type=float, default=1.1e6)
     parser.add_argument("--skip-bar", action="store_true")
     parser.add_argument("--solvers-only", action="store_true")
+    parser.add_argument("--scene", action="store_true", help="only the step on the §3 scene mesh")
     parser.add_argument("--boxes", type=int, nargs="+", default=[17, 37, 55],
                         help="solver table: boxes of n^3 hexahedra (6 n^3 cells); default 17 37 55 (30k, 300k, 1M)")
     args = parser.parse_args(argv)
+    if args.scene:
+        scene_step()
+        return
     implicit_step_solvers(args.max_cells, args.boxes)
     if args.solvers_only:
         return
