@@ -31,6 +31,10 @@ CASES = (("fvm monotone", "fvm", {"linear_solver": "direct"}),
          ("fem", "fem", {"linear_solver": "direct"}))
 
 
+#: rows of the former monotone limiter (flux-corrected transport from the two-point step), kept for comparison
+FORMER = "fvm monotone (FCT)"
+
+
 def done_keys(path: Path) -> set:
     if not path.exists():
         return set()
@@ -79,10 +83,11 @@ def run_study(out: Path, resolutions=RESOLUTIONS, seeds=SEEDS, scheme: str = "tr
                       f"({row['wall_s']:.0f} s wall, {row['cpu_s']:.0f} s cpu)", flush=True)
 
 
-def report(out: Path, png: Path | None = None) -> str:
+def report(out: Path, png: Path | None = None, more=()) -> str:
     """A markdown table (means and ranges over the seeds) and, with ``png``, the deviation against resolution."""
-    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines() if line]
-    cases = [c[0] for c in CASES]
+    rows = [json.loads(line) for folder in (out, *more) if (folder / "results.jsonl").exists()
+            for line in (folder / "results.jsonl").read_text().splitlines() if line]
+    cases = [c[0] for c in CASES] + [FORMER]
     resolutions = sorted({r["resolution"] for r in rows})
     lines = ["| resolution | cells | case | own λ [W/(m K)] | deviation, own series [K] | deviation, eq. 13–14 [K] | seeds |",
              "|---|---|---|---|---|---|---|"]
@@ -133,9 +138,10 @@ def main(argv=None):
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--report", action="store_true", help="print the table of the finished runs (no runs)")
     parser.add_argument("--png", type=Path, default=None, help="with --report: write the figure here")
+    parser.add_argument("--more", type=Path, nargs="*", default=[], help="with --report: further results folders")
     args = parser.parse_args(argv)
     if args.report:
-        print(report(args.out, args.png))
+        print(report(args.out, args.png, args.more))
     else:
         run_study(args.out, args.resolutions, args.seeds)
 
