@@ -316,6 +316,12 @@ def report(path, scene) -> BarResult:
           f"diffusivity mean(lambda)/mean(rho c_p): {result.max_deviation_consistent:.3f} K; with the mesh's own "
           f"conductivity (steady solve) {result.own.conductivity:.4f} W/(m K) (eq. 14 mean {result.own.arithmetic:.4f}, "
           f"harmonic bound {result.own.harmonic:.4f}): {result.max_deviation_own:.3f} K; plot: {result.png}")
+    print("why the eq. 13-14 series differs: eq. 14's arithmetic mean of lambda is the upper (Wiener) bound of the "
+          "composite's conductivity (reached only by layers along the heat flow), and the cells store the volume mean "
+          "of rho c_p, not rho_eff c_p,eff. The mesh's own conductivity is lower: the finite volumes' rises and P1 "
+          "elements' falls with the resolution, both towards about 3.25 W/(m K) on this packing (eq. 14: 3.357). "
+          "Against the series of that diffusivity the centre line deviates by 0.3-0.8 K over packings and "
+          "resolutions 12-48, the mesoscale mix of solid and water along it (docs/thermal.md).")
     return result
 
 
