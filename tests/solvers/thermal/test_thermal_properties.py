@@ -88,6 +88,8 @@ def test_options_name_the_bad_key_and_the_allowed_values():
         parse_options({"correction_limiter": "vanleer"})
     with pytest.raises(ValueError, match=r"thermal\.advection_scheme = 'superbee'.*'upwind', 'minmod' or 'van_leer'"):
         parse_options({"advection_scheme": "superbee"})
+    with pytest.raises(ValueError, match=r"thermal\.linear_solver = 'gmres'.*'auto', 'direct' or 'iterative'"):
+        parse_options({"linear_solver": "gmres"})
     assert parse_options({}).scheme == "implicit" and parse_options({}).correction_limiter == "monotone"
 
 
