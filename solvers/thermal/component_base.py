@@ -200,7 +200,10 @@ class ThermalComponentBase:
         # the heat capacity of the unknowns at the last rebuild (with the fluid properties received
         # then): the next move of the mesh rescales the temperatures from it (each unknown keeps its heat)
         fluid = None if self._fluid_state is None else [np.array(a) for a in self._fluid_state]
-        return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid}
+        # the matrices of the kept factorisations: changed matrices are solved by refinement with them, so a
+        # restored run must go on with the same factors to step bit-identically
+        return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
+                "solvers": self._scheme.solver_state()}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
@@ -212,6 +215,7 @@ class ThermalComponentBase:
             self._dirty = True  # rebuilt at the next refresh
         if state.get("capacity") is not None:  # the next move of the mesh rescales from it, as the run would
             self._unknown_capacity = np.array(state["capacity"])
+        self._scheme.restore_solver_state(state.get("solvers"))
 
     def on_remesh(self, remap) -> None:
         """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.

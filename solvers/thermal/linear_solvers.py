@@ -103,7 +103,44 @@ class SparseSolver:
         self.factorizations = 0  #: LU factorisations made (for tests and benchmarks)
         self.iterations = 0  #: Krylov iterations made
         self.hierarchies = 0  #: AMG hierarchies built
+        self._pending_lu = self._pending_amg = None  #: restored reference matrices, factorised at the next solve
         self.reuses = 0  #: solves of a changed matrix with older factors as the preconditioner
+
+    # --- the kept factors as data (a restored run must go on with the same ones to step bit-identically)
+
+    def reference_state(self) -> dict:
+        """The matrices the kept LU and hierarchy were built from, as arrays (None where none is kept)."""
+
+        def data(m):
+            if m is None:
+                return None
+            m = sp.csr_matrix(m)
+            return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
+
+        return {"lu": data(self._lu_matrix), "amg": data(self._amg_matrix),
+                "amg_iterations": -1 if self._amg_iterations is None else int(self._amg_iterations)}
+
+    def restore_reference(self, state) -> None:
+        """Rebuild the factors of :meth:`reference_state`'s matrices (kept if they are already these)."""
+        if state is None:
+            return
+
+        def matrix(d):
+            return None if d is None else sp.csr_matrix((d["data"], d["indices"], d["indptr"]), shape=(d["n"], d["n"]))
+
+        def same(a, d):
+            if a is None or d is None:
+                return a is None and d is None
+            a = sp.csr_matrix(a)
+            return (a.shape[0] == d["n"] and np.array_equal(a.indptr, d["indptr"]) and np.array_equal(a.indices, d["indices"])
+                    and np.array_equal(a.data, d["data"]))
+
+        if not same(self._lu_matrix, state["lu"]):  # factorised at the next solve (with the points set by then)
+            self._lu_matrix, self._pending_lu = None, matrix(state["lu"])
+        if not same(self._amg_matrix, state["amg"]):
+            self._amg_matrix = self._preconditioner = None
+            self._pending_amg = matrix(state["amg"])
+        self._amg_iterations = None if int(state["amg_iterations"]) < 0 else int(state["amg_iterations"])
 
     def direct(self, n: int) -> bool:
         return n <= DIRECT_LIMIT if self.mode == "auto" else self.mode == "direct"
@@ -177,6 +214,9 @@ class SparseSolver:
         return self._solve_iterative(a_mat, b, x0)
 
     def _solve_direct(self, a_mat, b, x0):
+        if self._pending_lu is not None:  # restored: the factors the run had
+            self._factorise(self._pending_lu)
+            self._pending_lu = None
         if self._lu_matrix is not a_mat and self._reusable(a_mat, self._lu_matrix):
             x, count = self._refine(a_mat, b, x0)
             if x is not None:
@@ -195,6 +235,9 @@ class SparseSolver:
 
     def _solve_iterative(self, a_mat, b, x0):
         n = len(b)
+        if self._pending_amg is not None:  # restored: the hierarchy the run had
+            self._amg_matrix, self._preconditioner = self._pending_amg, self._amg(self._pending_amg)
+            self._pending_amg = None
         fresh = self._amg_matrix is a_mat
         if not fresh and not self._reusable(a_mat, self._amg_matrix):
             self._preconditioner, self._amg_matrix, self._amg_iterations = self._amg(a_mat), a_mat, None

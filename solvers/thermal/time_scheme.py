@@ -171,6 +171,15 @@ class TimeScheme:
             return x_low
         return self.limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u, self._explicit_flux)
 
+    def solver_state(self) -> dict:
+        """The kept factors of both solvers as data (see :meth:`SparseSolver.reference_state`)."""
+        return {"high": self.solver.reference_state(), "low": self.low_solver.reference_state()}
+
+    def restore_solver_state(self, state) -> None:
+        if state is not None:
+            self.solver.restore_reference(state["high"])
+            self.low_solver.restore_reference(state["low"])
+
     @property
     def factorizations(self) -> int:
         return self.solver.factorizations + self.low_solver.factorizations
