@@ -5,7 +5,8 @@ remeshing.
 A backend supplies four methods over its unknowns u (cell or node temperatures [K]):
 ``_assemble() -> (capacity, K, s, limiter)`` (a monotone
 :class:`~solvers.thermal.limited_correction.CorrectionLimiter` or None), ``_cell_values(u)``, ``_unknowns_from_cells(T_cell)`` and
-``_capacity_of_unknowns()``.
+``_capacity_of_unknowns()``; and optionally ``_unknown_points()`` (their coordinates, for the
+nested-dissection order of sparse LU factors).
 
 **A moving mesh** (``mesh.move_nodes`` replaces ``mesh.nodes`` and ``mesh.volumes``; detected by
 identity, so free of cost): the operator is rebuilt from the current node positions and each
@@ -106,7 +107,7 @@ class ThermalComponentBase(SwitchedReads):
     def _rebuild(self) -> None:
         self.lam, self.rho_c, self.cp = self._cell_properties()
         capacity, k_mat, source, limiter = self._assemble()
-        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None))
+        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points())
         self._unknown_capacity = self._capacity_of_unknowns()
         self._dirty = False
 
@@ -120,6 +121,10 @@ class ThermalComponentBase(SwitchedReads):
             self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
         if self._dirty:
             self._rebuild()
+
+    def _unknown_points(self):
+        """Coordinates (N, 3) [m] of the unknowns (for the ordering of sparse LU factors), or None."""
+        return None
 
     def stability_limit(self) -> float:
         """The explicit stability limit [s] (inf for implicit schemes)."""
@@ -180,8 +185,11 @@ class ThermalComponentBase(SwitchedReads):
         # the heat capacity of the unknowns at the last rebuild (with the fluid properties received
         # then): the next move of the mesh rescales the temperatures from it (each unknown keeps its heat)
         fluid = None if self._fluid_state is None else [np.array(a) for a in self._fluid_state]
+        # the matrices of the kept factorisations: changed matrices are solved by refinement with them, so a
+        # restored run must go on with the same factors to step bit-identically
         return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
-                "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy()}
+                "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy(),
+                "solvers": self._scheme.solver_state()}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
@@ -195,6 +203,7 @@ class ThermalComponentBase(SwitchedReads):
             self._dirty = True  # rebuilt at the next refresh
         if state.get("capacity") is not None:  # the next move of the mesh rescales from it, as the run would
             self._unknown_capacity = np.array(state["capacity"])
+        self._scheme.restore_solver_state(state.get("solvers"))
 
     def on_remesh(self, remap) -> None:
         """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.

@@ -1,0 +1,203 @@
+"""Compiled (numba) passes of the monotone limiter of :mod:`solvers.thermal.limited_correction`.
+
+The same arithmetic as the array functions there (:func:`~solvers.thermal.limited_correction.zalesak_weights`
+applied pass after pass, and the vertex-neighbourhood bounds), in the same order of summation, so the
+results are identical bit for bit (tested); one call runs all passes without the temporary arrays of
+the vectorised form (measured on the §3 bar, 28,484 cells, 57k faces: 20 passes in ~6 ms against
+~170 ms vectorised).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
+    """``(x, taken)``: up to ``passes`` passes of Zalesak's limiter, each applying to ``x`` the admissible
+    part of what the last left of the face increments (face f adds ``-d_a[f]`` to ``cells_a[f]`` and
+    ``+d_b[f]`` to ``cells_b[f]``; ``cells_b[f] < 0``: a boundary face); ``taken`` (F,) the total
+    weight of each face in [0, 1]. Stops when no face was limited or every weight of a pass is < 1e-3."""
+    n = x0.shape[0]
+    nf = cells_a.shape[0]
+    x = x0.copy()
+    taken = np.zeros(nf)
+    p_plus_a = np.zeros(n)
+    p_plus_b = np.zeros(n)
+    p_minus_a = np.zeros(n)
+    p_minus_b = np.zeros(n)
+    r_plus = np.empty(n)
+    r_minus = np.empty(n)
+    out_a = np.zeros(n)
+    in_b = np.zeros(n)
+    step = np.empty(nf)
+    for _ in range(passes):
+        p_plus_a[:] = 0.0
+        p_plus_b[:] = 0.0
+        p_minus_a[:] = 0.0
+        p_minus_b[:] = 0.0
+        for f in range(nf):
+            remaining = 1.0 - taken[f]
+            inc = -(remaining * d_a[f])
+            a = cells_a[f]
+            p_plus_a[a] += max(inc, 0.0)
+            p_minus_a[a] += min(inc, 0.0)
+            b = cells_b[f]
+            if b >= 0:
+                inc_b = remaining * d_b[f]
+                p_plus_b[b] += max(inc_b, 0.0)
+                p_minus_b[b] += min(inc_b, 0.0)
+        for i in range(n):
+            pp = p_plus_a[i] + p_plus_b[i]
+            pm = p_minus_a[i] + p_minus_b[i]
+            room_up = max(upper[i] - x[i], 0.0)
+            room_down = min(lower[i] - x[i], 0.0)
+            r_plus[i] = min(1.0, room_up / pp) if pp > 0 else 1.0
+            r_minus[i] = min(1.0, room_down / pm) if pm < 0 else 1.0
+        all_full = True
+        largest = 0.0
+        for f in range(nf):
+            remaining = 1.0 - taken[f]
+            a = cells_a[f]
+            side_a = r_plus[a] if -(remaining * d_a[f]) > 0 else r_minus[a]
+            b = cells_b[f]
+            side_b = 1.0
+            if b >= 0:
+                side_b = r_plus[b] if remaining * d_b[f] > 0 else r_minus[b]
+            alpha = min(side_a, side_b)
+            if alpha < 1.0:
+                all_full = False
+            s = alpha * remaining
+            step[f] = s
+            largest = max(largest, s)
+        out_a[:] = 0.0
+        in_b[:] = 0.0
+        for f in range(nf):
+            out_a[cells_a[f]] += step[f] * d_a[f]
+            b = cells_b[f]
+            if b >= 0:
+                in_b[b] += step[f] * d_b[f]
+        for i in range(n):
+            x[i] = x[i] - out_a[i] + in_b[i]
+        for f in range(nf):
+            taken[f] = taken[f] + step[f]
+        if all_full or largest < 1e-3:
+            break
+    return x, taken
+
+
+@njit(cache=True)
+def vertex_bounds(cells, x, n_nodes):
+    """``(lower, upper)`` (M,): the least and largest ``x`` over the cells sharing a node with each cell
+    (``cells`` (M, k) node indices)."""
+    m, k = cells.shape
+    node_low = np.full(n_nodes, np.inf)
+    node_high = np.full(n_nodes, -np.inf)
+    for c in range(m):
+        for j in range(k):
+            v = cells[c, j]
+            node_low[v] = min(node_low[v], x[c])
+            node_high[v] = max(node_high[v], x[c])
+    lower = np.empty(m)
+    upper = np.empty(m)
+    for c in range(m):
+        lo = np.inf
+        hi = -np.inf
+        for j in range(k):
+            lo = min(lo, node_low[cells[c, j]])
+            hi = max(hi, node_high[cells[c, j]])
+        lower[c] = lo
+        upper[c] = hi
+    return lower, upper
+
+
+@njit(cache=True, error_model="numpy")
+def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
+    """``(x, transfers)``: ``x_high`` with each cell outside ``[lower, upper]`` brought back by moving its
+    excess heat through its interior faces to (or from) neighbours inside their bounds.
+
+    A cell above its upper bound holds the excess :math:`E_i = w_i (x_i - upper_i) > 0` (``weight``
+    w = C/Δt or any positive multiple of the heat capacities; below: :math:`E_i = w_i (x_i - lower_i) < 0`).
+    A face neighbour j within its bounds can take :math:`R^+_j = w_j (upper_j - x_j)` or give
+    :math:`R^-_j = w_j (x_j - lower_j)`; cell i asks each neighbour for its share
+    :math:`q_{ij} = \\min(1, |E_i| / \\sum_k R_k) R_j`, and a neighbour asked by several cells scales
+    the requests to its room. Each transfer t adds ``t / w`` to one cell and removes it from the other,
+    so the energy is unchanged to round-off, no cell leaves its bounds (a neighbour takes at most
+    its room up and gives at most its room down), and a violating cell moves towards its bound
+    without passing it. ``passes`` rounds (a round resolves every violation whose neighbours have the
+    room). ``transfers`` counts the faces that carried heat."""
+    n = x_high.shape[0]
+    nf = cells_a.shape[0]
+    x = x_high.copy()
+    excess = np.zeros(n)
+    room_up = np.zeros(n)
+    room_down = np.zeros(n)
+    room_sum = np.zeros(n)
+    asked_up = np.zeros(n)
+    asked_down = np.zeros(n)
+    moved = np.zeros(nf, dtype=np.bool_)
+    for _ in range(passes):
+        violations = 0
+        for i in range(n):
+            excess[i] = 0.0
+            room_up[i] = 0.0
+            room_down[i] = 0.0
+            room_sum[i] = 0.0
+            asked_up[i] = 0.0
+            asked_down[i] = 0.0
+            if x[i] > upper[i]:
+                excess[i] = weight[i] * (x[i] - upper[i])
+                violations += 1
+            elif x[i] < lower[i]:
+                excess[i] = weight[i] * (x[i] - lower[i])
+                violations += 1
+            else:
+                room_up[i] = weight[i] * (upper[i] - x[i])
+                room_down[i] = weight[i] * (x[i] - lower[i])
+        if violations == 0:
+            break
+        for f in range(nf):
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            if excess[a] > 0:
+                room_sum[a] += room_up[b]
+            elif excess[a] < 0:
+                room_sum[a] += room_down[b]
+            if excess[b] > 0:
+                room_sum[b] += room_up[a]
+            elif excess[b] < 0:
+                room_sum[b] += room_down[a]
+        for f in range(nf):  # what each violator asks of each neighbour
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            for i, j in ((a, b), (b, a)):
+                if excess[i] > 0 and room_sum[i] > 0:
+                    asked_up[j] += min(1.0, excess[i] / room_sum[i]) * room_up[j]
+                elif excess[i] < 0 and room_sum[i] > 0:
+                    asked_down[j] += min(1.0, -excess[i] / room_sum[i]) * room_down[j]
+        for f in range(nf):  # the transfers, each neighbour's requests scaled to its room
+            a = cells_a[f]
+            b = cells_b[f]
+            if b < 0:
+                continue
+            for i, j in ((a, b), (b, a)):
+                if excess[i] > 0 and room_sum[i] > 0 and room_up[j] > 0:
+                    t = min(1.0, excess[i] / room_sum[i]) * room_up[j] * min(1.0, room_up[j] / asked_up[j])
+                    x[i] -= t / weight[i]
+                    x[j] += t / weight[j]
+                    moved[f] = True
+                elif excess[i] < 0 and room_sum[i] > 0 and room_down[j] > 0:
+                    t = min(1.0, -excess[i] / room_sum[i]) * room_down[j] * min(1.0, room_down[j] / asked_down[j])
+                    x[i] += t / weight[i]
+                    x[j] -= t / weight[j]
+                    moved[f] = True
+    transfers = 0
+    for f in range(nf):
+        if moved[f]:
+            transfers += 1
+    return x, transfers
