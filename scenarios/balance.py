@@ -135,7 +135,8 @@ class BalanceMonitor:
         from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_parts
 
         comp = self.thermal
-        key = (comp._scheme._version, id(comp.mesh))
+        # the conduction operator depends on the mesh, its node positions and the cell conductivities
+        key = (id(comp.mesh), comp.mesh.nodes.tobytes(), comp.lam.tobytes())
         if key != self._parts_key:
             kind, value = boundary_face_conditions(comp.mesh, comp.options.boundary)
             self._parts = (conduction_parts(comp.mesh, comp.lam, kind, value, comp.options.nonorthogonal_correction),

@@ -50,7 +50,14 @@ class FiniteVolumeHeat(ThermalComponentBase):
         # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
         tvd = self.advection and opt.advection_scheme != "upwind"
         limited = opt.correction_limiter == "monotone" and (opt.nonorthogonal_correction or tvd)
-        limiter = CorrectionLimiter(parts, None, cells=mesh.cells, n_nodes=len(mesh.nodes)) if limited else None
+        # the repair keeps the corrected step where it is in bounds (accurate: 0.467 K on the §3 bar against
+        # 1.418 K with flux-corrected transport), but it bounds only what it is given: the TVD step (part of
+        # it explicit) overshoots by 25 mK at Pe 1.7e6 and Crank-Nicolson's undamped stiff modes ring within
+        # the bounds on slivers; there flux-corrected transport against the two-point backward-Euler step
+        # keeps them bounded and damped (tests/extremes/test_peclet.py, test_degenerate_geometry.py)
+        method = "fct" if tvd or opt.scheme == "crank_nicolson" else "repair"
+        limiter = CorrectionLimiter(parts, None, cells=mesh.cells, n_nodes=len(mesh.nodes),
+                                    method=method) if limited else None
         self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter])
         return parts, limiter
 

@@ -78,6 +78,17 @@ def relative_residual(a_mat, x, b) -> float:
     return float(np.linalg.norm(b - a_mat @ x)) / (norm_b if norm_b > 0 else 1.0)
 
 
+def same_matrix(a_mat, reference) -> bool:
+    """Whether two sparse matrices hold the same entries (same CSR pattern and values): the choice
+    between the kept factors and refinement must depend on the values only, not on object identity,
+    so that a restored run (whose matrices are new objects) solves as the uninterrupted run did."""
+    if a_mat is None or reference is None or a_mat.shape != reference.shape:
+        return False
+    a, r = sp.csr_matrix(a_mat), sp.csr_matrix(reference)
+    return a.nnz == r.nnz and np.array_equal(a.indptr, r.indptr) and np.array_equal(a.indices, r.indices) \
+        and np.array_equal(a.data, r.data)
+
+
 def relative_change(a_mat, reference) -> float:
     """:math:`\\|A - A_{ref}\\|_F / \\|A_{ref}\\|_F` (inf for another shape)."""
     if a_mat.shape != reference.shape:
@@ -217,6 +228,8 @@ class SparseSolver:
         if self._pending_lu is not None:  # restored: the factors the run had
             self._factorise(self._pending_lu)
             self._pending_lu = None
+        if self._lu_matrix is not a_mat and same_matrix(self._lu_matrix, a_mat):
+            self._lu_matrix = a_mat  # the factors are this matrix's (a restored or rebuilt copy): solve directly
         if self._lu_matrix is not a_mat and self._reusable(a_mat, self._lu_matrix):
             x, count = self._refine(a_mat, b, x0)
             if x is not None:

@@ -68,5 +68,7 @@ def test_implicit_iterates_the_temperature_and_restores_the_moving_mesh():
         coupler.run(4e-5)
         results[scheme] = (coupler.mesh.nodes.copy(), coupler.records)
     assert results["implicit"][1][0].iterations == 2 and all(r.iterations == 2 for r in results["implicit"][1])
-    np.testing.assert_array_equal(results["implicit"][0], results["lie"][0])
+    # 1e-15 m on nodes of a 1e-2 m bar: round-off (the thermal solver's kept factors make its solve path,
+    # direct or refined to 1e-13, depend on the factorisations made, which the iterations change; 7.7e-18 m)
+    np.testing.assert_allclose(results["implicit"][0], results["lie"][0], rtol=0, atol=1e-15)
 
