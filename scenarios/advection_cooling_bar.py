@@ -231,6 +231,8 @@ def diffusion_twin(scene):
 
     data = scene.model_dump(mode="json")
     data = {k: v for k, v in data.items() if v is not None}
+    if "fluids" not in scene.model_fields_set:  # the dump writes the defaults; the scene chose its liquid in hydraulics
+        data.pop("fluids", None)
     data["thermal"]["advection"] = False
     data["output"] = {"every": data["output"].get("every", 1), "fields": ["cell.temperature"], "particles": False}
     return scene_from_dict(data)

@@ -16,15 +16,16 @@ import pytest
 from cosim.io import read_run
 from cosim.run import build, execute
 from cosim.scene import load_scene
-from scenarios.advection_cooling_bar import analyse
+from scenarios.advection_cooling_bar import analyse, diffusion_twin
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "advection_cooling_bar.toml"
 SHRUNK = ["mesh.resolution=8", "time.end=20.0", "coupling.dt=2.0", "output.every=10", "output.postprocess=''"]
 
 
 def _run(tmp, name, drop, advection=True):
-    scene = load_scene(SCENE, SHRUNK + [f"hydraulics.boundary.zmin.value={1e5 + drop}"]
-                       + ([] if advection else ["thermal.advection=false"]))
+    scene = load_scene(SCENE, SHRUNK + [f"hydraulics.boundary.zmin.value={1e5 + drop}"])
+    if not advection:  # the report's own twin: the same scene with thermal advection off
+        scene = diffusion_twin(scene)
     run, coupler = build(scene)
     execute(scene, run, coupler, tmp / f"{name}.h5")
     return scene, run.mesh, read_run(tmp / f"{name}.h5")["fields"]
