@@ -63,6 +63,7 @@ COUPLER = ("tests/couplers/test_sequential.py", T + "test_coupling_terms_coupler
 FVM, FEM, PROPS = "solvers/thermal/finite_volume_operator.py", "solvers/thermal/fem.py", "solvers/thermal/properties.py"
 VPN, IMPLICIT, NETWORK = ("solvers/hydraulics/vpn/component.py", "solvers/hydraulics/vpn/implicit.py",
                           "solvers/hydraulics/vpn/network.py")
+VPN_RATES, VPN_EXCHANGE = "solvers/hydraulics/vpn/rates.py", "solvers/hydraulics/vpn/exchange.py"
 LAW, KERNELS = "solvers/mechanics/dem/contact_law.py", "solvers/mechanics/dem/kernels.py"
 SCHEME, FCT, TVD = ("solvers/thermal/time_scheme.py", "solvers/thermal/limited_correction.py",
                     "solvers/thermal/tvd_advection.py")
@@ -111,9 +112,9 @@ MUTANTS = [
       "self.volume = self.volume - h * self.volume_rate", HYDRAULICS),
     M("hydraulics.vpn_implicit.volume_rate_sign", IMPLICIT, "V_new = self.volume + dt * self.volume_rate",
       "V_new = self.volume - dt * self.volume_rate", HYDRAULICS),
-    M("hydraulics.vpn.wall_shear_sign", VPN, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
+    M("hydraulics.vpn.wall_shear_sign", VPN_EXCHANGE, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
       "shear = ((P[self._j] - P[self._i]) * self._h * self._b)", HYDRAULICS),
-    M("hydraulics.vpn.wall_shear_half", VPN, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
+    M("hydraulics.vpn.wall_shear_half", VPN_EXCHANGE, "shear = ((P[self._i] - P[self._j]) * self._h * self._b)",
       "shear = (0.5 * (P[self._i] - P[self._j]) * self._h * self._b)", HYDRAULICS, "one wall only"),
     M("hydraulics.pressure_force_sign", NETWORK, "f = (excess_pressure[vp] * mesh.face_area[face] * sign)",
       "f = (-excess_pressure[vp] * mesh.face_area[face] * sign)", HYDRAULICS),
@@ -123,7 +124,7 @@ MUTANTS = [
       "return mesh.cell_vp[cells], length, h, b", HYDRAULICS, "held face at the ghost pore, not the face"),
     M("hydraulics.gap_width_doubled", APERTURES, "return gamma * gap, width", "return gamma * gap, 2.0 * width",
       HYDRAULICS + ("tests/solvers/hydraulics/test_vpn_permeability.py",)),
-    M("hydraulics.vpn.drain_limit_dropped", VPN, "limit = min(limit, 0.5 * float(np.min(V[shrinking]",
+    M("hydraulics.vpn.drain_limit_dropped", VPN_RATES, "limit = min(limit, 0.5 * float(np.min(V[shrinking]",
       "limit = min(limit, 1e300 * float(np.min(V[shrinking]", HYDRAULICS, "no step limit from shrinking pores"),
     # --- fluids ---------------------------------------------------------------------------------
     M("fluids.peneloux_srk_sign", "solvers/fluids/peng_robinson.py", "0.40768 * (0.29441 - z_ra)",
@@ -180,7 +181,7 @@ MUTANTS = [
       TWO_PHASE_TESTS, "phase conductances of the downwind pore"),
     M("hydraulics.two_phase.held_face_downwind", TWO_PHASE, "out_b = dpb >= 0.0", "out_b = dpb < 0.0",
       TWO_PHASE_TESTS, "the reservoir's state on outflow, the pore's on inflow"),
-    M("hydraulics.vpn.boundary_mass_flux_sign", VPN, 'fields["boundary.mass_flux"] = B_q + B_p',
+    M("hydraulics.vpn.boundary_mass_flux_sign", VPN_EXCHANGE, 'fields["boundary.mass_flux"] = B_q + B_p',
       'fields["boundary.mass_flux"] = -(B_q + B_p)', BOUNDARY_FLUX, "published positive into the specimen"),
     M("hydraulics.two_phase.boundary_mass_flux_sign", TWO_PHASE,
       'fields["boundary.mass_flux"] = face_flux[0] + face_flux[1]',

@@ -2,7 +2,8 @@
 
 :mod:`.channel_flow` (cubic law, two stratified layers), :mod:`.network` (pore balances, stability
 limit, particle forces), :mod:`.options` (the ``[hydraulics]`` table), :mod:`.component`
-(explicit, ``hydraulics.vpn``) and :mod:`.implicit` (single-phase backward Euler,
+(explicit, ``hydraulics.vpn``; its rates, exchange and saved state in :mod:`.rates`, :mod:`.exchange`
+and :mod:`.state`) and :mod:`.implicit` (single-phase backward Euler,
 ``hydraulics.vpn_implicit``).
 """
 

@@ -38,18 +38,17 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from typing import NamedTuple
-
 import numpy as np
 
 from cosim.component import StepFailed, StepTooLargeError
 from cosim.wiring import SwitchedReads
 from solvers.fluids import split_two_phase
 
-from .channel_flow import cubic_law_conductance
 from .channels import network_channels
-from .network import (boundary_arrays, boundary_face_outflow, boundary_half_channels, interface_faces, net_outflow,
-                      particle_fluid_forces, pore_capacitance, pressure_step_limit, two_phase_rates)
+from .exchange import PoreExchange
+from .network import boundary_arrays, boundary_half_channels, interface_faces
+from .rates import PoreRates, Rates
+from .state import PoreState
 
 log = logging.getLogger(__name__)
 
@@ -59,11 +58,9 @@ WRITES = frozenset({
     "contact_channel.mass_flux", "contact_channel.liquid_mass_flux", "contact_channel.gas_mass_flux",
     "contact_channel.aperture", "boundary.mass_flux", "boundary.liquid_mass_flux", "boundary.gas_mass_flux",
 })
-_SUMS = ("_sum_q", "_sum_p", "_sum_bq", "_sum_bp")
-_STATE = ("liquid_mass", "gas_mass", "volume", "temperature", "pressure", "liquid_fraction", "liquid_density", "gas_density")
 
 
-class VirtualPoreNetwork(SwitchedReads):
+class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
     """Explicit two-phase (or single-phase) VPN; see the module docstring.
 
     ``options``: a validated :class:`.options.VpnOptions`; ``liquid``, ``gas``: fluid models
@@ -195,104 +192,7 @@ class VirtualPoreNetwork(SwitchedReads):
     def _absent_density(self, model) -> np.ndarray:
         return model.density(np.maximum(self.pressure, 1.0), self.temperature)
 
-    # --- fluxes and limits ----------------------------------------------------------------------
-
-    def _rates(self) -> "Rates":
-        """Channel and boundary mass flow rates of both phases and the pressure-step limit of the
-        current state, as :class:`Rates` (no side effect)."""
-        P, T, V = self.pressure, self.temperature, self.volume
-        i, j, hi = self._i, self._j, self._held_vp
-        dp = P[i] - P[j]
-        up = dp >= 0.0
-        dpb = P[hi] - self._held_pressure  # > 0: out of the pore
-        upb = dpb >= 0.0
-        n = len(V)
-        phases = ("liquid", "gas") if self.phases == "two_phase" else (self.phases,)
-        mu = {k: (self.liquid if k == "liquid" else self.gas).dynamic_viscosity(P, T) for k in phases}
-        rho = {"liquid": self.liquid_density, "gas": self.gas_density}
-        held_rho = {"liquid": self._held_rho_q, "gas": self._held_rho_p}
-        held_mu = {"liquid": self._held_mu_q, "gas": self._held_mu_p}
-        if self.phases == "two_phase":  # one compiled pass (the same formulas as the branch below)
-            held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
-                    self._held_rho_q, self._held_rho_p, self._held_mu_q, self._held_mu_p)
-            fq, fp, oq, op, s, hq, hp = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
-                                                        rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held,
-                                                        with_held=True)
-            flux, out = {"liquid": fq, "gas": fp}, {"liquid": oq, "gas": op}
-            held_out = {"liquid": hq, "gas": hp}
-            if len(self._rate_vp):
-                for k in phases:
-                    out[k] -= self._boundary_rate(k)
-        else:
-            k = phases[0]
-            k_i = cubic_law_conductance(self._h, self._b, self._L, mu[k][i])
-            k_j = cubic_law_conductance(self._h, self._b, self._L, mu[k][j])
-            kb_i = cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])
-            kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu[k])
-            r = rho[k]
-            g_i, g_j = r[i] * k_i, r[j] * k_j  # mass conductances with i or j upwind [kg/(Pa s)]
-            flux = {k: np.where(up, g_i, g_j) * dp}
-            g_pore, g_res = r[hi] * kb_i, held_rho[k] * kb_r
-            bflux = np.where(upb, g_pore, g_res) * dpb
-            held_out = {k: bflux}
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s_i = np.maximum(g_i, g_j) / r[i]
-                s_j = np.maximum(g_i, g_j) / r[j]
-                s_b = np.maximum(g_pore, g_res) / r[hi]
-            out = {k: net_outflow(n, i, j, flux[k], hi, bflux)}
-            if len(self._rate_vp):
-                out[k] -= self._boundary_rate(k)
-            s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
-            if len(hi):
-                s += np.bincount(hi, weights=s_b, minlength=n)
-        c2q = self.liquid.dpressure_ddensity(self.liquid_density, T) if "liquid" in phases else 1.0
-        c2p = self.gas.dpressure_ddensity(self.gas_density, T) if "gas" in phases else 1.0
-        cap = pore_capacitance(V, self.liquid_fraction, self.liquid_density if "liquid" in phases else 1.0, c2q,
-                               self.gas_density if "gas" in phases else 1.0, c2p)
-        limit = pressure_step_limit(cap, np.nan_to_num(s))
-        if self.phases == "two_phase":  # no phase drained below half in one step
-            for k, m in (("liquid", self.liquid_mass), ("gas", self.gas_mass)):
-                draining = out[k] > 0.0
-                if draining.any():
-                    limit = min(limit, 0.5 * float(np.min(m[draining] / out[k][draining])))
-        shrinking = self.volume_rate < 0.0
-        if shrinking.any():
-            limit = min(limit, 0.5 * float(np.min(V[shrinking] / -self.volume_rate[shrinking])))
-        zero = np.zeros(len(i))
-        boundary = {k: self._boundary_outflow(held_out.get(k, np.zeros(len(hi))), k) for k in ("liquid", "gas")}
-        return Rates(flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
-                     boundary["liquid"], boundary["gas"], (c2q, c2p))
-
-    def _mass_flow_face_rates(self, phase: str) -> np.ndarray:
-        """Inflow [kg/s] of ``phase`` through each mass-flow face: inflow of the face's phase,
-        outflow (negative rates) in proportion to the pore's phase masses."""
-        vp, value = self._rate_vp, self._rate_value
-        if len(vp) == 0:
-            return np.zeros(0)
-        liquid = self.liquid_mass[vp] if self.liquid_mass is not None else 0.0
-        gas = self.gas_mass[vp] if self.gas_mass is not None else 0.0
-        own = liquid if phase == "liquid" else gas
-        inflow = np.where(value > 0, value * ((self._rate_liquid if phase == "liquid" else ~self._rate_liquid)), 0.0)
-        outflow = np.where(value < 0, value * own / np.maximum(liquid + gas, 1e-300), 0.0)
-        return inflow + outflow
-
-    def _boundary_rate(self, phase: str) -> np.ndarray:
-        """Net inflow (V,) [kg/s] of ``phase`` from the mass-flow faces (:meth:`_mass_flow_face_rates`)."""
-        return np.bincount(self._rate_vp, weights=self._mass_flow_face_rates(phase), minlength=len(self.volume))
-
-    def _boundary_outflow(self, held_outflow, phase: str) -> np.ndarray:
-        """Outflow of ``phase`` through every boundary face (G,) [kg/s], positive out
-        (:func:`.network.boundary_face_outflow`)."""
-        return boundary_face_outflow(len(self.mesh.boundary_cell), self._held_faces, held_outflow,
-                                     self._rate_faces, -self._mass_flow_face_rates(phase))
-
     # --- contract -------------------------------------------------------------------------------
-
-    def _current_rates(self):
-        """:meth:`_rates` of the current state, computed once per state (max_dt and step share it)."""
-        if self._cached_rates is None:
-            self._cached_rates = self._rates()
-        return self._cached_rates
 
     def max_dt(self) -> float:
         self._promised = self._current_rates().max_dt
@@ -324,7 +224,7 @@ class VirtualPoreNetwork(SwitchedReads):
             self.restore_state(before)
             raise StepFailed(f"hydraulics.vpn: {err}; the step is not taken (try a smaller one)") from None
 
-    def _advance(self, h: float, rates: "Rates") -> None:
+    def _advance(self, h: float, rates: Rates) -> None:
         M_q, M_p, out_q, out_p, _, B_q, B_p, sound2 = rates
         self._start_average()
         # no clipping: the drain limit keeps masses positive, and clipping would break conservation
@@ -354,157 +254,6 @@ class VirtualPoreNetwork(SwitchedReads):
         with np.errstate(divide="ignore", invalid="ignore"):
             guess = self.pressure * (1.0 + (vq + vp - 1.0) / (self.pressure * (vq / (rq * c2[0]) + vp / (rp * c2[1]))))
         return np.where(np.isfinite(guess) & (guess > 0.0), guess, self.pressure)
-
-    def _reset_average(self) -> None:
-        c, g = len(self._i), len(self.mesh.boundary_cell)
-        self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
-        self._sum_bq, self._sum_bp = np.zeros(g), np.zeros(g)
-        self._reset_pending = False
-
-    def _start_average(self) -> None:
-        """At the first step after a receive: the published averages start again (publish itself
-        changes nothing, so that it can be called any number of times)."""
-        if self._reset_pending:
-            self._reset_average()
-
-    def receive(self, fields) -> None:
-        mesh = self.mesh
-        rate = fields.get("cell.volume_rate")
-        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
-        if self.read_temperature and "cell.temperature" in fields:
-            self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells].copy()
-            if not self._temperature_read and self.time == 0.0:
-                # the initial state is the given pressure and liquid fraction at the pores' first
-                # temperatures (the thermal component's initial field), not at initial_temperature
-                o = self.options
-                self.impose(pressure=o.initial_pressure, liquid_fraction=o.initial_liquid_fraction)
-            else:
-                self._update_state()
-            self._temperature_read = True
-        self._refresh_geometry()
-        self._cached_rates = None
-        self._promised = None
-        self._reset_pending = True
-
-    def channel_fluxes(self):
-        """(liquid, gas) channel mass flow rates (C + K,) [kg/s], face then contact channels: the
-        average over the steps since the last receive, or (before any) those of the current state."""
-        if self._sum_t > 0.0:
-            return self._sum_q / self._sum_t, self._sum_p / self._sum_t
-        M_q, M_p, *_ = self._current_rates()
-        return M_q, M_p
-
-    def boundary_fluxes(self):
-        """(liquid, gas) mass flow rates out through every boundary face (G,) [kg/s], averaged as
-        :meth:`channel_fluxes`."""
-        if self._sum_t > 0.0:
-            return self._sum_bq / self._sum_t, self._sum_bp / self._sum_t
-        rates = self._current_rates()
-        return rates.liquid_boundary, rates.gas_boundary
-
-    def publish(self, fields) -> None:
-        M_q, M_p = self.channel_fluxes()
-        fields["vp.pressure"] = self.pressure
-        fields["vp.liquid_fraction"] = self.liquid_fraction
-        fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self._absent_density(self.liquid)
-        fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self._absent_density(self.gas)
-        (fq, cq), (fp, cp) = self.channels.split(M_q), self.channels.split(M_p)
-        fields["channel.liquid_mass_flux"] = fq
-        fields["channel.gas_mass_flux"] = fp
-        fields["channel.mass_flux"] = fq + fp
-        fields["contact_channel.liquid_mass_flux"] = cq
-        fields["contact_channel.gas_mass_flux"] = cp
-        fields["contact_channel.mass_flux"] = cq + cp
-        fields["contact_channel.aperture"] = self.channels.split(self._h)[1]
-        B_q, B_p = self.boundary_fluxes()
-        fields["boundary.liquid_mass_flux"] = B_q
-        fields["boundary.gas_mass_flux"] = B_p
-        fields["boundary.mass_flux"] = B_q + B_p
-        fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
-
-    def fluid_forces(self, n_particles: int) -> np.ndarray:
-        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`);
-        a contact channel's wall shear goes half to each sphere of its contact."""
-        m, P = self.mesh, self.pressure
-        t = m.centroids[m.fluid_cells[self._j]] - m.centroids[m.fluid_cells[self._i]]
-        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
-        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * t
-        face_shear, contact_shear = self.channels.split(shear)
-        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear)
-        if len(contact_shear) and n_particles:
-            pair = m.contact_channel_pair
-            for side in (0, 1):
-                for axis in range(3):
-                    force[:, axis] += np.bincount(pair[:, side], weights=0.5 * contact_shear[:, axis],
-                                                  minlength=n_particles)[:n_particles]
-        return force
-
-    def save_state(self) -> object:
-        """The pores' state, the running flux sums (the published averages) and the time: arrays and scalars."""
-        state = {k: (None if getattr(self, k) is None else np.copy(getattr(self, k))) for k in _STATE}
-        state.update({k: np.copy(getattr(self, k)) for k in _SUMS})
-        # (whether a receive has come since the last step is exchange bookkeeping, not state: a
-        # restored network continues its saved sums until the next receive)
-        return state | {"sum_time": self._sum_t, "time": self.time, "volume_rate": np.copy(self.volume_rate),
-                        "temperature_read": bool(self._temperature_read)}
-
-    def restore_state(self, state) -> None:
-        for k in _STATE:
-            setattr(self, k, None if state[k] is None else np.copy(state[k]))
-        for k in _SUMS:
-            setattr(self, k, np.copy(state[k]))
-        self._sum_t, self._reset_pending = state["sum_time"], False
-        self.volume_rate = np.copy(state["volume_rate"])
-        self._temperature_read = state["temperature_read"]
-        self.time = state["time"]
-        self._cached_rates = None
-        self._promised = None
-
-    def on_remesh(self, remap) -> None:
-        """Move the pore fluid to the new mesh, keeping each phase's total mass exactly.
-
-        The sampled overlap of :class:`cosim.mesh.Remap` is too noisy for liquid masses pore by pore
-        (on a packing mesh, remapped densities spread over 0.03–22x the true one, i.e. GPa
-        pressures); so the intensive state (P, alpha, T) is remapped as overlap means, the phase
-        masses are rebuilt from the EOS on the new volumes, and each phase is scaled by one factor
-        so that its total equals the old one to round-off. A change of the total fluid volume
-        by the re-discretisation then shows as a uniform pressure change (as in a sealed pore space).
-        """
-        old_totals = self.total_masses()
-        P = remap.vp_intensive(self.pressure)
-        alpha = np.clip(remap.vp_intensive(self.liquid_fraction), 0.0, 1.0)
-        temperature = remap.vp_intensive(self.temperature)
-        new = remap.new_mesh
-        self._bind(new)
-        self.temperature = temperature
-        self.volume = new.volumes[new.fluid_cells].astype(np.float64).copy()
-        self.volume_rate = np.zeros(new.n_vp)
-        self.liquid_mass = self.gas_mass = None
-        self.impose(pressure=P, liquid_fraction=alpha)
-        for name, total in zip(("liquid_mass", "gas_mass"), old_totals):
-            mass = getattr(self, name)
-            if mass.sum() > 0:
-                setattr(self, name, mass * (total / mass.sum()))
-        self._update_state()
-        self._promised = None
-
-    def total_masses(self) -> tuple[float, float]:
-        """Total liquid and gas mass in the pores [kg]."""
-        return float(self.liquid_mass.sum()), float(self.gas_mass.sum())
-
-
-class Rates(NamedTuple):
-    """Mass flow rates of a pore state (:meth:`VirtualPoreNetwork._rates`)."""
-
-    liquid_flux: np.ndarray  #: channel fluxes (C,) i -> j [kg/s]
-    gas_flux: np.ndarray
-    liquid_out: np.ndarray | None  #: net outflow of every pore (V,) [kg/s]; None for an absent phase
-    gas_out: np.ndarray | None
-    max_dt: float  #: the largest stable explicit step [s]
-    liquid_boundary: np.ndarray  #: outflow through every boundary face (G,) [kg/s]
-    gas_boundary: np.ndarray
-    sound2: tuple  #: (dP/drho)_T of liquid and gas [Pa m^3/kg], for the next split's predictor
-
 
 def _geometry_digest(mesh) -> tuple:
     """Identifies what the channel geometry depends on between remeshes (a new topology rebinds the

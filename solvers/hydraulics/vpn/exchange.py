@@ -1,0 +1,100 @@
+"""Publish and receive of the pore network (a mixin of :class:`.component.VirtualPoreNetwork`).
+
+The published fluxes are averages over the steps since the last receive (the running sums
+``_sum_*`` over ``_sum_t`` seconds); before any step, those of the current state. ``publish``
+changes nothing; the averages start again at the first step after a receive.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .network import particle_fluid_forces
+
+
+class PoreExchange:
+    """``receive``, ``publish`` and the flux averages they share."""
+
+    def _reset_average(self) -> None:
+        c, g = len(self._i), len(self.mesh.boundary_cell)
+        self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
+        self._sum_bq, self._sum_bp = np.zeros(g), np.zeros(g)
+        self._reset_pending = False
+
+    def _start_average(self) -> None:
+        """At the first step after a receive: the published averages start again (publish itself
+        changes nothing, so that it can be called any number of times)."""
+        if self._reset_pending:
+            self._reset_average()
+
+    def receive(self, fields) -> None:
+        mesh = self.mesh
+        rate = fields.get("cell.volume_rate")
+        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
+        if self.read_temperature and "cell.temperature" in fields:
+            self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells].copy()
+            if not self._temperature_read and self.time == 0.0:
+                # the initial state is the given pressure and liquid fraction at the pores' first
+                # temperatures (the thermal component's initial field), not at initial_temperature
+                o = self.options
+                self.impose(pressure=o.initial_pressure, liquid_fraction=o.initial_liquid_fraction)
+            else:
+                self._update_state()
+            self._temperature_read = True
+        self._refresh_geometry()
+        self._cached_rates = None
+        self._promised = None
+        self._reset_pending = True
+
+    def channel_fluxes(self):
+        """(liquid, gas) channel mass flow rates (C + K,) [kg/s], face then contact channels: the
+        average over the steps since the last receive, or (before any) those of the current state."""
+        if self._sum_t > 0.0:
+            return self._sum_q / self._sum_t, self._sum_p / self._sum_t
+        M_q, M_p, *_ = self._current_rates()
+        return M_q, M_p
+
+    def boundary_fluxes(self):
+        """(liquid, gas) mass flow rates out through every boundary face (G,) [kg/s], averaged as
+        :meth:`channel_fluxes`."""
+        if self._sum_t > 0.0:
+            return self._sum_bq / self._sum_t, self._sum_bp / self._sum_t
+        rates = self._current_rates()
+        return rates.liquid_boundary, rates.gas_boundary
+
+    def publish(self, fields) -> None:
+        M_q, M_p = self.channel_fluxes()
+        fields["vp.pressure"] = self.pressure
+        fields["vp.liquid_fraction"] = self.liquid_fraction
+        fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self._absent_density(self.liquid)
+        fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self._absent_density(self.gas)
+        (fq, cq), (fp, cp) = self.channels.split(M_q), self.channels.split(M_p)
+        fields["channel.liquid_mass_flux"] = fq
+        fields["channel.gas_mass_flux"] = fp
+        fields["channel.mass_flux"] = fq + fp
+        fields["contact_channel.liquid_mass_flux"] = cq
+        fields["contact_channel.gas_mass_flux"] = cp
+        fields["contact_channel.mass_flux"] = cq + cp
+        fields["contact_channel.aperture"] = self.channels.split(self._h)[1]
+        B_q, B_p = self.boundary_fluxes()
+        fields["boundary.liquid_mass_flux"] = B_q
+        fields["boundary.gas_mass_flux"] = B_p
+        fields["boundary.mass_flux"] = B_q + B_p
+        fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
+
+    def fluid_forces(self, n_particles: int) -> np.ndarray:
+        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`);
+        a contact channel's wall shear goes half to each sphere of its contact."""
+        m, P = self.mesh, self.pressure
+        t = m.centroids[m.fluid_cells[self._j]] - m.centroids[m.fluid_cells[self._i]]
+        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
+        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * t
+        face_shear, contact_shear = self.channels.split(shear)
+        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear)
+        if len(contact_shear) and n_particles:
+            pair = m.contact_channel_pair
+            for side in (0, 1):
+                for axis in range(3):
+                    force[:, axis] += np.bincount(pair[:, side], weights=0.5 * contact_shear[:, axis],
+                                                  minlength=n_particles)[:n_particles]
+        return force
