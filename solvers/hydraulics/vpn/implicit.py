@@ -74,6 +74,7 @@ from cosim.component import StepFailed
 from .channel_flow import cubic_law_conductance
 from .channels import FACE
 from .component import VirtualPoreNetwork
+from .implicit_system import StepSystem
 from .two_level import two_level_solve
 
 log = logging.getLogger(__name__)
@@ -179,70 +180,41 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
         self._commit(dt, *result)
 
-    def _newton_step(self, dt: float):
-        """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state."""
-        model, T = self._model, self.temperature
+    def _assemble(self, dt: float) -> StepSystem:
+        """The step's nonlinear system at the start-of-step upwind conductances (changes no state)."""
         m_old = self._mass()
         V_new = self.volume + dt * self.volume_rate
         g, gb = self._conductances()
+        return StepSystem(self, dt, m_old, V_new, g, gb, self._inflow())
+
+    def _newton_step(self, dt: float):
+        """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state."""
+        system = self._assemble(dt)
         L = None  # the weighted Laplacian, assembled only when a factorisation needs it
-        geometry = self._geometry_key()
-        key = (dt, geometry)  # mesh geometry and step; the rest is left to Newton
+        key = (dt, self._geometry_key())  # mesh geometry and step; the rest is left to Newton
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
-        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
-        inflow = self._inflow()
-
-        def outflow(P):
-            """Net outflow of every pore in flux form (differences first: no cancellation of L_ii P)
-            and the sum of the magnitudes of its fluxes (the scale of its round-off)."""
-            f, fb = g * (P[i] - P[j]), gb * (P[hb] - self._held_pressure)
-            out = np.bincount(i, f, n) - np.bincount(j, f, n) + np.bincount(hb, fb, n) - inflow
-            size = np.bincount(i, np.abs(f), n) + np.bincount(j, np.abs(f), n) + np.bincount(hb, np.abs(fb), n)
-            return out, size
-
-        def residual(P):
-            out, size = outflow(P)
-            with np.errstate(invalid="ignore", over="ignore"):
-                return V_new * model.density(P, T) - m_old + dt * out, size
-
         tol = self.options.newton_tolerance
-        R, size = residual(P)
+        R, size = system.residual(P)
         if not np.all(np.isfinite(R)):
             raise FloatingPointError("the residual at the start of the step is not finite")
-        # residual relative to what the pore holds, or (if larger) to the round-off of its flux
-        # sum (100 ulps of the fluxes through it over the step), reached when dt is far beyond the
-        # pore's own relaxation time V / (g dP/drho)
-        scale = lambda size: np.maximum(m_old + 100.0 * np.finfo(float).eps * dt * size / tol, 1e-300)  # noqa: E731
-        norm = np.max(np.abs(R) / scale(size))
+        norm = np.max(np.abs(R) / system.scale(size))
         fresh = False  # whether the factorisation in use is of the current iterate
         for iteration in range(self.options.max_newton_iterations):
             if norm <= tol:
                 break
             if self._lu is None or self._lu_key != key:
-                L = self._laplacian(g, gb) if L is None else L
-                self._factorise(V_new, P, dt, L, key)
+                L = self._laplacian(system.g, system.gb) if L is None else L
+                self._factorise(system.V_new, P, dt, L, key)
                 fresh = True
-            delta = self._solve(R)
-            # line search on the EOS's own domain: halve until every pore is admissible and the
-            # scaled residual falls (a stale matrix is refactorised at the iterate first)
-            step_ok = False
-            for _ in range(30):
-                P_new = P - delta
-                if np.all(self.admissible(P_new)):
-                    R_new, size_new = residual(P_new)
-                    if np.all(np.isfinite(R_new)):
-                        norm_new = np.max(np.abs(R_new) / scale(size_new))
-                        if norm_new < norm or np.max(np.abs(delta)) <= tol * p_scale:
-                            step_ok = True
-                            break
-                delta = 0.5 * delta
-            if not step_ok:
+            found = self._line_search(system, P, self._solve(R), norm, tol * p_scale)
+            if found is None:
                 if not fresh:  # retry with the exact Jacobian of this iterate
                     self._lu_key = None
                     continue
                 raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
                                  f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
+            P_new, R_new, size_new, norm_new, delta = found
             converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale
             P, size = P_new, size_new
             self.newton_iterations += 1
@@ -258,7 +230,22 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 raise StepFailed(f"hydraulics.vpn_implicit: Newton did not converge in "
                                  f"{self.options.max_newton_iterations} iterations (residual {norm:.3g}); "
                                  "take a smaller step")
-        return P, g, gb, V_new, inflow
+        return P, system.g, system.gb, system.V_new, system.inflow
+
+    def _line_search(self, system, P, delta, norm, pressure_tolerance):
+        """The Newton update ``delta`` halved (at most 30 times) until every pore is admissible and
+        the scaled residual falls below ``norm`` (or the update is below ``pressure_tolerance`` [Pa]):
+        ``(P_new, R_new, size_new, norm_new, delta)``, or None if no halving does."""
+        for _ in range(30):
+            P_new = P - delta
+            if np.all(self.admissible(P_new)):
+                R_new, size_new = system.residual(P_new)
+                if np.all(np.isfinite(R_new)):
+                    norm_new = np.max(np.abs(R_new) / system.scale(size_new))
+                    if norm_new < norm or np.max(np.abs(delta)) <= pressure_tolerance:
+                        return P_new, R_new, size_new, norm_new, delta
+            delta = 0.5 * delta
+        return None
 
     def _factorise(self, V_new, P, dt, L, key) -> None:
         """Factorise the Newton matrix J = diag(V / (dP/drho)) + dt L, symmetrically Jacobi-scaled
@@ -302,24 +289,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
     def _commit(self, dt, P, g, gb, V_new, inflow) -> None:
         """Masses from the Newton pressures, corrected per connected part (module docstring), and
         the published sums; checked finite before any state changes."""
-        model, T = self._model, self.temperature
-        m_old = self._mass()
-        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
-        # masses: those of the EOS at the Newton pressures, plus a uniform-pressure share (per
-        # connected part) of the difference to the conservative total, so that the total is exactly the
-        # conservative one while each pore keeps the Newton pressure (the conservative update pore by
-        # pore turns the flux round-off, eps dt sum|M|, into pressure errors dt/tau times larger)
-        flux = g * (P[i] - P[j])
-        rho = model.density(P, T)
-        m_new = V_new * rho
-        compliance = V_new / model.dpressure_ddensity(rho, T)
-        # each connected part of the network changes only by what crosses the boundary into it
-        # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
-        label, parts = self._parts(self._geometry_key())
-        held_out = gb * (P[hb] - self._held_pressure)
-        boundary_out = np.bincount(hb, held_out, n) - inflow
-        target = np.bincount(label, m_old - dt * boundary_out, parts)
-        m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
+        m_new, flux, held_out, boundary_out = self._conservative_masses(dt, P, g, gb, V_new, inflow)
         if not (np.all(np.isfinite(m_new)) and np.all(np.isfinite(flux)) and np.all(m_new > 0.0)):
             raise StepFailed("hydraulics.vpn_implicit: the step gives non-finite or non-positive pore masses; "
                              "take a smaller step")
@@ -342,6 +312,29 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         except FloatingPointError as err:
             self.restore_state(old)
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
+
+    def _conservative_masses(self, dt, P, g, gb, V_new, inflow):
+        """The new pore masses (V,) [kg]: those of the EOS at the Newton pressures, plus a
+        uniform-pressure share (per connected part) of the difference to the conservative total,
+        so that the total is exactly the conservative one while each pore keeps the Newton pressure
+        (the conservative update pore by pore turns the flux round-off, eps dt sum|M|, into pressure
+        errors dt/tau times larger). Also the channel fluxes (C,), held-face outflows (H,) and the
+        net boundary outflow per pore (V,) [kg/s]. Changes no state."""
+        model, T = self._model, self.temperature
+        m_old = self._mass()
+        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
+        flux = g * (P[i] - P[j])
+        rho = model.density(P, T)
+        m_new = V_new * rho
+        compliance = V_new / model.dpressure_ddensity(rho, T)
+        # each connected part of the network changes only by what crosses the boundary into it
+        # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
+        label, parts = self._parts(self._geometry_key())
+        held_out = gb * (P[hb] - self._held_pressure)
+        boundary_out = np.bincount(hb, held_out, n) - inflow
+        target = np.bincount(label, m_old - dt * boundary_out, parts)
+        m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
+        return m_new, flux, held_out, boundary_out
 
     def save_state(self) -> object:
         return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._lu_state()}

@@ -1,0 +1,46 @@
+"""The nonlinear system of one step of the single-phase implicit VPN (:mod:`.implicit`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StepSystem:
+    r"""The nonlinear system of one backward-Euler step (module docstring): the residual
+    :math:`R(P) = V^{n+1}\rho(P, T) - m^n + \Delta t\,(\text{outflow})` at fixed conductances
+    ``g`` (C,), ``gb`` (H,) [kg/(Pa s)] and prescribed ``inflow`` [kg/s], and its scale."""
+
+    network: object  #: the :class:`.implicit.ImplicitPoreNetwork` (channels, held faces, model, temperature)
+    dt: float  #: the step [s]
+    m_old: np.ndarray  #: pore masses at the start of the step (V,) [kg]
+    V_new: np.ndarray  #: pore volumes at the end of the step (V,) [m^3]
+    g: np.ndarray  #: channel mass conductances (C,) [kg/(Pa s)]
+    gb: np.ndarray  #: held-face mass conductances (H,) [kg/(Pa s)]
+    inflow: np.ndarray | float  #: prescribed mass inflow per pore (V,) [kg/s]
+
+    def outflow(self, P):
+        """Net outflow of every pore in flux form (differences first: no cancellation of L_ii P)
+        and the sum of the magnitudes of its fluxes (the scale of its round-off)."""
+        net = self.network
+        n, i, j, hb = len(self.V_new), net._i, net._j, net._held_vp
+        f, fb = self.g * (P[i] - P[j]), self.gb * (P[hb] - net._held_pressure)
+        out = np.bincount(i, f, n) - np.bincount(j, f, n) + np.bincount(hb, fb, n) - self.inflow
+        size = np.bincount(i, np.abs(f), n) + np.bincount(j, np.abs(f), n) + np.bincount(hb, np.abs(fb), n)
+        return out, size
+
+    def residual(self, P):
+        """The mass residual (V,) [kg] and the flux magnitudes of :meth:`outflow`."""
+        out, size = self.outflow(P)
+        density = self.network._model.density
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self.V_new * density(P, self.network.temperature) - self.m_old + self.dt * out, size
+
+    def scale(self, size):
+        """What a residual is measured against [kg]: what the pore holds, or (if larger) the
+        round-off of its flux sum (100 ulps of the fluxes through it over the step), reached when dt
+        is far beyond the pore's own relaxation time V / (g dP/drho)."""
+        tol = self.network.options.newton_tolerance
+        return np.maximum(self.m_old + 100.0 * np.finfo(float).eps * self.dt * size / tol, 1e-300)
