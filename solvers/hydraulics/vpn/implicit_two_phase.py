@@ -241,87 +241,19 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         V = self.volume + dt * self.volume_rate
         if not np.all(V > 0.0):
             raise StepFailed(f"hydraulics: pore {int(np.flatnonzero(~(V > 0.0))[0])} collapses within the step of {dt:.3g} s")
-        T, n = self.temperature, len(V)
+        T = self.temperature
         x_old = _interleave(self.liquid_mass, self.gas_mass)
-        tol, max_iter = self.options.newton_tolerance, self.options.max_newton_iterations
+        tol = self.options.newton_tolerance
         pore_mass = np.repeat(self.liquid_mass + self.gas_mass, 2)
-        round_off = 100.0 * np.finfo(float).eps * dt / tol
-        # start: the old masses in the new volumes at the new temperatures (the current state if
-        # the volumes do not change)
-        P0, a0 = self.pressure, self.liquid_fraction
-        if np.any(self.volume_rate != 0.0):
-            try:
-                P0, a0, _, _ = self._split(x_old, V, T, self.pressure)
-            except (ValueError, RuntimeError) as err:
-                raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
-        y = _interleave(P0, a0)
-        st = self._pore_state(y, V, T)
-        if st is None:
-            raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
-        lu, previous, iterations, full = None, np.inf, 0, False
-        fluxes = self._fluxes(st, T, jacobian=True)
-        while True:
-            out, flux, face_flux, size, pieces = fluxes
-            R = _interleave(*st["m"]) - x_old + dt * out
-            norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
-            if not np.isfinite(norm):
-                raise StepFailed(f"hydraulics: non-finite mass residual at pore {_first_bad(R) // 2} (dt {dt:.3g} s)")
-            if norm <= tol:
-                break
-            if iterations >= max_iter:
-                raise StepFailed(f"hydraulics: Newton did not converge in {max_iter} iterations "
-                                 f"(residual {norm:.3g} of the pore mass, dt {dt:.3g} s)")
-            if norm > 0.1 * previous:  # slow: the full Jacobian, refactorised at this iterate
-                full, lu = True, None
-            try:
-                if full:
-                    if lu is None:
-                        lu = splu(jacobian(dt, n, st["dm"], *pieces))
-                        self.factorisations += 1
-                    delta = lu.solve(R)
-                else:
-                    reuse = self._pressure_factor
-                    delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
-                                                                          pieces[1], R, reuse=reuse,
-                                                                          pattern=self._pressure_pattern())
-                    self.pressure_solves += 1
-                    self.pressure_factorisations += self._pressure_factor is not reuse
-            except RuntimeError as err:  # an exactly singular matrix
-                raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
-            if not np.all(np.isfinite(delta)):
-                raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
-            def merit(trial):
-                """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
-                trial_fluxes = self._fluxes(trial, T, jacobian=True)
-                o, sz = trial_fluxes[0], trial_fluxes[3]
-                r = _interleave(*trial["m"]) - x_old + dt * o
-                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
-
-            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
-            previous = norm
-            iterations += 1
-        # flux-form masses: every channel flux leaves one pore and enters the other
-        x_new = x_old - dt * out
-        negative = x_new < 0.0
-        if np.any(x_new[negative] < -tol * pore_mass[negative]):
-            k = int(np.flatnonzero(negative & (x_new < -tol * pore_mass))[0])
-            raise StepFailed(f"hydraulics: the {'liquid' if k % 2 == 0 else 'gas'} mass of pore {k // 2} turns negative "
-                             f"({x_new[k]:.3g} kg) in the step of {dt:.3g} s")
-        clipped = float(-x_new[negative].sum())
-        x_new[negative] = 0.0
-        try:
-            P, a, rq, rp = self._split(x_new, V, T, st["P"])
-        except (ValueError, RuntimeError) as err:
-            raise StepFailed(f"hydraulics: no pore state for the new masses ({err})") from None
-        if not np.all(np.isfinite(P) & np.isfinite(a)):
-            raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
+        st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass)
+        x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st["P"])
         # commit (nothing above changed the state)
         if self._reset_pending:
             self._reset_average()
             self._reset_pending = False
         self.liquid_mass, self.gas_mass = x_new[0::2].copy(), x_new[1::2].copy()
         self.volume = V
-        self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = P, a, rq, rp
+        self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = new_state
         self._sum_q += dt * flux[0]
         self._sum_p += dt * flux[1]
         self._sum_bq += dt * face_flux[0]
@@ -332,6 +264,99 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self.steps += 1
         self.last_newton_iterations = iterations
         self.newton_iterations += iterations
+
+    def _starting_state(self, dt, V, T, x_old):
+        """Newton's start: the old masses in the new volumes at the new temperatures (the current
+        state if the volumes do not change), as ``(y, pore state)``."""
+        P0, a0 = self.pressure, self.liquid_fraction
+        if np.any(self.volume_rate != 0.0):
+            try:
+                P0, a0, _, _ = self._split(x_old, V, T, self.pressure)
+            except (ValueError, RuntimeError) as err:
+                raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
+        y = _interleave(P0, a0)
+        st = self._pore_state(y, V, T)
+        if st is None:
+            raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
+        return y, st
+
+    def _newton(self, dt, V, T, x_old, pore_mass):
+        """Newton on the interleaved (P, alpha) until the mass residual, scaled by the pore's mass
+        (or the round-off of its flux sum), is below ``newton_tolerance``: returns the converged
+        pore state, its net outflows, channel and face fluxes and the iteration count."""
+        n = len(V)
+        tol, max_iter = self.options.newton_tolerance, self.options.max_newton_iterations
+        round_off = 100.0 * np.finfo(float).eps * dt / tol
+        y, st = self._starting_state(dt, V, T, x_old)
+        lu, previous, iterations, full = None, np.inf, 0, False
+        fluxes = self._fluxes(st, T, jacobian=True)
+        while True:
+            out, flux, face_flux, size, pieces = fluxes
+            R = _interleave(*st["m"]) - x_old + dt * out
+            norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
+            if not np.isfinite(norm):
+                raise StepFailed(f"hydraulics: non-finite mass residual at pore {_first_bad(R) // 2} (dt {dt:.3g} s)")
+            if norm <= tol:
+                return st, out, flux, face_flux, iterations
+            if iterations >= max_iter:
+                raise StepFailed(f"hydraulics: Newton did not converge in {max_iter} iterations "
+                                 f"(residual {norm:.3g} of the pore mass, dt {dt:.3g} s)")
+            if norm > 0.1 * previous:  # slow: the full Jacobian, refactorised at this iterate
+                full, lu = True, None
+            delta, lu = self._newton_update(dt, n, st, pieces, R, lu if full else None, full)
+
+            def merit(trial):
+                """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
+                trial_fluxes = self._fluxes(trial, T, jacobian=True)
+                o, sz = trial_fluxes[0], trial_fluxes[3]
+                r = _interleave(*trial["m"]) - x_old + dt * o
+                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
+
+            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
+            previous = norm
+            iterations += 1
+
+    def _newton_update(self, dt, n, st, pieces, R, lu, full):
+        """The Newton update for the residual ``R``: with the full Jacobian (``full``; its LU ``lu``
+        reused if given) or the pressure-only matrix of :func:`pressure_newton_update` (its
+        factorisation kept for reuse). Returns ``(delta, lu)``."""
+        try:
+            if full:
+                if lu is None:
+                    lu = splu(jacobian(dt, n, st["dm"], *pieces))
+                    self.factorisations += 1
+                delta = lu.solve(R)
+            else:
+                reuse = self._pressure_factor
+                delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
+                                                                      pieces[1], R, reuse=reuse,
+                                                                      pattern=self._pressure_pattern())
+                self.pressure_solves += 1
+                self.pressure_factorisations += self._pressure_factor is not reuse
+        except RuntimeError as err:  # an exactly singular matrix
+            raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
+        if not np.all(np.isfinite(delta)):
+            raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
+        return delta, lu
+
+    def _flux_form_masses(self, dt, V, T, x_new, allowed_negative, guess):
+        """The flux-form masses ``x_new`` = x_old - dt * outflow (every channel flux leaves one pore
+        and enters the other), with round-off negatives down to ``-allowed_negative`` [kg] set to 0,
+        and their pore state: ``(x_new, clipped mass [kg], (P, alpha, rho_q, rho_p))``."""
+        negative = x_new < 0.0
+        if np.any(x_new[negative] < -allowed_negative[negative]):
+            k = int(np.flatnonzero(negative & (x_new < -allowed_negative))[0])
+            raise StepFailed(f"hydraulics: the {'liquid' if k % 2 == 0 else 'gas'} mass of pore {k // 2} turns negative "
+                             f"({x_new[k]:.3g} kg) in the step of {dt:.3g} s")
+        clipped = float(-x_new[negative].sum())
+        x_new[negative] = 0.0
+        try:
+            P, a, rq, rp = self._split(x_new, V, T, guess)
+        except (ValueError, RuntimeError) as err:
+            raise StepFailed(f"hydraulics: no pore state for the new masses ({err})") from None
+        if not np.all(np.isfinite(P) & np.isfinite(a)):
+            raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
+        return x_new, clipped, (P, a, rq, rp)
 
     def _damped(self, y, delta, V, T, dt, merit, current):
         """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state: theta
