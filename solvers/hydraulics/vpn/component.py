@@ -135,6 +135,17 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         self._refresh_geometry()
         self._reset_average()
 
+    # --- per phase (the paper's subscripts: q liquid, p gas) -------------------------------------
+
+    def held_density(self, phase: str) -> np.ndarray:
+        """Density [kg/m^3] of ``phase`` ("liquid" or "gas") in the reservoirs behind the
+        pressure-held faces (H,), at their pressure and temperature; zeros for an absent phase."""
+        return self._held_rho_q if phase == "liquid" else self._held_rho_p
+
+    def held_viscosity(self, phase: str) -> np.ndarray:
+        """Dynamic viscosity [Pa s] of ``phase`` in the reservoirs behind the pressure-held faces (H,)."""
+        return self._held_mu_q if phase == "liquid" else self._held_mu_p
+
     def _refresh_geometry(self) -> None:
         """Channels and held half-channels at the mesh's current nodes and spheres (recomputed only
         when those have changed since the last refresh: the contact sheets' geometry is costly)."""
@@ -225,21 +236,19 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
             raise StepFailed(f"hydraulics.vpn: {err}; the step is not taken (try a smaller one)") from None
 
     def _advance(self, h: float, rates: Rates) -> None:
-        M_q, M_p, out_q, out_p, _, B_q, B_p, sound2 = rates
+        """One explicit sub-step of ``h`` seconds at the ``rates`` of the current state (eq. 3)."""
         self._start_average()
         # no clipping: the drain limit keeps masses positive, and clipping would break conservation
-        if out_q is not None:
-            self.liquid_mass = self.liquid_mass - h * out_q
-        if out_p is not None:
-            self.gas_mass = self.gas_mass - h * out_p
+        if rates.liquid_out is not None:
+            self.liquid_mass = self.liquid_mass - h * rates.liquid_out
+        if rates.gas_out is not None:
+            self.gas_mass = self.gas_mass - h * rates.gas_out
         self.volume = self.volume + h * self.volume_rate
-        self._sum_q += h * M_q
-        self._sum_p += h * M_p
-        self._sum_bq += h * B_q
-        self._sum_bp += h * B_p
+        self._accumulate("liquid", h * rates.liquid_flux, h * rates.liquid_boundary)
+        self._accumulate("gas", h * rates.gas_flux, h * rates.gas_boundary)
         self._sum_t += h
         self.time += h
-        self._update_state(self._predicted_pressure(sound2) if self.phases == "two_phase" else None)
+        self._update_state(self._predicted_pressure(rates.sound2) if self.phases == "two_phase" else None)
 
     def _predicted_pressure(self, c2):
         r"""One Newton step of the pore volume balance from the last state, with its densities and

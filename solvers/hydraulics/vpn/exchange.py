@@ -21,6 +21,16 @@ class PoreExchange:
         self._sum_bq, self._sum_bp = np.zeros(g), np.zeros(g)
         self._reset_pending = False
 
+    def _accumulate(self, phase: str, channel_mass, boundary_mass) -> None:
+        """Add the mass [kg] of ``phase`` ("liquid" or "gas") moved through every channel (C,)
+        and out through every boundary face (G,) to the running sums of the published averages."""
+        if phase == "liquid":
+            self._sum_q += channel_mass
+            self._sum_bq += boundary_mass
+        else:
+            self._sum_p += channel_mass
+            self._sum_bp += boundary_mass
+
     def _start_average(self) -> None:
         """At the first step after a receive: the published averages start again (publish itself
         changes nothing, so that it can be called any number of times)."""

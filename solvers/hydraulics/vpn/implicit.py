@@ -117,8 +117,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         up = P[i] >= P[j] if directions is None else directions[0]
         g = np.where(up, rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
                      rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
-        held_rho = self._held_rho_q if self.phases == "liquid" else self._held_rho_p
-        held_mu = self._held_mu_q if self.phases == "liquid" else self._held_mu_p
+        held_rho, held_mu = self.held_density(self.phases), self.held_viscosity(self.phases)
         out = P[hb] >= self._held_pressure if directions is None else directions[1]
         gb = np.where(out, rho[hb] * cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hb]),
                       held_rho * cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu))
@@ -298,12 +297,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             self._start_average()
             if self.phases == "liquid":
                 self.liquid_mass = m_new
-                self._sum_q += dt * flux
-                self._sum_bq += dt * self._boundary_outflow(held_out, "liquid")
             else:
                 self.gas_mass = m_new
-                self._sum_p += dt * flux
-                self._sum_bp += dt * self._boundary_outflow(held_out, "gas")
+            self._accumulate(self.phases, dt * flux, dt * self._boundary_outflow(held_out, self.phases))
             self.volume = V_new
             self._sum_t += dt
             self.time += dt
@@ -404,12 +400,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         self._reset_average()
         flux = g * (P[self._i] - P[self._j])
         held_out = gb * (P[self._held_vp] - self._held_pressure)
-        if self.phases == "liquid":
-            self._sum_q += flux
-            self._sum_bq += self._boundary_outflow(held_out, "liquid")
-        else:
-            self._sum_p += flux
-            self._sum_bp += self._boundary_outflow(held_out, "gas")
+        self._accumulate(self.phases, flux, self._boundary_outflow(held_out, self.phases))
         self._sum_t = 1.0
         return iteration
 

@@ -194,8 +194,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
                                                                 mu_q[hv], mu_p[hv])
         g_pore, dg_pore = upwind_conductances(np.stack([kq_p, kp_p]), np.stack([dkq_p, dkp_p]), rho[:, hv], c2[:, hv])
         kq_r, kp_r, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, self._held_alpha,
-                                               self._held_mu_q, self._held_mu_p)
-        gb = np.where(out_b, g_pore, np.stack([self._held_rho_q * kq_r, self._held_rho_p * kp_r]))
+                                               self.held_viscosity("liquid"), self.held_viscosity("gas"))
+        gb = np.where(out_b, g_pore, np.stack([self.held_density("liquid") * kq_r, self.held_density("gas") * kp_r]))
         dgb = np.where(out_b, dg_pore, 0.0)
         flux_b = gb * dpb
         # mass-flow faces: inflow of their phase, outflow of the pore's mixture
@@ -254,10 +254,8 @@ class ImplicitTwoPhaseNetwork(VirtualPoreNetwork):
         self.liquid_mass, self.gas_mass = x_new[0::2].copy(), x_new[1::2].copy()
         self.volume = V
         self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = new_state
-        self._sum_q += dt * flux[0]
-        self._sum_p += dt * flux[1]
-        self._sum_bq += dt * face_flux[0]
-        self._sum_bp += dt * face_flux[1]
+        self._accumulate("liquid", dt * flux[0], dt * face_flux[0])
+        self._accumulate("gas", dt * flux[1], dt * face_flux[1])
         self._sum_t += dt
         self.time += dt
         self.clipped_mass += clipped

@@ -45,11 +45,10 @@ class PoreRates:
         phases = ("liquid", "gas") if self.phases == "two_phase" else (self.phases,)
         mu = {k: (self.liquid if k == "liquid" else self.gas).dynamic_viscosity(P, T) for k in phases}
         rho = {"liquid": self.liquid_density, "gas": self.gas_density}
-        held_rho = {"liquid": self._held_rho_q, "gas": self._held_rho_p}
-        held_mu = {"liquid": self._held_mu_q, "gas": self._held_mu_p}
         if self.phases == "two_phase":  # one compiled pass (the same formulas as the branch below)
             held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
-                    self._held_rho_q, self._held_rho_p, self._held_mu_q, self._held_mu_p)
+                    self.held_density("liquid"), self.held_density("gas"), self.held_viscosity("liquid"),
+                    self.held_viscosity("gas"))
             fq, fp, oq, op, s, hq, hp = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
                                                         rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held,
                                                         with_held=True)
@@ -63,11 +62,11 @@ class PoreRates:
             k_i = cubic_law_conductance(self._h, self._b, self._L, mu[k][i])
             k_j = cubic_law_conductance(self._h, self._b, self._L, mu[k][j])
             kb_i = cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])
-            kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu[k])
+            kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, self.held_viscosity(k))
             r = rho[k]
             g_i, g_j = r[i] * k_i, r[j] * k_j  # mass conductances with i or j upwind [kg/(Pa s)]
             flux = {k: np.where(up, g_i, g_j) * dp}
-            g_pore, g_res = r[hi] * kb_i, held_rho[k] * kb_r
+            g_pore, g_res = r[hi] * kb_i, self.held_density(k) * kb_r
             bflux = np.where(upb, g_pore, g_res) * dpb
             held_out = {k: bflux}
             with np.errstate(divide="ignore", invalid="ignore"):
