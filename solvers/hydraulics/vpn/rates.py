@@ -32,53 +32,75 @@ class Rates(NamedTuple):
 class PoreRates:
     """The rates of the current pore state; needs the pore arrays and channels of :class:`.component.VirtualPoreNetwork`."""
 
-    def _rates(self) -> "Rates":
+    def _rates(self) -> Rates:
         """Channel and boundary mass flow rates of both phases and the pressure-step limit of the
         current state, as :class:`Rates` (no side effect)."""
-        P, T, V = self.pressure, self.temperature, self.volume
-        i, j, hi = self._i, self._j, self._held_vp
+        P, T = self.pressure, self.temperature
+        phases = ("liquid", "gas") if self.phases == "two_phase" else (self.phases,)
+        mu = {k: (self.liquid if k == "liquid" else self.gas).dynamic_viscosity(P, T) for k in phases}
+        rho = {"liquid": self.liquid_density, "gas": self.gas_density}
+        if self.phases == "two_phase":
+            flux, out, held_out, s = self._two_phase_flow(mu, rho)
+        else:
+            flux, out, held_out, s = self._single_phase_flow(phases[0], mu[phases[0]], rho[phases[0]])
+        limit, sound2 = self._step_limit(phases, out, s)
+        zero, hi = np.zeros(len(self._i)), self._held_vp
+        boundary = {k: self._boundary_outflow(held_out.get(k, np.zeros(len(hi))), k) for k in ("liquid", "gas")}
+        return Rates(flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
+                     boundary["liquid"], boundary["gas"], sound2)
+
+    def _two_phase_flow(self, mu, rho):
+        """Both phases' channel fluxes (C,), pore net outflows (V,), held-face outflows (H,) [kg/s]
+        (dicts by phase) and the pores' stability sums (V,) [m^3/(Pa s)], in one compiled pass
+        (:func:`.network.two_phase_rates`, the same formulas as :meth:`_single_phase_flow`)."""
+        P, i, j, hi = self.pressure, self._i, self._j, self._held_vp
+        held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
+                self.held_density("liquid"), self.held_density("gas"), self.held_viscosity("liquid"),
+                self.held_viscosity("gas"))
+        fq, fp, oq, op, s, hq, hp = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
+                                                    rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held,
+                                                    with_held=True)
+        flux, out = {"liquid": fq, "gas": fp}, {"liquid": oq, "gas": op}
+        held_out = {"liquid": hq, "gas": hp}
+        if len(self._rate_vp):
+            for k in ("liquid", "gas"):
+                out[k] -= self._boundary_rate(k)
+        return flux, out, held_out, s
+
+    def _single_phase_flow(self, k, mu, r):
+        """As :meth:`_two_phase_flow` for the one phase ``k`` with viscosity ``mu`` and density ``r``
+        (V,): cubic law, density and viscosity upwind (the pore on outflow through a held face, its
+        reservoir on inflow); the stability sum takes each channel's larger upwind conductance."""
+        P, i, j, hi, n = self.pressure, self._i, self._j, self._held_vp, len(self.volume)
         dp = P[i] - P[j]
         up = dp >= 0.0
         dpb = P[hi] - self._held_pressure  # > 0: out of the pore
         upb = dpb >= 0.0
-        n = len(V)
-        phases = ("liquid", "gas") if self.phases == "two_phase" else (self.phases,)
-        mu = {k: (self.liquid if k == "liquid" else self.gas).dynamic_viscosity(P, T) for k in phases}
-        rho = {"liquid": self.liquid_density, "gas": self.gas_density}
-        if self.phases == "two_phase":  # one compiled pass (the same formulas as the branch below)
-            held = (hi, self._held_h, self._held_b, self._held_L, self._held_pressure, self._held_alpha,
-                    self.held_density("liquid"), self.held_density("gas"), self.held_viscosity("liquid"),
-                    self.held_viscosity("gas"))
-            fq, fp, oq, op, s, hq, hp = two_phase_rates(i, j, self._h, self._b, self._L, P, self.liquid_fraction,
-                                                        rho["liquid"], rho["gas"], mu["liquid"], mu["gas"], held,
-                                                        with_held=True)
-            flux, out = {"liquid": fq, "gas": fp}, {"liquid": oq, "gas": op}
-            held_out = {"liquid": hq, "gas": hp}
-            if len(self._rate_vp):
-                for k in phases:
-                    out[k] -= self._boundary_rate(k)
-        else:
-            k = phases[0]
-            k_i = cubic_law_conductance(self._h, self._b, self._L, mu[k][i])
-            k_j = cubic_law_conductance(self._h, self._b, self._L, mu[k][j])
-            kb_i = cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[k][hi])
-            kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, self.held_viscosity(k))
-            r = rho[k]
-            g_i, g_j = r[i] * k_i, r[j] * k_j  # mass conductances with i or j upwind [kg/(Pa s)]
-            flux = {k: np.where(up, g_i, g_j) * dp}
-            g_pore, g_res = r[hi] * kb_i, self.held_density(k) * kb_r
-            bflux = np.where(upb, g_pore, g_res) * dpb
-            held_out = {k: bflux}
-            with np.errstate(divide="ignore", invalid="ignore"):
-                s_i = np.maximum(g_i, g_j) / r[i]
-                s_j = np.maximum(g_i, g_j) / r[j]
-                s_b = np.maximum(g_pore, g_res) / r[hi]
-            out = {k: net_outflow(n, i, j, flux[k], hi, bflux)}
-            if len(self._rate_vp):
-                out[k] -= self._boundary_rate(k)
-            s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
-            if len(hi):
-                s += np.bincount(hi, weights=s_b, minlength=n)
+        k_i = cubic_law_conductance(self._h, self._b, self._L, mu[i])
+        k_j = cubic_law_conductance(self._h, self._b, self._L, mu[j])
+        kb_i = cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hi])
+        kb_r = cubic_law_conductance(self._held_h, self._held_b, self._held_L, self.held_viscosity(k))
+        g_i, g_j = r[i] * k_i, r[j] * k_j  # mass conductances with i or j upwind [kg/(Pa s)]
+        flux = {k: np.where(up, g_i, g_j) * dp}
+        g_pore, g_res = r[hi] * kb_i, self.held_density(k) * kb_r
+        bflux = np.where(upb, g_pore, g_res) * dpb
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_i = np.maximum(g_i, g_j) / r[i]
+            s_j = np.maximum(g_i, g_j) / r[j]
+            s_b = np.maximum(g_pore, g_res) / r[hi]
+        out = {k: net_outflow(n, i, j, flux[k], hi, bflux)}
+        if len(self._rate_vp):
+            out[k] -= self._boundary_rate(k)
+        s = np.bincount(i, weights=s_i, minlength=n) + np.bincount(j, weights=s_j, minlength=n)
+        if len(hi):
+            s += np.bincount(hi, weights=s_b, minlength=n)
+        return flux, out, {k: bflux}, s
+
+    def _step_limit(self, phases, out, s):
+        """The largest stable explicit step [s]: the pressure-step limit of the pore capacitances and
+        stability sums ``s``, half the time to drain a phase (two-phase) and half the time to collapse
+        a pore; and the (dP/drho)_T of both phases (1.0 for an absent one) [Pa m^3/kg]."""
+        T, V = self.temperature, self.volume
         c2q = self.liquid.dpressure_ddensity(self.liquid_density, T) if "liquid" in phases else 1.0
         c2p = self.gas.dpressure_ddensity(self.gas_density, T) if "gas" in phases else 1.0
         cap = pore_capacitance(V, self.liquid_fraction, self.liquid_density if "liquid" in phases else 1.0, c2q,
@@ -92,10 +114,7 @@ class PoreRates:
         shrinking = self.volume_rate < 0.0
         if shrinking.any():
             limit = min(limit, 0.5 * float(np.min(V[shrinking] / -self.volume_rate[shrinking])))
-        zero = np.zeros(len(i))
-        boundary = {k: self._boundary_outflow(held_out.get(k, np.zeros(len(hi))), k) for k in ("liquid", "gas")}
-        return Rates(flux.get("liquid", zero), flux.get("gas", zero), out.get("liquid"), out.get("gas"), limit,
-                     boundary["liquid"], boundary["gas"], (c2q, c2p))
+        return limit, (c2q, c2p)
 
     def _mass_flow_face_rates(self, phase: str) -> np.ndarray:
         """Inflow [kg/s] of ``phase`` through each mass-flow face: inflow of the face's phase,
