@@ -84,6 +84,34 @@ def substeps_per_macro_step(comp, dt: float, safety: float) -> int:
     return max(1, math.ceil(n - 1e-12)) if n < 1e18 else int(1e18)
 
 
+def _step_key(scene, comp) -> str:
+    """The scene key that chose ``comp``'s explicit step: ``<physics>.scheme`` where it has one, else its backend."""
+    options = getattr(scene, comp.name, None)
+    scheme = getattr(options, "scheme", None)
+    if scheme is not None:
+        return f"{comp.name}.scheme = {scheme!r}"
+    return f"{comp.name}.backend = {getattr(options, 'backend', None)!r}"
+
+
+def _check_substep_limit(scene, coupler, substeps: dict[str, int]) -> None:
+    """SceneError if a component needs more sub-steps per macro step than ``coupling.max_substeps``.
+
+    The run would refuse its first macro step (:meth:`couplers.base.Coupler.substeps`); an adaptive
+    coupler halves the step down to ``coupling.dt_min`` first, so there the smallest step is checked:
+    sub-steps needed at ``dt_min`` = ``n(dt) dt_min / dt``.
+    """
+    c = scene.coupling
+    limit = getattr(coupler, "max_substeps", c.max_substeps)
+    smallest = getattr(coupler, "dt_min", None) or 1e-6 * c.dt if c.adaptive else c.dt
+    at = f"{smallest:.4g} s (coupling.dt_min)" if c.adaptive else f"{c.dt:.4g} s"
+    for name, n in substeps.items():
+        need = n * smallest / c.dt
+        if need > limit:
+            comp = next(x for x in coupler.components if x.name == name)
+            raise SceneError(f"{_step_key(scene, comp)}: {need:,.0f} sub-steps per macro step of {at}, over "
+                             f"coupling.max_substeps = {limit:,.0f}; use an implicit scheme")
+
+
 def _probe(comp, fields, h: float) -> float:
     """Wall time of one sub-step of ``h`` [s] of ``comp`` [s]; its state is restored afterwards."""
     state = comp.save_state()
@@ -120,6 +148,7 @@ def estimate_cost(scene, run, coupler, probe: bool = True) -> CostEstimate:
     )
     for comp in coupler.components:
         est.substeps[comp.name] = substeps_per_macro_step(comp, dt, safety)
+    _check_substep_limit(scene, coupler, est.substeps)
     if est.total_substeps > MAX_TOTAL_SUBSTEPS:
         worst = max(est.substeps, key=est.substeps.get)
         raise SceneError(f"the run needs {est.total_substeps:.3g} sub-steps ({est.macro_steps:,} macro steps x "
