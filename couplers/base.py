@@ -350,8 +350,18 @@ class Coupler(ABC):
             self.mesh.move_nodes(snap["nodes"].copy(), 1.0, spheres=snap.get("spheres"))  # the rate is discarded
         self.fields = snap["fields"].copy()
         for comp, state in zip(self.components, snap["states"]):
+            self._rebind(comp, snap)
             comp.restore_state(state)
         self.scheme_state = copy.deepcopy(snap["scheme_state"])
+
+    def _rebind(self, comp, snap: dict) -> None:
+        """A component still on a mesh built since ``snap`` (a remesh in the rolled-back step) goes back to
+        the snapshot's mesh: it is initialised there on a scratch copy of the snapshot's fields (what it
+        publishes is discarded), so that its saved state, restored next, meets the topology it was saved on."""
+        held = getattr(comp, "mesh", None)
+        if held is None or self.mesh is None or held is self.mesh:
+            return
+        comp.initialize(self.mesh, snap["fields"].copy())
 
     # --- time -------------------------------------------------------------------------------
 
