@@ -108,8 +108,9 @@ def _check_substep_limit(scene, coupler, substeps: dict[str, int]) -> None:
         need = n * smallest / c.dt
         if need > limit:
             comp = next(x for x in coupler.components if x.name == name)
+            advice = getattr(coupler, "alternatives", {}).get(name, "an implicit scheme")
             raise SceneError(f"{_step_key(scene, comp)}: {need:,.0f} sub-steps per macro step of {at}, over "
-                             f"coupling.max_substeps = {limit:,.0f}; use an implicit scheme")
+                             f"coupling.max_substeps = {limit:,.0f}; use {advice}")
 
 
 def _probe(comp, fields, h: float) -> float:

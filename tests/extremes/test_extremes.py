@@ -152,8 +152,9 @@ def test_a_1e13_pa_pressure_step_is_refused_naming_the_key(tmp_path, capsys):
 def test_a_macro_step_1e8_times_the_explicit_network_limit_is_refused(tmp_path, capsys):
     """coupling.dt = 2.5e-3 s on the pressure bar: ~1e10 explicit sub-steps of 2.8e-13 s. Once it ran
     on (stopped by hand); now refused at its first step, more than coupling.max_substeps = 1e6, in one
-    sentence that names the implicit backend (exit 3, nothing stepped)."""
+    sentence that names the key and the implicit backend (exit 2, bad input: refused before the run)."""
     sets = ["coupling.dt=2.5e-3", "time.end=2.5e-3"]
-    assert run_or_refuse("pressure_diffusion_bar.toml", sets, tmp_path, capsys, refusals=(3,)) is None
+    assert run_or_refuse("pressure_diffusion_bar.toml", sets, tmp_path, capsys, refusals=(2,)) is None
     assert "coupling.max_substeps" in REFUSALS[-1] and "vpn_implicit" in REFUSALS[-1], REFUSALS[-1]
-    assert "after 0 of 1 macro steps" in REFUSALS[-1]
+    assert REFUSALS[-1].startswith("cosim: hydraulics.backend = 'vpn'"), REFUSALS[-1]
+    assert not (tmp_path / "run.h5").exists()
