@@ -55,6 +55,7 @@ class ThermalComponentBase(SwitchedReads):
         self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True
+        self._keep_heat = False  # after a remesh: the next rebuild (the pore fluid received) keeps each unknown's heat
 
     # --- properties ------------------------------------------------------------------------
 
@@ -114,13 +115,21 @@ class ThermalComponentBase(SwitchedReads):
     def _refresh(self) -> None:
         if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
             self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved: keep each unknown's heat
-            old = self._unknown_capacity
-            self._rebuild()
-            new = self._capacity_of_unknowns()
-            keep = (old > 0) & (new > 0)
-            self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
+            self._rebuild_keeping_heat()
         if self._dirty:
-            self._rebuild()
+            if self._keep_heat:  # the first fluid state after a remesh: the remeshed heat content holds
+                self._rebuild_keeping_heat()
+            else:
+                self._rebuild()
+
+    def _rebuild_keeping_heat(self) -> None:
+        """Rebuild, each unknown keeping its heat: :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}`."""
+        old = self._unknown_capacity
+        self._rebuild()
+        new = self._capacity_of_unknowns()
+        keep = (old > 0) & (new > 0)
+        self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
+        self._keep_heat = False
 
     def _unknown_points(self):
         """Coordinates (N, 3) [m] of the unknowns (for the ordering of sparse LU factors), or None."""
@@ -144,6 +153,7 @@ class ThermalComponentBase(SwitchedReads):
                 f"{limit:.6g} s (Fourier/advection); take steps of at most max_dt() = {self.max_dt():.6g} s or "
                 f"set thermal.scheme = 'implicit'"
             )
+        self._keep_heat = False  # the step is taken with the fluid received (a later change of it does not keep heat)
         self.u = self._advance(self.u, dt)
         self.time += dt
 
@@ -189,11 +199,12 @@ class ThermalComponentBase(SwitchedReads):
         # restored run must go on with the same factors to step bit-identically
         return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
                 "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy(),
-                "solvers": self._scheme.solver_state()}
+                "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
         self.time = state["time"]
+        self._keep_heat = bool(state.get("keep_heat", False))
         if state.get("reference_volumes") is not None:
             self._reference_volumes = np.array(state["reference_volumes"], dtype=np.float64)
         fluid = state.get("fluid")
@@ -211,13 +222,21 @@ class ThermalComponentBase(SwitchedReads):
         Energy :math:`E_c = \\rho_c c_c V_c T_c` and capacity are remapped as extensive quantities;
         the new cell temperature is their ratio (a uniform field stays uniform), then a correction
         restores the old total energy (new and old cells may differ in heat capacity), spread within
-        the old temperature bounds where it fits (:func:`cosim.mesh.remap.correct_total`)."""
+        the old temperature bounds where it fits (:func:`cosim.mesh.remap.correct_total`).
+
+        The pore fluid's state (liquid fraction and densities per pore, received from the hydraulics)
+        is remapped as overlap means for the capacity used here; the hydraulics' own remapped state
+        comes at the next receive, and the rebuild with it keeps each unknown's heat (so the total
+        energy stays the old one to round-off, instead of the temperature staying and the energy
+        jumping with the fluid's heat capacity)."""
         self._refresh()
         t_old = self.cell_temperature()
         c_old = self.rho_c * self.mesh.volumes
         energy_old = float(np.dot(c_old, t_old))
         c_remapped = np.asarray(remap.cells_extensive(c_old), dtype=np.float64)
         e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
+        if self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp:
+            self._fluid_state = tuple(np.asarray(remap.vp_intensive(a), dtype=np.float64) for a in self._fluid_state)
         self.mesh = remap.new_mesh
         self._geometry = (self.mesh.nodes, self.mesh.volumes)
         sizes = self.mesh.entity_sizes()
@@ -227,6 +246,7 @@ class ThermalComponentBase(SwitchedReads):
         self.u = self._unknowns_from_cells(t_new)
         free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
         self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
+        self._keep_heat = self.fluid_from_hydraulics
 
     # --- diagnostics -----------------------------------------------------------------------
 
