@@ -19,6 +19,7 @@ import math
 import numpy as np
 from scipy.linalg import expm, lu_factor, lu_solve
 
+from cosim.component import StepFailed
 from cosim.fields import FieldStore, field_spec
 
 #: the fields the toy components publish (all of one entity size n)
@@ -119,3 +120,43 @@ def monolithic_backward_euler(matrix, x0, dt, steps):
     for _ in range(steps):
         x = lu_solve(lu, x)
     return x
+
+
+class Fragile:
+    """dx/dt = -x exactly (x *= exp(-h)), but refuses (StepFailed, state kept) any step longer than
+    ``breaks_above`` [s]: a Newton solver that does not converge on large steps (for the adaptive
+    coupler's retries)."""
+
+    name = "fragile"
+    reads = frozenset()
+    writes = frozenset({"cell.temperature"})
+
+    def __init__(self, breaks_above):
+        self.breaks_above, self.refusals = breaks_above, 0
+
+    def initialize(self, mesh, fields):
+        self.x = np.ones(mesh.n_cells)
+
+    def max_dt(self):
+        return math.inf
+
+    def step(self, dt):
+        if dt > self.breaks_above:
+            self.refusals += 1
+            raise StepFailed(f"fragile: Newton not converged on a step of {dt} s")
+        self.x = self.x * math.exp(-dt)
+
+    def receive(self, fields):
+        pass
+
+    def on_remesh(self, remap):
+        pass
+
+    def publish(self, fields):
+        fields["cell.temperature"] = self.x
+
+    def save_state(self):
+        return {"x": self.x.copy()}
+
+    def restore_state(self, state):
+        self.x = state["x"].copy()

@@ -8,41 +8,9 @@ import pytest
 from cosim.component import StepFailed, StepTooLargeError
 from cosim.mesh import SharedMesh
 from couplers import JacobiCoupler, NonFiniteError, SequentialCoupler, StrangCoupler, SubstepLimitError
-from couplers.linear_toys import gather, monolithic_exact, toy_components, toy_store, toy_system
+from couplers.linear_toys import Fragile, gather, monolithic_exact, toy_components, toy_store, toy_system
 
 
-class Fragile:
-    """dx/dt = -x exactly (x *= exp(-h)), but refuses (StepFailed, state kept) any sub-step longer
-    than ``breaks_above`` — a Newton solver that does not converge on large steps."""
-
-    name = "fragile"
-    reads = frozenset()
-    writes = frozenset({"cell.temperature"})
-
-    def __init__(self, breaks_above):
-        self.breaks_above, self.refusals = breaks_above, 0
-
-    def initialize(self, mesh, fields):
-        self.x = np.ones(mesh.n_cells)
-
-    max_dt = lambda self: math.inf  # noqa: E731
-
-    def step(self, dt):
-        if dt > self.breaks_above:
-            self.refusals += 1
-            raise StepFailed(f"fragile: Newton not converged on a step of {dt} s")
-        self.x = self.x * math.exp(-dt)
-
-    receive = on_remesh = lambda self, *a: None  # noqa: E731
-
-    def publish(self, fields):
-        fields["cell.temperature"] = self.x
-
-    def save_state(self):
-        return {"x": self.x.copy()}
-
-    def restore_state(self, state):
-        self.x = state["x"].copy()
 
 
 class Counter:

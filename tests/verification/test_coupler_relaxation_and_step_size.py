@@ -9,7 +9,6 @@
   and does not grow at once).
 """
 
-import math
 
 import numpy as np
 import pytest
@@ -18,44 +17,9 @@ from cosim.component import StepFailed
 from cosim.mesh import SharedMesh
 from couplers import SequentialCoupler
 from couplers.acceleration import AitkenAcceleration
+from couplers.linear_toys import Fragile
 
 
-class Fragile:
-    """dx/dt = -x, refusing (StepFailed, state kept) any step longer than ``breaks_above`` [s]."""
-
-    name = "fragile"
-    reads = frozenset()
-    writes = frozenset({"cell.temperature"})
-
-    def __init__(self, breaks_above):
-        self.breaks_above, self.refusals = breaks_above, 0
-
-    def initialize(self, mesh, fields):
-        self.x = np.ones(mesh.n_cells)
-
-    def max_dt(self):
-        return math.inf
-
-    def step(self, dt):
-        if dt > self.breaks_above:
-            self.refusals += 1
-            raise StepFailed(f"fragile: a step of {dt} s refused")
-        self.x = self.x * math.exp(-dt)
-
-    def receive(self, fields):
-        pass
-
-    def on_remesh(self, remap):
-        pass
-
-    def publish(self, fields):
-        fields["cell.temperature"] = self.x
-
-    def save_state(self):
-        return {"x": self.x.copy()}
-
-    def restore_state(self, state):
-        self.x = state["x"].copy()
 
 
 @pytest.mark.parametrize("previous, first", [(0.9, 0.5), (0.2, 0.2), (-0.9, -0.5), (-0.2, -0.2)],
