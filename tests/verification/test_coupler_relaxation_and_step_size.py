@@ -13,7 +13,6 @@
 import numpy as np
 import pytest
 
-from cosim.component import StepFailed
 from cosim.mesh import SharedMesh
 from couplers import SequentialCoupler
 from couplers.acceleration import AitkenAcceleration
