@@ -42,6 +42,8 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from solvers.thermal.dissipative_correction import dissipative_cell_weights
+
 ADIABATIC, TEMPERATURE, FLUX = 0, 1, 2
 KIND_CODE = {"adiabatic": ADIABATIC, "temperature": TEMPERATURE, "flux": FLUX}
 
@@ -74,16 +76,11 @@ def harmonic_face_conductance(area, d_a, d_b, lam_a, lam_b):
     return area / (d_a / lam_a + d_b / lam_b)
 
 
-def least_squares_gradient(mesh, kind, boundary_gamma, lam):
-    """Least-squares cell gradients as an affine map ``grad = Gmat @ T + g0``, (3M, M) and (3M,).
-
-    Rows of cell c (each in gradient units, equally weighted): every face neighbour j,
-    :math:`\\delta_j\\cdot g/|\\delta_j| = (T_j - T_c)/|\\delta_j|`; every Dirichlet face (value
-    ``T_f`` at its centroid) likewise; every flux/adiabatic face :math:`n\\cdot g = q/\\lambda_c`
-    (``boundary_gamma`` holds q [W/m^2]). Exact for linear fields. Row index of component k of
-    cell c's gradient: ``3 c + k``. Returns ``gmat``, ``g0`` (the flux-face part of the constant),
-    and ``w_d`` (G_D, 3), the weights of the Dirichlet face values (the caller adds ``w_d T_f`` to ``g0``).
-    """
+def least_squares_weights(mesh, kind):
+    """The weights of the least-squares cell gradients (see :func:`least_squares_gradient`):
+    ``w_a`` (F, 3) with ``grad_a += w_a (T_b - T_a)``, ``w_b`` (F, 3) with ``grad_b += w_b (T_a - T_b)``,
+    ``w_d`` (G_D, 3) with ``grad_c += w_d (T_f - T_c)`` (Dirichlet faces), ``w_n`` (G_N, 3) with
+    ``grad_c += w_n q / lam_c`` (flux and adiabatic faces) [1/m]."""
     m = mesh.n_cells
     fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
     delta = mesh.centroids[fb] - mesh.centroids[fa]
@@ -112,7 +109,26 @@ def least_squares_gradient(mesh, kind, boundary_gamma, lam):
     w_b = -np.einsum("ijk,ik->ij", ninv[fb], delta) * inv_len2[:, None]  # grad_b += w_b (T_a - T_b)
     w_d = np.einsum("ijk,ik->ij", ninv[bc[dirichlet]], dbd) * dbd_inv_len2[:, None]  # grad_c += w_d (T_f - T_c)
     w_n = np.einsum("ijk,ik->ij", ninv[bc[neumann]], nn)  # grad_c += w_n q / lam_c
+    return w_a, w_b, w_d, w_n
 
+
+def least_squares_gradient(mesh, kind, boundary_gamma, lam, weights=None):
+    """Least-squares cell gradients as an affine map ``grad = Gmat @ T + g0``, (3M, M) and (3M,).
+
+    Rows of cell c (each in gradient units, equally weighted): every face neighbour j,
+    :math:`\\delta_j\\cdot g/|\\delta_j| = (T_j - T_c)/|\\delta_j|`; every Dirichlet face (value
+    ``T_f`` at its centroid) likewise; every flux/adiabatic face :math:`n\\cdot g = q/\\lambda_c`
+    (``boundary_gamma`` holds q [W/m^2]). Exact for linear fields. Row index of component k of
+    cell c's gradient: ``3 c + k``. Returns ``gmat``, ``g0`` (the flux-face part of the constant),
+    and ``w_d`` (G_D, 3), the weights of the Dirichlet face values (the caller adds ``w_d T_f`` to ``g0``).
+    ``weights``: :func:`least_squares_weights` if already computed.
+    """
+    m = mesh.n_cells
+    fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
+    bc = mesh.boundary_cell
+    dirichlet = kind == TEMPERATURE
+    neumann = ~dirichlet
+    w_a, w_b, w_d, w_n = least_squares_weights(mesh, kind) if weights is None else weights
     k3 = np.arange(3)
     rows = np.concatenate([
         (3 * fa[:, None] + k3).ravel(), (3 * fa[:, None] + k3).ravel(),
@@ -147,8 +163,13 @@ def correctable(h_faces, gmat, conductance, max_coupling: float = MAX_CORRECTION
     turned diagonals negative and BiCGSTAB diverged (at a cut of 2.5 still). Those faces keep the
     plain two-point flux, consistent only to the extent they are orthogonal.
     """
+    return sp.diags(coupling_ok(h_faces, gmat, conductance, max_coupling).astype(np.float64)) @ h_faces
+
+
+def coupling_ok(h_faces, gmat, conductance, max_coupling: float = MAX_CORRECTION_COUPLING):
+    """Bool (faces,): the coupling ratio of :func:`correctable` is at most ``max_coupling``."""
     ratio = np.asarray(abs(h_faces @ gmat).sum(axis=1)).ravel() / conductance
-    return sp.diags((ratio <= max_coupling).astype(np.float64)) @ h_faces
+    return ratio <= max_coupling
 
 
 @dataclass
@@ -171,6 +192,7 @@ class ConductionParts:
     flux_source: np.ndarray  #: (M,) [W]
     correction_int: tuple | None = None  #: (H_i (F, M) csr [W/K], h_i (F,) [W])
     correction_bnd: tuple | None = None  #: (H_b (D, M) csr [W/K], h_b (D,) [W])
+    cell_weight: np.ndarray | None = None  #: psi_c (M,) of each cell's gradient in the correction (1: unlimited)
 
     def two_point_matrix(self, conductance, boundary_conductance):
         """K (M, M) csr [W/K] and s (M,) [W] of a two-point flux with the given face conductances."""
@@ -197,8 +219,28 @@ class ConductionParts:
         return self._linear
 
 
-def conduction_parts(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):
-    """The :class:`ConductionParts` of the conduction operator (see :func:`conduction_operator`)."""
+def _face_rows(p_a, p_b, cells_a, cells_b, n_cells):
+    """(faces, 3M) csr: row f holds ``p_a[f]`` at the gradient of ``cells_a[f]`` and (if given) ``p_b[f]``
+    at that of ``cells_b[f]``, so that ``rows @ gmat @ T`` is the faces' correction flux."""
+    k3 = np.arange(3)
+    nf = len(cells_a)
+    if p_b is None:
+        rows, cols, vals = np.repeat(np.arange(nf), 3), (3 * cells_a[:, None] + k3).ravel(), p_a.ravel()
+    else:
+        rows = np.repeat(np.arange(nf), 6)
+        cols = np.concatenate([3 * cells_a[:, None] + k3, 3 * cells_b[:, None] + k3], axis=1).ravel()
+        vals = np.concatenate([p_a, p_b], axis=1).ravel()
+    return sp.csr_matrix((vals, (rows, cols)), shape=(nf, 3 * n_cells))
+
+
+def conduction_parts(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING,
+                     dissipative: bool = True):
+    """The :class:`ConductionParts` of the conduction operator (see :func:`conduction_operator`).
+
+    ``dissipative``: weigh each cell's gradient in the correction by
+    :func:`~solvers.thermal.dissipative_correction.dissipative_cell_weights` (the symmetric part of K
+    then is positive semi-definite: no growing mode); False gives the correction filtered by
+    :func:`correctable` alone."""
     m = mesh.n_cells
     fa, fb = mesh.face_cells[:, 0], mesh.face_cells[:, 1]
     d_a, d_b, d_bnd = face_normal_distances(mesh)
@@ -220,38 +262,45 @@ def conduction_parts(mesh, lam, kind, value, correction: bool = True, max_coupli
         return parts
 
     gamma = np.where(kind == FLUX, value, 0.0)
-    gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, lam)
+    weights = least_squares_weights(mesh, kind)
+    gmat, g0, w_d = least_squares_gradient(mesh, kind, gamma, lam, weights)
     k3 = np.arange(3)
     np.add.at(g0, (3 * cd[:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())
-    # interior faces: correction flux -lambda_f A k . (beta_a g_a + beta_b g_b)
+    # interior faces: correction flux -lambda_f A k . (beta_a psi_a g_a + beta_b psi_b g_b)
     delta = mesh.centroids[fb] - mesh.centroids[fa]
     dn = d_a + d_b
     kvec = mesh.face_normal - delta / dn[:, None]
     coef = -(g_face * dn)[:, None] * kvec  # lambda_f A = G_f (d_a + d_b)
-    beta_a, beta_b = d_b / dn, d_a / dn
-    rows = np.repeat(np.arange(nf), 6)
-    cols = np.concatenate([3 * fa[:, None] + k3, 3 * fb[:, None] + k3], axis=1).ravel()
-    vals = np.concatenate([coef * beta_a[:, None], coef * beta_b[:, None]], axis=1).ravel()
-    h_int = correctable(sp.csr_matrix((vals, (rows, cols)), shape=(nf, 3 * m)), gmat, g_face, max_coupling)
-    # Dirichlet faces: -lambda_c A k . g_c with k = n - delta_f / (delta_f . n)
+    p_a, p_b = coef * (d_b / dn)[:, None], coef * (d_a / dn)[:, None]  # beta_a = d_b / dn, beta_b = d_a / dn
+    # Dirichlet faces: -lambda_c A k . psi_c g_c with k = n - delta_f / (delta_f . n)
     dbd = mesh.boundary_centroid[dirichlet] - mesh.centroids[cd]
     kb = mesh.boundary_normal[dirichlet] - dbd / d_bnd[dirichlet][:, None]
-    coef_b = -(lam[cd] * mesh.boundary_area[dirichlet])[:, None] * kb
-    h_bnd = sp.csr_matrix((coef_b.ravel(), (np.repeat(np.arange(nd), 3), (3 * cd[:, None] + k3).ravel())), shape=(nd, 3 * m))
-    h_bnd = correctable(h_bnd, gmat, g_bnd, max_coupling)
+    p_d = -(lam[cd] * mesh.boundary_area[dirichlet])[:, None] * kb
+    # first filter: faces whose correction couples too strongly keep the two-point flux
+    keep_i = coupling_ok(_face_rows(p_a, p_b, fa, fb, m), gmat, g_face, max_coupling)
+    keep_b = coupling_ok(_face_rows(p_d, None, cd, None, m), gmat, g_bnd, max_coupling)
+    p_a, p_b, p_d = p_a * keep_i[:, None], p_b * keep_i[:, None], p_d * keep_b[:, None]
+    psi = np.ones(m)
+    if dissipative:  # then the cell weights that keep the operator dissipative (solvers.thermal.dissipative_correction)
+        w_a, w_b, w_dd = weights[0], weights[1], weights[2]
+        psi = dissipative_cell_weights(m, (fa, fb, w_a, w_b, p_a, p_b, g_face), (cd, w_dd, p_d, g_bnd))
+    parts.cell_weight = psi
+    h_int = _face_rows(p_a * psi[fa][:, None], p_b * psi[fb][:, None], fa, fb, m)
+    h_bnd = _face_rows(p_d * psi[cd][:, None], None, cd, None, m)
     parts.correction_int = ((h_int @ gmat).tocsr(), h_int @ g0)
     parts.correction_bnd = ((h_bnd @ gmat).tocsr(), h_bnd @ g0)
     return parts
 
 
-def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING):
+def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_coupling: float = MAX_CORRECTION_COUPLING,
+                        dissipative: bool = True):
     """Conduction matrix K (M, M) csr [W/K] and boundary source s (M,) [W] (two-point flux plus the
     linear non-orthogonal correction): the net heat leaving cell i by conduction is ``(K @ T - s)[i]``.
 
     ``lam`` (M,) cell conductivities; ``kind``, ``value`` per boundary face (see
     :func:`boundary_face_conditions`; temperature [K] or heat flux into the specimen [W/m^2]).
     """
-    return conduction_parts(mesh, lam, kind, value, correction, max_coupling).linear_matrix()
+    return conduction_parts(mesh, lam, kind, value, correction, max_coupling, dissipative).linear_matrix()
 
 
 def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None, boundary_flux=None,

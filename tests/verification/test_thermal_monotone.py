@@ -82,21 +82,22 @@ def test_the_limiter_changes_the_corrected_step_only_around_the_cells_it_would_p
     solid = Material(density=2600.0, thermal_conductivity=420.0, heat_capacity=800.0)
     steps = {}
     start = None
+    dt = 0.1  # a step at which the (dissipative) linear correction still leaves the range from this start
     for limiter in ("monotone", "none"):
         comp = create_fvm({"initial_temperature": T_HOT, "boundary": ENDS, "scheme": "implicit", "advection": False,
                            "fluid": WATER, "correction_limiter": limiter}, BuildContext(spec, [solid]))
         comp.initialize(mesh, fields_for(mesh, spec.n_particles))
         if start is None:  # a cooled state within the bounds, from which the linear correction steps out of them
-            comp.step(1.0)
+            comp.step(dt)
             start = comp.u.copy()
         comp.u = start.copy()
-        comp.step(1.0)
+        comp.step(dt)
         steps[limiter] = comp
     lin, mono = steps["none"].cell_temperature(), steps["monotone"].cell_temperature()
     limiter = steps["monotone"]._scheme.limiter
     assert limiter.repair_failures == 0 and limiter.limited_faces > 0  # repaired, not by the fallback
     changed = np.flatnonzero(lin != mono)
-    assert 0 < len(changed) < 0.02 * mesh.n_cells, len(changed)  # measured: 15 of 2,667 cells
+    assert 0 < len(changed) < 0.02 * mesh.n_cells, len(changed)  # measured: 10 of 2,667 cells
     assert lin.min() < T_COLD - 1e-3  # the linear correction does leave the range in this step
     assert mono.min() >= T_COLD - BOUND and mono.max() <= T_HOT + BOUND
     assert abs(steps["monotone"].energy() - steps["none"].energy()) <= 1e-12 * steps["none"].energy()  # heat moved, not made
