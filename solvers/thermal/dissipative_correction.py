@@ -85,7 +85,10 @@ def local_condition(n_cells: int, cells, gradient_weight, correction_weight, sha
     q = np.einsum("csk,ctk->cst", p, w)  # energy D_s p_s . (W_t D_t)
     inv_sqrt = 1.0 / np.sqrt(s)
     n_mat = 0.5 * (q + q.transpose(0, 2, 1)) * inv_sqrt[:, :, None] * inv_sqrt[:, None, :]
-    return np.maximum(-np.linalg.eigvalsh(n_mat)[:, 0], 0.0)
+    finite = np.all(np.isfinite(n_mat), axis=(1, 2))
+    mu = np.full(n_cells, np.inf)  # a degenerate cell (no finite local form): no correction (psi = 0)
+    mu[finite] = np.maximum(-np.linalg.eigvalsh(n_mat[finite])[:, 0], 0.0)
+    return mu
 
 
 #: rounds of re-splitting the two-point conductances towards the cells that need them (each split is
@@ -118,11 +121,12 @@ def dissipative_cell_weights(n_cells: int, faces, dirichlet, rounds: int = REBAL
     for _ in range(rounds + 1):
         theta = np.clip(omega[fa] / (omega[fa] + omega[fb]), 0.02, 0.98)
         mu = local_condition(n_cells, cells, w, p, np.concatenate([theta * g_face, (1.0 - theta) * g_face, g_bnd]))
-        psi = np.where(mu > 1.0, 1.0 / np.maximum(mu, 1.0), 1.0)
+        psi = np.where(mu > 1.0, 1.0 / np.maximum(mu, 1.0), 1.0)  # 1/inf = 0
         loss = float(np.sum(1.0 - psi))
         if loss < best_loss:
             best, best_loss = psi, loss
         if loss == 0.0:
             break
-        omega = omega * np.sqrt(np.maximum(mu, 0.05))
+        omega = omega * np.sqrt(np.clip(mu, 0.05, 1e6))
+        omega /= omega.max()  # the split depends on the ratios only
     return best
