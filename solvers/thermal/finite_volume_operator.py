@@ -25,8 +25,13 @@ and the face gradient interpolated linearly from least-squares cell gradients. T
 linear in T, so the corrected operator is still a sparse matrix (wider stencil), exact for linear
 fields, and conservative (each face flux leaves one cell and enters the other). Faces where the
 correction would couple too strongly (:func:`correctable`; ~4% of a packing mesh's faces, none
-of the Kuhn-split box's) keep the plain two-point flux. Measured on the cooled bar of the paper's
-§3 (2 mm Kuhn cells): 2.9 K error without the correction, 0.018 K with it, second order.
+of the Kuhn-split box's) keep the plain two-point flux. Each cell's gradient then enters the
+correction with a weight :math:`\\psi_c \\in [0, 1]`
+(:func:`~solvers.thermal.dissipative_correction.dissipative_cell_weights`) that keeps the symmetric
+part of K positive semi-definite, so the corrected operator has no growing mode (without it the §3
+bar at resolution 96 grew to 1e7 K); ψ = 1 in every cell of the Kuhn-split box of cubes.
+Measured on the cooled bar of the paper's §3 (2 mm Kuhn cells): 2.9 K error without the
+correction, 0.018 K with it, second order.
 
 Boundary faces: ``temperature`` (Dirichlet, the face value enters like a neighbour at distance
 :math:`d = (x_f - x_c)\\cdot n`), ``flux`` (a given heat flux q [W/m^2] into the specimen) and
