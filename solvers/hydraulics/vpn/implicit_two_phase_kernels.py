@@ -1,0 +1,87 @@
+r"""Compiled per-channel pass of the fully implicit two-phase network (numba, ``cache=True``).
+
+One loop over the channels evaluates what :func:`.implicit_two_phase_algebra.two_layer_conductance_slopes`
+and :func:`.implicit_two_phase_algebra.upwind_conductances` give as array expressions, with the
+same formulas and operation order (so the same values), and accumulates each pore's net outflow
+and flux round-off scale in the same pass: the array version allocates some 40 temporaries per
+channel set and four ``bincount`` passes per phase, and took ~8 ms per evaluation on the heat
+bar's packing mesh (7,234 pores, 26,605 channels), half the cost of a millisecond step.
+
+Per channel c = (i, j), upwind pore u (i if :math:`P_i \ge P_j`), phase k (0 liquid, 1 gas):
+
+.. math:: F_{k,c} = G_{k,c} (P_i - P_j),\quad G_{k,c} = \rho_{k,u}\, k_k(\alpha_u),\quad
+          \frac{\partial G_k}{\partial P_u} = \frac{k_k}{\partial_\rho P_{k,u}},\quad
+          \frac{\partial G_k}{\partial \alpha_u} = \rho_{k,u} \frac{dk_k}{ds}
+
+[kg/s], [kg/(Pa s)]; :math:`k_k` the two-layer conductances of :mod:`.channel_flow` [m^3/(Pa s)].
+Non-finite derivatives (an absent phase's undefined density slope) are set to 0, as
+``np.nan_to_num`` does in the array version.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["layer_conductances", "channel_pass"]
+
+
+@njit(cache=True, error_model="numpy")
+def layer_conductances(h, b, L, s, mu_q, mu_p):
+    r"""Two-layer conductances of one slot and their slopes in the liquid fraction s:
+    ``(k_q, k_p, dk_q/ds, dk_p/ds)`` [m^3/(Pa s)] (formulas:
+    :func:`.implicit_two_phase_algebra.two_layer_conductance_slopes`)."""
+    s = min(max(s, 0.0), 1.0)
+    m = mu_q / mu_p
+    n = s * s + m * (1.0 - s * s)
+    d = 2.0 * (s + m * (1.0 - s))
+    eta = n / d
+    scale = h * h * h * b / L
+    c = 1.0 - s
+    k_q = scale / mu_q * max(s * s * (0.5 * eta - s / 6.0), 0.0)
+    k_p = scale / mu_p * max(c * c * (0.5 * (1.0 - eta) - c / 6.0), 0.0)
+    deta = (2.0 * s * (1.0 - m) * d - 2.0 * (1.0 - m) * n) / (d * d)
+    dk_q = scale / mu_q * (s * eta + 0.5 * s * s * deta - 0.5 * s * s)
+    dk_p = scale / mu_p * (-c * (1.0 - eta) - 0.5 * c * c * deta + 0.5 * c * c)
+    return k_q, k_p, dk_q, dk_p
+
+
+@njit(cache=True, error_model="numpy")
+def _finite(x):
+    return x if np.isfinite(x) else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, g, dg, flux, dp, up, out, size):
+    r"""The channels' phase conductances ``g`` (2, C) [kg/(Pa s)], their slopes ``dg`` (2, 2, C)
+    (``dg[k, 0]`` in the upwind pressure, ``dg[k, 1]`` in its fraction; only if ``with_slopes``),
+    fluxes ``flux`` (2, C) [kg/s], ``dp`` = P_i − P_j [Pa], ``up`` (i upwind), and, added into
+    ``out`` and ``size`` (2, V): each pore's net outflow [kg/s] and :math:`\sum G |P|` over its
+    channels (:math:`|P|` the larger of the two ends' [Pa]; the round-off scale of the flux sum).
+    Inputs per pore: pressure P, liquid fraction a, viscosities, densities ``rho`` (2, V) (0 for an
+    absent phase) and ``c2`` (2, V) = dP/drho [Pa m^3/kg] (inf where undefined)."""
+    for c in range(i.size):
+        p, q = i[c], j[c]
+        d = P[p] - P[q]
+        forward = d >= 0.0
+        u = p if forward else q
+        k_q, k_p, dk_q, dk_p = layer_conductances(h[c], b[c], L[c], a[u], mu_q[u], mu_p[u])
+        g_q, g_p = rho[0, u] * k_q, rho[1, u] * k_p
+        g[0, c], g[1, c] = g_q, g_p
+        if with_slopes:
+            dg[0, 0, c] = _finite(k_q / c2[0, u])
+            dg[1, 0, c] = _finite(k_p / c2[1, u])
+            dg[0, 1, c] = _finite(rho[0, u] * dk_q)
+            dg[1, 1, c] = _finite(rho[1, u] * dk_p)
+        f_q, f_p = g_q * d, g_p * d
+        flux[0, c], flux[1, c] = f_q, f_p
+        dp[c], up[c] = d, forward
+        scale = max(abs(P[p]), abs(P[q]))
+        out[0, p] += f_q
+        out[1, p] += f_p
+        out[0, q] -= f_q
+        out[1, q] -= f_p
+        size[0, p] += g_q * scale
+        size[1, p] += g_p * scale
+        size[0, q] += g_q * scale
+        size[1, q] += g_p * scale

@@ -1,0 +1,250 @@
+r"""Residual and Newton iteration of the fully implicit two-phase network (formulas and method:
+:mod:`.implicit_two_phase`): the pores' state and mass derivatives at an iterate y = (P, alpha),
+the channel and boundary fluxes with the Jacobian's pieces, the Newton loop with its pressure-system
+and full-Jacobian updates, the damped update (fractions kept in [0, 1], the equations of state's
+domain, a backtracking line search on the residual) and the flux-form masses of the converged step.
+A mixin of :class:`.implicit_two_phase.ImplicitTwoPhaseNetwork`, which holds the geometry and state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse.linalg import splu
+
+from cosim.component import StepFailed
+from solvers.fluids import split_two_phase
+
+from .channel_flow import two_layer_conductances
+from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes, upwind_conductances
+from .implicit_two_phase_kernels import channel_pass
+from .implicit_two_phase_state import finish_split
+
+__all__ = ["TwoPhaseNewton"]
+
+_LINE_SEARCH_HALVINGS = 30  # theta down to 1e-9: beyond that the step is hopeless at this dt
+_MERIT_HALVINGS = 6  # theta down to 1/64 for a falling residual; then the best step tried
+
+
+class TwoPhaseNewton:
+    """The residual and Newton methods of the implicit two-phase network (module docstring)."""
+
+    # --- fluxes of a state ----------------------------------------------------------------------
+
+    def _split(self, x, V, T, guess):
+        """Pore state (P, alpha, rho_q, rho_p) of the interleaved masses ``x`` (liquid, gas)."""
+        return split_two_phase(self.liquid, self.gas, x[0::2], x[1::2], V, T, pressure_guess=guess)
+
+    def _pore_state(self, y, V, T, densities=None):
+        """Densities, their slopes, masses and mass derivatives of the pores at y = (P, alpha)
+        interleaved; None if a phase present has no density there (a gas at P <= 0).
+        ``densities``: (rho_q, rho_p) at those pressures if known (the split's), else evaluated."""
+        P, a = y[0::2], y[1::2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if densities is None:
+                rq = self.liquid.density(P, T)
+                rp = np.full(len(P), np.nan)
+                positive = P > 0.0
+                rp[positive] = self.gas.density(P[positive], T[positive])
+            else:
+                rq, rp = (np.asarray(d, dtype=np.float64) for d in densities)
+            c2 = np.stack([self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)])
+        ok = ((a == 0.0) | (np.isfinite(rq) & (rq > 0.0))) & ((a == 1.0) | (np.isfinite(rp) & (rp > 0.0)))
+        if not np.all(ok):
+            return None
+        m, dm = pore_masses(V, a, rq, rp, c2[0], c2[1])
+        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": np.stack([np.where(a > 0.0, rq, 0.0), np.where(a < 1.0, rp, 0.0)]),
+                "c2": np.where(np.isfinite(c2), c2, np.inf), "m": m, "dm": np.nan_to_num(dm, nan=0.0, posinf=0.0, neginf=0.0)}
+
+    def _fluxes(self, st, T, jacobian: bool):
+        """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
+        and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
+        P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
+        n, i, j, hv = len(P), self._i, self._j, self._held_vp
+        mu_q, mu_p = (np.ascontiguousarray(np.broadcast_to(f.dynamic_viscosity(P, T), (n,)), dtype=np.float64)
+                      for f in (self.liquid, self.gas))
+        c = len(i)
+        g, dg, flux = np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c))
+        dp, up = np.empty(c), np.empty(c, dtype=np.bool_)
+        out2, size2 = np.zeros((2, n)), np.zeros((2, n))
+        channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, np.ascontiguousarray(rho),
+                     np.ascontiguousarray(c2), jacobian, g, dg, flux, dp, up, out2, size2)
+        # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
+        dpb = P[hv] - self._held_pressure
+        out_b = dpb >= 0.0
+        kq_p, kp_p, dkq_p, dkp_p = two_layer_conductance_slopes(self._held_h, self._held_b, self._held_L, a[hv],
+                                                                mu_q[hv], mu_p[hv])
+        g_pore, dg_pore = upwind_conductances(np.stack([kq_p, kp_p]), np.stack([dkq_p, dkp_p]), rho[:, hv], c2[:, hv])
+        kq_r, kp_r, _ = two_layer_conductances(self._held_h, self._held_b, self._held_L, self._held_alpha,
+                                               self.held_viscosity("liquid"), self.held_viscosity("gas"))
+        gb = np.where(out_b, g_pore, np.stack([self.held_density("liquid") * kq_r, self.held_density("gas") * kp_r]))
+        dgb = np.where(out_b, dg_pore, 0.0)
+        flux_b = gb * dpb
+        # mass-flow faces: inflow of their phase, outflow of the pore's mixture
+        rv, value = self._rate_vp, self._rate_value
+        total = np.maximum(m_q[rv] + m_p[rv], 1e-300)
+        leaving = np.where(value < 0.0, -value, 0.0)
+        entering = np.where(value > 0.0, value, 0.0)
+        flux_r = np.stack([leaving * m_q[rv] / total - entering * self._rate_liquid,
+                           leaving * m_p[rv] / total - entering * ~self._rate_liquid])
+        # round-off scale of each row's flux sum: G |P| of its channels (a pressure difference is
+        # known to an ulp of the pressures, not of itself); the channels' part is the kernel's
+        pb_abs = np.maximum(np.abs(P[hv]), self._held_pressure)
+        for k in (0, 1):
+            if len(hv):
+                out2[k] += np.bincount(hv, flux_b[k], n)
+                size2[k] += np.bincount(hv, gb[k] * pb_abs, n)
+            if len(rv):
+                out2[k] += np.bincount(rv, flux_r[k], n)
+                size2[k] += np.bincount(rv, np.abs(flux_r[k]), n)
+        out, size = out2.T.ravel(), size2.T.ravel()
+        face_flux = np.zeros((2, len(self.mesh.boundary_cell)))
+        face_flux[:, self._held_faces] = flux_b
+        face_flux[:, self._rate_faces] += flux_r
+        pieces = None
+        if jacobian:
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg},
+                      {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
+                      {"vp": rv, "value": value, "mass": st["m"]})
+        return out, flux, face_flux, size, pieces
+
+    # --- the step -------------------------------------------------------------------------------
+    def _starting_state(self, dt, V, T, x_old):
+        """Newton's start: the old masses in the new volumes at the new temperatures (the current
+        state if the volumes do not change), as ``(y, pore state)``."""
+        P0, a0, rq0, rp0 = self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density
+        if np.any(self.volume_rate != 0.0):
+            try:
+                P0, a0, rq0, rp0 = self._split(x_old, V, T, self.pressure)
+            except (ValueError, RuntimeError) as err:
+                raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
+        y = _interleave(P0, a0)
+        st = self._pore_state(y, V, T, densities=(rq0, rp0))  # the split's densities: no EOS call
+        if st is None:
+            raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
+        return y, st
+
+    def _newton(self, dt, V, T, x_old, pore_mass):
+        """Newton on the interleaved (P, alpha) until the mass residual, scaled by the pore's mass
+        (or the round-off of its flux sum), is below ``newton_tolerance``: returns the converged
+        pore state, its net outflows, channel and face fluxes and the iteration count."""
+        n = len(V)
+        tol, max_iter = self.options.newton_tolerance, self.options.max_newton_iterations
+        round_off = 100.0 * np.finfo(float).eps * dt / tol
+        y, st = self._starting_state(dt, V, T, x_old)
+        lu, previous, iterations, full = None, np.inf, 0, False
+        fluxes = self._fluxes(st, T, jacobian=True)
+        while True:
+            out, flux, face_flux, size, pieces = fluxes
+            R = _interleave(*st["m"]) - x_old + dt * out
+            norm = float(np.max(np.abs(R) / np.maximum(pore_mass + round_off * size, 1e-300)))
+            if not np.isfinite(norm):
+                raise StepFailed(f"hydraulics: non-finite mass residual at pore {_first_bad(R) // 2} (dt {dt:.3g} s)")
+            if norm <= tol:
+                return st, out, flux, face_flux, iterations
+            if iterations >= max_iter:
+                raise StepFailed(f"hydraulics: Newton did not converge in {max_iter} iterations "
+                                 f"(residual {norm:.3g} of the pore mass, dt {dt:.3g} s)")
+            if norm > 0.1 * previous:  # slow: the full Jacobian, refactorised at this iterate
+                full, lu = True, None
+            delta, lu = self._newton_update(dt, n, st, pieces, R, lu if full else None, full)
+
+            def merit(trial):
+                """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
+                trial_fluxes = self._fluxes(trial, T, jacobian=True)
+                o, sz = trial_fluxes[0], trial_fluxes[3]
+                r = _interleave(*trial["m"]) - x_old + dt * o
+                return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
+
+            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
+            previous = norm
+            iterations += 1
+
+    def _newton_update(self, dt, n, st, pieces, R, lu, full):
+        """The Newton update for the residual ``R``: with the full Jacobian (``full``; its LU ``lu``
+        reused if given) or the pressure-only matrix of :func:`pressure_newton_update` (its
+        factorisation kept for reuse). Returns ``(delta, lu)``."""
+        try:
+            if full:
+                if lu is None:
+                    lu = splu(jacobian(dt, n, st["dm"], *pieces))
+                    self.factorisations += 1
+                delta = lu.solve(R)
+            else:
+                reuse = self._pressure_factor
+                delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
+                                                                      pieces[1], R, reuse=reuse,
+                                                                      pattern=self._pressure_pattern())
+                self.pressure_solves += 1
+                self.pressure_factorisations += self._pressure_factor is not reuse
+        except RuntimeError as err:  # an exactly singular matrix
+            raise StepFailed(f"hydraulics: singular Newton matrix ({err}), dt {dt:.3g} s") from None
+        if not np.all(np.isfinite(delta)):
+            raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
+        return delta, lu
+
+    def _flux_form_masses(self, dt, V, T, x_new, allowed_negative, st):
+        """The flux-form masses ``x_new`` = x_old - dt * outflow (every channel flux leaves one pore
+        and enters the other), with round-off negatives down to ``-allowed_negative`` [kg] set to 0,
+        and their pore state, split from the converged iterate's state ``st`` (:meth:`_pore_state`;
+        :func:`.implicit_two_phase_state.finish_split`): ``(x_new, clipped mass [kg], (P, alpha,
+        rho_q, rho_p))``."""
+        negative = x_new < 0.0
+        if np.any(x_new[negative] < -allowed_negative[negative]):
+            k = int(np.flatnonzero(negative & (x_new < -allowed_negative))[0])
+            raise StepFailed(f"hydraulics: the {'liquid' if k % 2 == 0 else 'gas'} mass of pore {k // 2} turns negative "
+                             f"({x_new[k]:.3g} kg) in the step of {dt:.3g} s")
+        clipped = float(-x_new[negative].sum())
+        x_new[negative] = 0.0
+        try:
+            P, a, rq, rp = finish_split(self.liquid, self.gas, x_new[0::2], x_new[1::2], V, T, st["P"], st["rq"],
+                                        st["rp"], st["c2"][0], st["c2"][1])
+        except (ValueError, RuntimeError) as err:
+            raise StepFailed(f"hydraulics: no pore state for the new masses ({err})") from None
+        if not np.all(np.isfinite(P) & np.isfinite(a)):
+            raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
+        return x_new, clipped, (P, a, rq, rp)
+
+    def _damped(self, y, delta, V, T, dt, merit, current):
+        """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state: theta
+        halved until every phase present has a density and the residual ``merit`` falls below
+        ``current`` (after ``_MERIT_HALVINGS`` halvings without a fall, the best step tried).
+
+        An update that would carry an interior fraction past 0 or 1 goes halfway to that bound
+        instead (a vanishing phase approaches its bound geometrically; projecting it onto the
+        bound would delete its whole mass in one iteration, and Newton then cycles between pores);
+        a fraction already on a bound stays there unless the update points inside. ``merit(state)``
+        gives ``(norm, fluxes)``; returns ``(y, state, fluxes)`` of the step taken."""
+        theta, tries, best = 1.0, 0, None
+        a = y[1::2]
+        for _ in range(_LINE_SEARCH_HALVINGS):
+            y_new = y - theta * delta
+            b = y_new[1::2]
+            y_new[1::2] = np.where(b > 1.0, np.where(a < 1.0, 0.5 * (a + 1.0), 1.0),
+                                   np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
+            st = self._pore_state(y_new, V, T)
+            if st is not None:
+                value, fluxes = merit(st)
+                if value < current:
+                    return y_new, st, fluxes
+                if best is None or value < best[0]:
+                    best = (value, y_new, st, fluxes)
+                tries += 1
+                if tries > _MERIT_HALVINGS:
+                    return best[1:]
+            theta *= 0.5
+        if best is not None:
+            return best[1:]
+        raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
+                         f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
+
+
+def _interleave(a, b):
+    out = np.empty(2 * len(a))
+    out[0::2], out[1::2] = a, b
+    return out
+
+
+def _first_bad(values) -> int:
+    bad = np.flatnonzero(~np.isfinite(values))
+    return int(bad[0]) if len(bad) else -1
