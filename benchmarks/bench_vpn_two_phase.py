@@ -29,12 +29,19 @@ import numpy as np
 
 from cosim.build import build_specimen
 from cosim.fields import FieldStore
-from cosim.mesh import build_mesh
+from cosim.mesh import SharedMesh, build_mesh
 from cosim.scene import load_scene
 from solvers.hydraulics import create_vpn_implicit
 
 SCENE = Path(__file__).resolve().parents[1] / "scenarios" / "heat_diffusion_bar.toml"
 T0, COOLING, DURATION = 323.16, 40.0, 17.0
+
+
+def box_mesh(pores):
+    """An all-fluid structured box of ~``pores`` pores (Kuhn-split 1 mm hexahedra, 6 pores each), the
+    networks of ``bench_vpn.py`` (13,182 and 55,566 pores at YADE FlowEngine's sizes)."""
+    k = max(1, round((pores / 6.0) ** (1 / 3)))
+    return SharedMesh.structured_box([[0, 0, 0], [k * 1e-3] * 3], (k, k, k), solid=False)
 
 
 def heat_bar_mesh():
@@ -56,7 +63,7 @@ def make(mesh, gamma=1.0, inflow=None):
     comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
                                 "gamma": gamma, "read_temperature": True, "boundary": boundary})
     fields = FieldStore(mesh.entity_sizes())
-    fields.set_size("particle", int(mesh.cell_particle.max()) + 1)
+    fields.set_size("particle", max(int(mesh.cell_particle.max()) + 1, 0))
     fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
     comp.initialize(mesh, fields)
     return comp, fields
@@ -76,12 +83,15 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None):
         comp.step(h)
         t += h
         iterations.append(comp.last_newton_iterations)
+        if len(iterations) == 1:  # the first step carries the first factorisation (and numba's loading)
+            cpu_first = time.process_time() - cpu
         now = comp.total_masses()
         drift = [max(d, abs(b - a) / a) for d, a, b in zip(drift, previous, now)]
         previous = now
         lo, hi = min(lo, comp.liquid_fraction.min()), max(hi, comp.liquid_fraction.max())
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    return dict(steps=len(iterations), wall=wall, cpu=cpu, pressure_lu=comp.pressure_factorisations, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
+    later = (cpu - cpu_first) / (len(iterations) - 1) if len(iterations) > 1 else np.nan
+    return dict(steps=len(iterations), wall=wall, cpu=cpu, later=later, pressure_lu=comp.pressure_factorisations, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
                 factorisations=comp.factorisations, drift=drift, alpha=(lo, hi),
                 pressure=(float(comp.pressure.min()), float(comp.pressure.max())), comp=comp)
 
@@ -94,14 +104,17 @@ def main():
     parser.add_argument("--short-end", type=float, default=1.0)
     parser.add_argument("--gamma", type=float, default=1.0)
     parser.add_argument("--inflow", type=float, default=None, help="liquid held at this pressure on zmin [Pa]")
+    parser.add_argument("--pores", type=int, default=None,
+                        help="an all-fluid structured box of about this many pores instead of the heat bar")
     args = parser.parse_args()
     wall = time.perf_counter()
-    mesh = heat_bar_mesh()
-    print(f"heat bar packing mesh: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
+    mesh = heat_bar_mesh() if args.pores is None else box_mesh(args.pores)
+    what = "heat bar packing mesh" if args.pores is None else "all-fluid box"
+    print(f"{what}: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
     print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s"
           + ("" if args.inflow is None else f"; liquid held at {args.inflow:g} Pa on zmin, 0.1 MPa on zmax"))
-    print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'CPU [s]':>9}{'CPU ms/step':>12}{'Newton mean':>12}"
-          f"{'max':>5}{'LU p':>6}{'LU':>5}"
+    print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'CPU [s]':>9}{'CPU ms/step':>12}{'later ms/step':>14}"
+          f"{'Newton mean':>12}{'max':>5}{'LU p':>6}{'LU':>5}"
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
@@ -110,7 +123,7 @@ def main():
         for dt, r in runs:
             error = float(np.max(np.abs(r["comp"].pressure - finest)))
             print(f"{end:>8g}{dt:>8g}{r['steps']:>7}{r['wall']:>10.2f}{r['cpu']:>9.2f}{1e3 * r['cpu'] / r['steps']:>12.1f}"
-                  f"{r['mean_it']:>12.2f}{r['max_it']:>5}{r['pressure_lu']:>6}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
+                  f"{1e3 * r['later']:>14.1f}{r['mean_it']:>12.2f}{r['max_it']:>5}{r['pressure_lu']:>6}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
                   f"{r['alpha'][0]:>11.6f}{r['alpha'][1]:>11.6f}{r['pressure'][0] / 1e6:>13.6f}{r['pressure'][1] / 1e6:>13.6f}"
                   f"{error:>19.3g}")
 

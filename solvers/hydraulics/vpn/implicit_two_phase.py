@@ -80,6 +80,7 @@ from .component import WRITES as EXPLICIT_WRITES
 from .component import VirtualPoreNetwork
 from .implicit_two_phase_algebra import PressureFactor, PressurePattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
+from .implicit_two_phase_state import temperature_predicted_pressure
 
 log = logging.getLogger(__name__)
 
@@ -192,8 +193,11 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         if self.read_temperature and "cell.temperature" in fields:
             T = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells]
             if not np.array_equal(T, self.temperature):
+                guess = temperature_predicted_pressure(self.liquid, self.gas, self.liquid_mass, self.gas_mass,
+                                                       self.pressure, self.liquid_density, self.gas_density,
+                                                       self.temperature, T)
                 self.temperature = T.copy()
-                self._update_state()
+                self._update_state(pressure_guess=guess)
         self._refresh_geometry()
         self._reset_pending = True
 

@@ -183,9 +183,10 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     n = n_pores
     gas_ok = np.isfinite(gas_density) & (gas_density > 0.0)
     w = np.stack([1.0 / liquid_density, np.where(gas_ok, 1.0 / np.where(gas_ok, gas_density, 1.0), 0.0)])
-    A = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern)
+    pattern = PressurePattern(n, i, j) if pattern is None else pattern
+    A, diagonal = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern, with_diagonal=True)
     Rq, Rp = R[0::2], R[1::2]
-    dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse)
+    dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse, diagonal=diagonal, columns=pattern.columns)
     gq = dt * g[0]
     flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
               + np.bincount(hv, dt * gb[0] * dP[hv], n))
@@ -195,10 +196,11 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     return delta, factor
 
 
-def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None):
+def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None, with_diagonal=False):
     r"""The volume-balance matrix :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` (V, V) [m^3/Pa] of
     :func:`pressure_newton_update` (rows weighted by ``w`` (2, V) = 1/rho of each phase), CSC, on
-    ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None)."""
+    ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None); with ``with_diagonal``,
+    ``(matrix, its diagonal)``."""
     pattern = PressurePattern(n, i, j) if pattern is None else pattern
     capacitance = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
     diag = capacitance.copy()
@@ -208,7 +210,8 @@ def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None):
         diag += w[k] * (np.bincount(i, gk, n) + np.bincount(j, gk, n) + np.bincount(hv, dt * gb[k], n))
         vals += [-w[k][i] * gk, -w[k][j] * gk]
     vals.append(diag)
-    return pattern.matrix(np.concatenate(vals))
+    matrix = pattern.matrix(np.concatenate(vals))
+    return (matrix, diag) if with_diagonal else matrix
 
 
 class PressurePattern:
@@ -267,7 +270,7 @@ REUSE_RTOL = 1e-12
 REUSE_MAX_ITERATIONS = 6
 
 
-def solve_pressure_system(A, b, reuse=None):
+def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None):
     r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
     earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
     :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
@@ -275,21 +278,25 @@ def solve_pressure_system(A, b, reuse=None):
     :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
     a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
     slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
-    slowly varying state), so one factorisation serves many solves."""
+    slowly varying state), so one factorisation serves many solves. ``diagonal`` (A's diagonal)
+    and ``columns`` (the column of every stored entry) save recomputing them if known."""
     if reuse is not None and reuse.matrix.shape == A.shape:
-        d = 1.0 / np.sqrt(np.abs(A.diagonal()))
+        with np.errstate(divide="ignore"):
+            d = 1.0 / np.sqrt(np.abs(A.diagonal() if diagonal is None else diagonal))
         if np.all(np.isfinite(d)):
-            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
-            scaled = sparse.csc_matrix((A.data * d[A.indices] * d[columns], A.indices, A.indptr), shape=A.shape)
+            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr)) if columns is None else columns
+            data = A.data * d[A.indices] * d[columns]
+            scaled = sparse.csc_matrix((data, A.indices, A.indptr), shape=A.shape)
+            norm_a = float(np.bincount(columns, np.abs(data), A.shape[1]).max())  # ||D A D||_1
             y = _preconditioned_gmres(scaled, d * b, lambda v: reuse.lu.solve(v / d) / d, REUSE_RTOL,
-                                      REUSE_MAX_ITERATIONS)
+                                      REUSE_MAX_ITERATIONS, norm_a)
             if y is not None:
                 return d * y, reuse
     factor = PressureFactor(A)
     return factor.lu.solve(b), factor
 
 
-def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations):
+def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations, norm_a=None):
     r"""Right-preconditioned GMRES from x = 0 (modified Gram-Schmidt, no restart): the x of the
     Krylov space of :math:`A M^{-1}` minimising :math:`\|b - A x\|`, or None if the relative
     residual (checked on the true residual once the estimate is below it) is not below ``rtol``
@@ -298,7 +305,8 @@ def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations):
     if beta == 0.0:
         return np.zeros_like(b)
     n = len(b)
-    norm_a = float(abs(A).sum(axis=0).max())  # ||A||_1, the scale of |A| |x|
+    if norm_a is None:
+        norm_a = float(abs(A).sum(axis=0).max())  # ||A||_1, the scale of |A| |x|
     basis = np.empty((max_iterations + 1, n))
     pre = np.empty((max_iterations, n))
     H = np.zeros((max_iterations + 1, max_iterations))

@@ -17,6 +17,18 @@ along their slopes, :math:`\rho_k \leftarrow \rho_k + s P / \partial_\rho P_k` (
 would; the others (single-phase pores, larger steps) go through the split itself. The liquid
 fraction is taken as the split takes it (the better conditioned of :math:`v_q` and
 :math:`1 - v_p`).
+
+When a pore's temperature changes by :math:`\Delta T` at fixed masses and volume (a received
+``cell.temperature``), the split starts from the first-order pressure change
+(:func:`temperature_predicted_pressure`): with :math:`\beta_k = (\partial P/\partial T)_{\rho,k}`
+and :math:`c_k = (\partial P/\partial\rho)_{T,k}`, the volume balance
+:math:`\sum_k m_k/\rho_k = V` held to first order gives
+
+.. math:: \Delta P = \frac{\sum_k w_k \beta_k}{\sum_k w_k}\,\Delta T,\qquad w_k = \frac{m_k}{\rho_k^2 c_k},
+
+whose error is :math:`O(\Delta T^2)`: at the millisecond steps of a cooling scene (mK per step)
+the split's first step from it is already its last (one equation-of-state evaluation per phase
+instead of two). The split's answer does not depend on its start (same tolerance).
 """
 
 from __future__ import annotations
@@ -24,9 +36,10 @@ from __future__ import annotations
 import numpy as np
 
 from solvers.fluids import split_two_phase
+from solvers.fluids.derivatives import thermal_pressure_coefficient
 from solvers.fluids.two_phase import _CLOSURE_TOLERANCE, _FINAL_STEP2
 
-__all__ = ["finish_split", "SPLIT_RTOL"]
+__all__ = ["finish_split", "temperature_predicted_pressure", "SPLIT_RTOL"]
 
 #: the split's default tolerance on ln P (:func:`solvers.fluids.split_two_phase`)
 SPLIT_RTOL = 1e-13
@@ -64,3 +77,20 @@ def finish_split(liquid, gas, m_q, m_p, V, T, P, rho_q, rho_p, c2_q, c2_p):
         P_new[rest], alpha[rest], rq[rest], rp[rest] = split_two_phase(liquid, gas, m_q[rest], m_p[rest], V[rest],
                                                                        T[rest], pressure_guess=P[rest])
     return P_new, alpha, rq, rp
+
+
+def temperature_predicted_pressure(liquid, gas, m_q, m_p, P, rho_q, rho_p, T_old, T_new):
+    r"""The pressures [Pa] of pores of masses ``m_q, m_p`` [kg] at pressures P [Pa], densities
+    ``rho_q, rho_p`` [kg/m^3] and temperatures ``T_old`` [K] after their temperature changes to
+    ``T_new`` at fixed masses and volumes, to first order in :math:`\Delta T` (module docstring;
+    :math:`\beta_k` by :func:`solvers.fluids.derivatives.thermal_pressure_coefficient`). A start
+    for the split; pores where the prediction is not a finite positive pressure keep P."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        weights, shifts = [], []
+        for model, m, rho in ((liquid, m_q, rho_q), (gas, m_p, rho_p)):
+            w = np.where(m > 0.0, m / (rho * rho * model.dpressure_ddensity(rho, T_old)), 0.0)
+            beta = np.where(m > 0.0, thermal_pressure_coefficient(model, rho, T_old), 0.0)
+            weights.append(w)
+            shifts.append(w * beta)
+        predicted = P + (shifts[0] + shifts[1]) / (weights[0] + weights[1]) * (T_new - T_old)
+    return np.where(np.isfinite(predicted) & (predicted > 0.0), predicted, P)
