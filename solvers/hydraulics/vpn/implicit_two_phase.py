@@ -79,6 +79,7 @@ from cosim.component import StepFailed
 from .component import WRITES as EXPLICIT_WRITES
 from .component import VirtualPoreNetwork
 from .implicit_two_phase_algebra import PressureFactor, PressurePattern
+from .implicit_two_phase_kernels import JacobianPattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
 from .implicit_two_phase_state import temperature_predicted_pressure
 
@@ -113,6 +114,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         self.last_newton_iterations = 0  #: of the last step
         self.factorisations = 0  #: LU factorisations of the full Jacobian
         self.pressure_solves = 0  #: Newton updates from the pressure system
+        self.krylov_solves = 0  #: full-Jacobian Newton updates by GMRES on the pressure preconditioner
         self.steps = 0
         self.clipped_mass = 0.0  #: mass set to zero from residual-sized negative values [kg]
         self.pressure_factorisations = 0  #: LU factorisations of the pressure system
@@ -137,6 +139,15 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         n = len(self.volume)
         if pattern is None or pattern.key != (n, self._i.tobytes(), self._j.tobytes()):
             pattern = self._pattern = PressurePattern(n, self._i, self._j)
+        return pattern
+
+    def _jacobian_pattern(self) -> JacobianPattern:
+        """The full Jacobian's sparsity for the current channels and faces (rebuilt when they change)."""
+        pattern = getattr(self, "_jpattern", None)
+        key = (len(self.volume), self._i.tobytes(), self._j.tobytes(), np.asarray(self._held_vp, np.int64).tobytes(),
+               np.asarray(self._rate_vp, np.int64).tobytes())
+        if pattern is None or pattern.key != key:
+            pattern = self._jpattern = JacobianPattern(len(self.volume), self._i, self._j, self._held_vp, self._rate_vp)
         return pattern
 
     def _reset_average(self) -> None:

@@ -22,6 +22,7 @@ __all__ = [
     "upwind_conductances",
     "jacobian",
     "pressure_newton_update",
+    "pressure_preconditioner",
     "pressure_matrix",
     "PressurePattern",
     "PressureFactor",
@@ -98,7 +99,7 @@ def upwind_conductances(k_up, dk_up, density_up, sound2_up):
     return g, np.nan_to_num(dg, nan=0.0, posinf=0.0, neginf=0.0)
 
 
-def jacobian(dt, n_pores, dmass, channels, boundary, rates):
+def jacobian(dt, n_pores, dmass, channels, boundary, rates, pattern=None):
     r"""Jacobian of the mass residuals :math:`R_k = m_k(y) - m_k^n + \Delta t\, \mathrm{out}_k(y)` in
     the unknowns y = (P, alpha) of every pore, as a CSC matrix (2V, 2V).
 
@@ -114,8 +115,12 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
     ``vp``, ``out`` (pore upwind), ``dp``, ``g`` (2, B), ``dg`` (2, 2, B). ``rates``: mass-flow
     faces ``vp``, ``value`` [kg/s into the specimen] and the pores' masses ``mass`` (2, V); an
     outflowing face takes :math:`-\dot m\, m_k / (m_q + m_p)`, differentiated through ``dmass``.
+    ``pattern``: the :class:`.implicit_two_phase_kernels.JacobianPattern` of these channels and
+    faces, to assemble on (compiled, no sort; the same entries up to the summation order).
     """
     i, j, up, dp, g, dg = (channels[k] for k in ("i", "j", "up", "dp", "g", "dg"))
+    if pattern is not None:
+        return _jacobian_on_pattern(dt, n_pores, dmass, channels, boundary, rates, pattern)
     rows, cols, vals = [], [], []
     for k in (0, 1):  # storage: the pore's own masses
         for m in (0, 1):
@@ -154,6 +159,38 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
                              shape=(2 * n_pores, 2 * n_pores)).tocsc()
 
 
+def _face_entries(dt, dmass, boundary, rates):
+    """The held and mass-flow faces' Jacobian entries in :func:`jacobian`'s order (held faces'
+    (k, l) blocks, then the mass-flow faces')."""
+    vals = []
+    hv = boundary["vp"]
+    out_f = boundary["out"].astype(np.float64)
+    for k in (0, 1):
+        for m in (0, 1):
+            vals.append(dt * (out_f * boundary["dp"] * boundary["dg"][k, m] + (boundary["g"][k] if m == 0 else 0.0)))
+    rv, value, mass = rates["vp"], rates["value"], rates["mass"]
+    total = np.maximum(mass[0][rv] + mass[1][rv], 1e-300)
+    leaving = np.where(value < 0.0, -value, 0.0)
+    for k in (0, 1):
+        for m in (0, 1):
+            share = sum(((k == l) / total - mass[k][rv] / total**2) * dmass[l, m][rv] for l in (0, 1))
+            vals.append(dt * leaving * share)
+    return np.concatenate(vals) if len(hv) + len(rv) else np.zeros(0)
+
+
+def _jacobian_on_pattern(dt, n_pores, dmass, channels, boundary, rates, pattern):
+    from .implicit_two_phase_kernels import jacobian_data
+
+    data = np.zeros(pattern.nnz)
+    c = channels
+    jacobian_data(dt, np.ascontiguousarray(dmass), c["i"], c["j"], c["up"], c["dp"], c["g"], c["dg"],
+                  pattern.position, data)
+    faces = _face_entries(dt, dmass, boundary, rates)
+    if len(faces):
+        data += np.bincount(pattern.position[pattern.face_start:], faces, pattern.nnz)
+    return sparse.csc_matrix((data, pattern.indices, pattern.indptr), shape=(2 * n_pores, 2 * n_pores))
+
+
 def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None,
                            pattern=None):
     r"""Newton update from the pressure system: the Jacobian without the derivatives of the upwind
@@ -179,23 +216,52 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     to precondition GMRES on this one (:func:`solve_pressure_system`); None factorises afresh.
     ``pattern``: the matrix's :class:`PressurePattern` (built if None). Returns the interleaved update (2V,) and the factor used (the given one or a new one).
     """
-    i, j, g = channels["i"], channels["j"], channels["g"]
-    hv, gb = boundary["vp"], boundary["g"]
-    n = n_pores
+    pattern = PressurePattern(n_pores, channels["i"], channels["j"]) if pattern is None else pattern
+    A, diagonal, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
+    dP, factor = solve_pressure_system(A, w[0] * R[0::2] + w[1] * R[1::2], reuse, diagonal=diagonal,
+                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts))
+    return _expanded(dt, n_pores, dP, R, dmass, channels, boundary, gas_ok), factor
+
+
+def pressure_preconditioner(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, factor, pattern):
+    r"""The pressure-system update of :func:`pressure_newton_update` as a fixed linear operator
+    :math:`r \mapsto \delta` (2V,) -> (2V,), for a Krylov solve of the full Jacobian: the reduced
+    right-hand side solved by ``factor``'s LU (a :class:`PressureFactor` of an earlier pressure
+    matrix; a fresh one of this matrix if None or of another size) followed by the parts' coarse
+    correction on this matrix (:func:`solve_pressure_system`), no inner iteration. Returns
+    ``(operator, factor used)``."""
+    A, _, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
+    if factor is None or factor.matrix.shape != A.shape:
+        factor = PressureFactor(A)
+    solve = _coarse_corrected(A, factor.lu.solve, (pattern.n_parts, pattern.parts))
+
+    def operator(r):
+        return _expanded(dt, n_pores, solve(w[0] * r[0::2] + w[1] * r[1::2]), r, dmass, channels, boundary, gas_ok)
+
+    return operator, factor
+
+
+def _reduced_matrix(dt, n, liquid_density, gas_density, dmass, channels, boundary, pattern):
+    """The volume-balance matrix of :func:`pressure_newton_update`, its diagonal, the row weights
+    w (2, V) and where the gas has a density: ``(A, diagonal, w, gas_ok)``."""
     gas_ok = np.isfinite(gas_density) & (gas_density > 0.0)
     w = np.stack([1.0 / liquid_density, np.where(gas_ok, 1.0 / np.where(gas_ok, gas_density, 1.0), 0.0)])
-    pattern = PressurePattern(n, i, j) if pattern is None else pattern
-    A, diagonal = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern, with_diagonal=True)
-    Rq, Rp = R[0::2], R[1::2]
-    dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse, diagonal=diagonal, columns=pattern.columns,
-                                       parts=(pattern.n_parts, pattern.parts))
+    A, diagonal = pressure_matrix(dt, n, w, dmass, channels["i"], channels["j"], channels["g"], boundary["vp"],
+                                  boundary["g"], pattern, with_diagonal=True)
+    return A, diagonal, w, gas_ok
+
+
+def _expanded(dt, n, dP, R, dmass, channels, boundary, gas_ok):
+    r"""The interleaved update (2V,) of a pressure update dP: :math:`\delta\alpha` from the liquid row
+    (:func:`pressure_newton_update`)."""
+    i, j, g, hv, gb = channels["i"], channels["j"], channels["g"], boundary["vp"], boundary["g"]
     gq = dt * g[0]
     flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
               + np.bincount(hv, dt * gb[0] * dP[hv], n))
-    da = np.where(gas_ok, (Rq - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
+    da = np.where(gas_ok, (R[0::2] - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
     delta = np.empty(2 * n)
     delta[0::2], delta[1::2] = dP, da
-    return delta, factor
+    return delta
 
 
 def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None, with_diagonal=False):

@@ -85,3 +85,66 @@ def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, g, dg, f
         size[1, p] += g_p * scale
         size[0, q] += g_q * scale
         size[1, q] += g_p * scale
+
+
+@njit(cache=True)
+def jacobian_data(dt, dmass, i, j, up, dp, g, dg, position, data):
+    r"""Add the storage and channel entries of :func:`.implicit_two_phase_algebra.jacobian` into the
+    CSC ``data`` of its :class:`JacobianPattern` (``position``: where each entry of the assembly
+    order lands): per pore the 2 x 2 block :math:`\partial m_k/\partial y_l`, per channel, phase k and
+    unknown l the four entries :math:`\pm\Delta t\,\partial F_k/\partial y_{l,i|j}` in rows (k, i), (k, j)."""
+    n, C = dmass.shape[2], i.size
+    for k in range(2):
+        for m in range(2):
+            base = (2 * k + m) * n
+            for p in range(n):
+                data[position[base + p]] += dmass[k, m, p]
+    start = 4 * n
+    for k in range(2):
+        for m in range(2):
+            base = start + (2 * k + m) * 4 * C
+            for c in range(C):
+                upf = 1.0 if up[c] else 0.0
+                gk = g[k, c] if m == 0 else 0.0
+                a = upf * dp[c] * dg[k, m, c] + gk
+                b = (1.0 - upf) * dp[c] * dg[k, m, c] - gk
+                data[position[base + c]] += dt * a
+                data[position[base + C + c]] += dt * b
+                data[position[base + 2 * C + c]] -= dt * a
+                data[position[base + 3 * C + c]] -= dt * b
+
+
+class JacobianPattern:
+    """The CSC sparsity of the two-phase Jacobian (2V, 2V) of a channel set, held faces ``hv`` and
+    mass-flow faces ``rv`` (pore indices), with where each entry of
+    :func:`.implicit_two_phase_algebra.jacobian`'s assembly order lands (duplicates summed), so a
+    Jacobian is assembled by :func:`jacobian_data` and two ``bincount`` adds, without a sort."""
+
+    def __init__(self, n, i, j, hv, rv):
+        i, j, hv, rv = (np.asarray(a, np.int64) for a in (i, j, hv, rv))
+        pores = np.arange(n, dtype=np.int64)
+        rows, cols = [], []
+        for k in (0, 1):
+            for m in (0, 1):
+                rows.append(2 * pores + k)
+                cols.append(2 * pores + m)
+        for k in (0, 1):
+            for m in (0, 1):
+                ri, rj, ci, cj = 2 * i + k, 2 * j + k, 2 * i + m, 2 * j + m
+                rows += [ri, ri, rj, rj]
+                cols += [ci, cj, ci, cj]
+        for faces in (hv, rv):
+            for k in (0, 1):
+                for m in (0, 1):
+                    rows.append(2 * faces + k)
+                    cols.append(2 * faces + m)
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        size = 2 * n
+        unique, position = np.unique(cols * size + rows, return_inverse=True)
+        self.position = position.astype(np.int64)
+        self.n, self.nnz = n, len(unique)
+        self.indices = (unique % size).astype(np.int32)
+        self.indptr = np.searchsorted(unique // size, np.arange(size + 1)).astype(np.int32)
+        self.columns = (unique // size).astype(np.int64)
+        self.face_start = 4 * n + 16 * len(i)  # the held faces' entries, then the mass-flow faces'
+        self.key = (n, i.tobytes(), j.tobytes(), hv.tobytes(), rv.tobytes())

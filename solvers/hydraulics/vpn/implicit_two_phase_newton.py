@@ -9,13 +9,14 @@ A mixin of :class:`.implicit_two_phase.ImplicitTwoPhaseNetwork`, which holds the
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
 from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, two_layer_conductance_slopes, upwind_conductances
+from .implicit_two_phase_algebra import _preconditioned_gmres, jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
 from .implicit_two_phase_kernels import channel_pass
 from .implicit_two_phase_state import finish_split
 
@@ -23,6 +24,14 @@ __all__ = ["TwoPhaseNewton"]
 
 _LINE_SEARCH_HALVINGS = 30  # theta down to 1e-9: beyond that the step is hopeless at this dt
 _MERIT_HALVINGS = 6  # theta down to 1/64 for a falling residual; then the best step tried
+#: full-Jacobian Krylov update: GMRES iterations before falling back to the Jacobian's LU (each
+#: costs a pressure solve and a Jacobian product, ~1/100 of that LU on the heat bar)
+_KRYLOV_ITERATIONS = 30
+#: its stopping residual: _KRYLOV_FORCING of the current Newton norm (an inexact Newton step that
+#: keeps the tenfold fall per iteration by a margin of 100), never below _KRYLOV_FLOOR of the
+#: Newton tolerance (what the next convergence test needs)
+_KRYLOV_FORCING = 1e-3
+_KRYLOV_FLOOR = 0.1
 
 
 class TwoPhaseNewton:
@@ -147,7 +156,9 @@ class TwoPhaseNewton:
                                  f"(residual {norm:.3g} of the pore mass, dt {dt:.3g} s)")
             if norm > 0.1 * previous:  # slow: the full Jacobian, refactorised at this iterate
                 full, lu = True, None
-            delta, lu = self._newton_update(dt, n, st, pieces, R, lu if full else None, full)
+            row_scale = 1.0 / np.maximum(pore_mass + round_off * size, 1e-300)  # the norm's, per row
+            target = max(_KRYLOV_FLOOR * tol, _KRYLOV_FORCING * norm)
+            delta, lu = self._newton_update(dt, n, st, pieces, R, lu if full else None, full, (row_scale, target))
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
@@ -160,16 +171,24 @@ class TwoPhaseNewton:
             previous = norm
             iterations += 1
 
-    def _newton_update(self, dt, n, st, pieces, R, lu, full):
-        """The Newton update for the residual ``R``: with the full Jacobian (``full``; its LU ``lu``
-        reused if given) or the pressure-only matrix of :func:`pressure_newton_update` (its
-        factorisation kept for reuse). Returns ``(delta, lu)``."""
+    def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None):
+        """The Newton update for the residual ``R``: with the full Jacobian (``full``: its LU ``lu``
+        if given, else GMRES preconditioned by the pressure system (:meth:`_krylov_update`, with
+        ``krylov`` = (row scale, target)), else its fresh LU, then reused) or the pressure-only
+        matrix of :func:`pressure_newton_update` (its factorisation kept for reuse). Returns
+        ``(delta, lu)``."""
         try:
             if full:
+                delta = None
                 if lu is None:
-                    lu = splu(jacobian(dt, n, st["dm"], *pieces))
-                    self.factorisations += 1
-                delta = lu.solve(R)
+                    J = jacobian(dt, n, st["dm"], *pieces, pattern=self._jacobian_pattern())
+                    if krylov is not None:
+                        delta = self._krylov_update(dt, n, st, pieces, R, J, *krylov)
+                    if delta is None:
+                        lu = splu(J)
+                        self.factorisations += 1
+                if delta is None:
+                    delta = lu.solve(R)
             else:
                 reuse = self._pressure_factor
                 delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
@@ -182,6 +201,34 @@ class TwoPhaseNewton:
         if not np.all(np.isfinite(delta)):
             raise StepFailed(f"hydraulics: non-finite Newton update at pore {_first_bad(delta) // 2} (dt {dt:.3g} s)")
         return delta, lu
+
+    def _krylov_update(self, dt, n, st, pieces, R, J, row_scale, target):
+        r"""The full-Jacobian Newton update by GMRES (``_KRYLOV_ITERATIONS`` at most) on the row-scaled
+        system :math:`(D J) \delta = D R` (D = ``row_scale``, the Newton norm's per-row scale),
+        right-preconditioned by the pressure-system update
+        (:func:`.implicit_two_phase_algebra.pressure_preconditioner`: the kept pressure LU and the
+        parts' coarse correction): the pressure system carries the stiff, elliptic part and GMRES the
+        upwind terms it omits, at a few pressure solves instead of a factorisation of the 2V x 2V
+        Jacobian. Stops at a scaled residual ``target`` (2-norm, which bounds the Newton norm's max);
+        None if it does not get there."""
+        pattern = self._pressure_pattern()
+        operator, factor = pressure_preconditioner(dt, n, st["rq"], st["rp"], st["dm"], pieces[0], pieces[1],
+                                                   self._pressure_factor, pattern)
+        if factor is not self._pressure_factor:
+            self._pressure_factor = factor
+            self.pressure_factorisations += 1
+        b = row_scale * R
+        beta = float(np.linalg.norm(b))
+        if beta == 0.0:
+            return np.zeros(2 * n)
+        columns = self._jacobian_pattern().columns
+        scaled = sparse.csc_matrix((J.data * row_scale[J.indices], J.indices, J.indptr), shape=J.shape)
+        norm_a = float(np.bincount(columns, np.abs(scaled.data), J.shape[1]).max())
+        delta = _preconditioned_gmres(scaled, b, lambda v: operator(v / row_scale), min(target / beta, 0.1),
+                                      _KRYLOV_ITERATIONS, norm_a)  # right-preconditioned: delta itself
+        if delta is not None:
+            self.krylov_solves += 1
+        return delta
 
     def _flux_form_masses(self, dt, V, T, x_new, allowed_negative, st):
         """The flux-form masses ``x_new`` = x_old - dt * outflow (every channel flux leaves one pore

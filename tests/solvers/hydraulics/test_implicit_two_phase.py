@@ -88,6 +88,10 @@ def test_jacobian_matches_finite_differences_of_the_residual():
     # differences' truncation and round-off, ~1e-8 of each column's largest entry
     scale = np.max(np.abs(J_fd), axis=0)
     assert np.max(np.abs(J - J_fd) / scale) < 1e-6
+    # the compiled assembly on the fixed CSC pattern (the one Newton uses): the same entries, up
+    # to the summation order of duplicates (1e-15 of each column's largest entry)
+    J_pattern = jacobian(dt, n, st["dm"], *pieces, pattern=comp._jacobian_pattern()).toarray()
+    assert np.max(np.abs(J_pattern - J) / scale) < 1e-15
 
 
 @pytest.fixture(scope="module")
