@@ -102,6 +102,32 @@ def test_cooled_ends_lose_pressure(cooled):
     assert np.all(fields["boundary.mass_flux"] == 0.0)  # no faces open
 
 
+def test_full_jacobian_updates_by_krylov_match_the_direct_lu(heat_bar_mesh, monkeypatch):
+    # at 1 s steps the pressure-system update alone converges slowly on the heat bar, so Newton
+    # takes full-Jacobian updates: by GMRES on the pressure-system preconditioner
+    # (implicit_two_phase_newton._krylov_update), or, if that fails, by the Jacobian's SuperLU
+    import solvers.hydraulics.vpn.implicit_two_phase_newton as newton
+
+    states = {}
+    for krylov in (True, False):
+        if not krylov:
+            monkeypatch.setattr(newton, "_KRYLOV_ITERATIONS", 0)  # GMRES gives up at once: the LU
+        comp, fields = _network(heat_bar_mesh)
+        _run(comp, fields, heat_bar_mesh, [1.0] * 2)
+        states[krylov] = comp
+    krylov, direct = states[True], states[False]
+    assert krylov.krylov_solves > 0 and krylov.factorisations == 0
+    assert direct.krylov_solves == 0 and direct.factorisations > 0
+    # both stop at Newton's tolerance (1e-10 of each pore's mass); the pressures then differ by the
+    # accepted residual over the pores' capacitances and the flux-form round-off (1e-5 to 1e-4
+    # relative in liquid-rich pores at 1 s steps, implicit_two_phase's docstring): 2e-4 allows it
+    # (measured 5.2e-5); the liquid fractions follow through the gas share (1 - alpha) V rho_p(P)
+    # (measured 9.9e-6 relative)
+    np.testing.assert_allclose(krylov.pressure, direct.pressure, rtol=2e-4)
+    np.testing.assert_allclose(krylov.liquid_fraction, direct.liquid_fraction, rtol=1e-4)
+    np.testing.assert_allclose(krylov.total_masses(), direct.total_masses(), rtol=1e-12)
+
+
 @pytest.mark.slow
 def test_seventeen_seconds_at_large_steps_match_small_steps(heat_bar_mesh):
     # the §4 cooling at 0.1 s and 1 s steps against 0.01 s
