@@ -23,15 +23,23 @@ or takes out (rate < 0) the pore's mixture, :math:`-\dot m\, m_k / (m_q + m_p)`.
 split's tolerance, which the fluxes multiply by :math:`\Delta t / \tau` (:math:`\tau` the pore's
 relaxation time, ~3e-12 s on a packing mesh).
 
-Newton (:mod:`.implicit_two_phase_algebra`): each update solves first the pressure system (the
-Jacobian without the upwind conductances' derivatives, reduced to one volume balance per pore,
-:func:`.implicit_two_phase_algebra.pressure_newton_update`; its LU is reused over iterations and
-steps as the preconditioner of a GMRES on the current matrix, and refactorised only when that does
-not converge in a few iterations, :func:`.implicit_two_phase_algebra.solve_pressure_system`; the
-factorised matrix is part of the saved state); if an iteration does not cut the
-residual tenfold, the rest of the step uses the full Jacobian (2V x 2V, exact but for
-:math:`\partial\mu/\partial P`; one SuperLU factorisation reused while the residual keeps falling
-tenfold). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
+Newton (:mod:`.implicit_two_phase_newton`, :mod:`.implicit_two_phase_algebra`): each update solves
+first the pressure system (the Jacobian without the upwind conductances' derivatives, reduced to
+one volume balance per pore, :func:`.implicit_two_phase_algebra.pressure_newton_update`; its LU is
+reused over iterations and steps as the preconditioner of a GMRES on the current matrix, followed by
+a coarse correction on the network's connected parts (which fixes each closed part's mean pressure,
+the mode a Laplacian barely regularised by capacitances leaves to the smallest change of the
+matrix), and refactorised only when that does not converge in a few iterations,
+:func:`.implicit_two_phase_algebra.solve_pressure_system`; the factorised matrix is part of the
+saved state); if an iteration does not cut the residual tenfold, the rest of the step uses the
+full Jacobian (2V x 2V, exact but for :math:`\partial\mu/\partial P`, assembled by a compiled
+kernel on a fixed CSC pattern), solved by GMRES right-preconditioned with the pressure-system
+update (the kept LU, no inner iteration) to 1e-3 of the current residual, or, if that does not
+converge in 30 iterations, by its SuperLU factorisation, reused while the residual keeps falling
+tenfold. The per-channel conductances, fluxes and their slopes are one compiled pass
+(:mod:`.implicit_two_phase_kernels`); the split of the new masses is finished from the converged
+iterate's densities without another EOS call, and a received temperature change starts the split
+from its first-order pressure change (:mod:`.implicit_two_phase_state`). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
 instead; an update that leaves the equations of state's domain (a gas at P <= 0) is halved, up
 to 30 times, and one that does not lower the residual's norm up to 6 times (a backtracking line
 search; then the best step tried is taken). Newton stops when every
