@@ -30,7 +30,7 @@ reused over iterations and steps as the preconditioner of a GMRES on the current
 a coarse correction on the network's connected parts (which fixes each closed part's mean pressure,
 the mode a Laplacian barely regularised by capacitances leaves to the smallest change of the
 matrix), and refactorised only when that does not converge in a few iterations,
-:func:`.implicit_two_phase_algebra.solve_pressure_system`; the factorised matrix is part of the
+:func:`.implicit_two_phase_pressure.solve_pressure_system`; the factorised matrix is part of the
 saved state); if an iteration does not cut the residual tenfold, the rest of the step uses the
 full Jacobian (2V x 2V, exact but for :math:`\partial\mu/\partial P`, assembled by a compiled
 kernel on a fixed CSC pattern), solved by GMRES right-preconditioned with the pressure-system

@@ -16,8 +16,9 @@ from cosim.component import StepFailed
 from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import _preconditioned_gmres, jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
+from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
 from .implicit_two_phase_kernels import channel_pass
+from .implicit_two_phase_pressure import _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
 __all__ = ["TwoPhaseNewton"]

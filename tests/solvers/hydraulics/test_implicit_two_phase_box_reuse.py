@@ -1,5 +1,5 @@
 """The implicit two-phase network's reused pressure factorisation on a closed network at long steps
-(solvers/hydraulics/vpn/implicit_two_phase_algebra.py: solve_pressure_system with the parts' coarse
+(solvers/hydraulics/vpn/implicit_two_phase_pressure.py: solve_pressure_system with the parts' coarse
 correction). A closed all-fluid box with the paper's §4 state (80% water, 20% air, 0.1 MPa), its
 ends cooled, at 1 s steps: the pressure matrix is a Laplacian regularised only by the pores'
 capacitances, so without the coarse correction the last step's LU misses the mean pressure and the

@@ -1,0 +1,175 @@
+r"""The pressure system of the fully implicit two-phase network: its fixed CSC pattern, the kept
+SuperLU factorisation, and the solve that reuses it (GMRES preconditioned by an earlier LU, with a
+coarse correction on the network's connected parts). The matrix and the Newton updates built on it:
+:mod:`.implicit_two_phase_algebra`; formulas: :mod:`.implicit_two_phase`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
+from scipy.sparse.linalg import splu
+
+__all__ = ["PressurePattern", "PressureFactor", "solve_pressure_system", "REUSE_RTOL", "REUSE_MAX_ITERATIONS"]
+
+
+class PressurePattern:
+    """The CSC sparsity of the pressure matrix of a channel set (pores ``n``, channels ``i -> j``):
+    where each entry of the assembly order (liquid i->j, j->i, gas i->j, j->i, then the diagonal)
+    lands in the CSC data (duplicates, from both phases and parallel channels, are summed), so that
+    a matrix is assembled by one ``bincount`` with no sort."""
+
+    def __init__(self, n, i, j):
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        diag = np.arange(n, dtype=np.int64)
+        rows = np.concatenate([i, j, i, j, diag])
+        cols = np.concatenate([j, i, j, i, diag])
+        unique, self.position = np.unique(cols * n + rows, return_inverse=True)
+        self.n, self.nnz = n, len(unique)
+        self.indices = (unique % n).astype(np.int32)
+        self.indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int32)
+        self.columns = (unique // n).astype(np.int64)
+        self.key = (n, i.tobytes(), j.tobytes())
+        graph = sparse.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+        #: the connected part of every pore (the coarse space of :func:`solve_pressure_system`)
+        self.n_parts, self.parts = csgraph.connected_components(graph, directed=False)
+
+    def matrix(self, values):
+        """The CSC matrix of ``values`` in assembly order."""
+        data = np.bincount(self.position, values, self.nnz)
+        return sparse.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+
+class PressureFactor:
+    """A SuperLU factorisation of a pressure matrix, with the matrix it was made from (kept so that a
+    saved state can rebuild the identical factorisation: splu is deterministic)."""
+
+    def __init__(self, matrix):
+        self.matrix = matrix.tocsc()
+        # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
+        # keeps the fill low, as for the single-phase network
+        self.lu = splu(self.matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
+
+    def as_data(self) -> dict:
+        m = self.matrix
+        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
+
+    @classmethod
+    def from_data(cls, data):
+        if data is None:
+            return None
+        n = int(data["n"])
+        return cls(sparse.csc_matrix((np.array(data["data"]), np.array(data["indices"]), np.array(data["indptr"])),
+                                     shape=(n, n)))
+
+
+#: GMRES stop on a reused factorisation: relative 2-norm residual of the Jacobi-scaled pressure
+#: system. The Newton residual is always exact, so this sets only how much of the Newton update is
+#: lost (a fraction 1e-12 of it: far below the Newton tolerance 1e-10 of the pores' masses)
+REUSE_RTOL = 1e-12
+#: GMRES iterations on a reused factorisation before a fresh one is cheaper (a solve costs ~1/10
+#: of a factorisation on the packing meshes)
+REUSE_MAX_ITERATIONS = 6
+
+
+def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=None):
+    r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
+    earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
+    :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
+    right-preconditioned with the earlier LU, accepted at a relative residual below
+    :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
+    a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
+    slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
+    slowly varying state), so one factorisation serves many solves. ``diagonal`` (A's diagonal)
+    and ``columns`` (the column of every stored entry) save recomputing them if known.
+
+    ``parts`` = ``(count, part of every pore)``, the network's connected parts: the reused LU is
+    then followed by a coarse correction on them, :math:`z \leftarrow z + P A_c^{-1} P^T (v - A z)`
+    with P the parts' indicator vectors and :math:`A_c = P^T A P` (diagonal, since parts do not
+    couple: each part's sum of entries, its capacitance plus its held faces' conductances). A closed
+    part at long steps is a Laplacian regularised only by its pores' capacitances, so its mean
+    pressure responds to the smallest change of the matrix (measured on a closed 13,182-pore box at
+    1 s steps: the last step's LU alone misses the solution by 2.7e4 times its size, and GMRES on
+    it does not converge in 30 iterations; with the correction it converges in 4)."""
+    if reuse is not None and reuse.matrix.shape == A.shape:
+        with np.errstate(divide="ignore"):
+            d = 1.0 / np.sqrt(np.abs(A.diagonal() if diagonal is None else diagonal))
+        if np.all(np.isfinite(d)):
+            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr)) if columns is None else columns
+            data = A.data * d[A.indices] * d[columns]
+            scaled = sparse.csc_matrix((data, A.indices, A.indptr), shape=A.shape)
+            norm_a = float(np.bincount(columns, np.abs(data), A.shape[1]).max())  # ||D A D||_1
+            apply_inverse = _coarse_corrected(A, reuse.lu.solve, parts)
+            y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, REUSE_RTOL,
+                                      REUSE_MAX_ITERATIONS, norm_a)
+            if y is not None:
+                return d * y, reuse
+    factor = PressureFactor(A)
+    return factor.lu.solve(b), factor
+
+
+def _coarse_corrected(A, solve, parts):
+    """``solve`` followed by the parts' coarse correction (:func:`solve_pressure_system`); ``solve``
+    itself when ``parts`` is None or a part's coarse entry is not positive and finite."""
+    if parts is None:
+        return solve
+    count, part = parts
+    coarse = np.bincount(part[A.indices], A.data, count)
+    if not np.all(np.isfinite(coarse) & (coarse > 0.0)):
+        return solve
+
+    def corrected(v):
+        z = solve(v)
+        return z + (np.bincount(part, v - A @ z, count) / coarse)[part]
+
+    return corrected
+
+
+def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations, norm_a=None):
+    r"""Right-preconditioned GMRES from x = 0 (modified Gram-Schmidt, no restart): the x of the
+    Krylov space of :math:`A M^{-1}` minimising :math:`\|b - A x\|`, or None if the relative
+    residual (checked on the true residual once the estimate is below it) is not below ``rtol``,
+    nor at the round-off floor of a backward-stable solve, within ``max_iterations``, or the mean
+    rate of the iterations so far would not get it there."""
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros_like(b)
+    n = len(b)
+    if norm_a is None:
+        norm_a = float(abs(A).sum(axis=0).max())  # ||A||_1, the scale of |A| |x|
+    basis = np.empty((max_iterations + 1, n))
+    pre = np.empty((max_iterations, n))
+    H = np.zeros((max_iterations + 1, max_iterations))
+    basis[0] = b / beta
+    for k in range(max_iterations):
+        pre[k] = apply_inverse(basis[k])
+        v = A @ pre[k]
+        for m in range(k + 1):
+            H[m, k] = basis[m] @ v
+            v -= H[m, k] * basis[m]
+        H[k + 1, k] = np.linalg.norm(v)
+        e = np.zeros(k + 2)
+        e[0] = beta
+        y = np.linalg.lstsq(H[: k + 2, : k + 1], e, rcond=None)[0]
+        estimate = np.linalg.norm(H[: k + 2, : k + 1] @ y - e)
+        x = y @ pre[: k + 1]
+        # the round-off floor of any backward-stable solve (normwise backward error: 64 ulps of
+        # |A| |x| + |b|): an ill-conditioned system (a closed network at long steps, where the
+        # capacitances barely regularise the Laplacians) cannot get below it, and the direct LU
+        # reaches no further; its residual is accepted there, as at the relative tolerance
+        floor = 64.0 * np.finfo(float).eps * (norm_a * float(np.linalg.norm(x)) + beta)
+        target = max(rtol * beta, floor)
+        if estimate <= target or H[k + 1, k] == 0.0:
+            r = float(np.linalg.norm(b - A @ x))
+            if np.all(np.isfinite(x)) and (r <= rtol * beta or r <= floor):
+                return x
+            if H[k + 1, k] == 0.0:
+                return None
+        # give up early when the mean reduction per iteration so far cannot reach the target in
+        # time (a preconditioner from a matrix that has changed much: a fresh factorisation is cheaper)
+        rate = (estimate / beta) ** (1.0 / (k + 1))
+        if not (rate < 1.0 and rate ** (max_iterations - k - 1) * estimate <= target):
+            return None
+        basis[k + 1] = v / H[k + 1, k]
+    return None
