@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
-from scipy.sparse.linalg import splu
 
 from .channel_flow import two_layer_conductances
+from .implicit_two_phase_pressure import PressureFactor, PressurePattern, _coarse_corrected, solve_pressure_system
 
 __all__ = [
     "two_layer_conductance_slopes",
@@ -21,6 +21,7 @@ __all__ = [
     "upwind_conductances",
     "jacobian",
     "pressure_newton_update",
+    "pressure_preconditioner",
     "pressure_matrix",
     "PressurePattern",
     "PressureFactor",
@@ -97,7 +98,7 @@ def upwind_conductances(k_up, dk_up, density_up, sound2_up):
     return g, np.nan_to_num(dg, nan=0.0, posinf=0.0, neginf=0.0)
 
 
-def jacobian(dt, n_pores, dmass, channels, boundary, rates):
+def jacobian(dt, n_pores, dmass, channels, boundary, rates, pattern=None):
     r"""Jacobian of the mass residuals :math:`R_k = m_k(y) - m_k^n + \Delta t\, \mathrm{out}_k(y)` in
     the unknowns y = (P, alpha) of every pore, as a CSC matrix (2V, 2V).
 
@@ -113,8 +114,12 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
     ``vp``, ``out`` (pore upwind), ``dp``, ``g`` (2, B), ``dg`` (2, 2, B). ``rates``: mass-flow
     faces ``vp``, ``value`` [kg/s into the specimen] and the pores' masses ``mass`` (2, V); an
     outflowing face takes :math:`-\dot m\, m_k / (m_q + m_p)`, differentiated through ``dmass``.
+    ``pattern``: the :class:`.implicit_two_phase_kernels.JacobianPattern` of these channels and
+    faces, to assemble on (compiled, no sort; the same entries up to the summation order).
     """
     i, j, up, dp, g, dg = (channels[k] for k in ("i", "j", "up", "dp", "g", "dg"))
+    if pattern is not None:
+        return _jacobian_on_pattern(dt, n_pores, dmass, channels, boundary, rates, pattern)
     rows, cols, vals = [], [], []
     for k in (0, 1):  # storage: the pore's own masses
         for m in (0, 1):
@@ -153,6 +158,38 @@ def jacobian(dt, n_pores, dmass, channels, boundary, rates):
                              shape=(2 * n_pores, 2 * n_pores)).tocsc()
 
 
+def _face_entries(dt, dmass, boundary, rates):
+    """The held and mass-flow faces' Jacobian entries in :func:`jacobian`'s order (held faces'
+    (k, l) blocks, then the mass-flow faces')."""
+    vals = []
+    hv = boundary["vp"]
+    out_f = boundary["out"].astype(np.float64)
+    for k in (0, 1):
+        for m in (0, 1):
+            vals.append(dt * (out_f * boundary["dp"] * boundary["dg"][k, m] + (boundary["g"][k] if m == 0 else 0.0)))
+    rv, value, mass = rates["vp"], rates["value"], rates["mass"]
+    total = np.maximum(mass[0][rv] + mass[1][rv], 1e-300)
+    leaving = np.where(value < 0.0, -value, 0.0)
+    for k in (0, 1):
+        for m in (0, 1):
+            share = sum(((k == l) / total - mass[k][rv] / total**2) * dmass[l, m][rv] for l in (0, 1))
+            vals.append(dt * leaving * share)
+    return np.concatenate(vals) if len(hv) + len(rv) else np.zeros(0)
+
+
+def _jacobian_on_pattern(dt, n_pores, dmass, channels, boundary, rates, pattern):
+    from .implicit_two_phase_kernels import jacobian_data
+
+    data = np.zeros(pattern.nnz)
+    c = channels
+    jacobian_data(dt, np.ascontiguousarray(dmass), c["i"], c["j"], c["up"], c["dp"], c["g"], c["dg"],
+                  pattern.position, data)
+    faces = _face_entries(dt, dmass, boundary, rates)
+    if len(faces):
+        data += np.bincount(pattern.position[pattern.face_start:], faces, pattern.nnz)
+    return sparse.csc_matrix((data, pattern.indices, pattern.indptr), shape=(2 * n_pores, 2 * n_pores))
+
+
 def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None,
                            pattern=None):
     r"""Newton update from the pressure system: the Jacobian without the derivatives of the upwind
@@ -178,27 +215,59 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     to precondition GMRES on this one (:func:`solve_pressure_system`); None factorises afresh.
     ``pattern``: the matrix's :class:`PressurePattern` (built if None). Returns the interleaved update (2V,) and the factor used (the given one or a new one).
     """
-    i, j, g = channels["i"], channels["j"], channels["g"]
-    hv, gb = boundary["vp"], boundary["g"]
-    n = n_pores
+    pattern = PressurePattern(n_pores, channels["i"], channels["j"]) if pattern is None else pattern
+    A, diagonal, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
+    dP, factor = solve_pressure_system(A, w[0] * R[0::2] + w[1] * R[1::2], reuse, diagonal=diagonal,
+                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts))
+    return _expanded(dt, n_pores, dP, R, dmass, channels, boundary, gas_ok), factor
+
+
+def pressure_preconditioner(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, factor, pattern):
+    r"""The pressure-system update of :func:`pressure_newton_update` as a fixed linear operator
+    :math:`r \mapsto \delta` (2V,) -> (2V,), for a Krylov solve of the full Jacobian: the reduced
+    right-hand side solved by ``factor``'s LU (a :class:`PressureFactor` of an earlier pressure
+    matrix; a fresh one of this matrix if None or of another size) followed by the parts' coarse
+    correction on this matrix (:func:`solve_pressure_system`), no inner iteration. Returns
+    ``(operator, factor used)``."""
+    A, _, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
+    if factor is None or factor.matrix.shape != A.shape:
+        factor = PressureFactor(A)
+    solve = _coarse_corrected(A, factor.lu.solve, (pattern.n_parts, pattern.parts))
+
+    def operator(r):
+        return _expanded(dt, n_pores, solve(w[0] * r[0::2] + w[1] * r[1::2]), r, dmass, channels, boundary, gas_ok)
+
+    return operator, factor
+
+
+def _reduced_matrix(dt, n, liquid_density, gas_density, dmass, channels, boundary, pattern):
+    """The volume-balance matrix of :func:`pressure_newton_update`, its diagonal, the row weights
+    w (2, V) and where the gas has a density: ``(A, diagonal, w, gas_ok)``."""
     gas_ok = np.isfinite(gas_density) & (gas_density > 0.0)
     w = np.stack([1.0 / liquid_density, np.where(gas_ok, 1.0 / np.where(gas_ok, gas_density, 1.0), 0.0)])
-    A = pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern)
-    Rq, Rp = R[0::2], R[1::2]
-    dP, factor = solve_pressure_system(A, w[0] * Rq + w[1] * Rp, reuse)
+    A, diagonal = pressure_matrix(dt, n, w, dmass, channels["i"], channels["j"], channels["g"], boundary["vp"],
+                                  boundary["g"], pattern, with_diagonal=True)
+    return A, diagonal, w, gas_ok
+
+
+def _expanded(dt, n, dP, R, dmass, channels, boundary, gas_ok):
+    r"""The interleaved update (2V,) of a pressure update dP: :math:`\delta\alpha` from the liquid row
+    (:func:`pressure_newton_update`)."""
+    i, j, g, hv, gb = channels["i"], channels["j"], channels["g"], boundary["vp"], boundary["g"]
     gq = dt * g[0]
     flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
               + np.bincount(hv, dt * gb[0] * dP[hv], n))
-    da = np.where(gas_ok, (Rq - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
+    da = np.where(gas_ok, (R[0::2] - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
     delta = np.empty(2 * n)
     delta[0::2], delta[1::2] = dP, da
-    return delta, factor
+    return delta
 
 
-def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None):
+def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None, with_diagonal=False):
     r"""The volume-balance matrix :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` (V, V) [m^3/Pa] of
     :func:`pressure_newton_update` (rows weighted by ``w`` (2, V) = 1/rho of each phase), CSC, on
-    ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None)."""
+    ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None); with ``with_diagonal``,
+    ``(matrix, its diagonal)``."""
     pattern = PressurePattern(n, i, j) if pattern is None else pattern
     capacitance = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
     diag = capacitance.copy()
@@ -208,127 +277,5 @@ def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None):
         diag += w[k] * (np.bincount(i, gk, n) + np.bincount(j, gk, n) + np.bincount(hv, dt * gb[k], n))
         vals += [-w[k][i] * gk, -w[k][j] * gk]
     vals.append(diag)
-    return pattern.matrix(np.concatenate(vals))
-
-
-class PressurePattern:
-    """The CSC sparsity of the pressure matrix of a channel set (pores ``n``, channels ``i -> j``):
-    where each entry of the assembly order (liquid i->j, j->i, gas i->j, j->i, then the diagonal)
-    lands in the CSC data (duplicates, from both phases and parallel channels, are summed), so that
-    a matrix is assembled by one ``bincount`` with no sort."""
-
-    def __init__(self, n, i, j):
-        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
-        diag = np.arange(n, dtype=np.int64)
-        rows = np.concatenate([i, j, i, j, diag])
-        cols = np.concatenate([j, i, j, i, diag])
-        unique, self.position = np.unique(cols * n + rows, return_inverse=True)
-        self.n, self.nnz = n, len(unique)
-        self.indices = (unique % n).astype(np.int32)
-        self.indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int32)
-        self.columns = (unique // n).astype(np.int64)
-        self.key = (n, i.tobytes(), j.tobytes())
-
-    def matrix(self, values):
-        """The CSC matrix of ``values`` in assembly order."""
-        data = np.bincount(self.position, values, self.nnz)
-        return sparse.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
-
-
-class PressureFactor:
-    """A SuperLU factorisation of a pressure matrix, with the matrix it was made from (kept so that a
-    saved state can rebuild the identical factorisation: splu is deterministic)."""
-
-    def __init__(self, matrix):
-        self.matrix = matrix.tocsc()
-        # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
-        # keeps the fill low, as for the single-phase network
-        self.lu = splu(self.matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
-
-    def as_data(self) -> dict:
-        m = self.matrix
-        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
-
-    @classmethod
-    def from_data(cls, data):
-        if data is None:
-            return None
-        n = int(data["n"])
-        return cls(sparse.csc_matrix((np.array(data["data"]), np.array(data["indices"]), np.array(data["indptr"])),
-                                     shape=(n, n)))
-
-
-#: GMRES stop on a reused factorisation: relative 2-norm residual of the Jacobi-scaled pressure
-#: system. The Newton residual is always exact, so this sets only how much of the Newton update is
-#: lost (a fraction 1e-12 of it: far below the Newton tolerance 1e-10 of the pores' masses)
-REUSE_RTOL = 1e-12
-#: GMRES iterations on a reused factorisation before a fresh one is cheaper (a solve costs ~1/10
-#: of a factorisation on the packing meshes)
-REUSE_MAX_ITERATIONS = 6
-
-
-def solve_pressure_system(A, b, reuse=None):
-    r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
-    earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
-    :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
-    right-preconditioned with the earlier LU, accepted at a relative residual below
-    :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
-    a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
-    slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
-    slowly varying state), so one factorisation serves many solves."""
-    if reuse is not None and reuse.matrix.shape == A.shape:
-        d = 1.0 / np.sqrt(np.abs(A.diagonal()))
-        if np.all(np.isfinite(d)):
-            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
-            scaled = sparse.csc_matrix((A.data * d[A.indices] * d[columns], A.indices, A.indptr), shape=A.shape)
-            y = _preconditioned_gmres(scaled, d * b, lambda v: reuse.lu.solve(v / d) / d, REUSE_RTOL,
-                                      REUSE_MAX_ITERATIONS)
-            if y is not None:
-                return d * y, reuse
-    factor = PressureFactor(A)
-    return factor.lu.solve(b), factor
-
-
-def _preconditioned_gmres(A, b, apply_inverse, rtol, max_iterations):
-    r"""Right-preconditioned GMRES from x = 0 (modified Gram-Schmidt, no restart): the x of the
-    Krylov space of :math:`A M^{-1}` minimising :math:`\|b - A x\|`, or None if the relative
-    residual (checked on the true residual once the estimate is below it) is not below ``rtol``
-    within ``max_iterations``, or the mean rate of the iterations so far would not get it there."""
-    beta = float(np.linalg.norm(b))
-    if beta == 0.0:
-        return np.zeros_like(b)
-    n = len(b)
-    norm_a = float(abs(A).sum(axis=0).max())  # ||A||_1, the scale of |A| |x|
-    basis = np.empty((max_iterations + 1, n))
-    pre = np.empty((max_iterations, n))
-    H = np.zeros((max_iterations + 1, max_iterations))
-    basis[0] = b / beta
-    for k in range(max_iterations):
-        pre[k] = apply_inverse(basis[k])
-        v = A @ pre[k]
-        for m in range(k + 1):
-            H[m, k] = basis[m] @ v
-            v -= H[m, k] * basis[m]
-        H[k + 1, k] = np.linalg.norm(v)
-        e = np.zeros(k + 2)
-        e[0] = beta
-        y = np.linalg.lstsq(H[: k + 2, : k + 1], e, rcond=None)[0]
-        estimate = np.linalg.norm(H[: k + 2, : k + 1] @ y - e)
-        if estimate <= rtol * beta or H[k + 1, k] == 0.0:
-            x = y @ pre[: k + 1]
-            r = float(np.linalg.norm(b - A @ x))
-            # accepted at the relative residual, or at the round-off floor of any backward-stable
-            # solve (normwise backward error: 64 ulps of |A| |x| + |b|; an ill-conditioned system
-            # cannot get below it, and the direct LU reaches no further)
-            floor = 64.0 * np.finfo(float).eps * (norm_a * float(np.linalg.norm(x)) + beta)
-            if np.all(np.isfinite(x)) and (r <= rtol * beta or r <= floor):
-                return x
-            if H[k + 1, k] == 0.0:
-                return None
-        # give up early when the mean reduction per iteration so far cannot reach rtol in time
-        # (a preconditioner from a matrix that has changed much: a fresh factorisation is cheaper)
-        rate = (estimate / beta) ** (1.0 / (k + 1))
-        if not (rate < 1.0 and rate ** (max_iterations - k - 1) * estimate <= rtol * beta):
-            return None
-        basis[k + 1] = v / H[k + 1, k]
-    return None
+    matrix = pattern.matrix(np.concatenate(vals))
+    return (matrix, diag) if with_diagonal else matrix
