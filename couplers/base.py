@@ -132,6 +132,23 @@ class FrozenFields:
         return self._store.size(entity)
 
 
+def initialisation_order(components) -> list:
+    """The components in the order they initialise: the given order, except that a component with
+    ``initial_reads`` (fields whose initial values its ``initialize`` takes from the store when they
+    are there) comes after every other component that writes one of them (a component publishes its
+    initial values in its ``initialize``). Where that is circular the given order decides."""
+    remaining, order = list(components), []
+    while remaining:
+        def waits(comp):
+            wanted = set(getattr(comp, "initial_reads", ()))
+            return any(other is not comp and wanted & set(other.writes) for other in remaining)
+
+        comp = next((c for c in remaining if not waits(c)), remaining[0])
+        remaining.remove(comp)
+        order.append(comp)
+    return order
+
+
 class Coupler(ABC):
     """Base of the coupling schemes; see the module docstring. Subclasses define :meth:`_macro_step`.
 
@@ -218,14 +235,18 @@ class Coupler(ABC):
         The first receive sees every component's published initial values, so a reference taken
         there (the DEM's reference temperature) is the initial state, and it is taken before any
         macro step, hence before any snapshot that a rollback or an implicit iteration restores.
-        A second call does nothing (an estimate may have initialised the coupler before the run).
+        A component whose initial state follows another's initial field (``initial_reads``: the pores
+        fill at the thermal component's initial temperatures) is initialised after the writers of
+        those fields (:func:`initialisation_order`), so that what it publishes in the exchange is
+        already its settled initial state. A second call does nothing (an estimate may have
+        initialised the coupler before the run).
         """
         if self._initialized:
             return
         self._apply_prescribed()
         if self.mesh is not None:
             self.fields["cell.volume_rate"] = np.zeros(self.mesh.n_cells)
-        for comp in self.components:
+        for comp in initialisation_order(self.components):
             comp.initialize(self.mesh, self.fields)
         for comp in self.components:
             comp.publish(self.fields)

@@ -19,33 +19,34 @@ sub-steps, positive out of the specimen) [kg/s].
 
 - :math:`Q_{cond}` [W]: conduction into the specimen through its boundary faces, the thermal
   scheme's own face fluxes (two-point plus the non-orthogonal correction at the held faces;
-  heat flux q A on flux faces), at the step's end state for backward Euler (theta schemes: the
-  theta-weighted mean of start and end);
+  heat flux q A on flux faces) at the states of the step the scheme publishes
+  (``TimeScheme.last_step``: backward Euler the step's end state, Crank-Nicolson the mean of start
+  and end, TR-BDF2 its three states; with the monotone limiter those of the high-order step, since
+  its repair moves heat through interior faces only);
 - :math:`H_{in} = \sum_{j:\dot m_j<0} |\dot m_j| c_p T_{f,j}` the enthalpy of the water entering
   through held faces, :math:`H_{out} = \sum_{j:\dot m_j>0} \dot m_j c_p T_c` that of the water
   leaving at its cell's temperature [W] (the boundary mass fluxes the thermal step used).
 
-The energy residual is split into two parts (each returned):
+Each step's stored change is E after it minus E after the previous step (E(0): that of the first
+step's start). The thermal step's conservative form (:mod:`solvers.thermal.time_scheme`) goes from
+the capacities its temperatures are at (the pore water of the previous step's end) to those of the
+water the network holds at its end, and makes :math:`\sum_c C^{n+1}_c T^{n+1}_c - \sum_c C^n_c T^n_c`
+equal the boundary terms above to the round-off of the linear solves, the heat of the mass the
+network moved into each pore included. The residual is split into two parts: ``step``,
+:math:`\sum_c (C^{n+1}_c T^{n+1}_c - C^n_c T^n_c) - \Delta t \sum_k w_k \mathbf 1^T (s - K' v_k)`
+with the operator of the step (round-off; checks the fluxes booked above are the scheme's), and
+``outside_steps``, the change of E between the end of one step and the start of the next
+(:math:`\sum_c (C^{n+1}_c - C^n_c) T^n_c` for a step in the temperature form, which starts from the
+new capacities; zero for the conservative one). Steps whose boundary heat is not observable
+(flux-corrected transport limited a face: its face weights are internal to the limiter) are counted
+in ``unbooked_steps``.
 
-- ``step``: the thermal step's own closure, :math:`\sum_c C_c (T^{n+1}_c - T^n_c) =
-  \Delta t\, \mathbf 1^T (s - K T)` with the capacities of that step: round-off of the linear
-  solve (checks the fluxes booked above are the scheme's);
-- ``splitting``: the rest, :math:`\sum_c (C^{n+1}_c - C^n_c) T^n_c` (the capacity of a pore changes
-  with the mass the hydraulics moved into it, at the temperature of the start of the thermal step)
-  plus :math:`\Delta t \sum_c c_p T^{n+1}_c\, \mathrm{net}_c` (the upwind advection's
-  non-conservative term: the heat of the mass accumulated in cell c at its end temperature).
-  Both would cancel if every pore's mass change equalled its net inflow and were booked at one
-  temperature; they are booked at :math:`T^n` and :math:`T^{n+1}`, so the rest is of order
-  :math:`c_p \Delta M \Delta T` per step.
+E(0) is booked with the pore water thermal's initial temperatures are at; part
+``initial_exchange`` is the energy by which it misses the water the network holds after the
+initial exchange (zero when the network is initialised at thermal's initial temperatures, see
+:func:`couplers.base.initialisation_order`).
 
-E(0) is booked with the pore water as the network holds it after the initial exchange (part
-``initial_exchange``: thermal's first operator still holds the water the network published before
-it settled at thermal's first temperatures).
-
-Only the finite-volume thermal backend with a theta scheme is booked (the finite-element one's
-unknowns are nodes; TR-BDF2's stage is not observable), and with the monotone limiter the
-conduction through the held faces is exact only where the limiter leaves the boundary faces
-unlimited (``limited_faces`` counts the steps where it limited any face).
+Only the finite-volume thermal backend is booked (the finite-element one's unknowns are nodes).
 """
 
 from __future__ import annotations
@@ -102,9 +103,9 @@ class BalanceMonitor:
         self.mass_abs = {k: 0.0 for k in PHASES}
         self._pending = []  # thermal sub-steps of the macro step under way (dropped on a rollback)
         self.energy = {"stored": 0.0, "conduction": 0.0, "enthalpy_in": 0.0, "enthalpy_out": 0.0,
-                       "step": 0.0, "splitting": 0.0, "mismatch": 0.0,
-                       "lag": 0.0, "abs": 0.0, "initial_exchange": 0.0}
-        self.limited_steps = 0
+                       "step": 0.0, "outside_steps": 0.0, "abs": 0.0, "initial_exchange": 0.0}
+        self._energy = None  # E = sum C T after the last step booked [J] (None: before the first)
+        self.unbooked_steps = 0  #: thermal steps whose boundary heat is the limiter's internal (not booked)
         self._parts_key = None
         if self.thermal is not None:
             self._wrap_thermal()
@@ -115,15 +116,11 @@ class BalanceMonitor:
         comp = self.thermal
         if getattr(comp, "backend", "") != "fvm":
             raise ValueError(f"energy balance: thermal.backend = {comp.backend!r}; only 'fvm' is booked")
-        if comp.options.scheme == "tr_bdf2":
-            raise ValueError("energy balance: thermal.scheme = 'tr_bdf2' is not booked (its stage is internal); "
-                             "use a theta scheme")
         step, restore = comp.step, comp.restore_state
 
         def booked_step(dt):
-            u, c_old = comp.u.copy(), np.array(comp._scheme.capacity)
             step(dt)
-            self._pending.append(self._book(dt, u, c_old))
+            self._pending.append(self._book(dt))
 
         def booked_restore(state):
             self._pending.clear()
@@ -144,62 +141,40 @@ class BalanceMonitor:
             self._parts_key = key
         return self._parts
 
-    def _conduction_in(self, parts, v) -> float:
-        """Heat entering through the boundary faces [W] at temperatures v (the scheme's face fluxes)."""
+    def _conduction_in(self, parts, v, corrected: bool) -> float:
+        """Heat entering through the boundary faces [W] at temperatures v (the scheme's face fluxes,
+        ``corrected``: with the non-orthogonal correction)."""
         out = parts.boundary_conductance * (parts.select @ v - parts.held)
-        if parts.correction_bnd is not None:
+        if corrected and parts.correction_bnd is not None:
             h_b, c_b = parts.correction_bnd
             out = out + h_b @ v + c_b
         return float(parts.flux_source.sum() - out.sum())
 
-    def _book(self, dt, u, c_old) -> dict:
+    def _book(self, dt) -> dict:
         comp, scheme = self.thermal, self.thermal._scheme
+        last = scheme.last_step
+        u, c_old, states = last["start"], last["start_capacity"], last["states"]
         x, c_new = comp.u, scheme.capacity
-        theta = scheme.theta
         parts, held = self._conduction_parts()
-        states = [(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)]
-        q_cond = sum(w * self._conduction_in(parts, v) for w, v in states)
-        total = sum(w * float(np.sum(scheme.source - scheme.k_mat @ v)) for w, v in states)  # 1^T (s - K T)
+        q_cond = sum(w * self._conduction_in(parts, v, last["corrected"]) for w, v in states)
+        total = sum(w * float(np.sum(scheme.source - scheme.k_mat @ v)) for w, v in states)  # 1^T (s - K' v)
         h_in = h_out = 0.0
         bflux = comp._fluxes.get("boundary.mass_flux") if comp.advection else None
         if bflux is not None and np.any(bflux):
             cells = comp.mesh.boundary_cell
             cp = comp.cp[cells]
             inflow, outflow = bflux < 0, bflux > 0
-            t_in = np.where(np.isfinite(held), held, np.nan)
-            for w, v in states:
-                h_in += w * float(np.sum(-bflux[inflow] * cp[inflow] * np.where(np.isnan(t_in[inflow]), v[cells[inflow]],
-                                                                                 t_in[inflow])))
+            for w, v in states:  # entering at the held temperature where there is one, else at its cell's
+                t_in = np.where(np.isnan(held[inflow]), v[cells[inflow]], held[inflow])
+                h_in += w * float(np.sum(-bflux[inflow] * cp[inflow] * t_in))
                 h_out += w * float(np.sum(bflux[outflow] * cp[outflow] * v[cells[outflow]]))
-        # the splitting part, explained: the capacity change against the net inflow of the step's fluxes
-        # (mismatch) and the advection's accumulation booked at the end temperature, not the start's (lag)
-        net = dt * comp.cp * self._net_inflow()
-        mean = sum(w * v for w, v in states)
-        limiter = scheme.limiter
-        limited = limiter is not None and limiter.limited_faces > 0
-        return {"mismatch": float(np.dot(c_new - c_old - net, u)), "lag": float(np.dot(net, u - mean)),
-                "stored": float(np.dot(c_new, x) - np.dot(c_old, u)),
-                "closure": float(np.dot(c_new, x - u)) - dt * total,
-                "jump": float(np.dot(c_new - c_old, u)),
-                "conduction": dt * q_cond, "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out,
-                "advection": dt * (total - q_cond), "limited": limited}
-
-    def _net_inflow(self):
-        """Net mass inflow [kg/s] of every cell by the fluxes of the thermal step (channels, contact
-        channels, boundary faces)."""
-        comp = self.thermal
-        mesh, f = comp.mesh, comp._fluxes
-        net = np.zeros(mesh.n_cells)
-        pairs = [(mesh.face_cells[mesh.channel_face], f.get("channel.mass_flux"))]
-        if len(getattr(mesh, "contact_channel_vp", ())):
-            pairs.append((mesh.fluid_cells[mesh.contact_channel_vp], f.get("contact_channel.mass_flux")))
-        for cells, flux in pairs:
-            if flux is not None:
-                net -= np.bincount(cells[:, 0], flux, mesh.n_cells)
-                net += np.bincount(cells[:, 1], flux, mesh.n_cells)
-        if f.get("boundary.mass_flux") is not None:
-            net -= np.bincount(mesh.boundary_cell, f["boundary.mass_flux"], mesh.n_cells)
-        return net if comp.advection else np.zeros(mesh.n_cells)
+        start = float(np.dot(c_old, u))  # the energy the scheme started from
+        before = self._pending[-1]["energy"] if self._pending else self._energy
+        before = start if before is None else before  # E(0): that of the first step's start
+        energy = float(np.dot(c_new, x))
+        return {"stored": energy - before, "energy": energy, "outside": start - before,
+                "closure": energy - start - dt * total, "conduction": dt * q_cond,
+                "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out, "booked": bool(last["booked"])}
 
     # --- macro steps -----------------------------------------------------------------------
 
@@ -210,11 +185,10 @@ class BalanceMonitor:
             self.energy["initial_exchange"] = self._settled_capacity_change()
 
     def _settled_capacity_change(self) -> float:
-        """Energy [J] by which thermal's initial heat capacity of the pore water misses the water the
-        network holds after the initial exchange: the network publishes its initial state before it
-        receives thermal's first temperatures and settles at them, so thermal's first operator holds
-        the water of the network's default temperature until the first step (E(0) is booked with the
-        settled water)."""
+        """Energy [J] by which the pore water thermal's initial temperatures are at misses the water
+        the network holds after the initial exchange (it would if the network published an initial
+        state at another temperature than thermal's first ones and settled at these later); E(0) is
+        booked with the network's water."""
         from solvers.thermal.properties import homogenised_fluid
 
         comp, h = self.thermal, self.hydraulics
@@ -245,20 +219,13 @@ class BalanceMonitor:
                     self.mass_abs[k] += record.dt * float(np.abs(flux).sum())
         e = self.energy
         for s in self._pending:
-            if not e.get("first_booked"):  # E(0) with the settled pore water (see _settled_capacity_change)
-                s = dict(s, stored=s["stored"] - e["initial_exchange"], jump=s["jump"] - e["initial_exchange"],
-                         mismatch=s["mismatch"] - e["initial_exchange"])
-                e["first_booked"] = True
-            e["stored"] += s["stored"]
-            e["conduction"] += s["conduction"]
-            e["enthalpy_in"] += s["enthalpy_in"]
-            e["enthalpy_out"] += s["enthalpy_out"]
+            for k in ("stored", "conduction", "enthalpy_in", "enthalpy_out"):
+                e[k] += s[k]
             e["step"] += s["closure"]
-            e["splitting"] += s["jump"] + s["advection"] - (s["enthalpy_in"] - s["enthalpy_out"])
-            e["mismatch"] += s["mismatch"]
-            e["lag"] += s["lag"]
+            e["outside_steps"] += s["outside"]
+            self._energy = s["energy"]
             e["abs"] += abs(s["conduction"]) + abs(s["enthalpy_in"]) + abs(s["enthalpy_out"])
-            self.limited_steps += bool(s["limited"])
+            self.unbooked_steps += not s["booked"]
         self._pending.clear()
 
     def attach(self):
@@ -278,5 +245,5 @@ class BalanceMonitor:
             e = self.energy
             boundary = e["conduction"] + e["enthalpy_in"] - e["enthalpy_out"]
             out["energy"] = Balance(e["stored"], boundary, max(abs(e["stored"]), e["abs"]),
-                                    {k: e[k] for k in ("step", "splitting", "lag", "mismatch", "initial_exchange")})
+                                    {k: e[k] for k in ("step", "outside_steps", "initial_exchange")})
         return out

@@ -27,8 +27,8 @@ from cosim.mesh.remap import correct_total
 from cosim.wiring import SwitchedReads
 from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
 from solvers.thermal.options import ThermalOptions, resolve_fluid
-from solvers.thermal.properties import (fluid_cell_properties, homogenised_fluid, solid_cell_properties,
-                                        solid_density_factor, particle_solid_volumes)
+from solvers.thermal.properties import (capacity_inflow, fluid_cell_properties, homogenised_fluid,
+                                        solid_cell_properties, solid_density_factor, particle_solid_volumes)
 from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
@@ -56,6 +56,12 @@ class ThermalComponentBase(SwitchedReads):
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True
         self._keep_heat = False  # after a remesh: the next rebuild (the pore fluid received) keeps each unknown's heat
+        # the conservative step (_advance): the heat capacities the temperatures u are at, for the array u they
+        # were taken with (another u, set by initialize, a restore, a remesh or a rescale keeping heat, is at
+        # the capacities of the operator built for it), and the capacity inflow of the last fluxes
+        self._heat_capacity = self._heat_capacity_of = None
+        self._inflow = None
+        self._exchanged = False  # whether the initial exchange's receive has happened
 
     # --- properties ------------------------------------------------------------------------
 
@@ -102,6 +108,7 @@ class ThermalComponentBase(SwitchedReads):
             self.u = self._unknowns_from_cells(np.asarray(fields["cell.temperature"], dtype=np.float64))
         else:
             self.u = self._unknowns_from_cells(np.full(mesh.n_cells, self.options.initial_temperature))
+        self._exchanged = False  # the initial exchange's receive is still to come
         if fields is not None and fields.size("cell") == mesh.n_cells and fields.size("particle") is not None:
             self.publish(fields)  # initial values for whoever reads them before the first exchange
 
@@ -157,8 +164,39 @@ class ThermalComponentBase(SwitchedReads):
         self.u = self._advance(self.u, dt)
         self.time += dt
 
+    @property
+    def conservative(self) -> bool:
+        """Whether the step takes the conservative form of the fluid's energy equation: with advection and
+        the pore fluid's state from the network, whose masses change by the net inflow of the fluxes
+        advected with (with constant capacities the temperature form is the conservative one where the
+        fluxes balance, and keeps a uniform temperature uniform where they do not)."""
+        return bool(self.advection and self.fluid_from_hydraulics and self._fluid_state is not None)
+
+    def _state_capacity(self):
+        """The heat capacities [J/K] the temperatures ``self.u`` are at (module docstring of
+        :mod:`solvers.thermal.time_scheme`): those the last step ended with, else the operator's."""
+        if self._heat_capacity is not None and self._heat_capacity_of is self.u:
+            return self._heat_capacity
+        return self._scheme.capacity
+
     def _advance(self, u, dt):
-        return self._scheme.step(u, dt)
+        """One step of the time scheme; in the conservative form from the capacities u is at to the
+        operator's (the pore water the network holds at the step's end) with the capacity inflow of the
+        fluxes, so that :math:`\\sum C u` changes by the boundary terms alone (exactly)."""
+        scheme = self._scheme
+        if not self.conservative:
+            scheme.set_inflow(None)
+            x = scheme.step(u, dt)
+        else:
+            c0 = self._state_capacity() if u is self.u else scheme.capacity
+            f = self._fluxes
+            key = (f.get("channel.mass_flux"), f.get("contact_channel.mass_flux"), f.get("boundary.mass_flux"), self.cp)
+            if self._inflow is None or any(a is not b for a, b in zip(key, self._inflow[0])):
+                self._inflow = (key, capacity_inflow(self.mesh, self.cp, *key[:3]))
+            scheme.set_inflow(self._inflow[1])
+            x = scheme.step(u, dt, start_capacity=None if c0 is scheme.capacity else c0)
+        self._heat_capacity, self._heat_capacity_of = scheme.capacity, x
+        return x
 
     def receive(self, fields) -> None:
         if fields is None:
@@ -167,6 +205,12 @@ class ThermalComponentBase(SwitchedReads):
             state = tuple(np.array(fields[name], dtype=np.float64) for name in FLUID_FIELDS)
             old = self._fluid_state
             if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
+                if self._exchanged and old is not None and self.advection \
+                        and (self._heat_capacity is None or self._heat_capacity_of is not self.u):
+                    # the temperatures are at the capacities of the pore water received before (not built
+                    # yet, e.g. the initial exchange's): build them, so that the next step starts from them
+                    self._refresh()
+                    self._heat_capacity, self._heat_capacity_of = self._scheme.capacity, self.u
                 self._fluid_state = state
                 self._dirty = True
         if self.advection:
@@ -178,6 +222,13 @@ class ThermalComponentBase(SwitchedReads):
                 if old is None or flux.shape != old.shape or not np.array_equal(flux, old):
                     self._fluxes[name] = flux
                     self._dirty = True
+        # the first receive after initialize (the initial exchange's) gives the pore water the initial
+        # temperatures are at: the operator is built with it now (a move of the mesh before the first
+        # step rescales from its capacities); a later change of it is a change over the next step
+        started = getattr(self, "u", None) is not None
+        if started and not self._exchanged:
+            self._refresh()
+        self._exchanged = started
 
     def publish(self, fields) -> None:
         t_cell = self.cell_temperature()
@@ -199,12 +250,19 @@ class ThermalComponentBase(SwitchedReads):
         # restored run must go on with the same factors to step bit-identically
         return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
                 "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy(),
-                "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat}
+                "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat,
+                # the heat capacities the temperatures are at (the conservative step starts from them)
+                "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
+                "exchanged": self._exchanged}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
         self.time = state["time"]
         self._keep_heat = bool(state.get("keep_heat", False))
+        self._exchanged = bool(state.get("exchanged", True))
+        heat = state.get("heat_capacity")
+        self._heat_capacity = None if heat is None else np.array(heat, dtype=np.float64)
+        self._heat_capacity_of = None if heat is None else self.u
         if state.get("reference_volumes") is not None:
             self._reference_volumes = np.array(state["reference_volumes"], dtype=np.float64)
         fluid = state.get("fluid")

@@ -163,3 +163,42 @@ def fluid_cell_properties(mesh, lam, rho_c, fluid_conductivity, fluid_volumetric
         rho_c[fluid] = (np.broadcast_to(fluid_volumetric_heat_capacity, (int(fluid.sum()),))
                         if np.ndim(fluid_volumetric_heat_capacity) else fluid_volumetric_heat_capacity)
     return lam, rho_c
+
+
+def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, boundary_flux=None) -> np.ndarray:
+    """Net inflow of heat capacity (M,) [W/K] into every cell by the upwind mass fluxes.
+
+    For each channel and contact channel c with mass flow rate :math:`\\dot m_c` [kg/s] (signs as in
+    :func:`solvers.thermal.finite_volume_operator.upwind_advection_operator`), upwind cell u and
+    downwind cell w, and each boundary face j of cell b(j) with :math:`\\dot m_j` [kg/s] positive out
+    of the specimen:
+
+    .. math:: d_i = \\sum_{c:\\,w(c)=i} |\\dot m_c|\\, c_{p,u(c)} - \\sum_{c:\\,u(c)=i} |\\dot m_c|\\, c_{p,i}
+              - \\sum_{j:\\,b(j)=i} \\dot m_j\\, c_{p,i}
+
+    (``specific_heat`` (M,) [J/(kg K)], zero in solid cells). Its time integral is the change of a
+    pore's heat capacity :math:`c_p M` when the pore masses change by the net inflow of these fluxes
+    (the pore network's own mass balance); :math:`\\mathrm{diag}(d)` turns the upwind operator of the
+    temperature form, :math:`C\\,dT/dt = \\sum_{in} |\\dot m| c_{p,u} (T_u - T_i)`, into that of the
+    conservative form :math:`d(CT)/dt = \\sum_{in} |\\dot m| c_{p,u} T_u - \\sum_{out} |\\dot m| c_{p,i} T_i`.
+    """
+    m = mesh.n_cells
+    cp = np.asarray(specific_heat, dtype=np.float64)
+    pairs, fluxes = [], []
+    if channel_flux is not None and len(channel_flux):
+        pairs.append(mesh.face_cells[mesh.channel_face])
+        fluxes.append(np.asarray(channel_flux, dtype=np.float64))
+    if contact_flux is not None and len(contact_flux):
+        pairs.append(mesh.fluid_cells[mesh.contact_channel_vp])
+        fluxes.append(np.asarray(contact_flux, dtype=np.float64))
+    d = np.zeros(m)
+    if pairs:
+        faces, mdot = np.concatenate(pairs), np.concatenate(fluxes)
+        up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
+        down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
+        g = np.abs(mdot) * cp[up]
+        d += np.bincount(down, g, m) - np.bincount(up, g, m)
+    if boundary_flux is not None and len(boundary_flux):
+        cells = mesh.boundary_cell
+        d -= np.bincount(cells, np.asarray(boundary_flux, dtype=np.float64) * cp[cells], m)
+    return d

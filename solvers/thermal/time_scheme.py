@@ -18,6 +18,34 @@ Second order, L-stable (its amplification factor tends to 0 for stiff modes, whe
 tends to -1 and rings after a temperature step), both stages with the same matrix (one
 factorisation or multigrid hierarchy per step size).
 
+**The conservative form** when the heat capacities change over the step (the pore water's, with the
+masses the pore network moved): with :math:`C^n` the capacities the temperatures :math:`u^n` are
+at and :math:`C^{n+1}` the system's, every scheme above is taken for the energy :math:`E = C u`,
+
+.. math:: (C^{n+1} u^{n+1} - C^n u^n)/\\Delta t = s - K' \\big((1-\\theta) u^n + \\theta u^{n+1}\\big),
+          \\qquad K' = K - \\mathrm{diag}(d)
+
+(TR-BDF2: the stage's energy :math:`C^* u^*` with :math:`C^* = C^n + \\gamma (C^{n+1} - C^n)`, then
+:math:`C^{n+1} u^{n+1} - a C^* u^* + b C^n u^n = \\tfrac{\\gamma}{2}\\Delta t\\,(s - K' u^{n+1})`). Here
+d (:meth:`set_inflow`, :func:`solvers.thermal.properties.capacity_inflow`) is the net inflow of heat
+capacity by the upwind mass fluxes, which turns the temperature form of upwind advection,
+:math:`\\sum_{in} |\\dot m| c_{p,u}(T_u - T_i)`, into the flux form
+:math:`\\sum_{in} |\\dot m| c_{p,u} T_u - \\sum_{out} |\\dot m| c_{p,i} T_i`, whose interior terms cancel
+in pairs. Hence :math:`\\mathbf 1^T K' v` holds only the boundary terms (conduction through the faces,
+the enthalpy entering and leaving), and summed over the cells
+
+.. math:: \\sum_i C^{n+1}_i u^{n+1}_i - \\sum_i C^n_i u^n_i = \\Delta t \\sum_k w_k\\, \\mathbf 1^T (s - K' v_k)
+
+exactly (to the solve's round-off) for every scheme (the states :math:`(w_k, v_k)`: backward Euler
+:math:`(1, u^{n+1})`, Crank-Nicolson :math:`(\\tfrac12, u^n), (\\tfrac12, u^{n+1})`, TR-BDF2
+:math:`(\\tfrac{a\\gamma}{2}, u^n), (\\tfrac{a\\gamma}{2}, u^*), (\\tfrac{\\gamma}{2}, u^{n+1})`, using
+a - b = 1): the energy is conserved whatever the masses do. When the capacities change by the
+fluxes' net inflow, :math:`C^{n+1} - C^n = \\Delta t\\, d` (the network's mass balance per pore), a
+uniform temperature also stays uniform: backward Euler gives
+:math:`(C^{n+1} - \\Delta t\\, d)\\, T = C^n T`; the trapezoidal stage
+:math:`C^* - C^n = \\gamma\\Delta t\\, d` and the BDF2 stage
+:math:`C^{n+1} - a C^* + b C^n = (1 - a\\gamma)(C^{n+1} - C^n) = \\tfrac{\\gamma}{2}\\Delta t\\, d` alike.
+
 **Monotone correction** (:mod:`solvers.thermal.limited_correction`): given a limiter, the step
 of the scheme with the corrected operator is combined by flux-corrected transport with a
 backward-Euler step of the two-point operator (one more solve per step). When the corrected solve
@@ -72,23 +100,50 @@ class TimeScheme:
         self.capacity = self.k_mat = self.source = self.limiter = None
         self._limit = None
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
+        #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] whose face fluxes (``corrected``:
+        #: with the non-orthogonal correction, else two-point) are the step's boundary heat, ``booked``: whether
+        #: they are (False after flux-corrected transport limited a face: its face weights are internal)
+        self.last_step = None
 
     def set_system(self, capacity, k_mat, source, limiter=None, explicit=None, points=None) -> None:
         """``explicit(u) -> (source (M,), face_flux (F,))``: a deferred correction evaluated at the
         step's start (TVD advection), added to the source of the high-order step. ``points`` (N, 3):
         the unknowns' coordinates, for the ordering of sparse LU factors. The solvers keep their
         factors, and reuse them for the new matrices while these stay close (see
-        :mod:`solvers.thermal.linear_solvers`)."""
+        :mod:`solvers.thermal.linear_solvers`). A new system has no capacity inflow (:meth:`set_inflow`)."""
         self.solver.set_points(points)
         self.low_solver.set_points(points)
         self.capacity = np.asarray(capacity, dtype=np.float64)
-        self.k_mat = sp.csr_matrix(k_mat)
+        self.k_mat = self._base_k = sp.csr_matrix(k_mat)
         self.base_source = np.asarray(source, dtype=np.float64)
         self.source = self.base_source
         self.explicit = explicit
         self._explicit_flux = None
-        self.limiter = limiter
-        self._low = None if limiter is None else limiter.low_order_matrix()
+        self.limiter = self._base_limiter = limiter
+        self._low = self._base_low = None if limiter is None else limiter.low_order_matrix()
+        self._inflow = None
+        self._limit = None
+        self._lhs_cache = {}
+
+    def set_inflow(self, inflow) -> None:
+        """The conservative form of the fluid's energy equation (module docstring): ``inflow`` (M,)
+        [W/K] the net heat-capacity inflow d of the upwind mass fluxes
+        (:func:`solvers.thermal.properties.capacity_inflow`), so that the step's operator is
+        :math:`K - \\mathrm{diag}(d)` (high and low order alike; None: the operator as given).
+        Kept until the next :meth:`set_system`; setting the same array again costs nothing."""
+        if inflow is self._inflow:
+            return
+        self._inflow = inflow
+        self.k_mat, self.limiter, self._low = self._base_k, self._base_limiter, self._base_low
+        if inflow is not None:
+            d_mat = sp.diags(np.asarray(inflow, dtype=np.float64))
+            self.k_mat = (self._base_k - d_mat).tocsr()
+            if self._base_limiter is not None:  # the low-order step and the limiter's advection share it
+                n = len(self.capacity)
+                advection = self._base_limiter.advection
+                a_mat, s_adv = advection if advection is not None else (sp.csr_matrix((n, n)), np.zeros(n))
+                self.limiter = self._base_limiter.with_advection(((a_mat - d_mat).tocsr(), s_adv))
+                self._low = self.limiter.low_order_matrix()
         self._limit = None
         self._lhs_cache = {}
 
@@ -103,73 +158,96 @@ class TimeScheme:
             self._limit = limit / (1.0 - 2.0 * self.theta)
         return self._limit
 
-    def _lhs(self, which: str, diag_coefficient: float, k_coefficient: float):
-        """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size."""
+    def _lhs(self, which: str, diag_coefficient: float, k_coefficient: float, capacity=None):
+        """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size (``capacity``: another
+        C than the system's, not cached)."""
         key = (which, diag_coefficient, k_coefficient)
+        k_mat = self.k_mat if which == "high" else self._low[0]
+        if capacity is not None:
+            return (sp.diags(capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
         if key not in self._lhs_cache:
             self._lhs_cache = {k: v for k, v in self._lhs_cache.items() if k[0] != which}
-            k_mat = self.k_mat if which == "high" else self._low[0]
             lhs = (sp.diags(self.capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
             self._lhs_cache[key] = lhs
         return self._lhs_cache[key]
 
-    def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess):
+    def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess, capacity=None):
         """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` with the ``which`` ("high"/"low") operator."""
         solver = self.solver if which == "high" else self.low_solver
-        return solver.solve(self._lhs(which, diag_coefficient, k_coefficient), rhs, guess)
+        return solver.solve(self._lhs(which, diag_coefficient, k_coefficient, capacity), rhs, guess)
 
     # --- the step --------------------------------------------------------------------------
 
-    def step(self, u, dt: float):
-        """u^{n+1} from u^n; raises :class:`StepFailed` (u untouched) when a solve fails."""
+    def step(self, u, dt: float, start_capacity=None):
+        """u^{n+1} from u^n; raises :class:`StepFailed` (u untouched) when a solve fails.
+
+        ``start_capacity`` (M,) [J/K]: the heat capacities :math:`C^n` that ``u`` is at when they differ
+        from the system's :math:`C^{n+1}` (the conservative form, module docstring); None: the same.
+        After the step, :attr:`last_step` says how its heat through the boundary can be booked."""
+        c0 = self.capacity if start_capacity is None else np.asarray(start_capacity, dtype=np.float64)
         if self.explicit is not None:  # the deferred correction at u^n, constant over the step
             extra, self._explicit_flux = self.explicit(u)
             self.source = self.base_source + extra
         if self.limiter is None:
-            x = self._high_order_step(u, dt)[0]
+            x, states = self._high_order_step(u, dt, c0)
+            self.last_step = {"start": u, "start_capacity": c0, "states": states, "corrected": True, "booked": True}
         else:
-            x = self._limited_step(u, dt)
+            x = self._limited_step(u, dt, c0)
         if not np.all(np.isfinite(x)):
             bad = int(np.flatnonzero(~np.isfinite(x))[0])
             raise StepFailed(f"{self.component}: a non-finite temperature at unknown {bad} after a step of {dt:.6g} s")
         return x
 
-    def _high_order_step(self, u, dt, guess=None):
+    def _high_order_step(self, u, dt, c0, guess=None):
         """(x, states): the scheme's step with the (corrected) operator and its ``[(w_k, v_k)]``,
-        :math:`C (x - u)/\\Delta t = \\sum_k w_k f(v_k)`."""
+        :math:`(C^{n+1} x - C^n u)/\\Delta t = \\sum_k w_k f(v_k)` (``c0`` = :math:`C^n`)."""
+        cap = self.capacity
         if self.scheme == "tr_bdf2":
             c2 = 2.0 / (GAMMA * dt)
-            rhs_tr = self.capacity * c2 * u - self.k_mat @ u + 2.0 * self.source
-            u_star = self._solve("high", c2, 1.0, rhs_tr, u if guess is None else 0.5 * (u + guess))
-            rhs_bdf2 = self.capacity * c2 * (TR_BDF2_A * u_star - TR_BDF2_B * u) + self.source
+            same = c0 is cap or np.array_equal(c0, cap)
+            c_star = cap if same else c0 + GAMMA * (cap - c0)  # the capacity at t_n + gamma dt
+            rhs_tr = c0 * c2 * u - self.k_mat @ u + 2.0 * self.source
+            u_star = self._solve("high", c2, 1.0, rhs_tr, u if guess is None else 0.5 * (u + guess),
+                                 None if same else c_star)
+            rhs_bdf2 = c2 * (TR_BDF2_A * c_star * u_star - TR_BDF2_B * c0 * u) + self.source
             x = self._solve("high", c2, 1.0, rhs_bdf2, u_star)
             w = 0.5 * GAMMA * TR_BDF2_A
             return x, [(w, u), (w, u_star), (0.5 * GAMMA, x)]
         if self.theta == 0.0:
-            return u + dt * (self.source - self.k_mat @ u) / self.capacity, [(1.0, u)]
+            return (c0 * u + dt * (self.source - self.k_mat @ u)) / cap, [(1.0, u)]
         theta = self.theta
-        rhs = self.capacity / dt * u + self.source
+        rhs = c0 / dt * u + self.source
         if theta < 1.0:
             rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
         x = self._solve("high", 1.0 / dt, theta, rhs, u if guess is None else guess)
         return x, ([(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)])
 
-    def _limited_step(self, u, dt):
+    def _limited_step(self, u, dt, c0):
         """The high-order step limited against the two-point backward-Euler (explicit: forward-Euler) step."""
         k_low, s_low = self._low
         if self.theta == 0.0 and self.scheme != "tr_bdf2":
-            x_low = u + dt * (s_low - k_low @ u) / self.capacity
+            x_low = (c0 * u + dt * (s_low - k_low @ u)) / self.capacity
             low_states = [(1.0, u)]
         else:
-            x_low = self._solve("low", 1.0 / dt, 1.0, self.capacity / dt * u + s_low, u)
+            x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, u)
             low_states = [(1.0, x_low)]
         try:
-            x_high, high_states = self._high_order_step(u, dt, guess=x_low)  # x_low: a close first guess
+            x_high, high_states = self._high_order_step(u, dt, c0, guess=x_low)  # x_low: a close first guess
         except StepFailed as err:
             self.high_order_failures += 1
             log.warning("%s; the two-point solution is taken for this step", err)
+            self.last_step = {"start": u, "start_capacity": c0, "states": low_states, "corrected": False, "booked": True}
             return x_low
-        return self.limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u, self._explicit_flux)
+        limiter = self.limiter
+        failures = limiter.repair_failures
+        x = limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u, self._explicit_flux)
+        # the repair moves heat through interior faces only: the boundary faces carry the high-order step's
+        # flux; flux-corrected transport weights them too (its weights are internal: not booked) unless
+        # it limited no face (x = x_high)
+        repaired = limiter.method == "repair" and limiter.repair_failures == failures
+        self.last_step = {"start": u, "start_capacity": c0, "states": high_states, "corrected": True,
+                          "booked": repaired or limiter.limited_faces == 0}
+        return x
 
     def solver_state(self) -> dict:
         """The kept factors of both solvers as data (see :meth:`SparseSolver.reference_state`)."""

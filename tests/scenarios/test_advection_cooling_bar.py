@@ -69,46 +69,46 @@ def test_the_effect_grows_with_the_pressure_drop(runs):
 
 @pytest.fixture(scope="module")
 def balances(tmp_path_factory):
-    """The shrunk scene booked by :class:`scenarios.balance.BalanceMonitor`. The unlimited
-    non-orthogonal correction and the direct solver: with the monotone limiter the conduction
-    through the held faces is the limiter's internal face weights (not observable from outside),
-    and an iterative solve leaves a residual of 1e-10 of the right-hand side, ~1e-8 of the
-    energy change here."""
+    """The shrunk scene booked by :class:`scenarios.balance.BalanceMonitor`, with the scene's own
+    thermal options (the monotone limiter's repair moves heat through interior faces only, so the
+    held faces carry the high-order step's flux, which the time scheme publishes)."""
     from scenarios.balance import BalanceMonitor
 
-    scene = load_scene(SCENE, SHRUNK + ["thermal.correction_limiter=none", "thermal.linear_solver=direct"])
+    scene = load_scene(SCENE, SHRUNK)
     run, coupler = build(scene)
     coupler.initialize()
     monitor = BalanceMonitor(coupler).attach()
     execute(scene, run, coupler, tmp_path_factory.mktemp("balance") / "balance.h5", progress=monitor.on_step)
-    return monitor.result()
+    return monitor
 
 
 def test_mass_per_phase_of_the_whole_network_balances(balances):
     # stored change of the pore masses = -(boundary mass fluxes x macro step) summed (measured 3e-13:
     # the network's commit makes each connected part's total exactly the conservative one)
-    liquid, gas = balances["liquid"], balances["gas"]
+    liquid, gas = balances.result()["liquid"], balances.result()["gas"]
     assert liquid.boundary > 0 and liquid.relative < 1e-10  # water enters: cooling contracts it
     assert gas.stored == gas.boundary == 0.0  # single phase: no gas
 
 
 def test_energy_of_the_whole_specimen_balances(balances):
-    """Stored change of sum C T = conduction through the faces + enthalpy in - out, to the terms the
-    operator splitting leaves (scenarios/balance.py): measured 1.26e-4 relative, all of it the
-    accumulation booked at T^{n+1} against the capacity change booked at T^n (c_p dM dT)."""
-    e = balances["energy"]
+    """Stored change of sum C T = conduction through the held faces + enthalpy in - out over the
+    whole coupled run (scenarios/balance.py), to round-off: the thermal step's conservative form
+    books the heat of the water the network moved into each pore at the temperature it is advected
+    with (solvers/thermal/time_scheme.py). The temperature form of main left c_p dM dT per step
+    (1.26e-4 relative)."""
+    e = balances.result()["energy"]
     parts = e.parts
     assert e.boundary < 0 and e.stored < 0  # the bar cools
-    # the thermal step itself closes on the fluxes booked (LU round-off; measured 7e-14)
+    # each step starts from the energy the last one ended with (the same capacities and temperatures:
+    # exactly); the temperature form started from the new capacities (+1.0 J here)
+    assert parts["outside_steps"] == 0.0
+    # every step booked: the repair limiter leaves the boundary faces' flux the high-order step's
+    assert balances.unbooked_steps == 0
+    # the network is initialised at thermal's first temperatures: the pore water thermal starts from is
+    # the network's (main published it at 293.15 K, 998 instead of 992 kg/m^3: -4.07 J)
+    assert parts["initial_exchange"] == 0.0
+    # the whole balance, to the round-off of the LU solves and their refinement (REFINE_RTOL 1e-13 of the
+    # right-hand side, ~C T / dt, much larger than the heat exchanged per step; measured 3.6e-12)
+    assert e.relative < 1e-10
+    # the thermal step itself closes on the fluxes booked (the same round-off)
     assert abs(parts["step"]) < 1e-10 * e.scale
-    # the pore masses change by the net inflow of the fluxes thermal advected with, to the network's
-    # Newton tolerance (measured 1.7e-9; E(0) booked with thermal's first pore water, 998 instead of
-    # the settled 992 kg/m^3, made it 5.5e-2)
-    assert abs(parts["mismatch"]) < 1e-8 * e.scale
-    # that first pore water: the network published its state at 293.15 K before it settled at thermal's
-    # 323.16 K (measured -4.07 J: 0.6% of the water's heat capacity at ~323 K)
-    assert -0.1 < parts["initial_exchange"] / e.scale < -0.01
-    # nothing else: the residual is the three named parts to round-off
-    assert abs(e.residual - parts["step"] - parts["lag"] - parts["mismatch"]) < 1e-10 * e.scale
-    # the splitting lag is c_p dM dT per step: small but not round-off (measured 1.26e-4)
-    assert 1e-6 < parts["lag"] / e.scale < 1e-3

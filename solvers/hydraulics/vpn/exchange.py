@@ -15,6 +15,13 @@ from .network import particle_fluid_forces
 class PoreExchange:
     """``receive``, ``publish`` and the flux averages they share."""
 
+    @property
+    def initial_reads(self) -> frozenset:
+        """Fields whose initial values :meth:`initialize` takes when they are in the store: the pores
+        fill at the cells' initial temperatures (so the coupler initialises the thermal component first,
+        :func:`couplers.base.initialisation_order`, and the initial state published is the settled one)."""
+        return frozenset({"cell.temperature"}) if self.read_temperature else frozenset()
+
     def _reset_average(self) -> None:
         c, g = len(self._i), len(self.mesh.boundary_cell)
         self._sum_q, self._sum_p, self._sum_t = np.zeros(c), np.zeros(c), 0.0
