@@ -116,6 +116,9 @@ class SparseSolver:
         self.hierarchies = 0  #: AMG hierarchies built
         self._pending_lu = self._pending_amg = None  #: restored reference matrices, factorised at the next solve
         self.reuses = 0  #: solves of a changed matrix with older factors as the preconditioner
+        #: a refined solve that took more steps than this refactorises for the next one (a caller whose
+        #: factorisation costs many more solves than the thermal one's may allow more)
+        self.refactor_after = REUSE_REFACTOR_AFTER
 
     # --- the kept factors as data (a restored run must go on with the same ones to step bit-identically)
 
@@ -130,6 +133,17 @@ class SparseSolver:
 
         return {"lu": data(self._lu_matrix), "amg": data(self._amg_matrix),
                 "amg_iterations": -1 if self._amg_iterations is None else int(self._amg_iterations)}
+
+    def snapshot(self):
+        """The kept factors and their reference matrices (objects, not copies: they are never changed
+        in place), for :meth:`rewind` after a refused step."""
+        return (self._lu, self._lu_matrix, self._pending_lu, self._amg_matrix, self._preconditioner,
+                self._amg_iterations, self._pending_amg)
+
+    def rewind(self, kept) -> None:
+        """Back to the factors of :meth:`snapshot` (the counters keep counting)."""
+        (self._lu, self._lu_matrix, self._pending_lu, self._amg_matrix, self._preconditioner,
+         self._amg_iterations, self._pending_amg) = kept
 
     def restore_reference(self, state) -> None:
         """Rebuild the factors of :meth:`reference_state`'s matrices (kept if they are already these)."""
@@ -234,7 +248,7 @@ class SparseSolver:
             x, count = self._refine(a_mat, b, x0)
             if x is not None:
                 self.reuses += 1
-                if count > REUSE_REFACTOR_AFTER:  # the factors have aged: new ones for the next solve
+                if count > self.refactor_after:  # the factors have aged: new ones for the next solve
                     self._lu_matrix = None
                 return x
             log.debug("%s: refinement with the previous LU did not converge in %d iterations; refactorising",

@@ -11,9 +11,14 @@ linear in the new pressures) and :math:`g_b` of the pressure-held boundary faces
 
 Newton on the equation of state: the Jacobian is :math:`J = \mathrm{diag}(V^{n+1}/\partial_\rho P)
 + \Delta t\, \mathcal{L}(g)` with :math:`\mathcal{L}` the weighted graph Laplacian. ``J`` is
-factorised (scipy SuperLU, symmetric minimum-degree ordering) once and reused as the Newton
-matrix over iterations and steps while the mesh geometry and ``dt`` are unchanged; the residual is always exact, so a stale ``J`` only
-slows convergence, and it is refactorised when an iteration fails to halve the residual. Newton
+assembled at the start of the step's iterate and kept as the Newton matrix over the step's
+iterations (the residual is always exact, so a kept ``J`` only slows convergence; it is assembled
+again at the iterate when an iteration fails to halve the residual). Its linear solves are those of
+the thermal steps (:class:`solvers.thermal.linear_solvers.SparseSolver`, direct): a sparse LU in a
+nested-dissection order of the pore centroids, kept across steps; a Newton matrix within 5% of the
+factorised one (a moved mesh changes the conductances and volumes by far less per DEM step) is
+solved by iterative refinement with the kept factors to a relative residual of 1e-13, refactorised
+when that does not converge or takes more than 8 refinements; every solution residual-checked. Newton
 stops when the mass residual is below ``newton_tolerance`` of the pore's mass (or, if larger, the
 round-off of its flux sum, 100 ulps of :math:`\Delta t \sum_f |M_f|`; the residual is summed from
 the fluxes, differences first), or the pressure update below ``newton_tolerance`` of the largest
@@ -67,9 +72,10 @@ import logging
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
-from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
+
+from solvers.thermal.linear_solvers import SparseSolver
 
 from .channel_flow import cubic_law_conductance
 from .channels import FACE
@@ -88,9 +94,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if phases not in ("liquid", "gas"):
             raise ValueError(f"hydraulics.vpn_implicit is single phase; phases = {phases!r}")
         super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
-        self._lu = None
-        self._lu_key = None
-        self.factorisations = 0
+        self._solver = SparseSolver("direct", "hydraulics.vpn_implicit")
+        # the Newton matrix's LU costs ~45 of its solves (measured: 0.36 s against 8 ms at 23,794 pores),
+        # and a network moved by one DEM step needs ~5 refinements to 1e-13: refactorise only past 8
+        self._solver.refactor_after = 8
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
         self._parts_key = None
@@ -123,17 +130,18 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                       held_rho * cubic_law_conductance(self._held_h, self._held_b, self._held_L, held_mu))
         return g, gb
 
-    def _geometry_key(self):
-        """Identifies the channel geometry (it is recomputed at every exchange, mostly unchanged)."""
-        return id(self.mesh), _digest(self._h, self._b)
+    @property
+    def factorisations(self) -> int:
+        """Sparse LU factorisations of the Newton matrix made so far (for tests and benchmarks)."""
+        return self._solver.factorizations
 
-    def _parts(self, key=None):
+    def _parts(self):
         """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
-        ``(label (V,), count)``."""
-        key = self._geometry_key() if key is None else key
+        ``(label (V,), count)``, recomputed only when the set of open channels changes."""
+        open_ = self._h**3 * self._b > 0.0
+        key = (id(self.mesh), len(open_), _digest(np.packbits(open_)))
         if self._parts_key != key:
             n = len(self.volume)
-            open_ = self._h**3 * self._b > 0.0
             graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
             self._part_count, self._part_label = connected_components(graph, directed=False)
             self._parts_key = key
@@ -168,12 +176,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         non-finite value) :class:`cosim.component.StepFailed` with the state unchanged."""
         if not dt > 0:
             raise ValueError(f"hydraulics: step must be positive, got {dt!r}")
-        factorisation = (self._lu, self._lu_key, getattr(self, "_lu_matrix", None), getattr(self, "_lu_scale", None))
+        kept = self._solver.snapshot()
         try:
             result = self._newton_step(dt)
         except (FloatingPointError, StepFailed) as err:
-            # the factorisation is state too (it is reused by the next step): a refused step keeps the old one
-            self._lu, self._lu_key, self._lu_matrix, self._lu_scale = factorisation
+            # the kept factors are state too (the next step refines with them): a refused step keeps the old ones
+            self._solver.rewind(kept)
             if isinstance(err, StepFailed):
                 raise
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
@@ -187,10 +195,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         return StepSystem(self, dt, m_old, V_new, g, gb, self._inflow())
 
     def _newton_step(self, dt: float):
-        """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state."""
+        """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state (but the
+        solver's kept factors, which :meth:`step` rewinds on failure)."""
         system = self._assemble(dt)
-        L = None  # the weighted Laplacian, assembled only when a factorisation needs it
-        key = (dt, self._geometry_key())  # mesh geometry and step; the rest is left to Newton
+        L = None  # the weighted Laplacian, assembled only when a Newton matrix needs it
+        matrix = None  # the Newton matrix (Jacobi-scaled) and its scale, assembled at an iterate
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
         tol = self.options.newton_tolerance
@@ -198,18 +207,20 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if not np.all(np.isfinite(R)):
             raise FloatingPointError("the residual at the start of the step is not finite")
         norm = np.max(np.abs(R) / system.scale(size))
-        fresh = False  # whether the factorisation in use is of the current iterate
+        fresh = False  # whether the Newton matrix in use is the Jacobian of the current iterate
         for iteration in range(self.options.max_newton_iterations):
             if norm <= tol:
                 break
-            if self._lu is None or self._lu_key != key:
+            if matrix is None:
                 L = self._laplacian(system.g, system.gb) if L is None else L
-                self._factorise(system.V_new, P, dt, L, key)
+                matrix = self._newton_matrix(system.V_new, P, dt, L)
                 fresh = True
-            found = self._line_search(system, P, self._solve(R), norm, tol * p_scale)
+            scaled, d = matrix
+            delta = d * self._solver.solve(scaled, d * R, np.zeros_like(R))
+            found = self._line_search(system, P, delta, norm, tol * p_scale)
             if found is None:
                 if not fresh:  # retry with the exact Jacobian of this iterate
-                    self._lu_key = None
+                    matrix = None
                     continue
                 raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
                                  f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
@@ -221,7 +232,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 norm = norm_new
                 break
             if norm_new > 0.5 * norm:
-                self._lu_key = None  # slow: refactorise at the new iterate
+                matrix = None  # slow: the Jacobian at the new iterate
             fresh = False
             R, norm = R_new, norm_new
         else:
@@ -246,10 +257,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             delta = 0.5 * delta
         return None
 
-    def _factorise(self, V_new, P, dt, L, key) -> None:
-        """Factorise the Newton matrix J = diag(V / (dP/drho)) + dt L, symmetrically Jacobi-scaled
-        (D J D with D = diag(J)^-1/2: unit diagonal, so the pivots of the symmetric-mode LU compare
-        pores of any size and stiffness alike)."""
+    def _newton_matrix(self, V_new, P, dt, L):
+        """The Newton matrix J = diag(V / (dP/drho)) + dt L at the pressures ``P``, symmetrically
+        Jacobi-scaled: ``(D J D, d)`` with D = diag(d), d = diag(J)^-1/2 (unit diagonal, so that the
+        LU's pivots compare pores of any size and stiffness alike, and the relative change that
+        decides the reuse of the kept factors weighs every pore alike)."""
         model, T = self._model, self.temperature
         rho = model.density(P, T)
         J = sparse.diags(V_new / model.dpressure_ddensity(rho, T), format="csc") + dt * L
@@ -257,33 +269,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if not np.all(np.isfinite(d)):
             raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
         D = sparse.diags(d, format="csc")
-        self._lu_matrix = (D @ J @ D).tocsc()
-        self._lu = _symmetric_lu(self._lu_matrix)
-        self._lu_scale = d
-        self._lu_key = key
-        self.factorisations += 1
-
-    def _lu_state(self):
-        """The factorised matrix as data (the factorisation is reused across steps, so a restored
-        network must continue with the same one to step bit-identically), or None."""
-        if self._lu is None or self._lu_key is None:
-            return None
-        m = self._lu_matrix
-        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0],
-                "scale": self._lu_scale.copy(), "dt": float(self._lu_key[0]), "geometry": self._lu_key[1][1]}
-
-    def _restore_lu(self, lu) -> None:
-        if lu is None:
-            self._lu = self._lu_key = None
-            return
-        self._lu_matrix = sparse.csc_matrix((lu["data"], lu["indices"], lu["indptr"]), shape=(lu["n"], lu["n"]))
-        self._lu = _symmetric_lu(self._lu_matrix)
-        self._lu_scale = np.array(lu["scale"])
-        self._lu_key = (lu["dt"], (id(self.mesh), str(lu["geometry"])))
-
-    def _solve(self, R):
-        d = self._lu_scale
-        return d * self._lu.solve(d * R)
+        if getattr(self, "_ordered_on", None) is not self.mesh:  # the LU's order: nested dissection of the pores
+            self._solver.set_points(self.mesh.centroids[self.mesh.fluid_cells])
+            self._ordered_on = self.mesh
+        return (D @ J @ D).tocsr(), d
 
     def _commit(self, dt, P, g, gb, V_new, inflow) -> None:
         """Masses from the Newton pressures, corrected per connected part (module docstring), and
@@ -325,7 +314,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         compliance = V_new / model.dpressure_ddensity(rho, T)
         # each connected part of the network changes only by what crosses the boundary into it
         # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
-        label, parts = self._parts(self._geometry_key())
+        label, parts = self._parts()
         held_out = gb * (P[hb] - self._held_pressure)
         boundary_out = np.bincount(hb, held_out, n) - inflow
         target = np.bincount(label, m_old - dt * boundary_out, parts)
@@ -333,12 +322,15 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         return m_new, flux, held_out, boundary_out
 
     def save_state(self) -> object:
-        return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._lu_state()}
+        # the matrix of the kept factorisation: later Newton matrices are solved by refinement with it,
+        # so a restored network must go on with the same factors to step bit-identically
+        return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._solver.reference_state()}
 
     def restore_state(self, state) -> None:
         super().restore_state(state)
         self.boundary_outflow = state["boundary_outflow"]
-        self._restore_lu(state.get("lu"))
+        lu = state.get("lu")
+        self._solver.restore_reference(lu if isinstance(lu, dict) and "amg" in lu else None)  # (or a former layout)
 
     def solve_steady(self, max_iterations: int | None = None, tolerance: float | None = None) -> int:
         """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.
@@ -412,12 +404,6 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         else:
             self.gas_mass = mass
         self._update_state()
-
-
-def _symmetric_lu(matrix):
-    """SuperLU of a symmetric positive definite matrix: a symmetric minimum-degree ordering keeps the
-    fill ~3x below scipy's default COLAMD (solve 2 ms instead of 21 ms at 13,000 pores)."""
-    return splu(matrix, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
 
 
 def _digest(*arrays) -> str:
