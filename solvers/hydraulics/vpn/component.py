@@ -200,9 +200,6 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
             bad = int(np.flatnonzero(~np.isfinite(self.pressure))[0])
             raise FloatingPointError(f"hydraulics: pore {bad} has a non-finite pressure")
 
-    def _absent_density(self, model) -> np.ndarray:
-        return model.density(np.maximum(self.pressure, 1.0), self.temperature)
-
     # --- contract -------------------------------------------------------------------------------
 
     def max_dt(self) -> float:

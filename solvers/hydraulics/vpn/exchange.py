@@ -56,6 +56,20 @@ class PoreExchange:
         self._promised = None
         self._reset_pending = True
 
+    def absent_density(self, model) -> np.ndarray:
+        """The density [kg/m^3] published for the phase a single-phase network does not hold (V,):
+        ``model``'s at each pore's pressure (at least 1 Pa) and temperature, or, where that state
+        lies outside the model's domain (no finite positive density, e.g. at a temperature <= 0 K
+        from a failed heat step), at the network's ``initial_temperature``. It carries no mass (its
+        volume fraction is 0), so its readers weigh it by zero; it must only be finite."""
+        P, T = np.maximum(self.pressure, 1.0), self.temperature
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            rho = model.density(P, T)
+        bad = ~(np.isfinite(rho) & (rho > 0.0))
+        if np.any(bad):
+            rho = np.where(bad, model.density(P, np.full_like(P, self.options.initial_temperature)), rho)
+        return rho
+
     def channel_fluxes(self):
         """(liquid, gas) channel mass flow rates (C + K,) [kg/s], face then contact channels: the
         average over the steps since the last receive, or (before any) those of the current state."""
@@ -76,8 +90,8 @@ class PoreExchange:
         M_q, M_p = self.channel_fluxes()
         fields["vp.pressure"] = self.pressure
         fields["vp.liquid_fraction"] = self.liquid_fraction
-        fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self._absent_density(self.liquid)
-        fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self._absent_density(self.gas)
+        fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self.absent_density(self.liquid)
+        fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self.absent_density(self.gas)
         (fq, cq), (fp, cp) = self.channels.split(M_q), self.channels.split(M_p)
         fields["channel.liquid_mass_flux"] = fq
         fields["channel.gas_mass_flux"] = fp

@@ -64,3 +64,25 @@ def test_a_large_move_refactorises():
     # 5 % of the box per step changes the Newton matrix beyond REUSE_MAX_CHANGE: new factors each time
     comp = moved_network(5e-3, steps=3)
     assert comp.factorisations >= 2
+
+
+def test_a_single_phase_network_publishes_a_finite_density_of_its_absent_phase():
+    # a liquid pore at a temperature outside the gas EOS's domain (-140.7 K, as a failed heat step after a
+    # remesh once sent): Peng-Robinson air has no density there; the absent phase's published density must
+    # still be finite (it is weighed by a zero volume fraction), here PR air at the pore's pressure and the
+    # network's initial temperature
+    mesh = SharedMesh.structured_box(BOX, (4, 2, 2), solid=False)
+    comp = create_vpn_implicit({"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"}})
+    fields = FieldStore()
+    fields.set_size("particle", 0)
+    comp.initialize(mesh, fields)
+    comp.temperature = comp.temperature.copy()
+    comp.temperature[3] = -140.7
+    comp._update_state()
+    comp.publish(fields)
+    gas = np.asarray(fields["vp.gas_density"])
+    assert np.all(np.isfinite(gas)) and np.all(gas > 0)
+    P3 = np.array([max(comp.pressure[3], 1.0)])  # the pressure is clipped to >= 1 Pa (here the cold pore is in tension)
+    expected = comp.gas.density(P3, np.array([comp.options.initial_temperature]))[0]
+    assert gas[3] == expected  # the same EOS call: exact
+    assert gas[0] == comp.gas.density(comp.pressure[:1], comp.temperature[:1])[0]  # elsewhere the pore's own state
