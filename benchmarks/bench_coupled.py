@@ -33,12 +33,20 @@ SIZES = {2_000: 0.0153, 9_000: 0.0250}  # target spheres -> cube edge [m] at por
 REPEATS = 3
 
 
-def scene(edge, resolution, dt):
+def scene(edge, resolution, dt, pore_points=True):
+    """The benchmark's scene; a ``resolution`` below the scene's minimum (8) is set after validation
+    (the mesh builder itself accepts 4 surface points per sphere)."""
     from cosim.scene import scene_from_dict
 
-    return scene_from_dict({
+    built = scene_from_dict(_scene_dict(edge, max(resolution, 8), dt, pore_points))
+    built.mesh.resolution = resolution
+    return built
+
+
+def _scene_dict(edge, resolution, dt, pore_points):
+    return {
         "specimen": {"size": [edge] * 3, "radius_range": [0.5e-3, 0.8e-3], "porosity": 0.3, "overlap": 0.4, "seed": 1},
-        "mesh": {"resolution": resolution},
+        "mesh": {"resolution": resolution, "pore_points": pore_points},
         "materials": {"concrete": {}},
         "mechanics": {"backend": "dem", "mode": "dynamic", "boundaries": [
             {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
@@ -50,7 +58,7 @@ def scene(edge, resolution, dt):
                     "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}},
         "coupling": {"dt": dt},
         "time": {"end": 1000 * dt},
-    })
+    }
 
 
 def timed(coupler, steps):
@@ -75,26 +83,33 @@ def timed(coupler, steps):
     return best, share, best_cpu
 
 
-def case(target, edge, resolution, steps, substeps):
-    """One packing: built once; each timing drives a fresh coupler over the same components
-    (re-initialised by its initial exchange)."""
+def case(target, edge, resolution, steps, substeps, pore_points=True):
+    """One packing, built afresh for each timing (the DEM's state, e.g. broken bonds, is not carried
+    from one timing into the next); each timing drives its own coupler."""
     from cosim.build import build_coupler, build_run
 
-    t0 = time.process_time()
-    run = build_run(scene(edge, resolution, 1e-7))
-    build_time = time.process_time() - t0
-    print(f"built {run.specimen.n_particles} spheres, {run.mesh.n_cells} cells in {build_time:.1f} s CPU", flush=True)
-    dem = next(c for c in run.components if c.name == "mechanics")
-    out = {"spheres": run.specimen.n_particles, "cells": run.mesh.n_cells, "pores": run.mesh.n_vp,
-           "bonds": len(run.specimen.bonds), "build": build_time}
+    out = {}
     for key, k in (("yade", 1), ("sub", substeps)):
-        coupler = build_coupler(scene(edge, resolution, 1e-7), run)
+        t0 = time.process_time()
+        run = build_run(scene(edge, resolution, 1e-7, pore_points))
+        out["build"] = time.process_time() - t0
+        out.update({"spheres": run.specimen.n_particles, "cells": run.mesh.n_cells, "pores": run.mesh.n_vp,
+                    "bonds": len(run.specimen.bonds)})
+        print(f"built {out['spheres']} spheres, {out['cells']} cells, {out['pores']} pores in {out['build']:.1f} s CPU",
+              flush=True)
+        comps = {c.name: c for c in run.components}
+        coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points), run)
         coupler.initialize()
-        dt_dem = dem.max_dt()
+        dt_dem = comps["mechanics"].max_dt()
         out.setdefault("dt_dem", dt_dem)
         coupler.dt = k * coupler.safety * dt_dem * (1.0 - 1e-9)  # k DEM sub-steps of safety x max_dt
         out[key] = timed(coupler, steps if k == 1 else max(1, steps // 5))
-        print(f"  {key}: {out[key]}", flush=True)
+        hyd, th = comps["hydraulics"], comps["thermal"]
+        out[key + "_solvers"] = (f"vpn LU {hyd.factorisations}, refined solves {hyd._solver.reuses}; thermal LU "
+                                 f"{th.solver.factorizations + th._scheme.low_solver.factorizations}, AMG "
+                                 f"{th.solver.hierarchies + th._scheme.low_solver.hierarchies}; remeshes "
+                                 f"{sum(1 for r in coupler.records if getattr(r, 'remeshed', False))}")
+        print(f"  {key}: {out[key]}; {out[key + '_solvers']}", flush=True)
         out[key + "_substeps"] = dict(coupler.records[-1].substeps)
     return out
 
@@ -104,14 +119,17 @@ def main(argv=None):
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     parser.add_argument("--steps", type=int, default=10, help="macro steps per timed chunk (YADE-like step)")
     parser.add_argument("--substeps", type=int, default=100, help="DEM steps per macro step of the sub-cycled step")
-    parser.add_argument("--resolution", type=int, default=8)
+    parser.add_argument("--resolution", type=int, default=8, help="mesh.resolution (the builder accepts >= 4)")
+    parser.add_argument("--no-pore-points", dest="pore_points", action="store_false",
+                        help="no mesh points in the pore space (mesh.pore_points = false)")
     args = parser.parse_args(argv)
     peer = {2_000: 17.5e-3, 9_000: 122e-3}
     rows = []
     for t in args.sizes:
-        rows.append(case(t, SIZES[t], args.resolution, args.steps, args.substeps))
+        rows.append(case(t, SIZES[t], args.resolution, args.steps, args.substeps, args.pore_points))
         print(f"case {t}: {rows[-1]}", flush=True)
-    print(f"coupled step (dem + vpn_implicit + thermal.fvm, Lie), single thread, best of {REPEATS} chunks; "
+    print(f"coupled step (dem + vpn_implicit + thermal.fvm, Lie), mesh.resolution {args.resolution}, pore points "
+          f"{args.pore_points}, single thread, best of {REPEATS} chunks; "
           f"YADE 2023.02a FlowEngine + ThermalEngine: 17.5 / 122 ms per step")
     print("| spheres | bonds | cells | pores | DEM dt [s] | YADE-like step, wall (CPU) [ms] | YADE [ms] | speed-up (CPU) | "
           f"sub-cycled macro step ({args.substeps} DEM steps), wall (CPU) [ms] | per DEM sub-step, CPU [ms] | "
@@ -132,6 +150,7 @@ def main(argv=None):
         y2, share2, _ = r["sub"]
         print(f"  {r['spheres']} spheres, sub-cycled: " + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in share2.items())
               + f", coupler {(y2 - sum(share2.values())) * 1e3:.1f}; sub-steps {r['sub_substeps']}")
+        print(f"  solvers: YADE-like {r['yade_solvers']}; sub-cycled {r['sub_solvers']}")
 
 
 if __name__ == "__main__":
