@@ -1,0 +1,88 @@
+"""The implicit single-phase VPN on a moving mesh: the kept LU serves the slightly moved network.
+
+Expected values: the same step solved with a fresh factorisation of the moved network's Newton
+matrix (the reference: scipy SuperLU of that matrix itself); refinement with the kept factors goes
+to a relative residual of 1e-13 (solvers.thermal.linear_solvers.REFINE_RTOL), so both agree to
+round-off of the pressures.
+"""
+
+import numpy as np
+
+from cosim.fields import FieldStore
+from cosim.mesh import SharedMesh
+from solvers.hydraulics import create_vpn_implicit
+from solvers.thermal.linear_solvers import SparseSolver
+
+BOX = [[0, 0, 0], [4e-3, 2e-3, 2e-3]]
+OPTIONS = {"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"},
+           "boundary": {"xmin": {"kind": "pressure", "value": 3e5}, "xmax": {"kind": "pressure", "value": 1e5}}}
+DT = 1e-6  # [s]: ~30 pore relaxation times, so the pressures carry the flow, not only the compression
+
+
+def moved_network(shift: float, fresh_after: int | None = None, steps: int = 6):
+    """A fluid box network stepped ``steps`` times while its nodes drift by ``shift`` of the box
+    per step (a DEM-like motion, every cell's volume changing); with ``fresh_after = k`` the
+    solver is replaced before step k, so that step factorises its own matrix."""
+    mesh = SharedMesh.structured_box(BOX, (8, 4, 4), solid=False)
+    comp = create_vpn_implicit(OPTIONS)
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    rng = np.random.default_rng(3)
+    direction = rng.uniform(-1.0, 1.0, mesh.nodes.shape) * 4e-3
+    for k in range(steps):
+        fields["cell.volume_rate"] = mesh.move_nodes(mesh.nodes + shift * direction, DT)
+        comp.receive(fields)
+        if k == fresh_after:
+            comp._solver = SparseSolver("direct", "hydraulics.vpn_implicit")
+            comp._solver.refactor_after = 8
+        comp.step(DT)
+    return comp
+
+
+def test_a_slightly_moved_network_reuses_its_factorisation():
+    comp = moved_network(1e-5)
+    # one LU for six steps on six different meshes: each later Newton matrix (within ~1e-5 of the
+    # first) is solved by refinement with it
+    assert comp.factorisations == 1
+    assert comp._solver.reuses >= 5
+    # linear water at fixed conductances: the Newton matrix is the exact Jacobian, so one update per step
+    # converges when its linear solve is exact (a solve refined only to 1e-4 needs a second update)
+    assert comp.newton_iterations == 6
+
+
+def test_refinement_with_the_kept_factors_gives_the_fresh_factorisation_result():
+    reused, fresh = moved_network(1e-5), moved_network(1e-5, fresh_after=5)
+    assert fresh.factorisations == 1 and reused.factorisations == 1  # the fresh run: its own LU at step 5
+    # both solve the same Newton systems to relative residuals <= 1e-13 (refined) and ~1e-16 (fresh LU);
+    # pressures ~1e5 Pa, so 1e-9 relative (1e-4 Pa) is far above that round-off and far below a stale answer
+    # (the matrix changed by ~1e-5 relative per step: a solve with the old matrix would be off by ~1 Pa)
+    np.testing.assert_allclose(reused.pressure, fresh.pressure, rtol=1e-9, atol=0)
+    np.testing.assert_allclose(reused.liquid_mass, fresh.liquid_mass, rtol=1e-12, atol=0)
+
+
+def test_a_large_move_refactorises():
+    # 5 % of the box per step changes the Newton matrix beyond REUSE_MAX_CHANGE: new factors each time
+    comp = moved_network(5e-3, steps=3)
+    assert comp.factorisations >= 2
+
+
+def test_a_single_phase_network_publishes_a_finite_density_of_its_absent_phase():
+    # a liquid pore at a temperature outside the gas EOS's domain (-140.7 K, as a failed heat step after a
+    # remesh once sent): Peng-Robinson air has no density there; the absent phase's published density must
+    # still be finite (it is weighed by a zero volume fraction), here PR air at the pore's pressure and the
+    # network's initial temperature
+    mesh = SharedMesh.structured_box(BOX, (4, 2, 2), solid=False)
+    comp = create_vpn_implicit({"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"}})
+    fields = FieldStore()
+    fields.set_size("particle", 0)
+    comp.initialize(mesh, fields)
+    comp.temperature = comp.temperature.copy()
+    comp.temperature[3] = -140.7
+    comp._update_state()
+    comp.publish(fields)
+    gas = np.asarray(fields["vp.gas_density"])
+    assert np.all(np.isfinite(gas)) and np.all(gas > 0)
+    P3 = np.array([max(comp.pressure[3], 1.0)])  # the pressure is clipped to >= 1 Pa (here the cold pore is in tension)
+    expected = comp.gas.density(P3, np.array([comp.options.initial_temperature]))[0]
+    assert gas[3] == expected  # the same EOS call: exact
+    assert gas[0] == comp.gas.density(comp.pressure[:1], comp.temperature[:1])[0]  # elsewhere the pore's own state
