@@ -104,6 +104,7 @@ class TimeScheme:
         #: with the non-orthogonal correction, else two-point) are the step's boundary heat, ``booked``: whether
         #: they are (False after flux-corrected transport limited a face: its face weights are internal)
         self.last_step = None
+        self._history = None  #: (u^n, x_low, x_high, dt) of the last limited step (first guesses of the next)
 
     def set_system(self, capacity, k_mat, source, limiter=None, explicit=None, points=None) -> None:
         """``explicit(u) -> (source (M,), face_flux (F,))``: a deferred correction evaluated at the
@@ -225,14 +226,16 @@ class TimeScheme:
     def _limited_step(self, u, dt, c0):
         """The high-order step limited against the two-point backward-Euler (explicit: forward-Euler) step."""
         k_low, s_low = self._low
+        guess_low, guess_high = self._guesses(u, dt)
         if self.theta == 0.0 and self.scheme != "tr_bdf2":
             x_low = (c0 * u + dt * (s_low - k_low @ u)) / self.capacity
             low_states = [(1.0, u)]
         else:
-            x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, u)
+            x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, guess_low)
             low_states = [(1.0, x_low)]
         try:
-            x_high, high_states = self._high_order_step(u, dt, c0, guess=x_low)  # x_low: a close first guess
+            x_high, high_states = self._high_order_step(u, dt, c0, guess=x_low + guess_high)
+            self._history = (u.copy(), x_low, x_high, float(dt))
         except StepFailed as err:
             self.high_order_failures += 1
             log.warning("%s; the two-point solution is taken for this step", err)
@@ -249,14 +252,31 @@ class TimeScheme:
                           "booked": repaired or limiter.limited_faces == 0}
         return x
 
+    def _guesses(self, u, dt):
+        """First guesses of the limited step's two solves: the low-order solution as u plus the last
+        step's low-order increment (scaled to dt), the high-order one as the low-order solution plus the
+        last step's difference between the two. The solves refine them to their tolerance, so the guess
+        changes the result at round-off only, and the number of refinement steps with kept factors
+        (each a pair of triangular solves): measured 3.9 and 3.1 per solve from x_low and u on the §3 bar."""
+        h = self._history
+        if h is None or h[0].shape != u.shape:
+            return u, 0.0
+        u_prev, low_prev, high_prev, dt_prev = h
+        return u + (dt / dt_prev) * (low_prev - u_prev), high_prev - low_prev
+
     def solver_state(self) -> dict:
-        """The kept factors of both solvers as data (see :meth:`SparseSolver.reference_state`)."""
-        return {"high": self.solver.reference_state(), "low": self.low_solver.reference_state()}
+        """The kept factors of both solvers as data (see :meth:`SparseSolver.reference_state`) and the
+        last step's solutions (the first guesses of the next, :meth:`_guesses`)."""
+        h = self._history
+        return {"high": self.solver.reference_state(), "low": self.low_solver.reference_state(),
+                "history": None if h is None else {"u": h[0].copy(), "low": h[1].copy(), "high": h[2].copy(), "dt": h[3]}}
 
     def restore_solver_state(self, state) -> None:
         if state is not None:
             self.solver.restore_reference(state["high"])
             self.low_solver.restore_reference(state["low"])
+            h = state.get("history")
+            self._history = None if h is None else (np.array(h["u"]), np.array(h["low"]), np.array(h["high"]), float(h["dt"]))
 
     @property
     def factorizations(self) -> int:
