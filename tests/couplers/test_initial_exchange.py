@@ -72,3 +72,56 @@ def test_implicit_iterates_the_temperature_and_restores_the_moving_mesh():
     # direct or refined to 1e-13, depend on the factorisations made, which the iterations change; 7.7e-18 m)
     np.testing.assert_allclose(results["implicit"][0], results["lie"][0], rtol=0, atol=1e-15)
 
+
+
+WET = {
+    "specimen": {"size": [0.004, 0.004, 0.008], "radius_range": [0.0008, 0.0011], "porosity": 0.35, "overlap": 0.5,
+                 "cut": True, "seed": 3},
+    "mesh": {"resolution": 8},
+    "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
+                   "initial_pressure": 1e5, "boundary": {"zmin": {"kind": "pressure", "value": 1e5}}},
+    "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": 323.16, "advection": True,
+                "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}},
+    "coupling": {"dt": 1.0},
+    "time": {"end": 1.0},
+}
+
+
+def test_the_pores_publish_their_state_at_thermal_initial_temperatures():
+    """The network fills at the cells' initial temperatures (its initial_reads), so the coupler
+    initialises thermal first and the water published in the exchange is the water at 323.16 K
+    (linear water model: 992.0 kg/m^3, not the 998.2 of its default 293.15 K), the same that thermal's
+    first operator holds."""
+    from couplers.base import initialisation_order
+
+    scene = scene_from_dict(WET)
+    run = build_run(scene)
+    hydraulics = next(c for c in run.components if c.name == "hydraulics")
+    thermal = next(c for c in run.components if c.name == "thermal")
+    assert [c.name for c in run.components].index("hydraulics") < [c.name for c in run.components].index("thermal")
+    coupler = build_coupler(scene, run)  # the wiring switches the network's temperature read on
+    assert [c.name for c in initialisation_order(coupler.components)] == ["thermal", "hydraulics"]
+    coupler.initialize()
+    published = np.asarray(coupler.fields["vp.liquid_density"])
+    np.testing.assert_array_equal(published, hydraulics.liquid_density)  # the settled state, bit for bit
+    np.testing.assert_array_equal(thermal._fluid_state[1], hydraulics.liquid_density)  # thermal's water
+    expected = hydraulics.liquid.density(np.full(1, 1e5), np.full(1, 323.16))[0]  # the model at 0.1 MPa, 323.16 K
+    np.testing.assert_allclose(published, expected, rtol=1e-12)  # round-off of mass / volume
+    assert abs(expected - 998.2) > 5.0  # the test tells the two temperatures apart
+
+
+def test_initialisation_order_puts_writers_first_and_keeps_the_given_order_otherwise():
+    from types import SimpleNamespace as C
+
+    from couplers.base import initialisation_order
+
+    a = C(name="a", writes={"x"}, initial_reads=())
+    b = C(name="b", writes={"y"}, initial_reads={"z"})  # waits for c
+    c = C(name="c", writes={"z"}, initial_reads={"y"})  # and c for b: a cycle, the given order decides
+    d = C(name="d", writes={"w"}, initial_reads={"x"})  # after a, which comes first anyway
+    e = C(name="e", writes=set())  # no initial_reads attribute at all
+    # the free ones in the given order first, then the cycle in the given order
+    assert [k.name for k in initialisation_order([a, b, c, d, e])] == ["a", "d", "e", "b", "c"]
+    f = C(name="f", writes={"v"}, initial_reads={"u"})
+    g = C(name="g", writes={"u"}, initial_reads=())
+    assert [k.name for k in initialisation_order([f, a, g])] == ["a", "g", "f"]
