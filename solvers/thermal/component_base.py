@@ -169,7 +169,11 @@ class ThermalComponentBase(SwitchedReads):
         """Whether the step takes the conservative form of the fluid's energy equation: with advection and
         the pore fluid's state from the network, whose masses change by the net inflow of the fluxes
         advected with (with constant capacities the temperature form is the conservative one where the
-        fluxes balance, and keeps a uniform temperature uniform where they do not)."""
+        fluxes balance, and keeps a uniform temperature uniform where they do not). The capacities move
+        to the received water's in the first step after a receive; further sub-steps of the same macro
+        step start from those, with the same capacity inflow (still conservative; a uniform temperature
+        then drifts by the second order of the capacity change, and the first sub-step's deviation is
+        undone by the later ones)."""
         return bool(self.advection and self.fluid_from_hydraulics and self._fluid_state is not None)
 
     def _state_capacity(self):
