@@ -9,10 +9,13 @@ A backend supplies four methods over its unknowns u (cell or node temperatures [
 nested-dissection order of sparse LU factors).
 
 **A moving mesh** (``mesh.move_nodes`` replaces ``mesh.nodes`` and ``mesh.volumes``; detected by
-identity, so free of cost): the operator is rebuilt from the current node positions and each
-unknown keeps its heat content, :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}` (a cell is a
-material volume of fixed heat capacity per volume; its heat moves with it), so the total energy is
-conserved to round-off as cells change volume.
+identity, so free of cost): each unknown keeps its heat content, :math:`u_i \\leftarrow u_i
+C_i^{old} / C_i^{new}` (a cell is a material volume of fixed heat capacity per volume; its heat
+moves with it), so the total energy is conserved to round-off as cells change volume. The new
+capacities come first, at the pore fluid the system was built with; the operator is rebuilt from
+the current node positions once, when the step needs it (after the receive that follows the move,
+so the move and the new fluxes make one assembly; an unconditionally stable scheme's ``max_dt``
+needs none).
 """
 
 from __future__ import annotations
@@ -112,15 +115,37 @@ class ThermalComponentBase(SwitchedReads):
         self._unknown_capacity = self._capacity_of_unknowns()
         self._dirty = False
 
-    def _refresh(self) -> None:
+    def _refresh(self, operator: bool = True) -> None:
+        """Bring the system up to date: a move of the mesh first (each unknown keeps its heat, at the
+        pore fluid the system was built with), then, with ``operator``, the operator if the mesh moved
+        or what it is built from changed (one assembly for both)."""
         if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
             self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved: keep each unknown's heat
-            self._rebuild_keeping_heat()
-        if self._dirty:
+            self._keep_heat_through_move()
+        if self._dirty and operator:
             if self._keep_heat:  # the first fluid state after a remesh: the remeshed heat content holds
                 self._rebuild_keeping_heat()
             else:
                 self._rebuild()
+
+    def _keep_heat_through_move(self) -> None:
+        """:math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}` with the capacities at the moved mesh of the
+        backend's :meth:`_moved_capacity` (the operator is assembled later, once, with whatever the
+        next receive brings); a backend without one rebuilds keeping the heat."""
+        new = self._moved_capacity()
+        if new is None:
+            self._rebuild_keeping_heat()
+            return
+        old = self._unknown_capacity
+        keep = (old > 0) & (new > 0)
+        self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
+        self._unknown_capacity = new
+        self._dirty = True
+
+    def _moved_capacity(self):
+        """The unknowns' heat capacity (N,) [J/K] at the current nodes, with the cell properties updated
+        to them and the operator left for the next rebuild; None where only a rebuild gives it."""
+        return None
 
     def _rebuild_keeping_heat(self) -> None:
         """Rebuild, each unknown keeping its heat: :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}`."""
@@ -141,6 +166,10 @@ class ThermalComponentBase(SwitchedReads):
         return self._scheme.explicit_limit()
 
     def max_dt(self) -> float:
+        scheme = self._scheme
+        if scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5:  # unconditionally stable: no operator needed yet
+            self._refresh(operator=False)  # (a move of the mesh is taken at the fluid state it happened in)
+            return np.inf
         return self.options.safety * self.stability_limit()
 
     def step(self, dt: float) -> None:
@@ -214,6 +243,8 @@ class ThermalComponentBase(SwitchedReads):
             self._dirty = True  # rebuilt at the next refresh
         if state.get("capacity") is not None:  # the next move of the mesh rescales from it, as the run would
             self._unknown_capacity = np.array(state["capacity"])
+        if self.mesh is not None:  # the state is that of the mesh as it is now (a coupler restores the nodes first):
+            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # no move to take (the saved run had none pending)
         self._scheme.restore_solver_state(state.get("solvers"))
 
     def on_remesh(self, remap) -> None:

@@ -105,5 +105,9 @@ class FiniteVolumeHeat(ThermalComponentBase):
     def _capacity_of_unknowns(self):
         return self.rho_c * self.mesh.volumes
 
+    def _moved_capacity(self):
+        self.lam, self.rho_c, self.cp = self._cell_properties()
+        return self._capacity_of_unknowns()
+
     def _unknown_points(self):
         return self.mesh.centroids
