@@ -119,6 +119,9 @@ class SparseSolver:
         #: a refined solve that took more steps than this refactorises for the next one (a caller whose
         #: factorisation costs many more solves than the thermal one's may allow more)
         self.refactor_after = REUSE_REFACTOR_AFTER
+        #: a fresh LU's solution is accepted with a relative residual up to this (a Newton caller, whose
+        #: residual is exact, may take a rougher direction from an ill-conditioned matrix)
+        self.accept_rtol = ACCEPT_RTOL
 
     # --- the kept factors as data (a restored run must go on with the same ones to step bit-identically)
 
@@ -255,10 +258,10 @@ class SparseSolver:
                       self.component, count)
         x = self._factorise(a_mat).solve(b)
         residual = relative_residual(a_mat, x, b)
-        if residual <= ACCEPT_RTOL:
+        if residual <= self.accept_rtol:
             return x
         raise StepFailed(f"{self.component}: the sparse LU solve left a relative residual of {residual:.3g} "
-                         f"(at most {ACCEPT_RTOL:g} accepted); the step matrix is singular or badly scaled")
+                         f"(at most {self.accept_rtol:g} accepted); the step matrix is singular or badly scaled")
 
     def _solve_iterative(self, a_mat, b, x0):
         n = len(b)

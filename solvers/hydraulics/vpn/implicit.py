@@ -18,7 +18,8 @@ the thermal steps (:class:`solvers.thermal.linear_solvers.SparseSolver`, direct)
 nested-dissection order of the pore centroids, kept across steps; a Newton matrix within 5% of the
 factorised one (a moved mesh changes the conductances and volumes by far less per DEM step) is
 solved by iterative refinement with the kept factors to a relative residual of 1e-13, refactorised
-when that does not converge or takes more than 8 refinements; every solution residual-checked. Newton
+when that does not converge or takes more than 8 refinements; every solution residual-checked (a
+fresh LU's to 1e-3 only: it is a Newton direction, and the Newton residual is exact). Newton
 stops when the mass residual is below ``newton_tolerance`` of the pore's mass (or, if larger, the
 round-off of its flux sum, 100 ulps of :math:`\Delta t \sum_f |M_f|`; the residual is summed from
 the fluxes, differences first), or the pressure update below ``newton_tolerance`` of the largest
@@ -98,6 +99,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         # the Newton matrix's LU costs ~45 of its solves (measured: 0.36 s against 8 ms at 23,794 pores),
         # and a network moved by one DEM step needs ~5 refinements to 1e-13: refactorise only past 8
         self._solver.refactor_after = 8
+        # a fresh LU's solve is a Newton direction: the residual is exact and the line search checks it, so a
+        # network with contact channels 1e12 times weaker than its face channels (LU residuals up to 2.5e-6
+        # measured on the advection bar) still converges; a singular matrix fails in the line search
+        self._solver.accept_rtol = 1e-3
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
         self._parts_key = None
