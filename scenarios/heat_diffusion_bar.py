@@ -33,8 +33,9 @@ composite's conductivity, and :math:`\\rho_{eff} c_{p,eff}` of eq. 14 differs fr
 effective conductivity (:func:`effective_conductivity`: a steady solve between the two held faces,
 like the pore network's permeability) and compares the transient with the series of that
 conductivity over the volume mean of :math:`\\rho c_p` (:func:`mesh_diffusivity`); on the scene's
-packing it is 3.13–3.17 W/(m K) with the finite volumes and 3.30–3.26 with P1 elements (rising and
-falling with the resolution), against eq. 14's 3.357 (:func:`conductivity_study`, ``docs/thermal.md``).
+packing it is 3.14–3.23 W/(m K) with the finite volumes and 3.31–3.26 with P1 elements at resolutions
+12–48 (rising and falling with the resolution; 3.29 and 3.25 at 96), against eq. 14's 3.357
+(:func:`conductivity_study`, ``docs/thermal.md``).
 
 **Bar size.** The paper does not give it. The cooling front after 100 s is
 :math:`\\sqrt{\\alpha t} = 12.2` mm. We recommend a 10 × 10 × 50 mm bar (z the long axis) of spheres
@@ -336,10 +337,11 @@ def report(path, scene) -> BarResult:
           f"harmonic bound {result.own.harmonic:.4f}): {result.max_deviation_own:.3f} K; plot: {result.png}")
     print("why the eq. 13-14 series differs: eq. 14's arithmetic mean of lambda is the upper (Wiener) bound of the "
           "composite's conductivity (reached only by layers along the heat flow), and the cells store the volume mean "
-          "of rho c_p, not rho_eff c_p,eff. The mesh's own conductivity is lower: the finite volumes' rises and P1 "
-          "elements' falls with the resolution, both towards about 3.25 W/(m K) on this packing (eq. 14: 3.357). "
-          "Against the series of that diffusivity the centre line deviates by 0.3-0.8 K over packings and "
-          "resolutions 12-48, the mesoscale mix of solid and water along it (docs/thermal.md).")
+          "of rho c_p, not rho_eff c_p,eff. The mesh's own conductivity is lower: P1 elements' falls with the "
+          "resolution towards about 3.25 W/(m K) on this packing (eq. 14: 3.357), the finite volumes' rises "
+          "(3.14-3.23 at resolutions 12-48, 3.29 at 96). Against the series of that diffusivity the centre line "
+          "deviates by 0.2-0.8 K over packings and resolutions 12-96, the mesoscale mix of solid and water along "
+          "it (docs/thermal.md).")
     return result
 
 
