@@ -34,7 +34,7 @@ effective conductivity (:func:`effective_conductivity`: a steady solve between t
 like the pore network's permeability) and compares the transient with the series of that
 conductivity over the volume mean of :math:`\\rho c_p` (:func:`mesh_diffusivity`); on the scene's
 packing it is 3.14–3.23 W/(m K) with the finite volumes and 3.31–3.26 with P1 elements at resolutions
-12–48 (rising and falling with the resolution; 3.29 and 3.25 at 96), against eq. 14's 3.357
+12–48 (rising and falling with the resolution; 3.29–3.30 and 3.25–3.26 at 96), against eq. 14's 3.357
 (:func:`conductivity_study`, ``docs/thermal.md``).
 
 **Bar size.** The paper does not give it. The cooling front after 100 s is
@@ -339,7 +339,7 @@ def report(path, scene) -> BarResult:
           "composite's conductivity (reached only by layers along the heat flow), and the cells store the volume mean "
           "of rho c_p, not rho_eff c_p,eff. The mesh's own conductivity is lower: P1 elements' falls with the "
           "resolution towards about 3.25 W/(m K) on this packing (eq. 14: 3.357), the finite volumes' rises "
-          "(3.14-3.23 at resolutions 12-48, 3.29 at 96). Against the series of that diffusivity the centre line "
+          "(3.14-3.23 at resolutions 12-48, 3.29-3.30 at 96). Against the series of that diffusivity the centre line "
           "deviates by 0.2-0.8 K over packings and resolutions 12-96, the mesoscale mix of solid and water along "
           "it (docs/thermal.md).")
     return result
