@@ -39,6 +39,10 @@ WRITES = frozenset({
 _REPLAY_MAX = 10_000  # good steps replayed at most to undo a failed one (then a fresh snapshot)
 
 
+class _Unrelaxed(StepFailed):
+    """A quasi-static step whose relaxation did not reach the tolerance (undone by :meth:`DemMechanics.step`)."""
+
+
 class DemMechanics(SwitchedReads):
     """Bonded spheres with translation and rotation; see the module docstring.
 
@@ -102,6 +106,7 @@ class DemMechanics(SwitchedReads):
         self.time = 0.0
         self.last_iterations = 0
         self.last_unbalanced = np.nan
+        self.last_held = 0  #: quasi-static: loose spheres held at the end of the last relaxation (kernels.hold_rattlers)
 
     def _init_pairs(self, specimen) -> None:
         """The persistent pairs (bonds, then initially overlapping unbonded pairs), stress-free as built."""
@@ -166,7 +171,11 @@ class DemMechanics(SwitchedReads):
                 f"(safety {self.options.safety} x critical step min sqrt(m/K)); sub-cycle the macro step")
         if self._replay is None or len(self._replay[1]) >= _REPLAY_MAX:
             self._replay = (self.save_state(), [])  # taken once per macro step: see _undo_last_step
-        self._advance(dt)
+        try:
+            self._advance(dt)
+        except _Unrelaxed:
+            self._undo_last_step()
+            raise
         for attr, what in (("_x", "position"), ("_v", "velocity"), ("_w", "angular velocity")):
             finite = np.isfinite(getattr(self, attr)).all(axis=1)
             if not finite.all():
@@ -263,7 +272,7 @@ class DemMechanics(SwitchedReads):
         half = 0.5 * self._skin - float(np.max(self._r - self._r_ref, initial=0.0))
         return max(half, 0.0) ** 2
 
-    def _run(self, n_steps, dt, time, time_per_step, damping, velocity_scale, tolerance, check_every):
+    def _run(self, n_steps, dt, time, time_per_step, damping, velocity_scale, tolerance, check_every, hold_below=0):
         """Advance up to ``n_steps``, rebuilding the neighbour list whenever it is due."""
         done, ratio = 0, np.nan
         while done < n_steps:
@@ -272,7 +281,7 @@ class DemMechanics(SwitchedReads):
                 tolerance, check_every, self._disp2_limit(), self._force_floor,
                 self._pi, self._pj, self._state, self._u0, self._props, self._shear, self._fn, self._break_time,
                 self._x, self._v, self._w, self._q, self._r, self._young, self._mass, self._inertia,
-                self._external, self._dof, self._v_prescribed, self._x_ref, self._force, self._torque)
+                self._external, self._dof, self._v_prescribed, self._x_ref, self._force, self._torque, hold_below)
             done += steps
             if not np.isfinite(self._x).all():  # no neighbour search on non-finite positions; step() reports it
                 break
@@ -299,15 +308,18 @@ class DemMechanics(SwitchedReads):
         # shear springs see the increment (a bare jump of the positions would skip its tangential part)
         done = 0
         if np.any(moving):
-            done, _ = self._run(1, h, self.time + dt, 0.0, o.relaxation_damping, dt / h, -1.0, 1)
+            done, _ = self._run(1, h, self.time + dt, 0.0, o.relaxation_damping, dt / h, -1.0, 1, o.rattler_contacts)
         more, ratio = self._run(o.max_iterations - done, h, self.time + dt, 0.0, o.relaxation_damping, 0.0,
-                                o.tolerance, 10)
+                                o.tolerance, 10, o.rattler_contacts)
         done += more
         self.last_iterations = done
-        if not ratio < o.tolerance:
-            log.warning("mechanics: quasi-static relaxation stopped at %d iterations with unbalanced-force "
-                        "ratio %.3g > tolerance %.3g", done, ratio, o.tolerance)
+        self.last_held = int(np.count_nonzero((self._dof == 0) & ~(self._force + self._external).any(axis=1)
+                                              & ~self._torque.any(axis=1)))
         self._v_published = (self._x - x_start) / dt
+        if not ratio < o.tolerance:
+            raise _Unrelaxed(f"mechanics.dem: the quasi-static relaxation of a step of {dt:.4g} s stopped at {done} "
+                             f"iterations (mechanics.max_iterations) with unbalanced-force ratio {ratio:.3g} > "
+                             f"mechanics.tolerance {o.tolerance:.3g}; the step is undone (retry it smaller)")
 
     # --- results ------------------------------------------------------------------------------
 

@@ -233,11 +233,15 @@ def integrate(x, v, w, q, force, torque, external, mass, inertia, dof, v_prescri
 @njit(cache=True)
 def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, check_every, disp2_limit, force_floor,
             pi, pj, state, u0, props, shear, fn, break_time,
-            x, v, w, q, r, young, mass, inertia, external, dof, v_prescribed, x_ref, force, torque):
+            x, v, w, q, r, young, mass, inertia, external, dof, v_prescribed, x_ref, force, torque, hold_below=0):
     """Up to ``n_steps`` leapfrog steps of ``dt``; stop early when the unbalanced-force ratio (checked
     every ``check_every`` steps) is below ``tolerance`` or a particle moved more than
     ``sqrt(disp2_limit)`` since the neighbour list was built. Bonds broken at step k are stamped
     ``time + k * time_per_step``.
+
+    ``hold_below`` (quasi-static relaxation; 0: off): a free particle no pair touches is held at rest,
+    one touched by fewer than ``hold_below`` pairs does not rotate, and both are left out of the
+    unbalanced force (see :func:`hold_rattlers`).
 
     Returns ``(steps done, unbalanced-force ratio, new tension breaks, new shear breaks, rebuild due)``.
     The ratio is ``mean_free |F| / max(mean_contacts |F_c|, force_floor)`` (YADE's ``unbalancedForce``;
@@ -248,6 +252,7 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
     ratio = np.inf
     rebuild = False
     steps = 0
+    touches = np.zeros(x.shape[0], dtype=np.int64)
     for step in range(n_steps):
         force[:, :] = 0.0
         torque[:, :] = 0.0
@@ -255,8 +260,13 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
                                             x, v, w, r, young, force, torque, dt, time + step * time_per_step)
         new_tension += nt
         new_shear += ns
+        held, rattlers, rattling = hold_rattlers(hold_below, pi, pj, fn, shear, dof, external, v, w, force, torque,
+                                                 touches)
         disp2, unbalanced, n_free = integrate(x, v, w, q, force, torque, external, mass, inertia, dof,
                                               v_prescribed, velocity_scale, alpha, dt, x_ref)
+        if hold_below > 0:
+            n_free -= held + rattlers
+            unbalanced = max(unbalanced - rattling, 0.0)
         steps += 1
         if (step + 1) % check_every == 0 or step + 1 == n_steps:
             if n_free == 0 or unbalanced == 0.0:
@@ -270,6 +280,55 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
             rebuild = True
             break
     return steps, ratio, new_tension, new_shear, rebuild
+
+
+@njit(cache=True)
+def hold_rattlers(hold_below, pi, pj, fn, shear, dof, external, v, w, force, torque, touches):
+    """Hold the loose free particles and stop the rolling of the under-constrained ones (rattlers).
+
+    Returns ``(held, rattlers, sum of the rattlers' |F| [N])``: the loose ones held (their force is
+    zeroed) and the under-constrained ones, whose force the caller leaves out of the unbalanced
+    force too (as rattlers are left out of a packing's force balance: they carry no load).
+
+    A pair touches its two particles when it carries a force this step (``fn`` or ``shear`` non-zero,
+    as :func:`pair_forces` leaves them). A free particle that no pair touches, under an external
+    (fluid) force, has no equilibrium: the fictitious dynamics of a quasi-static relaxation would
+    fling it away; it is held at rest (velocities zero, ``force = -external``, so that
+    :func:`integrate` leaves it in place and adds nothing to the unbalanced force) until a neighbour
+    touches it. One touched by fewer than ``hold_below`` pairs (``hold_below`` > 1) is a mechanism:
+    the pairs carry no moment, so it rolls about one or two contact points under any tangential
+    load and never settles; its rotation is held (``w = 0``, ``torque = 0``), while it still
+    translates to its force balance (so it does not pin its bonds in place).
+    """
+    if hold_below <= 0:
+        return 0, 0, 0.0
+    touches[:] = 0
+    for k in range(pi.shape[0]):
+        if fn[k] != 0.0 or shear[k, 0] != 0.0 or shear[k, 1] != 0.0 or shear[k, 2] != 0.0:
+            touches[pi[k]] += 1
+            touches[pj[k]] += 1
+    held = 0
+    rattlers = 0
+    rattling = 0.0
+    for i in range(touches.shape[0]):
+        if dof[i] != 0 or touches[i] >= hold_below:
+            continue
+        for k in range(3):
+            w[i, k] = 0.0
+            torque[i, k] = 0.0
+        if touches[i] == 0:
+            for k in range(3):
+                v[i, k] = 0.0
+                force[i, k] = -external[i, k]
+            held += 1
+        else:
+            f2 = 0.0
+            for k in range(3):
+                fk = force[i, k] + external[i, k]
+                f2 += fk * fk
+            rattling += np.sqrt(f2)
+            rattlers += 1
+    return held, rattlers, rattling
 
 
 @njit(cache=True)

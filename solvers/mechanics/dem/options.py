@@ -11,6 +11,11 @@ Defaults and their sources:
   ``unbalancedForce()``; 1e-2 is the usual "equilibrium" threshold, we take ten times tighter).
 * ``relaxation_damping = 0.3``: local damping used only for quasi-static relaxation, where the
   dynamics is fictitious and heavier damping converges faster (alpha_d <= 0.4 is common in YADE).
+* ``rattler_contacts = 3``: in a quasi-static relaxation a free sphere touched by no pair (bond or
+  contact carrying force) is held at rest, one touched by fewer than 3 does not rotate
+  (``kernels.hold_rattlers``): under an external (fluid) force a loose sphere has no equilibrium,
+  and with no contact moments a sphere on one or two pairs rolls about them under any tangential
+  load; 3 non-collinear pairs are the fewest that fix a sphere's rotation. 0 turns both off.
 * ``neighbour_skin = 0.15``: Verlet skin for new (non-bonded) contacts, as a fraction of the mean radius.
 """
 
@@ -68,6 +73,7 @@ class DemOptions(StrictOptions):
     tolerance: float = Field(1e-3, gt=0, lt=1, description="quasi-static unbalanced-force ratio [-]")
     max_iterations: int = Field(100_000, ge=1, le=100_000_000, description="quasi-static relaxation cap per step")
     relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
+    rattler_contacts: int = Field(3, ge=0, le=12, description="quasi-static: free spheres touched by fewer pairs do not rotate, by none are held [-]")
 
 
 def parse_options(options: dict | DemOptions | None, section: str = "mechanics") -> DemOptions:
