@@ -33,6 +33,11 @@ from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
+#: the reference solid volume [m^3] of a particle that had no heat capacity and gains cells at a
+#: remesh: ~1e-292 of a sphere's volume, so its cells carry no heat capacity (a positive value, as
+#: solid_density_factor takes a zero reference for "no reference")
+_NO_CAPACITY = 1e-300
+
 class ThermalComponentBase(SwitchedReads):
     """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
 
@@ -237,6 +242,8 @@ class ThermalComponentBase(SwitchedReads):
         e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
         if self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp:
             self._fluid_state = tuple(np.asarray(remap.vp_intensive(a), dtype=np.float64) for a in self._fluid_state)
+        if self._reference_volumes is not None:
+            self._reference_volumes = self._kept_reference_volumes(remap, c_old)
         self.mesh = remap.new_mesh
         self._geometry = (self.mesh.nodes, self.mesh.volumes)
         sizes = self.mesh.entity_sizes()
@@ -247,6 +254,38 @@ class ThermalComponentBase(SwitchedReads):
         free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
         self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
         self._keep_heat = self.fluid_from_hydraulics
+
+    def _kept_reference_volumes(self, remap, c_old) -> np.ndarray:
+        """Per particle, the reference solid volume on ``remap.new_mesh`` that keeps its heat capacity.
+
+        A particle's solid heat capacity is :math:`(\rho c)_0 V_{p,ref}` whatever its cells (see
+        :func:`solvers.thermal.properties.solid_density_factor`), so it survives a remesh unchanged
+        when the particle has solid cells in both meshes. The re-discretisation also re-owns cells: a
+        small (cut) sphere can have solid cells in one mesh and none in the other. One that gains
+        cells keeps the capacity it had (zero: a reference volume of ``_NO_CAPACITY`` m^3); one that
+        loses all of them hands its capacity to the particles owning the new solid cells that overlap
+        its old ones (``remap.F``), so that the total solid capacity is kept to round-off.
+        """
+        old, new = self.mesh, remap.new_mesh
+        n = len(self._reference_volumes)
+        solid_old, solid_new = old.cell_kind != FLUID, new.cell_kind != FLUID
+        capacity = np.bincount(old.cell_particle[solid_old], weights=c_old[solid_old], minlength=n)[:n]
+        present = np.bincount(new.cell_particle[solid_new], minlength=n)[:n] > 0
+        lost = (capacity > 0) & ~present
+        target = np.where(present, capacity, 0.0)
+        if lost.any():
+            handed = np.where(solid_old & lost[np.where(solid_old, old.cell_particle, 0)], c_old, 0.0)
+            share = np.asarray(remap.cells_extensive(handed), dtype=np.float64) * solid_new
+            if not share.sum() > 0:  # overlapping no new solid cell: in proportion to the new solid volumes
+                share = new.volumes * solid_new
+            receive = np.bincount(new.cell_particle[solid_new], weights=share[solid_new], minlength=n)[:n]
+            target += receive * (capacity[lost].sum() / receive.sum())
+        materials = getattr(self.context, "materials", None) or []
+        specimen = getattr(self.context, "specimen", None)
+        _, rho_c0 = solid_cell_properties(new, materials, None if specimen is None else specimen.material)
+        per_volume = np.ones(n)
+        per_volume[new.cell_particle[solid_new]] = rho_c0[solid_new]  # the material's rho c of each present particle
+        return np.where(present, np.maximum(target / per_volume, _NO_CAPACITY), self._reference_volumes)
 
     # --- diagnostics -----------------------------------------------------------------------
 
