@@ -313,8 +313,10 @@ class DemMechanics(SwitchedReads):
                                 o.tolerance, 10, o.rattler_contacts)
         done += more
         self.last_iterations = done
-        self.last_held = int(np.count_nonzero((self._dof == 0) & ~(self._force + self._external).any(axis=1)
-                                              & ~self._torque.any(axis=1)))
+        active = (self._state == 0) | (self._fn != 0) | self._shear.any(axis=1)
+        n = len(self._r)
+        touches = np.bincount(self._pi[active], minlength=n) + np.bincount(self._pj[active], minlength=n)
+        self.last_held = int(np.count_nonzero((self._dof == 0) & (touches == 0))) if o.rattler_contacts else 0
         self._v_published = (self._x - x_start) / dt
         if not ratio < o.tolerance:
             raise _Unrelaxed(f"mechanics.dem: the quasi-static relaxation of a step of {dt:.4g} s stopped at {done} "

@@ -260,7 +260,7 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
                                             x, v, w, r, young, force, torque, dt, time + step * time_per_step)
         new_tension += nt
         new_shear += ns
-        held, rattlers, rattling = hold_rattlers(hold_below, pi, pj, fn, shear, dof, external, v, w, force, torque,
+        held, rattlers, rattling = hold_rattlers(hold_below, pi, pj, state, fn, shear, dof, external, v, w, force, torque,
                                                  touches)
         disp2, unbalanced, n_free = integrate(x, v, w, q, force, torque, external, mass, inertia, dof,
                                               v_prescribed, velocity_scale, alpha, dt, x_ref)
@@ -283,15 +283,15 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
 
 
 @njit(cache=True)
-def hold_rattlers(hold_below, pi, pj, fn, shear, dof, external, v, w, force, torque, touches):
+def hold_rattlers(hold_below, pi, pj, state, fn, shear, dof, external, v, w, force, torque, touches):
     """Hold the loose free particles and stop the rolling of the under-constrained ones (rattlers).
 
     Returns ``(held, rattlers, sum of the rattlers' |F| [N])``: the loose ones held (their force is
     zeroed) and the under-constrained ones, whose force the caller leaves out of the unbalanced
     force too (as rattlers are left out of a packing's force balance: they carry no load).
 
-    A pair touches its two particles when it carries a force this step (``fn`` or ``shear`` non-zero,
-    as :func:`pair_forces` leaves them). A free particle that no pair touches, under an external
+    A pair touches its two particles when it is an intact bond or carries a force this step (``fn`` or
+    ``shear`` non-zero, as :func:`pair_forces` leaves them). A free particle that no pair touches, under an external
     (fluid) force, has no equilibrium: the fictitious dynamics of a quasi-static relaxation would
     fling it away; it is held at rest (velocities zero, ``force = -external``, so that
     :func:`integrate` leaves it in place and adds nothing to the unbalanced force) until a neighbour
@@ -304,7 +304,7 @@ def hold_rattlers(hold_below, pi, pj, fn, shear, dof, external, v, w, force, tor
         return 0, 0, 0.0
     touches[:] = 0
     for k in range(pi.shape[0]):
-        if fn[k] != 0.0 or shear[k, 0] != 0.0 or shear[k, 1] != 0.0 or shear[k, 2] != 0.0:
+        if state[k] == 0 or fn[k] != 0.0 or shear[k, 0] != 0.0 or shear[k, 1] != 0.0 or shear[k, 2] != 0.0:
             touches[pi[k]] += 1
             touches[pj[k]] += 1
     held = 0
