@@ -8,7 +8,9 @@ T / (2 E_c beta) = 1.42 K; the mean cooling of a bar held at its ends grows as s
 - the crack's pores lose pressure: below the initial 0.1 MPa and below the median pore (the paper's
   mechanism; NOT reproduced yet, marked as a strict expected failure with the measured numbers);
 - each phase's mass of the whole coupled run (pores closed to flow on every face, remeshes remapped
-  conservatively) is conserved to 1e-10 relative.
+  conservatively) is conserved to 1e-10 relative;
+- the quasi-static DEM converged at every macro step (unbalanced-force ratio below the tolerance,
+  within max_iterations; loose spheres of the crack held, ``mechanics.rattler_contacts``).
 An energy balance of the whole run is not checked: the held ends exchange heat at a rate the
 thermal component does not publish (its total energy alone is not conserved).
 """
@@ -26,19 +28,22 @@ SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=
 
 @pytest.fixture(scope="module")
 def cracked():
-    masses = []
+    masses, relaxations = [], []
 
     def on_step(c, record):
         masses.append(next(x for x in c.components if x.name == "hydraulics").total_masses())
+        if record is not None:
+            mech = next(x for x in c.components if x.name == "mechanics")
+            relaxations.append((mech.last_iterations, mech.last_unbalanced))
 
     c = run_coupled(SCENE, SHRUNK, on_step, lambda c: on_step(c, None))
     mech = next(x for x in c.components if x.name == "mechanics")
     hyd = next(x for x in c.components if x.name == "hydraulics")
-    return c, mech, hyd, masses
+    return c, mech, hyd, masses, relaxations
 
 
 def test_the_bar_cracks_in_tension(cracked):
-    c, mech, _, _ = cracked
+    c, mech, *_ = cracked
     x0, r0 = mech._x0, mech._r0
     bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
     state = mech.bond_state
@@ -50,12 +55,12 @@ def test_the_bar_cracks_in_tension(cracked):
     assert tension > 3 * shear, (tension, shear)  # tension-driven: a few shear breaks at the crack tip at most
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced: on this packing the contact channels (h0 = the default "
-                   "residual aperture) equalise the crack's pores with their neighbours within a step, so the crack "
-                   "zone stays at the bar's pressure (measured 97.6 kPa against a median of 96.6 kPa); see "
+@pytest.mark.xfail(strict=True, reason="not reproduced: the contact channels (h0 = the default residual aperture) "
+                   "equalise the crack's pores with their neighbours within a step, so the crack zone stays at the "
+                   "bar's pressure (measured 97.8 kPa against a median of 96.9 kPa at 10 ms); see "
                    "docs/paper_comparison.md §4")
 def test_the_crack_pores_lose_pressure(cracked):
-    c, mech, hyd, _ = cracked
+    c, mech, hyd, *_ = cracked
     bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
     crack = macro_crack(bonds, mech._x0, mech._r0, mech.bond_state[None, :], np.array([c.time]), c.mesh.box)
     z = c.mesh.centroids[c.mesh.fluid_cells, 2]
@@ -68,8 +73,17 @@ def test_the_crack_pores_lose_pressure(cracked):
 
 
 def test_each_phase_mass_is_conserved(cracked):
-    _, _, _, masses = cracked
+    masses = cracked[3]
     m = np.array(masses)
     # 1e-10 relative: closed faces, flux-form balances and conservative remaps (round-off ~1e-15 per step)
     assert np.abs(m[:, 0] / m[0, 0] - 1).max() < 1e-10
     assert np.abs(m[:, 1] / m[0, 1] - 1).max() < 1e-10
+
+
+def test_the_dem_converged_at_every_step(cracked):
+    c, mech, _, _, relaxations = cracked
+    assert len(relaxations) == len(c.records) and relaxations
+    iterations, ratio = np.array(relaxations).T
+    # an unconverged relaxation now fails the step (StepFailed) instead of being carried on from
+    assert np.all(ratio < mech.options.tolerance), ratio.max()
+    assert np.all(iterations < mech.options.max_iterations)
