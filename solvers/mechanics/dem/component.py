@@ -9,7 +9,10 @@ The class only wires state to the kernels: the contact law is in :mod:`.contact_
   the last received temperatures) and then relaxes the assembly with fictitious dynamics and
   ``relaxation_damping`` until the unbalanced-force ratio is below ``tolerance`` (at most
   ``max_iterations`` relaxation steps); ``max_dt`` is unlimited, the published velocity is the
-  displacement over the step divided by dt.
+  displacement over the step divided by dt. Free spheres touched by no pair are held, those
+  touched by fewer than ``rattler_contacts`` do not rotate, and both are left out of the ratio
+  (:func:`.kernels.hold_rattlers`); a relaxation that misses the tolerance undoes the step and
+  raises :class:`StepFailed` (an adaptive coupler retries it smaller).
 """
 
 from __future__ import annotations
