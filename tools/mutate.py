@@ -68,6 +68,8 @@ LAW, KERNELS = "solvers/mechanics/dem/contact_law.py", "solvers/mechanics/dem/ke
 SCHEME, FCT, TVD = ("solvers/thermal/time_scheme.py", "solvers/thermal/limited_correction.py",
                     "solvers/thermal/tvd_advection.py")
 APERTURES, TWO_PHASE = "solvers/hydraulics/apertures.py", "solvers/hydraulics/vpn/implicit_two_phase.py"
+TWO_PHASE_KERNELS = "solvers/hydraulics/vpn/implicit_two_phase_kernels.py"
+TWO_PHASE_NEWTON = "solvers/hydraulics/vpn/implicit_two_phase_newton.py"
 BASE, ACCELERATION = "couplers/base.py", "couplers/acceleration.py"
 TR_BDF2 = (T + "test_thermal_tr_bdf2.py",)
 MONOTONE = (T + "test_thermal_monotone.py", T + "test_thermal_tr_bdf2.py::test_order_two_with_the_monotone_correction")
@@ -145,7 +147,7 @@ MUTANTS = [
     M("dem.inertia_factor", LAW, "return 0.4 * np.asarray(mass) * np.asarray(radius) ** 2",
       "return 0.5 * np.asarray(mass) * np.asarray(radius) ** 2", DEM, "hollow-ish sphere"),
     M("dem.damping_sign", KERNELS, "        return acc * (1.0 - alpha)\n", "        return acc * (1.0 + alpha)\n", DEM),
-    M("dem.shear_stiffness_dropped", KERNELS, "        ks = props[k, 0] * kn\n        # carry",
+    M("dem.shear_stiffness_dropped", KERNELS, "        ks = props[k, STIFFNESS_RATIO] * kn\n        # carry",
       "        ks = 0.0 * kn\n        # carry", DEM),
     # --- coupler --------------------------------------------------------------------------------
     M("coupler.volume_rate_sign", BASE, 'self.fields["cell.volume_rate"] = self.mesh.move_nodes(',
@@ -177,9 +179,10 @@ MUTANTS = [
       "np.maximum(0.0, np.asarray(reference_overlap, dtype=np.float64) - overlap)",
       "np.maximum(0.0, overlap - np.asarray(reference_overlap, dtype=np.float64))", CONTACTS,
       "opens when pressed together"),
-    M("hydraulics.two_phase.downwind_channels", TWO_PHASE, "        up = dp >= 0.0\n", "        up = dp < 0.0\n",
+    M("hydraulics.two_phase.downwind_channels", TWO_PHASE_KERNELS, "        forward = d >= 0.0\n",
+      "        forward = d < 0.0\n",
       TWO_PHASE_TESTS, "phase conductances of the downwind pore"),
-    M("hydraulics.two_phase.held_face_downwind", TWO_PHASE, "out_b = dpb >= 0.0", "out_b = dpb < 0.0",
+    M("hydraulics.two_phase.held_face_downwind", TWO_PHASE_NEWTON, "out_b = dpb >= 0.0", "out_b = dpb < 0.0",
       TWO_PHASE_TESTS, "the reservoir's state on outflow, the pore's on inflow"),
     M("hydraulics.vpn.boundary_mass_flux_sign", VPN_EXCHANGE, 'fields["boundary.mass_flux"] = B_q + B_p',
       'fields["boundary.mass_flux"] = -(B_q + B_p)', BOUNDARY_FLUX, "published positive into the specimen"),
