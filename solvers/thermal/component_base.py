@@ -9,10 +9,16 @@ A backend supplies four methods over its unknowns u (cell or node temperatures [
 nested-dissection order of sparse LU factors).
 
 **A moving mesh** (``mesh.move_nodes`` replaces ``mesh.nodes`` and ``mesh.volumes``; detected by
-identity, so free of cost): each unknown keeps its heat content, :math:`u_i \\leftarrow u_i
-C_i^{old} / C_i^{new}` (a cell is a material volume of fixed heat capacity per volume; its heat
-moves with it), so the total energy is conserved to round-off as cells change volume. The new
-capacities come first, at the pore fluid the system was built with; the operator is rebuilt from
+identity, so free of cost): the material keeps its mass, so its heat capacity. A sphere of the
+packing keeps its mass through its density (:func:`solvers.thermal.properties.solid_density_factor`);
+a pore keeps its fluid mass until the pore network sends the next fluid state (a density factor
+:math:`V_{ref} / V` on its fluid, :math:`V_{ref}` the pore's volume when that state came), and a solid
+cell of a mesh without spheres keeps its own mass (the same factor, :math:`V_{ref}` its initial
+volume). A pore or such a cell so keeps its temperature; a sphere's heat is redistributed over its
+cells, its total kept and each cell within the range of the sphere's old temperatures
+(:func:`solvers.thermal.move.redistribute_group_heat`), so the total energy is conserved to round-off
+and no temperature leaves the range it had before the move. The new capacities come first, at the
+pore fluid the system was built with; the operator is rebuilt from
 the current node positions once, when the step needs it (after the receive that follows the move,
 so the move and the new fluxes make one assembly; an unconditionally stable scheme's ``max_dt``
 needs none).
@@ -29,6 +35,7 @@ from cosim.mesh import FLUID
 from cosim.mesh.remap import correct_total
 from cosim.wiring import SwitchedReads
 from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
+from solvers.thermal.move import redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import (capacity_inflow, fluid_cell_properties, homogenised_fluid,
                                         solid_cell_properties, solid_density_factor, particle_solid_volumes)
@@ -46,6 +53,8 @@ class ThermalComponentBase(SwitchedReads):
 
     name = "thermal"
     backend = ""
+    #: whether the unknowns are the cells (a move redistributes each sphere's heat over its cells)
+    _cell_unknowns = False
 
     def __init__(self, options: ThermalOptions, context=None):
         self.options = options = resolve_fluid(options, context)  # one water: the scene's [fluids]
@@ -97,9 +106,27 @@ class ThermalComponentBase(SwitchedReads):
             f.gas_heat_capacity, opt.heat_capacity_average,
         )
         fluid_cell_properties(mesh, lam, rho_c, lam_f, rho * cp_f)
+        rho_c *= self._cell_mass_factor()  # each pore keeps its fluid mass, a solid cell without a sphere its own
         cp = np.zeros(mesh.n_cells)
         cp[mesh.cell_kind == FLUID] = cp_f
         return lam, rho_c, cp
+
+    def _cell_mass_factor(self) -> np.ndarray:
+        """Per cell, :math:`V_{ref} / V` (1 where no reference volume is kept: a sphere's solid cells)."""
+        ref = getattr(self, "_cell_reference_volumes", None)
+        volumes = self.mesh.volumes
+        if ref is None or len(ref) != len(volumes):
+            return np.ones(len(volumes))
+        held = np.isfinite(ref) & (volumes > 0)
+        return np.where(held, ref / np.where(held, volumes, 1.0), 1.0)
+
+    def _initial_cell_reference_volumes(self) -> np.ndarray:
+        """The current cell volumes (M,) [m^3], NaN in the solid cells of the spheres (which keep
+        their mass by the sphere's density)."""
+        ref = np.array(self.mesh.volumes, dtype=np.float64)
+        if self._reference_volumes is not None:
+            ref[self.mesh.cell_kind != FLUID] = np.nan
+        return ref
 
     # --- the contract ----------------------------------------------------------------------
 
@@ -109,6 +136,7 @@ class ThermalComponentBase(SwitchedReads):
         # sphere keeps its mass after); a mesh without spheres keeps rho c_p per volume
         packing = getattr(mesh, "sphere_radii", None) is not None and np.any(mesh.cell_kind != FLUID)
         self._reference_volumes = particle_solid_volumes(mesh) if packing else None
+        self._cell_reference_volumes = self._initial_cell_reference_volumes()
         self._geometry = (mesh.nodes, mesh.volumes)
         self.receive(fields)
         self._rebuild()
@@ -131,27 +159,43 @@ class ThermalComponentBase(SwitchedReads):
         """Bring the system up to date: a move of the mesh first (each unknown keeps its heat, at the
         pore fluid the system was built with), then, with ``operator``, the operator if the mesh moved
         or what it is built from changed (one assembly for both)."""
-        if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
-            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # the mesh moved: keep each unknown's heat
-            self._keep_heat_through_move()
+        self._take_move()
         if self._dirty and operator:
             if self._keep_heat:  # the first fluid state after a remesh: the remeshed heat content holds
                 self._rebuild_keeping_heat()
             else:
                 self._rebuild()
 
+    def _take_move(self) -> None:
+        """Take a move of the mesh not taken yet (at the pore fluid the system was built with)."""
+        if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
+            self._geometry = (self.mesh.nodes, self.mesh.volumes)
+            self._keep_heat_through_move()
+
     def _keep_heat_through_move(self) -> None:
-        """:math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}` with the capacities at the moved mesh of the
-        backend's :meth:`_moved_capacity` (the operator is assembled later, once, with whatever the
-        next receive brings); a backend without one rebuilds keeping the heat."""
+        """The temperatures at the capacities of the moved mesh (the backend's :meth:`_moved_capacity`;
+        the operator is assembled later, once, with whatever the next receive brings): with cell
+        unknowns each sphere's heat is redistributed over its solid cells and every other cell keeps
+        its heat (:func:`solvers.thermal.move.redistribute_group_heat`: energy exact, every
+        temperature in its old range); otherwise each unknown keeps its heat,
+        :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}`. A backend without :meth:`_moved_capacity`
+        rebuilds keeping the heat."""
         new = self._moved_capacity()
         if new is None:
             self._rebuild_keeping_heat()
             return
         old = self._unknown_capacity
-        keep = (old > 0) & (new > 0)
-        self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
+        mesh = self.mesh
+        group = np.full(len(new), -1, dtype=np.int64)
+        n_groups = 0
+        if self._cell_unknowns and self._reference_volumes is not None and len(new) == mesh.n_cells:
+            solid = mesh.cell_kind != FLUID
+            group[solid] = mesh.cell_particle[solid]
+            n_groups = len(self._reference_volumes)
+        self.u = redistribute_group_heat(self.u, old, new, group, n_groups)
         self._unknown_capacity = new
+        # the temperatures are at the moved capacities (the conservative step starts from them)
+        self._heat_capacity, self._heat_capacity_of = new, self.u
         self._dirty = True
 
     def _moved_capacity(self):
@@ -243,6 +287,8 @@ class ThermalComponentBase(SwitchedReads):
             state = tuple(np.array(fields[name], dtype=np.float64) for name in FLUID_FIELDS)
             old = self._fluid_state
             if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
+                if getattr(self, "u", None) is not None:
+                    self._take_move()  # a move before it is taken at the pore fluid it happened in
                 if self._exchanged and old is not None and self.advection \
                         and (self._heat_capacity is None or self._heat_capacity_of is not self.u):
                     # the temperatures are at the capacities of the pore water received before (not built
@@ -250,6 +296,11 @@ class ThermalComponentBase(SwitchedReads):
                     self._refresh()
                     self._heat_capacity, self._heat_capacity_of = self._scheme.capacity, self.u
                 self._fluid_state = state
+                # the new fluid state holds the pore's fluid mass at its current volume
+                ref = getattr(self, "_cell_reference_volumes", None)
+                if ref is not None and len(ref) == self.mesh.n_cells:
+                    fluid = self.mesh.cell_kind == FLUID
+                    ref[fluid] = self.mesh.volumes[fluid]
                 self._dirty = True
         if self.advection:
             for name in FLUX_FIELDS:
@@ -288,6 +339,7 @@ class ThermalComponentBase(SwitchedReads):
         # restored run must go on with the same factors to step bit-identically
         return {"u": self.u.copy(), "time": self.time, "capacity": np.array(self._unknown_capacity), "fluid": fluid,
                 "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy(),
+                "cell_reference_volumes": self._cell_reference_volumes.copy(),
                 "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat,
                 # the heat capacities the temperatures are at (the conservative step starts from them)
                 "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
@@ -303,6 +355,8 @@ class ThermalComponentBase(SwitchedReads):
         self._heat_capacity_of = None if heat is None else self.u
         if state.get("reference_volumes") is not None:
             self._reference_volumes = np.array(state["reference_volumes"], dtype=np.float64)
+        if state.get("cell_reference_volumes") is not None:
+            self._cell_reference_volumes = np.array(state["cell_reference_volumes"], dtype=np.float64)
         fluid = state.get("fluid")
         if fluid is not None and (self._fluid_state is None
                                   or any(not np.array_equal(a, b) for a, b in zip(fluid, self._fluid_state))):
@@ -339,6 +393,8 @@ class ThermalComponentBase(SwitchedReads):
             self._reference_volumes = self._kept_reference_volumes(remap, c_old)
         self.mesh = remap.new_mesh
         self._geometry = (self.mesh.nodes, self.mesh.volumes)
+        # the new cells start at their own volumes (each keeps its mass from here on)
+        self._cell_reference_volumes = self._initial_cell_reference_volumes()
         sizes = self.mesh.entity_sizes()
         self._fluxes = {name: f for name, f in self._fluxes.items() if len(f) == sizes[name.split(".")[0]]}
         self._rebuild()

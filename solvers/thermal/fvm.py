@@ -37,6 +37,7 @@ class FiniteVolumeHeat(ThermalComponentBase):
     """The ``thermal.fvm`` component (see :func:`solvers.thermal.create_fvm`)."""
 
     backend = "fvm"
+    _cell_unknowns = True
 
     def _conduction(self, kind, value):
         """``(parts, limiter)``: the conduction operator and (monotone correction) the limiter without
@@ -106,6 +107,8 @@ class FiniteVolumeHeat(ThermalComponentBase):
         return self.rho_c * self.mesh.volumes
 
     def _moved_capacity(self):
+        """Cell capacities at the moved mesh; the properties follow (each sphere's density, each pore's
+        and each sphere-less solid cell's mass factor)."""
         self.lam, self.rho_c, self.cp = self._cell_properties()
         return self._capacity_of_unknowns()
 

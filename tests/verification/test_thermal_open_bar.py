@@ -143,10 +143,11 @@ def test_energy_is_conserved_as_cells_change_volume():
 
 
 def test_the_operator_follows_the_moving_mesh():
-    # explicit limit C / sum G: uniform scaling by s multiplies C by s^3 and G by s, so the limit by s^2
+    # explicit limit C / sum G: uniform scaling by s multiplies G by s and keeps C (each cell keeps its
+    # mass, so its heat capacity), so the limit by 1/s (unchanged if the operator did not follow the nodes)
     mesh, solid = moving_box()
     comp = create_fvm({"scheme": "explicit"}, BuildContext(None, [solid]))
     comp.initialize(mesh, fields_for(mesh))
     before = comp.max_dt()
     mesh.move_nodes(mesh.nodes * 1.1, 1.0)
-    assert comp.max_dt() == pytest.approx(1.21 * before, rel=1e-12)  # round-off of the geometry
+    assert comp.max_dt() == pytest.approx(before / 1.1, rel=1e-12)  # round-off of the geometry
