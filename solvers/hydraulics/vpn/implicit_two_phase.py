@@ -39,7 +39,10 @@ converge in 30 iterations, by its SuperLU factorisation, reused while the residu
 tenfold. The per-channel conductances, fluxes and their slopes are one compiled pass
 (:mod:`.implicit_two_phase_kernels`); the split of the new masses is finished from the converged
 iterate's densities without another EOS call, and a received temperature change starts the split
-from its first-order pressure change (:mod:`.implicit_two_phase_state`). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
+from its first-order pressure change (:mod:`.implicit_two_phase_state`); Newton starts from that
+state plus the last step's flow change scaled to this step, whose error is O(dt^2) where the
+old state's is O(dt), so that millisecond steps converge in one iteration
+(:mod:`.implicit_two_phase_predictor`). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
 instead; an update that leaves the equations of state's domain (a gas at P <= 0) is halved, up
 to 30 times, and one that does not lower the residual's norm up to 6 times (a backtracking line
 search; then the best step tried is taken). Newton stops when every
@@ -89,6 +92,7 @@ from .component import VirtualPoreNetwork
 from .implicit_two_phase_algebra import PressureFactor, PressurePattern
 from .implicit_two_phase_kernels import JacobianPattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
+from .implicit_two_phase_predictor import StepPredictor
 from .implicit_two_phase_state import temperature_predicted_pressure
 
 log = logging.getLogger(__name__)
@@ -116,6 +120,12 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
                  n_particles: int | None = None, reference=None):
         if phases != "two_phase":
             raise ValueError(f"hydraulics: the implicit two-phase network needs phases = 'two_phase', got {phases!r}")
+        #: Newton's predicted start (:mod:`.implicit_two_phase_predictor`); state. Set before the
+        #: base class binds a mesh (which resets it).
+        self._predictor = StepPredictor()
+        #: whether Newton starts from the predictor (off: from the old masses' state, for comparison)
+        self.use_predictor = True
+        self.predictor_fallbacks = 0  #: steps whose Newton from the predictor failed and was redone
         super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
         self.writes = WRITES
         self.newton_iterations = 0  #: Newton iterations of all steps
@@ -132,6 +142,14 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         self._pressure_factor = None
 
     # --- geometry -------------------------------------------------------------------------------
+
+    def _bind(self, mesh) -> None:
+        super()._bind(mesh)
+        self._predictor.reset()  # another network or new boundary data
+
+    def impose(self, pressure=None, liquid_fraction=None) -> None:
+        super().impose(pressure=pressure, liquid_fraction=liquid_fraction)
+        self._predictor.reset()  # a state not reached by a step
 
     def _refresh_geometry(self) -> None:
         super()._refresh_geometry()  # the channel set (face, then contact channels) and the held half-channels
@@ -185,7 +203,16 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         x_old = _interleave(self.liquid_mass, self.gas_mass)
         tol = self.options.newton_tolerance
         pore_mass = np.repeat(self.liquid_mass + self.gas_mass, 2)
-        st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass)
+        start = self._starting_state(dt, V, T, x_old)
+        shift = self._predictor.shift(dt, len(V)) if self.use_predictor else None
+        predicted = None if shift is None else self._predicted_state(start[0], shift, V, T)
+        try:
+            st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass, predicted or start)
+        except StepFailed:
+            if predicted is None:
+                raise
+            self.predictor_fallbacks += 1  # the predicted start failed: from the unpredicted one
+            st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
         # commit (nothing above changed the state)
         if self._reset_pending:
@@ -194,6 +221,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         self.liquid_mass, self.gas_mass = x_new[0::2].copy(), x_new[1::2].copy()
         self.volume = V
         self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = new_state
+        self._predictor.record(start[0], _interleave(st["P"], st["a"]), _interleave(self.pressure, self.liquid_fraction), dt)
         self._accumulate("liquid", dt * flux[0], dt * face_flux[0])
         self._accumulate("gas", dt * flux[1], dt * face_flux[1])
         self._sum_t += dt
@@ -266,6 +294,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         state.update(sum_t=self._sum_t, reset_pending=self._reset_pending)
         factor = self._pressure_factor
         state["pressure_factor"] = None if factor is None else factor.as_data()
+        state.update(self._predictor.as_data())
         return state
 
     def restore_state(self, state) -> None:
@@ -273,6 +302,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         for k in self._AVERAGES:
             setattr(self, k, np.copy(state[k]))
         self._sum_t, self._reset_pending = state["sum_t"], bool(state["reset_pending"])
+        self._predictor.load(state)
         data = state.get("pressure_factor")
         current = self._pressure_factor
         if data is None or current is None or not _same_matrix(current.matrix, data):
@@ -282,6 +312,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         super().on_remesh(remap)
         self._reset_pending = False
         self._pressure_factor = None  # another network
+        self._predictor.reset()
 
 
 def _same_matrix(matrix, data) -> bool:

@@ -120,8 +120,8 @@ class TwoPhaseNewton:
 
     # --- the step -------------------------------------------------------------------------------
     def _starting_state(self, dt, V, T, x_old):
-        """Newton's start: the old masses in the new volumes at the new temperatures (the current
-        state if the volumes do not change), as ``(y, pore state)``."""
+        """The step's unpredicted start: the old masses in the new volumes at the new temperatures
+        (the current state if the volumes do not change), as ``(y, pore state)``."""
         P0, a0, rq0, rp0 = self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density
         if np.any(self.volume_rate != 0.0):
             try:
@@ -134,14 +134,29 @@ class TwoPhaseNewton:
             raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
         return y, st
 
-    def _newton(self, dt, V, T, x_old, pore_mass):
-        """Newton on the interleaved (P, alpha) until the mass residual, scaled by the pore's mass
-        (or the round-off of its flux sum), is below ``newton_tolerance``: returns the converged
-        pore state, its net outflows, channel and face fluxes and the iteration count."""
+    def _predicted_state(self, y, shift, V, T):
+        """Newton's predicted start ``y + shift`` (:mod:`.implicit_two_phase_predictor`) kept in the
+        equations of state's domain: an interior liquid fraction pushed past 0 or 1 goes halfway to
+        that bound, one on a bound stays there, and a pore holding gas keeps at least half its
+        pressure. ``(y, pore state)``, or None if a phase present has no density there."""
+        y_new = y + shift
+        a, b = y[1::2], y_new[1::2]
+        y_new[1::2] = np.where((a == 0.0) | (a == 1.0), a,
+                               np.where(b > 1.0, 0.5 * (a + 1.0), np.where(b < 0.0, 0.5 * a, b)))
+        P, Pn = y[0::2], y_new[0::2]
+        y_new[0::2] = np.where((y_new[1::2] < 1.0) & (P > 0.0), np.maximum(Pn, 0.5 * P), Pn)
+        st = self._pore_state(y_new, V, T)
+        return None if st is None else (y_new, st)
+
+    def _newton(self, dt, V, T, x_old, pore_mass, start):
+        """Newton on the interleaved (P, alpha) from ``start`` = (y, pore state) until the mass
+        residual, scaled by the pore's mass (or the round-off of its flux sum), is below
+        ``newton_tolerance``: returns the converged pore state, its net outflows, channel and face
+        fluxes and the iteration count."""
         n = len(V)
         tol, max_iter = self.options.newton_tolerance, self.options.max_newton_iterations
         round_off = 100.0 * np.finfo(float).eps * dt / tol
-        y, st = self._starting_state(dt, V, T, x_old)
+        y, st = start
         lu, previous, iterations, full = None, np.inf, 0, False
         fluxes = self._fluxes(st, T, jacobian=True)
         while True:
