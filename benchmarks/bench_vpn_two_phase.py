@@ -74,7 +74,7 @@ def make(mesh, gamma=1.0, inflow=None, predictor=True):
     return comp, fields
 
 
-def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True):
+def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress=0):
     comp, fields = make(mesh, gamma, inflow, predictor)
     previous = comp.total_masses()
     drift = [0.0, 0.0]
@@ -90,6 +90,9 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True):
         iterations.append(comp.last_newton_iterations)
         if len(iterations) == 1:  # the first step carries the first factorisation (and numba's loading)
             cpu_first = time.process_time() - cpu
+        if progress and len(iterations) % progress == 0:
+            print(f"  t = {t:.4g} s: {len(iterations)} steps, CPU {time.process_time() - cpu:.1f} s, Newton mean "
+                  f"{np.mean(iterations):.3f} (last {progress}: {np.mean(iterations[-progress:]):.3f})", flush=True)
         now = comp.total_masses()
         drift = [max(d, abs(b - a) / a) for d, a, b in zip(drift, previous, now)]
         previous = now
@@ -113,6 +116,7 @@ def main():
                         help="an all-fluid structured box of about this many pores instead of the heat bar")
     parser.add_argument("--no-predictor", action="store_true", help="Newton from the old state, not the predictor")
     parser.add_argument("--save-pressure", default=None, help="save each run's final pressures to STEM_<end>_<dt>.npy")
+    parser.add_argument("--progress", type=int, default=0, help="print CPU time and iterations every N steps")
     parser.add_argument("--compare", nargs=2, default=None, help="print the largest difference of two saved pressures")
     args = parser.parse_args()
     if args.compare:
@@ -131,7 +135,7 @@ def main():
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
-        runs = [(dt, run(mesh, dt, end, args.gamma, args.inflow, not args.no_predictor)) for dt in steps]
+        runs = [(dt, run(mesh, dt, end, args.gamma, args.inflow, not args.no_predictor, args.progress)) for dt in steps]
         if args.save_pressure:
             for dt, r in runs:
                 np.save(f"{args.save_pressure}_{end:g}_{dt:g}.npy", r["comp"].pressure)

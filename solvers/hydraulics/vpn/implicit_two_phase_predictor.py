@@ -6,28 +6,39 @@ A step from :math:`t^n` to :math:`t^{n+1}` starts (without a predictor) at
 (the split of :mod:`.implicit_two_phase_state`, itself started from the temperature-predicted
 pressure); the step's solution is :math:`y^{n+1} = y_0^{n+1} + d^{n+1}`, where :math:`d^{n+1}`
 is what the channels' flow does to the pore state over the step: :math:`d^{n+1} = \Delta t_{n+1}
-\,\dot y_{flow}(t^{n+1}) + O(\Delta t^2)`. The predictor is
+\,\dot y_{flow}(t^{n+1}) + O(\Delta t^2)`. With :math:`y_*^n` the last step's converged Newton
+iterate and :math:`y^n` the state it left (the split of the flux-form masses), the predictor is
 
-.. math:: y_{guess}^{n+1} = y_0^{n+1} + \frac{\Delta t_{n+1}}{\Delta t_n}\, d^n,\qquad
-          d^n = y^n - y_0^n,
+.. math:: y_{guess}^{n+1} = y_0^{n+1} + (y_*^n - y^n) + \frac{\Delta t_{n+1}}{\Delta t_n}\, d^n,
+          \qquad d^n = y_*^n - y_0^n,
 
-the temperature-predicted start plus the last step's flow change scaled to this step (the
-brief's :math:`x^n + (x^n - x^{n-1})\,\Delta t_{n+1}/\Delta t_n` with the thermal part, which
-the start already carries at the new temperatures, taken out so that it is not counted twice).
+the temperature-predicted start, moved from the state to the converged iterate, plus the last
+step's flow change scaled to this step: the brief form :math:`x^n + (x^n - x^{n-1})\,\Delta
+t_{n+1}/\Delta t_n`, with the thermal part, which the start already carries at the new
+temperatures, taken out so that it is not counted twice.
 
-Why it helps. For a smooth evolution :math:`\dot y_{flow}(t^{n+1}) - \dot y_{flow}(t^n) =
-O(\Delta t)`, so :math:`y^{n+1} - y_{guess}^{n+1} = \Delta t_{n+1}\,[\dot y_{flow}(t^{n+1}) -
-\dot y_{flow}(t^n)] + O(\Delta t^2) = O(\Delta t^2)`, while the unpredicted start is off by all of
-:math:`d^{n+1} = O(\Delta t)`. Newton's update here is not exact: it solves the pressure system,
-whose matrix :math:`\tilde J` drops the upwind conductances' derivatives, so one iteration maps
-an error :math:`e` to :math:`(I - \tilde J^{-1} J)\,e + O(e^2)`, a contraction by a fixed factor
-:math:`\kappa` (the dropped terms' weight, growing as the cooling builds pressure differences).
-From the old state the first iterate's error is :math:`\kappa\, O(\Delta t)`; from the predictor
-it is :math:`\kappa\, O(\Delta t^2)`, smaller by a further factor ~ :math:`\Delta t\,|\ddot
-y|/|\dot y|`, i.e. by the step over the evolution's time scale (seconds for the 17 s cooling
-against millisecond steps). So the first iterate meets the unchanged ``newton_tolerance`` where
-from the old state it needed a second iteration; the converged answer is the same one to that
-tolerance (the convergence test does not depend on the start).
+Why it helps. (1) Smoothness: for a smooth evolution :math:`\dot y_{flow}(t^{n+1}) - \dot
+y_{flow}(t^n) = O(\Delta t)`, so :math:`y^{n+1} - y_{guess}^{n+1} = \Delta t_{n+1}\,[\dot
+y_{flow}(t^{n+1}) - \dot y_{flow}(t^n)] + O(\Delta t^2) = O(\Delta t^2)`, while the unpredicted
+start is off by all of :math:`d^{n+1} = O(\Delta t)`. Newton's update is not exact: it solves the
+pressure system, whose matrix :math:`\tilde J` drops the upwind conductances' derivatives, so one
+iteration maps an error :math:`e` to :math:`(I - \tilde J^{-1} J)\,e + O(e^2)`, a contraction by
+a factor :math:`\kappa` (the dropped terms' weight, :math:`\propto (P_i - P_j)`, growing as the
+cooling builds pressure differences). From the old state the first iterate's error is
+:math:`\kappa\, O(\Delta t)`; from the predictor :math:`\kappa\, O(\Delta t^2)`. (2) The offset
+:math:`y_*^n - y^n`: the flux-form masses differ from :math:`m(y_*^n)` by Newton's residual (up
+to ``newton_tolerance`` of the pore's mass), so the state's pressures carry a noise of that
+residual over the pore's capacitance, which the next step's fluxes multiply by :math:`\Delta
+t/\tau` (:math:`\tau` ~ 3e-12 s): a start at the state has a residual of ~1e-4 of the pore mass
+whatever the predictor; started at the converged iterate instead, that noise is gone. Measured
+on the heat bar at 1e-3 s steps (``benchmarks/bench_vpn_two_phase.py``): the first iterate's
+residual falls tenfold with both (2e-11 instead of 2e-10 of the pore mass after 0.3 s), and the
+steps take one iteration instead of 1.52 over the first 0.3 s. The limit: the prediction error
+that remains is not the :math:`O(\Delta t^2)` term (~1e-5 of :math:`d`) but the last iterate's own
+Newton error (~1e-2 of :math:`d`), which the inexact update leaves :math:`\propto \kappa`; so the
+first iterate's residual still grows with the pressure differences and reaches the tolerance
+after ~1 s of the 17 s cooling, where steps begin to take two iterations again. The converged
+answer is the same to the tolerance (the convergence test does not depend on the start).
 
 When it is not used (the unpredicted start instead): before the first step, after a remesh, an
 ``impose`` or a change of the boundary data (:meth:`reset`), when the step grows more than
