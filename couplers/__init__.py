@@ -5,12 +5,12 @@ Schemes (entry-point group ``cosim.couplers``): ``lie`` and ``strang`` (:mod:`co
 share is in :mod:`couplers.base`.
 """
 
-from couplers.base import (Coupler, NonFiniteError, StepRecord, SubstepLimitError, WiringError, check_wiring,
+from couplers.base import (Coupler, MeshInverted, NonFiniteError, StepRecord, SubstepLimitError, WiringError, check_wiring,
                            macro_steps)
 from couplers.implicit import ImplicitCoupler
 from couplers.jacobi import JacobiCoupler
 from couplers.remesh_policy import RemeshPolicy
 from couplers.sequential import SequentialCoupler, StrangCoupler
 
-__all__ = ["Coupler", "ImplicitCoupler", "JacobiCoupler", "NonFiniteError", "RemeshPolicy", "SequentialCoupler",
+__all__ = ["Coupler", "ImplicitCoupler", "JacobiCoupler", "MeshInverted", "NonFiniteError", "RemeshPolicy", "SequentialCoupler",
            "StepRecord", "StrangCoupler", "SubstepLimitError", "WiringError", "check_wiring", "macro_steps"]

@@ -15,7 +15,9 @@ ratio ``q = V / V_built`` is watched at the end of each macro step:
 
 A motion that inverts a cell within one step cannot be seen coming; an adaptive coupler treats it
 as a failed step and retries smaller (``couplers.base.Coupler._maybe_remesh``), which limits the
-motion per step.
+motion per step. A motion that does not shrink with the step (a quasi-static packing snapping to a
+new equilibrium when a bond breaks) is recognised there by its inverted volume not falling in
+proportion to the step; that step is accepted and the mesh rebuilt at its end ("cells inverted").
 
 The policy's memory (the last ratios, broken-bond count and remesh time) lives in the coupler's
 ``scheme_state`` under ``remesh.*`` keys, so that a checkpoint keeps it.
