@@ -359,7 +359,9 @@ class Coupler(ABC):
         1, :class:`cosim.mesh.Remap`), so energy and mass per phase are kept. The refused
         step's ``(V_inv, dt)`` is kept in ``scheme_state["remesh.inverted"]`` across rollbacks (the
         shorter retry may pass before the jump, which then meets the next step) until a remesh or
-        a step at least as long as the refused one passes without inversion.
+        a step at least as long as the refused one passes without inversion. The halvings that led to
+        an accepted step did not help, so they do not shrink the next step (:meth:`advance`; else a
+        run that breaks bonds at every step would halve its step at every step).
         """
         if self.mesh is None or self.remesher is None:
             return
@@ -484,8 +486,9 @@ class Coupler(ABC):
                 h, retries, nominal = h / 2, retries + 1, True
         self.time = record.time
         record.retries = retries
-        if self.adaptive and nominal:  # a shortened last step (run's stop times) does not set the step size
-            self.dt = h if retries else min(self.dt_max, h * self.growth)
+        if self.adaptive and nominal and not record.accepted_inversion:  # a shortened last step (run's stop
+            self.dt = h if retries else min(self.dt_max, h * self.growth)  # times) does not set the step size
+        # an accepted jump: the halvings that led to it did not help, so the step size stays
         self.records.append(record)
         return record
 

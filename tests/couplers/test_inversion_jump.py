@@ -55,6 +55,28 @@ def test_a_jump_that_inverts_cells_whatever_the_step_is_accepted_and_remeshed():
     # not the ~27 that reach dt_min = 1e-9 s from 0.1 s
     assert sum(r.retries for r in c.records) <= 3
     assert min(r.dt for r in c.records) > 1e-3  # no Zeno steps toward the jump
+    # the halving that led to the accepted step did not help: the next step is not shorter than the refused one
+    k = c.records.index(accepted[0])
+    assert c.records[k + 1].dt >= 2 * accepted[0].dt * (1 - 1e-12)
+
+
+def test_jumps_at_every_step_do_not_shrink_the_step():
+    """A bond breaking (a jump) in every step: the step size stays (it would halve every step if the
+    accepted step's halving counted)."""
+    spec, mesh, run = packing_run()
+
+    class EveryStep(Jumper):
+        def step(self, dt):
+            self.x[0] += self.v * (1 if self.t >= 0.05 else 0)  # a jump in every step after 0.05 s
+            self.v = -self.v  # back and forth, so the sphere stays in the box
+            self.t += dt
+
+    c = SequentialCoupler([EveryStep(spec, [0, 0, 0.1], at=0.0)], dt=0.1, mesh=mesh, particle_count=2,
+                          remesher=run.remesher, remesh_policy=RemeshPolicy(quality=0.2, on_bond_break=False),
+                          adaptive=True, dt_min=1e-6, growth=1.0)
+    c.run(1.0)
+    steps = [r.dt for r in c.records]
+    assert min(steps) >= 0.025 * (1 - 1e-12), steps  # one halving per jump at most, not one more per step
 
 
 def test_without_the_rule_the_jump_halves_the_step_to_the_floor():
