@@ -9,18 +9,13 @@ cooled two-phase pore (gas and liquid contract: the pressure falls, more where i
 backward Euler's first order in dt over the 17 s (slow test).
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cosim.build import build_specimen
 from cosim.fields import FieldStore
-from cosim.mesh import build_mesh
-from cosim.scene import load_scene
 from solvers.hydraulics import create_vpn_implicit
 
-SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "heat_diffusion_bar.toml"
 T0, COOLING, DURATION = 323.16, 40.0, 17.0
 
 
@@ -28,13 +23,6 @@ def cooled_temperature(mesh, t):
     """Ends 40 K colder after 17 s, the centre unchanged: T0 - 40 K (t / 17 s) (2 z / Lz - 1)^2 [K]."""
     z = (mesh.centroids[:, 2] - mesh.box[0][2]) / (mesh.box[1][2] - mesh.box[0][2])
     return T0 - COOLING * (t / DURATION) * (2.0 * z - 1.0) ** 2
-
-
-@pytest.fixture(scope="module")
-def heat_bar_mesh():
-    scene = load_scene(SCENE)
-    return build_mesh(build_specimen(scene), scene.mesh.resolution, seed=scene.specimen.seed,
-                      pore_points=scene.mesh.pore_points)
 
 
 def _network(mesh):

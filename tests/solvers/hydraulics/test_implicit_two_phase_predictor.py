@@ -11,18 +11,13 @@ pressure for the stiffer phase, the liquid: bulk modulus ~7 GPa for PR + Pénelo
 phase's mass conserved per step (flux form); a restart from a saved state mid-run bit-identical.
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cosim.build import build_specimen
 from cosim.fields import FieldStore
-from cosim.mesh import build_mesh
-from cosim.scene import load_scene
 from solvers.hydraulics import create_vpn_implicit
 
-SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "heat_diffusion_bar.toml"
 T0, COOLING, DURATION = 323.16, 40.0, 0.5  # 40 K in 0.5 s at the ends
 DT, STEPS = 1e-3, 80
 TOL = 1e-10  # newton_tolerance (the option's default, set explicitly)
@@ -32,13 +27,6 @@ def cooled_temperature(mesh, t):
     """T0 - 40 K (t / 0.5 s) (2 z / Lz - 1)^2 [K]: the ends cooled, the centre unchanged."""
     z = (mesh.centroids[:, 2] - mesh.box[0][2]) / (mesh.box[1][2] - mesh.box[0][2])
     return T0 - COOLING * (t / DURATION) * (2.0 * z - 1.0) ** 2
-
-
-@pytest.fixture(scope="module")
-def heat_bar_mesh():
-    scene = load_scene(SCENE)
-    return build_mesh(build_specimen(scene), scene.mesh.resolution, seed=scene.specimen.seed,
-                      pore_points=scene.mesh.pore_points)
 
 
 def _network(mesh, predictor):
