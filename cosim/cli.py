@@ -158,41 +158,54 @@ def print_declarations(registry) -> None:
 
 
 class Progress:
-    """Macro-step progress: tqdm on a terminal, else one line at most every ``interval`` seconds on stderr."""
+    """Run progress in simulated time: tqdm on a terminal, else one line at most every ``interval`` s on stderr.
 
-    def __init__(self, n_steps: int, dt: float, every: int, name: str, enabled: bool = True,
+    Driven by the coupler's time, not a step count, so that adaptive runs (whose macro step grows or is
+    halved) show the true fraction done; the time left is the simulated time still to run over the rate
+    of the last interval (a growing step shows up at once, which the rate since the start would hide).
+    """
+
+    def __init__(self, start: float, end: float, name: str, enabled: bool = True,
                  interval: float = PROGRESS_INTERVAL, stream=None):
-        self.n_steps, self.dt, self.every, self.interval = n_steps, dt, max(1, every), interval
+        self.t0, self.end, self.interval = float(start), float(end), interval
         self.stream = stream if stream is not None else sys.stderr
-        self.done = 0
-        self.start = self._last = time.monotonic()
+        self.steps, self.time = 0, float(start)
+        self._last = time.monotonic()
+        self._last_time = self.time
         self.bar = None
         self.lines = enabled and not _isatty(self.stream)
         if enabled and not self.lines:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=n_steps, unit="step", desc=name, file=self.stream)
+            self.bar = tqdm(total=self.end - self.t0, unit="s", desc=name, file=self.stream,
+                            bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s simulated [{elapsed}<{remaining}]")
 
-    def update(self, k: int = 1) -> None:
-        self.done += k
+    def update(self, t: float) -> None:
+        """One macro step done, the coupler now at simulated time ``t`` [s]."""
+        self.steps += 1
+        t = min(float(t), self.end)
         if self.bar is not None:
-            self.bar.update(k)
-        elif self.lines:
+            self.bar.update(t - self.time)
+        self.time = t
+        if self.lines:
             now = time.monotonic()
-            if now - self._last >= self.interval or self.done == self.n_steps:
-                self._last = now
+            done = self.time >= self.end * (1 - 1e-12)
+            if now - self._last >= self.interval or done:
                 print(self.line(now), file=self.stream, flush=True)
+                self._last, self._last_time = now, self.time
 
     def line(self, now: float) -> str:
         from cosim.estimate import format_duration
 
-        elapsed = max(now - self.start, 1e-9)
-        rate = self.done / elapsed
-        left = (self.n_steps - self.done) / rate if rate > 0 else float("inf")
-        frame = self.done // self.every + (1 if self.done == self.n_steps and self.done % self.every else 0)
-        return (f"cosim: t = {self.done * self.dt:.4g} s of {self.n_steps * self.dt:.4g} s "
-                f"({100.0 * self.done / max(self.n_steps, 1):.0f}%), frame {frame}, {rate:.3g} macro steps/s, "
-                f"about {format_duration(left)} left")
+        rate = (self.time - self._last_time) / max(now - self._last, 1e-9)  # simulated s per wall s, last interval
+        left = (self.end - self.time) / rate if rate > 0 else float("inf")
+        span = max(self.end - self.t0, 1e-300)
+        return (f"cosim: t = {self.time:.4g} s of {self.end:.4g} s ({100.0 * (self.time - self.t0) / span:.0f}%), "
+                f"macro step {self.steps}, {rate:.3g} simulated s per s, about {format_duration(left)} left")
+
+    def where(self) -> str:
+        """Where a run stopped: the simulated time reached and the macro steps done."""
+        return f"at t = {self.time:.4g} s of {self.end:.4g} s (after {self.steps} macro steps)"
 
     def close(self) -> None:
         if self.bar is not None:
@@ -214,15 +227,14 @@ def cmd_run(args) -> int:
     restart = load_restart(args.restart) if args.restart else None
     scene, out, run, coupler = prepare(args, restart)
     start = 0.0 if restart is None else float(restart.tree["time"])
-    n_steps = max(1, round((scene.time.end - start) / scene.coupling.dt))  # with adaptive steps, a nominal count
     try:
         estimate = estimate_cost(scene, run, coupler, probe=restart is None)  # probe steps are restored: bit-neutral
     except (StepFailed, ArithmeticError) as err:  # the first step cannot be taken: the run fails at once
         raise RunFailed(one_line(f"the first step fails: {err or type(err).__name__}; nothing was written")) from None
     print(estimate.line(), flush=True)
-    bar = Progress(n_steps, scene.coupling.dt, scene.output.every, scene_path.stem, enabled=not args.no_progress)
+    bar = Progress(start, scene.time.end, scene_path.stem, enabled=not args.no_progress)
     args.progress, args.out, args.partial_output = bar, out, partial_path(out)  # for the error handler of main
-    summary = execute(scene, run, coupler, out, restart=restart, progress=lambda c, r: bar.update(1))
+    summary = execute(scene, run, coupler, out, restart=restart, progress=lambda c, r: bar.update(c.time))
     bar.close()
     print(summary.text)
     problems = summary.problems + postprocess(scene, out)
@@ -242,7 +254,7 @@ def _run_failure(args, err: BaseException) -> str:
     bar = getattr(args, "progress", None)
     where = ""
     if bar is not None:
-        where = f" at t = {bar.done * bar.dt:.4g} s (after {bar.done} of {bar.n_steps} macro steps)"
+        where = f" {bar.where()}"
     kept_in = getattr(args, "partial_output", None) or getattr(args, "out", None)  # where the run loop left the frames
     kept = f"; the frames written so far are in {kept_in}" if kept_in else ""
     return one_line(f"run failed{where}: {err or type(err).__name__}{kept}", 240)
@@ -260,7 +272,7 @@ def main(argv=None) -> int:
         return EXIT_INPUT
     except RunFailed as err:
         bar = getattr(args, "progress", None)
-        done = f"after {bar.done} of {bar.n_steps} macro steps, " if bar is not None else ""
+        done = f"{bar.where()}, " if bar is not None else ""
         print(f"cosim: {one_line(f'run failed {done}{err}', 480)}", file=sys.stderr)  # it names two paths
         return EXIT_RUN_FAILED
     except PostprocessFailed as err:

@@ -101,7 +101,7 @@ def test_a_step_that_fails_mid_run_exits_3_and_keeps_the_frames(tmp_path, capsys
     err = captured.err
     assert f"(mechanics {substeps})" in captured.out  # the estimate line, on standard output
     line = [ln for ln in err.splitlines() if "run failed" in ln]
-    assert code == 3 and len(line) == 1 and "after 2 of 5 macro steps" in line[0] and "non-finite velocity" in line[0]
+    assert code == 3 and len(line) == 1 and "at t = 0.0001 s of 0.00025 s (after 2 macro steps)" in line[0] and "non-finite velocity" in line[0]
     assert "Traceback" not in err
     kept = list(tmp_path.glob("bar*.h5"))
     assert kept, "the frames written before the failure are kept"
@@ -133,19 +133,34 @@ def test_version(capsys):
 
 
 def test_progress_lines_when_not_on_a_terminal():
-    """Not a terminal: one line at most every interval, naming time, frame, rate and time left."""
+    """Not a terminal: one line at most every interval, naming simulated time, fraction, step and time left."""
     import io
 
     from cosim.cli import Progress
 
     stream = io.StringIO()
-    bar = Progress(n_steps=20, dt=0.5, every=10, name="x", interval=3600.0, stream=stream)
-    for _ in range(19):
-        bar.update(1)
+    bar = Progress(start=0.0, end=10.0, name="x", interval=3600.0, stream=stream)
+    for k in range(19):
+        bar.update(0.5 * (k + 1))
     assert stream.getvalue() == ""  # within the interval: silent
-    bar.update(1)
+    bar.update(10.0)
     line = stream.getvalue().strip()
-    assert line.startswith("cosim: t = 10 s of 10 s (100%), frame 2,") and "macro steps/s" in line and "left" in line
+    assert line.startswith("cosim: t = 10 s of 10 s (100%), macro step 20,") and "simulated s per s" in line and "left" in line
+
+
+def test_progress_follows_simulated_time_on_adaptive_steps():
+    """An adaptive run's steps grow: the fraction done is the simulated time's, not the step count's."""
+    import io
+
+    from cosim.cli import Progress
+
+    stream = io.StringIO()
+    bar = Progress(start=1.0, end=17.0, name="x", interval=0.0, stream=stream)  # interval 0: a line per step
+    for t in (1.0001, 1.0004, 1.0013, 5.0):  # steps of 1e-4 s growing by 3 per step, then one long step
+        bar.update(t)
+    lines = stream.getvalue().strip().splitlines()
+    assert len(lines) == 4 and lines[-1].startswith("cosim: t = 5 s of 17 s (25%), macro step 4,")
+    assert bar.where() == "at t = 5 s of 17 s (after 4 macro steps)"
 
 
 def test_a_failing_report_exits_4_after_a_complete_run(tmp_path, capsys):
