@@ -8,6 +8,9 @@ contract: ``restore_state`` then ``step`` is bit-identical to ``step``). The est
     wall [s] ~ macro steps x sum over components of (sub-steps per macro step x wall per sub-step)
 
 which leaves out output writing and mesh motion (a lower bound for coupled runs with a moving mesh).
+An adaptive run's macro steps are counted on its growth schedule without refusals: steps start at
+``coupling.dt`` and grow by ``growth`` per step up to ``dt_max`` (:func:`adaptive_schedule`), so the
+count is a lower bound (each halving adds steps); each step's sub-steps are counted at its own size.
 """
 
 from __future__ import annotations
@@ -37,16 +40,22 @@ class CostEstimate:
     substeps: dict[str, int] = field(default_factory=dict)  #: per macro step, by component
     substep_wall: dict[str, float] = field(default_factory=dict)  #: [s] per sub-step, by component (probe)
     peak_memory_mb: float = 0.0
+    #: sub-steps of the whole run, by component (macro steps x sub-steps when the step is fixed)
+    run_substeps: dict[str, float] = field(default_factory=dict)
+    adaptive: bool = False  #: macro steps counted on the adaptive growth schedule (a lower bound)
 
     @property
     def total_substeps(self) -> float:
+        if self.run_substeps:
+            return float(sum(self.run_substeps.values()))
         return float(self.macro_steps) * sum(self.substeps.values())
 
     def wall_time(self) -> float | None:
         """Estimated wall time of the whole run [s], or None without a probe."""
         if not self.substep_wall:
             return None
-        return self.macro_steps * sum(n * self.substep_wall.get(c, 0.0) for c, n in self.substeps.items())
+        totals = self.run_substeps or {c: self.macro_steps * n for c, n in self.substeps.items()}
+        return sum(n * self.substep_wall.get(c, 0.0) for c, n in totals.items())
 
     def line(self) -> str:
         """The estimate in one line."""
@@ -54,7 +63,8 @@ class CostEstimate:
         sub = ", ".join(f"{c} {n:,}" for c, n in self.substeps.items())
         wall = self.wall_time()
         when = f"; about {format_duration(wall)} wall time" if wall is not None else ""
-        return (f"estimate: {sizes}; {self.macro_steps:,} macro steps x sub-steps ({sub}){when}; "
+        steps = f"at least {self.macro_steps:,} macro steps (adaptive)" if self.adaptive else f"{self.macro_steps:,} macro steps"
+        return (f"estimate: {sizes}; {steps} x sub-steps ({sub}){when}; "
                 f"peak memory so far {self.peak_memory_mb:,.0f} MB")
 
 
@@ -82,6 +92,22 @@ def substeps_per_macro_step(comp, dt: float, safety: float) -> int:
         return 1
     n = dt / (safety * limit)
     return max(1, math.ceil(n - 1e-12)) if n < 1e18 else int(1e18)
+
+
+def adaptive_schedule(span: float, dt: float, dt_max: float, growth: float) -> list[tuple[float, int]]:
+    """An adaptive run's macro steps without refusals, as ``(step size [s], how many)`` pairs.
+
+    Steps start at ``dt`` and grow by ``growth`` per step, ``dt growth^k``, until ``dt_max``; the rest of
+    ``span`` goes in steps of ``dt_max``, the last one shortened to end on ``span``.
+    """
+    out, t, h = [], 0.0, float(dt)
+    while t < span * (1 - 1e-12) and h < dt_max and growth > 1:
+        out.append((h, 1))
+        t += h
+        h = min(dt_max, h * growth)
+    if t < span * (1 - 1e-12):
+        out.append((min(h, dt_max), max(1, math.ceil((span - t) / min(h, dt_max) - 1e-9))))
+    return out
 
 
 def _step_key(scene, comp) -> str:
@@ -149,6 +175,12 @@ def estimate_cost(scene, run, coupler, probe: bool = True) -> CostEstimate:
     )
     for comp in coupler.components:
         est.substeps[comp.name] = substeps_per_macro_step(comp, dt, safety)
+    dt_max, growth = getattr(coupler, "dt_max", dt), getattr(coupler, "growth", 1.0)
+    if scene.coupling.adaptive and dt_max > dt and growth > 1:
+        schedule = adaptive_schedule(scene.time.end, dt, dt_max, growth)
+        est.adaptive, est.macro_steps = True, sum(n for _, n in schedule)
+        est.run_substeps = {comp.name: float(sum(n * substeps_per_macro_step(comp, h, safety) for h, n in schedule))
+                            for comp in coupler.components}
     _check_substep_limit(scene, coupler, est.substeps)
     if est.total_substeps > MAX_TOTAL_SUBSTEPS:
         worst = max(est.substeps, key=est.substeps.get)

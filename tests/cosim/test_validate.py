@@ -97,3 +97,32 @@ def test_a_prescribed_mesh_field_without_a_mesh_is_refused(capsys):
     code = main(["validate", str(SCENARIOS / "uniaxial_tension_bar.toml"), "--set", "prescribed.cell.temperature=300.0"])
     err = capsys.readouterr().err
     assert code == 2 and "prescribed.cell.temperature: cell fields cannot be prescribed here: this scene has no mesh" in err
+
+
+def test_adaptive_schedule_covers_the_span_in_growing_steps():
+    """The §4 scene's schedule: 1e-4 s growing by 1.5 per step to 0.25 s, 17 s in all."""
+    from cosim.estimate import adaptive_schedule
+
+    schedule = adaptive_schedule(17.0, 1e-4, 0.25, 1.5)
+    sizes = [h for h, _ in schedule]
+    assert sizes[:3] == pytest.approx([1e-4, 1.5e-4, 2.25e-4])  # dt growth^k
+    assert sizes[-1] == 0.25 and all(n == 1 for _, n in schedule[:-1])
+    # growing steps: the first k with 1e-4 1.5^k >= 0.25 is 20 (1.5^19 = 2217 < 2500 <= 1.5^20 = 3325)
+    assert len(schedule) - 1 == 20
+    grown = sum(sizes[:-1])  # 1e-4 (1.5^20 - 1) / 0.5 = 0.665 s
+    assert grown == pytest.approx(1e-4 * (1.5**20 - 1) / 0.5, rel=1e-12)  # geometric sum, round-off only
+    assert schedule[-1][1] == int(np.ceil((17.0 - grown) / 0.25))  # the rest at dt_max
+
+
+def test_an_adaptive_estimate_counts_the_growing_steps():
+    """coupling.dt is only the first step of an adaptive run: the estimate counts the growth schedule."""
+    from cosim.estimate import adaptive_schedule
+
+    extra = ["coupling.adaptive=true", "coupling.dt=0.01", "coupling.dt_max=1.0", "time.end=3.0"]
+    scene = load_scene(SCENARIOS / "heat_diffusion_bar.toml", SHRUNK["heat_diffusion_bar.toml"] + extra)
+    run = build_run(scene)
+    coupler = build_coupler(scene, run)
+    estimate = estimate_cost(scene, run, coupler, probe=False)
+    expected = sum(n for _, n in adaptive_schedule(3.0, 0.01, 1.0, coupler.growth))
+    assert estimate.adaptive and estimate.macro_steps == expected < 300  # 300 = the count at the first step
+    assert f"at least {expected} macro steps (adaptive)" in estimate.line()
