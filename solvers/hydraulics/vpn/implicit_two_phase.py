@@ -42,7 +42,11 @@ iterate's densities without another EOS call, and a received temperature change 
 from its first-order pressure change (:mod:`.implicit_two_phase_state`); Newton starts from that
 state plus the last step's flow change scaled to this step, whose error is O(dt^2) where the
 old state's is O(dt), so that millisecond steps converge in one iteration
-(:mod:`.implicit_two_phase_predictor`). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
+(:mod:`.implicit_two_phase_predictor`); each pressure-system update is linearised on the
+upwind sides it predicts (the last step's first, recomputed if the update flips a channel's
+sides), since near equilibrium a first update flips ~1/4 of the channels and the old sides'
+linearisation then leaves a second iteration
+(:meth:`.implicit_two_phase_newton.TwoPhaseNewton._piece_update`). An update that would carry a liquid fraction past 0 or 1 goes halfway to the bound
 instead; an update that leaves the equations of state's domain (a gas at P <= 0) is halved, up
 to 30 times, and one that does not lower the residual's norm up to 6 times (a backtracking line
 search; then the best step tried is taken). Newton stops when every
@@ -133,6 +137,8 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         self.factorisations = 0  #: LU factorisations of the full Jacobian
         self.pressure_solves = 0  #: Newton updates from the pressure system
         self.krylov_solves = 0  #: full-Jacobian Newton updates by GMRES on the pressure preconditioner
+        #: pressure-system updates recomputed on the upwind sides an update predicted (:meth:`_piece_update`)
+        self.piece_relinearisations = 0
         self.steps = 0
         self.clipped_mass = 0.0  #: mass set to zero from residual-sized negative values [kg]
         self.pressure_factorisations = 0  #: LU factorisations of the pressure system
@@ -206,13 +212,15 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         start = self._starting_state(dt, V, T, x_old)
         shift = self._predictor.shift(dt, len(V)) if self.use_predictor else None
         predicted = None if shift is None else self._predicted_state(start[0], shift, V, T)
+        direction = self._predictor.direction(len(self._i)) if self.use_predictor else None
         try:
-            st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass, predicted or start)
+            st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, predicted or start,
+                                                                    direction)
         except StepFailed:
-            if predicted is None:
+            if predicted is None and direction is None:
                 raise
             self.predictor_fallbacks += 1  # the predicted start failed: from the unpredicted one
-            st, out, flux, face_flux, iterations = self._newton(dt, V, T, x_old, pore_mass, start)
+            st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
         # commit (nothing above changed the state)
         if self._reset_pending:
@@ -221,7 +229,8 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         self.liquid_mass, self.gas_mass = x_new[0::2].copy(), x_new[1::2].copy()
         self.volume = V
         self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = new_state
-        self._predictor.record(start[0], _interleave(st["P"], st["a"]), _interleave(self.pressure, self.liquid_fraction), dt)
+        self._predictor.record(start[0], _interleave(st["P"], st["a"]), _interleave(self.pressure, self.liquid_fraction), dt,
+                               up)
         self._accumulate("liquid", dt * flux[0], dt * face_flux[0])
         self._accumulate("gas", dt * flux[1], dt * face_flux[1])
         self._sum_t += dt

@@ -52,18 +52,20 @@ def _finite(x):
 
 
 @njit(cache=True, error_model="numpy")
-def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, g, dg, flux, dp, up, out, size):
+def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, direction, g, dg, flux, dp, up, out, size):
     r"""The channels' phase conductances ``g`` (2, C) [kg/(Pa s)], their slopes ``dg`` (2, 2, C)
     (``dg[k, 0]`` in the upwind pressure, ``dg[k, 1]`` in its fraction; only if ``with_slopes``),
     fluxes ``flux`` (2, C) [kg/s], ``dp`` = P_i − P_j [Pa], ``up`` (i upwind), and, added into
     ``out`` and ``size`` (2, V): each pore's net outflow [kg/s] and :math:`\sum G |P|` over its
     channels (:math:`|P|` the larger of the two ends' [Pa]; the round-off scale of the flux sum).
     Inputs per pore: pressure P, liquid fraction a, viscosities, densities ``rho`` (2, V) (0 for an
-    absent phase) and ``c2`` (2, V) = dP/drho [Pa m^3/kg] (inf where undefined)."""
+    absent phase) and ``c2`` (2, V) = dP/drho [Pa m^3/kg] (inf where undefined); per channel
+    ``direction`` (int8): 0 upwind by the sign of P_i - P_j, +1 i upwind, -1 j upwind (the flux
+    piece Newton linearises, :mod:`.implicit_two_phase_newton`)."""
     for c in range(i.size):
         p, q = i[c], j[c]
         d = P[p] - P[q]
-        forward = d >= 0.0
+        forward = d >= 0.0 if direction[c] == 0 else direction[c] > 0
         u = p if forward else q
         k_q, k_p, dk_q, dk_p = layer_conductances(h[c], b[c], L[c], a[u], mu_q[u], mu_p[u])
         g_q, g_p = rho[0, u] * k_q, rho[1, u] * k_p

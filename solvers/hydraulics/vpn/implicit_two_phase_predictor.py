@@ -37,7 +37,11 @@ steps take one iteration instead of 1.52 over the first 0.3 s. The limit: the pr
 that remains is not the :math:`O(\Delta t^2)` term (~1e-5 of :math:`d`) but the last iterate's own
 Newton error (~1e-2 of :math:`d`), which the inexact update leaves :math:`\propto \kappa`; so the
 first iterate's residual still grows with the pressure differences and reaches the tolerance
-after ~1 s of the 17 s cooling, where steps begin to take two iterations again. The converged
+after ~1 s of the 17 s cooling, where steps begin to take two iterations again. (Measured since:
+that residual is not the dropped upwind slopes' but the upwind sides that the first update flips
+on ~1/4 of the channels of the near-equilibrium network; linearised on the new sides,
+:meth:`.implicit_two_phase_newton.TwoPhaseNewton._piece_update`, with the last step's sides
+recorded here as the first guess, the steps take one iteration again.) The converged
 answer is the same to the tolerance (the convergence test does not depend on the start).
 
 When it is not used (the unpredicted start instead): before the first step, after a remesh, an
@@ -45,7 +49,8 @@ When it is not used (the unpredicted start instead): before the first step, afte
 ``MAX_RATIO`` times over the last one (the extrapolation then multiplies the last step's error by
 the ratio), when the predicted state leaves the equations of state's domain, and when Newton from
 it fails (the step is then retried from the unpredicted start before it is refused). The last
-change :math:`d^n` and :math:`\Delta t_n` are saved state (a restart continues bit-identically).
+change :math:`d^n`, :math:`\Delta t_n` and the last step's upwind sides are saved state (a restart
+continues bit-identically).
 """
 
 from __future__ import annotations
@@ -67,15 +72,25 @@ class StepPredictor:
         self.reset()
 
     def reset(self) -> None:
-        self.change, self.offset, self.dt = None, None, 0.0
+        self.change, self.offset, self.dt, self.upwind = None, None, 0.0, None
 
-    def record(self, y_start, y_iterate, y_state, dt: float) -> None:
+    def record(self, y_start, y_iterate, y_state, dt: float, upwind=None) -> None:
         """The step of ``dt`` [s] started at ``y_start``, converged at ``y_iterate`` and left the
-        state ``y_state`` (the split of its flux-form masses)."""
+        state ``y_state`` (the split of its flux-form masses); ``upwind``: its channels' upwind
+        sides at ``y_iterate`` (bool, i upwind)."""
         y_iterate = np.asarray(y_iterate, float)
         self.change = y_iterate - np.asarray(y_start, float)
         self.offset = y_iterate - np.asarray(y_state, float)
         self.dt = float(dt)
+        self.upwind = None if upwind is None else np.array(upwind, dtype=bool)
+
+    def direction(self, n_channels: int):
+        """The last step's upwind sides (bool per channel) for Newton's first linearisation
+        (:meth:`.implicit_two_phase_newton.TwoPhaseNewton._piece_update`), or None (none recorded,
+        or another channel count)."""
+        if self.upwind is None or len(self.upwind) != n_channels:
+            return None
+        return self.upwind
 
     def shift(self, dt: float, n: int):
         """What to add to the next step's unpredicted start for a step of ``dt`` [s] on ``n`` pores
@@ -86,7 +101,8 @@ class StepPredictor:
 
     def as_data(self) -> dict:
         return {"predictor_change": None if self.change is None else np.copy(self.change),
-                "predictor_offset": None if self.offset is None else np.copy(self.offset), "predictor_dt": self.dt}
+                "predictor_offset": None if self.offset is None else np.copy(self.offset), "predictor_dt": self.dt,
+                "predictor_upwind": None if self.upwind is None else np.copy(self.upwind)}
 
     def load(self, state) -> None:
         change, offset = state.get("predictor_change"), state.get("predictor_offset")
@@ -94,3 +110,5 @@ class StepPredictor:
             self.reset()
             return
         self.change, self.offset, self.dt = np.copy(change), np.copy(offset), float(state["predictor_dt"])
+        upwind = state.get("predictor_upwind")
+        self.upwind = None if upwind is None else np.array(upwind, dtype=bool)

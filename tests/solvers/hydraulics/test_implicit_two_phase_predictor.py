@@ -37,6 +37,10 @@ def _network(mesh, predictor):
     fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
     comp.initialize(mesh, fields)
     comp.use_predictor = predictor
+    # the predictor's own effect, on the plain pressure-system update (the linearisation on the new
+    # upwind sides, which removes the second iteration with the predictor, is
+    # test_implicit_two_phase_pieces.py's)
+    comp.piece_passes = 0
     return comp, fields
 
 
