@@ -191,7 +191,7 @@ def _jacobian_on_pattern(dt, n_pores, dmass, channels, boundary, rates, pattern)
 
 
 def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, R, reuse=None,
-                           pattern=None):
+                           pattern=None, rtol=None):
     r"""Newton update from the pressure system: the Jacobian without the derivatives of the upwind
     conductances (the terms :math:`(P_i - P_j)\, \partial G/\partial y`, which vanish as the pores
     equilibrate) and of the mass-flow faces' mixture, reduced to one equation per pore.
@@ -213,12 +213,14 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
 
     ``reuse``: a :class:`PressureFactor` of an earlier pressure matrix (an earlier iterate or step)
     to precondition GMRES on this one (:func:`solve_pressure_system`); None factorises afresh.
-    ``pattern``: the matrix's :class:`PressurePattern` (built if None). Returns the interleaved update (2V,) and the factor used (the given one or a new one).
+    ``pattern``: the matrix's :class:`PressurePattern` (built if None); ``rtol``: the reused
+    factorisation's GMRES stop (:func:`solve_pressure_system`; its default if None). Returns the
+    interleaved update (2V,) and the factor used (the given one or a new one).
     """
     pattern = PressurePattern(n_pores, channels["i"], channels["j"]) if pattern is None else pattern
     A, diagonal, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
     dP, factor = solve_pressure_system(A, w[0] * R[0::2] + w[1] * R[1::2], reuse, diagonal=diagonal,
-                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts))
+                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts), rtol=rtol)
     return _expanded(dt, n_pores, dP, R, dmass, channels, boundary, gas_ok), factor
 
 

@@ -18,7 +18,7 @@ from solvers.fluids import split_two_phase
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
 from .implicit_two_phase_kernels import channel_pass
-from .implicit_two_phase_pressure import _preconditioned_gmres
+from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
 __all__ = ["TwoPhaseNewton"]
@@ -33,6 +33,14 @@ _KRYLOV_ITERATIONS = 30
 #: Newton tolerance (what the next convergence test needs)
 _KRYLOV_FORCING = 1e-3
 _KRYLOV_FLOOR = 0.1
+#: the pressure-system update's GMRES stop on a reused LU (relative 2-norm of the scaled pressure
+#: system): _PRESSURE_FORCING of the tolerance over the current Newton norm (the update must take
+#: the residual from that norm to below the tolerance; a margin of 100 for the two norms' scales),
+#: at most _PRESSURE_RTOL_MAX (measured on the heat bar at 1e-3 s steps: 1e-8 keeps one iteration
+#: per step and the same answer to 0.003 Pa, one LU solve fewer per update than 1e-12), never below
+#: the solver's own REUSE_RTOL
+_PRESSURE_FORCING = 1e-2
+_PRESSURE_RTOL_MAX = 1e-8
 
 
 class TwoPhaseNewton:
@@ -180,7 +188,10 @@ class TwoPhaseNewton:
             if full:
                 delta, lu = self._newton_update(dt, n, st, pieces, R, lu, True, (row_scale, target))
             else:
-                delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction)
+                # the pressure solve's stop tied to the tolerance: the linear error it leaves, a
+                # fraction rtol of the update, may be 1/100 of the residual the step must reach
+                rtol = max(REUSE_RTOL, min(_PRESSURE_RTOL_MAX, _PRESSURE_FORCING * tol / norm))
+                delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction, rtol)
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
@@ -197,7 +208,7 @@ class TwoPhaseNewton:
     #: (:meth:`_piece_update`; 0: off, every update on the iterate's own sides)
     piece_passes = 2
 
-    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction):
+    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None):
         r"""The pressure-system Newton update (:meth:`_newton_update`) of the flux piece whose upwind
         sides are those of the new iterate, and those sides: ``(delta, direction)``.
 
@@ -227,11 +238,11 @@ class TwoPhaseNewton:
         on the right piece and no second solve is needed."""
         up = pieces[0]["up"]
         if self.piece_passes == 0:  # off: the iterate's own sides, as a plain pressure-system update
-            return self._newton_update(dt, n, st, pieces, R, None, False)[0], up
+            return self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)[0], up
         used = up if direction is None else direction
         if direction is not None and not np.array_equal(direction, up):
             R, pieces = self._piece_residual(dt, st, T, x_old, direction)
-        delta, _ = self._newton_update(dt, n, st, pieces, R, None, False)
+        delta, _ = self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)
         for _ in range(self.piece_passes):
             P_new = st["P"] - delta[0::2]
             natural = P_new[self._i] >= P_new[self._j]
@@ -240,7 +251,7 @@ class TwoPhaseNewton:
             self.piece_relinearisations += 1
             used = natural
             R, pieces = self._piece_residual(dt, st, T, x_old, used)
-            delta, _ = self._newton_update(dt, n, st, pieces, R, None, False)
+            delta, _ = self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)
         return delta, used
 
     def _piece_residual(self, dt, st, T, x_old, direction):
@@ -250,11 +261,12 @@ class TwoPhaseNewton:
         return _interleave(*st["m"]) - x_old + dt * out, pieces
 
 
-    def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None):
+    def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None, rtol=None):
         """The Newton update for the residual ``R``: with the full Jacobian (``full``: its LU ``lu``
         if given, else GMRES preconditioned by the pressure system (:meth:`_krylov_update`, with
         ``krylov`` = (row scale, target)), else its fresh LU, then reused) or the pressure-only
-        matrix of :func:`pressure_newton_update` (its factorisation kept for reuse). Returns
+        matrix of :func:`pressure_newton_update` (its factorisation kept for reuse; ``rtol`` its
+        GMRES stop on a reused factorisation, the solver's default if None). Returns
         ``(delta, lu)``."""
         try:
             if full:
@@ -272,7 +284,7 @@ class TwoPhaseNewton:
                 reuse = self._pressure_factor
                 delta, self._pressure_factor = pressure_newton_update(dt, n, st["rq"], st["rp"], st["dm"], pieces[0],
                                                                       pieces[1], R, reuse=reuse,
-                                                                      pattern=self._pressure_pattern())
+                                                                      pattern=self._pressure_pattern(), rtol=rtol)
                 self.pressure_solves += 1
                 self.pressure_factorisations += self._pressure_factor is not reuse
         except RuntimeError as err:  # an exactly singular matrix

@@ -73,12 +73,12 @@ REUSE_RTOL = 1e-12
 REUSE_MAX_ITERATIONS = 6
 
 
-def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=None):
+def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=None, rtol=None):
     r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
     earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
     :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
     right-preconditioned with the earlier LU, accepted at a relative residual below
-    :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
+    :data:`REUSE_RTOL` (or ``rtol`` if given) within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
     a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
     slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
     slowly varying state), so one factorisation serves many solves. ``diagonal`` (A's diagonal)
@@ -101,7 +101,7 @@ def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=N
             scaled = sparse.csc_matrix((data, A.indices, A.indptr), shape=A.shape)
             norm_a = float(np.bincount(columns, np.abs(data), A.shape[1]).max())  # ||D A D||_1
             apply_inverse = _coarse_corrected(A, reuse.lu.solve, parts)
-            y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, REUSE_RTOL,
+            y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, rtol or REUSE_RTOL,
                                       REUSE_MAX_ITERATIONS, norm_a)
             if y is not None:
                 return d * y, reuse
