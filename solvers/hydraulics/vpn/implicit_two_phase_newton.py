@@ -40,6 +40,9 @@ _KRYLOV_FLOOR = 0.1
 #: per step and the same answer to 0.003 Pa, one LU solve fewer per update than 1e-12), never below
 #: the solver's own REUSE_RTOL
 _PRESSURE_FORCING = 1e-2
+#: the share of the tolerance the channels an update flips may leave unlinearised (the rest for
+#: the smooth second-order remainder and the linear solve's error)
+_FLIP_SHARE = 0.3
 _PRESSURE_RTOL_MAX = 1e-8
 
 
@@ -122,7 +125,7 @@ class TwoPhaseNewton:
         face_flux[:, self._rate_faces] += flux_r
         pieces = None
         if jacobian:
-            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg},
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},
                       {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
                       {"vp": rv, "value": value, "mass": st["m"]})
         return out, flux, face_flux, size, pieces
@@ -191,7 +194,8 @@ class TwoPhaseNewton:
                 # the pressure solve's stop tied to the tolerance: the linear error it leaves, a
                 # fraction rtol of the update, may be 1/100 of the residual the step must reach
                 rtol = max(REUSE_RTOL, min(_PRESSURE_RTOL_MAX, _PRESSURE_FORCING * tol / norm))
-                delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction, rtol)
+                delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction, rtol,
+                                                      _FLIP_SHARE * tol / row_scale)
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
@@ -208,7 +212,7 @@ class TwoPhaseNewton:
     #: (:meth:`_piece_update`; 0: off, every update on the iterate's own sides)
     piece_passes = 2
 
-    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None):
+    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None, allowed=None):
         r"""The pressure-system Newton update (:meth:`_newton_update`) of the flux piece whose upwind
         sides are those of the new iterate, and those sides: ``(delta, direction)``.
 
@@ -235,7 +239,13 @@ class TwoPhaseNewton:
         direction, from the flips). On the new sides the remainder is the smooth second-order term,
         and the first iterate converges. The last step's converged sides are where the flow goes now
         (flow directions persist from step to step), so the first linearisation is usually already
-        on the right piece and no second solve is needed."""
+        on the right piece and no second solve is needed.
+
+        ``allowed`` (2V,) [kg]: the residual the flipped channels may leave per row; if their
+        error :math:`\Delta t\,(G(y_{u'}) - G(y_u))(P_i - P_j)^{new}`, evaluated at the iterate
+        (:meth:`_flip_error`, no re-linearisation), is within it everywhere, the update is kept
+        (early in a cooling most steps flip a few channels whose error is far below the
+        tolerance)."""
         up = pieces[0]["up"]
         if self.piece_passes == 0:  # off: the iterate's own sides, as a plain pressure-system update
             return self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)[0], up
@@ -248,11 +258,34 @@ class TwoPhaseNewton:
             natural = P_new[self._i] >= P_new[self._j]
             if np.array_equal(natural, used):
                 break
+            if allowed is not None and np.all(self._flip_error(dt, n, st, pieces, used, natural, P_new) <= allowed):
+                used = natural
+                break
             self.piece_relinearisations += 1
             used = natural
             R, pieces = self._piece_residual(dt, st, T, x_old, used)
             delta, _ = self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)
         return delta, used
+
+    def _flip_error(self, dt, n, st, pieces, used, natural, P_new):
+        r"""Per row (2V,) [kg], :math:`|\Delta t \sum_c \pm (G_k(y_{u'}) - G_k(y_u))(P_i - P_j)^{new}|`
+        over the channels whose upwind side ``natural`` at the updated pressures ``P_new`` is not the
+        side ``used`` by the linearisation: the residual those channels leave at the new iterate,
+        to first order (:meth:`_piece_update`); conductances at the iterate ``st``."""
+        f = np.flatnonzero(natural != used)
+        i, j = self._i[f], self._j[f]
+        new, old = np.where(natural[f], i, j), np.where(natural[f], j, i)
+        mu_q, mu_p = pieces[0]["mu"]
+        a, rho = st["a"], st["rho"]
+        h, b, L = self._h[f], self._b[f], self._L[f]
+        k_new = two_layer_conductances(h, b, L, a[new], mu_q[new], mu_p[new])
+        k_old = two_layer_conductances(h, b, L, a[old], mu_q[old], mu_p[old])
+        dp = P_new[i] - P_new[j]
+        error = np.empty(2 * n)
+        for k in (0, 1):
+            e = dt * (rho[k, new] * k_new[k] - rho[k, old] * k_old[k]) * dp
+            error[k::2] = np.bincount(i, e, n) - np.bincount(j, e, n)
+        return np.abs(error)
 
     def _piece_residual(self, dt, st, T, x_old, direction):
         """The residual and Jacobian pieces at the pore state ``st`` of the flux piece with upwind
