@@ -220,7 +220,7 @@ class TwoPhaseNewton:
         in y: the upwind pore u switches where :math:`P_i = P_j`. Newton linearises the piece of the
         sides ``direction`` (bool per channel, i upwind; the iterate's own if None): the residual and
         Jacobian of that piece at the iterate, :math:`R_d(y) = R(y) + \Delta t \sum_{c\,\text{switched}}
-        \pm (G_k(y_{u'}) - G_k(y_u))(P_i - P_j)` (no equation-of-state call: both pores' states are
+        \pm (G_k(y_{u'}) - G_k(y_u))(P_i - P_j)` (no density evaluation: both pores' states are
         known). If the update changes the sign of :math:`P_i - P_j` on a channel, the update is
         recomputed on the piece of the new signs (up to :attr:`piece_passes` times; until the signs
         no longer change). The convergence test always uses the true residual R, so the answer is
