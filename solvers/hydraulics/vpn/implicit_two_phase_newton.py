@@ -40,10 +40,10 @@ _KRYLOV_FLOOR = 0.1
 #: per step and the same answer to 0.003 Pa, one LU solve fewer per update than 1e-12), never below
 #: the solver's own REUSE_RTOL
 _PRESSURE_FORCING = 1e-2
+_PRESSURE_RTOL_MAX = 1e-8
 #: the share of the tolerance the channels an update flips may leave unlinearised (the rest for
 #: the smooth second-order remainder and the linear solve's error)
 _FLIP_SHARE = 0.3
-_PRESSURE_RTOL_MAX = 1e-8
 
 
 class TwoPhaseNewton:
@@ -292,7 +292,6 @@ class TwoPhaseNewton:
         sides ``direction`` (bool per channel, i upwind; :meth:`_piece_update`)."""
         out, _, _, _, pieces = self._fluxes(st, T, jacobian=True, direction=np.where(direction, 1, -1).astype(np.int8))
         return _interleave(*st["m"]) - x_old + dt * out, pieces
-
 
     def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None, rtol=None):
         """The Newton update for the residual ``R``: with the full Jacobian (``full``: its LU ``lu``
