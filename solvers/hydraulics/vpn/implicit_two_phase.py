@@ -164,7 +164,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         pattern = getattr(self, "_pattern", None)
         n = len(self.volume)
         if pattern is None or pattern.key != (n, self._i.tobytes(), self._j.tobytes()):
-            pattern = self._pattern = PressurePattern(n, self._i, self._j)
+            pattern = self._pattern = PressurePattern(n, self._i, self._j, self.options.pressure_solver)
         return pattern
 
     def _jacobian_pattern(self) -> JacobianPattern:

@@ -218,7 +218,8 @@ def pressure_newton_update(dt, n_pores, liquid_density, gas_density, dmass, chan
     pattern = PressurePattern(n_pores, channels["i"], channels["j"]) if pattern is None else pattern
     A, diagonal, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
     dP, factor = solve_pressure_system(A, w[0] * R[0::2] + w[1] * R[1::2], reuse, diagonal=diagonal,
-                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts))
+                                       columns=pattern.columns, parts=(pattern.n_parts, pattern.parts),
+                                       solver=pattern.solver)
     return _expanded(dt, n_pores, dP, R, dmass, channels, boundary, gas_ok), factor
 
 
@@ -231,7 +232,7 @@ def pressure_preconditioner(dt, n_pores, liquid_density, gas_density, dmass, cha
     ``(operator, factor used)``."""
     A, _, w, gas_ok = _reduced_matrix(dt, n_pores, liquid_density, gas_density, dmass, channels, boundary, pattern)
     if factor is None or factor.matrix.shape != A.shape:
-        factor = PressureFactor(A)
+        factor = PressureFactor(A, pattern.solver)
     solve = _coarse_corrected(A, factor.lu.solve, (pattern.n_parts, pattern.parts))
 
     def operator(r):

@@ -1,6 +1,8 @@
 r"""The pressure system of the fully implicit two-phase network: its fixed CSC pattern, the kept
-SuperLU factorisation, and the solve that reuses it (GMRES preconditioned by an earlier LU, with a
-coarse correction on the network's connected parts). The matrix and the Newton updates built on it:
+preconditioner (a single-precision nested-dissection LU or an AMG hierarchy,
+:mod:`.pressure_factors`, chosen by ``hydraulics.pressure_solver``), and the solve that reuses it
+(GMRES preconditioned by an earlier matrix's factor, with a coarse correction on the network's
+connected parts). The matrix and the Newton updates built on it:
 :mod:`.implicit_two_phase_algebra`; formulas: :mod:`.implicit_two_phase`.
 """
 
@@ -11,16 +13,21 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.sparse.linalg import splu
 
-__all__ = ["PressurePattern", "PressureFactor", "solve_pressure_system", "REUSE_RTOL", "REUSE_MAX_ITERATIONS"]
+from .pressure_factors import AmgHierarchy, OrderedLU, choose_solver
+
+__all__ = ["PressurePattern", "PressureFactor", "solve_pressure_system", "REUSE_RTOL", "REUSE_MAX_ITERATIONS",
+           "AMG_MAX_ITERATIONS"]
 
 
 class PressurePattern:
     """The CSC sparsity of the pressure matrix of a channel set (pores ``n``, channels ``i -> j``):
     where each entry of the assembly order (liquid i->j, j->i, gas i->j, j->i, then the diagonal)
     lands in the CSC data (duplicates, from both phases and parallel channels, are summed), so that
-    a matrix is assembled by one ``bincount`` with no sort."""
+    a matrix is assembled by one ``bincount`` with no sort. ``solver``: ``hydraulics.pressure_solver``,
+    the kind of :class:`PressureFactor` made for matrices of this pattern."""
 
-    def __init__(self, n, i, j):
+    def __init__(self, n, i, j, solver="auto"):
+        self.solver = solver
         i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
         diag = np.arange(n, dtype=np.int64)
         rows = np.concatenate([i, j, i, j, diag])
@@ -42,18 +49,35 @@ class PressurePattern:
 
 
 class PressureFactor:
-    """A SuperLU factorisation of a pressure matrix, with the matrix it was made from (kept so that a
-    saved state can rebuild the identical factorisation: splu is deterministic)."""
+    """An approximate inverse of a pressure matrix, ``lu.solve(v)``, kept as the preconditioner of
+    later solves, with the matrix it was made from (kept so that a saved state can rebuild the
+    identical factor: the ordering, SuperLU and pyamg are deterministic). ``solver``: the value of
+    ``hydraulics.pressure_solver`` (:func:`.pressure_factors.choose_solver`): a single-precision
+    nested-dissection LU (:class:`.pressure_factors.OrderedLU`) or an AMG hierarchy
+    (:class:`.pressure_factors.AmgHierarchy`); ``exact``: a double-precision LU in SuperLU's
+    symmetric minimum-degree order, whose solve is a direct one (the last resort of
+    :func:`solve_pressure_system`)."""
 
-    def __init__(self, matrix):
+    def __init__(self, matrix, solver="auto", exact=False):
         self.matrix = matrix.tocsc()
-        # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
-        # keeps the fill low, as for the single-phase network
-        self.lu = splu(self.matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1, options={"SymmetricMode": True})
+        self.solver = choose_solver(solver, self.matrix.shape[0])
+        self.exact = bool(exact)
+        if self.exact:
+            # nearly symmetric (row weights 1/rho of each pore): a symmetric minimum-degree ordering
+            # keeps the fill low, as for the single-phase network
+            self.lu = splu(self.matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.1,
+                           options={"SymmetricMode": True})
+        elif self.solver == "amg":
+            self.lu = AmgHierarchy(self.matrix)
+        else:
+            self.lu = OrderedLU(self.matrix)
+        #: GMRES iterations on this preconditioner before a fresh one is made
+        self.max_iterations = AMG_MAX_ITERATIONS if self.solver == "amg" and not self.exact else REUSE_MAX_ITERATIONS
 
     def as_data(self) -> dict:
         m = self.matrix
-        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
+        return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0],
+                "solver": self.solver, "exact": self.exact}
 
     @classmethod
     def from_data(cls, data):
@@ -61,61 +85,83 @@ class PressureFactor:
             return None
         n = int(data["n"])
         return cls(sparse.csc_matrix((np.array(data["data"]), np.array(data["indices"]), np.array(data["indptr"])),
-                                     shape=(n, n)))
+                                     shape=(n, n)), str(data.get("solver", "auto")), bool(data.get("exact", False)))
 
 
-#: GMRES stop on a reused factorisation: relative 2-norm residual of the Jacobi-scaled pressure
+#: GMRES stop on a kept preconditioner: relative 2-norm residual of the Jacobi-scaled pressure
 #: system. The Newton residual is always exact, so this sets only how much of the Newton update is
 #: lost (a fraction 1e-12 of it: far below the Newton tolerance 1e-10 of the pores' masses)
 REUSE_RTOL = 1e-12
-#: GMRES iterations on a reused factorisation before a fresh one is cheaper (a solve costs ~1/10
+#: GMRES iterations on a kept LU before a fresh one is cheaper (a solve costs ~1/10
 #: of a factorisation on the packing meshes)
 REUSE_MAX_ITERATIONS = 6
+#: GMRES iterations on a kept AMG hierarchy (one V-cycle each; 15-23 reach 1e-12 on the closed
+#: boxes at 1e-3 s, :mod:`.pressure_factors`) before a new hierarchy is built
+AMG_MAX_ITERATIONS = 40
 
 
-def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=None):
-    r"""Solve :math:`A x = b`: with ``reuse`` (a :class:`PressureFactor` of the same shape, of an
-    earlier matrix) by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
+def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=None, solver="auto"):
+    r"""Solve :math:`A x = b` by GMRES on the Jacobi-scaled system :math:`(D A D)(D^{-1} x) = D b`,
     :math:`D = |\mathrm{diag} A|^{-1/2}` (every pore's row alike, whatever its size and stiffness),
-    right-preconditioned with the earlier LU, accepted at a relative residual below
-    :data:`REUSE_RTOL` within :data:`REUSE_MAX_ITERATIONS` iterations; else (or without ``reuse``) by
-    a fresh factorisation of A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
+    right-preconditioned by ``reuse`` (a :class:`PressureFactor` of the same shape, of an earlier
+    matrix), accepted at a relative residual below :data:`REUSE_RTOL` (or the round-off floor)
+    within the factor's ``max_iterations``; else (or without ``reuse``) by GMRES on a fresh
+    :class:`PressureFactor` of A (``solver``: ``hydraulics.pressure_solver``); if that too fails,
+    by a fresh double-precision LU's direct solve. Every accepted GMRES solution's residual is
+    recomputed from A. Returns ``(x, factor)``, the factor used. The pressure matrix changes
     slowly between Newton iterates and between steps (the upwind conductances and capacitances of a
-    slowly varying state), so one factorisation serves many solves. ``diagonal`` (A's diagonal)
+    slowly varying state), so one factor serves many solves. ``diagonal`` (A's diagonal)
     and ``columns`` (the column of every stored entry) save recomputing them if known.
 
-    ``parts`` = ``(count, part of every pore)``, the network's connected parts: the reused LU is
-    then followed by a coarse correction on them, :math:`z \leftarrow z + P A_c^{-1} P^T (v - A z)`
+    ``parts`` = ``(count, part of every pore)``, the network's connected parts: the preconditioner
+    is then followed by a coarse correction on them, :math:`z \leftarrow z + P A_c^{-1} P^T (v - A z)`
     with P the parts' indicator vectors and :math:`A_c = P^T A P` (diagonal, since parts do not
     couple: each part's sum of entries, its capacitance plus its held faces' conductances). A closed
     part at long steps is a Laplacian regularised only by its pores' capacitances, so its mean
     pressure responds to the smallest change of the matrix (measured on a closed 13,182-pore box at
     1 s steps: the last step's LU alone misses the solution by 2.7e4 times its size, and GMRES on
     it does not converge in 30 iterations; with the correction it converges in 4)."""
-    if reuse is not None and reuse.matrix.shape == A.shape:
-        with np.errstate(divide="ignore"):
-            d = 1.0 / np.sqrt(np.abs(A.diagonal() if diagonal is None else diagonal))
-        if np.all(np.isfinite(d)):
-            columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr)) if columns is None else columns
-            data = A.data * d[A.indices] * d[columns]
-            scaled = sparse.csc_matrix((data, A.indices, A.indptr), shape=A.shape)
-            norm_a = float(np.bincount(columns, np.abs(data), A.shape[1]).max())  # ||D A D||_1
-            apply_inverse = _coarse_corrected(A, reuse.lu.solve, parts)
+    with np.errstate(divide="ignore"):
+        d = 1.0 / np.sqrt(np.abs(A.diagonal() if diagonal is None else diagonal))
+    if np.all(np.isfinite(d)):
+        columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr)) if columns is None else columns
+        data = A.data * d[A.indices] * d[columns]
+        scaled = sparse.csc_matrix((data, A.indices, A.indptr), shape=A.shape)
+        norm_a = float(np.bincount(columns, np.abs(data), A.shape[1]).max())  # ||D A D||_1
+        coarse = _coarse_entries(A, parts)
+
+        def attempt(factor):
+            apply_inverse = _coarse_corrected(A, factor.lu.solve, parts, coarse)
             y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, REUSE_RTOL,
-                                      REUSE_MAX_ITERATIONS, norm_a)
-            if y is not None:
-                return d * y, reuse
-    factor = PressureFactor(A)
+                                      factor.max_iterations, norm_a)
+            return None if y is None else d * y
+
+        candidates = [reuse] if reuse is not None and reuse.matrix.shape == A.shape else []
+        for factor in candidates + [None]:
+            factor = PressureFactor(A, solver) if factor is None else factor
+            x = attempt(factor)
+            if x is not None:
+                return x, factor
+    factor = PressureFactor(A, solver, exact=True)
     return factor.lu.solve(b), factor
 
 
-def _coarse_corrected(A, solve, parts):
-    """``solve`` followed by the parts' coarse correction (:func:`solve_pressure_system`); ``solve``
-    itself when ``parts`` is None or a part's coarse entry is not positive and finite."""
+def _coarse_entries(A, parts):
+    """Each part's sum of A's entries (:func:`solve_pressure_system`), or None without ``parts``."""
+    if parts is None:
+        return None
+    count, part = parts
+    return np.bincount(part, A @ np.ones(A.shape[0]), count)
+
+
+def _coarse_corrected(A, solve, parts, coarse=None):
+    """``solve`` followed by the parts' coarse correction (:func:`solve_pressure_system`; ``coarse``:
+    the parts' entries, computed if None); ``solve`` itself when ``parts`` is None or a part's coarse
+    entry is not positive and finite."""
     if parts is None:
         return solve
     count, part = parts
-    coarse = np.bincount(part[A.indices], A.data, count)
+    coarse = _coarse_entries(A, parts) if coarse is None else coarse
     if not np.all(np.isfinite(coarse) & (coarse > 0.0)):
         return solve
 

@@ -132,6 +132,8 @@ class VpnOptions(_Strict):
     # implicit backend only
     newton_tolerance: float = Field(1e-10, gt=0, lt=1, description="vpn_implicit: Newton stop, |mass residual| / pore mass [-]")
     max_newton_iterations: int = Field(50, ge=2, le=10_000, description="vpn_implicit: Newton iterations per step before giving up")
+    pressure_solver: Literal["lu", "amg", "auto"] = Field(
+        "auto", description="vpn_implicit, two phases: preconditioner of the pressure solves (auto: LU below 500,000 pores)")
 
     def pressure_boundaries(self):
         return [(tag, bc) for tag, bc in self.boundary.items() if bc.kind == "pressure"]

@@ -46,7 +46,7 @@ def test_reused_factorisation_gives_the_direct_solution():
     old = PressureFactor(A)
     x, used = solve_pressure_system(A_next, b, reuse=old)
     assert used is old  # no new factorisation
-    direct = PressureFactor(A_next).lu.solve(b)
+    direct = PressureFactor(A_next, exact=True).lu.solve(b)  # the double-precision LU's direct solve
     d = 1.0 / np.sqrt(A_next.diagonal())
     # the scaled residual the GMRES stops at (REUSE_RTOL 1e-12), against the direct solve's
     scaled = lambda v: np.linalg.norm(d * (b - A_next @ v)) / np.linalg.norm(d * b)  # noqa: E731
