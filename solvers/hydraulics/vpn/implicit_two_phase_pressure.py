@@ -131,10 +131,12 @@ def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=N
         coarse = _coarse_entries(A, parts)
 
         def attempt(factor):
-            apply_inverse = _coarse_corrected(A, factor.lu.solve, parts, coarse)
-            y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, REUSE_RTOL,
-                                      factor.max_iterations, norm_a)
-            return None if y is None else d * y
+            for apply_inverse in _preconditioners(A, factor, parts, coarse):
+                y = _preconditioned_gmres(scaled, d * b, lambda v: apply_inverse(v / d) / d, REUSE_RTOL,
+                                          factor.max_iterations, norm_a)
+                if y is not None:
+                    return d * y
+            return None
 
         candidates = [reuse] if reuse is not None and reuse.matrix.shape == A.shape else []
         for factor in candidates + [None]:
@@ -144,6 +146,36 @@ def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=N
                 return x, factor
     factor = PressureFactor(A, solver, exact=True)
     return factor.lu.solve(b), factor
+
+
+def _preconditioners(A, factor, parts, coarse):
+    """The preconditioners GMRES tries with ``factor``, in order. An LU: its solve followed by the
+    parts' coarse correction (:func:`_coarse_corrected`). An AMG V-cycle: alone, then between two
+    coarse corrections (:func:`_coarse_wrapped`). Measured on a closed 1,296-pore box (§4 state): at
+    1 s steps a coarse correction after the V-cycle stalls GMRES (40 iterations, against 22 for the
+    V-cycle alone: the cycle's own coarsest level already holds the constant vectors, and the row
+    sums, the parts' capacitances, vary by 25% between pores), while a Newton residual at the
+    round-off level, whose solution is mostly a part's pressure level, needs the correction first
+    (6-10 iterations; the V-cycle alone gives up at the first)."""
+    if parts is None or isinstance(factor.lu, OrderedLU) or factor.exact:
+        return [_coarse_corrected(A, factor.lu.solve, parts, coarse)]
+    return [factor.lu.solve, _coarse_wrapped(A, factor.lu.solve, parts, coarse)]
+
+
+def _coarse_wrapped(A, solve, parts, coarse):
+    """The parts' coarse correction, then ``solve`` on the remaining residual, then the correction
+    again (a symmetric two-level preconditioner); ``solve`` itself when a coarse entry is not
+    positive and finite."""
+    count, part = parts
+    if not np.all(np.isfinite(coarse) & (coarse > 0.0)):
+        return solve
+
+    def wrapped(v):
+        z = (np.bincount(part, v, count) / coarse)[part]
+        z = z + solve(v - A @ z)
+        return z + (np.bincount(part, v - A @ z, count) / coarse)[part]
+
+    return wrapped
 
 
 def _coarse_entries(A, parts):

@@ -14,9 +14,10 @@ the matrix they were made from, and apply :math:`v \mapsto D\, S^{-1}_\approx (D
   the part's constant vector, which alone the caller's coarse correction takes out); so ``precision``
   defaults to float64.
 * :class:`AmgHierarchy`: a pyamg smoothed-aggregation hierarchy of S (constant near-null space), one
-  V-cycle per application. Measured on the same matrices: 15-23 V-cycles (10.8 ms each at 55,566
-  pores) to a relative residual 1e-8-1e-12, against 2-3 solves of the LU above; so it pays only
-  where an LU cannot be stored (:func:`choose_solver`).
+  V-cycle per application. Measured on the same matrices (symmetric smoothed aggregation as CG
+  preconditioner): 15-23 V-cycles (10.8 ms each at 55,566 pores) to a relative residual
+  1e-8-1e-12, against 2-3 solves of the LU above; so it pays only where an LU cannot be stored
+  (:func:`choose_solver`).
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ class OrderedLU:
 
 class AmgHierarchy:
     """``solve(v)`` ~ :math:`A^{-1} v` by one V-cycle of a pyamg smoothed-aggregation hierarchy of the
-    Jacobi-scaled A (module docstring): symmetric Gauss-Seidel smoothing, the constant vector as near
+    Jacobi-scaled A (module docstring), pyamg's nonsymmetric defaults, the constant vector as near
     null space (a closed part's pressure level)."""
 
     def __init__(self, matrix):
@@ -124,8 +125,9 @@ class AmgHierarchy:
         self.d, scaled = jacobi_scale(matrix)
         if self.d is None:
             raise ValueError("hydraulics.pressure_solver = 'amg' needs a pressure matrix with a nonzero diagonal")
-        symmetric = (0.5 * (scaled + scaled.T)).tocsr()  # the row weights 1/rho make A slightly unsymmetric
-        self.hierarchy = pyamg.smoothed_aggregation_solver(symmetric, symmetry="symmetric", max_coarse=500)
+        # the row weights 1/rho make A slightly unsymmetric; its symmetric part would not do: in a
+        # closed part at long steps that asymmetry is of the order of the smallest eigenvalue
+        self.hierarchy = pyamg.smoothed_aggregation_solver(scaled.tocsr(), symmetry="nonsymmetric", max_coarse=500)
         self._cycle = self.hierarchy.aspreconditioner(cycle="V")
 
     def solve(self, v):
