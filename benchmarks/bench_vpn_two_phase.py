@@ -18,7 +18,8 @@ difference at the end from the run with the smallest step of the same duration. 
 holds liquid at P [Pa] on zmin and 0.1 MPa on zmax (the faces' fluid at 323.16 K), so liquid
 flows into the parts of the network that touch zmin. ``--no-predictor`` starts every Newton from the
 old masses' state instead of the predicted one (:mod:`solvers.hydraulics.vpn.implicit_two_phase_predictor`);
-``--save-pressure STEM`` writes each run's final pore pressures to ``STEM_<end>_<dt>.npy`` (to compare
+``--pressure-solver lu|amg|auto`` sets ``hydraulics.pressure_solver`` (the pressure solves'
+preconditioner, :mod:`solvers.hydraulics.vpn.pressure_factors`); ``--save-pressure STEM`` writes each run's final pore pressures to ``STEM_<end>_<dt>.npy`` (to compare
 two runs: ``--compare A.npy B.npy`` prints their largest difference).
 """
 
@@ -60,11 +61,12 @@ def cooled_temperature(mesh, t):
     return T0 - COOLING * (t / DURATION) * (2.0 * (z - mesh.box[0][2]) / lz - 1.0) ** 2
 
 
-def make(mesh, gamma=1.0, inflow=None, predictor=True):
+def make(mesh, gamma=1.0, inflow=None, predictor=True, pressure_solver="auto"):
     boundary = {} if inflow is None else {"zmin": {"kind": "pressure", "value": inflow, "liquid_fraction": 1.0},
                                           "zmax": {"kind": "pressure", "value": 1e5}}
     comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
-                                "gamma": gamma, "read_temperature": True, "boundary": boundary})
+                                "gamma": gamma, "read_temperature": True, "boundary": boundary,
+                                "pressure_solver": pressure_solver})
     fields = FieldStore(mesh.entity_sizes())
     fields.set_size("particle", max(int(mesh.cell_particle.max()) + 1, 0))
     fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
@@ -74,8 +76,8 @@ def make(mesh, gamma=1.0, inflow=None, predictor=True):
     return comp, fields
 
 
-def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress=0):
-    comp, fields = make(mesh, gamma, inflow, predictor)
+def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress=0, pressure_solver="auto"):
+    comp, fields = make(mesh, gamma, inflow, predictor, pressure_solver)
     previous = comp.total_masses()
     drift = [0.0, 0.0]
     iterations = []
@@ -116,6 +118,8 @@ def main():
                         help="an all-fluid structured box of about this many pores instead of the heat bar")
     parser.add_argument("--no-predictor", action="store_true", help="Newton from the old state, not the predictor")
     parser.add_argument("--save-pressure", default=None, help="save each run's final pressures to STEM_<end>_<dt>.npy")
+    parser.add_argument("--pressure-solver", default="auto", choices=["lu", "amg", "auto"],
+                        help="hydraulics.pressure_solver: the pressure solves' preconditioner")
     parser.add_argument("--progress", type=int, default=0, help="print CPU time and iterations every N steps")
     parser.add_argument("--compare", nargs=2, default=None, help="print the largest difference of two saved pressures")
     args = parser.parse_args()
@@ -128,14 +132,15 @@ def main():
     what = "heat bar packing mesh" if args.pores is None else "all-fluid box"
     print(f"{what}: {mesh.n_vp} pores, {mesh.n_channels} channels, built in {time.perf_counter() - wall:.1f} s")
     print(f"80% water, 20% air, 0.1 MPa, gamma = {args.gamma:g}; ends cooled 40 K in 17 s; "
-          f"predictor {'off' if args.no_predictor else 'on'}"
+          f"predictor {'off' if args.no_predictor else 'on'}; pressure solver {args.pressure_solver}"
           + ("" if args.inflow is None else f"; liquid held at {args.inflow:g} Pa on zmin, 0.1 MPa on zmax"))
     print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'CPU [s]':>9}{'CPU ms/step':>12}{'later ms/step':>14}"
           f"{'Newton mean':>12}{'max':>5}{'LU p':>6}{'LU':>5}"
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
-        runs = [(dt, run(mesh, dt, end, args.gamma, args.inflow, not args.no_predictor, args.progress)) for dt in steps]
+        runs = [(dt, run(mesh, dt, end, args.gamma, args.inflow, not args.no_predictor, args.progress, args.pressure_solver))
+                for dt in steps]
         if args.save_pressure:
             for dt, r in runs:
                 np.save(f"{args.save_pressure}_{end:g}_{dt:g}.npy", r["comp"].pressure)
