@@ -11,15 +11,14 @@ linear in the new pressures) and :math:`g_b` of the pressure-held boundary faces
 
 Newton on the equation of state: the Jacobian is :math:`J = \mathrm{diag}(V^{n+1}/\partial_\rho P)
 + \Delta t\, \mathcal{L}(g)` with :math:`\mathcal{L}` the weighted graph Laplacian. ``J`` is
-assembled at the start of the step's iterate and kept as the Newton matrix over the step's
-iterations (the residual is always exact, so a kept ``J`` only slows convergence; it is assembled
-again at the iterate when an iteration fails to halve the residual). Its linear solves are those of
-the thermal steps (:class:`solvers.thermal.linear_solvers.SparseSolver`, direct): a sparse LU in a
-nested-dissection order of the pore centroids, kept across steps; a Newton matrix within 5% of the
-factorised one (a moved mesh changes the conductances and volumes by far less per DEM step) is
-solved by iterative refinement with the kept factors to a relative residual of 1e-13, refactorised
-when that does not converge or takes more than 8 refinements; every solution residual-checked (a
-fresh LU's to 1e-3 only: it is a Newton direction, and the Newton residual is exact). Newton
+assembled at the start of the step's iterate (on the channel set's fixed pattern, one ``bincount``)
+and kept as the Newton matrix over the step's iterations (the residual is always exact, so a kept
+``J`` only slows convergence; it is assembled again at the iterate when an iteration fails to halve
+the residual). Its linear solves (:mod:`.newton_lu`): one sparse LU (symmetric minimum-degree
+order, diagonal pivots), kept across iterations and steps with its Jacobi scaling; a later Newton matrix
+(a new step's, or a moved mesh's) is solved by iterative refinement with the kept factors in their
+scaling, to a relative residual of 1e-13 or the round-off floor of a backward-stable solve, and
+refactorised when that does not converge or took more than 8 refinements. Newton
 stops when the mass residual is below ``newton_tolerance`` of the pore's mass (or, if larger, the
 round-off of its flux sum, 100 ulps of :math:`\Delta t \sum_f |M_f|`; the residual is summed from
 the fluxes, differences first), or the pressure update below ``newton_tolerance`` of the largest
@@ -76,12 +75,11 @@ from scipy.sparse.csgraph import connected_components
 
 from cosim.component import StepFailed
 
-from solvers.thermal.linear_solvers import SparseSolver
-
 from .channel_flow import cubic_law_conductance
 from .channels import FACE
 from .component import VirtualPoreNetwork
 from .implicit_system import StepSystem
+from .newton_lu import NewtonLU, NewtonPattern
 from .two_level import two_level_solve
 
 log = logging.getLogger(__name__)
@@ -95,14 +93,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if phases not in ("liquid", "gas"):
             raise ValueError(f"hydraulics.vpn_implicit is single phase; phases = {phases!r}")
         super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
-        self._solver = SparseSolver("direct", "hydraulics.vpn_implicit")
-        # the Newton matrix's LU costs ~45 of its solves (measured: 0.36 s against 8 ms at 23,794 pores),
-        # and a network moved by one DEM step needs ~5 refinements to 1e-13: refactorise only past 8
-        self._solver.refactor_after = 8
-        # a fresh LU's solve is a Newton direction: the residual is exact and the line search checks it, so a
-        # network with contact channels 1e12 times weaker than its face channels (LU residuals up to 2.5e-6
-        # measured on the advection bar) still converges; a singular matrix fails in the line search
-        self._solver.accept_rtol = 1e-3
+        self._solver = NewtonLU()  #: the kept factors of the Newton matrix (.newton_lu)
+        self._pattern = None  #: the Newton matrix's pattern (.newton_lu.NewtonPattern) of the channel set
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
         self._parts_key = None
@@ -140,6 +132,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         """Sparse LU factorisations of the Newton matrix made so far (for tests and benchmarks)."""
         return self._solver.factorizations
 
+    def _newton_pattern(self) -> NewtonPattern:
+        pattern = self._pattern
+        if pattern is None or pattern.key != (len(self.volume), self._i.tobytes(), self._j.tobytes()):
+            pattern = self._pattern = NewtonPattern(len(self.volume), self._i, self._j)
+        return pattern
+
     def _parts(self):
         """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
         ``(label (V,), count)``, recomputed only when the set of open channels changes."""
@@ -153,11 +151,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         return self._part_label, self._part_count
 
     def _laplacian(self, g, gb):
+        """The weighted graph Laplacian L(g) as ``(off (C,), diagonal (V,))``: -g at (i, j) and (j, i)
+        of every channel, the sum of the pore's channel and held-face conductances on the diagonal."""
         n, i, j = len(self.volume), self._i, self._j
-        diag = np.bincount(i, g, n) + np.bincount(j, g, n) + np.bincount(self._held_vp, gb, n)
-        rows = np.concatenate([i, j, np.arange(n)])
-        cols = np.concatenate([j, i, np.arange(n)])
-        return sparse.csc_matrix((np.concatenate([-g, -g, diag]), (rows, cols)), shape=(n, n))
+        return -g, np.bincount(i, g, n) + np.bincount(j, g, n) + np.bincount(self._held_vp, gb, n)
 
     def _inflow(self):
         """Prescribed mass inflow per pore [kg/s] (single phase: all of a mass-flow face's rate)."""
@@ -204,7 +201,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         solver's kept factors, which :meth:`step` rewinds on failure)."""
         system = self._assemble(dt)
         L = None  # the weighted Laplacian, assembled only when a Newton matrix needs it
-        matrix = None  # the Newton matrix (Jacobi-scaled) and its scale, assembled at an iterate
+        matrix = None  # the Newton matrix, assembled at an iterate
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
         tol = self.options.newton_tolerance
@@ -220,8 +217,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 L = self._laplacian(system.g, system.gb) if L is None else L
                 matrix = self._newton_matrix(system.V_new, P, dt, L)
                 fresh = True
-            scaled, d = matrix
-            delta = d * self._solver.solve(scaled, d * R, np.zeros_like(R))
+            delta = self._solver.solve(matrix, R, self._newton_pattern())
             found = self._line_search(system, P, delta, norm, tol * p_scale)
             if found is None:
                 if not fresh:  # retry with the exact Jacobian of this iterate
@@ -263,21 +259,14 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         return None
 
     def _newton_matrix(self, V_new, P, dt, L):
-        """The Newton matrix J = diag(V / (dP/drho)) + dt L at the pressures ``P``, symmetrically
-        Jacobi-scaled: ``(D J D, d)`` with D = diag(d), d = diag(J)^-1/2 (unit diagonal, so that the
-        LU's pivots compare pores of any size and stiffness alike, and the relative change that
-        decides the reuse of the kept factors weighs every pore alike)."""
+        """The Newton matrix J = diag(V / (dP/drho)) + dt L at the pressures ``P`` (CSR on the channel
+        set's pattern; ``L`` as :meth:`_laplacian` gives it)."""
         model, T = self._model, self.temperature
-        rho = model.density(P, T)
-        J = sparse.diags(V_new / model.dpressure_ddensity(rho, T), format="csc") + dt * L
-        d = 1.0 / np.sqrt(J.diagonal())
-        if not np.all(np.isfinite(d)):
+        off, diagonal = L
+        diagonal = V_new / model.dpressure_ddensity(model.density(P, T), T) + dt * diagonal
+        if not np.all(np.isfinite(diagonal) & (diagonal > 0.0)):
             raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
-        D = sparse.diags(d, format="csc")
-        if getattr(self, "_ordered_on", None) is not self.mesh:  # the LU's order: nested dissection of the pores
-            self._solver.set_points(self.mesh.centroids[self.mesh.fluid_cells])
-            self._ordered_on = self.mesh
-        return (D @ J @ D).tocsr(), d
+        return self._newton_pattern().matrix(dt * off, diagonal)
 
     def _commit(self, dt, P, g, gb, V_new, inflow) -> None:
         """Masses from the Newton pressures, corrected per connected part (module docstring), and
@@ -329,13 +318,13 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
     def save_state(self) -> object:
         # the matrix of the kept factorisation: later Newton matrices are solved by refinement with it,
         # so a restored network must go on with the same factors to step bit-identically
-        return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._solver.reference_state()}
+        return super().save_state() | {"boundary_outflow": self.boundary_outflow, "lu": self._solver.state()}
 
     def restore_state(self, state) -> None:
         super().restore_state(state)
         self.boundary_outflow = state["boundary_outflow"]
         lu = state.get("lu")
-        self._solver.restore_reference(lu if isinstance(lu, dict) and "amg" in lu else None)  # (or a former layout)
+        self._solver.restore(lu if isinstance(lu, dict) and "scale" in lu else None)  # (a former layout: none kept)
 
     def solve_steady(self, max_iterations: int | None = None, tolerance: float | None = None) -> int:
         """Set the pores to the steady state under the boundary conditions; returns the Picard iterations.

@@ -2,7 +2,7 @@
 
 Expected values: the same step solved with a fresh factorisation of the moved network's Newton
 matrix (the reference: scipy SuperLU of that matrix itself); refinement with the kept factors goes
-to a relative residual of 1e-13 (solvers.thermal.linear_solvers.REFINE_RTOL), so both agree to
+to a relative residual of 1e-13 (solvers.hydraulics.vpn.newton_lu.REFINE_RTOL), so both agree to
 round-off of the pressures.
 """
 
@@ -11,7 +11,7 @@ import numpy as np
 from cosim.fields import FieldStore
 from cosim.mesh import SharedMesh
 from solvers.hydraulics import create_vpn_implicit
-from solvers.thermal.linear_solvers import SparseSolver
+from solvers.hydraulics.vpn.newton_lu import NewtonLU
 
 BOX = [[0, 0, 0], [4e-3, 2e-3, 2e-3]]
 OPTIONS = {"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"},
@@ -33,8 +33,7 @@ def moved_network(shift: float, fresh_after: int | None = None, steps: int = 6):
         fields["cell.volume_rate"] = mesh.move_nodes(mesh.nodes + shift * direction, DT)
         comp.receive(fields)
         if k == fresh_after:
-            comp._solver = SparseSolver("direct", "hydraulics.vpn_implicit")
-            comp._solver.refactor_after = 8
+            comp._solver = NewtonLU()
         comp.step(DT)
     return comp
 

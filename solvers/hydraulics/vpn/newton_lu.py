@@ -1,0 +1,222 @@
+r"""The linear solves of the single-phase implicit VPN's Newton iterations (:mod:`.implicit`): one
+sparse LU of the Newton matrix, kept across iterations and steps together with its Jacobi scaling.
+
+The Newton matrix :math:`J = \mathrm{diag}(V/\partial_\rho P) + \Delta t\,\mathcal{L}(g)` (symmetric
+positive definite, fixed pattern per channel set, :class:`NewtonPattern`) is factorised as
+:math:`D J D`, :math:`D = \mathrm{diag}(J)^{-1/2}` (unit diagonal: the pivots compare pores of any
+size and stiffness alike), by scipy's SuperLU in its symmetric minimum-degree order of
+:math:`B + B^T` with diagonal pivots (fill 2.8e5 and 0.5 ms per solve on the advection bar's 7,234
+pores, 9.4e5 and 1.2 ms on the coupled benchmark's 6,511; the geometric nested dissection of the
+thermal steps, :mod:`solvers.thermal.ordering`, gives 7.1e5 / 1.3 ms and 1.5e6 / 3.4 ms on these
+pore graphs, whose contact channels join pores across the cells). A later Newton
+matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
+**in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
+:math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
+rate :math:`\|I - (DJD)^{-1} D J' D\|`.
+
+**Why the scaling is kept with the factors.** Scaling every Newton matrix by its own diagonal,
+:math:`D' J' D'`, makes the kept factors solve a matrix that differs from theirs by the similarity
+:math:`S = D' D^{-1}` as well as by the change of :math:`J`: on the advection bar (7,234 pores, contact
+channels up to 1e12 times weaker than face channels, :math:`\mathrm{cond}(DJD) \approx 10^{13}`) the
+diagonal moves by up to 0.3% per 1 s step (the pore water's compressibility with its temperature)
+while the Frobenius change of the scaled matrix is 7e-5, and :math:`\|(DJD)^{-1}(D'J'D') - I\| \approx
+3.2`: the refinement diverged at every step and every step was factorised afresh (measured: 100
+LUs in 100 steps, one refined solve). In the kept scaling the same matrices refine at a rate of
+~5e-3 per step (5-6 steps to 1e-13).
+
+**Stopping.** The refinement stops at a relative residual :math:`|c - By| \le` :data:`REFINE_RTOL`
+:math:`|c|`, or at the round-off floor of any backward-stable solve, 64 ulps of
+:math:`\|B\|_1 \|y\| + \|c\|` (the normwise backward error; the floor of the two-phase pressure
+system's GMRES too): an ill-conditioned network (weak contact channels, closed parts at long steps)
+stops there, ~1e-8 relative on the advection bar, where a fresh LU's solve reaches no further
+either. A refinement step that does not halve the residual before either, or
+:data:`MAX_REFINEMENTS` steps, refactorise at once (the matrix has changed too much for the kept
+factors). A refined solve that took more than :data:`REFACTOR_AFTER` steps factorises for the next
+solve: a factorisation costs ~50 refined steps (measured, CPU: 24 ms against 0.5 ms per
+triangular-solve pair at 7,234 pores, 66 ms against 1.2 ms at 6,511), and eight steps are a rate
+of ~0.02 per step, an aged factorisation. A fresh factorisation's solve is
+accepted to a relative residual of :data:`FRESH_RTOL` (it is a Newton direction: the Newton
+residual is exact and the line search checks it; measured up to 2.5e-6 on the advection bar with
+degenerate contact apertures); above that :class:`cosim.component.StepFailed`.
+
+The kept factors are state: :meth:`NewtonLU.state` gives the factorised matrix, its scaling and its
+order as arrays, and :meth:`NewtonLU.restore` rebuilds the identical factorisation, so that a
+restored network steps bit-identically.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.linalg import splu
+
+from cosim.component import StepFailed
+
+#: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
+#: on a well-conditioned network: the Newton matrix is then solved exactly and linear water converges
+#: in one Newton iteration)
+REFINE_RTOL = 1e-13
+#: refinement steps at most before the kept factors are given up for the solve
+MAX_REFINEMENTS = 12
+#: a refined solve that took more steps than this factorises for the next one (module docstring)
+REFACTOR_AFTER = 8
+#: a fresh factorisation's solve is accepted up to this relative residual (module docstring)
+FRESH_RTOL = 1e-3
+#: the backward-stable floor, in ulps of ||B||_1 ||y|| + ||c||
+FLOOR_ULPS = 64.0
+#: SuperLU pivots on the diagonal unless it is below this fraction of its column's largest entry: the
+#: scaled Newton matrix is symmetric positive definite with a unit diagonal, which needs no pivoting,
+#: and a row exchange would undo the symmetric order (SuperLU's default, 1, on the coupled
+#: benchmark's network: fill 3.6e6 and 0.97 s to factorise, against 9.4e5 and 0.066 s)
+PIVOT_THRESHOLD = 0.01
+
+
+class NewtonPattern:
+    """The CSR pattern (= CSC: symmetric) of the Newton matrix of pores ``n`` and channels ``i -> j``:
+    where each entry of the assembly order (channel i->j, j->i, then the diagonal) lands in the data
+    (parallel channels between two pores are summed), so a matrix is one ``bincount``, no sort."""
+
+    def __init__(self, n, i, j):
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        diag = np.arange(n, dtype=np.int64)
+        rows, cols = np.concatenate([i, j, diag]), np.concatenate([j, i, diag])
+        unique, self.position = np.unique(rows * n + cols, return_inverse=True)
+        self.n, self.nnz = n, len(unique)
+        self.rows = unique // n  #: the row of every stored entry
+        self.indices = (unique % n).astype(np.int32)
+        self.indptr = np.searchsorted(self.rows, np.arange(n + 1)).astype(np.int32)
+        self.key = (n, i.tobytes(), j.tobytes())
+
+    def matrix(self, off, diagonal):
+        """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""
+        data = np.bincount(self.position, np.concatenate([off, off, diagonal]), self.nnz)
+        return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def scaled(self, matrix, d):
+        """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
+        return sparse.csr_matrix((matrix.data * d[self.rows] * d[self.indices], self.indices, self.indptr),
+                                 shape=(self.n, self.n))
+
+
+class _Factors:
+    """SuperLU of the scaled matrix ``B = D J D`` (``d`` the diagonal of D); ``solve(c)`` for B."""
+
+    def __init__(self, scaled, d):
+        self.matrix, self.scale = scaled, d
+        self.lu = splu(sparse.csc_matrix(scaled), permc_spec="MMD_AT_PLUS_A",
+                       options={"SymmetricMode": True, "DiagPivotThresh": PIVOT_THRESHOLD})
+        self.norm1 = float(abs(scaled).sum(axis=0).max())  # ||B||_1 (symmetric: also ||B||_inf)
+
+    def solve(self, c):
+        return self.lu.solve(c)
+
+    @property
+    def fill(self) -> int:
+        """Entries of the factors L + U."""
+        return int(self.lu.L.nnz + self.lu.U.nnz)
+
+
+class NewtonLU:
+    """Solves the Newton systems ``J delta = R`` with one LU kept across iterations and steps (module
+    docstring)."""
+
+    def __init__(self):
+        self._factors = None
+        self._refactor = False  #: whether the next solve factorises (the kept factors have aged)
+        self.factorizations = 0  #: LU factorisations made
+        self.reuses = 0  #: solves by refinement with kept factors
+        self.refinements = 0  #: refinement steps (triangular-solve pairs) made in those
+        self.solves = 0  #: Newton systems solved
+
+    def solve(self, J, R, pattern: NewtonPattern):
+        """``delta`` with ``J delta = R`` (J of ``pattern``, symmetric with a positive diagonal).
+        Raises :class:`StepFailed` when a fresh factorisation's solve leaves more than
+        :data:`FRESH_RTOL`."""
+        self.solves += 1
+        f = self._factors
+        same_pattern = f is not None and f.matrix.shape == J.shape and np.array_equal(f.matrix.indptr, J.indptr) \
+            and np.array_equal(f.matrix.indices, J.indices)
+        if same_pattern and not self._refactor:
+            c = f.scale * R
+            B = pattern.scaled(J, f.scale)
+            if np.array_equal(B.data, f.matrix.data):  # the factorised matrix itself
+                return f.scale * f.solve(c)
+            y = self._refine(f, B, c)
+            if y is not None:
+                return f.scale * y
+        return self._fresh(J, R, pattern)
+
+    def _refine(self, f, B, c):
+        """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
+        None when it is given up."""
+        norm_c = float(np.linalg.norm(c))
+        if norm_c == 0.0:
+            return np.zeros_like(c)
+        y = np.zeros_like(c)
+        r, last = c, norm_c
+        for count in range(1, MAX_REFINEMENTS + 1):
+            y_new = y + f.solve(r)
+            r_new = c - B @ y_new
+            self.refinements += 1
+            norm_r = float(np.linalg.norm(r_new))
+            floor = FLOOR_ULPS * np.finfo(float).eps * (f.norm1 * float(np.linalg.norm(y_new)) + norm_c)
+            if np.isfinite(norm_r) and (norm_r <= REFINE_RTOL * norm_c or norm_r <= floor):
+                self.reuses += 1
+                self._refactor = count > REFACTOR_AFTER
+                return y_new
+            if not (np.isfinite(norm_r) and norm_r <= 0.5 * last):
+                return None  # diverging or stagnating above the floor
+            y, r, last = y_new, r_new, norm_r
+        return None
+
+    def _fresh(self, J, R, pattern):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = 1.0 / np.sqrt(J.diagonal())
+        if not np.all(np.isfinite(d)):
+            raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
+        B = pattern.scaled(J, d)
+        self._factors = _Factors(B, d)
+        self._refactor = False
+        self.factorizations += 1
+        c = d * R
+        y = self._factors.solve(c)
+        norm_c = float(np.linalg.norm(c)) or 1.0
+        residual = float(np.linalg.norm(c - B @ y)) / norm_c if np.all(np.isfinite(y)) else np.inf
+        if residual <= FRESH_RTOL:
+            return d * y
+        raise StepFailed(f"hydraulics.vpn_implicit: the sparse LU solve left a relative residual of {residual:.3g} "
+                         f"(at most {FRESH_RTOL:g} accepted); the Newton matrix is singular or badly scaled")
+
+    # --- the kept factors as state
+
+    def snapshot(self):
+        """The kept factors (objects, never changed in place), for :meth:`rewind` after a refused step."""
+        return self._factors, self._refactor
+
+    def rewind(self, kept) -> None:
+        """Back to the factors of :meth:`snapshot` (the counters keep counting)."""
+        self._factors, self._refactor = kept
+
+    def state(self):
+        """The factorised matrix and its scaling as arrays (None when no factors are kept)."""
+        f = self._factors
+        if f is None:
+            return None
+        return {"data": f.matrix.data.copy(), "indices": f.matrix.indices.copy(), "indptr": f.matrix.indptr.copy(),
+                "scale": f.scale.copy(), "refactor": bool(self._refactor)}
+
+    def restore(self, state) -> None:
+        """The factors of :meth:`state` (rebuilt: SuperLU is deterministic), or none for None."""
+        if state is None:
+            self._factors, self._refactor = None, False
+            return
+        f = self._factors
+        same = f is not None and all(np.array_equal(a, np.asarray(state[k])) for k, a in
+                                     (("data", f.matrix.data), ("indices", f.matrix.indices), ("indptr", f.matrix.indptr),
+                                      ("scale", f.scale)))
+        if not same:
+            n = len(state["scale"])
+            matrix = sparse.csr_matrix((np.array(state["data"]), np.array(state["indices"]), np.array(state["indptr"])),
+                                       shape=(n, n))
+            self._factors = _Factors(matrix, np.array(state["scale"]))
+        self._refactor = bool(state["refactor"])
