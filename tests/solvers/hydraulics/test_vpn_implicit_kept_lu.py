@@ -1,0 +1,87 @@
+"""The implicit single-phase VPN keeps one LU over steps whose Newton matrices change only a little.
+
+A sealed water-filled network stepped at 1 s (far beyond its pores' relaxation times, so that its
+Newton matrix J = diag(V / (dP/drho)) + dt L is a Laplacian barely regularised by the pores'
+compressibility: cond ~1e10) and cooled by 0.15-0.45 K per step along its length (about the
+advection scene's 30 K in 100 s; unevenly, so that water flows within it): the compressibility
+term, and with it J's diagonal, changes by ~1e-3 per step. Expected values:
+one factorisation for the whole run, its factors refined in their own Jacobi scaling
+(solvers/hydraulics/vpn/newton_lu.py; rescaling each matrix by its own diagonal made the refinement
+diverge and every step factorise afresh); the same pressures as a run that factorises every
+step's own Newton matrix; each sealed part's mass kept exactly (the per-part correction of
+solvers/hydraulics/vpn/implicit.py).
+"""
+
+import numpy as np
+
+from cosim.fields import FieldStore
+from cosim.mesh import SharedMesh
+from solvers.hydraulics import create_vpn_implicit
+
+BOX = [[0, 0, 0], [3e-3, 1.5e-3, 1.5e-3]]
+OPTIONS = {"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"}, "read_temperature": True,
+           "initial_temperature": 323.16}
+STEPS = 10
+DT = 1.0  # [s]
+COOLING = 0.3  # [K] per step, at mid-length
+
+
+def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_at: int | None = None):
+    """The sealed box network, random initial pressures, cooled by COOLING per step; with
+    ``fresh_every_step`` its kept factors are dropped before every step (each step factorises its
+    own Newton matrix); with ``restart_at = k`` the state after step k goes on in a new component."""
+    mesh = SharedMesh.structured_box(BOX, (6, 3, 3), solid=False)
+    fields = FieldStore()
+    comp = create_vpn_implicit(OPTIONS)
+    comp.initialize(mesh, fields)
+    fields["cell.temperature"] = np.full(mesh.n_cells, 323.16)
+    comp.receive(fields)
+    comp.impose(pressure=np.random.default_rng(7).uniform(2e5, 2e6, mesh.n_vp))
+    factorisations = 0
+    x = mesh.centroids[:, 0] / BOX[1][0]
+    for k in range(steps):
+        # cooled faster at xmax: the water contracts unevenly and flows within the sealed box
+        fields["cell.temperature"] = 323.16 - COOLING * (k + 1) * (0.5 + x)
+        comp.receive(fields)
+        if fresh_every_step:
+            comp._solver.restore(None)
+        comp.step(DT)
+        if k == restart_at:
+            state, factorisations = comp.save_state(), comp.factorisations
+            comp = create_vpn_implicit(OPTIONS)
+            comp.initialize(mesh, fields)
+            comp.restore_state(state)
+    return comp, factorisations
+
+
+def test_one_factorisation_serves_a_cooled_sealed_network():
+    comp, _ = cooled_network()
+    # the compressibility changes by ~1e-3 per step; the kept factors refine it (5-6 steps to 1e-13):
+    # the first step's LU is the only one (the former solver, rescaling every matrix, made 10)
+    assert comp.factorisations == 1
+    assert comp._solver.reuses >= STEPS - 1
+
+
+def test_the_kept_factors_give_the_fresh_factorisations_pressures():
+    kept, _ = cooled_network()
+    fresh, _ = cooled_network(fresh_every_step=True)
+    assert fresh.factorisations >= STEPS
+    # the refinement converges to the fresh solve's accuracy: Newton sees the same updates and takes as
+    # many iterations (29; refinement stopped after one step would leave Newton 39)
+    assert kept.newton_iterations == fresh.newton_iterations
+    # Newton stops at a pressure update below newton_tolerance (1e-10) of the largest pressure (2e6 Pa at
+    # the start; the cooled sealed water ends in tension, -0.24 MPa): both runs are converged to ~2e-4 Pa
+    # (measured: they differ by 5e-12 relative); 1e-9 relative (2e-4 Pa) allows that and no wrong solve
+    np.testing.assert_allclose(kept.pressure, fresh.pressure, rtol=1e-9, atol=0)
+    # a sealed network keeps its mass exactly (the per-part correction): round-off of the sum
+    np.testing.assert_allclose(kept.total_masses()[0], fresh.total_masses()[0], rtol=1e-13, atol=0)
+
+
+def test_a_restored_network_steps_bit_identically_with_the_restored_factors():
+    whole, _ = cooled_network()
+    restarted, before = cooled_network(restart_at=4)
+    # the restored component rebuilt the kept factors from the saved matrix and scaling (not counted)
+    # and refined with them as the uninterrupted run did: no factorisation after the restart
+    assert before == 1 and restarted.factorisations == 0
+    np.testing.assert_array_equal(restarted.pressure, whole.pressure)
+    np.testing.assert_array_equal(restarted.liquid_mass, whole.liquid_mass)
