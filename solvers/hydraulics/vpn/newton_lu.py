@@ -6,9 +6,9 @@ positive definite, fixed pattern per channel set, :class:`NewtonPattern`) is fac
 :math:`D J D`, :math:`D = \mathrm{diag}(J)^{-1/2}` (unit diagonal: the pivots compare pores of any
 size and stiffness alike), by scipy's SuperLU in its symmetric minimum-degree order of
 :math:`B + B^T` with diagonal pivots (fill 2.8e5 and 0.5 ms per solve on the advection bar's 7,234
-pores, 9.4e5 and 1.2 ms on the coupled benchmark's 6,511; the geometric nested dissection of the
-thermal steps, :mod:`solvers.thermal.ordering`, gives 7.1e5 / 1.3 ms and 1.5e6 / 3.4 ms on these
-pore graphs, whose contact channels join pores across the cells). A later Newton
+pores, 9.4e5 and 1.2 ms on the coupled benchmark's 6,511 and 2.4e6 and 5.9 ms on its 23,794 at
+resolution 8; the geometric nested dissection of the thermal steps, :mod:`solvers.thermal.ordering`,
+gives 7.1e5 / 1.3 ms, 1.5e6 / 3.4 ms and 4.9e6 / 21 ms on these pore graphs). A later Newton
 matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
 **in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
 :math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
@@ -39,8 +39,8 @@ accepted to a relative residual of :data:`FRESH_RTOL` (it is a Newton direction:
 residual is exact and the line search checks it; measured up to 2.5e-6 on the advection bar with
 degenerate contact apertures); above that :class:`cosim.component.StepFailed`.
 
-The kept factors are state: :meth:`NewtonLU.state` gives the factorised matrix, its scaling and its
-order as arrays, and :meth:`NewtonLU.restore` rebuilds the identical factorisation, so that a
+The kept factors are state: :meth:`NewtonLU.state` gives the factorised matrix and its scaling as
+arrays, and :meth:`NewtonLU.restore` rebuilds the identical factorisation, so that a
 restored network steps bit-identically.
 """
 
