@@ -1,6 +1,7 @@
 """A coupled THM step (bonded DEM + pore network + heat) on ~2,000 and ~9,000 sphere packings, against YADE.
 
-    python benchmarks/bench_coupled.py [--sizes 2000 9000] [--steps N] [--substeps K]
+    python benchmarks/bench_coupled.py [--sizes 2000 9000] [--steps N] [--substeps K] [--resolution 4]
+        [--no-pore-points] [--thermal geometry_tolerance=1e-3] [--no-jacobi] [--error-steps N]
 
 The specimen is a cube from the scene's packing generator (radii 0.5-0.8 mm, porosity 0.3, overlap
 0.4, seed 1), with one shared mesh (``mesh.resolution`` points per sphere, default 8); the three
@@ -33,12 +34,20 @@ SIZES = {2_000: 0.0153, 9_000: 0.0250}  # target spheres -> cube edge [m] at por
 REPEATS = 3
 
 
-def scene(edge, resolution, dt, pore_points=True):
+#: thermal options set by --thermal KEY=VALUE (e.g. geometry_tolerance=1e-3), and whether the heat
+#: steps may solve by Jacobi iteration (--no-jacobi: the kept LU always, as before)
+THERMAL = {}
+JACOBI = True
+
+
+def scene(edge, resolution, dt, pore_points=True, thermal=None):
     """The benchmark's scene; a ``resolution`` below the scene's minimum (8) is set after validation
     (the mesh builder itself accepts 4 surface points per sphere)."""
     from cosim.scene import scene_from_dict
 
-    built = scene_from_dict(_scene_dict(edge, max(resolution, 8), dt, pore_points))
+    d = _scene_dict(edge, max(resolution, 8), dt, pore_points)
+    d["thermal"].update(THERMAL if thermal is None else thermal)
+    built = scene_from_dict(d)
     built.mesh.resolution = resolution
     return built
 
@@ -83,31 +92,66 @@ def timed(coupler, steps):
     return best, share, best_cpu
 
 
+def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None):
+    """``(run, coupler, components)``: a freshly built packing, initialised, its macro step ``substeps``
+    DEM steps of safety x max_dt."""
+    from cosim.build import build_coupler, build_run
+
+    run = build_run(scene(edge, resolution, 1e-7, pore_points, thermal))
+    comps = {c.name: c for c in run.components}
+    coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points, thermal), run)
+    if not (JACOBI if jacobi is None else jacobi):
+        for solver in (comps["thermal"]._scheme.solver, comps["thermal"]._scheme.low_solver):
+            solver.jacobi_below = 0.0
+    coupler.initialize()
+    coupler.dt = substeps * coupler.safety * comps["mechanics"].max_dt() * (1.0 - 1e-9)
+    return run, coupler, comps
+
+
+def error(edge, resolution, pore_points, substeps, steps):
+    """The temperature difference [K] after ``steps`` macro steps between this run's options (THERMAL,
+    JACOBI) and the reference (geometry rebuilt at every move, LU solves), from the same packing; and
+    the largest temperature change of the reference over those steps (the scale of the difference)."""
+    temps = []
+    for thermal, jacobi in (({**THERMAL, "geometry_tolerance": 0.0}, False), (THERMAL, JACOBI)):
+        _, coupler, comps = coupled(edge, resolution, pore_points, substeps, thermal, jacobi)
+        t0 = comps["thermal"].cell_temperature().copy()
+        cpu = time.process_time()
+        for _ in range(steps):
+            coupler.advance()
+        th = comps["thermal"]
+        temps.append((t0, th.cell_temperature().copy(), th.energy(), (time.process_time() - cpu) / steps,
+                      getattr(th, "operator_builds", 0), th.solver.split_solves + th._scheme.low_solver.split_solves))
+    (t0, ref, e_ref, c_ref, b_ref, _), (_, new, e_new, c_new, b_new, j_new) = temps
+    print(f"after {steps} macro steps of {substeps} DEM steps, thermal {THERMAL}, jacobi {JACOBI}: "
+          f"max |dT| against the reference {np.abs(new - ref).max():.3g} K (reference's own change "
+          f"{np.abs(ref - t0).max():.3g} K), energy {e_new:.15g} against {e_ref:.15g} J; CPU per step "
+          f"{c_new * 1e3:.1f} ms against {c_ref * 1e3:.1f} ms; operator builds {b_new} against {b_ref}; "
+          f"split solves {j_new}", flush=True)
+
+
 def case(target, edge, resolution, steps, substeps, pore_points=True):
     """One packing, built afresh for each timing (the DEM's state, e.g. broken bonds, is not carried
     from one timing into the next); each timing drives its own coupler."""
-    from cosim.build import build_coupler, build_run
-
     out = {}
     for key, k in (("yade", 1), ("sub", substeps)):
         t0 = time.process_time()
-        run = build_run(scene(edge, resolution, 1e-7, pore_points))
+        run, coupler, comps = coupled(edge, resolution, pore_points, k)  # k DEM sub-steps per macro step
         out["build"] = time.process_time() - t0
         out.update({"spheres": run.specimen.n_particles, "cells": run.mesh.n_cells, "pores": run.mesh.n_vp,
                     "bonds": len(run.specimen.bonds)})
         print(f"built {out['spheres']} spheres, {out['cells']} cells, {out['pores']} pores in {out['build']:.1f} s CPU",
               flush=True)
-        comps = {c.name: c for c in run.components}
-        coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points), run)
-        coupler.initialize()
-        dt_dem = comps["mechanics"].max_dt()
-        out.setdefault("dt_dem", dt_dem)
-        coupler.dt = k * coupler.safety * dt_dem * (1.0 - 1e-9)  # k DEM sub-steps of safety x max_dt
+        out.setdefault("dt_dem", comps["mechanics"].max_dt())
         out[key] = timed(coupler, steps if k == 1 else max(1, steps // 5))
         hyd, th = comps["hydraulics"], comps["thermal"]
+        low = th._scheme.low_solver
         out[key + "_solvers"] = (f"vpn LU {hyd.factorisations}, refined solves {hyd._solver.reuses}; thermal LU "
-                                 f"{th.solver.factorizations + th._scheme.low_solver.factorizations}, AMG "
-                                 f"{th.solver.hierarchies + th._scheme.low_solver.hierarchies}; remeshes "
+                                 f"{th.solver.factorizations + low.factorizations}, AMG "
+                                 f"{th.solver.hierarchies + low.hierarchies}, split solves "
+                                 f"{getattr(th.solver, 'split_solves', 0) + getattr(low, 'split_solves', 0)}, "
+                                 f"solver iterations {th.solver.iterations + low.iterations}, operator builds "
+                                 f"{getattr(th, 'operator_builds', 'n/a')}; remeshes "
                                  f"{sum(1 for r in coupler.records if getattr(r, 'remeshed', False))}")
         print(f"  {key}: {out[key]}; {out[key + '_solvers']}", flush=True)
         out[key + "_substeps"] = dict(coupler.records[-1].substeps)
@@ -122,14 +166,31 @@ def main(argv=None):
     parser.add_argument("--resolution", type=int, default=8, help="mesh.resolution (the builder accepts >= 4)")
     parser.add_argument("--no-pore-points", dest="pore_points", action="store_false",
                         help="no mesh points in the pore space (mesh.pore_points = false)")
+    parser.add_argument("--thermal", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="thermal options, e.g. geometry_tolerance=1e-3 (values read as TOML)")
+    parser.add_argument("--no-jacobi", dest="jacobi", action="store_false",
+                        help="the heat steps solve with the kept LU only (no Jacobi iteration)")
+    parser.add_argument("--error-steps", type=int, default=0, help="instead of timing: the temperature difference "
+                        "after N macro steps against geometry rebuilt at every move and LU solves")
     args = parser.parse_args(argv)
+    import tomllib
+
+    global JACOBI
+    JACOBI = args.jacobi
+    for item in args.thermal:
+        THERMAL.update(tomllib.loads(item))
+    if args.error_steps:
+        for t in args.sizes:
+            for k in (1, args.substeps):  # the sub-cycled run for a few macro steps (the pull soon degenerates cells)
+                error(SIZES[t], args.resolution, args.pore_points, k, args.error_steps if k == 1 else min(args.error_steps, 3))
+        return
     peer = {2_000: 17.5e-3, 9_000: 122e-3}
     rows = []
     for t in args.sizes:
         rows.append(case(t, SIZES[t], args.resolution, args.steps, args.substeps, args.pore_points))
         print(f"case {t}: {rows[-1]}", flush=True)
     print(f"coupled step (dem + vpn_implicit + thermal.fvm, Lie), mesh.resolution {args.resolution}, pore points "
-          f"{args.pore_points}, single thread, best of {REPEATS} chunks; "
+          f"{args.pore_points}, thermal {THERMAL}, Jacobi {JACOBI}, single thread, best of {REPEATS} chunks; "
           f"YADE 2023.02a FlowEngine + ThermalEngine: 17.5 / 122 ms per step")
     print("| spheres | bonds | cells | pores | DEM dt [s] | YADE-like step, wall (CPU) [ms] | YADE [ms] | speed-up (CPU) | "
           f"sub-cycled macro step ({args.substeps} DEM steps), wall (CPU) [ms] | per DEM sub-step, CPU [ms] | "

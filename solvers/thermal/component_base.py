@@ -35,6 +35,7 @@ from cosim.mesh import FLUID
 from cosim.mesh.remap import correct_total
 from cosim.wiring import SwitchedReads
 from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
+from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import (capacity_inflow, fluid_cell_properties, homogenised_fluid,
@@ -69,6 +70,8 @@ class ThermalComponentBase(SwitchedReads):
         self.time = 0.0
         self.mesh = None
         self._scheme = TimeScheme(options.scheme, options.linear_solver, component=f"thermal.{self.backend}")
+        for solver in (self._scheme.solver, self._scheme.low_solver):  # a strongly diagonal step matrix (a tiny
+            solver.jacobi_below = JACOBI_CONTRACTION                    # step) is solved without its LU
         self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True

@@ -76,6 +76,31 @@ def face_normal_distances(mesh):
     return d_a, d_b, d_bnd
 
 
+def cell_heights(nodes, cells):
+    """Smallest altitude of each tetrahedron [m], :math:`h_c = 3 V_c / \\max_k A_{c,k}` (the distance of
+    a vertex to the plane of the largest face): the shortest length the cell's face geometry
+    (normal distances, normals) is measured on. ``nodes`` (N, 3) [m], ``cells`` (M, 4)."""
+    p = nodes[cells]  # (M, 4, 3)
+    volume = np.abs(np.einsum("ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0])) / 6.0
+    largest = np.zeros(len(cells))
+    for a, b, c in ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)):  # the four faces (a fixed loop of 4, not over cells)
+        largest = np.maximum(largest, 0.5 * np.linalg.norm(np.cross(p[:, b] - p[:, a], p[:, c] - p[:, a]), axis=1))
+    return 3.0 * volume / np.maximum(largest, 1e-300)
+
+
+def geometry_lag(nodes, reference_nodes, cells, heights) -> float:
+    """:math:`\\max_c \\max_{n \\in c} |x_n - x_n^{ref}| / h_c` [-]: the largest displacement of a node
+    since ``reference_nodes`` relative to the smallest altitude ``heights`` (M,) [m] of a cell it
+    belongs to (:func:`cell_heights` at the reference). A face's normal distances and normal change
+    by at most about this fraction; inf for a degenerate reference cell (h = 0)."""
+    if len(cells) == 0:
+        return 0.0
+    shift = np.sqrt(np.einsum("ij,ij->i", nodes - reference_nodes, nodes - reference_nodes))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = shift[cells].max(axis=1) / heights
+    return float(np.nan_to_num(ratio, nan=np.inf).max())
+
+
 def harmonic_face_conductance(area, d_a, d_b, lam_a, lam_b):
     """:math:`G = A / (d_a/\\lambda_a + d_b/\\lambda_b)` [W/K]: two half-cell conductors in series."""
     return area / (d_a / lam_a + d_b / lam_b)

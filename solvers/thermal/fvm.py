@@ -25,7 +25,9 @@ from solvers.thermal.finite_volume_operator import (
     FLUX,
     TEMPERATURE,
     boundary_face_conditions,
+    cell_heights,
     conduction_parts,
+    geometry_lag,
     least_squares_gradient,
     upwind_advection_operator,
 )
@@ -45,9 +47,11 @@ class FiniteVolumeHeat(ThermalComponentBase):
         water's density changes only the heat capacity, the fluxes only the advection matrix)."""
         mesh, opt = self.mesh, self.options
         cached = getattr(self, "_conduction_cache", None)
-        if cached is not None and cached[0] is mesh and cached[1] is mesh.nodes and np.array_equal(cached[2], self.lam):
+        if cached is not None and cached[0] is mesh and np.array_equal(cached[2], self.lam) \
+                and (cached[1] is mesh.nodes or self._geometry_lag_holds(cached)):
             return cached[3][0], cached[3][1]
         parts = conduction_parts(mesh, self.lam, kind, value, opt.nonorthogonal_correction)
+        self.operator_builds = getattr(self, "operator_builds", 0) + 1
         # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
         tvd = self.advection and opt.advection_scheme != "upwind"
         limited = opt.correction_limiter == "monotone" and (opt.nonorthogonal_correction or tvd)
@@ -59,8 +63,25 @@ class FiniteVolumeHeat(ThermalComponentBase):
         method = "fct" if tvd or opt.scheme == "crank_nicolson" else "repair"
         limiter = CorrectionLimiter(parts, None, cells=mesh.cells, n_nodes=len(mesh.nodes),
                                     method=method) if limited else None
-        self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter])
+        # the nodes the geometry is taken at, and each cell's smallest altitude there (the lag's scale)
+        reference = (mesh.nodes.copy(), cell_heights(mesh.nodes, mesh.cells)) if opt.geometry_tolerance > 0 else None
+        self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter], reference)
         return parts, limiter
+
+    def _geometry_lag_holds(self, cached) -> bool:
+        """Whether the operator built at the nodes of ``cached`` still serves the moved nodes: the
+        largest node displacement since it was built, relative to the smallest altitude of each cell it
+        touches (:func:`~solvers.thermal.finite_volume_operator.geometry_lag`), is within
+        ``thermal.geometry_tolerance``. The capacities follow the moved volumes regardless, so the energy
+        balance is exact either way; the lag changes only the face conductances and the correction's
+        geometry, by the relative displacement (YADE's FlowEngine likewise keeps its triangulation and
+        its conductances for ``meshUpdateInterval`` iterations)."""
+        tol = self.options.geometry_tolerance
+        reference = cached[4]
+        if not tol > 0 or reference is None or reference[0].shape != self.mesh.nodes.shape:
+            return False
+        self.geometry_lag = geometry_lag(self.mesh.nodes, reference[0], self.mesh.cells, reference[1])
+        return self.geometry_lag <= tol
 
     def _tvd_gradient(self, kind, value):
         """The least-squares gradient map ``(Gmat, g0)`` of the TVD correction (with its Dirichlet

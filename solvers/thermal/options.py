@@ -119,6 +119,12 @@ class ThermalOptions(StrictOptions):
         "(pyamg), residual 1e-10 of the right-hand side, checked, with fallbacks; 'auto' = direct up to 5,000 "
         "unknowns, iterative above",
     )
+    geometry_tolerance: float = Field(
+        0.0, ge=0, le=0.1,
+        description="fvm: the conduction operator built at the nodes of a moving mesh is kept while no node has "
+        "moved by more than this fraction of the smallest altitude of a cell it belongs to since it was built "
+        "(0: rebuilt at every move); the heat capacities follow every move, so the energy balance stays exact",
+    )
     safety: float = Field(
         1.0, gt=0, le=1,
         description="max_dt() = safety x the explicit stability limit (the coupler applies coupling.safety on top)",
