@@ -346,7 +346,9 @@ class ThermalComponentBase(SwitchedReads):
                 "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat,
                 # the heat capacities the temperatures are at (the conservative step starts from them)
                 "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
-                "exchanged": self._exchanged}
+                "exchanged": self._exchanged,
+                # where the operator kept through moves of the mesh was built (thermal.geometry_tolerance)
+                "geometry": self._geometry_state()}
 
     def restore_state(self, state) -> None:
         self.u = state["u"].copy()
@@ -370,6 +372,14 @@ class ThermalComponentBase(SwitchedReads):
         if self.mesh is not None:  # the state is that of the mesh as it is now (a coupler restores the nodes first):
             self._geometry = (self.mesh.nodes, self.mesh.volumes)  # no move to take (the saved run had none pending)
         self._scheme.restore_solver_state(state.get("solvers"))
+        self._restore_geometry(state.get("geometry"))
+
+    def _geometry_state(self):
+        """Where a backend's operator kept through moves of the mesh was built (data), or None."""
+        return None
+
+    def _restore_geometry(self, state) -> None:
+        """Build the next operator where :meth:`_geometry_state` says (a backend keeping one through moves)."""
 
     def on_remesh(self, remap) -> None:
         """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.

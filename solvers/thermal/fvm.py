@@ -18,6 +18,8 @@ One unknown per tetrahedron (SOLID and FLUID alike), :math:`C_i dT_i/dt = s_i - 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from solvers.thermal.component_base import ThermalComponentBase
@@ -48,9 +50,23 @@ class FiniteVolumeHeat(ThermalComponentBase):
         mesh, opt = self.mesh, self.options
         cached = getattr(self, "_conduction_cache", None)
         if cached is not None and cached[0] is mesh and np.array_equal(cached[2], self.lam) \
-                and (cached[1] is mesh.nodes or self._geometry_lag_holds(cached)):
+                and (cached[1] is mesh.nodes or self._geometry_lag_holds(cached[4])):
             return cached[3][0], cached[3][1]
-        parts = conduction_parts(mesh, self.lam, kind, value, opt.nonorthogonal_correction)
+        geometry, reference = mesh, None
+        pending, self._pending_geometry = getattr(self, "_pending_geometry", None), None
+        if pending is not None and pending[0].shape == mesh.nodes.shape and np.array_equal(pending[1], self.lam):
+            # restored: the operator the saved run had, at the nodes it was built at, while the lag holds
+            reference = (pending[0], cell_heights(pending[0], mesh.cells))
+            if self._geometry_lag_holds(reference):
+                geometry = copy.copy(mesh)  # the mesh's arrays are replaced, never changed, by a move
+                geometry.move_nodes(pending[0], 1.0)
+            else:
+                reference = None
+        if reference is None and opt.geometry_tolerance > 0:
+            # the nodes the geometry is taken at, and each cell's smallest altitude there (the lag's scale)
+            reference = (mesh.nodes.copy(), cell_heights(mesh.nodes, mesh.cells))
+            geometry = copy.copy(mesh)  # this geometry, for what is built from it later (the TVD gradients)
+        parts = conduction_parts(geometry, self.lam, kind, value, opt.nonorthogonal_correction)
         self.operator_builds = getattr(self, "operator_builds", 0) + 1
         # the monotone limiter bounds the non-orthogonal correction and the TVD correction alike
         tvd = self.advection and opt.advection_scheme != "upwind"
@@ -63,12 +79,33 @@ class FiniteVolumeHeat(ThermalComponentBase):
         method = "fct" if tvd or opt.scheme == "crank_nicolson" else "repair"
         limiter = CorrectionLimiter(parts, None, cells=mesh.cells, n_nodes=len(mesh.nodes),
                                     method=method) if limited else None
-        # the nodes the geometry is taken at, and each cell's smallest altitude there (the lag's scale)
-        reference = (mesh.nodes.copy(), cell_heights(mesh.nodes, mesh.cells)) if opt.geometry_tolerance > 0 else None
-        self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter], reference)
+        self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter], reference, geometry)
         return parts, limiter
 
-    def _geometry_lag_holds(self, cached) -> bool:
+    def _geometry_state(self):
+        """The nodes (N, 3) and cell conductivities (M,) the kept operator was built at while it is kept
+        through moves (``thermal.geometry_tolerance`` > 0), else None: a restored run builds its operator
+        there, so that it steps as the saved run did."""
+        pending = getattr(self, "_pending_geometry", None)
+        if pending is not None:
+            return {"nodes": pending[0].copy(), "lam": pending[1].copy()}
+        cached = getattr(self, "_conduction_cache", None)
+        if cached is None or cached[4] is None or cached[0] is not self.mesh:
+            return None
+        return {"nodes": cached[4][0].copy(), "lam": cached[2].copy()}
+
+    def _restore_geometry(self, state) -> None:
+        self._pending_geometry = None
+        if state is None:
+            return
+        now = self._geometry_state()
+        if now is not None and now["nodes"].shape == state["nodes"].shape and np.array_equal(now["nodes"], state["nodes"]) \
+                and np.array_equal(now["lam"], state["lam"]):
+            return  # the kept operator is the saved run's
+        self._conduction_cache = None
+        self._pending_geometry = (np.array(state["nodes"], dtype=np.float64), np.array(state["lam"], dtype=np.float64))
+
+    def _geometry_lag_holds(self, reference) -> bool:
         """Whether the operator built at the nodes of ``cached`` still serves the moved nodes: the
         largest node displacement since it was built, relative to the smallest altitude of each cell it
         touches (:func:`~solvers.thermal.finite_volume_operator.geometry_lag`), is within
@@ -77,7 +114,6 @@ class FiniteVolumeHeat(ThermalComponentBase):
         geometry, by the relative displacement (YADE's FlowEngine likewise keeps its triangulation and
         its conductances for ``meshUpdateInterval`` iterations)."""
         tol = self.options.geometry_tolerance
-        reference = cached[4]
         if not tol > 0 or reference is None or reference[0].shape != self.mesh.nodes.shape:
             return False
         self.geometry_lag = geometry_lag(self.mesh.nodes, reference[0], self.mesh.cells, reference[1])
@@ -89,7 +125,7 @@ class FiniteVolumeHeat(ThermalComponentBase):
         store = self._conduction_cache[3]
         if len(store) == 2:
             gamma = np.where(kind == FLUX, value, 0.0)
-            gmat, g0, w_d = least_squares_gradient(self.mesh, kind, gamma, self.lam)
+            gmat, g0, w_d = least_squares_gradient(self._conduction_cache[5], kind, gamma, self.lam)  # its geometry
             dirichlet = np.flatnonzero(kind == TEMPERATURE)
             k3 = np.arange(3)
             np.add.at(g0, (3 * self.mesh.boundary_cell[dirichlet][:, None] + k3).ravel(), (w_d * value[dirichlet][:, None]).ravel())

@@ -103,3 +103,36 @@ def test_the_split_solve_leaves_large_steps_to_the_lu():
     off = SparseSolver("direct")  # the callers' default: never split
     off.solve(*stiff_system(), np.zeros(400))
     assert off.split_solves == 0 and off.factorizations == 1
+
+
+def test_a_restored_run_steps_with_the_saved_runs_kept_operator():
+    """The contract's bit-identical restore, through lagged moves: the operator the saved run kept
+    (built at older nodes) is rebuilt there after a restore into a component that has another."""
+    mesh, t0 = porous_box()
+    comp = create_fvm({"scheme": "implicit", "geometry_tolerance": 1e-2}, BuildContext(None, [SOLID]))
+    store = fields_for(mesh)
+    store["cell.temperature"] = t0
+    comp.initialize(mesh, store)
+    x0 = mesh.nodes.copy()
+    h = float(cell_heights(x0, mesh.cells).min())
+    lo, hi = mesh.box
+    inner = np.all((x0 > lo + 1e-9) & (x0 < hi - 1e-9), axis=1)
+
+    def moved(shift):
+        x = x0.copy()
+        x[inner, 2] += shift * h
+        return x
+
+    mesh.move_nodes(moved(1e-3), 1.0)
+    comp.step(0.05)  # the operator of x0 kept
+    saved, nodes = comp.save_state(), mesh.nodes.copy()
+    mesh.move_nodes(moved(1.5e-3), 1.0)
+    comp.step(0.05)  # still that of x0
+    first = comp.cell_temperature()
+    mesh.move_nodes(moved(5e-2), 1.0)
+    comp.step(0.05)  # rebuilt at the new nodes
+    mesh.move_nodes(nodes, 1.0)  # back to the saved state, as a coupler restores
+    comp.restore_state(saved)
+    mesh.move_nodes(moved(1.5e-3), 1.0)
+    comp.step(0.05)  # with the operator of x0 again, not one built at these nodes
+    np.testing.assert_array_equal(comp.cell_temperature(), first)
