@@ -96,7 +96,8 @@ def row_contraction(a_mat) -> np.ndarray:
     mesh, up to 0.76 in its slivers."""
     a = sp.csr_matrix(a_mat)
     diag = np.abs(a.diagonal())
-    off = np.asarray(abs(a).sum(axis=1)).ravel() - diag
+    row = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    off = np.bincount(row, np.abs(a.data), a.shape[0]) - diag
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
 
@@ -282,16 +283,15 @@ class SparseSolver:
         n_s = int(np.count_nonzero(stiff))
         if n_s > SPLIT_MAX_SHARE * n:
             return None
-        s_idx, j_idx = np.flatnonzero(stiff), np.flatnonzero(~stiff)
-        inv_diag = 1.0 / a.diagonal()[j_idx]
+        s_idx = np.flatnonzero(stiff)
+        inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, a.diagonal()))  # Jacobi on J, none on S
         block_lu = None
         if n_s:
-            a_s = a[s_idx]
+            a_s = a[s_idx]  # the S rows (a row slice); A_SJ z_J is a_s @ z, z zero on S
             try:
                 block_lu = spla.splu(sp.csc_matrix(a_s[:, s_idx]))
             except RuntimeError:  # a singular block: the LU path decides
                 return None
-            a_sj = a_s[:, j_idx]
         x = np.array(x0, dtype=np.float64)
         norm_b = float(np.linalg.norm(b)) or 1.0
         r = b - a @ x
@@ -303,10 +303,10 @@ class SparseSolver:
             if not np.isfinite(norm_r) or norm_r > 0.5 * last:  # stagnating at round-off or diverging
                 break
             last = norm_r
-            z_j = inv_diag * r[j_idx]
-            x[j_idx] += z_j
+            z = inv_diag * r  # the J rows' Jacobi update, zero on S
             if n_s:
-                x[s_idx] += block_lu.solve(r[s_idx] - a_sj @ z_j)
+                z[s_idx] = block_lu.solve(r[s_idx] - a_s @ z)
+            x += z
             r = b - a @ x
             self.iterations += 1
             norm_r = float(np.linalg.norm(r))

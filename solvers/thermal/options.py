@@ -120,10 +120,13 @@ class ThermalOptions(StrictOptions):
         "unknowns, iterative above",
     )
     geometry_tolerance: float = Field(
-        0.0, ge=0, le=0.1,
+        1e-2, ge=0, le=0.1,
         description="fvm: the conduction operator built at the nodes of a moving mesh is kept while no node has "
         "moved by more than this fraction of the smallest altitude of a cell it belongs to since it was built "
-        "(0: rebuilt at every move); the heat capacities follow every move, so the energy balance stays exact",
+        "(0: rebuilt at every move); the heat capacities follow every move, so the energy balance stays exact. "
+        "Default 1e-2: 1.1e-8 K after 30 DEM-step-long coupled steps of a 2,273-sphere pull with one build "
+        "instead of 31 (BENCHMARKS.md, coupled THM step); YADE's FlowEngine keeps its triangulation up to "
+        "meshUpdateInterval = 1000 steps or defTolerance = 5% cumulated volumetric strain",
     )
     safety: float = Field(
         1.0, gt=0, le=1,
