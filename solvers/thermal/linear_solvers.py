@@ -33,6 +33,7 @@ import scipy.sparse.linalg as spla
 
 from cosim.component import StepFailed
 from solvers.thermal.ordering import OrderedLU
+from solvers.thermal.split_solve import row_contraction, split_solve  # noqa: F401 (row_contraction: re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -63,15 +64,11 @@ REUSE_REFACTOR_AFTER = 4
 #: AMG: a reused hierarchy is rebuilt once a solve takes more than 2x its first count plus this
 REUSE_SLACK = 4
 #: the thermal steps (:class:`~solvers.thermal.component_base.ThermalComponentBase`) solve by the split
-#: iteration (:meth:`SparseSolver._split`): the rows whose :func:`row_contraction` is at most this are
-#: Jacobi rows, each iteration shrinking their error at least 50-fold; the rest (the cells whose Fourier
-#: number at the step is large: ~3% at a DEM step on a packing mesh) are solved exactly as one block
+#: iteration (:func:`~solvers.thermal.split_solve.split_solve`) first: the rows whose
+#: :func:`~solvers.thermal.split_solve.row_contraction` is at most this are Jacobi rows, each iteration
+#: shrinking their error at least 50-fold; the rest (the cells whose Fourier number at the step is
+#: large: ~3% at a DEM step on a packing mesh) are solved exactly as one block
 JACOBI_CONTRACTION = 0.02
-#: the split iteration is tried while the exactly solved block holds at most this share of the rows (a
-#: larger one is a large step: the kept LU serves it)
-SPLIT_MAX_SHARE = 0.25
-#: split iterations at most (each one product with A and a solve with the block's LU)
-JACOBI_MAX_ITERATIONS = 20
 
 
 def is_symmetric(a_mat) -> bool:
@@ -86,20 +83,6 @@ def relative_residual(a_mat, x, b) -> float:
         return np.inf
     norm_b = float(np.linalg.norm(b))
     return float(np.linalg.norm(b - a_mat @ x)) / (norm_b if norm_b > 0 else 1.0)
-
-
-def row_contraction(a_mat) -> np.ndarray:
-    """:math:`\\rho_i = \\sum_{j \\ne i} |A_{ij}| / |A_{ii}|` (N,) [-] (inf with a zero diagonal): row i's
-    Gershgorin bound on the factor by which a Jacobi iteration :math:`x \\leftarrow x + D^{-1}(b - A x)`
-    shrinks the error (in the max norm, over the rows). An implicit heat step :math:`C/\\Delta t + K` has
-    :math:`\\rho_i \\approx 2 K_{ii} \\Delta t / C_i`: at a DEM step (1e-7 s) ~5e-6 in most cells of a packing
-    mesh, up to 0.76 in its slivers."""
-    a = sp.csr_matrix(a_mat)
-    diag = np.abs(a.diagonal())
-    row = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
-    off = np.bincount(row, np.abs(a.data), a.shape[0]) - diag
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
 
 
 def same_matrix(a_mat, reference) -> bool:
@@ -264,53 +247,15 @@ class SparseSolver:
         return reference is not None and relative_change(a_mat, reference) <= REUSE_MAX_CHANGE
 
     def _split(self, a_mat, b, x0):
-        """x by the split iteration from ``x0``, or None (then the LU path solves).
-
-        The rows J whose :func:`row_contraction` is at most :attr:`jacobi_below` are relaxed by Jacobi,
-        the others S solved exactly with the LU of their block (block Gauss-Seidel, J first):
-        :math:`z_J = r_J / A_{JJ}^{diag}`, :math:`z_S = A_{SS}^{-1}(r_S - A_{SJ} z_J)`, :math:`x \\leftarrow x + z`,
-        :math:`r = b - A x`. The error of the J rows shrinks by their bound (<= :attr:`jacobi_below`) per
-        iteration and that of S follows them (:math:`e_S = -A_{SS}^{-1} A_{SJ} e_J`, a weighted mean of
-        neighbours' errors for a diagonally dominant A), so two to four iterations reach
-        :math:`|b - A x| \\le` :data:`REFINE_RTOL` :math:`|b|`, the residual of a refined LU solve. None when S
-        holds more than :data:`SPLIT_MAX_SHARE` of the rows, or after :data:`JACOBI_MAX_ITERATIONS`, or when an
-        iteration does not halve the residual."""
+        """x by :func:`~solvers.thermal.split_solve.split_solve` with :attr:`jacobi_below`, or None (then
+        the LU or AMG path solves)."""
         if not self.jacobi_below > 0:
             return None
-        a = sp.csr_matrix(a_mat)
-        n = a.shape[0]
-        stiff = row_contraction(a) > self.jacobi_below
-        n_s = int(np.count_nonzero(stiff))
-        if n_s > SPLIT_MAX_SHARE * n:
-            return None
-        s_idx = np.flatnonzero(stiff)
-        inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, a.diagonal()))  # Jacobi on J, none on S
-        block_lu = None
-        if n_s:
-            a_s = a[s_idx]  # the S rows (a row slice); A_SJ z_J is a_s @ z, z zero on S
-            try:
-                block_lu = spla.splu(sp.csc_matrix(a_s[:, s_idx]))
-            except RuntimeError:  # a singular block: the LU path decides
-                return None
-        x = np.array(x0, dtype=np.float64)
-        norm_b = float(np.linalg.norm(b)) or 1.0
-        r = b - a @ x
-        norm_r, last = float(np.linalg.norm(r)), np.inf
-        for _ in range(JACOBI_MAX_ITERATIONS + 1):
-            if norm_r <= REFINE_RTOL * norm_b:
-                self.split_solves += 1
-                return x
-            if not np.isfinite(norm_r) or norm_r > 0.5 * last:  # stagnating at round-off or diverging
-                break
-            last = norm_r
-            z = inv_diag * r  # the J rows' Jacobi update, zero on S
-            if n_s:
-                z[s_idx] = block_lu.solve(r[s_idx] - a_s @ z)
-            x += z
-            r = b - a @ x
-            self.iterations += 1
-            norm_r = float(np.linalg.norm(r))
-        return None
+        x, iterations = split_solve(a_mat, b, x0, self.jacobi_below, REFINE_RTOL)
+        self.iterations += iterations
+        if x is not None:
+            self.split_solves += 1
+        return x
 
     def solve(self, a_mat, b, x0):
         """x with ``A x = b`` (residual-checked); raises :class:`StepFailed` when no solve succeeds."""
