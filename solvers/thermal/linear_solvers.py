@@ -33,6 +33,7 @@ import scipy.sparse.linalg as spla
 
 from cosim.component import StepFailed
 from solvers.thermal.ordering import OrderedLU
+from solvers.thermal.split_solve import row_contraction, split_solve  # noqa: F401 (row_contraction: re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,12 @@ REUSE_MAX_ITERATIONS = 10
 REUSE_REFACTOR_AFTER = 4
 #: AMG: a reused hierarchy is rebuilt once a solve takes more than 2x its first count plus this
 REUSE_SLACK = 4
+#: the thermal steps (:class:`~solvers.thermal.component_base.ThermalComponentBase`) solve by the split
+#: iteration (:func:`~solvers.thermal.split_solve.split_solve`) first: the rows whose
+#: :func:`~solvers.thermal.split_solve.row_contraction` is at most this are Jacobi rows, each iteration
+#: shrinking their error at least 50-fold; the rest (the cells whose Fourier number at the step is
+#: large: ~3% at a DEM step on a packing mesh) are solved exactly as one block
+JACOBI_CONTRACTION = 0.02
 
 
 def is_symmetric(a_mat) -> bool:
@@ -122,6 +129,10 @@ class SparseSolver:
         #: a fresh LU's solution is accepted with a relative residual up to this (a Newton caller, whose
         #: residual is exact, may take a rougher direction from an ill-conditioned matrix)
         self.accept_rtol = ACCEPT_RTOL
+        #: the split iteration (:meth:`_split`) is tried first, with the rows whose :func:`row_contraction` is
+        #: at most this relaxed by Jacobi (0: never; the LU or AMG path alone, as the callers had it)
+        self.jacobi_below = 0.0
+        self.split_solves = 0  #: solves done by the split iteration
 
     # --- the kept factors as data (a restored run must go on with the same ones to step bit-identically)
 
@@ -235,8 +246,22 @@ class SparseSolver:
     def _reusable(self, a_mat, reference) -> bool:
         return reference is not None and relative_change(a_mat, reference) <= REUSE_MAX_CHANGE
 
+    def _split(self, a_mat, b, x0):
+        """x by :func:`~solvers.thermal.split_solve.split_solve` with :attr:`jacobi_below`, or None (then
+        the LU or AMG path solves)."""
+        if not self.jacobi_below > 0:
+            return None
+        x, iterations = split_solve(a_mat, b, x0, self.jacobi_below, REFINE_RTOL)
+        self.iterations += iterations
+        if x is not None:
+            self.split_solves += 1
+        return x
+
     def solve(self, a_mat, b, x0):
         """x with ``A x = b`` (residual-checked); raises :class:`StepFailed` when no solve succeeds."""
+        x = self._split(a_mat, b, x0)
+        if x is not None:
+            return x
         if self.direct(len(b)):
             return self._solve_direct(a_mat, b, x0)
         return self._solve_iterative(a_mat, b, x0)
