@@ -49,7 +49,7 @@ FACE_TOLERANCE = 1e-10
 WIDEN, MAX_CANDIDATES = 4, 1536
 
 
-def find_cells(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE, candidates: int = 24) -> np.ndarray:
+def find_cells(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE, candidates: int = 4) -> np.ndarray:
     """The cell of ``mesh`` containing each point (n,), -1 where none does (a miss).
 
     Barycentric test (all four coordinates >= -``tolerance``) over the cells with the nearest
@@ -57,6 +57,13 @@ def find_cells(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE, c
     ``WIDEN`` times more per round up to ``MAX_CANDIDATES``; a point outside the nodes' bounding box
     (by more than ``tolerance`` of its size) is a miss without a search. Of a point on a shared face
     the cell with the nearer centroid is returned.
+
+    A cell can hold a point only if the point lies within the cell's bounding sphere about its
+    centroid, ``|x - c| <= rho`` with ``rho`` the largest centroid-node distance (slightly widened
+    for the face tolerance): only such candidates are tested (one vectorised test over all
+    point-candidate pairs of a round), and a point whose farthest candidate of a round is beyond the
+    largest ``rho`` of the mesh has no cell farther away, so it is a miss without widening further
+    (points just outside the mesh, e.g. of cells cut by the box faces, cost one or two rounds).
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     found = np.full(len(points), -1, dtype=np.int64)
@@ -65,22 +72,28 @@ def find_cells(mesh: SharedMesh, points, *, tolerance: float = FACE_TOLERANCE, c
     lo, hi = mesh.nodes.min(axis=0), mesh.nodes.max(axis=0)
     slack = tolerance * float(np.max(hi - lo))
     todo = np.flatnonzero(np.all((points >= lo - slack) & (points <= hi + slack), axis=1))
-    tree = cKDTree(mesh.centroids)
+    centroids = mesh.centroids
+    tree = cKDTree(centroids)
     p = mesh.nodes[mesh.cells]  # (M, 4, 3)
     inv = np.linalg.inv(np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1)))
+    # bounding-sphere radius per cell; a point with barycentric coordinates >= -tol lies within
+    # (1 + 4 tol) of the cell's extent from its centroid, plus round-off
+    reach = np.linalg.norm(p - centroids[:, None, :], axis=2).max(axis=1) * (1 + 8 * tolerance) + slack
+    reach_max = float(reach.max())
     searched, k = 0, min(candidates, mesh.n_cells)
     while todo.size and k > searched:
-        _, idx = tree.query(points[todo], k=list(range(searched + 1, k + 1)))
-        done = np.zeros(len(todo), dtype=bool)
-        for j in range(idx.shape[1]):  # candidate rounds, each vectorised over the points
-            c = idx[:, j]
-            lam = np.einsum("nij,nj->ni", inv[c], points[todo] - p[c, 0])
-            ok = ~done & (lam >= -tolerance).all(axis=1) & (lam.sum(axis=1) <= 1 + tolerance)
-            found[todo[ok]] = c[ok]
-            done |= ok
-            if done.all():
-                break
-        todo = todo[~done]
+        dist, idx = tree.query(points[todo], k=list(range(searched + 1, k + 1)))
+        near = dist <= reach[idx]  # (n, k): the candidates that can hold the point
+        row, col = np.nonzero(near)
+        c = idx[row, col]
+        lam = np.einsum("nij,nj->ni", inv[c], points[todo[row]] - p[c, 0])
+        ok = np.zeros(near.shape, dtype=bool)
+        ok[row, col] = (lam >= -tolerance).all(axis=1) & (lam.sum(axis=1) <= 1 + tolerance)
+        done = ok.any(axis=1)
+        first = ok.argmax(axis=1)  # the nearest candidate holding the point (columns by distance)
+        found[todo[done]] = idx[done, first[done]]
+        # not found and beyond every cell's reach at the round's farthest candidate: no cell holds it
+        todo = todo[~done & (dist[:, -1] <= reach_max)]
         searched, k = k, min(WIDEN * k, MAX_CANDIDATES, mesh.n_cells)
     return found
 

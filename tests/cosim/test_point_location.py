@@ -89,3 +89,45 @@ def test_remap_counts_samples_in_no_cell_and_still_keeps_totals(box):
     assert remap.misses.new_in_old == 0  # the grown mesh covers the box
     energy = np.random.default_rng(2).random(grown.n_cells)
     assert remap.cells_extensive(energy).sum() == pytest.approx(energy.sum(), rel=1e-12)  # round-off
+
+
+def _brute_force_cells(mesh, points, tolerance=1e-10):
+    """Reference: every cell tested; of the cells holding a point, the one of nearest centroid, else -1."""
+    p = mesh.nodes[mesh.cells]
+    inv = np.linalg.inv(np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1)))
+    lam = np.einsum("mij,nmj->nmi", inv, points[:, None, :] - p[None, :, 0])
+    inside = (lam >= -tolerance).all(axis=2) & (lam.sum(axis=2) <= 1 + tolerance)
+    d = np.linalg.norm(points[:, None, :] - mesh.centroids[None], axis=2)
+    d = np.where(inside, d, np.inf)
+    return np.where(inside.any(axis=1), d.argmin(axis=1), -1)
+
+
+def test_points_outside_a_moved_mesh_get_the_cell_they_got_before():
+    """A structured box whose interior nodes are jittered (cells of unequal shape) and whose top nodes
+    are pushed 0.5% of a cube inwards, leaving a thin layer of the box in no cell, like the sliver
+    cells of a remeshed bar that the moved old mesh does not cover. Points inside, in that layer and
+    beyond it are located as a test of every cell locates them (the bounding-sphere cut-off drops no
+    cell that holds a point), and a miss still goes to the cell of nearest centroid (nearest_cells)."""
+    from cosim.mesh.remap import nearest_cells
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [N * H] * 3], (N, N, N), solid=False)
+    rng = np.random.default_rng(3)
+    nodes = mesh.nodes.copy()
+    interior = np.all((nodes > 1e-12) & (nodes < N * H - 1e-12), axis=1)
+    nodes[interior] += rng.uniform(-0.2 * H, 0.2 * H, size=(int(interior.sum()), 3))
+    nodes[np.isclose(nodes[:, 2], N * H), 2] -= 0.005 * H
+    moved = SharedMesh(nodes, mesh.cells, mesh.cell_kind, mesh.cell_particle, mesh.box)
+    points = np.concatenate([rng.uniform(0.0, (N - 0.01) * H, size=(600, 3)),
+                             np.column_stack([rng.uniform(0.0, N * H, size=(200, 2)),
+                                              N * H - rng.uniform(0.0, 0.004 * H, size=200)])])
+    cells = find_cells(moved, points)
+    expected = _brute_force_cells(moved, points)
+    np.testing.assert_array_equal(cells, expected)
+    outside = cells < 0
+    assert outside[600:].all() and not outside[:600].any()  # the layer is a miss, the rest is found
+    assigned, misses = nearest_cells(moved, points, cells)
+    from scipy.spatial import cKDTree
+
+    _, nearest = cKDTree(moved.centroids).query(points[outside])
+    assert misses == outside.sum()
+    np.testing.assert_array_equal(assigned[outside], nearest)
