@@ -35,7 +35,7 @@ from cosim.mesh import FLUID
 from cosim.mesh.remap import correct_total
 from cosim.wiring import SwitchedReads
 from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
-from solvers.thermal.move import redistribute_group_heat
+from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import (capacity_inflow, fluid_cell_properties, homogenised_fluid,
                                         solid_cell_properties, solid_density_factor, particle_solid_volumes)
@@ -73,6 +73,7 @@ class ThermalComponentBase(SwitchedReads):
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True
         self._keep_heat = False  # after a remesh: the next rebuild (the pore fluid received) keeps each unknown's heat
+        self._remesh_fluid_heat = None  # after a remesh by body: the old fluid heat [J] the pores are fitted to
         # the conservative step (_advance): the heat capacities the temperatures u are at, for the array u they
         # were taken with (another u, set by initialize, a restore, a remesh or a rescale keeping heat, is at
         # the capacities of the operator built for it), and the capacity inflow of the last fluxes
@@ -206,11 +207,17 @@ class ThermalComponentBase(SwitchedReads):
     def _rebuild_keeping_heat(self) -> None:
         """Rebuild, each unknown keeping its heat: :math:`u_i \\leftarrow u_i C_i^{old} / C_i^{new}`."""
         old = self._unknown_capacity
+        before = self.u
         self._rebuild()
         new = self._capacity_of_unknowns()
         keep = (old > 0) & (new > 0)
         self.u = np.where(keep, self.u * old / np.where(keep, new, 1.0), self.u)
         self._keep_heat = False
+        fluid_heat, self._remesh_fluid_heat = self._remesh_fluid_heat, None
+        if fluid_heat is not None and self._cell_unknowns and len(new) == self.mesh.n_cells:  # after a remesh
+            fluid = self.mesh.fluid_cells
+            self.u[fluid] = fit_group_heat(before[fluid], new[fluid], np.zeros(len(fluid), dtype=np.int64),
+                                           np.array([fluid_heat]))
 
     def _unknown_points(self):
         """Coordinates (N, 3) [m] of the unknowns (for the ordering of sparse LU factors), or None."""
@@ -239,6 +246,7 @@ class ThermalComponentBase(SwitchedReads):
                 f"set thermal.scheme = 'implicit'"
             )
         self._keep_heat = False  # the step is taken with the fluid received (a later change of it does not keep heat)
+        self._remesh_fluid_heat = None
         self.u = self._advance(self.u, dt)
         self.time += dt
 
@@ -341,6 +349,7 @@ class ThermalComponentBase(SwitchedReads):
                 "reference_volumes": None if self._reference_volumes is None else self._reference_volumes.copy(),
                 "cell_reference_volumes": self._cell_reference_volumes.copy(),
                 "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat,
+                "remesh_fluid_heat": self._remesh_fluid_heat,
                 # the heat capacities the temperatures are at (the conservative step starts from them)
                 "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
                 "exchanged": self._exchanged}
@@ -349,6 +358,7 @@ class ThermalComponentBase(SwitchedReads):
         self.u = state["u"].copy()
         self.time = state["time"]
         self._keep_heat = bool(state.get("keep_heat", False))
+        self._remesh_fluid_heat = state.get("remesh_fluid_heat")
         self._exchanged = bool(state.get("exchanged", True))
         heat = state.get("heat_capacity")
         self._heat_capacity = None if heat is None else np.array(heat, dtype=np.float64)
@@ -387,6 +397,11 @@ class ThermalComponentBase(SwitchedReads):
         energy_old = float(np.dot(c_old, t_old))
         c_remapped = np.asarray(remap.cells_extensive(c_old), dtype=np.float64)
         e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
+        by_body = (self._cell_unknowns and self._reference_volumes is not None and self.fluid_from_hydraulics
+                   and self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp)
+        if by_body:
+            old_mesh, sphere_heat, sphere_capacity = self.mesh, self._sphere_heat(c_old * t_old), self._sphere_heat(c_old)
+            fluid_heat = float(np.dot(c_old, t_old * (old_mesh.cell_kind == FLUID)))
         if self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp:
             self._fluid_state = tuple(np.asarray(remap.vp_intensive(a), dtype=np.float64) for a in self._fluid_state)
         if self._reference_volumes is not None:
@@ -399,10 +414,62 @@ class ThermalComponentBase(SwitchedReads):
         self._fluxes = {name: f for name, f in self._fluxes.items() if len(f) == sizes[name.split(".")[0]]}
         self._rebuild()
         t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
+        self._keep_heat = self.fluid_from_hydraulics
+        self._remesh_fluid_heat = None
+        if by_body:
+            self.u = self._heat_by_body(t_new, sphere_heat, sphere_capacity, fluid_heat)
+            return
         self.u = self._unknowns_from_cells(t_new)
         free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
         self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
-        self._keep_heat = self.fluid_from_hydraulics
+
+    def _sphere_heat(self, heat) -> np.ndarray:
+        """Per particle, the sum of ``heat`` (per cell, e.g. [J] or [J/K]) over its solid cells on the current mesh."""
+        solid = self.mesh.cell_kind != FLUID
+        n = len(self._reference_volumes)
+        return np.bincount(self.mesh.cell_particle[solid], weights=heat[solid], minlength=n)[:n]
+
+    def _heat_by_body(self, t_new, sphere_heat, sphere_capacity, fluid_heat) -> np.ndarray:
+        r"""Cell temperatures on the new mesh (rebuilt) with the heat kept by the bodies that hold it.
+
+        A remesh moves no material, so the heat stays with it (cell unknowns, a packing, the pore
+        fluid from the network):
+
+        - each sphere keeps its heat as it keeps its heat capacity (:meth:`_kept_reference_volumes`;
+          a sphere losing all its cells hands its heat on with its capacity, in proportion to the
+          capacity each receiver gained): its cells get the remapped overlap temperatures
+          ``t_new`` shifted to that heat within their range (:func:`solvers.thermal.move.fit_group_heat`);
+        - the pore fluid keeps its heat as a whole: the pore network remaps its state as overlap
+          means and scales each phase's masses by one factor to keep its total (per pore, the
+          sampled overlap is too noisy for masses: :meth:`solvers.hydraulics.vpn.state.PoreState.on_remesh`),
+          so the pores take the overlap-mean temperatures ``t_new`` (a convex combination of the old
+          ones), and when the network's remapped state arrives (:meth:`_rebuild_keeping_heat`) they
+          are shifted to the old fluid heat at its capacities within their range (one group of
+          :func:`solvers.thermal.move.fit_group_heat`).
+
+        Total energy: the spheres' and the fluid's heats are each kept to round-off once the network's
+        state has come (until then :meth:`energy` is at the pores' interim capacities). A global correction (:func:`cosim.mesh.remap.correct_total`) is not
+        needed: spread over the cells with headroom it put the 0.12% capacity mismatch of the §4 bar's
+        intermediate pore capacities into its cooled ends (+15 K at one remesh).
+        """
+        mesh = self.mesh
+        u = np.array(t_new, dtype=np.float64)
+        capacity = self._capacity_of_unknowns()
+        solid = mesh.cell_kind != FLUID
+        n = len(self._reference_volumes)
+        part = mesh.cell_particle[solid]
+        present = np.bincount(part, minlength=n)[:n] > 0
+        kept = np.bincount(part, weights=capacity[solid] * u[solid], minlength=n)[:n]
+        # a sphere that had no capacity (gaining cells, it keeps none: _NO_CAPACITY) keeps the overlap temperatures
+        target = np.where(present, np.where(sphere_capacity > 0, sphere_heat, kept), 0.0)
+        lost = float(sphere_heat[~present].sum())
+        if lost != 0.0:  # handed on as the capacity was: to the spheres in proportion to what they gained
+            gained = np.maximum(np.bincount(part, weights=capacity[solid], minlength=n)[:n] - sphere_capacity, 0.0)
+            gained = np.where(present, gained, 0.0)
+            target += lost * gained / gained.sum() if gained.sum() > 0 else lost * present / max(present.sum(), 1)
+        u[solid] = fit_group_heat(u[solid], capacity[solid], part, target)
+        self._remesh_fluid_heat = float(fluid_heat)  # fitted when the network's remapped state comes
+        return u
 
     def _kept_reference_volumes(self, remap, c_old) -> np.ndarray:
         """Per particle, the reference solid volume on ``remap.new_mesh`` that keeps its heat capacity.

@@ -56,13 +56,32 @@ def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray
     if not np.any(grouped) or n_groups == 0:
         return out
     g = group[grouped]
-    tg, co, cn = t[grouped], c_old[grouped], c_new[grouped]
-    energy = np.bincount(g, weights=co * tg, minlength=n_groups)
-    capacity = np.bincount(g, weights=cn, minlength=n_groups)
-    held = capacity > 0  # a group with no capacity left keeps its temperatures
-    mean = np.where(held, energy / np.where(held, capacity, 1.0), 0.0)
+    energy = np.bincount(g, weights=c_old[grouped] * t[grouped], minlength=n_groups)
+    out[grouped] = fit_group_heat(t[grouped], c_new[grouped], g, energy)
+    return out
+
+
+def fit_group_heat(t, capacity, group, energy) -> np.ndarray:
+    r"""Temperatures (N,) [K] near ``t`` with each group's heat :math:`\sum_{i \in g} C_i T_i'` equal
+    to ``energy[g]`` [J], every one within its group's range of ``t`` widened to hold the group's mean.
+
+    ``t`` (N,) [K], ``capacity`` (N,) [J/K] :math:`C_i \ge 0`, ``group`` (N,) int in
+    ``[0, len(energy))``. Steps 1 and 2 of :func:`redistribute_group_heat` with
+    :math:`E_g` = ``energy[g]``: the defect :math:`E_g - \sum_i C_i t_i` spread in proportion to
+    :math:`C_i`, then contracted towards the mean :math:`\bar T_g = E_g / \sum_i C_i` as far as the
+    range :math:`[\min(\min_i t_i, \bar T_g), \max(\max_i t_i, \bar T_g)]` needs. A group without
+    capacity keeps its temperatures (and cannot hold heat).
+    """
+    tg = np.asarray(t, dtype=np.float64)
+    cn = np.asarray(capacity, dtype=np.float64)
+    g = np.asarray(group)
+    energy = np.asarray(energy, dtype=np.float64)
+    n_groups = len(energy)
+    cap = np.bincount(g, weights=cn, minlength=n_groups)
+    held = cap > 0
+    mean = np.where(held, energy / np.where(held, cap, 1.0), 0.0)
     defect = energy - np.bincount(g, weights=cn * tg, minlength=n_groups)
-    shifted = tg + np.where(held, defect / np.where(held, capacity, 1.0), 0.0)[g]
+    shifted = tg + np.where(held, defect / np.where(held, cap, 1.0), 0.0)[g]
     lo = np.full(n_groups, np.inf)
     hi = np.full(n_groups, -np.inf)
     np.minimum.at(lo, g, tg)
@@ -75,5 +94,4 @@ def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray
     ratio = np.where(moving, room / np.where(moving, step, 1.0), np.inf)
     s = np.ones(n_groups)
     np.minimum.at(s, g, np.clip(ratio, 0.0, 1.0))
-    out[grouped] = np.where(held[g], mean[g] + s[g] * step, tg)
-    return out
+    return np.where(held[g], mean[g] + s[g] * step, tg)
