@@ -466,6 +466,8 @@ class ThermalComponentBase(SwitchedReads):
         if lost != 0.0:  # handed on as the capacity was: to the spheres in proportion to what they gained
             gained = np.maximum(np.bincount(part, weights=capacity[solid], minlength=n)[:n] - sphere_capacity, 0.0)
             gained = np.where(present, gained, 0.0)
+            # (a sphere that had no capacity holds only what it is handed: its "kept" heat is at the gained capacity)
+            target = np.where(sphere_capacity > 0, target, 0.0)
             target += lost * gained / gained.sum() if gained.sum() > 0 else lost * present / max(present.sum(), 1)
         u[solid] = fit_group_heat(u[solid], capacity[solid], part, target)
         self._remesh_fluid_heat = float(fluid_heat)  # fitted when the network's remapped state comes
