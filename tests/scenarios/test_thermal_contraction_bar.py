@@ -87,3 +87,38 @@ def test_the_dem_converged_at_every_step(cracked):
     # an unconverged relaxation now fails the step (StepFailed) instead of being carried on from
     assert np.all(ratio < mech.options.tolerance), ratio.max()
     assert np.all(iterations < mech.options.max_iterations)
+
+
+def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
+    """The shrunk bar cooled 2 ms (steep profiles at the held ends), then remeshed: each sphere keeps its
+    heat and capacity, so its mean temperature; once the network's remapped pore state has come, the
+    total energy is the old one and every cell is within the old range. (A global correction of the
+    remesh's 0.1% interim capacity mismatch over the cells with headroom raised the coldest sphere of
+    the 50 mm bar by 16 K at one remesh and made the dynamic DEM explode.)"""
+    from cosim.run import build
+    from cosim.scene import load_scene
+
+    scene = load_scene(SCENE, [*SHRUNK[:2], "time.end=0.002"])
+    _, c = build(scene)
+    c.initialize()
+    c.run(0.002)
+    th = next(x for x in c.components if x.name == "thermal")
+    th._refresh()
+    t_old = th.cell_temperature()
+    n = c.fields.size("particle")
+    sphere_old = c.mesh.cell_to_particle_mean(t_old, n)
+    energy = th.energy()
+    c._remesh(c.time)
+    th.receive(c.fields)  # the network's remapped state (published by the remesh)
+    th._refresh()
+    t_new = th.cell_temperature()
+    sphere_new = c.mesh.cell_to_particle_mean(t_new, n)
+    both = np.isfinite(sphere_old) & np.isfinite(sphere_new)
+    assert t_old.max() - t_old.min() > 20.0  # the case: a steep profile at the held ends
+    assert th.energy() == pytest.approx(energy, rel=1e-12)  # kept by body, round-off of sums over ~2k cells
+    moved = np.abs(sphere_new[both] - sphere_old[both])
+    assert np.median(moved) < 1e-9, np.median(moved)  # round-off of T ~ 370 K: most spheres keep their heat exactly
+    # a sphere handed the heat of a cut sphere that lost its cells moves towards it (measured 3.3e-3 K at most)
+    assert moved.max() < 0.01, np.sort(moved)[-5:]
+    slack = 1e-9 * t_old.max()  # round-off of the fits
+    assert t_new.min() >= t_old.min() - slack and t_new.max() <= t_old.max() + slack, (t_new.min(), t_new.max())
