@@ -246,8 +246,9 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
     """The same scene run to ``end`` [s] with the DEM quasi-static and dynamic: the quasi-static error.
 
     Returns per mode the broken bonds (tension, shear), the assembly's zz stress [Pa], the positions,
-    and the differences: positions (largest and RMS [m], and relative to the largest displacement of
-    the dynamic run), stress, broken bonds.
+    sphere temperatures and pore pressures, and the differences: positions (largest and RMS [m], and
+    the largest displacement of the dynamic run), bonds in a different state, sphere temperatures
+    [K] and pore pressures [Pa] (largest; NaN if the two runs ended on different meshes).
     """
     import time
 
@@ -256,9 +257,11 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
         start = time.perf_counter()
         c = run_coupled(scene_path, [f"time.end={end}", f"mechanics.mode={mode}", *extra])
         mech = next(comp for comp in c.components if comp.name == "mechanics")
+        hyd = next(comp for comp in c.components if comp.name == "hydraulics")
         out[mode] = dict(broken=mech.broken_bond_counts(), stress=float(mech.stress()[2, 2]),
                          positions=mech.positions.copy(), initial=mech._x0.copy(), wall=time.perf_counter() - start,
-                         bond_state=mech.bond_state)
+                         bond_state=mech.bond_state, temperature=np.array(c.fields["particle.temperature"]),
+                         pressure=np.array(hyd.pressure), remeshes=sum(bool(r.remeshed) for r in c.records))
     q, d = out["quasi_static"], out["dynamic"]
     diff = np.linalg.norm(q["positions"] - d["positions"], axis=1)
     moved = np.linalg.norm(d["positions"] - d["initial"], axis=1)
@@ -266,6 +269,9 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
     out["position_rms"] = float(np.sqrt(np.mean(diff**2)))
     out["dynamic_displacement_max"] = float(moved.max())
     out["bonds_differing"] = int(np.count_nonzero(q["bond_state"] != d["bond_state"]))
+    out["temperature_max"] = float(np.max(np.abs(q["temperature"] - d["temperature"])))
+    same_pores = q["pressure"].shape == d["pressure"].shape  # (not after different remeshes)
+    out["pressure_max"] = float(np.max(np.abs(q["pressure"] - d["pressure"]))) if same_pores else float("nan")
     return out
 
 
@@ -286,6 +292,8 @@ def main(argv=None) -> None:
     print(f"positions: largest difference {r['position_max'] * 1e6:.3g} um, RMS {r['position_rms'] * 1e6:.3g} um "
           f"(largest dynamic displacement {r['dynamic_displacement_max'] * 1e6:.3g} um); "
           f"bonds in a different state: {r['bonds_differing']}")
+    print(f"sphere temperatures: largest difference {r['temperature_max']:.3g} K; pore pressures: largest difference "
+          f"{r['pressure_max']:.3g} Pa; remeshes {r['quasi_static']['remeshes']} / {r['dynamic']['remeshes']}")
 
 
 if __name__ == "__main__":
