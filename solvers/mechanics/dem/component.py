@@ -11,7 +11,8 @@ The class only wires state to the kernels: the contact law is in :mod:`.contact_
   ``max_iterations`` relaxation steps); ``max_dt`` is unlimited, the published velocity is the
   displacement over the step divided by dt. Free spheres touched by no pair are held, those
   touched by fewer than ``rattler_contacts`` do not rotate, and both are left out of the ratio
-  (:func:`.kernels.hold_rattlers`); a relaxation that misses the tolerance undoes the step and
+  (:func:`.kernels.hold_rattlers`); a cluster cut off from every fixed or prescribed sphere gets
+  inertia relief (:func:`.floating.relieve_floating`); a relaxation that misses the tolerance undoes the step and
   raises :class:`StepFailed` (an adaptive coupler retries it smaller).
 """
 

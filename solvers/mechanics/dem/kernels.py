@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .floating import relieve_floating
 from .contact_law import (COHESION, FRICTION, STIFFNESS_RATIO, TENSILE_STRENGTH, normal_stiffness,
                           shear_bond_strength, tensile_bond_strength)
 
@@ -241,7 +242,8 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
 
     ``hold_below`` (quasi-static relaxation; 0: off): a free particle no pair touches is held at rest,
     one touched by fewer than ``hold_below`` pairs does not rotate, and both are left out of the
-    unbalanced force (see :func:`hold_rattlers`).
+    unbalanced force (see :func:`hold_rattlers`); a cluster of free particles joined to no fixed or
+    prescribed one gets inertia relief (:func:`.floating.relieve_floating`).
 
     Returns ``(steps done, unbalanced-force ratio, new tension breaks, new shear breaks, rebuild due)``.
     The ratio is ``mean_free |F| / max(mean_contacts |F_c|, force_floor)`` (YADE's ``unbalancedForce``;
@@ -260,6 +262,9 @@ def advance(n_steps, dt, time, time_per_step, alpha, velocity_scale, tolerance, 
                                             x, v, w, r, young, force, torque, dt, time + step * time_per_step)
         new_tension += nt
         new_shear += ns
+        if hold_below > 0:  # before hold_rattlers, so that the rattlers' left-out force is the relieved one
+            relieve_floating(pi, pj, state, fn, shear, dof, hold_below, x, v, w, mass, inertia, external, force, torque,
+                             touches)
         held, rattlers, rattling = hold_rattlers(hold_below, pi, pj, state, fn, shear, dof, external, v, w, force, torque,
                                                  touches)
         disp2, unbalanced, n_free = integrate(x, v, w, q, force, torque, external, mass, inertia, dof,

@@ -15,7 +15,10 @@ Defaults and their sources:
   contact carrying force) is held at rest, one touched by fewer than 3 does not rotate
   (``kernels.hold_rattlers``): under an external (fluid) force a loose sphere has no equilibrium,
   and with no contact moments a sphere on one or two pairs rolls about them under any tangential
-  load; 3 non-collinear pairs are the fewest that fix a sphere's rotation. 0 turns both off.
+  load; 3 non-collinear pairs are the fewest that fix a sphere's rotation. A cluster of free spheres
+  joined to no fixed or prescribed one (a fragment, or the whole bar once its ends broke off) has no
+  equilibrium under a net fluid force or moment: it gets inertia relief (``floating.relieve_floating``:
+  its resultant is taken by its rigid-body acceleration, its rigid motion is held). 0 turns all three off.
 * ``neighbour_skin = 0.15``: Verlet skin for new (non-bonded) contacts, as a fraction of the mean radius.
 """
 
@@ -73,7 +76,7 @@ class DemOptions(StrictOptions):
     tolerance: float = Field(1e-3, gt=0, lt=1, description="quasi-static unbalanced-force ratio [-]")
     max_iterations: int = Field(100_000, ge=1, le=100_000_000, description="quasi-static relaxation cap per step")
     relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
-    rattler_contacts: int = Field(3, ge=0, le=12, description="quasi-static: free spheres touched by fewer pairs do not rotate, by none are held [-]")
+    rattler_contacts: int = Field(3, ge=0, le=12, description="quasi-static: fewer pairs: no rotation, none: held; unsupported clusters: inertia relief; 0: off [-]")
 
 
 def parse_options(options: dict | DemOptions | None, section: str = "mechanics") -> DemOptions:
