@@ -16,8 +16,8 @@ from cosim.component import StepFailed
 from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
-from .implicit_two_phase_kernels import channel_pass
+from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
+from .implicit_two_phase_kernels import channel_pass, channel_pass_and_piece, pore_state_pass
 from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
@@ -68,18 +68,25 @@ class TwoPhaseNewton:
                 rp[positive] = self.gas.density(P[positive], T[positive])
             else:
                 rq, rp = (np.asarray(d, dtype=np.float64) for d in densities)
-            c2 = np.stack([self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)])
-        ok = ((a == 0.0) | (np.isfinite(rq) & (rq > 0.0))) & ((a == 1.0) | (np.isfinite(rp) & (rp > 0.0)))
-        if not np.all(ok):
+            c2q, c2p = (np.ascontiguousarray(np.broadcast_to(s, P.shape), dtype=np.float64)
+                        for s in (self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)))
+        n = len(P)
+        rho, c2, m, dm = np.empty((2, n)), np.empty((2, n)), np.empty((2, n)), np.empty((2, 2, n))
+        # masses and their slopes (:func:`.implicit_two_phase_algebra.pore_masses`) in one compiled pass
+        Vc, ac, rqc, rpc = (np.ascontiguousarray(np.broadcast_to(v, P.shape), dtype=np.float64) for v in (V, a, rq, rp))
+        if pore_state_pass(Vc, ac, rqc, rpc, c2q, c2p, rho, c2, m, dm):
             return None
-        m, dm = pore_masses(V, a, rq, rp, c2[0], c2[1])
-        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": np.stack([np.where(a > 0.0, rq, 0.0), np.where(a < 1.0, rp, 0.0)]),
-                "c2": np.where(np.isfinite(c2), c2, np.inf), "m": m, "dm": np.nan_to_num(dm, nan=0.0, posinf=0.0, neginf=0.0)}
+        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": rho, "c2": c2, "m": m, "dm": dm}
 
-    def _fluxes(self, st, T, jacobian: bool, direction=None):
+    def _fluxes(self, st, T, jacobian: bool, direction=None, sides=None):
         """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
         and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
-        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`).
+
+        ``sides`` (bool per channel, i upwind; with ``jacobian``): also the net outflows and
+        Jacobian pieces of the flux piece on those sides, as :meth:`_piece_residual` would give them,
+        from the same pass over the channels (:func:`.implicit_two_phase_kernels.channel_pass_and_piece`),
+        appended as a sixth item ``(out, pieces)``, or None there if the sides are the state's own."""
         P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
         n, i, j, hv = len(P), self._i, self._j, self._held_vp
         mu_q, mu_p = (np.ascontiguousarray(np.broadcast_to(f.dynamic_viscosity(P, T), (n,)), dtype=np.float64)
@@ -88,9 +95,19 @@ class TwoPhaseNewton:
         g, dg, flux = np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c))
         dp, up = np.empty(c), np.empty(c, dtype=np.bool_)
         out2, size2 = np.zeros((2, n)), np.zeros((2, n))
-        direction = np.zeros(c, dtype=np.int8) if direction is None else direction
-        channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, np.ascontiguousarray(rho),
-                     np.ascontiguousarray(c2), jacobian, direction, g, dg, flux, dp, up, out2, size2)
+        rho, c2 = np.ascontiguousarray(rho), np.ascontiguousarray(c2)
+        piece = None
+        if sides is None:
+            direction = np.zeros(c, dtype=np.int8) if direction is None else direction
+            channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, rho, c2, jacobian, direction, g, dg, flux,
+                         dp, up, out2, size2)
+        else:
+            piece = (np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c)), np.empty(c, dtype=np.bool_),
+                     np.zeros((2, n)), np.zeros((2, n)))
+            if not channel_pass_and_piece(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, rho, c2,
+                                          np.ascontiguousarray(sides, dtype=np.bool_), g, dg, flux, dp, up, out2,
+                                          size2, *piece):
+                piece = None
         # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
         dpb = P[hv] - self._held_pressure
         out_b = dpb >= 0.0
@@ -112,22 +129,32 @@ class TwoPhaseNewton:
         # round-off scale of each row's flux sum: G |P| of its channels (a pressure difference is
         # known to an ulp of the pressures, not of itself); the channels' part is the kernel's
         pb_abs = np.maximum(np.abs(P[hv]), self._held_pressure)
+        sums = [(out2, size2)] if piece is None else [(out2, size2), piece[4:]]
         for k in (0, 1):
             if len(hv):
-                out2[k] += np.bincount(hv, flux_b[k], n)
-                size2[k] += np.bincount(hv, gb[k] * pb_abs, n)
+                o, z = np.bincount(hv, flux_b[k], n), np.bincount(hv, gb[k] * pb_abs, n)
+                for s_out, s_size in sums:
+                    s_out[k] += o
+                    s_size[k] += z
             if len(rv):
-                out2[k] += np.bincount(rv, flux_r[k], n)
-                size2[k] += np.bincount(rv, np.abs(flux_r[k]), n)
+                o, z = np.bincount(rv, flux_r[k], n), np.bincount(rv, np.abs(flux_r[k]), n)
+                for s_out, s_size in sums:
+                    s_out[k] += o
+                    s_size[k] += z
         out, size = out2.T.ravel(), size2.T.ravel()
         face_flux = np.zeros((2, len(self.mesh.boundary_cell)))
         face_flux[:, self._held_faces] = flux_b
         face_flux[:, self._rate_faces] += flux_r
         pieces = None
         if jacobian:
-            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},
-                      {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
-                      {"vp": rv, "value": value, "mass": st["m"]})
+            faces = ({"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb}, {"vp": rv, "value": value, "mass": st["m"]})
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},) + faces
+            if piece is not None:
+                g2, dg2, _, up2, o2, _ = piece
+                piece = (o2.T.ravel(), ({"i": i, "j": j, "up": up2, "dp": dp, "g": g2, "dg": dg2, "mu": (mu_q, mu_p)},)
+                         + faces)
+        if sides is not None:
+            return out, flux, face_flux, size, pieces, piece
         return out, flux, face_flux, size, pieces
 
     # --- the step -------------------------------------------------------------------------------
@@ -172,7 +199,13 @@ class TwoPhaseNewton:
         round_off = 100.0 * np.finfo(float).eps * dt / tol
         y, st = start
         lu, previous, iterations, full = None, np.inf, 0, False
-        fluxes = self._fluxes(st, T, jacobian=True)
+        piece = None  # the start's flux piece on ``direction``, from the start's own channel pass
+        if direction is None or self.piece_passes == 0:
+            fluxes = self._fluxes(st, T, jacobian=True)
+        else:
+            *fluxes, piece = self._fluxes(st, T, jacobian=True, sides=direction)
+            if piece is not None:
+                piece = (_interleave(*st["m"]) - x_old + dt * piece[0], piece[1])
         while True:
             out, flux, face_flux, size, pieces = fluxes
             R = _interleave(*st["m"]) - x_old + dt * out
@@ -195,7 +228,8 @@ class TwoPhaseNewton:
                 # fraction rtol of the update, may be 1/100 of the residual the step must reach
                 rtol = max(REUSE_RTOL, min(_PRESSURE_RTOL_MAX, _PRESSURE_FORCING * tol / norm))
                 delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction, rtol,
-                                                      _FLIP_SHARE * tol / row_scale)
+                                                      _FLIP_SHARE * tol / row_scale, piece)
+            piece = None  # of the start only
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
@@ -212,7 +246,7 @@ class TwoPhaseNewton:
     #: (:meth:`_piece_update`; 0: off, every update on the iterate's own sides)
     piece_passes = 2
 
-    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None, allowed=None):
+    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None, allowed=None, piece=None):
         r"""The pressure-system Newton update (:meth:`_newton_update`) of the flux piece whose upwind
         sides are those of the new iterate, and those sides: ``(delta, direction)``.
 
@@ -245,13 +279,14 @@ class TwoPhaseNewton:
         error :math:`\Delta t\,(G(y_{u'}) - G(y_u))(P_i - P_j)^{new}`, evaluated at the iterate
         (:meth:`_flip_error`, no re-linearisation), is within it everywhere, the update is kept
         (early in a cooling most steps flip a few channels whose error is far below the
-        tolerance)."""
+        tolerance). ``piece``: the residual and pieces of ``direction``'s flux piece at ``st`` if
+        already evaluated (:meth:`_fluxes` with ``sides``), else None."""
         up = pieces[0]["up"]
         if self.piece_passes == 0:  # off: the iterate's own sides, as a plain pressure-system update
             return self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)[0], up
         used = up if direction is None else direction
         if direction is not None and not np.array_equal(direction, up):
-            R, pieces = self._piece_residual(dt, st, T, x_old, direction)
+            R, pieces = self._piece_residual(dt, st, T, x_old, direction) if piece is None else piece
         delta, _ = self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)
         for _ in range(self.piece_passes):
             P_new = st["P"] - delta[0::2]
