@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["layer_conductances", "channel_pass", "channel_pass_and_piece", "pore_state_pass"]
+__all__ = ["layer_conductances", "channel_pass", "pore_state_pass"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -52,34 +52,6 @@ def _finite(x):
 
 
 @njit(cache=True, error_model="numpy")
-def _one_channel(c, forward, i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, g, dg, flux, dp, up, out, size):
-    """Channel c of :func:`channel_pass` with its upwind side given (``forward``: i upwind)."""
-    p, q = i[c], j[c]
-    d = P[p] - P[q]
-    u = p if forward else q
-    k_q, k_p, dk_q, dk_p = layer_conductances(h[c], b[c], L[c], a[u], mu_q[u], mu_p[u])
-    g_q, g_p = rho[0, u] * k_q, rho[1, u] * k_p
-    g[0, c], g[1, c] = g_q, g_p
-    if with_slopes:
-        dg[0, 0, c] = _finite(k_q / c2[0, u])
-        dg[1, 0, c] = _finite(k_p / c2[1, u])
-        dg[0, 1, c] = _finite(rho[0, u] * dk_q)
-        dg[1, 1, c] = _finite(rho[1, u] * dk_p)
-    f_q, f_p = g_q * d, g_p * d
-    flux[0, c], flux[1, c] = f_q, f_p
-    dp[c], up[c] = d, forward
-    scale = max(abs(P[p]), abs(P[q]))
-    out[0, p] += f_q
-    out[1, p] += f_p
-    out[0, q] -= f_q
-    out[1, q] -= f_p
-    size[0, p] += g_q * scale
-    size[1, p] += g_p * scale
-    size[0, q] += g_q * scale
-    size[1, q] += g_p * scale
-
-
-@njit(cache=True, error_model="numpy")
 def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, direction, g, dg, flux, dp, up, out, size):
     r"""The channels' phase conductances ``g`` (2, C) [kg/(Pa s)], their slopes ``dg`` (2, 2, C)
     (``dg[k, 0]`` in the upwind pressure, ``dg[k, 1]`` in its fraction; only if ``with_slopes``),
@@ -91,43 +63,30 @@ def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, directio
     ``direction`` (int8): 0 upwind by the sign of P_i - P_j, +1 i upwind, -1 j upwind (the flux
     piece Newton linearises, :mod:`.implicit_two_phase_newton`)."""
     for c in range(i.size):
-        forward = P[i[c]] - P[j[c]] >= 0.0 if direction[c] == 0 else direction[c] > 0
-        _one_channel(c, forward, i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, g, dg, flux, dp, up, out, size)
-
-
-@njit(cache=True, error_model="numpy")
-def channel_pass_and_piece(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, sides, g, dg, flux, dp, up, out, size,
-                           g2, dg2, flux2, up2, out2, size2):
-    """:func:`channel_pass` (with slopes) on the upwind sides of the pressures (into ``g`` ...
-    ``size``) and on the given ``sides`` (bool per channel, i upwind; into ``g2`` ... ``size2``; ``dp``
-    is the same) in one pass over the channels: a channel whose given side is its natural one is
-    evaluated once and its values copied, so the second set costs only the channels whose sides
-    differ, whose number is returned. The same values as two :func:`channel_pass` calls (the same
-    formulas, and each set's sums accumulated in channel order)."""
-    differ = 0
-    for c in range(i.size):
         p, q = i[c], j[c]
-        forward = P[p] - P[q] >= 0.0
-        _one_channel(c, forward, i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, True, g, dg, flux, dp, up, out, size)
-        if sides[c] != forward:
-            differ += 1
-            _one_channel(c, sides[c], i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, True, g2, dg2, flux2, dp, up2,
-                         out2, size2)
-            continue
-        for k in range(2):
-            g2[k, c] = g[k, c]
-            dg2[k, 0, c] = dg[k, 0, c]
-            dg2[k, 1, c] = dg[k, 1, c]
-            flux2[k, c] = flux[k, c]
-            out2[k, p] += flux[k, c]
-            out2[k, q] -= flux[k, c]
-        up2[c] = forward
+        d = P[p] - P[q]
+        forward = d >= 0.0 if direction[c] == 0 else direction[c] > 0
+        u = p if forward else q
+        k_q, k_p, dk_q, dk_p = layer_conductances(h[c], b[c], L[c], a[u], mu_q[u], mu_p[u])
+        g_q, g_p = rho[0, u] * k_q, rho[1, u] * k_p
+        g[0, c], g[1, c] = g_q, g_p
+        if with_slopes:
+            dg[0, 0, c] = _finite(k_q / c2[0, u])
+            dg[1, 0, c] = _finite(k_p / c2[1, u])
+            dg[0, 1, c] = _finite(rho[0, u] * dk_q)
+            dg[1, 1, c] = _finite(rho[1, u] * dk_p)
+        f_q, f_p = g_q * d, g_p * d
+        flux[0, c], flux[1, c] = f_q, f_p
+        dp[c], up[c] = d, forward
         scale = max(abs(P[p]), abs(P[q]))
-        size2[0, p] += g[0, c] * scale
-        size2[1, p] += g[1, c] * scale
-        size2[0, q] += g[0, c] * scale
-        size2[1, q] += g[1, c] * scale
-    return differ
+        out[0, p] += f_q
+        out[1, p] += f_p
+        out[0, q] -= f_q
+        out[1, q] -= f_p
+        size[0, p] += g_q * scale
+        size[1, p] += g_p * scale
+        size[0, q] += g_q * scale
+        size[1, q] += g_p * scale
 
 
 @njit(cache=True, error_model="numpy")

@@ -17,7 +17,7 @@ from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
-from .implicit_two_phase_kernels import channel_pass, channel_pass_and_piece, pore_state_pass
+from .implicit_two_phase_kernels import channel_pass, pore_state_pass
 from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
@@ -78,15 +78,10 @@ class TwoPhaseNewton:
             return None
         return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": rho, "c2": c2, "m": m, "dm": dm}
 
-    def _fluxes(self, st, T, jacobian: bool, direction=None, sides=None):
+    def _fluxes(self, st, T, jacobian: bool, direction=None):
         """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
         and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
-        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`).
-
-        ``sides`` (bool per channel, i upwind; with ``jacobian``): also the net outflows and
-        Jacobian pieces of the flux piece on those sides, as :meth:`_piece_residual` would give them,
-        from the same pass over the channels (:func:`.implicit_two_phase_kernels.channel_pass_and_piece`),
-        appended as a sixth item ``(out, pieces)``, or None there if the sides are the state's own."""
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
         P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
         n, i, j, hv = len(P), self._i, self._j, self._held_vp
         mu_q, mu_p = (np.ascontiguousarray(np.broadcast_to(f.dynamic_viscosity(P, T), (n,)), dtype=np.float64)
@@ -95,19 +90,9 @@ class TwoPhaseNewton:
         g, dg, flux = np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c))
         dp, up = np.empty(c), np.empty(c, dtype=np.bool_)
         out2, size2 = np.zeros((2, n)), np.zeros((2, n))
-        rho, c2 = np.ascontiguousarray(rho), np.ascontiguousarray(c2)
-        piece = None
-        if sides is None:
-            direction = np.zeros(c, dtype=np.int8) if direction is None else direction
-            channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, rho, c2, jacobian, direction, g, dg, flux,
-                         dp, up, out2, size2)
-        else:
-            piece = (np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c)), np.empty(c, dtype=np.bool_),
-                     np.zeros((2, n)), np.zeros((2, n)))
-            if not channel_pass_and_piece(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, rho, c2,
-                                          np.ascontiguousarray(sides, dtype=np.bool_), g, dg, flux, dp, up, out2,
-                                          size2, *piece):
-                piece = None
+        direction = np.zeros(c, dtype=np.int8) if direction is None else direction
+        channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, np.ascontiguousarray(rho),
+                     np.ascontiguousarray(c2), jacobian, direction, g, dg, flux, dp, up, out2, size2)
         # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
         dpb = P[hv] - self._held_pressure
         out_b = dpb >= 0.0
@@ -129,32 +114,22 @@ class TwoPhaseNewton:
         # round-off scale of each row's flux sum: G |P| of its channels (a pressure difference is
         # known to an ulp of the pressures, not of itself); the channels' part is the kernel's
         pb_abs = np.maximum(np.abs(P[hv]), self._held_pressure)
-        sums = [(out2, size2)] if piece is None else [(out2, size2), piece[4:]]
         for k in (0, 1):
             if len(hv):
-                o, z = np.bincount(hv, flux_b[k], n), np.bincount(hv, gb[k] * pb_abs, n)
-                for s_out, s_size in sums:
-                    s_out[k] += o
-                    s_size[k] += z
+                out2[k] += np.bincount(hv, flux_b[k], n)
+                size2[k] += np.bincount(hv, gb[k] * pb_abs, n)
             if len(rv):
-                o, z = np.bincount(rv, flux_r[k], n), np.bincount(rv, np.abs(flux_r[k]), n)
-                for s_out, s_size in sums:
-                    s_out[k] += o
-                    s_size[k] += z
+                out2[k] += np.bincount(rv, flux_r[k], n)
+                size2[k] += np.bincount(rv, np.abs(flux_r[k]), n)
         out, size = out2.T.ravel(), size2.T.ravel()
         face_flux = np.zeros((2, len(self.mesh.boundary_cell)))
         face_flux[:, self._held_faces] = flux_b
         face_flux[:, self._rate_faces] += flux_r
         pieces = None
         if jacobian:
-            faces = ({"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb}, {"vp": rv, "value": value, "mass": st["m"]})
-            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},) + faces
-            if piece is not None:
-                g2, dg2, _, up2, o2, _ = piece
-                piece = (o2.T.ravel(), ({"i": i, "j": j, "up": up2, "dp": dp, "g": g2, "dg": dg2, "mu": (mu_q, mu_p)},)
-                         + faces)
-        if sides is not None:
-            return out, flux, face_flux, size, pieces, piece
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},
+                      {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
+                      {"vp": rv, "value": value, "mass": st["m"]})
         return out, flux, face_flux, size, pieces
 
     # --- the step -------------------------------------------------------------------------------
@@ -199,13 +174,7 @@ class TwoPhaseNewton:
         round_off = 100.0 * np.finfo(float).eps * dt / tol
         y, st = start
         lu, previous, iterations, full = None, np.inf, 0, False
-        piece = None  # the start's flux piece on ``direction``, from the start's own channel pass
-        if direction is None or self.piece_passes == 0:
-            fluxes = self._fluxes(st, T, jacobian=True)
-        else:
-            *fluxes, piece = self._fluxes(st, T, jacobian=True, sides=direction)
-            if piece is not None:
-                piece = (_interleave(*st["m"]) - x_old + dt * piece[0], piece[1])
+        fluxes = self._fluxes(st, T, jacobian=True)
         while True:
             out, flux, face_flux, size, pieces = fluxes
             R = _interleave(*st["m"]) - x_old + dt * out
@@ -228,8 +197,7 @@ class TwoPhaseNewton:
                 # fraction rtol of the update, may be 1/100 of the residual the step must reach
                 rtol = max(REUSE_RTOL, min(_PRESSURE_RTOL_MAX, _PRESSURE_FORCING * tol / norm))
                 delta, direction = self._piece_update(dt, n, st, T, x_old, R, pieces, direction, rtol,
-                                                      _FLIP_SHARE * tol / row_scale, piece)
-            piece = None  # of the start only
+                                                      _FLIP_SHARE * tol / row_scale)
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
@@ -246,7 +214,7 @@ class TwoPhaseNewton:
     #: (:meth:`_piece_update`; 0: off, every update on the iterate's own sides)
     piece_passes = 2
 
-    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None, allowed=None, piece=None):
+    def _piece_update(self, dt, n, st, T, x_old, R, pieces, direction, rtol=None, allowed=None):
         r"""The pressure-system Newton update (:meth:`_newton_update`) of the flux piece whose upwind
         sides are those of the new iterate, and those sides: ``(delta, direction)``.
 
@@ -279,14 +247,13 @@ class TwoPhaseNewton:
         error :math:`\Delta t\,(G(y_{u'}) - G(y_u))(P_i - P_j)^{new}`, evaluated at the iterate
         (:meth:`_flip_error`, no re-linearisation), is within it everywhere, the update is kept
         (early in a cooling most steps flip a few channels whose error is far below the
-        tolerance). ``piece``: the residual and pieces of ``direction``'s flux piece at ``st`` if
-        already evaluated (:meth:`_fluxes` with ``sides``), else None."""
+        tolerance)."""
         up = pieces[0]["up"]
         if self.piece_passes == 0:  # off: the iterate's own sides, as a plain pressure-system update
             return self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)[0], up
         used = up if direction is None else direction
         if direction is not None and not np.array_equal(direction, up):
-            R, pieces = self._piece_residual(dt, st, T, x_old, direction) if piece is None else piece
+            R, pieces = self._piece_residual(dt, st, T, x_old, direction)
         delta, _ = self._newton_update(dt, n, st, pieces, R, None, False, rtol=rtol)
         for _ in range(self.piece_passes):
             P_new = st["P"] - delta[0::2]
