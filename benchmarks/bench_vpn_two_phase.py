@@ -11,7 +11,8 @@ resolution 24); pores 80% water and 20% air (PR + Péneloux water on its liquid 
 different temperatures push fluid along the channels. Hydraulics alone: ``receive`` + ``step(dt)``
 per macro step. Prints, per step size: steps, wall and CPU time (the CPU time of this process is
 less disturbed by a shared machine's load), Newton iterations per step (mean, max), LU
-factorisations of the pressure system ("LU p") and of the full Jacobian ("LU"), the largest relative change of each phase's total mass in one
+factorisations of the pressure system ("LU p") and of the full Jacobian ("LU"), solves of the
+pressure LU per step over the later steps ("solves/step"), the largest relative change of each phase's total mass in one
 step, the liquid-fraction range and the pressure range at the end, and the largest pressure
 difference at the end from the run with the smallest step of the same duration. The short run
 (``--short-dt`` over ``--short-end``) shows the cost per step of millisecond steps. ``--inflow P``
@@ -36,6 +37,11 @@ from cosim.fields import FieldStore
 from cosim.mesh import SharedMesh, build_mesh
 from cosim.scene import load_scene
 from solvers.hydraulics import create_vpn_implicit
+
+try:  # LU solves of the pressure system (a counter of the kept factor's class; absent on older code)
+    from solvers.hydraulics.vpn.pressure_factors import OrderedLU
+except ImportError:  # pragma: no cover
+    OrderedLU = None
 
 SCENE = Path(__file__).resolve().parents[1] / "scenarios" / "heat_diffusion_bar.toml"
 T0, COOLING, DURATION = 323.16, 40.0, 17.0
@@ -81,6 +87,7 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress
     previous = comp.total_masses()
     drift = [0.0, 0.0]
     iterations = []
+    solves0 = getattr(OrderedLU, "solves", None)
     t, wall, cpu = 0.0, time.perf_counter(), time.process_time()
     lo, hi = 1.0, 0.0
     while t < end * (1 - 1e-12):
@@ -92,6 +99,7 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress
         iterations.append(comp.last_newton_iterations)
         if len(iterations) == 1:  # the first step carries the first factorisation (and numba's loading)
             cpu_first = time.process_time() - cpu
+            solves1 = getattr(OrderedLU, "solves", None)
         if progress and len(iterations) % progress == 0:
             print(f"  t = {t:.4g} s: {len(iterations)} steps, CPU {time.process_time() - cpu:.1f} s, Newton mean "
                   f"{np.mean(iterations):.3f} (last {progress}: {np.mean(iterations[-progress:]):.3f})", flush=True)
@@ -101,7 +109,10 @@ def run(mesh, dt, end=DURATION, gamma=1.0, inflow=None, predictor=True, progress
         lo, hi = min(lo, comp.liquid_fraction.min()), max(hi, comp.liquid_fraction.max())
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     later = (cpu - cpu_first) / (len(iterations) - 1) if len(iterations) > 1 else np.nan
-    return dict(steps=len(iterations), wall=wall, cpu=cpu, later=later, pressure_lu=comp.pressure_factorisations, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
+    # pressure LU solves per step over the later steps (NaN without the counter)
+    solves = ((OrderedLU.solves - solves1) / (len(iterations) - 1)
+              if solves0 is not None and len(iterations) > 1 else np.nan)
+    return dict(steps=len(iterations), wall=wall, cpu=cpu, later=later, solves=solves, pressure_lu=comp.pressure_factorisations, mean_it=float(np.mean(iterations)), max_it=int(np.max(iterations)),
                 factorisations=comp.factorisations, drift=drift, alpha=(lo, hi),
                 pressure=(float(comp.pressure.min()), float(comp.pressure.max())), comp=comp)
 
@@ -135,7 +146,7 @@ def main():
           f"predictor {'off' if args.no_predictor else 'on'}; pressure solver {args.pressure_solver}"
           + ("" if args.inflow is None else f"; liquid held at {args.inflow:g} Pa on zmin, 0.1 MPa on zmax"))
     print(f"{'end [s]':>8}{'dt [s]':>8}{'steps':>7}{'wall [s]':>10}{'CPU [s]':>9}{'CPU ms/step':>12}{'later ms/step':>14}"
-          f"{'Newton mean':>12}{'max':>5}{'LU p':>6}{'LU':>5}"
+          f"{'Newton mean':>12}{'max':>5}{'LU p':>6}{'LU':>5}{'solves/step':>12}"
           f"{'liquid/step':>13}{'gas/step':>10}{'alpha min':>11}{'alpha max':>11}{'P min [MPa]':>13}{'P max [MPa]':>13}"
           f"{'dP vs finest [Pa]':>19}")
     for end, steps in ((args.end, sorted(args.dt, reverse=True)), (args.short_end, sorted(args.short_dt, reverse=True))):
@@ -148,7 +159,7 @@ def main():
         for dt, r in runs:
             error = float(np.max(np.abs(r["comp"].pressure - finest)))
             print(f"{end:>8g}{dt:>8g}{r['steps']:>7}{r['wall']:>10.2f}{r['cpu']:>9.2f}{1e3 * r['cpu'] / r['steps']:>12.1f}"
-                  f"{1e3 * r['later']:>14.1f}{r['mean_it']:>12.2f}{r['max_it']:>5}{r['pressure_lu']:>6}{r['factorisations']:>5}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
+                  f"{1e3 * r['later']:>14.1f}{r['mean_it']:>12.2f}{r['max_it']:>5}{r['pressure_lu']:>6}{r['factorisations']:>5}{r['solves']:>12.2f}{r['drift'][0]:>13.1e}{r['drift'][1]:>10.1e}"
                   f"{r['alpha'][0]:>11.6f}{r['alpha'][1]:>11.6f}{r['pressure'][0] / 1e6:>13.6f}{r['pressure'][1] / 1e6:>13.6f}"
                   f"{error:>19.3g}")
 

@@ -209,9 +209,11 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
         x_old = _interleave(self.liquid_mass, self.gas_mass)
         tol = self.options.newton_tolerance
         pore_mass = np.repeat(self.liquid_mass + self.gas_mass, 2)
-        start = self._starting_state(dt, V, T, x_old)
         shift = self._predictor.shift(dt, len(V)) if self.use_predictor else None
+        start = self._starting_state(dt, V, T, x_old, state=shift is None)  # its pore state only if used
         predicted = None if shift is None else self._predicted_state(start[0], shift, V, T)
+        if predicted is None and start[1] is None:
+            start = (start[0], self._start_state(start[0], V, T))
         direction = self._predictor.direction(len(self._i)) if self.use_predictor else None
         try:
             st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, predicted or start,
@@ -220,6 +222,8 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
             if predicted is None and direction is None:
                 raise
             self.predictor_fallbacks += 1  # the predicted start failed: from the unpredicted one
+            if start[1] is None:
+                start = (start[0], self._start_state(start[0], V, T))
             st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
         # commit (nothing above changed the state)

@@ -133,9 +133,10 @@ class TwoPhaseNewton:
         return out, flux, face_flux, size, pieces
 
     # --- the step -------------------------------------------------------------------------------
-    def _starting_state(self, dt, V, T, x_old):
+    def _starting_state(self, dt, V, T, x_old, state=True):
         """The step's unpredicted start: the old masses in the new volumes at the new temperatures
-        (the current state if the volumes do not change), as ``(y, pore state)``."""
+        (the current state if the volumes do not change), as ``(y, pore state)``; ``state`` False:
+        ``(y, None)``, the pore state left to :meth:`_start_state` (a predicted start does not need it)."""
         P0, a0, rq0, rp0 = self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density
         if np.any(self.volume_rate != 0.0):
             try:
@@ -143,10 +144,16 @@ class TwoPhaseNewton:
             except (ValueError, RuntimeError) as err:
                 raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
         y = _interleave(P0, a0)
-        st = self._pore_state(y, V, T, densities=(rq0, rp0))  # the split's densities: no EOS call
-        if st is None:
+        ok = ((a0 == 0.0) | (np.isfinite(rq0) & (rq0 > 0.0))) & ((a0 == 1.0) | (np.isfinite(rp0) & (rp0 > 0.0)))
+        if not np.all(ok):  # as :meth:`_pore_state` would find
             raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
-        return y, st
+        self._start_densities = (rq0, rp0)
+        return (y, self._start_state(y, V, T)) if state else (y, None)
+
+    def _start_state(self, y, V, T):
+        """The pore state of the unpredicted start ``y`` (:meth:`_starting_state`), from the split's
+        densities (no EOS call)."""
+        return self._pore_state(y, V, T, densities=self._start_densities)
 
     def _predicted_state(self, y, shift, V, T):
         """Newton's predicted start ``y + shift`` (:mod:`.implicit_two_phase_predictor`) kept in the

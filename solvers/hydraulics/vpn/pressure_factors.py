@@ -105,7 +105,11 @@ class OrderedLU:
     def fill(self) -> int:
         return int(self.lu.L.nnz + self.lu.U.nnz)
 
+    #: solves by any OrderedLU of this process (a benchmark statistic: LU solves per step)
+    solves = 0
+
     def solve(self, v):
+        OrderedLU.solves += 1
         w = (self.d * v).astype(self.precision)
         if self.order is None:
             return self.d * self.lu.solve(w)
