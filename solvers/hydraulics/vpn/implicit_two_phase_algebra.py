@@ -13,6 +13,7 @@ import numpy as np
 from scipy import sparse
 
 from .channel_flow import two_layer_conductances
+from .implicit_two_phase_kernels import pressure_matrix_data
 from .implicit_two_phase_pressure import PressureFactor, PressurePattern, _coarse_corrected, solve_pressure_system
 
 __all__ = [
@@ -272,6 +273,14 @@ def pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern=None, with_diagona
     ``pattern`` (:class:`PressurePattern` of ``n, i, j``; built if None); with ``with_diagonal``,
     ``(matrix, its diagonal)``."""
     pattern = PressurePattern(n, i, j) if pattern is None else pattern
+    if len(pattern.position) == 4 * len(i) + n:  # compiled, the same operations (pressure_matrix_data)
+        c = np.ascontiguousarray
+        data, diag = pressure_matrix_data(float(dt), c(w, dtype=np.float64), c(dmass, dtype=np.float64),
+                                          c(i, dtype=np.int64), c(j, dtype=np.int64), c(g, dtype=np.float64),
+                                          c(hv, dtype=np.int64), c(np.reshape(gb, (2, -1)), dtype=np.float64),
+                                          pattern.position, pattern.nnz)
+        matrix = sparse.csc_matrix((data, pattern.indices, pattern.indptr), shape=(n, n))
+        return (matrix, diag) if with_diagonal else matrix
     capacitance = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
     diag = capacitance.copy()
     vals = []

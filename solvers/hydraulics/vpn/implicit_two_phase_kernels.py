@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["layer_conductances", "channel_pass", "pore_state_pass"]
+__all__ = ["layer_conductances", "channel_pass", "pore_state_pass", "pressure_matrix_data"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -122,6 +122,48 @@ def pore_state_pass(V, a, rq, rp, c2q, c2p, rho, c2, m, dm):
         dm[1, 0, p] = _finite((1.0 - s) * v / c2p[p]) if gas else 0.0
         dm[1, 1, p] = _finite(-v * dp_)
     return bad
+
+
+@njit(cache=True)
+def pressure_matrix_data(dt, w, dmass, i, j, g, hv, gb, position, nnz):
+    r"""The CSC data (``nnz``,) and diagonal (V,) of the volume-balance matrix
+    :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` of :func:`.implicit_two_phase_algebra.pressure_matrix`
+    [m^3/Pa], :math:`C = w_q \partial_P m_q + w_p \partial_P m_p`, assembled into the
+    :class:`.implicit_two_phase_pressure.PressurePattern` positions ``position`` (entries in its
+    assembly order: liquid i->j, j->i, gas i->j, j->i, then the diagonal) with the operations and
+    summation order of the array version's ``bincount`` calls (so the same values), without its
+    temporaries. ``w`` (2, V) row weights 1/rho, ``dmass`` (2, 2, V), ``g`` (2, C) channel and ``gb``
+    (2, NH) held-face conductances [kg/(Pa s)] of the faces' pores ``hv``."""
+    n, C = w.shape[1], i.size
+    diag = np.empty(n)
+    for p in range(n):
+        diag[p] = w[0, p] * dmass[0, 0, p] + w[1, p] * dmass[1, 0, p]
+    si, sj, sh = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(2):
+        si[:] = 0.0
+        sj[:] = 0.0
+        sh[:] = 0.0
+        for c in range(C):
+            si[i[c]] += dt * g[k, c]
+        for c in range(C):
+            sj[j[c]] += dt * g[k, c]
+        for f in range(hv.size):
+            sh[hv[f]] += dt * gb[k, f]
+        for p in range(n):
+            diag[p] += w[k, p] * (si[p] + sj[p] + sh[p])
+    data = np.zeros(nnz)
+    t = 0
+    for k in range(2):
+        for c in range(C):
+            data[position[t]] += -w[k, i[c]] * (dt * g[k, c])
+            t += 1
+        for c in range(C):
+            data[position[t]] += -w[k, j[c]] * (dt * g[k, c])
+            t += 1
+    for p in range(n):
+        data[position[t]] += diag[p]
+        t += 1
+    return data, diag
 
 
 @njit(cache=True)

@@ -107,3 +107,34 @@ def test_step_without_prediction_starts_from_the_unpredicted_state():
     # mass, i.e. ~1e-10 rho c^2 ~ 0.7 Pa for the liquid (bulk modulus ~7 GPa, PR + Péneloux water)
     assert np.max(np.abs(comp.pressure - reference[1])) <= 1.0
     assert not np.array_equal(comp.pressure, reference[0])
+
+
+def _array_pressure_matrix(dt, n, w, dmass, i, j, g, hv, gb, pattern):
+    """The array assembly the compiled one replaced (the base code of ``pressure_matrix``)."""
+    diag = w[0] * dmass[0, 0] + w[1] * dmass[1, 0]
+    vals = []
+    for k in (0, 1):
+        gk = dt * g[k]
+        diag = diag + w[k] * (np.bincount(i, gk, n) + np.bincount(j, gk, n) + np.bincount(hv, dt * gb[k], n))
+        vals += [-w[k][i] * gk, -w[k][j] * gk]
+    return pattern.matrix(np.concatenate(vals + [diag])), diag
+
+
+def test_pressure_matrix_assembly_is_the_array_formulas_bit_for_bit():
+    from solvers.hydraulics.vpn.implicit_two_phase_algebra import pressure_matrix
+    from solvers.hydraulics.vpn.implicit_two_phase_pressure import PressurePattern
+
+    rng = np.random.default_rng(5)
+    n, C = 400, 1500
+    i, j = rng.integers(0, n, C), rng.integers(0, n, C)
+    keep = i != j
+    i, j = i[keep], j[keep]  # parallel channels (duplicate pairs) kept: their entries are summed
+    w = np.stack([1.0 / (900 + 200 * rng.random(n)), 1.0 / (0.5 + rng.random(n))])
+    dmass = rng.random((2, 2, n)) * 1e-12
+    g = rng.random((2, len(i))) * 1e-9
+    hv, gb = np.array([0, 7, 7, 399]), rng.random((2, 4)) * 1e-9  # two held faces on pore 7
+    pattern = PressurePattern(n, i, j)
+    A, diag = pressure_matrix(0.3, n, w, dmass, i, j, g, hv, gb, pattern, with_diagonal=True)
+    A0, diag0 = _array_pressure_matrix(0.3, n, w, dmass, i, j, g, hv, gb, pattern)
+    assert np.array_equal(diag, diag0) and np.array_equal(A.indptr, A0.indptr)
+    assert np.array_equal(A.indices, A0.indices) and np.array_equal(A.data, A0.data)  # exact
