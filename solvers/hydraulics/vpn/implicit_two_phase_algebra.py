@@ -13,7 +13,7 @@ import numpy as np
 from scipy import sparse
 
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_kernels import pressure_matrix_data
+from .implicit_two_phase_kernels import expanded_update, pressure_matrix_data
 from .implicit_two_phase_pressure import PressureFactor, PressurePattern, _coarse_corrected, solve_pressure_system
 
 __all__ = [
@@ -258,6 +258,13 @@ def _expanded(dt, n, dP, R, dmass, channels, boundary, gas_ok):
     r"""The interleaved update (2V,) of a pressure update dP: :math:`\delta\alpha` from the liquid row
     (:func:`pressure_newton_update`)."""
     i, j, g, hv, gb = channels["i"], channels["j"], channels["g"], boundary["vp"], boundary["g"]
+    if np.ndim(gb) == 2:  # compiled, the same operations (expanded_update)
+        c = np.ascontiguousarray
+        delta = np.empty(2 * n)
+        expanded_update(float(dt), c(dP, dtype=np.float64), c(R[0::2], dtype=np.float64), c(dmass, dtype=np.float64),
+                        c(i, dtype=np.int64), c(j, dtype=np.int64), c(g[0], dtype=np.float64), c(hv, dtype=np.int64),
+                        c(gb[0], dtype=np.float64), c(gas_ok, dtype=np.bool_), delta)
+        return delta
     gq = dt * g[0]
     flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
               + np.bincount(hv, dt * gb[0] * dP[hv], n))

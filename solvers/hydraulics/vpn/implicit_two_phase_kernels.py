@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["layer_conductances", "channel_pass", "pore_state_pass", "pressure_matrix_data"]
+__all__ = ["layer_conductances", "channel_pass", "pore_state_pass", "pressure_matrix_data", "expanded_update"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -164,6 +164,27 @@ def pressure_matrix_data(dt, w, dmass, i, j, g, hv, gb, position, nnz):
         data[position[t]] += diag[p]
         t += 1
     return data, diag
+
+
+@njit(cache=True, error_model="numpy")
+def expanded_update(dt, dP, Rq, dmass, i, j, gq, hv, gbq, gas_ok, delta):
+    r"""The interleaved Newton update ``delta`` (2V,) of a pressure update dP [Pa] (
+    :func:`.implicit_two_phase_algebra._expanded`): :math:`\delta\alpha = (R_q - \partial_P m_q\,\delta P -
+    \Delta t\,(\mathcal{L}_q \delta P)) / \partial_\alpha m_q` where the gas has a density (``gas_ok``),
+    else 0, with the array version's operations and summation order (``bincount`` over i, minus over
+    j, plus the held faces'), so the same values. ``gq``, ``gbq``: the liquid conductances of the
+    channels and held faces [kg/(Pa s)], ``Rq`` the liquid rows of the residual [kg]."""
+    n = dP.size
+    si, sj, sh = np.zeros(n), np.zeros(n), np.zeros(n)
+    for c in range(i.size):
+        f = dt * gq[c] * (dP[i[c]] - dP[j[c]])
+        si[i[c]] += f
+        sj[j[c]] += f
+    for f in range(hv.size):
+        sh[hv[f]] += dt * gbq[f] * dP[hv[f]]
+    for p in range(n):
+        delta[2 * p] = dP[p]
+        delta[2 * p + 1] = (Rq[p] - dmass[0, 0, p] * dP[p] - (si[p] - sj[p] + sh[p])) / dmass[0, 1, p] if gas_ok[p] else 0.0
 
 
 @njit(cache=True)

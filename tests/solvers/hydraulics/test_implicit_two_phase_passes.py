@@ -138,3 +138,24 @@ def test_pressure_matrix_assembly_is_the_array_formulas_bit_for_bit():
     A0, diag0 = _array_pressure_matrix(0.3, n, w, dmass, i, j, g, hv, gb, pattern)
     assert np.array_equal(diag, diag0) and np.array_equal(A.indptr, A0.indptr)
     assert np.array_equal(A.indices, A0.indices) and np.array_equal(A.data, A0.data)  # exact
+
+
+def test_expanded_update_is_the_array_formulas_bit_for_bit():
+    from solvers.hydraulics.vpn.implicit_two_phase_algebra import _expanded
+
+    rng = np.random.default_rng(8)
+    n, C, dt = 300, 1000, 0.7
+    i, j = rng.integers(0, n, C), rng.integers(0, n, C)
+    g, gb = rng.random((2, C)) * 1e-9, rng.random((2, 3)) * 1e-9
+    hv = np.array([4, 4, 250])
+    dP, R, dmass = rng.standard_normal(n), rng.standard_normal(2 * n) * 1e-12, rng.random((2, 2, n)) * 1e-9
+    gas_ok = rng.random(n) > 0.1  # a liquid alone at P <= 0 keeps its fraction
+    got = _expanded(dt, n, dP, R, dmass, {"i": i, "j": j, "g": g}, {"vp": hv, "g": gb}, gas_ok)
+    # the array version (the base code of _expanded)
+    gq = dt * g[0]
+    flow_q = (np.bincount(i, gq * (dP[i] - dP[j]), n) - np.bincount(j, gq * (dP[i] - dP[j]), n)
+              + np.bincount(hv, dt * gb[0] * dP[hv], n))
+    expected = np.empty(2 * n)
+    expected[0::2] = dP
+    expected[1::2] = np.where(gas_ok, (R[0::2] - dmass[0, 0] * dP - flow_q) / dmass[0, 1], 0.0)
+    assert np.array_equal(got, expected)  # the same operations: exact
