@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["layer_conductances", "channel_pass"]
+__all__ = ["layer_conductances", "channel_pass", "pore_state_pass", "pressure_matrix_data", "expanded_update"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -87,6 +87,104 @@ def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, directio
         size[1, p] += g_p * scale
         size[0, q] += g_q * scale
         size[1, q] += g_p * scale
+
+
+@njit(cache=True, error_model="numpy")
+def pore_state_pass(V, a, rq, rp, c2q, c2p, rho, c2, m, dm):
+    r"""The pores' state arrays of :meth:`.implicit_two_phase_newton.TwoPhaseNewton._pore_state` in one
+    pass, with the formulas and operation order of :func:`.implicit_two_phase_algebra.pore_masses` and
+    its ``np.where`` / ``np.nan_to_num`` clean-up (so the same values): per pore, from the volume V
+    [m^3], liquid fraction a, densities ``rq, rp`` [kg/m^3] and :math:`\partial_\rho P` ``c2q, c2p``
+    [Pa m^3/kg] of both phases,
+
+    .. math:: m_q = \alpha V \rho_q,\quad m_p = (1 - \alpha) V \rho_p,\quad
+              \partial_P m_q = \alpha V / \partial_\rho P_q,\quad \partial_\alpha m_q = V \rho_q,\quad
+              \partial_P m_p = (1 - \alpha) V / \partial_\rho P_p,\quad \partial_\alpha m_p = -V \rho_p
+
+    into ``m`` (2, V) [kg] and ``dm`` (2, 2, V) (an absent phase's mass and P-slope 0, non-finite
+    slopes 0), the upwind densities ``rho`` (2, V) (0 for an absent phase) and ``c2`` (2, V) (inf
+    where undefined). Returns the number of pores where a phase present has no positive finite
+    density (the caller's "no state there")."""
+    bad = 0
+    for p in range(V.size):
+        s, v, dq, dp_ = a[p], V[p], rq[p], rp[p]
+        if not ((s == 0.0 or (np.isfinite(dq) and dq > 0.0)) and (s == 1.0 or (np.isfinite(dp_) and dp_ > 0.0))):
+            bad += 1
+        liquid, gas = s > 0.0, s < 1.0
+        rho[0, p] = dq if liquid else 0.0
+        rho[1, p] = dp_ if gas else 0.0
+        c2[0, p] = c2q[p] if np.isfinite(c2q[p]) else np.inf
+        c2[1, p] = c2p[p] if np.isfinite(c2p[p]) else np.inf
+        m[0, p] = s * v * dq if liquid else 0.0
+        m[1, p] = (1.0 - s) * v * dp_ if gas else 0.0
+        dm[0, 0, p] = _finite(s * v / c2q[p]) if liquid else 0.0
+        dm[0, 1, p] = _finite(v * dq)
+        dm[1, 0, p] = _finite((1.0 - s) * v / c2p[p]) if gas else 0.0
+        dm[1, 1, p] = _finite(-v * dp_)
+    return bad
+
+
+@njit(cache=True)
+def pressure_matrix_data(dt, w, dmass, i, j, g, hv, gb, position, nnz):
+    r"""The CSC data (``nnz``,) and diagonal (V,) of the volume-balance matrix
+    :math:`C + \Delta t \sum_k W_k \mathcal{L}_k` of :func:`.implicit_two_phase_algebra.pressure_matrix`
+    [m^3/Pa], :math:`C = w_q \partial_P m_q + w_p \partial_P m_p`, assembled into the
+    :class:`.implicit_two_phase_pressure.PressurePattern` positions ``position`` (entries in its
+    assembly order: liquid i->j, j->i, gas i->j, j->i, then the diagonal) with the operations and
+    summation order of the array version's ``bincount`` calls (so the same values), without its
+    temporaries. ``w`` (2, V) row weights 1/rho, ``dmass`` (2, 2, V), ``g`` (2, C) channel and ``gb``
+    (2, NH) held-face conductances [kg/(Pa s)] of the faces' pores ``hv``."""
+    n, C = w.shape[1], i.size
+    diag = np.empty(n)
+    for p in range(n):
+        diag[p] = w[0, p] * dmass[0, 0, p] + w[1, p] * dmass[1, 0, p]
+    si, sj, sh = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(2):
+        si[:] = 0.0
+        sj[:] = 0.0
+        sh[:] = 0.0
+        for c in range(C):
+            si[i[c]] += dt * g[k, c]
+        for c in range(C):
+            sj[j[c]] += dt * g[k, c]
+        for f in range(hv.size):
+            sh[hv[f]] += dt * gb[k, f]
+        for p in range(n):
+            diag[p] += w[k, p] * (si[p] + sj[p] + sh[p])
+    data = np.zeros(nnz)
+    t = 0
+    for k in range(2):
+        for c in range(C):
+            data[position[t]] += -w[k, i[c]] * (dt * g[k, c])
+            t += 1
+        for c in range(C):
+            data[position[t]] += -w[k, j[c]] * (dt * g[k, c])
+            t += 1
+    for p in range(n):
+        data[position[t]] += diag[p]
+        t += 1
+    return data, diag
+
+
+@njit(cache=True, error_model="numpy")
+def expanded_update(dt, dP, Rq, dmass, i, j, gq, hv, gbq, gas_ok, delta):
+    r"""The interleaved Newton update ``delta`` (2V,) of a pressure update dP [Pa] (
+    :func:`.implicit_two_phase_algebra._expanded`): :math:`\delta\alpha = (R_q - \partial_P m_q\,\delta P -
+    \Delta t\,(\mathcal{L}_q \delta P)) / \partial_\alpha m_q` where the gas has a density (``gas_ok``),
+    else 0, with the array version's operations and summation order (``bincount`` over i, minus over
+    j, plus the held faces'), so the same values. ``gq``, ``gbq``: the liquid conductances of the
+    channels and held faces [kg/(Pa s)], ``Rq`` the liquid rows of the residual [kg]."""
+    n = dP.size
+    si, sj, sh = np.zeros(n), np.zeros(n), np.zeros(n)
+    for c in range(i.size):
+        f = dt * gq[c] * (dP[i[c]] - dP[j[c]])
+        si[i[c]] += f
+        sj[j[c]] += f
+    for f in range(hv.size):
+        sh[hv[f]] += dt * gbq[f] * dP[hv[f]]
+    for p in range(n):
+        delta[2 * p] = dP[p]
+        delta[2 * p + 1] = (Rq[p] - dmass[0, 0, p] * dP[p] - (si[p] - sj[p] + sh[p])) / dmass[0, 1, p] if gas_ok[p] else 0.0
 
 
 @njit(cache=True)

@@ -16,8 +16,8 @@ from cosim.component import StepFailed
 from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
-from .implicit_two_phase_algebra import jacobian, pore_masses, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
-from .implicit_two_phase_kernels import channel_pass
+from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
+from .implicit_two_phase_kernels import channel_pass, pore_state_pass
 from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
@@ -68,13 +68,15 @@ class TwoPhaseNewton:
                 rp[positive] = self.gas.density(P[positive], T[positive])
             else:
                 rq, rp = (np.asarray(d, dtype=np.float64) for d in densities)
-            c2 = np.stack([self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)])
-        ok = ((a == 0.0) | (np.isfinite(rq) & (rq > 0.0))) & ((a == 1.0) | (np.isfinite(rp) & (rp > 0.0)))
-        if not np.all(ok):
+            c2q, c2p = (np.ascontiguousarray(np.broadcast_to(s, P.shape), dtype=np.float64)
+                        for s in (self.liquid.dpressure_ddensity(rq, T), self.gas.dpressure_ddensity(rp, T)))
+        n = len(P)
+        rho, c2, m, dm = np.empty((2, n)), np.empty((2, n)), np.empty((2, n)), np.empty((2, 2, n))
+        # masses and their slopes (:func:`.implicit_two_phase_algebra.pore_masses`) in one compiled pass
+        Vc, ac, rqc, rpc = (np.ascontiguousarray(np.broadcast_to(v, P.shape), dtype=np.float64) for v in (V, a, rq, rp))
+        if pore_state_pass(Vc, ac, rqc, rpc, c2q, c2p, rho, c2, m, dm):
             return None
-        m, dm = pore_masses(V, a, rq, rp, c2[0], c2[1])
-        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": np.stack([np.where(a > 0.0, rq, 0.0), np.where(a < 1.0, rp, 0.0)]),
-                "c2": np.where(np.isfinite(c2), c2, np.inf), "m": m, "dm": np.nan_to_num(dm, nan=0.0, posinf=0.0, neginf=0.0)}
+        return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": rho, "c2": c2, "m": m, "dm": dm}
 
     def _fluxes(self, st, T, jacobian: bool, direction=None):
         """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
@@ -131,9 +133,10 @@ class TwoPhaseNewton:
         return out, flux, face_flux, size, pieces
 
     # --- the step -------------------------------------------------------------------------------
-    def _starting_state(self, dt, V, T, x_old):
+    def _starting_state(self, dt, V, T, x_old, state=True):
         """The step's unpredicted start: the old masses in the new volumes at the new temperatures
-        (the current state if the volumes do not change), as ``(y, pore state)``."""
+        (the current state if the volumes do not change), as ``(y, pore state)``; ``state`` False:
+        ``(y, None)``, the pore state left to :meth:`_start_state` (a predicted start does not need it)."""
         P0, a0, rq0, rp0 = self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density
         if np.any(self.volume_rate != 0.0):
             try:
@@ -141,10 +144,16 @@ class TwoPhaseNewton:
             except (ValueError, RuntimeError) as err:
                 raise StepFailed(f"hydraulics: the pores' state at the new volumes has no solution ({err})") from None
         y = _interleave(P0, a0)
-        st = self._pore_state(y, V, T, densities=(rq0, rp0))  # the split's densities: no EOS call
-        if st is None:
+        ok = ((a0 == 0.0) | (np.isfinite(rq0) & (rq0 > 0.0))) & ((a0 == 1.0) | (np.isfinite(rp0) & (rp0 > 0.0)))
+        if not np.all(ok):  # as :meth:`_pore_state` would find
             raise StepFailed("hydraulics: a pore's phase has no density at the start of the step")
-        return y, st
+        self._start_densities = (rq0, rp0)
+        return (y, self._start_state(y, V, T)) if state else (y, None)
+
+    def _start_state(self, y, V, T):
+        """The pore state of the unpredicted start ``y`` (:meth:`_starting_state`), from the split's
+        densities (no EOS call)."""
+        return self._pore_state(y, V, T, densities=self._start_densities)
 
     def _predicted_state(self, y, shift, V, T):
         """Newton's predicted start ``y + shift`` (:mod:`.implicit_two_phase_predictor`) kept in the
