@@ -3,6 +3,9 @@ Monte Carlo estimates, and neighbour pairs (pure array functions, SI units)."""
 
 from __future__ import annotations
 
+import functools
+import itertools
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -60,20 +63,31 @@ def union_volume_pairwise(positions, radii) -> float:
 PAIRWISE_OVERLAP_LIMIT = 0.5
 
 
-def union_volume_quasi_random(positions, radii, box, n_points: int = 2**17) -> float:
-    """Union volume of spheres inside ``box`` from a scrambled Sobol point set [m^3] (deterministic;
-    relative error ~1e-3 at the default size)."""
+@functools.lru_cache(maxsize=4)
+def _sobol_points(box: tuple, n_points: int) -> cKDTree:
+    """The k-d tree of the scrambled Sobol points (n_points, 3) in ``box`` (its 6 corner values) [m]:
+    the same points at every call, so the porosity iteration of a packing (~100 calls) builds it once."""
     from scipy.stats import qmc
 
-    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
     u = qmc.Sobol(3, scramble=True, seed=12345).random(n_points)
-    x = box[0] + u * (box[1] - box[0])
-    tree = cKDTree(positions)
-    k = min(16, len(radii))
-    d, idx = tree.query(x, k=list(range(1, k + 1)), distance_upper_bound=float(np.max(radii)))
-    valid = idx < len(radii)
-    r = np.where(valid, radii[np.minimum(idx, len(radii) - 1)], 0.0)
-    return float(np.prod(box[1] - box[0])) * float(np.mean(np.any(valid & (d < r), axis=1)))
+    return cKDTree(lo + u * (hi - lo))
+
+
+def union_volume_quasi_random(positions, radii, box, n_points: int = 2**17) -> float:
+    """Union volume of spheres inside ``box`` from a scrambled Sobol point set [m^3] (deterministic;
+    relative error ~1e-3 at the default size): :math:`V_{box}` times the share of the points within
+    :math:`|x - x_i| \\le r_i` of some sphere i (found from each sphere, over a k-d tree of the points)."""
+    box = np.asarray(box, dtype=np.float64).reshape(2, 3)
+    volume = float(np.prod(box[1] - box[0]))
+    if len(radii) == 0:
+        return 0.0
+    tree = _sobol_points(tuple(float(v) for v in box.ravel()), int(n_points))
+    hits = tree.query_ball_point(np.asarray(positions, dtype=np.float64), np.asarray(radii, dtype=np.float64),
+                                 return_sorted=False)
+    inside = np.zeros(tree.n, dtype=bool)
+    inside[np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64)] = True
+    return volume * float(np.count_nonzero(inside)) / tree.n
 
 
 def union_volume(positions, radii, box, n_points: int = 2**17) -> float:
