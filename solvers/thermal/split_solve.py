@@ -30,8 +30,8 @@ def row_contraction(a_mat) -> np.ndarray:
     mesh, up to 0.76 in its slivers."""
     a = sp.csr_matrix(a_mat)
     diag = np.abs(a.diagonal())
-    row = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
-    off = np.bincount(row, np.abs(a.data), a.shape[0]) - diag
+    # the row sums of |A| as a product with ones (one pass over the entries, in row order)
+    off = sp.csr_matrix((np.abs(a.data), a.indices, a.indptr), shape=a.shape) @ np.ones(a.shape[1]) - diag
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
 
