@@ -72,6 +72,7 @@ class ThermalComponentBase(SwitchedReads):
         self._scheme = TimeScheme(options.scheme, options.linear_solver, component=f"thermal.{self.backend}")
         for solver in (self._scheme.solver, self._scheme.low_solver):  # a strongly diagonal step matrix (a tiny
             solver.jacobi_below = JACOBI_CONTRACTION                    # step) is solved without its LU
+            solver.single_precision = True  # LU factors in float32, every solve refined in float64 (SingleLU)
         self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True

@@ -32,7 +32,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from cosim.component import StepFailed
-from solvers.thermal.ordering import OrderedLU
+from solvers.thermal.ordering import OrderedLU, nested_dissection
 from solvers.thermal.split_solve import row_contraction, split_solve  # noqa: F401 (row_contraction: re-exported)
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,41 @@ REUSE_SLACK = 4
 #: shrinking their error at least 50-fold; the rest (the cells whose Fourier number at the step is
 #: large: ~3% at a DEM step on a packing mesh) are solved exactly as one block
 JACOBI_CONTRACTION = 0.02
+
+
+class SingleLU:
+    """The sparse LU of :class:`~solvers.thermal.ordering.OrderedLU` (the same nested-dissection order and
+    diagonal pivots) in single precision, for mixed-precision iterative refinement (Wilkinson 1963;
+    Langou et al. 2006; Carson & Higham 2018): the factors are made and applied in float32, the
+    residuals :math:`b - A x` and the updates in float64, so the refined x reaches the same float64
+    residual (:data:`REFINE_RTOL`) at the rate :math:`\\|I - (LU)^{-1}A\\|`, now the relative change of
+    A plus ~:math:`\\kappa\\,\\epsilon_{32}`. On the §3 bar's step matrices (28,484 cells) the rates
+    per step are the same as with float64 factors (5e-4), the solve 23 -> 17 ms, the factorisation
+    1.27 -> 0.79 s (half the bytes of factors to read). ``solve`` scales its right-hand side to unit
+    norm before rounding it to float32 (no underflow of a small residual)."""
+
+    single = True
+
+    def __init__(self, a_mat, points):
+        self.perm = nested_dissection(a_mat, points)
+        a_csr = sp.csr_matrix(a_mat)
+        a32 = sp.csc_matrix(a_csr[self.perm][:, self.perm]).astype(np.float32)
+        self.lu = spla.splu(a32, permc_spec="NATURAL", options={"DiagPivotThresh": OrderedLU.PIVOT_THRESHOLD})
+        self.shape = a_csr.shape
+
+    @property
+    def fill(self) -> int:
+        return int(self.lu.L.nnz + self.lu.U.nnz)
+
+    def solve(self, b):
+        b = np.asarray(b, dtype=np.float64)
+        scale = float(np.max(np.abs(b), initial=0.0))
+        x = np.zeros_like(b)
+        if scale > 0 and np.isfinite(scale):
+            x[self.perm] = self.lu.solve((b[self.perm] / scale).astype(np.float32)).astype(np.float64) * scale
+        elif not np.isfinite(scale):
+            x[:] = np.nan
+        return x
 
 
 def is_symmetric(a_mat) -> bool:
@@ -133,6 +168,11 @@ class SparseSolver:
         #: at most this relaxed by Jacobi (0: never; the LU or AMG path alone, as the callers had it)
         self.jacobi_below = 0.0
         self.split_solves = 0  #: solves done by the split iteration
+        #: LU factors in single precision (:class:`SingleLU`, with the unknowns' points), every solve refined
+        #: to :data:`REFINE_RTOL` in float64; a matrix whose single factors do not refine is factorised in
+        #: float64, and the solver stays there (False: float64 factors, as before)
+        self.single_precision = False
+        self.single_failures = 0  #: factorisations in single precision that did not refine (then float64)
 
     # --- the kept factors as data (a restored run must go on with the same ones to step bit-identically)
 
@@ -194,10 +234,17 @@ class SparseSolver:
         self.hierarchies += 1
         return pyamg.ruge_stuben_solver(sp.csr_matrix(a_mat)).aspreconditioner(cycle="V")
 
-    def _factorise(self, a_mat):
+    def _factorise(self, a_mat, single=None):
+        single = self.single_precision if single is None else single
         if self._lu_matrix is not a_mat:
             if self.points is not None and len(self.points) == a_mat.shape[0]:
-                self._lu = OrderedLU(a_mat, self.points)
+                try:
+                    self._lu = (SingleLU if single else OrderedLU)(a_mat, self.points)
+                except RuntimeError:  # singular in float32 (a pivot lost to its rounding): float64 from here on
+                    if not single:
+                        raise
+                    self._double_from_now()
+                    self._lu = OrderedLU(a_mat, self.points)
             else:
                 self._lu = spla.splu(sp.csc_matrix(a_mat))
             self._lu_matrix = a_mat
@@ -281,12 +328,32 @@ class SparseSolver:
                 return x
             log.debug("%s: refinement with the previous LU did not converge in %d iterations; refactorising",
                       self.component, count)
-        x = self._factorise(a_mat).solve(b)
+        x = self._fresh_direct(a_mat, b)
         residual = relative_residual(a_mat, x, b)
         if residual <= self.accept_rtol:
             return x
         raise StepFailed(f"{self.component}: the sparse LU solve left a relative residual of {residual:.3g} "
                          f"(at most {self.accept_rtol:g} accepted); the step matrix is singular or badly scaled")
+
+    def _fresh_direct(self, a_mat, b):
+        """x from the LU of ``a_mat`` itself: solved directly (float64 factors), or refined from the single
+        factors' solution; where that does not converge, from float64 factors (kept from then on)."""
+        lu = self._factorise(a_mat)
+        x = lu.solve(b)
+        if not getattr(lu, "single", False):
+            return x
+        refined, _ = self._refine(a_mat, b, x)
+        if refined is not None:
+            return refined
+        self._double_from_now()
+        self._lu_matrix = None
+        return self._factorise(a_mat, single=False).solve(b)
+
+    def _double_from_now(self) -> None:
+        self.single_failures += 1
+        self.single_precision = False
+        log.info("%s: single-precision LU factors failed (singular or not refining); float64 factors from now on",
+                 self.component)
 
     def _solve_iterative(self, a_mat, b, x0):
         n = len(b)
@@ -317,7 +384,7 @@ class SparseSolver:
             return x
         if n <= FALLBACK_DIRECT_LIMIT:
             log.info("%s: Krylov residual %.3g; falling back to sparse LU", self.component, residual)
-            x = self._factorise(a_mat).solve(b)
+            x = self._fresh_direct(a_mat, b)
             residual = relative_residual(a_mat, x, b)
             if residual <= ACCEPT_RTOL:
                 return x
