@@ -72,7 +72,6 @@ class ThermalComponentBase(SwitchedReads):
         self._scheme = TimeScheme(options.scheme, options.linear_solver, component=f"thermal.{self.backend}")
         for solver in (self._scheme.solver, self._scheme.low_solver):  # a strongly diagonal step matrix (a tiny
             solver.jacobi_below = JACOBI_CONTRACTION                    # step) is solved without its LU
-            solver.single_precision = True  # LU factors in float32, every solve refined in float64 (SingleLU)
         self._fluid_state = None  # (liquid_fraction, liquid_density, gas_density) per VP, or None: constants
         self._fluxes = {}  # name -> mass flux array, of FLUX_FIELDS
         self._dirty = True
@@ -136,6 +135,12 @@ class ThermalComponentBase(SwitchedReads):
 
     def initialize(self, mesh, fields) -> None:
         self.mesh = mesh
+        # a step matrix that changes with the received fields at every step (the fluxes advected, the pore
+        # water's heat capacity) is solved by refinement with kept factors anyway: those factors are kept
+        # in float32 (SingleLU, refined in float64: cheaper solves at the same rates); a constant system
+        # keeps float64 factors and its direct solves
+        for solver in (self._scheme.solver, self._scheme.low_solver):
+            solver.single_precision = bool(self.advection or self.fluid_from_hydraulics)
         # on a packing mesh, each sphere's solid volume at which the materials' densities hold (the
         # sphere keeps its mass after); a mesh without spheres keeps rho c_p per volume
         packing = getattr(mesh, "sphere_radii", None) is not None and np.any(mesh.cell_kind != FLUID)

@@ -268,12 +268,16 @@ class SparseSolver:
         self.iterations += count[0]
         return x, count[0]
 
-    def _refine(self, a_mat, b, x0):
+    def _refine(self, a_mat, b, x0, to_floor=False):
         """``(x, iterations)``: iterative refinement of ``x0`` with the reference's LU,
         :math:`x \\leftarrow x + (LU)^{-1}(b - A x)` (converging at the rate of
         :math:`\\|I - (LU)^{-1} A\\|`, about the relative change of A), until
         :math:`|b - A x| \\le` :data:`REFINE_RTOL` :math:`|b|`; x is None after
-        :data:`REUSE_MAX_ITERATIONS`, or when a step does not halve the residual."""
+        :data:`REUSE_MAX_ITERATIONS`, or when a step does not halve the residual. ``to_floor``: on
+        until a step no longer halves the residual (the float64 round-off of a direct solve), x then
+        the last one if it is within REFINE_RTOL."""
+        if to_floor:
+            return self._refine_to_floor(a_mat, b, x0)
         x = np.array(x0, dtype=np.float64)
         norm_b = float(np.linalg.norm(b)) or 1.0
         r = b - a_mat @ x
@@ -289,6 +293,22 @@ class SparseSolver:
                 return x, count
             last = norm_r
         return None, count
+
+    def _refine_to_floor(self, a_mat, b, x0):
+        x = np.array(x0, dtype=np.float64)
+        norm_b = float(np.linalg.norm(b)) or 1.0
+        r = b - a_mat @ x
+        last = float(np.linalg.norm(r))
+        for count in range(1, REUSE_MAX_ITERATIONS + 1):
+            step = self._lu.solve(r)
+            trial = x + step
+            r_trial = b - a_mat @ trial
+            self.iterations += 1
+            norm_r = float(np.linalg.norm(r_trial))
+            if not np.isfinite(norm_r) or norm_r > 0.5 * last:  # at the floor (or diverging): the last x
+                return (x, count) if last <= REFINE_RTOL * norm_b else (None, count)
+            x, r, last = trial, r_trial, norm_r
+        return (x, count) if last <= REFINE_RTOL * norm_b else (None, count)
 
     def _reusable(self, a_mat, reference) -> bool:
         return reference is not None and relative_change(a_mat, reference) <= REUSE_MAX_CHANGE
@@ -337,12 +357,14 @@ class SparseSolver:
 
     def _fresh_direct(self, a_mat, b):
         """x from the LU of ``a_mat`` itself: solved directly (float64 factors), or refined from the single
-        factors' solution; where that does not converge, from float64 factors (kept from then on)."""
+        factors' solution to the float64 round-off (as accurate as a direct float64 solve: a run with a
+        constant matrix conserves energy to round-off); where that does not converge, from float64
+        factors (kept from then on)."""
         lu = self._factorise(a_mat)
         x = lu.solve(b)
         if not getattr(lu, "single", False):
             return x
-        refined, _ = self._refine(a_mat, b, x)
+        refined, _ = self._refine(a_mat, b, x, to_floor=True)
         if refined is not None:
             return refined
         self._double_from_now()
