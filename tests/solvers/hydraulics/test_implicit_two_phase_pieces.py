@@ -16,27 +16,11 @@ agree to the tolerance; each phase's mass is conserved per step (flux form).
 import numpy as np
 import pytest
 
-from cosim.fields import FieldStore
-from solvers.hydraulics import create_vpn_implicit
-
-T0, COOLING, DURATION = 323.16, 40.0, 0.5  # 40 K in 0.5 s at the ends
-DT, STEPS = 1e-3, 80
-TOL = 1e-10  # newton_tolerance (the option's default, set explicitly)
-
-
-def cooled_temperature(mesh, t):
-    """T0 - 40 K (t / 0.5 s) (2 z / Lz - 1)^2 [K]: the ends cooled, the centre unchanged."""
-    z = (mesh.centroids[:, 2] - mesh.box[0][2]) / (mesh.box[1][2] - mesh.box[0][2])
-    return T0 - COOLING * (t / DURATION) * (2.0 * z - 1.0) ** 2
+from tests.solvers.hydraulics.cooled_heat_bar import DT, STEPS, TOL, cooled_network, cooled_temperature
 
 
 def _run(mesh, piece_passes):
-    comp = create_vpn_implicit({"initial_liquid_fraction": 0.8, "initial_pressure": 1e5, "initial_temperature": T0,
-                                "read_temperature": True, "newton_tolerance": TOL})
-    fields = FieldStore(mesh.entity_sizes())
-    fields.set_size("particle", int(mesh.cell_particle.max()) + 1)
-    fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
-    comp.initialize(mesh, fields)
+    comp, fields = cooled_network(mesh)
     comp.piece_passes = piece_passes
     iterations, drift = [], 0.0
     for _ in range(STEPS):
