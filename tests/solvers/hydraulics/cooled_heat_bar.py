@@ -6,6 +6,8 @@ test_implicit_two_phase_predictor.py and test_implicit_two_phase_pieces.py.
 pressure differences that cost Newton iterations build within a short test).
 """
 
+import numpy as np
+
 from cosim.fields import FieldStore
 from solvers.hydraulics import create_vpn_implicit
 
@@ -29,3 +31,17 @@ def cooled_network(mesh):
     fields["cell.temperature"] = cooled_temperature(mesh, 0.0)
     comp.initialize(mesh, fields)
     return comp, fields
+
+
+def advance(comp, fields, mesh, steps):
+    """Lie steps of DT (temperature received, then the step): Newton iterations per step and the
+    largest relative change of each phase's total mass in one step."""
+    iterations, drift = [], 0.0
+    for _ in range(steps):
+        before = np.array(comp.total_masses())
+        fields["cell.temperature"] = cooled_temperature(mesh, comp.time + DT)
+        comp.receive(fields)
+        comp.step(DT)
+        iterations.append(comp.last_newton_iterations)
+        drift = max(drift, float(np.max(np.abs(np.array(comp.total_masses()) - before) / before)))
+    return np.array(iterations), drift

@@ -16,21 +16,14 @@ agree to the tolerance; each phase's mass is conserved per step (flux form).
 import numpy as np
 import pytest
 
-from tests.solvers.hydraulics.cooled_heat_bar import DT, STEPS, TOL, cooled_network, cooled_temperature
+from tests.solvers.hydraulics.cooled_heat_bar import STEPS, TOL, advance, cooled_network
 
 
 def _run(mesh, piece_passes):
     comp, fields = cooled_network(mesh)
     comp.piece_passes = piece_passes
-    iterations, drift = [], 0.0
-    for _ in range(STEPS):
-        before = np.array(comp.total_masses())
-        fields["cell.temperature"] = cooled_temperature(mesh, comp.time + DT)
-        comp.receive(fields)
-        comp.step(DT)
-        iterations.append(comp.last_newton_iterations)
-        drift = max(drift, float(np.max(np.abs(np.array(comp.total_masses()) - before) / before)))
-    return comp, np.array(iterations), drift
+    iterations, drift = advance(comp, fields, mesh, STEPS)
+    return comp, iterations, drift
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ phase's mass conserved per step (flux form); a restart from a saved state mid-ru
 import numpy as np
 import pytest
 
-from tests.solvers.hydraulics.cooled_heat_bar import DT, STEPS, TOL, cooled_network, cooled_temperature
+from tests.solvers.hydraulics.cooled_heat_bar import STEPS, TOL, advance, cooled_network
 
 
 def _network(mesh, predictor):
@@ -28,26 +28,12 @@ def _network(mesh, predictor):
     return comp, fields
 
 
-def _advance(comp, fields, mesh, steps):
-    """Lie steps of DT (temperature received, then the step): iterations and the largest relative
-    change of each phase's total mass in one step."""
-    iterations, drift = [], 0.0
-    for _ in range(steps):
-        before = np.array(comp.total_masses())
-        fields["cell.temperature"] = cooled_temperature(mesh, comp.time + DT)
-        comp.receive(fields)
-        comp.step(DT)
-        iterations.append(comp.last_newton_iterations)
-        drift = max(drift, float(np.max(np.abs(np.array(comp.total_masses()) - before) / before)))
-    return np.array(iterations), drift
-
-
 @pytest.fixture(scope="module")
 def runs(heat_bar_mesh):
     out = {}
     for predictor in (False, True):
         comp, fields = _network(heat_bar_mesh, predictor)
-        iterations, drift = _advance(comp, fields, heat_bar_mesh, STEPS)
+        iterations, drift = advance(comp, fields, heat_bar_mesh, STEPS)
         out[predictor] = (comp, iterations, drift)
     return out
 
@@ -80,17 +66,17 @@ def test_predictor_keeps_the_answer_and_the_masses(runs, heat_bar_mesh):
 
 def test_restart_mid_run_is_bit_identical(heat_bar_mesh):
     comp, fields = _network(heat_bar_mesh, True)
-    _advance(comp, fields, heat_bar_mesh, 20)
+    advance(comp, fields, heat_bar_mesh, 20)
     saved = comp.save_state()
     assert saved["predictor_change"] is not None  # the predictor is part of the saved state
-    first, _ = _advance(comp, fields, heat_bar_mesh, 10)
+    first, _ = advance(comp, fields, heat_bar_mesh, 10)
     pressure, fraction = comp.pressure.copy(), comp.liquid_fraction.copy()
     comp.restore_state(saved)
-    second, _ = _advance(comp, fields, heat_bar_mesh, 10)
+    second, _ = advance(comp, fields, heat_bar_mesh, 10)
     assert np.array_equal(first, second)
     assert np.array_equal(pressure, comp.pressure) and np.array_equal(fraction, comp.liquid_fraction)
     # a fresh network restored from the saved state continues identically too
     other, other_fields = _network(heat_bar_mesh, True)
     other.restore_state(saved)
-    third, _ = _advance(other, other_fields, heat_bar_mesh, 10)
+    third, _ = advance(other, other_fields, heat_bar_mesh, 10)
     assert np.array_equal(first, third) and np.array_equal(pressure, other.pressure)
