@@ -212,7 +212,10 @@ class RunWriter:
             self._append(f"stats/coupling/{key}", np.float64(value) if key == "dt" else np.int64(value), unit, "global")
         if self.mesh is not None:
             self._append_positions()
-        # commit: extend the frame axes last, so a reader never sees a half-written frame
+        # commit: extend the frame axes last, so a reader never sees a half-written frame. The data go to
+        # the file first: HDF5 may write its cached metadata in any order on a flush (or an eviction), so
+        # without this a run killed mid-flush can leave the frame axes one row ahead of a field
+        self.file.flush()
         for name, value in (("frame_epoch", np.int64(self.epoch)), ("time", np.float64(t))):
             ds = self._handle(name)
             ds.id.set_extent((self._frame + 1,))
