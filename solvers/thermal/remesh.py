@@ -1,0 +1,149 @@
+"""The thermal components' remesh: the temperature handed to a re-discretised mesh with the energy
+kept (each sphere's heat by the sphere, the pore fluid's as a whole), as a mixin of
+:class:`solvers.thermal.component_base.ThermalComponentBase` (which supplies the mesh, the unknowns,
+the fluid state and the rebuild)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cosim.mesh import FLUID
+from cosim.mesh.remap import correct_total
+from solvers.thermal.move import fit_group_heat
+from solvers.thermal.properties import solid_cell_properties
+
+#: the reference solid volume [m^3] of a particle that had no heat capacity and gains cells at a
+#: remesh: ~1e-292 of a sphere's volume, so its cells carry no heat capacity (a positive value, as
+#: solid_density_factor takes a zero reference for "no reference")
+_NO_CAPACITY = 1e-300
+
+
+class RemeshMixin:
+    """``on_remesh`` and its helpers for :class:`~solvers.thermal.component_base.ThermalComponentBase`."""
+
+    def on_remesh(self, remap) -> None:
+        """Move the temperature to ``remap.new_mesh`` conserving the total energy exactly.
+
+        Energy :math:`E_c = \\rho_c c_c V_c T_c` and capacity are remapped as extensive quantities;
+        the new cell temperature is their ratio (a uniform field stays uniform), then a correction
+        restores the old total energy (new and old cells may differ in heat capacity), spread within
+        the old temperature bounds where it fits (:func:`cosim.mesh.remap.correct_total`).
+
+        The pore fluid's state (liquid fraction and densities per pore, received from the hydraulics)
+        is remapped as overlap means for the capacity used here; the hydraulics' own remapped state
+        comes at the next receive, and the rebuild with it keeps each unknown's heat (so the total
+        energy stays the old one to round-off, instead of the temperature staying and the energy
+        jumping with the fluid's heat capacity)."""
+        self._refresh()
+        t_old = self.cell_temperature()
+        c_old = self.rho_c * self.mesh.volumes
+        energy_old = float(np.dot(c_old, t_old))
+        c_remapped = np.asarray(remap.cells_extensive(c_old), dtype=np.float64)
+        e_remapped = np.asarray(remap.cells_extensive(c_old * t_old), dtype=np.float64)
+        by_body = (self._cell_unknowns and self._reference_volumes is not None and self.fluid_from_hydraulics
+                   and self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp)
+        if by_body:
+            old_mesh, sphere_heat, sphere_capacity = self.mesh, self._sphere_heat(c_old * t_old), self._sphere_heat(c_old)
+            fluid_heat = float(np.dot(c_old, t_old * (old_mesh.cell_kind == FLUID)))
+        if self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp:
+            self._fluid_state = tuple(np.asarray(remap.vp_intensive(a), dtype=np.float64) for a in self._fluid_state)
+        if self._reference_volumes is not None:
+            self._reference_volumes = self._kept_reference_volumes(remap, c_old)
+        self.mesh = remap.new_mesh
+        self._geometry = (self.mesh.nodes, self.mesh.volumes)
+        # the new cells start at their own volumes (each keeps its mass from here on)
+        self._cell_reference_volumes = self._initial_cell_reference_volumes()
+        sizes = self.mesh.entity_sizes()
+        self._fluxes = {name: f for name, f in self._fluxes.items() if len(f) == sizes[name.split(".")[0]]}
+        self._rebuild()
+        t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
+        self._keep_heat = self.fluid_from_hydraulics
+        self._remesh_fluid_heat = None
+        if by_body:
+            self.u = self._heat_by_body(t_new, sphere_heat, sphere_capacity, fluid_heat)
+            return
+        self.u = self._unknowns_from_cells(t_new)
+        free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
+        self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
+
+    def _sphere_heat(self, heat) -> np.ndarray:
+        """Per particle, the sum of ``heat`` (per cell, e.g. [J] or [J/K]) over its solid cells on the current mesh."""
+        solid = self.mesh.cell_kind != FLUID
+        n = len(self._reference_volumes)
+        return np.bincount(self.mesh.cell_particle[solid], weights=heat[solid], minlength=n)[:n]
+
+    def _heat_by_body(self, t_new, sphere_heat, sphere_capacity, fluid_heat) -> np.ndarray:
+        r"""Cell temperatures on the new mesh (rebuilt) with the heat kept by the bodies that hold it.
+
+        A remesh moves no material, so the heat stays with it (cell unknowns, a packing, the pore
+        fluid from the network):
+
+        - each sphere keeps its heat as it keeps its heat capacity (:meth:`_kept_reference_volumes`;
+          a sphere losing all its cells hands its heat on with its capacity, in proportion to the
+          capacity each receiver gained): its cells get the remapped overlap temperatures
+          ``t_new`` shifted to that heat within their range (:func:`solvers.thermal.move.fit_group_heat`);
+        - the pore fluid keeps its heat as a whole: the pore network remaps its state as overlap
+          means and scales each phase's masses by one factor to keep its total (per pore, the
+          sampled overlap is too noisy for masses: :meth:`solvers.hydraulics.vpn.state.PoreState.on_remesh`),
+          so the pores take the overlap-mean temperatures ``t_new`` (a convex combination of the old
+          ones), and when the network's remapped state arrives (:meth:`_rebuild_keeping_heat`) they
+          are shifted to the old fluid heat at its capacities within their range (one group of
+          :func:`solvers.thermal.move.fit_group_heat`).
+
+        Total energy: the spheres' and the fluid's heats are each kept to round-off once the network's
+        state has come (until then :meth:`energy` is at the pores' interim capacities). A global correction (:func:`cosim.mesh.remap.correct_total`) is not
+        needed: spread over the cells with headroom it put the 0.12% capacity mismatch of the §4 bar's
+        intermediate pore capacities into its cooled ends (+15 K at one remesh).
+        """
+        mesh = self.mesh
+        u = np.array(t_new, dtype=np.float64)
+        capacity = self._capacity_of_unknowns()
+        solid = mesh.cell_kind != FLUID
+        n = len(self._reference_volumes)
+        part = mesh.cell_particle[solid]
+        present = np.bincount(part, minlength=n)[:n] > 0
+        kept = np.bincount(part, weights=capacity[solid] * u[solid], minlength=n)[:n]
+        # a sphere that had no capacity (gaining cells, it keeps none: _NO_CAPACITY) keeps the overlap temperatures
+        target = np.where(present, np.where(sphere_capacity > 0, sphere_heat, kept), 0.0)
+        lost = float(sphere_heat[~present].sum())
+        if lost != 0.0:  # handed on as the capacity was: to the spheres in proportion to what they gained
+            gained = np.maximum(np.bincount(part, weights=capacity[solid], minlength=n)[:n] - sphere_capacity, 0.0)
+            gained = np.where(present, gained, 0.0)
+            # (a sphere that had no capacity holds only what it is handed: its "kept" heat is at the gained capacity)
+            target = np.where(sphere_capacity > 0, target, 0.0)
+            target += lost * gained / gained.sum() if gained.sum() > 0 else lost * present / max(present.sum(), 1)
+        u[solid] = fit_group_heat(u[solid], capacity[solid], part, target)
+        self._remesh_fluid_heat = float(fluid_heat)  # fitted when the network's remapped state comes
+        return u
+
+    def _kept_reference_volumes(self, remap, c_old) -> np.ndarray:
+        """Per particle, the reference solid volume on ``remap.new_mesh`` that keeps its heat capacity.
+
+        A particle's solid heat capacity is :math:`(\rho c)_0 V_{p,ref}` whatever its cells (see
+        :func:`solvers.thermal.properties.solid_density_factor`), so it survives a remesh unchanged
+        when the particle has solid cells in both meshes. The re-discretisation also re-owns cells: a
+        small (cut) sphere can have solid cells in one mesh and none in the other. One that gains
+        cells keeps the capacity it had (zero: a reference volume of ``_NO_CAPACITY`` m^3); one that
+        loses all of them hands its capacity to the particles owning the new solid cells that overlap
+        its old ones (``remap.F``), so that the total solid capacity is kept to round-off.
+        """
+        old, new = self.mesh, remap.new_mesh
+        n = len(self._reference_volumes)
+        solid_old, solid_new = old.cell_kind != FLUID, new.cell_kind != FLUID
+        capacity = np.bincount(old.cell_particle[solid_old], weights=c_old[solid_old], minlength=n)[:n]
+        present = np.bincount(new.cell_particle[solid_new], minlength=n)[:n] > 0
+        lost = (capacity > 0) & ~present
+        target = np.where(present, capacity, 0.0)
+        if lost.any():
+            handed = np.where(solid_old & lost[np.where(solid_old, old.cell_particle, 0)], c_old, 0.0)
+            share = np.asarray(remap.cells_extensive(handed), dtype=np.float64) * solid_new
+            if not share.sum() > 0:  # overlapping no new solid cell: in proportion to the new solid volumes
+                share = new.volumes * solid_new
+            receive = np.bincount(new.cell_particle[solid_new], weights=share[solid_new], minlength=n)[:n]
+            target += receive * (capacity[lost].sum() / receive.sum())
+        materials = getattr(self.context, "materials", None) or []
+        specimen = getattr(self.context, "specimen", None)
+        _, rho_c0 = solid_cell_properties(new, materials, None if specimen is None else specimen.material)
+        per_volume = np.ones(n)
+        per_volume[new.cell_particle[solid_new]] = rho_c0[solid_new]  # the material's rho c of each present particle
+        return np.where(present, np.maximum(target / per_volume, _NO_CAPACITY), self._reference_volumes)
