@@ -7,7 +7,7 @@ values: the solid density rho_0 V_p0 / V_p of :func:`solvers.thermal.properties.
 keeps each sphere's heat capacity, so its mean temperature; the move's update
 (:func:`solvers.thermal.move.redistribute_group_heat`) keeps each sphere's heat to round-off and
 puts every cell inside the range its sphere's cells had before the move (the derivation is in its
-docstring). The cells of one sphere do not shrink alike (the box and contact nodes stay), so keeping
+docstring and docs/thermal.md). The cells of one sphere do not shrink alike (the box and contact nodes stay), so keeping
 each cell's heat at the sphere's common density, T C_old / C_new, puts a cell of this mesh at 605 K
 from a uniform 370 K under a 1.5% shrink; the tests check that their scene does that.
 """
@@ -70,7 +70,7 @@ def test_solid_cells_keep_their_temperature_as_their_spheres_shrink(specimen):
     assert np.dot(c1[cells], t[cells]) / c1[cells].sum() == pytest.approx(T0, rel=1e-12)
     assert comp.energy() == pytest.approx(np.dot(c0, t0), rel=1e-12)  # 1e-12 relative: round-off of the sums
     # a uniform field stays uniform (its range before the move is one value), where keeping each
-    # cell's heat at the sphere's density would not: some cell shrinks 10% more than its sphere
+    # cell's heat at the sphere's density would not: some cells shrink far more than their sphere
     assert np.max(T0 * c0[cells] / c1[cells]) > T0 + 10.0  # the scene tests the bound (605 K here)
     np.testing.assert_allclose(t, T0, rtol=0.0, atol=SLACK)
 
