@@ -32,6 +32,25 @@ class MeshQuality:
         return self.inverted > 0 or self.min_volume_ratio < threshold
 
 
+class _Lazy:
+    """A geometry array of :class:`SharedMesh` at its current nodes, computed with its ``group`` when
+    first read after a move (read only: a move replaces it)."""
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __init__(self, group: str):
+        self.group = group
+
+    def __get__(self, mesh, owner=None):
+        if mesh is None:
+            return self
+        g = mesh._geometry
+        if self.name not in g:
+            mesh._compute_geometry(self.group)
+        return g[self.name]
+
+
 class SharedMesh:
     """A conforming tetrahedral mesh of the specimen box; every cell SOLID (owned by a particle) or FLUID.
 
@@ -132,21 +151,44 @@ class SharedMesh:
         self.channel_vp = self.cell_vp[self.face_cells[self.channel_face]]
 
     def _update_geometry(self):
+        """The cell volumes at the current nodes; the rest of the geometry (centroids, faces, boundary
+        faces, channels) when first read after a move (:class:`_Lazy`: a component that keeps its
+        operator through small moves reads no face geometry then). A move replaces the store, so a
+        shallow copy of the mesh keeps the geometry of its own nodes."""
+        self._geometry = {}
         self.volumes = geo.tet_signed_volumes(self.nodes, self.cells)
-        self.centroids = geo.tet_centroids(self.nodes, self.cells)
-        av = geo.triangle_area_vectors(self.nodes, self.face_nodes)
-        self.face_area = np.linalg.norm(av, axis=1)
-        self.face_normal = av / np.maximum(self.face_area, 1e-300)[:, None]
-        self.face_centroid = self.nodes[self.face_nodes].mean(axis=1)
-        bv = geo.triangle_area_vectors(self.nodes, self.boundary_nodes)
-        self.boundary_area = np.linalg.norm(bv, axis=1)
-        self.boundary_normal = bv / np.maximum(self.boundary_area, 1e-300)[:, None]
-        self.boundary_centroid = self.nodes[self.boundary_nodes].mean(axis=1)
-        ca = self.centroids[self.face_cells[self.channel_face, 0]]
-        cb = self.centroids[self.face_cells[self.channel_face, 1]]
-        self.channel_length, self.channel_aperture, self.channel_width = geo.channel_geometry(
-            self.nodes, self.face_nodes[self.channel_face], ca, cb
-        )
+
+    def _compute_geometry(self, group: str) -> None:
+        g, x = self._geometry, self.nodes
+        if group == "centroids":
+            g["centroids"] = geo.tet_centroids(x, self.cells)
+        elif group == "faces":
+            av = geo.triangle_area_vectors(x, self.face_nodes)
+            g["face_area"] = np.linalg.norm(av, axis=1)
+            g["face_normal"] = av / np.maximum(g["face_area"], 1e-300)[:, None]
+        elif group == "face_centroid":
+            g["face_centroid"] = x[self.face_nodes].mean(axis=1)
+        elif group == "boundary":
+            bv = geo.triangle_area_vectors(x, self.boundary_nodes)
+            g["boundary_area"] = np.linalg.norm(bv, axis=1)
+            g["boundary_normal"] = bv / np.maximum(g["boundary_area"], 1e-300)[:, None]
+            g["boundary_centroid"] = x[self.boundary_nodes].mean(axis=1)
+        else:
+            ca = self.centroids[self.face_cells[self.channel_face, 0]]
+            cb = self.centroids[self.face_cells[self.channel_face, 1]]
+            g["channel_length"], g["channel_aperture"], g["channel_width"] = geo.channel_geometry(
+                x, self.face_nodes[self.channel_face], ca, cb)
+
+    centroids = _Lazy("centroids")
+    face_area = _Lazy("faces")
+    face_normal = _Lazy("faces")
+    face_centroid = _Lazy("face_centroid")
+    boundary_area = _Lazy("boundary")
+    boundary_normal = _Lazy("boundary")
+    boundary_centroid = _Lazy("boundary")
+    channel_length = _Lazy("channels")
+    channel_aperture = _Lazy("channels")
+    channel_width = _Lazy("channels")
 
     # --- sizes and views -------------------------------------------------------------------
 

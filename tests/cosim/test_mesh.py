@@ -156,3 +156,27 @@ def test_remesh_conserves_remapped_totals_exactly(small_specimen):
     assert np.isclose(moved_mass.sum(), mass.sum(), rtol=1e-12, atol=0) and np.all(moved_mass > 0)
     assert np.allclose(remap.cells_intensive(np.full(old.n_cells, 300.0)), 300.0, rtol=1e-12, atol=0)
     assert np.all(np.asarray(remap.W.sum(axis=1)).ravel() > 0)
+
+
+def test_the_geometry_read_after_a_move_is_that_of_the_moved_nodes_and_a_copy_keeps_its_own():
+    # the face, boundary, centroid and channel arrays are computed when first read after a move: they
+    # must equal those of a mesh built at the moved nodes (the reference: SharedMesh's own construction),
+    # bit for bit (the same formulas on the same nodes), and a shallow copy taken before the move keeps
+    # the geometry of its nodes (the heat operator kept through moves builds from such a copy)
+    import copy
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [2e-3, 1e-3, 1e-3]], (4, 2, 2), solid=False)
+    before = copy.copy(mesh)
+    start = {name: np.copy(getattr(mesh, name)) for name in ("face_area", "centroids")}
+    moved = mesh.nodes + np.random.default_rng(1).uniform(-1e-5, 1e-5, mesh.nodes.shape)
+    mesh.move_nodes(moved, 1.0)
+    fresh = SharedMesh(moved, mesh.cells, mesh.cell_kind, mesh.cell_particle, mesh.box)
+    for name in ("centroids", "face_area", "face_normal", "face_centroid", "boundary_area", "boundary_normal",
+                 "boundary_centroid", "channel_length", "channel_aperture", "channel_width", "volumes"):
+        np.testing.assert_array_equal(getattr(mesh, name), getattr(fresh, name), err_msg=name)
+    assert np.abs(mesh.face_area - start["face_area"]).max() > 0  # it did move
+    np.testing.assert_array_equal(before.face_area, start["face_area"])
+    np.testing.assert_array_equal(before.centroids, start["centroids"])
+    # read for the first time on the copy after the original moved: still at the copy's nodes
+    np.testing.assert_array_equal(before.channel_length,
+                                  SharedMesh(before.nodes, mesh.cells, mesh.cell_kind, mesh.cell_particle, mesh.box).channel_length)

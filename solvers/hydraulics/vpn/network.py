@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from cosim.mesh import FLUID
-from cosim.mesh.geometry import channel_geometry
+from cosim.mesh.geometry import channel_geometry, triangle_area_vectors
 from solvers.hydraulics.apertures import face_aperture, gap_aperture
 
 __all__ = [
@@ -171,7 +171,7 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
     face, vp, particle, sign = faces
     force = np.zeros((n_particles, 3))
     if len(face):
-        f = (excess_pressure[vp] * mesh.face_area[face] * sign)[:, None] * mesh.face_normal[face]
+        f = (excess_pressure[vp] * sign)[:, None] * triangle_area_vectors(mesh.nodes, mesh.face_nodes[face])  # A n
         for axis in range(3):
             force[:, axis] += np.bincount(particle, weights=f[:, axis], minlength=n_particles)[:n_particles]
     if channel_shear_force is not None and len(channel_shear_force) and n_particles:
