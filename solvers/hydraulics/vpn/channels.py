@@ -45,43 +45,56 @@ class ChannelSet:
         return values[: self.n_face], values[self.n_face:]
 
 
-def contact_channel_aperture(mesh, residual_aperture: float, reference=None):
+def contact_channel_aperture(mesh, residual_aperture: float, reference=None, overlap0=None):
     """Aperture (K,) [m] of the mesh's contact channels: h0 plus the opening of their contact
     against ``reference = (centres, radii)`` (the stress-free packing; None or a mesh without
-    spheres: no opening)."""
+    spheres: no opening); ``overlap0`` (K,): the reference's overlaps of the channels' sphere pairs
+    (:func:`~solvers.hydraulics.apertures.reference_overlap`), if already known."""
     k = len(mesh.contact_channel_vp)
     if reference is None or mesh.sphere_centres is None or k == 0:
         return contact_aperture(residual_aperture, np.zeros(k))
     from solvers.hydraulics.apertures import reference_overlap
 
     pairs = mesh.contact_channel_pair
-    u0 = reference_overlap(reference[0], reference[1], pairs)
+    u0 = reference_overlap(reference[0], reference[1], pairs) if overlap0 is None else overlap0
     return contact_aperture(residual_aperture, contact_opening(mesh.sphere_centres, mesh.sphere_radii, pairs, u0))
 
 
-def network_channels(mesh, options, reference=None) -> ChannelSet:
+def network_channels(mesh, options, reference=None, kept: ChannelSet | None = None, overlap0=None) -> ChannelSet:
     """The channel set of ``mesh`` under ``options`` (:class:`.options.VpnOptions`: ``gamma``,
     ``aperture`` = "face" | "gap", ``contact_aperture`` h0; ``contact_channels`` off: all closed, h = 0)
-    with contact openings against ``reference`` (see :func:`contact_channel_aperture`)."""
+    with contact openings against ``reference`` (see :func:`contact_channel_aperture`; ``overlap0`` its
+    overlaps, if known).
+
+    ``kept``: a channel set of the same mesh at nearby nodes whose geometry is kept (the lag of
+    ``hydraulics.geometry_tolerance``): its lengths and widths, and with ``aperture = "face"`` its face
+    apertures, are reused; only what the spheres' positions set is recomputed (the contact channels'
+    openings, and with ``"gap"`` the face channels' gaps)."""
     gamma = options.gamma
-    if options.aperture == "gap":
+    n_face = mesh.n_channels
+    if kept is not None and options.aperture == "face":
+        h, b = kept.aperture[:n_face], kept.width[:n_face]
+    elif options.aperture == "gap":
         if mesh.sphere_centres is None:
             raise ValueError("hydraulics.aperture = 'gap' needs a mesh built from a sphere packing; this one "
                              "has no spheres (a structured mesh?): use aperture = 'face'")
         h, b = gap_aperture(mesh.channel_aperture * mesh.channel_width, mesh.channel_gap(), gamma)
     else:
         h, b = face_aperture(mesh.channel_aperture, mesh.channel_width, gamma)
-    i, j, L = mesh.channel_vp[:, 0], mesh.channel_vp[:, 1], mesh.channel_length
+    i, j = mesh.channel_vp[:, 0], mesh.channel_vp[:, 1]
+    L = kept.length[:n_face] if kept is not None else mesh.channel_length
     parts = [(i, j, L, h, b, np.full(len(i), FACE, np.int8))]
     if len(mesh.contact_channel_vp):
         from cosim.mesh.contacts import contact_channel_geometry
 
         sheets = mesh.contact_sheets
-        if sheets is not None:
+        if kept is not None:
+            Lc, bc = kept.length[n_face:], kept.width[n_face:]
+        elif sheets is not None:
             Lc, _, bc = contact_channel_geometry(mesh, sheets)  # at the current nodes
         else:
             Lc, bc = mesh.contact_channel_length, mesh.contact_channel_width
-        hc = contact_channel_aperture(mesh, options.contact_aperture, reference)
+        hc = contact_channel_aperture(mesh, options.contact_aperture, reference, overlap0)
         if not options.contact_channels:
             hc = np.zeros_like(hc)  # closed: the rows stay (one per mesh contact channel), carrying nothing
         vp = mesh.contact_channel_vp

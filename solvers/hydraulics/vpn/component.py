@@ -132,6 +132,13 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         self._held_mu_q = self.liquid.dynamic_viscosity(P, T)
         self._held_mu_p = self.gas.dynamic_viscosity(P, T)
         self._geometry_digest = None  # a new mesh: refresh in full
+        self._lag_reference = self.channels = None
+        #: the reference packing's overlaps of the contact channels' sphere pairs (their openings' origin)
+        self._overlap0 = None
+        if self._reference is not None and len(mesh.contact_channel_pair):
+            from solvers.hydraulics.apertures import reference_overlap
+
+            self._overlap0 = reference_overlap(self._reference[0], self._reference[1], mesh.contact_channel_pair)
         self._refresh_geometry()
         self._reset_average()
 
@@ -148,16 +155,68 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
 
     def _refresh_geometry(self) -> None:
         """Channels and held half-channels at the mesh's current nodes and spheres (recomputed only
-        when those have changed since the last refresh: the contact sheets' geometry is costly)."""
+        when those have changed since the last refresh: the contact sheets' geometry is costly).
+
+        The channels' lengths and widths (and the face apertures of ``aperture = "face"``) are kept
+        from the nodes they were computed at while no node has moved by more than
+        ``hydraulics.geometry_tolerance`` of the smallest altitude of a cell it belongs to
+        (:func:`solvers.thermal.finite_volume_operator.geometry_lag`, the heat operator's lag); the
+        apertures the spheres' positions set (the contact openings, the gaps of ``"gap"``) follow
+        every move, and the pore volumes too, so the mass balance is exact either way."""
         self._cached_rates = None
         m, gamma, aperture = self.mesh, self.options.gamma, self.options.aperture
         key = _geometry_digest(m)
         if key == getattr(self, "_geometry_digest", None):
             return
         self._geometry_digest = key
-        self.channels = network_channels(m, self.options, self._reference)
+        kept = self.channels if self._geometry_lag_holds() else None
+        if kept is None:
+            self._lag_reference = self._reference_geometry(m)
+        self.channels = network_channels(m, self.options, self._reference, kept, self._overlap0)
         self._L, self._h, self._b = self.channels.length, self.channels.aperture, self.channels.width
-        self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
+        if kept is None or aperture == "gap":
+            self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
+
+    def _reference_geometry(self, mesh):
+        """``(nodes, cell heights)`` of ``mesh`` now, the reference of the geometry lag; None when
+        ``hydraulics.geometry_tolerance`` is 0."""
+        if not getattr(self.options, "geometry_tolerance", 0.0) > 0:
+            return None
+        from solvers.thermal.finite_volume_operator import cell_heights
+
+        return mesh.nodes.copy(), cell_heights(mesh.nodes, mesh.cells)
+
+    def _geometry_lag_holds(self) -> bool:
+        """Whether the kept channel geometry still serves the mesh's nodes (:meth:`_refresh_geometry`)."""
+        ref, tol = getattr(self, "_lag_reference", None), getattr(self.options, "geometry_tolerance", 0.0)
+        if ref is None or not tol > 0 or ref[0].shape != self.mesh.nodes.shape or getattr(self, "channels", None) is None:
+            return False
+        from solvers.thermal.finite_volume_operator import geometry_lag
+
+        self.geometry_lag = geometry_lag(self.mesh.nodes, ref[0], self.mesh.cells, ref[1])
+        return self.geometry_lag <= tol
+
+    def save_state(self) -> object:
+        # the nodes the kept channel geometry was computed at: a restored network keeps the same geometry
+        ref = getattr(self, "_lag_reference", None)
+        return super().save_state() | {"geometry_nodes": None if ref is None else ref[0].copy()}
+
+    def restore_state(self, state) -> None:
+        super().restore_state(state)
+        nodes, ref = state.get("geometry_nodes"), getattr(self, "_lag_reference", None)
+        if nodes is None or self.mesh is None or np.shape(nodes) != self.mesh.nodes.shape \
+                or (ref is not None and np.array_equal(ref[0], nodes)):
+            return
+        import copy
+
+        at = copy.copy(self.mesh)  # the mesh's arrays are replaced, never changed, by a move
+        at.move_nodes(np.array(nodes, dtype=np.float64), 1.0)
+        self.channels = network_channels(at, self.options, self._reference, None, self._overlap0)
+        held = boundary_half_channels(at, self._held_faces, self.options.gamma, self.options.aperture)
+        self._held_vp, self._held_L, self._held_h, self._held_b = held
+        self._lag_reference = self._reference_geometry(at)
+        self._geometry_digest = None  # the apertures at the current nodes and spheres, on the kept geometry
+        self._refresh_geometry()
 
     def impose(self, pressure=None, liquid_fraction=None) -> None:
         """Set the pores to ``pressure`` [Pa] and ``liquid_fraction`` [-] (scalars or (V,) arrays; None:

@@ -39,6 +39,9 @@ Defaults and their sources:
 * ``initial_pressure = 0.101325 MPa``, ``initial_temperature = 293.15 K``, ``initial_liquid_fraction = 1``.
 * ``phases = "auto"``: single phase (liquid or gas) when the initial state and every pressure
   boundary hold only that phase, which skips the two-phase algebra; otherwise two-phase.
+* ``geometry_tolerance = 1e-2``: the channel geometry (lengths, widths, face apertures) kept through
+  moves of the mesh smaller than 1% of the smallest altitude of each cell, as the heat operator
+  (``thermal.geometry_tolerance``); its error is in docs/speed-accuracy.md.
 * ``reference_pressure = None``: the initial pressure; particle forces come from P − P_ref (the
   specimen is stress-free in its initial, fluid-filled state).
 """
@@ -129,6 +132,12 @@ class VpnOptions(_Strict):
     read_temperature: bool | None = Field(None, description="read cell.temperature; None: when the scene has thermal")
     reference_pressure: float | None = Field(None, ge=0, le=1.0e10, description="particle forces from P - reference [Pa]; None: initial_pressure")
     boundary: Boundary = Boundary()
+    geometry_tolerance: float = Field(
+        1e-2, ge=0, le=0.1,
+        description="the channels' lengths, widths and face apertures computed at the nodes of a moving mesh are kept "
+        "while no node has moved by more than this fraction of the smallest altitude of a cell it belongs to (0: "
+        "recomputed at every move); the contact openings and the pore volumes follow every move. Default 1e-2, as "
+        "thermal.geometry_tolerance (docs/speed-accuracy.md)")
     # implicit backend only
     newton_tolerance: float = Field(1e-10, gt=0, lt=1, description="vpn_implicit: Newton stop, |mass residual| / pore mass [-]")
     max_newton_iterations: int = Field(50, ge=2, le=10_000, description="vpn_implicit: Newton iterations per step before giving up")
