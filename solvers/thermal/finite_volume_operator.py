@@ -333,8 +333,38 @@ def conduction_operator(mesh, lam, kind, value, correction: bool = True, max_cou
     return conduction_parts(mesh, lam, kind, value, correction, max_coupling, dissipative).linear_matrix()
 
 
+class AdvectionPattern:
+    """The CSR pattern of the upwind advection matrices of a mesh (fixed until a remesh): for every
+    channel (face channels, then contact channels) between cells a and b the entries (a, a), (a, b),
+    (b, b), (b, a), and the diagonal of every boundary face's cell; ``matrix(values)`` sums the
+    values given in that order into it (one ``bincount``: no sort, no duplicate summation per step)."""
+
+    def __init__(self, mesh):
+        faces = mesh.face_cells[mesh.channel_face]
+        self.n_face = len(faces)
+        if len(mesh.contact_channel_vp):
+            faces = np.concatenate([faces, mesh.fluid_cells[mesh.contact_channel_vp]])
+        self.mesh, self.n = mesh, mesh.n_cells
+        self.cell_a, self.cell_b = faces[:, 0].astype(np.int64), faces[:, 1].astype(np.int64)
+        a, b, bc = self.cell_a, self.cell_b, np.asarray(mesh.boundary_cell, np.int64)
+        rows, cols = np.concatenate([a, a, b, b, bc]), np.concatenate([a, b, b, a, bc])
+        unique, self.position = np.unique(rows * self.n + cols, return_inverse=True)
+        self.position = self.position.ravel()
+        self.nnz = len(unique)
+        self.indices = (unique % self.n).astype(np.int32)
+        self.indptr = np.searchsorted(unique // self.n, np.arange(self.n + 1)).astype(np.int32)
+
+    def fits(self, mesh) -> bool:
+        """Whether this is ``mesh``'s pattern (the same mesh object, its channels unchanged)."""
+        return self.mesh is mesh and len(self.cell_a) == len(mesh.channel_face) + len(mesh.contact_channel_vp)
+
+    def matrix(self, values):
+        data = np.bincount(self.position, values, self.nnz)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+
 def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None, boundary_flux=None,
-                              held_temperature=None):
+                              held_temperature=None, pattern=None):
     """Advection matrix A (M, M) [W/K] and source (M,) [W] of the upwind enthalpy inflow into FLUID cells.
 
     For each channel c with mass flow rate :math:`\\dot m_c` [kg/s] (positive from
@@ -353,28 +383,30 @@ def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None,
     and leaves at its cell's temperature (no term). This is the conservative upwind enthalpy flux
     :math:`\\sum \\dot m c_p T_{up}` of eq. 4 wherever the mass fluxes of a pore balance
     (incompressible flow), and keeps a uniform temperature uniform when they do not.
-    Returns ``(A, source)``: the net heat gained by cell i by advection is ``(source - A @ T)[i]``.
+    Returns ``(A, source)``: the net heat gained by cell i by advection is ``(source - A @ T)[i]``;
+    A on the fixed pattern of :class:`AdvectionPattern` (``pattern``: the mesh's, if kept), with
+    explicit zeros where a channel's other direction would be.
     """
-    m = mesh.n_cells
-    faces = mesh.face_cells[mesh.channel_face]
-    mdot = np.asarray(mass_flux, dtype=np.float64) if mass_flux is not None else np.zeros(len(faces))
+    pattern = AdvectionPattern(mesh) if pattern is None else pattern
+    a, b = pattern.cell_a, pattern.cell_b
+    mdot = np.zeros(len(a))
+    if mass_flux is not None:
+        mdot[: pattern.n_face] = mass_flux
     if contact_flux is not None and len(contact_flux):
-        faces = np.concatenate([faces, mesh.fluid_cells[mesh.contact_channel_vp]])
-        mdot = np.concatenate([mdot, np.asarray(contact_flux, dtype=np.float64)])
-    up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
-    down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
-    g = np.abs(mdot) * specific_heat[up]
-    rows, cols, vals = [down, down], [down, up], [g, -g]
-    source = np.zeros(m)
+        mdot[pattern.n_face:] = contact_flux
+    forward = mdot >= 0  # from a to b: b is downwind
+    g = np.abs(mdot) * specific_heat[np.where(forward, a, b)]
+    zero = np.zeros_like(g)
+    # (a, a), (a, b) when b is upwind; (b, b), (b, a) when a is: the pattern's order
+    values = [np.where(forward, zero, g), np.where(forward, zero, -g), np.where(forward, g, zero), np.where(forward, -g, zero)]
+    source = np.zeros(pattern.n)
+    gb = np.zeros(len(mesh.boundary_cell))
     if boundary_flux is not None and len(boundary_flux):
         bflux = np.asarray(boundary_flux, dtype=np.float64)
         held = np.full(len(bflux), np.nan) if held_temperature is None else np.asarray(held_temperature, dtype=np.float64)
         inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))
         cells = mesh.boundary_cell[inflow]
-        gb = -bflux[inflow] * specific_heat[cells]
-        rows.append(cells)
-        cols.append(cells)
-        vals.append(gb)
-        np.add.at(source, cells, gb * held[inflow])
-    a_mat = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m))
-    return a_mat, source
+        gb[inflow] = -bflux[inflow] * specific_heat[cells]
+        np.add.at(source, cells, gb[inflow] * held[inflow])
+    values.append(gb)
+    return pattern.matrix(np.concatenate(values)), source

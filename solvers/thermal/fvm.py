@@ -25,6 +25,7 @@ import numpy as np
 from solvers.thermal.component_base import ThermalComponentBase
 from solvers.thermal.finite_volume_operator import (
     FLUX,
+    AdvectionPattern,
     TEMPERATURE,
     boundary_face_conditions,
     cell_heights,
@@ -141,9 +142,12 @@ class FiniteVolumeHeat(ThermalComponentBase):
         fluxes = self._fluxes
         if self.advection and any(np.any(f) for f in fluxes.values()):
             held = np.where(kind == TEMPERATURE, value, np.nan)
+            pattern = getattr(self, "_advection_pattern", None)
+            if pattern is None or not pattern.fits(mesh):
+                pattern = self._advection_pattern = AdvectionPattern(mesh)
             advection = upwind_advection_operator(
                 mesh, fluxes.get("channel.mass_flux"), self.cp, fluxes.get("contact_channel.mass_flux"),
-                fluxes.get("boundary.mass_flux"), held,
+                fluxes.get("boundary.mass_flux"), held, pattern,
             )
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
         if limiter is not None:

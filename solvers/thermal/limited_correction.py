@@ -151,6 +151,17 @@ class CorrectionLimiter:
         ``low_states`` are its ``[(w_k, v_k)]`` (backward Euler ``[(1, x)]``, Crank–Nicolson
         ``[(1/2, u^n), (1/2, x)]``, TR-BDF2 its three states), so that
         :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
+        lower, upper = self.local_bounds(x_low)
+        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
+            lower_old, upper_old = self.local_bounds(x_old)
+            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
+        if self.method == "repair":  # needs no face fluxes: they are formed only if it fails
+            x, transfers = repair_bounds(x_high, 1.0 / factor, lower, upper, self.cell_a, self.cell_b, self.passes)
+            slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
+            if np.all((x <= upper + slack) & (x >= lower - slack)):
+                self.limited_faces, self.weights_min = transfers, 1.0
+                return x
+            self.repair_failures += 1  # a violation whose neighbours had no room: flux-corrected transport
         flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
         flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
         if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
@@ -162,17 +173,6 @@ class CorrectionLimiter:
         if self.advection is not None:
             difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
             base = base - factor * (self.advection[0] @ difference)
-        lower, upper = self.local_bounds(x_low)
-        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
-            lower_old, upper_old = self.local_bounds(x_old)
-            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
-        if self.method == "repair":
-            x, transfers = repair_bounds(x_high, 1.0 / factor, lower, upper, self.cell_a, self.cell_b, self.passes)
-            slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
-            if np.all((x <= upper + slack) & (x >= lower - slack)):
-                self.limited_faces, self.weights_min = transfers, 1.0
-                return x
-            self.repair_failures += 1  # a violation whose neighbours had no room: flux-corrected transport
         x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, base, lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
