@@ -172,10 +172,17 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         kept = self.channels if self._geometry_lag_holds() else None
         if kept is None:
             self._lag_reference = self._reference_geometry(m)
+            self._direction = self._channel_directions(m)
         self.channels = network_channels(m, self.options, self._reference, kept, self._overlap0)
         self._L, self._h, self._b = self.channels.length, self.channels.aperture, self.channels.width
         if kept is None or aperture == "gap":
             self._held_vp, self._held_L, self._held_h, self._held_b = boundary_half_channels(m, self._held_faces, gamma, aperture)
+
+    def _channel_directions(self, mesh):
+        """Unit vectors (C + K, 3) from pore i to pore j of every channel (their centroids), the
+        direction of its wall shear (kept with the channel geometry)."""
+        t = mesh.centroids[mesh.fluid_cells[self._j]] - mesh.centroids[mesh.fluid_cells[self._i]]
+        return t / np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
 
     def _reference_geometry(self, mesh):
         """``(nodes, cell heights)`` of ``mesh`` now, the reference of the geometry lag; None when
@@ -212,6 +219,7 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         at = copy.copy(self.mesh)  # the mesh's arrays are replaced, never changed, by a move
         at.move_nodes(np.array(nodes, dtype=np.float64), 1.0)
         self.channels = network_channels(at, self.options, self._reference, None, self._overlap0)
+        self._direction = self._channel_directions(at)
         held = boundary_half_channels(at, self._held_faces, self.options.gamma, self.options.aperture)
         self._held_vp, self._held_L, self._held_h, self._held_b = held
         self._lag_reference = self._reference_geometry(at)

@@ -115,11 +115,10 @@ class PoreExchange:
 
     def fluid_forces(self, n_particles: int) -> np.ndarray:
         """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`);
-        a contact channel's wall shear goes half to each sphere of its contact."""
+        a contact channel's wall shear goes half to each sphere of its contact, along the channel's
+        direction (kept with its geometry, ``hydraulics.geometry_tolerance``)."""
         m, P = self.mesh, self.pressure
-        t = m.centroids[m.fluid_cells[self._j]] - m.centroids[m.fluid_cells[self._i]]
-        t /= np.maximum(np.linalg.norm(t, axis=1), 1e-300)[:, None]
-        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * t
+        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * self._direction
         face_shear, contact_shear = self.channels.split(shear)
         force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear)
         if len(contact_shear) and n_particles:

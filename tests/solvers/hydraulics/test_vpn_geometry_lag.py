@@ -45,11 +45,19 @@ def moved(tolerance: float, shift: float, steps: int = 4, restore_at: int | None
     return comp, mesh, m0
 
 
+def _directions(mesh, comp):
+    """The unit vectors from pore i to pore j of the channels at ``mesh``'s nodes (the shear's direction)."""
+    t = mesh.centroids[mesh.fluid_cells[comp._j]] - mesh.centroids[mesh.fluid_cells[comp._i]]
+    return t / np.linalg.norm(t, axis=1)[:, None]
+
+
 def test_off_the_channels_follow_every_move():
     comp, mesh, _ = moved(0.0, 1e-5)
     ref = network_channels(mesh, comp.options, comp._reference)
     np.testing.assert_array_equal(comp._L, ref.length)
     np.testing.assert_array_equal(comp._b, ref.width)
+    # the wall shear's directions too (1e-15: the same formula, round-off of the normalisation)
+    np.testing.assert_allclose(comp._direction, _directions(mesh, comp), rtol=0, atol=1e-15)
 
 
 def test_on_the_geometry_is_kept_within_the_tolerance_and_rebuilt_beyond():
@@ -59,6 +67,7 @@ def test_on_the_geometry_is_kept_within_the_tolerance_and_rebuilt_beyond():
     start = SharedMesh.structured_box(BOX, (8, 4, 4), solid=False)
     at_start = network_channels(start, comp.options, comp._reference)
     np.testing.assert_array_equal(comp._L, at_start.length)  # kept from the build
+    np.testing.assert_allclose(comp._direction, _directions(start, comp), rtol=0, atol=1e-15)  # as above
     now = network_channels(mesh, comp.options, comp._reference)
     assert np.max(np.abs(comp._L - now.length) / now.length) > 1e-6  # it did move
     # the lag changes each length by about the relative displacement, within the tolerance
