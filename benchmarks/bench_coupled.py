@@ -1,7 +1,8 @@
 """A coupled THM step (bonded DEM + pore network + heat) on ~2,000 and ~9,000 sphere packings, against YADE.
 
     python benchmarks/bench_coupled.py [--sizes 2000 9000] [--steps N] [--substeps K] [--resolution 4]
-        [--no-pore-points] [--thermal geometry_tolerance=1e-3] [--no-jacobi] [--error-steps N]
+        [--no-pore-points] [--thermal geometry_tolerance=1e-3] [--hydraulics geometry_tolerance=0]
+        [--no-jacobi] [--error-steps N]
 
 The specimen is a cube from the scene's packing generator (radii 0.5-0.8 mm, porosity 0.3, overlap
 0.4, seed 1), with one shared mesh (``mesh.resolution`` points per sphere, default 8); the three
@@ -19,6 +20,12 @@ Two figures per packing (wall time per macro step, best of 3 chunks, single thre
   sub-cycles, flow and heat take one implicit step each (what a scene runs); per macro step and per
   DEM sub-step.
 
+Single thread: OpenBLAS is held to one thread (``OPENBLAS_NUM_THREADS=1`` unless set): its level-1
+calls on the ~15k-long vectors of the solves (norms) otherwise wake a second thread, whose spinning
+counts in this process's CPU time and, on a loaded machine, costs ~50 us of CPU per norm of 15k
+entries instead of ~4 (measured at 469ba9a, load 8-10: 162 ms of CPU per YADE-like step at 2,273
+spheres with OpenBLAS's default threads against 81 ms with one, BENCHMARKS.md).
+
 Also printed: where the YADE-like step's time goes, per component (the coupler's StepRecord wall
 times, which include each component's receive and publish), and the rest (mesh motion, checks).
 """
@@ -26,9 +33,12 @@ times, which include each component's receive and publish), and the rest (mesh m
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: single-threaded, as the peer's figures
+
+import numpy as np  # noqa: E402
 
 SIZES = {2_000: 0.0153, 9_000: 0.0250}  # target spheres -> cube edge [m] at porosity 0.3 (bench_dem.py)
 REPEATS = 3
@@ -38,15 +48,18 @@ REPEATS = 3
 #: steps may solve by Jacobi iteration (--no-jacobi: the kept LU always, as before)
 THERMAL = {}
 JACOBI = True
+#: hydraulics options set by --hydraulics KEY=VALUE (e.g. geometry_tolerance=0)
+HYDRAULICS = {}
 
 
-def scene(edge, resolution, dt, pore_points=True, thermal=None):
+def scene(edge, resolution, dt, pore_points=True, thermal=None, hydraulics=None):
     """The benchmark's scene; a ``resolution`` below the scene's minimum (8) is set after validation
     (the mesh builder itself accepts 4 surface points per sphere)."""
     from cosim.scene import scene_from_dict
 
     d = _scene_dict(edge, max(resolution, 8), dt, pore_points)
     d["thermal"].update(THERMAL if thermal is None else thermal)
+    d["hydraulics"].update(HYDRAULICS if hydraulics is None else hydraulics)
     built = scene_from_dict(d)
     built.mesh.resolution = resolution
     return built
@@ -92,14 +105,14 @@ def timed(coupler, steps):
     return best, share, best_cpu
 
 
-def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None):
+def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None, hydraulics=None):
     """``(run, coupler, components)``: a freshly built packing, initialised, its macro step ``substeps``
     DEM steps of safety x max_dt."""
     from cosim.build import build_coupler, build_run
 
-    run = build_run(scene(edge, resolution, 1e-7, pore_points, thermal))
+    run = build_run(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics))
     comps = {c.name: c for c in run.components}
-    coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points, thermal), run)
+    coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics), run)
     if not (JACOBI if jacobi is None else jacobi):
         for solver in (comps["thermal"]._scheme.solver, comps["thermal"]._scheme.low_solver):
             solver.jacobi_below = 0.0
@@ -109,25 +122,29 @@ def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None):
 
 
 def error(edge, resolution, pore_points, substeps, steps):
-    """The temperature difference [K] after ``steps`` macro steps between this run's options (THERMAL,
-    JACOBI) and the reference (geometry rebuilt at every move, LU solves), from the same packing; and
-    the largest temperature change of the reference over those steps (the scale of the difference)."""
-    temps = []
-    for thermal, jacobi in (({**THERMAL, "geometry_tolerance": 0.0}, False), (THERMAL, JACOBI)):
-        _, coupler, comps = coupled(edge, resolution, pore_points, substeps, thermal, jacobi)
-        t0 = comps["thermal"].cell_temperature().copy()
+    """The temperature and pore pressure differences after ``steps`` macro steps between this run's
+    options (THERMAL, HYDRAULICS, JACOBI) and the reference (heat operator and channel geometry
+    rebuilt at every move, LU solves), from the same packing; and the largest change of the
+    reference over those steps (the scale of the difference)."""
+    runs = []
+    for thermal, hydraulics, jacobi in (({**THERMAL, "geometry_tolerance": 0.0}, {**HYDRAULICS, "geometry_tolerance": 0.0},
+                                         False), (THERMAL, HYDRAULICS, JACOBI)):
+        _, coupler, comps = coupled(edge, resolution, pore_points, substeps, thermal, jacobi, hydraulics)
+        th, hyd = comps["thermal"], comps["hydraulics"]
+        t0, p0, m0 = th.cell_temperature().copy(), hyd.pressure.copy(), float(hyd.liquid_mass.sum())
         cpu = time.process_time()
         for _ in range(steps):
             coupler.advance()
-        th = comps["thermal"]
-        temps.append((t0, th.cell_temperature().copy(), th.energy(), (time.process_time() - cpu) / steps,
-                      getattr(th, "operator_builds", 0), th.solver.split_solves + th._scheme.low_solver.split_solves))
-    (t0, ref, e_ref, c_ref, b_ref, _), (_, new, e_new, c_new, b_new, j_new) = temps
-    print(f"after {steps} macro steps of {substeps} DEM steps, thermal {THERMAL}, jacobi {JACOBI}: "
-          f"max |dT| against the reference {np.abs(new - ref).max():.3g} K (reference's own change "
-          f"{np.abs(ref - t0).max():.3g} K), energy {e_new:.15g} against {e_ref:.15g} J; CPU per step "
-          f"{c_new * 1e3:.1f} ms against {c_ref * 1e3:.1f} ms; operator builds {b_new} against {b_ref}; "
-          f"split solves {j_new}", flush=True)
+        runs.append((t0, th.cell_temperature().copy(), th.energy(), (time.process_time() - cpu) / steps,
+                     getattr(th, "operator_builds", 0), th.solver.split_solves + th._scheme.low_solver.split_solves,
+                     p0, hyd.pressure.copy(), m0 - float(hyd.liquid_mass.sum()) - hyd.boundary_outflow))
+    (t0, ref, e_ref, c_ref, b_ref, _, p0, p_ref, _), (_, new, e_new, c_new, b_new, j_new, _, p_new, m_new) = runs
+    print(f"after {steps} macro steps of {substeps} DEM steps, thermal {THERMAL}, hydraulics {HYDRAULICS}, jacobi "
+          f"{JACOBI}: max |dT| against the reference {np.abs(new - ref).max():.3g} K (reference's own change "
+          f"{np.abs(ref - t0).max():.3g} K), max |dP| {np.abs(p_new - p_ref).max():.3g} Pa (reference's own change "
+          f"{np.abs(p_ref - p0).max():.3g} Pa), energy {e_new:.15g} against {e_ref:.15g} J, network mass "
+          f"balance (initial - now - outflow) {m_new:.3g} kg; CPU per step {c_new * 1e3:.1f} ms against "
+          f"{c_ref * 1e3:.1f} ms; operator builds {b_new} against {b_ref}; split solves {j_new}", flush=True)
 
 
 def case(target, edge, resolution, steps, substeps, pore_points=True):
@@ -168,6 +185,8 @@ def main(argv=None):
                         help="no mesh points in the pore space (mesh.pore_points = false)")
     parser.add_argument("--thermal", nargs="*", default=[], metavar="KEY=VALUE",
                         help="thermal options, e.g. geometry_tolerance=1e-3 (values read as TOML)")
+    parser.add_argument("--hydraulics", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="hydraulics options, e.g. geometry_tolerance=0 (values read as TOML)")
     parser.add_argument("--no-jacobi", dest="jacobi", action="store_false",
                         help="the heat steps solve with the kept LU only (no Jacobi iteration)")
     parser.add_argument("--error-steps", type=int, default=0, help="instead of timing: the temperature difference "
@@ -179,6 +198,8 @@ def main(argv=None):
     JACOBI = args.jacobi
     for item in args.thermal:
         THERMAL.update(tomllib.loads(item))
+    for item in args.hydraulics:
+        HYDRAULICS.update(tomllib.loads(item))
     if args.error_steps:
         for t in args.sizes:
             for k in (1, args.substeps):  # the sub-cycled run for a few macro steps (the pull soon degenerates cells)
@@ -190,7 +211,7 @@ def main(argv=None):
         rows.append(case(t, SIZES[t], args.resolution, args.steps, args.substeps, args.pore_points))
         print(f"case {t}: {rows[-1]}", flush=True)
     print(f"coupled step (dem + vpn_implicit + thermal.fvm, Lie), mesh.resolution {args.resolution}, pore points "
-          f"{args.pore_points}, thermal {THERMAL}, Jacobi {JACOBI}, single thread, best of {REPEATS} chunks; "
+          f"{args.pore_points}, thermal {THERMAL}, hydraulics {HYDRAULICS}, Jacobi {JACOBI}, single thread, best of {REPEATS} chunks; "
           f"YADE 2023.02a FlowEngine + ThermalEngine: 17.5 / 122 ms per step")
     print("| spheres | bonds | cells | pores | DEM dt [s] | YADE-like step, wall (CPU) [ms] | YADE [ms] | speed-up (CPU) | "
           f"sub-cycled macro step ({args.substeps} DEM steps), wall (CPU) [ms] | per DEM sub-step, CPU [ms] | "
