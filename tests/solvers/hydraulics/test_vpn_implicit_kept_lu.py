@@ -67,8 +67,9 @@ def test_the_kept_factors_give_the_fresh_factorisations_pressures():
     fresh, _ = cooled_network(fresh_every_step=True)
     assert fresh.factorisations >= STEPS
     # the refinement converges to the fresh solve's accuracy: Newton sees the same updates and takes as
-    # many iterations (29; refinement stopped after one step would leave Newton 39)
-    assert kept.newton_iterations == fresh.newton_iterations
+    # many iterations (29; refinement stopped after one step would leave Newton 39), give or take the one
+    # update whose size lands within round-off of the 1e-10 stop (28 for the fresh LU on some machines)
+    assert abs(kept.newton_iterations - fresh.newton_iterations) <= 1
     # Newton stops at a pressure update below newton_tolerance (1e-10) of the largest pressure (2e6 Pa at
     # the start; the cooled sealed water ends in tension, -0.24 MPa): both runs are converged to ~2e-4 Pa
     # (measured: they differ by 5e-12 relative); 1e-9 relative (2e-4 Pa) allows that and no wrong solve
