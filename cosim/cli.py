@@ -22,7 +22,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
+
+# Before numpy loads: the BLAS on one thread unless the user set it. The solvers' BLAS work is
+# level-1 on vectors of 1e4-1e5 entries (norms, dots of the Krylov and refinement loops), where a
+# second OpenBLAS thread costs its wake-up and spins on the other core: the coupled benchmark's step
+# took 162 against 81 ms of CPU with the default threads (benchmarks/bench_coupled.py, BENCHMARKS.md).
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 import time
 from pathlib import Path
 
