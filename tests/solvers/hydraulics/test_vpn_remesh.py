@@ -1,13 +1,12 @@
 """The pore network's remesh (solvers/hydraulics/vpn/state.py ``on_remesh``) onto a pore space of another
 volume: every pore at a state of its equations of state, each phase's total mass kept.
 
-The packing of ``small_specimen`` remeshed with every radius 1% larger: the new pore space is ~4% smaller
+The packing of ``small_specimen`` remeshed with every radius 1% larger: the new pore space is 3.5% smaller
 than the old. Half the pores hold 98% water, the others 60% (PR + Peneloux water and PR air, the paper's
 EOS, 0.1 MPa, 300 K). Before, each phase's masses were scaled by one factor (old total / remapped total,
-~1.04 for the liquid), which put more water into a 98% pore than its volume holds at 0.1 MPa: the split
-compressed that liquid to tens of MPa (on the §4 bar a remeshed pore reached water at 1,156 kg/m^3, beyond
-any pressure of the EOS). The expected state comes from a second computation: the whole network as one
-sealed pore, i.e. the split (solvers.fluids.split_two_phase) of the two old totals in the new total volume
+~1.035 for the liquid), which put more water into a 98% pore than its volume holds at 0.1 MPa: the split
+compressed that liquid to up to 125 MPa. The expected state comes from a second computation: the whole
+network as one sealed pore, i.e. the split (solvers.fluids.split_two_phase) of the two old totals in the new total volume
 at the common temperature, whose pressure every pore must share (a uniform relative pressure change is what
 the remesh promises, and at one temperature and one pressure the pores' volumes add up to the new total).
 """
@@ -54,7 +53,7 @@ def test_the_case_shrinks_the_pore_space_beyond_what_the_old_scaling_could_fit(s
     exceeds 1 (their liquid would not fit at the old pressure), while the whole network still has room."""
     _, old, new, _ = shrunk
     v_old, v_new = old.volumes[old.fluid_cells].sum(), new.volumes[new.fluid_cells].sum()
-    assert 0.9 < v_new / v_old < 0.98  # measured 0.958
+    assert 0.9 < v_new / v_old < 0.98  # measured 0.965
     assert 0.98 * v_old / v_new > 1.0
 
 
@@ -69,7 +68,7 @@ def test_a_shrunk_pore_space_keeps_every_pore_on_its_equation_of_state(shrunk):
     # the whole network as one sealed pore: the split of the old totals in the new total volume
     V = comp.volume.sum()
     P, alpha, rho_q, _ = split_two_phase(comp.liquid, comp.gas, liquid, gas, V, T0)
-    assert 1.1e5 < P < 1e6  # the gas (~20% of the old pores) takes up the ~4% loss: a few bar, not MPa
+    assert 1.1e5 < P < 1e6  # the gas (~20% of the old pores) takes up the 3.5% loss: a few bar, not MPa
     # every pore at that pressure: 1e-8 relative, the split's tolerance (1e-13 in ln P) magnified by the
     # gas share of a 98% pore (~50x) on the fit's last scaling of the masses (1e-11)
     np.testing.assert_allclose(comp.pressure, P, rtol=1e-8)
