@@ -18,7 +18,7 @@ from solvers.fluids import split_two_phase
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
 from .implicit_two_phase_kernels import channel_pass, pore_state_pass
-from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
+from .implicit_two_phase_pressure import REUSE_RTOL, _norm, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
 __all__ = ["TwoPhaseNewton"]
@@ -350,7 +350,7 @@ class TwoPhaseNewton:
             self._pressure_factor = factor
             self.pressure_factorisations += 1
         b = row_scale * R
-        beta = float(np.linalg.norm(b))
+        beta = float(_norm(np.ascontiguousarray(b, dtype=np.float64)))
         if beta == 0.0:
             return np.zeros(2 * n)
         columns = self._jacobian_pattern().columns
