@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["layer_conductances", "channel_pass", "pore_state_pass", "pressure_matrix_data", "expanded_update"]
+__all__ = ["layer_conductances", "pore_layer_factors", "channel_pass", "pore_state_pass", "pressure_matrix_data", "expanded_update"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -52,41 +52,69 @@ def _finite(x):
 
 
 @njit(cache=True, error_model="numpy")
-def channel_pass(i, j, h, b, L, P, a, mu_q, mu_p, rho, c2, with_slopes, direction, g, dg, flux, dp, up, out, size):
+def pore_layer_factors(a, mu_q, mu_p, factors):
+    r"""Per pore, the parts of :func:`layer_conductances` that depend on the pore alone (its liquid
+    fraction and viscosities), into ``factors`` (4, V): the brackets that multiply
+    :math:`S/\mu_q` and :math:`S/\mu_p` (:math:`S = h^3 b / L` of the channel) in :math:`k_q, k_p`
+    and in their slopes :math:`dk_q/ds, dk_p/ds`, so that a channel upwind of pore u has
+    ``k_q = S / mu_q[u] * factors[0, u]`` etc., the same operations in the same order as
+    :func:`layer_conductances` (so the same values); the channel pass then does two divisions per
+    channel instead of eight."""
+    for p in range(a.size):
+        s = min(max(a[p], 0.0), 1.0)
+        m = mu_q[p] / mu_p[p]
+        n = s * s + m * (1.0 - s * s)
+        d = 2.0 * (s + m * (1.0 - s))
+        eta = n / d
+        c = 1.0 - s
+        factors[0, p] = max(s * s * (0.5 * eta - s / 6.0), 0.0)
+        factors[1, p] = max(c * c * (0.5 * (1.0 - eta) - c / 6.0), 0.0)
+        deta = (2.0 * s * (1.0 - m) * d - 2.0 * (1.0 - m) * n) / (d * d)
+        factors[2, p] = s * eta + 0.5 * s * s * deta - 0.5 * s * s
+        factors[3, p] = -c * (1.0 - eta) - 0.5 * c * c * deta + 0.5 * c * c
+
+
+@njit(cache=True, error_model="numpy")
+def channel_pass(i, j, scale, P, mu_q, mu_p, rho, c2, factors, with_slopes, direction, g, dg, flux, dp, up, out,
+                 size):
     r"""The channels' phase conductances ``g`` (2, C) [kg/(Pa s)], their slopes ``dg`` (2, 2, C)
     (``dg[k, 0]`` in the upwind pressure, ``dg[k, 1]`` in its fraction; only if ``with_slopes``),
     fluxes ``flux`` (2, C) [kg/s], ``dp`` = P_i − P_j [Pa], ``up`` (i upwind), and, added into
     ``out`` and ``size`` (2, V): each pore's net outflow [kg/s] and :math:`\sum G |P|` over its
     channels (:math:`|P|` the larger of the two ends' [Pa]; the round-off scale of the flux sum).
-    Inputs per pore: pressure P, liquid fraction a, viscosities, densities ``rho`` (2, V) (0 for an
-    absent phase) and ``c2`` (2, V) = dP/drho [Pa m^3/kg] (inf where undefined); per channel
-    ``direction`` (int8): 0 upwind by the sign of P_i - P_j, +1 i upwind, -1 j upwind (the flux
-    piece Newton linearises, :mod:`.implicit_two_phase_newton`)."""
+    Per channel ``scale`` = :math:`h^3 b / L` [m^3] (``h * h * h * b / L``, as
+    :func:`layer_conductances` computes it); per pore: pressure P, viscosities, densities ``rho``
+    (2, V) (0 for an absent phase), ``c2`` (2, V) = dP/drho [Pa m^3/kg] (inf where undefined) and
+    the layer ``factors`` (4, V) of :func:`pore_layer_factors` (the conductances are those of
+    :func:`layer_conductances`, bit for bit); per channel ``direction`` (int8): 0 upwind by the
+    sign of P_i - P_j, +1 i upwind, -1 j upwind (the flux piece Newton linearises,
+    :mod:`.implicit_two_phase_newton`)."""
     for c in range(i.size):
         p, q = i[c], j[c]
         d = P[p] - P[q]
         forward = d >= 0.0 if direction[c] == 0 else direction[c] > 0
         u = p if forward else q
-        k_q, k_p, dk_q, dk_p = layer_conductances(h[c], b[c], L[c], a[u], mu_q[u], mu_p[u])
+        s_q, s_p = scale[c] / mu_q[u], scale[c] / mu_p[u]
+        k_q, k_p = s_q * factors[0, u], s_p * factors[1, u]
         g_q, g_p = rho[0, u] * k_q, rho[1, u] * k_p
         g[0, c], g[1, c] = g_q, g_p
         if with_slopes:
             dg[0, 0, c] = _finite(k_q / c2[0, u])
             dg[1, 0, c] = _finite(k_p / c2[1, u])
-            dg[0, 1, c] = _finite(rho[0, u] * dk_q)
-            dg[1, 1, c] = _finite(rho[1, u] * dk_p)
+            dg[0, 1, c] = _finite(rho[0, u] * (s_q * factors[2, u]))
+            dg[1, 1, c] = _finite(rho[1, u] * (s_p * factors[3, u]))
         f_q, f_p = g_q * d, g_p * d
         flux[0, c], flux[1, c] = f_q, f_p
         dp[c], up[c] = d, forward
-        scale = max(abs(P[p]), abs(P[q]))
+        scale_p = max(abs(P[p]), abs(P[q]))
         out[0, p] += f_q
         out[1, p] += f_p
         out[0, q] -= f_q
         out[1, q] -= f_p
-        size[0, p] += g_q * scale
-        size[1, p] += g_p * scale
-        size[0, q] += g_q * scale
-        size[1, q] += g_p * scale
+        size[0, p] += g_q * scale_p
+        size[1, p] += g_p * scale_p
+        size[0, q] += g_q * scale_p
+        size[1, q] += g_p * scale_p
 
 
 @njit(cache=True, error_model="numpy")

@@ -17,7 +17,7 @@ from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
-from .implicit_two_phase_kernels import channel_pass, pore_state_pass
+from .implicit_two_phase_kernels import channel_pass, pore_layer_factors, pore_state_pass
 from .implicit_two_phase_pressure import REUSE_RTOL, _norm, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
@@ -44,6 +44,8 @@ _PRESSURE_RTOL_MAX = 1e-8
 #: the share of the tolerance the channels an update flips may leave unlinearised (the rest for
 #: the smooth second-order remainder and the linear solve's error)
 _FLIP_SHARE = 0.3
+#: the slopes' output of a channel pass that does not compute them
+_NO_SLOPES = np.zeros((2, 2, 0))
 
 
 class TwoPhaseNewton:
@@ -78,21 +80,28 @@ class TwoPhaseNewton:
             return None
         return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": rho, "c2": c2, "m": m, "dm": dm}
 
-    def _fluxes(self, st, T, jacobian: bool, direction=None):
+    def _fluxes(self, st, T, jacobian: bool, direction=None, slopes: bool = True):
         """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
         and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
-        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`); ``slopes`` False leaves the
+        channel conductances' slopes to :meth:`_channel_slopes` (Newton's pressure-system updates
+        do not use them)."""
         P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
         n, i, j, hv = len(P), self._i, self._j, self._held_vp
         mu_q, mu_p = (np.ascontiguousarray(np.broadcast_to(f.dynamic_viscosity(P, T), (n,)), dtype=np.float64)
                       for f in (self.liquid, self.gas))
         c = len(i)
-        g, dg, flux = np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c))
+        g, flux = np.empty((2, c)), np.empty((2, c))
         dp, up = np.empty(c), np.empty(c, dtype=np.bool_)
         out2, size2 = np.zeros((2, n)), np.zeros((2, n))
         direction = np.zeros(c, dtype=np.int8) if direction is None else direction
-        channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, np.ascontiguousarray(rho),
-                     np.ascontiguousarray(c2), jacobian, direction, g, dg, flux, dp, up, out2, size2)
+        factors = np.empty((4, n))
+        pore_layer_factors(a, mu_q, mu_p, factors)
+        rho, c2 = np.ascontiguousarray(rho), np.ascontiguousarray(c2)
+        with_slopes = jacobian and slopes
+        dg = np.zeros((2, 2, c)) if with_slopes else _NO_SLOPES
+        channel_pass(i, j, self._channel_scale(), P, mu_q, mu_p, rho, c2, factors, with_slopes, direction, g, dg,
+                     flux, dp, up, out2, size2)
         # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
         dpb = P[hv] - self._held_pressure
         out_b = dpb >= 0.0
@@ -127,10 +136,35 @@ class TwoPhaseNewton:
         face_flux[:, self._rate_faces] += flux_r
         pieces = None
         if jacobian:
-            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg if with_slopes else None, "mu": (mu_q, mu_p),
+                       "state": (P, rho, c2, factors)},
                       {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
                       {"vp": rv, "value": value, "mass": st["m"]})
         return out, flux, face_flux, size, pieces
+
+    def _channel_scale(self):
+        """:math:`h^3 b / L` of every channel [m^3] (as :func:`.implicit_two_phase_kernels.layer_conductances`
+        computes it), kept while the channels' arrays are the same objects."""
+        kept = getattr(self, "_scale_kept", None)
+        if kept is None or kept[0] is not self._h or kept[1] is not self._b or kept[2] is not self._L:
+            h, b, L = (np.asarray(x, dtype=np.float64) for x in (self._h, self._b, self._L))
+            kept = self._scale_kept = (self._h, self._b, self._L, np.ascontiguousarray(h * h * h * b / L))
+        return kept[3]
+
+    def _channel_slopes(self, channels):
+        """The channel conductances' slopes ``dg`` (2, 2, C) of a flux piece (:meth:`_fluxes`'s
+        ``pieces[0]``), filled in on first use: only the full Jacobian needs them."""
+        if channels["dg"] is None:
+            P, rho, c2, factors = channels["state"]
+            mu_q, mu_p = channels["mu"]
+            c, n = len(channels["i"]), len(P)
+            dg = np.zeros((2, 2, c))
+            direction = np.where(channels["up"], 1, -1).astype(np.int8)  # the sides the piece used
+            channel_pass(channels["i"], channels["j"], self._channel_scale(), P, mu_q, mu_p, rho, c2, factors, True,
+                         direction, np.empty((2, c)), dg, np.empty((2, c)), np.empty(c), np.empty(c, dtype=np.bool_),
+                         np.zeros((2, n)), np.zeros((2, n)))
+            channels["dg"] = dg
+        return channels["dg"]
 
     # --- the step -------------------------------------------------------------------------------
     def _starting_state(self, dt, V, T, x_old, state=True):
@@ -181,7 +215,7 @@ class TwoPhaseNewton:
         round_off = 100.0 * np.finfo(float).eps * dt / tol
         y, st = start
         lu, previous, iterations, full = None, np.inf, 0, False
-        fluxes = self._fluxes(st, T, jacobian=True)
+        fluxes = self._fluxes(st, T, jacobian=True, slopes=False)
         while True:
             out, flux, face_flux, size, pieces = fluxes
             R = _interleave(*st["m"]) - x_old + dt * out
@@ -208,7 +242,7 @@ class TwoPhaseNewton:
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
-                trial_fluxes = self._fluxes(trial, T, jacobian=True)
+                trial_fluxes = self._fluxes(trial, T, jacobian=True, slopes=False)
                 o, sz = trial_fluxes[0], trial_fluxes[3]
                 r = _interleave(*trial["m"]) - x_old + dt * o
                 return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
@@ -299,7 +333,8 @@ class TwoPhaseNewton:
     def _piece_residual(self, dt, st, T, x_old, direction):
         """The residual and Jacobian pieces at the pore state ``st`` of the flux piece with upwind
         sides ``direction`` (bool per channel, i upwind; :meth:`_piece_update`)."""
-        out, _, _, _, pieces = self._fluxes(st, T, jacobian=True, direction=np.where(direction, 1, -1).astype(np.int8))
+        out, _, _, _, pieces = self._fluxes(st, T, jacobian=True, direction=np.where(direction, 1, -1).astype(np.int8),
+                                            slopes=False)
         return _interleave(*st["m"]) - x_old + dt * out, pieces
 
     def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None, rtol=None):
@@ -313,6 +348,7 @@ class TwoPhaseNewton:
             if full:
                 delta = None
                 if lu is None:
+                    self._channel_slopes(pieces[0])
                     J = jacobian(dt, n, st["dm"], *pieces, pattern=self._jacobian_pattern())
                     if krylov is not None:
                         delta = self._krylov_update(dt, n, st, pieces, R, J, *krylov)
