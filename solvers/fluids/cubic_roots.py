@@ -109,6 +109,68 @@ def compressibility_kernel(A, B, root_code, Z):
         Z[i] = compressibility(A[i], B[i], root_code)
 
 
+#: Newton steps from a nearby guess before :func:`near_compressibility` falls back to the closed form
+_NEAR_ITERATIONS = 6
+#: a Newton step below this fraction of Z is the last one: Newton's error after it is ~K step^2
+#: (K = |f''/2f'| Z, O(1) away from a double root), far below an ulp of Z
+_NEAR_STEP = 1e-10
+#: the other roots must lie this far (relative to the roots' scale) from the one found for the
+#: root choice to be read off them (closer: the closed form decides)
+_NEAR_SEPARATION = 1e-6
+
+
+@njit(cache=True)
+def near_compressibility(a, b, root_code, guess):
+    r"""The PR root Z of :func:`compressibility` for A = a, B = b, found by Newton from ``guess``
+    (e.g. the root of a nearby state: the last step's molar volume at the new P and T) and checked
+    to be the root :func:`compressibility` chooses; the closed form (:func:`compressibility`) when
+    the guess is not finite, under tension (B < 0), when Newton does not converge in
+    ``_NEAR_ITERATIONS`` steps or when the choice cannot be read off the other two roots.
+
+    The check: the cubic divided by (Z - z) leaves :math:`Z^2 + e_1 Z + e_0`,
+    :math:`e_1 = c_2 + z`, :math:`e_0 = c_1 + z e_1`, whose roots are the other two. If they are
+    complex, z is the only real root (every ``root_code`` takes it); else z is accepted as the
+    liquid root (code 1) when it is above B and below both, as the vapour root (code 2) when above
+    both, each by ``_NEAR_SEPARATION``; the stable root (code 0) of three real ones needs the
+    Gibbs energies, so the closed form. Newton stops at a step below ``_NEAR_STEP`` of Z, after
+    which its error (~step^2) is below round-off: the same root as the closed form's two polished
+    Newton steps to a few ulps."""
+    if not (np.isfinite(guess) and b > 0.0):
+        return compressibility(a, b, root_code)
+    c2 = b - 1.0
+    c1 = a - 3.0 * b * b - 2.0 * b
+    c0 = -(a * b - b * b - b * b * b)
+    z = guess
+    converged = False
+    for _ in range(_NEAR_ITERATIONS):
+        f = ((z + c2) * z + c1) * z + c0
+        df = (3.0 * z + 2.0 * c2) * z + c1
+        if not (df != 0.0 and np.isfinite(df)):
+            break
+        step = f / df
+        z -= step
+        if abs(step) <= _NEAR_STEP * abs(z):
+            converged = True
+            break
+    if not (converged and z > b):
+        return compressibility(a, b, root_code)
+    e1 = c2 + z
+    e0 = c1 + z * e1
+    discriminant = e1 * e1 - 4.0 * e0
+    width = _NEAR_SEPARATION * (abs(e1) + abs(z) + 1e-300)
+    if discriminant < -width * width:
+        return z  # the other two roots are complex
+    if root_code == 0:
+        return compressibility(a, b, root_code)
+    root = np.sqrt(max(discriminant, 0.0))
+    low, high = 0.5 * (-e1 - root), 0.5 * (-e1 + root)
+    if root_code == 1 and z < low - width:
+        return z
+    if root_code == 2 and z > high + width:
+        return z
+    return compressibility(a, b, root_code)
+
+
 @njit(cache=True)
 def _attraction_covolume(T, Tc, Pc, omega):
     kappa = 0.37464 + 1.54226 * omega - 0.26992 * omega * omega
@@ -134,6 +196,24 @@ def density_kernel(P, T, Tc, Pc, omega, M, shift, root_code, rho):
                 rho[i] = np.nan
 
 
+@njit(cache=True, error_model="numpy")  # a zero guess gives an infinite volume: the closed form
+def near_density_kernel(P, T, guess, Tc, Pc, omega, M, shift, root_code, rho):
+    """rho[i] of :func:`density_kernel`, the root found from the density ``guess[i]`` [kg/m^3] (its
+    molar volume at P[i], T[i]: :func:`near_compressibility`; NaN: no guess)."""
+    for i in range(P.size):
+        a_alpha, b = _attraction_covolume(T[i], Tc, Pc, omega)
+        RT = GAS_CONSTANT * T[i]
+        A = a_alpha * P[i] / (RT * RT)
+        B = b * P[i] / RT
+        Z = near_compressibility(A, B, root_code, P[i] * (M / guess[i] + shift) / RT)
+        rho[i] = M / (Z * RT / P[i] - shift)
+        if P[i] < 0.0:  # tension: only the mechanically stable liquid branch (dP/dv < 0), else NaN
+            v = Z * RT / P[i]
+            denominator = v * (v + b) + b * (v - b)
+            if not (v > b and -GAS_CONSTANT * T[i] / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator) < 0.0):
+                rho[i] = np.nan
+
+
 @njit(cache=True)
 def dpressure_ddensity_kernel(rho, T, Tc, Pc, omega, M, shift, out):
     """out[i] = (dP/drho)_T at rho[i], T[i]; NaN where v = M/rho + c <= b."""
@@ -150,11 +230,12 @@ def dpressure_ddensity_kernel(rho, T, Tc, Pc, omega, M, shift, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _density_and_slope(P, T, a_alpha, b, M, shift, root_code):
+def _density_and_slope(P, T, a_alpha, b, M, shift, root_code, guess):
     """rho and (dP/drho)_T at P, T in one pass (as density_kernel and dpressure_ddensity_kernel),
-    given a alpha(T) and b of :func:`_attraction_covolume`."""
+    given a alpha(T) and b of :func:`_attraction_covolume`; the root found from the density
+    ``guess`` [kg/m^3] (:func:`near_compressibility`; NaN: the closed form)."""
     RT = GAS_CONSTANT * T
-    Z = compressibility(a_alpha * P / (RT * RT), b * P / RT, root_code)
+    Z = near_compressibility(a_alpha * P / (RT * RT), b * P / RT, root_code, P * (M / guess + shift) / RT)
     rho = M / (Z * RT / P - shift)
     v = M / rho + shift
     if not v > b:
@@ -166,20 +247,24 @@ def _density_and_slope(P, T, a_alpha, b, M, shift, root_code):
 
 @njit(cache=True, error_model="numpy")  # x/0 gives inf/nan (then the safeguards), as in numpy
 def split_log_pressure_kernel(m_q, m_p, V, T, x0, liquid, liquid_root, gas, gas_root, rtol, final_step2,
-                              max_iterations, step_limit, ceiling, P, rho_q, rho_p, unbounded, converged):
+                              max_iterations, step_limit, ceiling, P, rho_q, rho_p, unbounded, converged,
+                              guess_q, guess_p):
     """The safeguarded Newton on g(ln P) of :mod:`solvers.fluids.two_phase`, pore by pore, for two
     Peng–Robinson phases (``liquid``, ``gas``: arrays Tc, Pc, omega, M, shift). Each pore iterates
-    on its own, so a pore stops as soon as it has converged, with no array bookkeeping."""
+    on its own, so a pore stops as soon as it has converged, with no array bookkeeping. The cubic's
+    roots are found from the densities ``guess_q, guess_p`` [kg/m^3] at the first iterate (NaN: none)
+    and from the last iterate's at the next (:func:`near_compressibility`)."""
     eps4 = 4.0 * np.finfo(np.float64).eps
     for i in range(m_q.size):
         x, lo, hi = x0[i], -np.inf, np.inf
         converged[i] = False
         aq, bq = _attraction_covolume(T[i], liquid[0], liquid[1], liquid[2])
         ap, bp = _attraction_covolume(T[i], gas[0], gas[1], gas[2])
+        rq, rp = guess_q[i], guess_p[i]
         for _ in range(max_iterations):
             Pi = np.exp(x)
-            rq, sq = _density_and_slope(Pi, T[i], aq, bq, liquid[3], liquid[4], liquid_root)
-            rp, sp = _density_and_slope(Pi, T[i], ap, bp, gas[3], gas[4], gas_root)
+            rq, sq = _density_and_slope(Pi, T[i], aq, bq, liquid[3], liquid[4], liquid_root, rq)
+            rp, sp = _density_and_slope(Pi, T[i], ap, bp, gas[3], gas[4], gas_root, rp)
             P[i], rho_q[i], rho_p[i] = Pi, rq, rp
             vq = m_q[i] / (V[i] * rq)
             vp = m_p[i] / (V[i] * rp)

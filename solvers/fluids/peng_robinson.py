@@ -70,7 +70,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .cubic_roots import (GAS_CONSTANT, OMEGA_A, OMEGA_B, compressibility_kernel,
-                          density_kernel, dpressure_ddensity_kernel)
+                          density_kernel, dpressure_ddensity_kernel, near_density_kernel)
 from .model import TransportDelegation, make_transport
 
 __all__ = [
@@ -85,6 +85,7 @@ __all__ = [
     "peng_robinson_pressure_from_molar_volume",
     "peng_robinson_compressibility",
     "peng_robinson_density",
+    "peng_robinson_density_near",
     "peng_robinson_pressure",
     "peng_robinson_dpressure_ddensity",
 ]
@@ -233,6 +234,24 @@ def peng_robinson_density(P, T, constants: PengRobinsonConstants, root="stable")
     return rho.reshape(shape)
 
 
+def peng_robinson_density_near(P, T, guess, constants: PengRobinsonConstants, root="stable"):
+    """:func:`peng_robinson_density` with the cubic's root found by Newton from the molar volume of
+    the density ``guess`` [kg/m^3] (e.g. the last step's, at nearby P and T), checked to be the root
+    the closed form chooses, else the closed form (:func:`.cubic_roots.near_compressibility`): the
+    same density to a few ulps at ~1/3 of the cost when the guess is near. NaN guesses: the closed
+    form."""
+    if root not in _ROOT_CODES:
+        raise ValueError(f"root must be 'stable', 'liquid' or 'vapour', got {root!r}")
+    P, T, guess = np.broadcast_arrays(np.asarray(P, float), np.asarray(T, float), np.asarray(guess, float))
+    shape = P.shape
+    rho = np.empty(P.size)
+    c = constants
+    near_density_kernel(np.ascontiguousarray(P).ravel(), np.ascontiguousarray(T).ravel(),
+                        np.ascontiguousarray(guess).ravel(), c.critical_temperature, c.critical_pressure,
+                        c.acentric_factor, c.molar_mass, c.shift, _ROOT_CODES[root], rho)
+    return rho.reshape(shape)
+
+
 def peng_robinson_pressure(rho, T, constants: PengRobinsonConstants):
     """Pressure explicit in density: v_e = M / rho + c, then the PR pressure [Pa].
 
@@ -289,6 +308,11 @@ class PengRobinsonFluid(TransportDelegation):
     def density(self, P, T) -> np.ndarray:
         """rho [kg/m^3] at P [Pa], T [K]."""
         return peng_robinson_density(P, T, self.constants, self.root)
+
+    def density_near(self, P, T, guess) -> np.ndarray:
+        """rho [kg/m^3] at P [Pa], T [K], the cubic solved from the density ``guess`` [kg/m^3] of a
+        nearby state (:func:`peng_robinson_density_near`; the same values as :meth:`density`)."""
+        return peng_robinson_density_near(P, T, guess, self.constants, self.root)
 
     def pressure(self, rho, T) -> np.ndarray:
         """P [Pa] at rho [kg/m^3], T [K]."""

@@ -93,7 +93,7 @@ def _density_where_positive(model, P, T):
 
 
 def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_iterations,
-                        pore_index, pressure_guess=None):
+                        pore_index, pressure_guess=None, density_guess=None):
     """Safeguarded Newton on g(ln P) = 0 for two-phase pores, from ``pressure_guess`` [Pa] where
     given (finite, positive), else from the gas pressure in the volume the liquid leaves at 0.1 MPa.
 
@@ -113,7 +113,8 @@ def _solve_log_pressure(liquid_model, gas_model, m_q, m_p, V, T, rtol, max_itera
             x = np.log(np.where(p_guess > 0.0, p_guess, 1e5))
         x = np.where(np.isfinite(x), x, np.log(1e5))
     if _both_peng_robinson(liquid_model, gas_model):
-        return _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x, rtol, max_iterations, pore_index)
+        return _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x, rtol, max_iterations, pore_index,
+                                      density_guess)
     P = np.exp(x)
     rho_q = np.empty(n)
     rho_p = np.empty(n)
@@ -165,12 +166,16 @@ def _both_peng_robinson(liquid_model, gas_model) -> bool:
     return isinstance(liquid_model, PengRobinsonFluid) and isinstance(gas_model, PengRobinsonFluid)
 
 
-def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, max_iterations, pore_index):
+def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, max_iterations, pore_index,
+                           density_guess=None):
     """:func:`_solve_log_pressure` for two Peng–Robinson phases: the same iteration compiled pore by
     pore (:func:`.cubic_roots.split_log_pressure_kernel`): each pore stops when it has converged,
     with no array bookkeeping, and takes its last small Newton step without another EOS call
     (``_FINAL_STEP2``); measured 2x faster than the vectorised loop from a cold start on 2e5
-    random pores, 1.2x from a warm start (BENCHMARKS.md, fluids)."""
+    random pores, 1.2x from a warm start (BENCHMARKS.md, fluids). The cubic's roots come by Newton
+    from ``density_guess`` = (rho_q, rho_p) [kg/m^3] at the first iterate (e.g. the last state's;
+    None: the closed form) and from the last iterate's after it (:func:`.cubic_roots.near_compressibility`,
+    the same roots to a few ulps)."""
     from .cubic_roots import split_log_pressure_kernel
     from .peng_robinson import _ROOT_CODES
 
@@ -181,11 +186,14 @@ def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, ma
     n = m_q.size
     P, rho_q, rho_p = np.empty(n), np.empty(n), np.empty(n)
     unbounded, converged = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    guesses = ((np.full(n, np.nan), np.full(n, np.nan)) if density_guess is None
+               else tuple(np.ascontiguousarray(np.broadcast_to(g, (n,)), dtype=np.float64) for g in density_guess))
     split_log_pressure_kernel(m_q, m_p, V, T, np.ascontiguousarray(x0, dtype=np.float64),
                               constants(liquid_model), _ROOT_CODES[liquid_model.root],
                               constants(gas_model), _ROOT_CODES[gas_model.root], float(rtol),
                               _FINAL_STEP2 * float(rtol), int(max_iterations),
-                              _LOG_STEP_LIMIT, float(_LOG_PRESSURE_CEILING), P, rho_q, rho_p, unbounded, converged)
+                              _LOG_STEP_LIMIT, float(_LOG_PRESSURE_CEILING), P, rho_q, rho_p, unbounded, converged,
+                              *guesses)
     if not converged.all():
         i = int(np.flatnonzero(~converged)[0])
         raise RuntimeError(f"split_two_phase: no convergence in {max_iterations} iterations "
@@ -196,7 +204,7 @@ def _solve_log_pressure_pr(liquid_model, gas_model, m_q, m_p, V, T, x0, rtol, ma
 
 
 def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *,
-                    rtol: float = 1e-13, max_iterations: int = 100, pressure_guess=None):
+                    rtol: float = 1e-13, max_iterations: int = 100, pressure_guess=None, density_guess=None):
     """Pressure and liquid fraction of pores holding liquid and gas at one pressure.
 
     Parameters
@@ -217,6 +225,10 @@ def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *
         Starting pressures [Pa] (e.g. the previous step's), same shape as the masses; the
         safeguarded Newton then needs a few iterations instead of ~10. The answer does not depend
         on it (same tolerance).
+    density_guess : tuple of array_like, optional
+        (rho_q, rho_p) [kg/m^3] of a nearby state (e.g. the previous step's), same shape as the
+        masses: two Peng–Robinson phases then find the cubic's roots by Newton from them instead of
+        the closed form (the same roots to a few ulps, checked; :func:`.cubic_roots.near_compressibility`).
 
     Raises
     ------
@@ -259,12 +271,15 @@ def split_two_phase(liquid_model, gas_model, liquid_mass, gas_mass, volume, T, *
     both = ~(only_liquid | only_gas)
     unbounded = np.zeros(n, dtype=bool)      # two-phase pores no pressure could fit
     if both.any():
-        guess = None
+        guess = densities = None
         if pressure_guess is not None:
             guess = np.broadcast_to(np.asarray(pressure_guess, dtype=np.float64), shape).ravel()[both]
+        if density_guess is not None:
+            densities = tuple(np.broadcast_to(np.asarray(d, dtype=np.float64), shape).ravel()[both]
+                              for d in density_guess)
         Pb, rq, rp, unbounded[both] = _solve_log_pressure(
             liquid_model, gas_model, m_q[both], m_p[both], V[both], T[both], rtol,
-            max_iterations, np.flatnonzero(both), guess)
+            max_iterations, np.flatnonzero(both), guess, densities)
         liquid_volume = m_q[both] / (V[both] * rq)
         gas_volume = m_p[both] / (V[both] * rp)
         P[both], rho_q[both], rho_p[both] = Pb, rq, rp

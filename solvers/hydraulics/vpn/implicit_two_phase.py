@@ -90,6 +90,7 @@ import logging
 import numpy as np
 
 from cosim.component import StepFailed
+from solvers.fluids import split_two_phase
 
 from .component import WRITES as EXPLICIT_WRITES
 from .component import VirtualPoreNetwork
@@ -256,10 +257,26 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
                 guess = temperature_predicted_pressure(self.liquid, self.gas, self.liquid_mass, self.gas_mass,
                                                        self.pressure, self.liquid_density, self.gas_density,
                                                        self.temperature, T)
+                densities = (self.liquid_density, self.gas_density)
                 self.temperature = T.copy()
-                self._update_state(pressure_guess=guess)
+                self._update_state(pressure_guess=guess, density_guess=densities)
         self._refresh_geometry()
         self._reset_pending = True
+
+    def _update_state(self, pressure_guess=None, density_guess=None) -> None:
+        """:meth:`.component.VirtualPoreNetwork._update_state`, the split's cubic roots found from the
+        densities ``density_guess`` = (rho_q, rho_p) of a nearby state if given (the last state's,
+        after a temperature change: :func:`solvers.fluids.split_two_phase`)."""
+        if density_guess is None or np.shape(pressure_guess) != np.shape(self.volume):
+            super()._update_state(pressure_guess)
+            return
+        self._cached_rates = None
+        self.pressure, self.liquid_fraction, self.liquid_density, self.gas_density = split_two_phase(
+            self.liquid, self.gas, self.liquid_mass, self.gas_mass, self.volume, self.temperature,
+            pressure_guess=pressure_guess, density_guess=density_guess)
+        if not np.all(np.isfinite(self.pressure)):
+            bad = int(np.flatnonzero(~np.isfinite(self.pressure))[0])
+            raise FloatingPointError(f"hydraulics: pore {bad} has a non-finite pressure")
 
     def phase_fluxes(self):
         """Channel (2, C) and boundary-face (2, NB) phase mass flow rates [kg/s]: averages since the

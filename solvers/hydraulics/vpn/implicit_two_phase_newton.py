@@ -57,17 +57,19 @@ class TwoPhaseNewton:
         """Pore state (P, alpha, rho_q, rho_p) of the interleaved masses ``x`` (liquid, gas)."""
         return split_two_phase(self.liquid, self.gas, x[0::2], x[1::2], V, T, pressure_guess=guess)
 
-    def _pore_state(self, y, V, T, densities=None):
+    def _pore_state(self, y, V, T, densities=None, guess=None):
         """Densities, their slopes, masses and mass derivatives of the pores at y = (P, alpha)
         interleaved; None if a phase present has no density there (a gas at P <= 0).
-        ``densities``: (rho_q, rho_p) at those pressures if known (the split's), else evaluated."""
+        ``densities``: (rho_q, rho_p) at those pressures if known (the split's), else evaluated,
+        from the densities ``guess`` = (rho_q, rho_p) of a nearby state if given (:func:`_density`)."""
         P, a = y[0::2], y[1::2]
         with np.errstate(invalid="ignore", divide="ignore"):
             if densities is None:
-                rq = self.liquid.density(P, T)
+                gq, gp = (None, None) if guess is None else guess
+                rq = _density(self.liquid, P, T, gq)
                 rp = np.full(len(P), np.nan)
                 positive = P > 0.0
-                rp[positive] = self.gas.density(P[positive], T[positive])
+                rp[positive] = _density(self.gas, P[positive], T[positive], None if gp is None else gp[positive])
             else:
                 rq, rp = (np.asarray(d, dtype=np.float64) for d in densities)
             c2q, c2p = (np.ascontiguousarray(np.broadcast_to(s, P.shape), dtype=np.float64)
@@ -200,7 +202,7 @@ class TwoPhaseNewton:
                                np.where(b > 1.0, 0.5 * (a + 1.0), np.where(b < 0.0, 0.5 * a, b)))
         P, Pn = y[0::2], y_new[0::2]
         y_new[0::2] = np.where((y_new[1::2] < 1.0) & (P > 0.0), np.maximum(Pn, 0.5 * P), Pn)
-        st = self._pore_state(y_new, V, T)
+        st = self._pore_state(y_new, V, T, guess=self._start_densities)
         return None if st is None else (y_new, st)
 
     def _newton(self, dt, V, T, x_old, pore_mass, start, direction=None):
@@ -247,7 +249,7 @@ class TwoPhaseNewton:
                 r = _interleave(*trial["m"]) - x_old + dt * o
                 return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
 
-            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
+            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm, (st["rq"], st["rp"]))
             previous = norm
             iterations += 1
 
@@ -420,7 +422,7 @@ class TwoPhaseNewton:
             raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
         return x_new, clipped, (P, a, rq, rp)
 
-    def _damped(self, y, delta, V, T, dt, merit, current):
+    def _damped(self, y, delta, V, T, dt, merit, current, guess=None):
         """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state: theta
         halved until every phase present has a density and the residual ``merit`` falls below
         ``current`` (after ``_MERIT_HALVINGS`` halvings without a fall, the best step tried).
@@ -429,7 +431,8 @@ class TwoPhaseNewton:
         instead (a vanishing phase approaches its bound geometrically; projecting it onto the
         bound would delete its whole mass in one iteration, and Newton then cycles between pores);
         a fraction already on a bound stays there unless the update points inside. ``merit(state)``
-        gives ``(norm, fluxes)``; returns ``(y, state, fluxes)`` of the step taken."""
+        gives ``(norm, fluxes)``; ``guess``: the iterate's densities (rho_q, rho_p), from which the
+        trial states' are found (:meth:`_pore_state`); returns ``(y, state, fluxes)`` of the step taken."""
         theta, tries, best = 1.0, 0, None
         a = y[1::2]
         for _ in range(_LINE_SEARCH_HALVINGS):
@@ -437,7 +440,7 @@ class TwoPhaseNewton:
             b = y_new[1::2]
             y_new[1::2] = np.where(b > 1.0, np.where(a < 1.0, 0.5 * (a + 1.0), 1.0),
                                    np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
-            st = self._pore_state(y_new, V, T)
+            st = self._pore_state(y_new, V, T, guess=guess)
             if st is not None:
                 value, fluxes = merit(st)
                 if value < current:
@@ -452,6 +455,16 @@ class TwoPhaseNewton:
             return best[1:]
         raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
                          f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
+
+
+def _density(model, P, T, guess=None):
+    """``model.density(P, T)`` [kg/m^3], by ``model.density_near(P, T, guess)`` where the model has it
+    and a guess is given (a Peng–Robinson fluid: the cubic solved from the nearby densities
+    ``guess``, the same values to a few ulps at ~1/3 of the cost, :func:`solvers.fluids.peng_robinson.peng_robinson_density_near`)."""
+    near = getattr(model, "density_near", None)
+    if guess is None or near is None:
+        return model.density(P, T)
+    return near(P, T, guess)
 
 
 def _interleave(a, b):
