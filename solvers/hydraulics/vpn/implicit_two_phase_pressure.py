@@ -1,5 +1,5 @@
 r"""The pressure system of the fully implicit two-phase network: its fixed CSC pattern, the kept
-preconditioner (a single-precision nested-dissection LU or an AMG hierarchy,
+preconditioner (a nested-dissection LU, single precision where accurate enough, or an AMG hierarchy,
 :mod:`.pressure_factors`, chosen by ``hydraulics.pressure_solver``), and the solve that reuses it
 (GMRES preconditioned by an earlier matrix's factor, with a coarse correction on the network's
 connected parts). The matrix and the Newton updates built on it:
@@ -14,7 +14,7 @@ from scipy.sparse import csgraph
 from numba import njit
 from scipy.sparse.linalg import splu
 
-from .pressure_factors import AmgHierarchy, OrderedLU, choose_solver
+from .pressure_factors import AmgHierarchy, OrderedLU, choose_solver, single_or_double_lu
 
 __all__ = ["PressurePattern", "PressureFactor", "solve_pressure_system", "REUSE_RTOL", "REUSE_MAX_ITERATIONS",
            "AMG_MAX_ITERATIONS"]
@@ -53,14 +53,17 @@ class PressureFactor:
     """An approximate inverse of a pressure matrix, ``lu.solve(v)``, kept as the preconditioner of
     later solves, with the matrix it was made from (kept so that a saved state can rebuild the
     identical factor: the ordering, SuperLU and pyamg are deterministic). ``solver``: the value of
-    ``hydraulics.pressure_solver`` (:func:`.pressure_factors.choose_solver`): a single-precision
+    ``hydraulics.pressure_solver`` (:func:`.pressure_factors.choose_solver`): a
     nested-dissection LU (:class:`.pressure_factors.OrderedLU`) or an AMG hierarchy
     (:class:`.pressure_factors.AmgHierarchy`); ``exact``: a double-precision LU in SuperLU's
     symmetric minimum-degree order, whose solve is a direct one (the last resort of
-    :func:`solve_pressure_system`)."""
+    :func:`solve_pressure_system`). The nested-dissection LU is made in single precision where that
+    is accurate enough (:func:`.pressure_factors.single_or_double_lu`), unless ``precision`` is given
+    (``np.float64``: after a fresh single-precision factor failed)."""
 
-    def __init__(self, matrix, solver="auto", exact=False):
+    def __init__(self, matrix, solver="auto", exact=False, precision=None):
         self.matrix = matrix.tocsc()
+        self.double = precision is not None  # the LU's precision given, not chosen (saved with the state)
         self.solver = choose_solver(solver, self.matrix.shape[0])
         self.exact = bool(exact)
         if self.exact:
@@ -71,14 +74,14 @@ class PressureFactor:
         elif self.solver == "amg":
             self.lu = AmgHierarchy(self.matrix)
         else:
-            self.lu = OrderedLU(self.matrix)
+            self.lu = single_or_double_lu(self.matrix) if precision is None else OrderedLU(self.matrix, precision)
         #: GMRES iterations on this preconditioner before a fresh one is made
         self.max_iterations = AMG_MAX_ITERATIONS if self.solver == "amg" and not self.exact else REUSE_MAX_ITERATIONS
 
     def as_data(self) -> dict:
         m = self.matrix
         return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0],
-                "solver": self.solver, "exact": self.exact}
+                "solver": self.solver, "exact": self.exact, "double": self.double}
 
     @classmethod
     def from_data(cls, data):
@@ -86,7 +89,8 @@ class PressureFactor:
             return None
         n = int(data["n"])
         return cls(sparse.csc_matrix((np.array(data["data"]), np.array(data["indices"]), np.array(data["indptr"])),
-                                     shape=(n, n)), str(data.get("solver", "auto")), bool(data.get("exact", False)))
+                                     shape=(n, n)), str(data.get("solver", "auto")), bool(data.get("exact", False)),
+                   np.float64 if data.get("double", False) else None)
 
 
 #: GMRES stop on a kept preconditioner: relative 2-norm residual of the Jacobi-scaled pressure
@@ -140,8 +144,12 @@ def solve_pressure_system(A, b, reuse=None, diagonal=None, columns=None, parts=N
             return None
 
         candidates = [reuse] if reuse is not None and reuse.matrix.shape == A.shape else []
-        for factor in candidates + [None]:
-            factor = PressureFactor(A, solver) if factor is None else factor
+        for factor in candidates + [None, "double"]:
+            if factor == "double":  # a fresh single-precision LU failed: in double precision
+                if not (isinstance(fresh.lu, OrderedLU) and fresh.lu.precision == np.float32):
+                    break
+                factor = PressureFactor(A, solver, precision=np.float64)
+            factor = fresh = PressureFactor(A, solver) if factor is None else factor
             x = attempt(factor)
             if x is not None:
                 return x, factor

@@ -8,11 +8,12 @@ the matrix they were made from, and apply :math:`v \mapsto D\, S^{-1}_\approx (D
   (pymetis; SuperLU's symmetric minimum degree when pymetis is absent). Measured on the closed
   all-fluid boxes (13,182 and 55,566 pores, §4 state, 1e-3 s): fill 1.46 M and 10.5 M entries
   against 1.87 M and 19.8 M with the minimum degree, factorisation 0.9 s against 3.1 s and a solve
-  18 ms against 27 ms at 55,566 pores. Single precision would take a quarter off the solve again
-  but fails where a closed part at 1 s steps is nearly singular (smallest eigenvalue of S ~4e-10,
+  18 ms against 27 ms at 55,566 pores. Single precision halves the factors' memory traffic, but
+  fails where a closed part at 1 s steps is nearly singular (smallest eigenvalue of S ~4e-10,
   below float32's 6e-8: its last pivots are noise, and the lowest mode it then amplifies is not
-  the part's constant vector, which alone the caller's coarse correction takes out); so ``precision``
-  defaults to float64.
+  the part's constant vector, which alone the caller's coarse correction takes out) and costs
+  GMRES iterations on the packing meshes; so ``precision`` defaults to float64, and
+  :func:`single_or_double_lu` takes float32 only where a check solve shows it accurate enough.
 * :class:`AmgHierarchy`: a pyamg smoothed-aggregation hierarchy of S (constant near-null space), one
   V-cycle per application. Measured on the same matrices (symmetric smoothed aggregation as CG
   preconditioner): 15-23 V-cycles (10.8 ms each at 55,566 pores) to a relative residual
@@ -26,7 +27,8 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
-__all__ = ["PRESSURE_SOLVERS", "AMG_AUTO_PORES", "choose_solver", "jacobi_scale", "OrderedLU", "AmgHierarchy"]
+__all__ = ["PRESSURE_SOLVERS", "AMG_AUTO_PORES", "SINGLE_PRECISION_RESIDUAL", "choose_solver", "jacobi_scale", "OrderedLU",
+           "single_or_double_lu", "AmgHierarchy"]
 
 #: the values of ``hydraulics.pressure_solver``
 PRESSURE_SOLVERS = ("lu", "amg", "auto")
@@ -116,6 +118,32 @@ class OrderedLU:
         x = np.empty(len(v))
         x[self.order] = self.lu.solve(w[self.order])
         return self.d * x
+
+
+#: a single-precision LU is kept when its solve of a fixed pseudo-random vector leaves at most this
+#: relative residual (2-norm) on its own matrix; else the LU is made in double precision
+SINGLE_PRECISION_RESIDUAL = 3e-3
+
+
+def single_or_double_lu(matrix):
+    r"""An :class:`OrderedLU` of ``matrix`` in single precision if that is accurate enough to
+    precondition, else in double precision (module docstring).
+
+    The test: one solve of a fixed pseudo-random vector v (all the matrix's modes), kept if
+    :math:`\|v - A x\| \le` ``SINGLE_PRECISION_RESIDUAL`` :math:`\|v\|`. Measured (the two-phase
+    pressure matrices, the caller's coarse correction applied): 7.5e-4 and 9.3e-5 on the closed
+    13,182- and 55,566-pore boxes at 1e-3 s steps (GMRES then takes the same 2 solves per update
+    as in double precision, each ~1/4 cheaper), 1.3e-2 on the heat bar's packing mesh at 1e-3 s
+    (2.55 solves per update instead of 2: slower) and 7e-2 to 2e5 at 1 s steps (a closed part nearly
+    singular: GMRES fails). Deterministic, so a saved state rebuilds the same factor."""
+    single = OrderedLU(matrix, np.float32)
+    if single.precision == np.float32:
+        v = np.random.default_rng(0).standard_normal(matrix.shape[0])
+        residual = np.sqrt(np.sum((v - matrix @ single.solve(v)) ** 2)) / np.sqrt(np.sum(v * v))
+        OrderedLU.solves -= 1  # a check, not a solve of the system
+        if residual <= SINGLE_PRECISION_RESIDUAL:
+            return single
+    return OrderedLU(matrix)
 
 
 class AmgHierarchy:
