@@ -180,6 +180,19 @@ def _attraction_covolume(T, Tc, Pc, omega):
 
 
 @njit(cache=True)
+def _root_density(P, T, RT, Z, a_alpha, b, M, shift):
+    """rho = M / (Z R T / P − c) of the root Z; under tension (P < 0) only on the mechanically
+    stable liquid branch (dP/dv < 0), else NaN."""
+    rho = M / (Z * RT / P - shift)
+    if P < 0.0:
+        v = Z * RT / P
+        denominator = v * (v + b) + b * (v - b)
+        if not (v > b and -GAS_CONSTANT * T / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator) < 0.0):
+            rho = np.nan
+    return rho
+
+
+@njit(cache=True)
 def density_kernel(P, T, Tc, Pc, omega, M, shift, root_code, rho):
     """rho[i] = M / (Z R T / P − c) at P[i], T[i] (1-D arrays)."""
     for i in range(P.size):
@@ -188,12 +201,7 @@ def density_kernel(P, T, Tc, Pc, omega, M, shift, root_code, rho):
         A = a_alpha * P[i] / (RT * RT)
         B = b * P[i] / RT
         Z = compressibility(A, B, root_code)
-        rho[i] = M / (Z * RT / P[i] - shift)
-        if P[i] < 0.0:  # tension: only the mechanically stable liquid branch (dP/dv < 0), else NaN
-            v = Z * RT / P[i]
-            denominator = v * (v + b) + b * (v - b)
-            if not (v > b and -GAS_CONSTANT * T[i] / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator) < 0.0):
-                rho[i] = np.nan
+        rho[i] = _root_density(P[i], T[i], RT, Z, a_alpha, b, M, shift)
 
 
 @njit(cache=True, error_model="numpy")  # a zero guess gives an infinite volume: the closed form
@@ -206,12 +214,7 @@ def near_density_kernel(P, T, guess, Tc, Pc, omega, M, shift, root_code, rho):
         A = a_alpha * P[i] / (RT * RT)
         B = b * P[i] / RT
         Z = near_compressibility(A, B, root_code, P[i] * (M / guess[i] + shift) / RT)
-        rho[i] = M / (Z * RT / P[i] - shift)
-        if P[i] < 0.0:  # tension: only the mechanically stable liquid branch (dP/dv < 0), else NaN
-            v = Z * RT / P[i]
-            denominator = v * (v + b) + b * (v - b)
-            if not (v > b and -GAS_CONSTANT * T[i] / ((v - b) * (v - b)) + 2.0 * a_alpha * (v + b) / (denominator * denominator) < 0.0):
-                rho[i] = np.nan
+        rho[i] = _root_density(P[i], T[i], RT, Z, a_alpha, b, M, shift)
 
 
 @njit(cache=True)
