@@ -36,7 +36,7 @@ full Jacobian (2V x 2V, exact but for :math:`\partial\mu/\partial P`, assembled 
 kernel on a fixed CSC pattern), solved by GMRES right-preconditioned with the pressure-system
 update (the kept LU, no inner iteration) to 1e-3 of the current residual, or, if that does not
 converge in 30 iterations, by its SuperLU factorisation, reused while the residual keeps falling
-tenfold. The per-channel conductances, fluxes and their slopes are one compiled pass
+tenfold. The per-channel conductances, fluxes and (for a full Jacobian) their slopes are one compiled pass
 (:mod:`.implicit_two_phase_kernels`); the split of the new masses is finished from the converged
 iterate's densities without another EOS call, and a received temperature change starts the split
 from its first-order pressure change (:mod:`.implicit_two_phase_state`); Newton starts from that
