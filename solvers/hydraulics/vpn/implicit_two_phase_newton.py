@@ -17,8 +17,8 @@ from solvers.fluids import split_two_phase
 
 from .channel_flow import two_layer_conductances
 from .implicit_two_phase_algebra import jacobian, pressure_newton_update, pressure_preconditioner, two_layer_conductance_slopes, upwind_conductances
-from .implicit_two_phase_kernels import channel_pass, pore_state_pass
-from .implicit_two_phase_pressure import REUSE_RTOL, _preconditioned_gmres
+from .implicit_two_phase_kernels import channel_pass, pore_layer_factors, pore_state_pass
+from .implicit_two_phase_pressure import REUSE_RTOL, _norm, _preconditioned_gmres
 from .implicit_two_phase_state import finish_split
 
 __all__ = ["TwoPhaseNewton"]
@@ -44,6 +44,8 @@ _PRESSURE_RTOL_MAX = 1e-8
 #: the share of the tolerance the channels an update flips may leave unlinearised (the rest for
 #: the smooth second-order remainder and the linear solve's error)
 _FLIP_SHARE = 0.3
+#: the slopes' output of a channel pass that does not compute them
+_NO_SLOPES = np.zeros((2, 2, 0))
 
 
 class TwoPhaseNewton:
@@ -55,17 +57,19 @@ class TwoPhaseNewton:
         """Pore state (P, alpha, rho_q, rho_p) of the interleaved masses ``x`` (liquid, gas)."""
         return split_two_phase(self.liquid, self.gas, x[0::2], x[1::2], V, T, pressure_guess=guess)
 
-    def _pore_state(self, y, V, T, densities=None):
+    def _pore_state(self, y, V, T, densities=None, guess=None):
         """Densities, their slopes, masses and mass derivatives of the pores at y = (P, alpha)
         interleaved; None if a phase present has no density there (a gas at P <= 0).
-        ``densities``: (rho_q, rho_p) at those pressures if known (the split's), else evaluated."""
+        ``densities``: (rho_q, rho_p) at those pressures if known (the split's), else evaluated,
+        from the densities ``guess`` = (rho_q, rho_p) of a nearby state if given (:func:`_density`)."""
         P, a = y[0::2], y[1::2]
         with np.errstate(invalid="ignore", divide="ignore"):
             if densities is None:
-                rq = self.liquid.density(P, T)
+                gq, gp = (None, None) if guess is None else guess
+                rq = _density(self.liquid, P, T, gq)
                 rp = np.full(len(P), np.nan)
                 positive = P > 0.0
-                rp[positive] = self.gas.density(P[positive], T[positive])
+                rp[positive] = _density(self.gas, P[positive], T[positive], None if gp is None else gp[positive])
             else:
                 rq, rp = (np.asarray(d, dtype=np.float64) for d in densities)
             c2q, c2p = (np.ascontiguousarray(np.broadcast_to(s, P.shape), dtype=np.float64)
@@ -78,21 +82,28 @@ class TwoPhaseNewton:
             return None
         return {"P": P, "a": a, "rq": rq, "rp": rp, "rho": rho, "c2": c2, "m": m, "dm": dm}
 
-    def _fluxes(self, st, T, jacobian: bool, direction=None):
+    def _fluxes(self, st, T, jacobian: bool, direction=None, slopes: bool = True):
         """Net outflows (2V,) of a pore state (:meth:`_pore_state`), phase fluxes of channels (2, C)
         and boundary faces (2, NB, positive out), the flux magnitudes around each row (2V,) and the
-        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`)."""
+        Jacobian pieces (:func:`.implicit_two_phase_algebra.jacobian`); ``slopes`` False leaves the
+        channel conductances' slopes to :meth:`_channel_slopes` (Newton's pressure-system updates
+        do not use them)."""
         P, a, rho, c2, (m_q, m_p) = st["P"], st["a"], st["rho"], st["c2"], st["m"]
         n, i, j, hv = len(P), self._i, self._j, self._held_vp
         mu_q, mu_p = (np.ascontiguousarray(np.broadcast_to(f.dynamic_viscosity(P, T), (n,)), dtype=np.float64)
                       for f in (self.liquid, self.gas))
         c = len(i)
-        g, dg, flux = np.empty((2, c)), np.zeros((2, 2, c)), np.empty((2, c))
+        g, flux = np.empty((2, c)), np.empty((2, c))
         dp, up = np.empty(c), np.empty(c, dtype=np.bool_)
         out2, size2 = np.zeros((2, n)), np.zeros((2, n))
         direction = np.zeros(c, dtype=np.int8) if direction is None else direction
-        channel_pass(i, j, self._h, self._b, self._L, P, a, mu_q, mu_p, np.ascontiguousarray(rho),
-                     np.ascontiguousarray(c2), jacobian, direction, g, dg, flux, dp, up, out2, size2)
+        factors = np.empty((4, n))
+        pore_layer_factors(a, mu_q, mu_p, factors)
+        rho, c2 = np.ascontiguousarray(rho), np.ascontiguousarray(c2)
+        with_slopes = jacobian and slopes
+        dg = np.zeros((2, 2, c)) if with_slopes else _NO_SLOPES
+        channel_pass(i, j, self._channel_scale(), P, mu_q, mu_p, rho, c2, factors, with_slopes, direction, g, dg,
+                     flux, dp, up, out2, size2)
         # pressure-held faces: the pore upwind on outflow, the reservoir on inflow
         dpb = P[hv] - self._held_pressure
         out_b = dpb >= 0.0
@@ -127,10 +138,35 @@ class TwoPhaseNewton:
         face_flux[:, self._rate_faces] += flux_r
         pieces = None
         if jacobian:
-            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg, "mu": (mu_q, mu_p)},
+            pieces = ({"i": i, "j": j, "up": up, "dp": dp, "g": g, "dg": dg if with_slopes else None, "mu": (mu_q, mu_p),
+                       "state": (P, rho, c2, factors)},
                       {"vp": hv, "out": out_b, "dp": dpb, "g": gb, "dg": dgb},
                       {"vp": rv, "value": value, "mass": st["m"]})
         return out, flux, face_flux, size, pieces
+
+    def _channel_scale(self):
+        """:math:`h^3 b / L` of every channel [m^3] (as :func:`.implicit_two_phase_kernels.layer_conductances`
+        computes it), kept while the channels' arrays are the same objects."""
+        kept = getattr(self, "_scale_kept", None)
+        if kept is None or kept[0] is not self._h or kept[1] is not self._b or kept[2] is not self._L:
+            h, b, L = (np.asarray(x, dtype=np.float64) for x in (self._h, self._b, self._L))
+            kept = self._scale_kept = (self._h, self._b, self._L, np.ascontiguousarray(h * h * h * b / L))
+        return kept[3]
+
+    def _channel_slopes(self, channels):
+        """The channel conductances' slopes ``dg`` (2, 2, C) of a flux piece (:meth:`_fluxes`'s
+        ``pieces[0]``), filled in on first use: only the full Jacobian needs them."""
+        if channels["dg"] is None:
+            P, rho, c2, factors = channels["state"]
+            mu_q, mu_p = channels["mu"]
+            c, n = len(channels["i"]), len(P)
+            dg = np.zeros((2, 2, c))
+            direction = np.where(channels["up"], 1, -1).astype(np.int8)  # the sides the piece used
+            channel_pass(channels["i"], channels["j"], self._channel_scale(), P, mu_q, mu_p, rho, c2, factors, True,
+                         direction, np.empty((2, c)), dg, np.empty((2, c)), np.empty(c), np.empty(c, dtype=np.bool_),
+                         np.zeros((2, n)), np.zeros((2, n)))
+            channels["dg"] = dg
+        return channels["dg"]
 
     # --- the step -------------------------------------------------------------------------------
     def _starting_state(self, dt, V, T, x_old, state=True):
@@ -166,7 +202,7 @@ class TwoPhaseNewton:
                                np.where(b > 1.0, 0.5 * (a + 1.0), np.where(b < 0.0, 0.5 * a, b)))
         P, Pn = y[0::2], y_new[0::2]
         y_new[0::2] = np.where((y_new[1::2] < 1.0) & (P > 0.0), np.maximum(Pn, 0.5 * P), Pn)
-        st = self._pore_state(y_new, V, T)
+        st = self._pore_state(y_new, V, T, guess=self._start_densities)
         return None if st is None else (y_new, st)
 
     def _newton(self, dt, V, T, x_old, pore_mass, start, direction=None):
@@ -181,7 +217,7 @@ class TwoPhaseNewton:
         round_off = 100.0 * np.finfo(float).eps * dt / tol
         y, st = start
         lu, previous, iterations, full = None, np.inf, 0, False
-        fluxes = self._fluxes(st, T, jacobian=True)
+        fluxes = self._fluxes(st, T, jacobian=True, slopes=False)
         while True:
             out, flux, face_flux, size, pieces = fluxes
             R = _interleave(*st["m"]) - x_old + dt * out
@@ -208,12 +244,12 @@ class TwoPhaseNewton:
 
             def merit(trial):
                 """The scaled residual norm of a trial state, and its fluxes (the next iteration's)."""
-                trial_fluxes = self._fluxes(trial, T, jacobian=True)
+                trial_fluxes = self._fluxes(trial, T, jacobian=True, slopes=False)
                 o, sz = trial_fluxes[0], trial_fluxes[3]
                 r = _interleave(*trial["m"]) - x_old + dt * o
                 return float(np.max(np.abs(r) / np.maximum(pore_mass + round_off * sz, 1e-300))), trial_fluxes
 
-            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm)
+            y, st, fluxes = self._damped(y, delta, V, T, dt, merit, norm, (st["rq"], st["rp"]))
             previous = norm
             iterations += 1
 
@@ -299,7 +335,8 @@ class TwoPhaseNewton:
     def _piece_residual(self, dt, st, T, x_old, direction):
         """The residual and Jacobian pieces at the pore state ``st`` of the flux piece with upwind
         sides ``direction`` (bool per channel, i upwind; :meth:`_piece_update`)."""
-        out, _, _, _, pieces = self._fluxes(st, T, jacobian=True, direction=np.where(direction, 1, -1).astype(np.int8))
+        out, _, _, _, pieces = self._fluxes(st, T, jacobian=True, direction=np.where(direction, 1, -1).astype(np.int8),
+                                            slopes=False)
         return _interleave(*st["m"]) - x_old + dt * out, pieces
 
     def _newton_update(self, dt, n, st, pieces, R, lu, full, krylov=None, rtol=None):
@@ -313,6 +350,7 @@ class TwoPhaseNewton:
             if full:
                 delta = None
                 if lu is None:
+                    self._channel_slopes(pieces[0])
                     J = jacobian(dt, n, st["dm"], *pieces, pattern=self._jacobian_pattern())
                     if krylov is not None:
                         delta = self._krylov_update(dt, n, st, pieces, R, J, *krylov)
@@ -350,7 +388,7 @@ class TwoPhaseNewton:
             self._pressure_factor = factor
             self.pressure_factorisations += 1
         b = row_scale * R
-        beta = float(np.linalg.norm(b))
+        beta = float(_norm(np.ascontiguousarray(b, dtype=np.float64)))
         if beta == 0.0:
             return np.zeros(2 * n)
         columns = self._jacobian_pattern().columns
@@ -384,7 +422,7 @@ class TwoPhaseNewton:
             raise StepFailed(f"hydraulics: non-finite pressure at pore {_first_bad(P + a)} after the step of {dt:.3g} s")
         return x_new, clipped, (P, a, rq, rp)
 
-    def _damped(self, y, delta, V, T, dt, merit, current):
+    def _damped(self, y, delta, V, T, dt, merit, current, guess=None):
         """``y - theta delta`` with the liquid fraction kept in [0, 1], and its pore state: theta
         halved until every phase present has a density and the residual ``merit`` falls below
         ``current`` (after ``_MERIT_HALVINGS`` halvings without a fall, the best step tried).
@@ -393,7 +431,8 @@ class TwoPhaseNewton:
         instead (a vanishing phase approaches its bound geometrically; projecting it onto the
         bound would delete its whole mass in one iteration, and Newton then cycles between pores);
         a fraction already on a bound stays there unless the update points inside. ``merit(state)``
-        gives ``(norm, fluxes)``; returns ``(y, state, fluxes)`` of the step taken."""
+        gives ``(norm, fluxes)``; ``guess``: the iterate's densities (rho_q, rho_p), from which the
+        trial states' are found (:meth:`_pore_state`); returns ``(y, state, fluxes)`` of the step taken."""
         theta, tries, best = 1.0, 0, None
         a = y[1::2]
         for _ in range(_LINE_SEARCH_HALVINGS):
@@ -401,7 +440,7 @@ class TwoPhaseNewton:
             b = y_new[1::2]
             y_new[1::2] = np.where(b > 1.0, np.where(a < 1.0, 0.5 * (a + 1.0), 1.0),
                                    np.where(b < 0.0, np.where(a > 0.0, 0.5 * a, 0.0), b))
-            st = self._pore_state(y_new, V, T)
+            st = self._pore_state(y_new, V, T, guess=guess)
             if st is not None:
                 value, fluxes = merit(st)
                 if value < current:
@@ -416,6 +455,16 @@ class TwoPhaseNewton:
             return best[1:]
         raise StepFailed(f"hydraulics: the Newton update leaves the equations of state's domain even damped "
                          f"{_LINE_SEARCH_HALVINGS} times (dt {dt:.3g} s)")
+
+
+def _density(model, P, T, guess=None):
+    """``model.density(P, T)`` [kg/m^3], by ``model.density_near(P, T, guess)`` where the model has it
+    and a guess is given (a Peng–Robinson fluid: the cubic solved from the nearby densities
+    ``guess``, the same values to a few ulps at ~1/3 of the cost, :func:`solvers.fluids.peng_robinson.peng_robinson_density_near`)."""
+    near = getattr(model, "density_near", None)
+    if guess is None or near is None:
+        return model.density(P, T)
+    return near(P, T, guess)
 
 
 def _interleave(a, b):
