@@ -90,6 +90,7 @@ class DemMechanics(SwitchedReads):
         self._young, self._beta = c.young, c.thermal_expansion
         self._r0 = specimen.radii.copy()
         self._r = self._r0.copy()
+        self._r_target = self._r0.copy()  # quasi-static with thermal_increment: the radii the next step relaxes to
         self._mass = sphere_mass(c.density, self._r0)
         self._inertia = sphere_inertia(self._mass, self._r0)
         self._x = specimen.positions.copy()
@@ -211,9 +212,10 @@ class DemMechanics(SwitchedReads):
             temperature = np.asarray(fields["particle.temperature"], dtype=np.float64)
             if np.isnan(self._t_ref).any():  # the first receive: the initial exchange's temperature
                 self._t_ref = np.where(np.isnan(self._t_ref), temperature, self._t_ref)
-            self._r = thermal_radius(self._r0, self._beta, temperature, self._t_ref)
-            if 2.0 * float(np.max(self._r - self._r_ref, initial=0.0)) >= self._skin:
-                self._rebuild()
+            self._r_target = thermal_radius(self._r0, self._beta, temperature, self._t_ref)
+            if not (self.mode == "quasi_static" and self.options.thermal_increment):
+                self._r = self._r_target.copy()
+            self._rebuild_if_grown(self._r_target)
         if self.fluid_forces and "particle.fluid_force" in fields:
             self._fluid = np.array(fields["particle.fluid_force"], dtype=np.float64)
         self._external = self._mass[:, None] * self._gravity[None, :] + self._fluid
@@ -232,7 +234,7 @@ class DemMechanics(SwitchedReads):
         fields["assembly.broken_bonds_shear"] = shear
 
     _STATE = ("_x", "_v", "_w", "_q", "_r", "_pi", "_pj", "_state", "_u0", "_props", "_shear", "_fn",
-              "_break_time", "_x_ref", "_r_ref", "_v_prescribed", "_external", "_fluid", "_force", "_torque", "_t_ref")
+              "_break_time", "_x_ref", "_r_ref", "_r_target", "_v_prescribed", "_external", "_fluid", "_force", "_torque", "_t_ref")
 
     def save_state(self) -> object:
         state = {k: getattr(self, k).copy() for k in self._STATE}
@@ -272,6 +274,10 @@ class DemMechanics(SwitchedReads):
         self._r_ref = self._r.copy()
         self.rebuilds += 1
 
+    def _rebuild_if_grown(self, radii) -> None:
+        if 2.0 * float(np.max(radii - self._r_ref, initial=0.0)) >= self._skin:
+            self._rebuild()
+
     def _disp2_limit(self) -> float:
         half = 0.5 * self._skin - float(np.max(self._r - self._r_ref, initial=0.0))
         return max(half, 0.0) ** 2
@@ -297,26 +303,46 @@ class DemMechanics(SwitchedReads):
         return done, ratio
 
     def _relax_step(self, dt: float) -> None:
-        """Quasi-static: apply the plate increment ``v dt``, then relax to the tolerance."""
+        """Quasi-static: apply the plate increment ``v dt`` and the received radii, then relax to the tolerance.
+
+        With ``thermal_increment`` the radii go from the last relaxed ones to the received ones in
+        ``n = ceil(max |dr/r| / thermal_increment)`` equal sub-increments (the plates by ``v dt / n`` in
+        each), each relaxed to the tolerance: the assembly follows the load path instead of taking the
+        whole step's shrink at once (which overloads every bond of a uniformly stressed section in the
+        same relaxation, so they break together instead of the weakest one first)."""
         o = self.options
         x_start = self._x.copy()
         moving = self._dof == 2
         self._v[:] = 0.0
         self._w[:] = 0.0
         h = o.safety * self.critical_time_step()
+        r_from, r_to = self._r.copy(), self._r_target.copy()
         if not np.isfinite(h):  # nothing touches anything: nothing to relax
             self._x[moving] += dt * self._v_prescribed[moving]
+            self._r = r_to
             self._v_published = (self._x - x_start) / dt
             return
-        # the plates move by v dt in one relaxation step at velocity v dt / h, so that the incremental
-        # shear springs see the increment (a bare jump of the positions would skip its tangential part)
+        n_sub = 1
+        if o.thermal_increment:
+            change = float(np.max(np.abs(r_to / r_from - 1.0), initial=0.0))
+            n_sub = max(1, int(np.ceil(change / o.thermal_increment - 1e-9)))
         done = 0
-        if np.any(moving):
-            done, _ = self._run(1, h, self.time + dt, 0.0, o.relaxation_damping, dt / h, -1.0, 1, o.rattler_contacts)
-        more, ratio = self._run(o.max_iterations - done, h, self.time + dt, 0.0, o.relaxation_damping, 0.0,
-                                o.tolerance, 10, o.rattler_contacts)
-        done += more
+        for k in range(1, n_sub + 1):
+            if o.thermal_increment:
+                self._r = r_to if k == n_sub else r_from + (r_to - r_from) * (k / n_sub)
+            # the plates move by v dt / n in one relaxation step at velocity v dt / (n h), so that the incremental
+            # shear springs see the increment (a bare jump of the positions would skip its tangential part)
+            plates = 0
+            if np.any(moving):
+                plates, _ = self._run(1, h, self.time + dt, 0.0, o.relaxation_damping, dt / (n_sub * h), -1.0, 1,
+                                      o.rattler_contacts)
+            more, ratio = self._run(o.max_iterations - plates, h, self.time + dt, 0.0, o.relaxation_damping, 0.0,
+                                    o.tolerance, 10, o.rattler_contacts)
+            done += plates + more
+            if not ratio < o.tolerance:
+                break
         self.last_iterations = done
+        self.last_substeps = n_sub
         active = (self._state == 0) | (self._fn != 0) | self._shear.any(axis=1)
         n = len(self._r)
         touches = np.bincount(self._pi[active], minlength=n) + np.bincount(self._pj[active], minlength=n)

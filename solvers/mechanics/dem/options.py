@@ -77,6 +77,9 @@ class DemOptions(StrictOptions):
     max_iterations: int = Field(100_000, ge=1, le=100_000_000, description="quasi-static relaxation cap per step")
     relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
     rattler_contacts: int = Field(3, ge=0, le=12, description="quasi-static: fewer pairs: no rotation, none: held; unsupported clusters: inertia relief; 0: off [-]")
+    thermal_increment: float | None = Field(
+        None, gt=0, le=0.1, description="quasi-static: largest thermal radius change |dr/r| per relaxation; a step's "
+        "change of the radii is applied in equal sub-increments, each relaxed (None: all at once) [-]")
 
 
 def parse_options(options: dict | DemOptions | None, section: str = "mechanics") -> DemOptions:
