@@ -4,14 +4,17 @@ The scene (scenarios/thermal_contraction_bar.toml, where the conditions are deri
 with 80% water / 20% air in its pores, both end layers of spheres fixed (no translation, no
 rotation), cooled from both ends; the spheres shrink as :math:`r = r_0 (1 + \beta (T - T_{ref}))`
 with :math:`\beta = 8.3 \cdot 10^{-4}` 1/K, the fixed ends keep the bar from shortening and its
-bonds go into tension. A fixed-end chain cracks when its mean cooling reaches
+bonds go into tension. The ends lose heat at a given flux (the reading of the paper's Fig. 7 the
+TOML explains; the held-ends reading is its commented alternative). A fixed-end chain cracks when its mean cooling reaches
 :math:`\Delta T = T / (2 E_c \beta)` (tests/solvers/mechanics), here 26 MPa / (2 x 11 GPa x 8.3e-4)
 = 1.42 K: the crack timing tests the thermal field.
 
 :func:`report` reads the run file and computes, next to the paper's values:
 
 - **broken bonds** in tension and in shear over time (``assembly.broken_bonds_*``);
-- **the macro-crack**: broken bonds between spheres that are not both in a fixed end layer, binned
+- **broken bonds by end layer**: both spheres in a fixed end layer, one of them, neither (fixed
+  spheres shrink in place and cannot contract laterally: their bonds break first in any reading);
+- **the macro-crack**: broken bonds between spheres neither of which is in a fixed end layer, binned
   along z in windows of one median diameter; the crack is the window with most of them, its
   **time** the first frame at which that window holds half of its final count, its **position**
   the distance of the window centre from the nearer end (paper: one tensile crack near the top edge);
@@ -56,7 +59,9 @@ def macro_crack(bonds, positions0, radius0, states, times, box) -> dict:
     """
     z_min, z_max = box[0][2], box[1][2]
     ends = end_layer_spheres(positions0[:, 2], radius0, z_min, z_max)
-    free = ~(ends[bonds[:, 0]] & ends[bonds[:, 1]])
+    # bonds touching a fixed sphere are left out: fixed spheres shrink in place and cannot contract
+    # laterally, so their bonds break first whatever the bar does (counted apart: fixed_end_bonds)
+    free = ~(ends[bonds[:, 0]] | ends[bonds[:, 1]])
     mid = 0.5 * (positions0[bonds[:, 0], 2] + positions0[bonds[:, 1], 2])
     width = 2.0 * float(np.median(radius0))
     final = (states[-1] != 0) & free
@@ -72,6 +77,14 @@ def macro_crack(bonds, positions0, radius0, states, times, box) -> dict:
                 tension=int(np.count_nonzero(inside & (states[-1] == 1))),
                 shear=int(np.count_nonzero(inside & (states[-1] == 2))),
                 free_broken=int(np.count_nonzero(final)), mid=mid, free=free)
+
+
+def fixed_end_bonds(bonds, positions0, radius0, states, box) -> np.ndarray:
+    """Broken bonds per frame (F, 3): both spheres in a fixed end layer, one of them, neither."""
+    ends = end_layer_spheres(positions0[:, 2], radius0, box[0][2], box[1][2])
+    fixed = ends[bonds[:, 0]].astype(int) + ends[bonds[:, 1]]
+    broken = states != 0
+    return np.stack([np.count_nonzero(broken & (fixed == k)[None, :], axis=1) for k in (2, 1, 0)], axis=1)
 
 
 def last_mesh_pores(data):
@@ -112,7 +125,16 @@ def analyse(data: dict, bonds: np.ndarray, box) -> dict:
         pores=pores, pressure=pressure, zone=zone, initial_pressure=p_initial,
         zone_min_pressure=float(np.min(pressure[zone])) if np.any(zone) else float("nan"), zone_mean_pressure=zone_mean,
         min_pressure_over_time=np.nanmin(f["vp.pressure"], axis=1),
+        by_fixed=fixed_end_bonds(bonds, x0, r0, f["bond.state"], box),
+        reduction_mid_ends=reduction_mid_ends(x0[:, 2] - box[0][2], 1.0 - r1 / r0, box[1][2] - box[0][2]),
         advective_bound=advective_heat_bound(f))
+
+
+def reduction_mid_ends(z, reduction, length) -> tuple[float, float]:
+    """Mean diameter reduction [-] of the spheres in the middle fifth of the bar and in its two end fifths."""
+    mid = np.abs(z - length / 2) <= length / 10
+    ends = (z <= length / 5) | (z >= 4 * length / 5)
+    return float(np.mean(reduction[mid])), float(np.mean(reduction[ends]))
 
 
 def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span: float = 38.95) -> float:
@@ -133,10 +155,13 @@ def table(result: dict) -> str:
         ("macro-crack: time it formed [s]", "-", f"{c['time']:.4g}"),
         ("broken bonds in the crack window, tension / shear", "tension", f"{c['tension']} / {c['shear']}"),
         ("broken bonds in all, tension / shear", "-", f"{int(result['broken_tension'][-1])} / {int(result['broken_shear'][-1])}"),
+        ("broken bonds: both spheres fixed / one fixed / none", "-", " / ".join(str(int(k)) for k in result["by_fixed"][-1])),
         ("d50 initial [mm] (the §3 packing)", "6.032", f"{result['d50_initial'] * 1e3:.3f}"),
         ("d50 final [mm]", "5.837", f"{result['d50_final'] * 1e3:.3f}"),
         ("d50 relative reduction [%]", f"{(1 - 5.837 / 6.032) * 100:.2f}",
          f"{(1 - result['d50_final'] / result['d50_initial']) * 100:.2f}"),
+        ("diameter reduction, middle fifth / end fifths [%]", "smallest mid-bar",
+         f"{result['reduction_mid_ends'][0] * 100:.3f} / {result['reduction_mid_ends'][1] * 100:.3f}"),
         ("highest sphere temperature at the end [K]", "333.44", f"{result['max_temperature']:.2f} (z = {result['max_temperature_z'] * 1e3:.1f} mm)"),
         ("lowest pore pressure in the crack zone [MPa]", "0.0116", f"{result['zone_min_pressure'] / 1e6:.4f}"),
         ("mean pore pressure in the crack zone [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),

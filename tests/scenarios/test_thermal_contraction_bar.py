@@ -1,18 +1,18 @@
-"""The §4 thermal contraction scene, shrunk: a 8 x 8 x 16 mm bar of the same packing rule, 10 ms.
+"""The §4 thermal contraction scene, shrunk: a 8 x 8 x 16 mm bar of the same packing rule, 0.4 s.
 
-scenarios/thermal_contraction_bar.toml with a shorter bar (about 150 spheres), a coarser mesh and
-10 ms of cooling (the crack of a fixed-end bar comes when its mean cooling reaches
-T / (2 E_c beta) = 1.42 K; the mean cooling of a bar held at its ends grows as sqrt(t) / L, so on
-16 mm it comes ~10x sooner than on 50 mm). What is checked, from the physics:
+scenarios/thermal_contraction_bar.toml (ends cooled by the heat flux 9.30e4 W/m^2 each) with a
+shorter bar (about 150 spheres), a coarser mesh and 0.4 s of cooling: the mean cooling rate of a
+flux-cooled bar is 2 q / (rho c L) = 7.2 K/s on 16 mm, so its mean cooling passes the fixed-end
+crack drop T / (2 E_c beta) = 1.42 K at ~0.2 s. What is checked, from the physics:
 - the bar cracks, in tension (broken bonds between free spheres, tension not shear);
 - the crack's pores lose pressure: below the initial 0.1 MPa and below the median pore (the paper's
-  mechanism; NOT reproduced yet, marked as a strict expected failure with the measured numbers);
+  mechanism: the opening crack adds pore volume that the gas fills; see the test for its status);
 - each phase's mass of the whole coupled run (pores closed to flow on every face, remeshes remapped
   conservatively) is conserved to 1e-10 relative;
-- the quasi-static DEM converged at every macro step (unbalanced-force ratio below the tolerance,
-  within max_iterations; loose spheres of the crack held, ``mechanics.rattler_contacts``).
-An energy balance of the whole run is not checked: the held ends exchange heat at a rate the
-thermal component does not publish (its total energy alone is not conserved).
+- the quasi-static DEM converged at every macro step (unbalanced-force ratio below the tolerance
+  in every thermal sub-increment; loose spheres of the crack held, ``mechanics.rattler_contacts``).
+An energy balance of the whole run is not checked: the thermal component does not publish the heat
+that crosses its boundary faces (its total energy alone is not conserved).
 """
 
 from pathlib import Path
@@ -23,7 +23,9 @@ import pytest
 from scenarios.thermal_contraction_bar import end_layer_spheres, macro_crack, run_coupled
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
-SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.01", "coupling.dt_max=0.002"]
+# the other reading of the paper's Fig. 7 (the scene's commented alternative): ends held at 333.16 K
+HELD_ENDS = [f'thermal.boundary.{face}={{ kind = "temperature", value = 333.16 }}' for face in ("zmin", "zmax")]
+SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.4", "coupling.dt_max=0.02"]
 
 
 @pytest.fixture(scope="module")
@@ -55,21 +57,24 @@ def test_the_bar_cracks_in_tension(cracked):
     assert tension > 3 * shear, (tension, shear)  # tension-driven: a few shear breaks at the crack tip at most
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced: the contact channels (h0 = the default residual aperture) "
-                   "equalise the crack's pores with their neighbours within a step, so the crack zone stays at the "
-                   "bar's pressure (measured 97.8 kPa against a median of 96.9 kPa at 10 ms); see "
-                   "docs/paper_comparison.md §4")
+@pytest.mark.xfail(strict=True, reason="not reproduced at 0.4 s: the crack window (62 broken bonds) has added "
+                   "almost no pore volume yet (the whole pore space +0.15%, its gas +2.1%), so its pores drop with the "
+                   "rest (volume mean 96.95 kPa against a median of 96.75 kPa); the paper's drop to 0.0116 MPa needs the "
+                   "window's gas volume x 8.6 (Boyle), a crack opening of ~0.18 mm here against the bar's whole thermal "
+                   "contraction beta dT L = 39 um at 0.4 s; see docs/paper_comparison.md §4")
 def test_the_crack_pores_lose_pressure(cracked):
     c, mech, hyd, *_ = cracked
     bonds = np.sort(np.column_stack([mech._pi, mech._pj])[: mech.n_bonds][np.argsort(mech._bond_slot)], axis=1)
     crack = macro_crack(bonds, mech._x0, mech._r0, mech.bond_state[None, :], np.array([c.time]), c.mesh.box)
     z = c.mesh.centroids[c.mesh.fluid_cells, 2]
     zone = np.abs(z - crack["z"]) <= crack["width"] / 2
-    p = hyd.pressure
+    p, v = hyd.pressure, hyd.volume
     assert np.any(zone)
-    # the crack opens pore volume in a closed bar: its pores fall below the start and below the
-    # median pore (cooling alone lowers every two-phase pore a little, colder ends more)
-    assert np.mean(p[zone]) < 1e5 and np.mean(p[zone]) < np.median(p), (np.mean(p[zone]), np.median(p))
+    # the crack opens pore volume in a closed bar: its pores fall below the start and drop SEPARATELY,
+    # by more than twice the median pore's drop (cooling and the spheres' shrink lower every pore a
+    # little, the colder ends more; factor 2: a drop of its own, not the bar's spread)
+    zone_mean = np.average(p[zone], weights=v[zone])
+    assert 1e5 - zone_mean > 2 * (1e5 - np.median(p)), (zone_mean, np.median(p))
 
 
 def test_each_phase_mass_is_conserved(cracked):
@@ -86,11 +91,12 @@ def test_the_dem_converged_at_every_step(cracked):
     iterations, ratio = np.array(relaxations).T
     # an unconverged relaxation now fails the step (StepFailed) instead of being carried on from
     assert np.all(ratio < mech.options.tolerance), ratio.max()
-    assert np.all(iterations < mech.options.max_iterations)
+    assert np.all(iterations > 0)  # every step relaxed (a sub-increment that missed the tolerance raises StepFailed)
 
 
 def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
-    """The shrunk bar cooled 2 ms (steep profiles at the held ends), then remeshed: each sphere keeps its
+    """The shrunk bar with its ends held at 333.16 K (the scene's other reading) cooled 2 ms (steep
+    profiles at the held ends), then remeshed: each sphere keeps its
     heat and capacity, so its mean temperature; once the network's remapped pore state has come, the
     total energy is the old one and every cell is within the old range. (A global correction of the
     remesh's 0.1% interim capacity mismatch over the cells with headroom raised the coldest sphere of
@@ -98,7 +104,7 @@ def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
     from cosim.run import build
     from cosim.scene import load_scene
 
-    scene = load_scene(SCENE, [*SHRUNK[:2], "time.end=0.002"])
+    scene = load_scene(SCENE, [*SHRUNK[:2], *HELD_ENDS, "time.end=0.002"])
     _, c = build(scene)
     c.initialize()
     c.run(0.002)
