@@ -57,7 +57,7 @@ def test_the_bar_cracks_in_tension(cracked):
     assert tension > 3 * shear, (tension, shear)  # tension-driven: a few shear breaks at the crack tip at most
 
 
-@pytest.mark.xfail(strict=True, reason="not reproduced at 0.4 s: the crack window (62 broken bonds) has added "
+@pytest.mark.xfail(strict=True, reason="not reproduced at 0.4 s: the crack window has added "
                    "almost no pore volume yet (the whole pore space +0.15%, its gas +2.1%), so its pores drop with the "
                    "rest (volume mean 96.95 kPa against a median of 96.75 kPa); the paper's drop to 0.0116 MPa needs the "
                    "window's gas volume x 8.6 (Boyle), a crack opening of ~0.18 mm here against the bar's whole thermal "
