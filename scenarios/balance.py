@@ -64,12 +64,16 @@ class Balance:
 
     stored: float  #: change of the stored amount [kg or J]
     boundary: float  #: integral of the boundary terms [kg or J]
-    scale: float  #: the size the residual is measured against: max(|stored|, sum of |terms|) [kg or J]
+    #: the size the residual is measured against: max(|stored|, sum of |terms| and |sources|), or for a
+    #: closed network's mass (nothing crossed its boundary) the mass it held at the start [kg or J]
+    scale: float
     parts: dict = field(default_factory=dict)  #: named parts of the residual [kg or J]
+    #: named sources of the model (stored without crossing the boundary), booked beside it [kg or J]
+    sources: dict = field(default_factory=dict)
 
     @property
     def residual(self) -> float:
-        return self.stored - self.boundary
+        return self.stored - self.boundary - sum(self.sources.values())
 
     @property
     def relative(self) -> float:
@@ -77,7 +81,8 @@ class Balance:
 
     def line(self, name: str) -> str:
         parts = "".join(f", {k} {v:.3e}" for k, v in self.parts.items())
-        return (f"{name}: stored change {self.stored:.6e}, through the boundary {self.boundary:.6e}, "
+        sources = "".join(f", source {k} {v:.6e}" for k, v in self.sources.items())
+        return (f"{name}: stored change {self.stored:.6e}, through the boundary {self.boundary:.6e}{sources}, "
                 f"residual {self.residual:.3e} ({self.relative:.2e} relative{parts})")
 
 
@@ -103,8 +108,11 @@ class BalanceMonitor:
         self.mass_abs = {k: 0.0 for k in PHASES}
         self._pending = []  # thermal sub-steps of the macro step under way (dropped on a rollback)
         self.energy = {"stored": 0.0, "conduction": 0.0, "enthalpy_in": 0.0, "enthalpy_out": 0.0,
-                       "step": 0.0, "outside_steps": 0.0, "abs": 0.0, "initial_exchange": 0.0}
+                       "step": 0.0, "outside_steps": 0.0, "abs": 0.0, "initial_exchange": 0.0,
+                       "unadvected_mass": 0.0}
         self._energy = None  # E = sum C T after the last step booked [J] (None: before the first)
+        # (mesh, liquid and gas mass per pore) the last step booked was taken with (the unadvected mass)
+        self._pore_masses = None
         self.unbooked_steps = 0  #: thermal steps whose boundary heat is the limiter's internal (not booked)
         self._parts_key = None
         if self.thermal is not None:
@@ -172,9 +180,35 @@ class BalanceMonitor:
         before = self._pending[-1]["energy"] if self._pending else self._energy
         before = start if before is None else before  # E(0): that of the first step's start
         energy = float(np.dot(c_new, x))
-        return {"stored": energy - before, "energy": energy, "outside": start - before,
+        masses = self._pending[-1]["masses"] if self._pending else self._pore_masses
+        masses, unadvected = self._unadvected_mass(masses, u)
+        return {"stored": energy - before, "energy": energy, "outside": start - before - unadvected,
                 "closure": energy - start - dt * total, "conduction": dt * q_cond,
-                "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out, "booked": bool(last["booked"])}
+                "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out, "booked": bool(last["booked"]),
+                "unadvected": unadvected, "masses": masses}
+
+    def _unadvected_mass(self, before, u):
+        r"""((mesh, liquid, gas masses per pore) of this step, the heat [J] of the mass the network moved
+        since ``before`` (the masses of the step booked last) where thermal advection does not carry it).
+
+        Thermal's capacities follow the network's water, in the temperature form each pore at its own
+        temperature: mass :math:`\Delta m_{k,i}` moved into pore i (out: negative) changes
+        :math:`\sum C T` by :math:`\sum_i \sum_k c_{p,k} \Delta m_{k,i} T_i` with no heat leaving the
+        pore it came from (a source of the model; with ``heat_capacity_average = "mass"`` the pore's
+        capacity is :math:`\sum_k c_{p,k} m_{k,i}` exactly). Zero in the conservative form (advection
+        on: the moved heat is the advected one), without the network's water, and across a remesh
+        (the first state after it keeps the pore fluid's heat as a whole)."""
+        comp, h = self.thermal, self.hydraulics
+        if (h is None or not comp.fluid_from_hydraulics or comp.conservative or comp.options.heat_capacity_average != "mass"
+                or getattr(h, "liquid_mass", None) is None):
+            return before, 0.0
+        now = (comp.mesh, np.array(h.liquid_mass, dtype=np.float64),
+               np.zeros(len(h.liquid_mass)) if getattr(h, "gas_mass", None) is None else np.array(h.gas_mass, dtype=np.float64))
+        if before is None or before[0] is not comp.mesh or len(before[1]) != len(now[1]):
+            return now, 0.0
+        f = comp.options.fluid
+        moved = f.heat_capacity * (now[1] - before[1]) + f.gas_heat_capacity * (now[2] - before[2])
+        return now, float(np.dot(moved, u[comp.mesh.fluid_cells]))
 
     # --- macro steps -----------------------------------------------------------------------
 
@@ -183,6 +217,7 @@ class BalanceMonitor:
             self._mass0 = _network_mass(self.hydraulics)
         if self.thermal is not None:
             self.energy["initial_exchange"] = self._settled_capacity_change()
+            self._pore_masses = self._unadvected_mass(None, None)[0]
 
     def _settled_capacity_change(self) -> float:
         """Energy [J] by which the pore water thermal's initial temperatures are at misses the water
@@ -223,8 +258,9 @@ class BalanceMonitor:
                 e[k] += s[k]
             e["step"] += s["closure"]
             e["outside_steps"] += s["outside"]
-            self._energy = s["energy"]
-            e["abs"] += abs(s["conduction"]) + abs(s["enthalpy_in"]) + abs(s["enthalpy_out"])
+            self._energy, self._pore_masses = s["energy"], s["masses"]
+            e["unadvected_mass"] += s["unadvected"]
+            e["abs"] += abs(s["conduction"]) + abs(s["enthalpy_in"]) + abs(s["enthalpy_out"]) + abs(s["unadvected"])
             self.unbooked_steps += not s["booked"]
         self._pending.clear()
 
@@ -240,10 +276,13 @@ class BalanceMonitor:
             now = _network_mass(self.hydraulics)
             for k in PHASES:
                 stored = now[k] - self._mass0[k]
-                out[k] = Balance(stored, -self.mass_out[k], max(abs(stored), self.mass_abs[k]))
+                # a closed network (nothing crossed): against the mass it holds
+                scale = max(abs(stored), self.mass_abs[k]) if self.mass_abs[k] > 0 else self._mass0[k]
+                out[k] = Balance(stored, -self.mass_out[k], scale)
         if self.thermal is not None:
             e = self.energy
             boundary = e["conduction"] + e["enthalpy_in"] - e["enthalpy_out"]
             out["energy"] = Balance(e["stored"], boundary, max(abs(e["stored"]), e["abs"]),
-                                    {k: e[k] for k in ("step", "outside_steps", "initial_exchange")})
+                                    {k: e[k] for k in ("step", "outside_steps", "initial_exchange")},
+                                    {"unadvected_mass": e["unadvected_mass"]})
         return out
