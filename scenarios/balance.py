@@ -41,6 +41,31 @@ new capacities; zero for the conservative one). Steps whose boundary heat is not
 (flux-corrected transport limited a face: its face weights are internal to the limiter) are counted
 in ``unbooked_steps``.
 
+**A source of the model, booked beside the boundary** (``Balance.sources``): with
+``thermal.advection = false`` and the pore water from the network, thermal's capacities follow the
+network's masses but the mass it moves carries no heat (the temperature form keeps each pore's
+temperature), so :math:`E` changes by ``unadvected_mass``
+:math:`= \sum_n \sum_i \sum_k c_{p,k} (m^{n}_{k,i} - m^{n-1}_{k,i}) T^n_i`, booked from the network's
+pore masses at each thermal step and the temperatures the step starts from. It is that exactly with
+``heat_capacity_average = "mass"``, for which a pore's capacity is :math:`\sum_k c_{p,k} m_{k,i}`
+(measured 1e-14 relative); with ``"volume"`` the capacity also changes at fixed mass as the liquid
+fraction does (not booked: it shows in ``outside_steps``). Not booked in the conservative form (advection
+on: the moved heat is advected) nor across a remesh (the first pore state after it keeps the fluid's
+heat as a whole). ``Balance.residual`` is the stored change minus the boundary terms and the sources.
+
+**A moving, remeshed, two-phase run** (the §4 scene, tests/scenarios/test_thermal_contraction_balance.py,
+8 x 8 x 16 mm, 10 ms, advection off): a move of the mesh keeps each sphere's heat and each pore's
+fluid heat (:mod:`solvers.thermal.move`), so it adds round-off to ``outside_steps`` (per step
+:math:`|outside - unadvected| \le 2.3\cdot10^{-13}` J); the whole balance closes to 5.7e-12 (held ends,
+stored change -9.99 J, source -2.75e-3 J) and 3.6e-13 relative (flux ends, -0.119 J, source -1.10e-5 J).
+With ``thermal.advection = true`` the source is zero and the held-end run closes to 5.7e-12. With a
+remesh at every bond break (41 in 10 ms) the run closes to 1.1e-5 relative only: a step where
+flux-corrected transport limited a held face books the high-order step's face flux instead of the
+limited one (-6.1e-5 J in one step, part ``step``, counted in ``unbooked_steps``), and a few steps
+among refused and halved ones around remeshes change E between steps by up to 4e-5 J more than the
+source (``outside_steps`` -8.3e-5 J, not located); through the other remeshes ~1e-13 J
+(:mod:`solvers.thermal.remesh`).
+
 E(0) is booked with the pore water thermal's initial temperatures are at; part
 ``initial_exchange`` is the energy by which it misses the water the network holds after the
 initial exchange (zero when the network is initialised at thermal's initial temperatures, see

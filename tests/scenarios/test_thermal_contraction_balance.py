@@ -47,7 +47,7 @@ def test_each_phase_mass_of_the_closed_network_is_kept(booked):
         b = monitor.result()[phase]
         assert b.boundary == 0.0  # closed to flow on every face (the scene's hydraulics has no boundary)
         # against the phase's mass (a closed network): the implicit network's flux-form commit, round-off
-        # ~1e-16 per step over ~10 steps (measured 1e-13 for the liquid)
+        # ~1e-16 per step over ~10 steps (measured 1.7e-16 for the liquid, held ends)
         assert b.scale > 0 and b.relative < 1e-10, b.line(phase)
 
 
@@ -62,7 +62,7 @@ def test_the_energy_of_the_whole_run_balances(booked):
     source = e.sources["unadvected_mass"]
     assert abs(source) > 1e3 * 1e-10 * e.scale  # far above the tolerance below: the test needs it booked
     # the whole balance with the source: the round-off of the LU solves and their refinement (REFINE_RTOL
-    # 1e-13 of the right-hand side ~C T / dt, larger than the heat exchanged per step; measured 5.7e-12 and 2.6e-12)
+    # 1e-13 of the right-hand side ~C T / dt, larger than the heat exchanged per step; measured 5.7e-12 held, 3.6e-13 flux)
     assert e.relative < 1e-10, e.line("energy")
     # each step starts from the energy the last one ended with, once the moved mass is booked: the moves of
     # the mesh keep each sphere's and each pore's heat (round-off)
