@@ -85,6 +85,68 @@ def gershgorin_explicit_limit(capacity, k_mat) -> float:
     return float(limits.min())
 
 
+class KeptPattern:
+    """A sparse matrix's pattern with every diagonal entry stored, kept for sums that change only its
+    values: :math:`M \\pm \\mathrm{diag}(v)`, a scalar multiple, a sum with another kept pattern, filled
+    into fixed places instead of scipy's sum (which merges and sorts the two patterns, each time).
+
+    The same arithmetic as scipy's sparse sums: every entry of a sum of two matrices is one addition
+    of its two values (a stored value plus 0 is that value), so the values are equal bit for bit; and
+    the same pattern: scipy drops the entries that are exactly zero, and so does :meth:`matrix`.
+    ``base`` is taken canonical (duplicates summed, indices sorted); the rows without a diagonal entry
+    get an explicit zero one."""
+
+    def __init__(self, base):
+        m = sp.csr_matrix(base, dtype=np.float64, copy=True)
+        m.sum_duplicates()
+        n = m.shape[0]
+        rows = np.repeat(np.arange(n), np.diff(m.indptr))
+        if np.count_nonzero(m.indices == rows) < n:  # the missing diagonal entries, as stored zeros
+            ones = sp.csr_matrix((np.ones(len(m.indices)), m.indices, m.indptr), shape=m.shape)
+            pattern = (ones + sp.identity(n, format="csr")).tocsr()
+            p_rows = np.repeat(np.arange(n), np.diff(pattern.indptr))
+            values = np.zeros(len(pattern.indices))
+            values[np.searchsorted(p_rows * n + pattern.indices, rows * n + m.indices)] = m.data
+            m, rows = sp.csr_matrix((values, pattern.indices, pattern.indptr), shape=m.shape), p_rows
+        self.shape, self.indices, self.indptr = m.shape, m.indices, m.indptr
+        self.values = m.data  #: the base's values in this pattern
+        self.rows = rows
+        self.diagonal = np.flatnonzero(m.indices == rows)  #: the places of the diagonal entries, row by row
+
+    def places_in(self, other: "KeptPattern") -> np.ndarray:
+        """The places of this pattern's entries in ``other``'s, which holds them all."""
+        n = self.shape[1]
+        return np.searchsorted(other.rows * n + other.indices, self.rows * n + self.indices)
+
+    def union(self, other: "KeptPattern") -> "KeptPattern":
+        """The pattern of both (values zero)."""
+        ones = lambda k: sp.csr_matrix((np.ones(len(k.indices)), k.indices, k.indptr), shape=k.shape)  # noqa: E731
+        union = KeptPattern(ones(self) + ones(other))
+        union.values = np.zeros(len(union.indices))
+        return union
+
+    def add_diagonal(self, diagonal, values=None, scale: float = 1.0, sign: float = 1.0) -> np.ndarray:
+        """The values of :math:`\\mathrm{diag}(v) + s M` (``sign`` -1: :math:`s M - \\mathrm{diag}(v)`)
+        for M this pattern's ``values`` (default the base's) and v ``diagonal``."""
+        values = self.values if values is None else values
+        data = values * scale if scale != 1.0 else values.copy()
+        if sign > 0:
+            data[self.diagonal] = diagonal + data[self.diagonal]
+        else:
+            data[self.diagonal] = data[self.diagonal] - diagonal
+        return data
+
+    def matrix(self, data) -> sp.csr_matrix:
+        """The CSR matrix of ``data`` in this pattern (its exact zeros dropped, as scipy's sums drop them)."""
+        if data.all():
+            out = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
+            out.has_sorted_indices = True
+            return out
+        out = sp.csr_matrix((data.copy(), self.indices.copy(), self.indptr.copy()), shape=self.shape)
+        out.eliminate_zeros()
+        return out
+
+
 class TimeScheme:
     """Steps ``u``; ``set_system`` whenever C, K or s change (``limiter``: a
     :class:`~solvers.thermal.limited_correction.CorrectionLimiter`, or None for the linear scheme)."""
@@ -125,6 +187,29 @@ class TimeScheme:
         self._inflow = None
         self._limit = None
         self._lhs_cache = {}
+        self._patterns = {}  # the kept patterns of this system's matrices (:meth:`_pattern`), made when first used
+        self._current = {"high": "k", "low": "low"}  # the pattern of each operator (and its values, below)
+        self._values = {"high": None, "low": None}  # None: the pattern's base values
+
+    def _pattern(self, key: str) -> KeptPattern:
+        """The kept pattern of K ("k"), of the upwind advection matrix ("advection"), of the two-point
+        operator with advection ("low"), and of that operator as a sum of the two-point one and the
+        advection ("low_sum", with the places of each part: ``plain_places``, ``advection_places``)."""
+        if key not in self._patterns:
+            if key == "k":
+                pattern = KeptPattern(self._base_k)
+            elif key == "low":
+                pattern = KeptPattern(self._base_low[0])
+            elif key == "advection":
+                pattern = KeptPattern(self._base_limiter.advection[0])
+            else:
+                plain = KeptPattern(self._base_limiter.parts.plain[0])
+                advection = self._pattern("advection")
+                pattern = plain.union(advection)
+                pattern.plain_values = plain.values
+                pattern.plain_places, pattern.advection_places = plain.places_in(pattern), advection.places_in(pattern)
+            self._patterns[key] = pattern
+        return self._patterns[key]
 
     def set_inflow(self, inflow) -> None:
         """The conservative form of the fluid's energy equation (module docstring): ``inflow`` (M,)
@@ -136,15 +221,31 @@ class TimeScheme:
             return
         self._inflow = inflow
         self.k_mat, self.limiter, self._low = self._base_k, self._base_limiter, self._base_low
+        self._current, self._values = {"high": "k", "low": "low"}, {"high": None, "low": None}
         if inflow is not None:
-            d_mat = sp.diags(np.asarray(inflow, dtype=np.float64))
-            self.k_mat = (self._base_k - d_mat).tocsr()
+            # K - diag(d), A - diag(d) and the two-point operator plus A - diag(d), filled into kept
+            # patterns (:class:`KeptPattern`: the values of scipy's sums, bit for bit)
+            d = np.asarray(inflow, dtype=np.float64)
+            k = self._pattern("k")
+            self._values["high"] = k.add_diagonal(d, sign=-1.0)
+            self.k_mat = k.matrix(self._values["high"])
             if self._base_limiter is not None:  # the low-order step and the limiter's advection share it
                 n = len(self.capacity)
-                advection = self._base_limiter.advection
-                a_mat, s_adv = advection if advection is not None else (sp.csr_matrix((n, n)), np.zeros(n))
-                self.limiter = self._base_limiter.with_advection(((a_mat - d_mat).tocsr(), s_adv))
-                self._low = self.limiter.low_order_matrix()
+                if self._base_limiter.advection is not None:
+                    a = self._pattern("advection")
+                    a_values, s_adv = a.add_diagonal(d, sign=-1.0), self._base_limiter.advection[1]
+                else:  # no advection matrix: -diag(d)
+                    if "advection" not in self._patterns:
+                        self._patterns["advection"] = KeptPattern(sp.csr_matrix((n, n)))
+                    a = self._patterns["advection"]
+                    a_values, s_adv = a.add_diagonal(d, sign=-1.0), np.zeros(n)
+                self.limiter = self._base_limiter.with_advection((a.matrix(a_values), s_adv))
+                low = self._pattern("low_sum")
+                values = np.zeros(len(low.indices))
+                values[low.plain_places] = low.plain_values
+                values[low.advection_places] = values[low.advection_places] + a_values
+                self._current["low"], self._values["low"] = "low_sum", values
+                self._low = (low.matrix(values), self._base_limiter.parts.plain[1] + s_adv)
         self._limit = None
         self._lhs_cache = {}
 
@@ -163,14 +264,19 @@ class TimeScheme:
         """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size (``capacity``: another
         C than the system's, not cached)."""
         key = (which, diag_coefficient, k_coefficient)
-        k_mat = self.k_mat if which == "high" else self._low[0]
         if capacity is not None:
-            return (sp.diags(capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
+            return self._diagonal_sum(which, capacity * diag_coefficient, k_coefficient)
         if key not in self._lhs_cache:
             self._lhs_cache = {k: v for k, v in self._lhs_cache.items() if k[0] != which}
-            lhs = (sp.diags(self.capacity * diag_coefficient) + k_coefficient * k_mat).tocsr()
-            self._lhs_cache[key] = lhs
+            self._lhs_cache[key] = self._diagonal_sum(which, self.capacity * diag_coefficient, k_coefficient)
         return self._lhs_cache[key]
+
+    def _diagonal_sum(self, which: str, diagonal, k_coefficient: float):
+        """``diag(diagonal) + k_coefficient * K`` (K the ``which`` operator) in K's kept pattern (the
+        values and pattern of scipy's sum, :class:`KeptPattern`)."""
+        pattern = self._pattern(self._current[which])
+        values = self._values[which]
+        return pattern.matrix(pattern.add_diagonal(diagonal, values, scale=k_coefficient))
 
     def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess, capacity=None):
         """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` with the ``which`` ("high"/"low") operator."""
