@@ -126,7 +126,8 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
     so the energy is unchanged to round-off, no cell leaves its bounds (a neighbour takes at most
     its room up and gives at most its room down), and a violating cell moves towards its bound
     without passing it. ``passes`` rounds (a round resolves every violation whose neighbours have the
-    room). ``transfers`` counts the faces that carried heat."""
+    room), fewer when a round moved nothing (the next would find the same state: the result is the
+    same). ``transfers`` counts the faces that carried heat."""
     n = x_high.shape[0]
     nf = cells_a.shape[0]
     x = x_high.copy()
@@ -180,6 +181,7 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
                     asked_up[j] += min(1.0, excess[i] / room_sum[i]) * room_up[j]
                 elif excess[i] < 0 and room_sum[i] > 0:
                     asked_down[j] += min(1.0, -excess[i] / room_sum[i]) * room_down[j]
+        moved_now = False
         for f in range(nf):  # the transfers, each neighbour's requests scaled to its room
             a = cells_a[f]
             b = cells_b[f]
@@ -191,11 +193,15 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
                     x[i] -= t / weight[i]
                     x[j] += t / weight[j]
                     moved[f] = True
+                    moved_now = True
                 elif excess[i] < 0 and room_sum[i] > 0 and room_down[j] > 0:
                     t = min(1.0, -excess[i] / room_sum[i]) * room_down[j] * min(1.0, room_down[j] / asked_down[j])
                     x[i] += t / weight[i]
                     x[j] -= t / weight[j]
                     moved[f] = True
+                    moved_now = True
+        if not moved_now:  # nothing moved: x is unchanged, so would every further round be
+            break
     transfers = 0
     for f in range(nf):
         if moved[f]:

@@ -1,0 +1,37 @@
+"""The repair of :func:`solvers.thermal.limiter_kernels.repair_bounds` stops when a round moved nothing:
+its result is that of applying single rounds one after another (each round depends only on the
+current values), bit for bit, on a case that needs several productive rounds."""
+
+import numpy as np
+
+from solvers.thermal.limiter_kernels import repair_bounds
+
+
+def _chain_case(n=400, seed=3):
+    """A ring of cells with neighbours at distance 1 and 2 and random bounds; a tenth of the cells
+    pushed above or below them."""
+    rng = np.random.default_rng(seed)
+    idx = np.arange(n)
+    cells_a = np.concatenate([idx, idx, idx[:5]]).astype(np.int64)
+    cells_b = np.concatenate([(idx + 1) % n, (idx + 2) % n, np.full(5, -1)]).astype(np.int64)  # 5 boundary faces
+    lower = rng.uniform(0.0, 0.4, n)
+    upper = lower + rng.uniform(0.2, 1.0, n)
+    x = lower + rng.uniform(0.0, 1.0, n) * (upper - lower)
+    bad = rng.choice(n, n // 10, replace=False)
+    x[bad] += np.where(rng.random(len(bad)) < 0.5, 1.0, -1.0) * rng.uniform(0.5, 3.0, len(bad))
+    return x, rng.uniform(0.5, 2.0, n), lower, upper, cells_a, cells_b
+
+
+def test_rounds_until_none_moves_equal_single_rounds_in_turn():
+    x, w, lower, upper, a, b = _chain_case()
+    one, _ = repair_bounds(x, w, lower, upper, a, b, 1)
+    two, _ = repair_bounds(one, w, lower, upper, a, b, 1)
+    assert not np.array_equal(one, two)  # the case needs a second productive round
+    full, transfers = repair_bounds(x, w, lower, upper, a, b, 20)
+    step = x
+    for _ in range(20):
+        step, _ = repair_bounds(step, w, lower, upper, a, b, 1)
+    assert np.array_equal(full, step)
+    assert transfers > 0
+    # the energy (sum of w x) is moved, not made: round-off of ~1e3 transfers of O(1) values
+    assert abs(float(w @ full) - float(w @ x)) < 1e-11 * float(np.abs(w * x).sum())
