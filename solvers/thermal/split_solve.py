@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from numba import njit
 
 #: the split iteration is tried while the exactly solved block holds at most this share of the rows (a
 #: larger one is a large step: the kept LU serves it)
@@ -28,12 +29,35 @@ def row_contraction(a_mat) -> np.ndarray:
     shrinks the error (in the max norm, over the rows). An implicit heat step :math:`C/\\Delta t + K` has
     :math:`\\rho_i \\approx 2 K_{ii} \\Delta t / C_i`: at a DEM step (1e-7 s) ~5e-6 in most cells of a packing
     mesh, up to 0.76 in its slivers."""
-    a = sp.csr_matrix(a_mat)
-    diag = np.abs(a.diagonal())
-    # the row sums of |A| as a product with ones (one pass over the entries, in row order)
-    off = sp.csr_matrix((np.abs(a.data), a.indices, a.indptr), shape=a.shape) @ np.ones(a.shape[1]) - diag
+    return _diagonal_and_contraction(sp.csr_matrix(a_mat))[1]
+
+
+@njit(cache=True)
+def _diagonal_and_abs_row_sums(indptr, indices, data):
+    """``(diagonal, row sums of |A|)`` (N,) of a CSR matrix, each summed in the order of the entries
+    from 0 (the arithmetic of scipy's ``diagonal()`` and of ``|A| @ ones``)."""
+    n = indptr.shape[0] - 1
+    diag = np.zeros(n)
+    row = np.zeros(n)
+    for i in range(n):
+        d = 0.0
+        r = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                d += data[k]
+            r += abs(data[k])
+        diag[i] = d
+        row[i] = r
+    return diag, row
+
+
+def _diagonal_and_contraction(a):
+    """``(diagonal, row_contraction)`` of the CSR matrix ``a`` in one pass over its entries."""
+    diagonal, row = _diagonal_and_abs_row_sums(a.indptr, a.indices, np.asarray(a.data, dtype=np.float64))
+    diag = np.abs(diagonal)
+    off = row - diag
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
+        return diagonal, np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
 
 
 def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float):
@@ -50,12 +74,13 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float):
     """
     a = sp.csr_matrix(a_mat)
     n = a.shape[0]
-    stiff = row_contraction(a) > jacobi_below
+    diagonal, contraction = _diagonal_and_contraction(a)
+    stiff = contraction > jacobi_below
     n_s = int(np.count_nonzero(stiff))
     if n_s > SPLIT_MAX_SHARE * n:
         return None, 0
     s_idx = np.flatnonzero(stiff)
-    inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, a.diagonal()))  # Jacobi on J, none on S
+    inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, diagonal))  # Jacobi on J, none on S
     block_lu = a_s = None
     if n_s:
         a_s = a[s_idx]  # the S rows (a row slice); A_SJ z_J is a_s @ z, z zero on S
