@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .network import particle_fluid_forces
+from .network import add_by_owner, channel_shear_owners, particle_fluid_forces
 
 
 class PoreExchange:
@@ -120,11 +120,15 @@ class PoreExchange:
         m, P = self.mesh, self.pressure
         shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * self._direction
         face_shear, contact_shear = self.channels.split(shear)
-        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear)
-        if len(contact_shear) and n_particles:
+        key = (m.channel_face, m.node_particle, m.face_nodes, m.contact_channel_pair)
+        kept = getattr(self, "_shear_owners", None)
+        if kept is None or any(a is not b for a, b in zip(kept[0], key)):  # the connectivity changed (a remesh)
             pair = m.contact_channel_pair
+            kept = self._shear_owners = (key, channel_shear_owners(m), [np.ascontiguousarray(pair[:, side], dtype=np.int64)
+                                                                          for side in (0, 1)])
+        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear, kept[1])
+        if len(contact_shear) and n_particles:
+            half = 0.5 * contact_shear
             for side in (0, 1):
-                for axis in range(3):
-                    force[:, axis] += np.bincount(pair[:, side], weights=0.5 * contact_shear[:, axis],
-                                                  minlength=n_particles)[:n_particles]
+                add_by_owner(force, kept[2][side], half)
         return force

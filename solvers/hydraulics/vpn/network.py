@@ -24,6 +24,7 @@ __all__ = [
     "pressure_step_limit",
     "interface_faces",
     "particle_fluid_forces",
+    "channel_shear_owners",
 ]
 
 
@@ -157,7 +158,7 @@ def interface_faces(mesh):
     return face, mesh.cell_vp[fluid_cell], mesh.cell_particle[solid_cell], sign
 
 
-def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_shear_force):
+def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_shear_force, owners=None):
     r"""Force of the pore fluid on every particle (P, 3) [N].
 
     Pressure: :math:`F = (P - P_{ref}) A\, n_{f \to s}` on each face between a pore and a solid
@@ -166,26 +167,51 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
     Wall shear: a channel of gap h, width b and length L carries on its walls the total shear
     :math:`(\tau_{lower} + \tau_{upper}) b L = (P_i - P_j) h b` along its centre line
     (``channel_shear_force`` (C, 3) [N]); it is shared equally by the particles its face's nodes
-    ride on (a face all of whose nodes sit on the box gives its shear to the box, not to a particle).
+    ride on (a face all of whose nodes sit on the box gives its shear to the box, not to a particle;
+    ``owners``: :func:`channel_shear_owners` of the mesh, computed here when None).
     """
     face, vp, particle, sign = faces
     force = np.zeros((n_particles, 3))
     if len(face):
         f = (excess_pressure[vp] * sign)[:, None] * triangle_area_vectors(mesh.nodes, mesh.face_nodes[face])  # A n
-        for axis in range(3):
-            force[:, axis] += np.bincount(particle, weights=f[:, axis], minlength=n_particles)[:n_particles]
+        add_by_owner(force, np.ascontiguousarray(particle, dtype=np.int64), f)
     if channel_shear_force is not None and len(channel_shear_force) and n_particles:
-        owners = mesh.node_particle[mesh.face_nodes[mesh.channel_face]]  # (C, 3)
-        riding = owners >= 0
-        count = riding.sum(axis=1)
-        share = np.where(count > 0, 1.0 / np.maximum(count, 1), 0.0)
-        for k in range(3):
-            sel = riding[:, k]
-            if sel.any():
-                w = channel_shear_force[sel] * share[sel, None]
-                for axis in range(3):
-                    force[:, axis] += np.bincount(owners[sel, k], weights=w[:, axis], minlength=n_particles)[:n_particles]
+        for sel, owner, share in (channel_shear_owners(mesh) if owners is None else owners):
+            add_by_owner(force, owner, channel_shear_force[sel] * share[:, None])
     return force
+
+
+def channel_shear_owners(mesh):
+    """For each of a channel face's three nodes, ``(channels, particle, share)``: the channels whose node
+    rides on a particle, that particle and the channel's share of its shear (1 / the riding nodes) for
+    :func:`particle_fluid_forces`; it changes only with the mesh's connectivity."""
+    owners = mesh.node_particle[mesh.face_nodes[mesh.channel_face]]  # (C, 3)
+    riding = owners >= 0
+    count = riding.sum(axis=1)
+    share = np.where(count > 0, 1.0 / np.maximum(count, 1), 0.0)
+    out = []
+    for k in range(3):
+        sel = np.flatnonzero(riding[:, k])
+        if len(sel):
+            out.append((sel, np.ascontiguousarray(owners[sel, k], dtype=np.int64), share[sel]))
+    return out
+
+
+@njit(cache=True)
+def add_by_owner(force, owner, weights):
+    """``force[:, a] += np.bincount(owner, weights[:, a], minlength=P)[:P]`` for the three axes a (P the
+    rows of ``force``; ``owner`` >= 0): the same sums, each from 0 in the order of the entries, in one
+    pass."""
+    n = force.shape[0]
+    tmp = np.zeros((n, 3))
+    for e in range(owner.shape[0]):
+        o = owner[e]
+        if o < n:
+            for a in range(3):
+                tmp[o, a] += weights[e, a]
+    for p in range(n):
+        for a in range(3):
+            force[p, a] += tmp[p, a]
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,0 +1,47 @@
+"""The compiled sums of the fluid forces (:func:`solvers.hydraulics.vpn.network.add_by_owner`) against
+the ``np.bincount`` per axis they replace (bit for bit: the same sums in the same order), and the row
+parts of the split solve (:func:`solvers.thermal.split_solve.row_contraction`) against scipy's
+``diagonal()`` and ``|A| @ ones``."""
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers.hydraulics.vpn.network import add_by_owner
+from solvers.thermal.split_solve import row_contraction
+
+
+def test_add_by_owner_equals_bincount_per_axis():
+    rng = np.random.default_rng(1)
+    n = 40
+    owner = rng.integers(0, n + 5, 3000)  # some beyond the particles: dropped, as bincount(...)[:n] drops them
+    w = rng.normal(size=(3000, 3)) * 10.0 ** rng.uniform(-8, 3, (3000, 1))
+    start = rng.normal(size=(n, 3))
+    expected = start.copy()
+    for a in range(3):
+        expected[:, a] += np.bincount(owner, weights=w[:, a], minlength=n)[:n]
+    got = start.copy()
+    add_by_owner(got, owner.astype(np.int64), w)
+    assert np.array_equal(got, expected)
+    wrong = start.copy()
+    add_by_owner(wrong, owner.astype(np.int64), w[:, ::-1].copy())  # axes swapped: must be seen
+    assert not np.array_equal(wrong, expected)
+
+
+def test_row_contraction_equals_scipys_diagonal_and_row_sums():
+    rng = np.random.default_rng(2)
+    n = 80
+    a = sp.random(n, n, density=0.1, random_state=rng, format="coo") + sp.diags(rng.uniform(1.0, 2.0, n))
+    a = sp.coo_matrix(a)
+    # duplicates (summed by scipy's diagonal() and kept apart in |A| @ ones) and a zero diagonal
+    rows = np.concatenate([a.row, [3, 3, 7]])
+    cols = np.concatenate([a.col, [3, 5, 7]])
+    vals = np.concatenate([a.data, [-0.25, 0.5, 0.0]])
+    m = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    m.data[m.indptr[11]:m.indptr[12]][m.indices[m.indptr[11]:m.indptr[12]] == 11] = 0.0
+    diag = np.abs(m.diagonal())
+    off = sp.csr_matrix((np.abs(m.data), m.indices, m.indptr), shape=m.shape) @ np.ones(n) - diag
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
+    got = row_contraction(m)
+    assert np.array_equal(got, expected)
+    assert np.isinf(got[11])
