@@ -59,6 +59,7 @@ import logging
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from cosim.component import StepFailed
 from solvers.thermal.linear_solvers import SparseSolver
@@ -85,6 +86,21 @@ def gershgorin_explicit_limit(capacity, k_mat) -> float:
     return float(limits.min())
 
 
+@njit(cache=True)
+def _diagonal_places(indptr, indices):
+    """The place of each row's diagonal entry in a CSR matrix with sorted indices (-1: none)."""
+    n = indptr.shape[0] - 1
+    out = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                out[i] = k
+                break
+            if indices[k] > i:
+                break
+    return out
+
+
 class KeptPattern:
     """A sparse matrix's pattern with every diagonal entry stored, kept for sums that change only its
     values: :math:`M \\pm \\mathrm{diag}(v)`, a scalar multiple, a sum with another kept pattern, filled
@@ -97,9 +113,18 @@ class KeptPattern:
     get an explicit zero one."""
 
     def __init__(self, base):
-        m = sp.csr_matrix(base, dtype=np.float64, copy=True)
+        source = sp.csr_matrix(base)
+        n = source.shape[0]
+        canonical = bool(source.has_canonical_format)
+        diagonal = _diagonal_places(source.indptr, source.indices) if canonical else None
+        if diagonal is not None and diagonal.min(initial=0) >= 0:  # canonical with every diagonal: as it is
+            self.shape, self.indices, self.indptr = source.shape, source.indices.copy(), source.indptr.copy()
+            self.values = np.array(source.data, dtype=np.float64)  #: the base's values in this pattern
+            self.diagonal = diagonal  #: the places of the diagonal entries, row by row
+            self._refillable, self._source, self._source_places = True, (source.shape, self.indptr, self.indices), None
+            return
+        m = sp.csr_matrix(source, dtype=np.float64, copy=True)
         m.sum_duplicates()
-        n = m.shape[0]
         rows = np.repeat(np.arange(n), np.diff(m.indptr))
         if np.count_nonzero(m.indices == rows) < n:  # the missing diagonal entries, as stored zeros
             ones = sp.csr_matrix((np.ones(len(m.indices)), m.indices, m.indptr), shape=m.shape)
@@ -109,14 +134,42 @@ class KeptPattern:
             values[np.searchsorted(p_rows * n + pattern.indices, rows * n + m.indices)] = m.data
             m, rows = sp.csr_matrix((values, pattern.indices, pattern.indptr), shape=m.shape), p_rows
         self.shape, self.indices, self.indptr = m.shape, m.indices, m.indptr
-        self.values = m.data  #: the base's values in this pattern
-        self.rows = rows
-        self.diagonal = np.flatnonzero(m.indices == rows)  #: the places of the diagonal entries, row by row
+        self.values = m.data
+        self.diagonal = np.flatnonzero(m.indices == rows)
+        # the places of the source's entries, for :meth:`refill` (a canonical source only: no duplicates)
+        self._refillable = canonical
+        self._source = (source.shape, source.indptr.copy(), source.indices.copy())
+        self._source_places = self.places_of(np.repeat(np.arange(n), np.diff(source.indptr)), source.indices)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The row of every entry."""
+        return np.repeat(np.arange(self.shape[0]), np.diff(self.indptr))
+
+    def places_of(self, rows, cols) -> np.ndarray:
+        """The places of the entries (rows, cols), all in this pattern."""
+        n = self.shape[1]
+        return np.searchsorted(self.rows * n + self.indices, np.asarray(rows, dtype=np.int64) * n + cols)
+
+    def refill(self, base) -> bool:
+        """Take the values of ``base`` if it has the pattern this was built from (as stored: the same
+        indptr and indices), as a new pattern of it would; False (nothing changed) otherwise."""
+        source = sp.csr_matrix(base)
+        shape, indptr, indices = self._source
+        if not (self._refillable and source.shape == shape and np.array_equal(source.indptr, indptr)
+                and np.array_equal(source.indices, indices)):
+            return False
+        if self._source_places is None:  # the pattern is the source's
+            self.values = np.array(source.data, dtype=np.float64)
+            return True
+        values = np.zeros(len(self.indices))
+        values[self._source_places] = source.data
+        self.values = values
+        return True
 
     def places_in(self, other: "KeptPattern") -> np.ndarray:
         """The places of this pattern's entries in ``other``'s, which holds them all."""
-        n = self.shape[1]
-        return np.searchsorted(other.rows * n + other.indices, self.rows * n + self.indices)
+        return other.places_of(self.rows, self.indices)
 
     def union(self, other: "KeptPattern") -> "KeptPattern":
         """The pattern of both (values zero)."""
@@ -187,7 +240,10 @@ class TimeScheme:
         self._inflow = None
         self._limit = None
         self._lhs_cache = {}
-        self._patterns = {}  # the kept patterns of this system's matrices (:meth:`_pattern`), made when first used
+        # the kept patterns of this system's matrices (:meth:`_pattern`), made when first used; those of
+        # the last systems are taken again while their matrices keep their patterns (a kept operator)
+        self._old_patterns = {**getattr(self, "_old_patterns", {}), **getattr(self, "_patterns", {})}
+        self._patterns = {}
         self._current = {"high": "k", "low": "low"}  # the pattern of each operator (and its values, below)
         self._values = {"high": None, "low": None}  # None: the pattern's base values
 
@@ -196,18 +252,22 @@ class TimeScheme:
         operator with advection ("low"), and of that operator as a sum of the two-point one and the
         advection ("low_sum", with the places of each part: ``plain_places``, ``advection_places``)."""
         if key not in self._patterns:
-            if key == "k":
-                pattern = KeptPattern(self._base_k)
-            elif key == "low":
-                pattern = KeptPattern(self._base_low[0])
-            elif key == "advection":
-                pattern = KeptPattern(self._base_limiter.advection[0])
+            old = self._old_patterns.get(key)
+            if key in ("k", "low", "advection"):
+                source = {"k": lambda: self._base_k, "low": lambda: self._base_low[0],
+                          "advection": lambda: self._base_limiter.advection[0]}[key]()
+                pattern = old if old is not None and old.refill(source) else KeptPattern(source)
             else:
-                plain = KeptPattern(self._base_limiter.parts.plain[0])
+                plain_source = self._base_limiter.parts.plain[0]
                 advection = self._pattern("advection")
-                pattern = plain.union(advection)
-                pattern.plain_values = plain.values
-                pattern.plain_places, pattern.advection_places = plain.places_in(pattern), advection.places_in(pattern)
+                if old is not None and old.advection is advection and old.plain.refill(plain_source):
+                    pattern = old
+                else:
+                    plain = KeptPattern(plain_source)
+                    pattern = plain.union(advection)
+                    pattern.plain, pattern.advection = plain, advection
+                    pattern.plain_places, pattern.advection_places = plain.places_in(pattern), advection.places_in(pattern)
+                pattern.plain_values = pattern.plain.values
             self._patterns[key] = pattern
         return self._patterns[key]
 
@@ -236,7 +296,8 @@ class TimeScheme:
                     a_values, s_adv = a.add_diagonal(d, sign=-1.0), self._base_limiter.advection[1]
                 else:  # no advection matrix: -diag(d)
                     if "advection" not in self._patterns:
-                        self._patterns["advection"] = KeptPattern(sp.csr_matrix((n, n)))
+                        zero, old = sp.csr_matrix((n, n)), self._old_patterns.get("advection")
+                        self._patterns["advection"] = old if old is not None and old.refill(zero) else KeptPattern(zero)
                     a = self._patterns["advection"]
                     a_values, s_adv = a.add_diagonal(d, sign=-1.0), np.zeros(n)
                 self.limiter = self._base_limiter.with_advection((a.matrix(a_values), s_adv))

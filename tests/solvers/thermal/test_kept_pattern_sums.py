@@ -100,3 +100,20 @@ def test_scheme_step_matrices_equal_scipys_sums():
         scheme.set_inflow(None)  # back to the operator as given
         assert _same(scheme._lhs("high", 1.0 / dt, 1.0), (sp.diags(cap * (1.0 / dt)) + k).tocsr())
         assert _same(scheme._lhs("low", 2.0 / dt, 1.0), (sp.diags(cap * (2.0 / dt)) + scheme._base_low[0]).tocsr())
+
+
+def test_patterns_taken_again_for_a_new_system_with_new_values():
+    """A second system on the same patterns with other values (a kept operator whose capacities and
+    values moved) reuses the kept patterns and still gives scipy's sums; a third with another pattern
+    builds new ones."""
+    n = 40
+    k, plain, adv = _random(n, 0.1, 11), _random(n, 0.1, 12), _random(n, 0.06, 13, holes=(5,))
+    scheme = TimeScheme("implicit")
+    d = np.random.default_rng(14).normal(size=n)
+    for factor, k_mat in ((1.0, k), (1.7, k), (1.0, _random(n, 0.2, 15))):
+        cap = np.linspace(1.0, 2.0, n) * factor
+        kk, pp, aa = k_mat * factor, plain * factor, adv * (2.0 - factor)
+        scheme.set_system(cap, kk, np.zeros(n), _Limiter(pp, np.ones(n), (aa, np.zeros(n))))
+        scheme.set_inflow(d)
+        assert _same(scheme._lhs("high", 10.0, 1.0), (sp.diags(cap * 10.0) + (kk - sp.diags(d))).tocsr())
+        assert _same(scheme._lhs("low", 10.0, 1.0), (sp.diags(cap * 10.0) + (pp + (aa - sp.diags(d)))).tocsr())
