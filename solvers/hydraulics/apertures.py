@@ -52,8 +52,9 @@ def contact_opening(centres, radii, pairs, reference_overlap):
 
     with u the current overlap of the spheres ``pairs`` (K, 2) at ``centres`` (P, 3) [m] and
     ``radii`` (P,) [m] (thermal expansion included), and :math:`u_0` the ``reference_overlap`` (K,)
-    [m] in which the contact law is stress-free (a bond keeps the overlap of its initial state, as
-    the DEM does). A contact pressed together (u > u0) has no opening.
+    [m] of the stress-free packing (a bond keeps the overlap of its initial state, as the DEM does;
+    a pair apart there has u0 < 0, its reference gap). A contact pressed together (u > u0) has no
+    opening; a pair apart opens by the growth of its gap only (:func:`reference_overlap`).
     """
     centres = np.asarray(centres, dtype=np.float64)
     radii = np.asarray(radii, dtype=np.float64)
@@ -64,14 +65,20 @@ def contact_opening(centres, radii, pairs, reference_overlap):
 
 
 def reference_overlap(centres, radii, pairs):
-    r"""Stress-free overlap :math:`u_0 = \max(0, r_a + r_b - |x_b - x_a|)` [m] of ``pairs`` in the
-    reference packing (the specimen as built: bonds are stress-free there; a pair not overlapping
-    there starts as a fresh contact, u0 = 0)."""
+    r"""Overlap :math:`u_0 = r_a + r_b - |x_b - x_a|` [m] of ``pairs`` in the reference packing
+    (the specimen as built), signed: a pair apart there has :math:`u_0 < 0`, minus its gap.
+
+    The intact network (the mesh's pores and h0, calibrated on that packing) already carries the
+    pore space of the reference, so a channel opens only by what the spheres have separated since:
+    a bond by its opening beyond the overlap in which it is stress-free, a pair apart by the growth
+    of its gap. A contact sheet also joins spheres that do not touch (solid cells of two spheres
+    sharing a face across a pore the mesh does not resolve; after a remesh, flat cells on the box
+    faces join spheres up to 6.6 mm apart): with its whole gap as the opening, its aperture was
+    that gap at rest (docs/paper_comparison.md §4)."""
     centres = np.asarray(centres, dtype=np.float64)
     radii = np.asarray(radii, dtype=np.float64)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    return np.maximum(0.0, radii[pairs[:, 0]] + radii[pairs[:, 1]]
-                      - np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1))
+    return radii[pairs[:, 0]] + radii[pairs[:, 1]] - np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
 
 
 def contact_aperture(residual_aperture: float, opening):
