@@ -1,0 +1,88 @@
+"""Contact-channel openings through moves and remeshes (solvers.hydraulics.apertures, vpn.channels).
+
+Expected values: a channel's aperture is h0 plus the normal opening of its pair beyond the
+reference packing, w = max(0, u0 - u) with u = ra + rb - |xb - xa| and u0 the signed overlap of
+the specimen as built (DESIGN.md §1; docs/paper_comparison.md §4): a bond opens by what it
+separated beyond its stress-free overlap, and a pair apart by the growth of its gap, never by the
+gap itself. For a motion given in closed form (a uniform stretch and a uniform shrink of the
+radii) each pair's opening is known from its two spheres alone, and bounded by that motion.
+"""
+
+import numpy as np
+import pytest
+
+from cosim.build import build_specimen
+from cosim.fields import FieldStore
+from cosim.mesh import build_mesh
+from cosim.scene import load_scene
+from solvers.hydraulics import create_vpn_implicit, parse_options
+from solvers.hydraulics.apertures import contact_opening, reference_overlap
+from solvers.hydraulics.vpn.channels import network_channels
+
+H0 = 5e-7
+STRETCH, SHRINK = 2e-4, 1e-4  # uniform strain of the centres, relative shrink of the radii
+
+
+def test_a_pair_apart_opens_by_the_growth_of_its_gap_only():
+    centres0 = np.array([[0.0, 0, 0], [1.5e-3, 0, 0], [4e-3, 0, 0]])
+    radii = np.array([1e-3, 1e-3, 1e-3])
+    pairs = np.array([[0, 1], [1, 2]])  # a bond overlapping by 0.5 mm; a pair 0.5 mm apart
+    u0 = reference_overlap(centres0, radii, pairs)
+    np.testing.assert_allclose(u0, [0.5e-3, -0.5e-3], rtol=1e-12)  # r_a + r_b - |x_b - x_a|
+    np.testing.assert_array_equal(contact_opening(centres0, radii, pairs, u0), [0.0, 0.0])  # at rest: closed
+    moved = centres0.copy()
+    moved[2, 0] += 2e-4  # the pair apart separates by 0.2 mm more
+    np.testing.assert_allclose(contact_opening(moved, radii, pairs, u0), [0.0, 2e-4], rtol=1e-9)
+    moved[1:, 0] += 1e-4  # the bond opens by 0.1 mm (the pair apart moves rigidly)
+    np.testing.assert_allclose(contact_opening(moved, radii, pairs, u0), [1e-4, 2e-4], rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def bar():
+    """The §4 bar (its contact sheets join spheres up to 0.6 mm apart at resolution 12) at rest
+    and remeshed after a uniform stretch and shrink."""
+    scene = load_scene("scenarios/thermal_contraction_bar.toml")
+    spec = build_specimen(scene)
+    mesh0 = build_mesh(spec, scene.mesh.resolution, seed=scene.specimen.seed)
+    centre = spec.box.mean(axis=0)
+    x1 = centre + (1.0 + STRETCH) * (spec.positions - centre)
+    r1 = (1.0 - SHRINK) * spec.radii
+    mesh1 = build_mesh(spec, scene.mesh.resolution, positions=x1, radii=r1, seed=1, epoch=1)
+    return spec, mesh0, mesh1
+
+
+def _gap(centres, radii, pairs):
+    return np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1) - radii[pairs[:, 0]] - radii[pairs[:, 1]]
+
+
+def test_at_rest_every_contact_channel_has_the_residual_aperture(bar):
+    spec, mesh0, _ = bar
+    pairs = mesh0.contact_channel_pair
+    apart = _gap(spec.positions, spec.radii, pairs) > 1e-4
+    assert apart.sum() > 10  # the sheets do join spheres that do not touch (else this checks nothing)
+    ch = network_channels(mesh0, parse_options({}), (spec.positions, spec.radii))
+    _, h = ch.split(ch.aperture)
+    # exact up to round-off of the overlap (1e-18 m on mm coordinates)
+    np.testing.assert_allclose(h, H0, rtol=0, atol=1e-15)
+
+
+def test_a_remesh_keeps_each_opening_the_pair_s_own_separation(bar):
+    spec, mesh0, mesh1 = bar
+    old = {tuple(p) for p in mesh0.contact_channel_pair}
+    pairs = mesh1.contact_channel_pair
+    assert sum(tuple(p) not in old for p in pairs) > 10  # the new mesh has contacts the old one had not
+    # the component as in a run: reference = the specimen, the network rebuilt on the new mesh
+    comp = create_vpn_implicit({"phases": "liquid", "liquid": {"backend": "linear", "fluid": "water"}})
+    comp._reference = (spec.positions, spec.radii)
+    comp.initialize(mesh0, FieldStore())
+    comp._bind(mesh1)
+    _, h = comp.channels.split(comp._h)
+    # each pair's opening from its two spheres: the growth of |xb - xa| - ra - rb since the packing
+    x1, r1 = mesh1.sphere_centres, mesh1.sphere_radii
+    growth = _gap(x1, r1, pairs) - _gap(spec.positions, spec.radii, pairs)
+    np.testing.assert_allclose(h, H0 + np.maximum(0.0, growth), rtol=1e-9, atol=1e-15)  # round-off of the gaps
+    # the motion bounds every opening: stretch of the centre distance plus the radii's shrink
+    d0 = np.linalg.norm(spec.positions[pairs[:, 1]] - spec.positions[pairs[:, 0]], axis=1)
+    bound = STRETCH * d0 + SHRINK * (spec.radii[pairs[:, 0]] + spec.radii[pairs[:, 1]])
+    assert np.all(h - H0 <= bound * (1 + 1e-9))  # 1e-9: round-off of the gaps
+    assert h.max() < 5e-6  # every aperture within 10 h0 here (the old whole-gap opening gave 0.6 mm)
