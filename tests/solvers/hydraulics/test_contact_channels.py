@@ -111,10 +111,10 @@ def test_opening_against_the_stress_free_reference():
     radii = np.array([1e-3, 1e-3, 1e-3])
     pairs = np.array([[0, 1], [1, 2]])
     u0 = reference_overlap(centres0, radii, pairs)
-    np.testing.assert_allclose(u0, [0.5e-3, 0.0], rtol=1e-12)  # overlapping bond; a pair apart: fresh, 0
+    np.testing.assert_allclose(u0, [0.5e-3, -0.5e-3], rtol=1e-12)  # overlapping bond; a pair apart: minus its gap
     moved = centres0.copy()
-    moved[1:, 0] += 2e-4  # the bond opens by 0.2 mm; the second pair keeps its surface gap of 0.5 mm
-    np.testing.assert_allclose(contact_opening(moved, radii, pairs, u0), [2e-4, 5e-4], rtol=1e-12)
+    moved[1:, 0] += 2e-4  # the bond opens by 0.2 mm; the second pair keeps its gap of 0.5 mm: no opening
+    np.testing.assert_allclose(contact_opening(moved, radii, pairs, u0), [2e-4, 0.0], rtol=1e-12, atol=1e-18)
     pressed = centres0.copy()
     pressed[1, 0] -= 1e-4  # pressed beyond the reference: no opening
     np.testing.assert_array_equal(contact_opening(pressed, radii, pairs, u0)[0], 0.0)
