@@ -16,7 +16,7 @@ __all__ = ["face_aperture", "gap_aperture", "contact_opening", "reference_overla
            "DEFAULT_CONTACT_APERTURE"]
 
 #: default residual aperture of an intact contact h0 [m]: the intact heat-bar specimen (porosity
-#: 0.10) has k = 106 m^-1 * h0^3, so 0.5 um gives k = 1.3e-17 m^2, the middle of the range measured
+#: 0.10) has k = 96 m^-1 * h0^3, so 0.5 um gives k = 1.2e-17 m^2, the middle of the range measured
 #: on concrete (1e-18 to 1e-16 m^2); docs/hydraulics_contacts.md gives the measurement
 DEFAULT_CONTACT_APERTURE = 5.0e-7
 
