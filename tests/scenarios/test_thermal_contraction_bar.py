@@ -1,6 +1,7 @@
 """The §4 thermal contraction scene, shrunk: a 8 x 8 x 16 mm bar of the same packing rule, 0.4 s.
 
-scenarios/thermal_contraction_bar.toml (ends cooled by the heat flux 9.30e4 W/m^2 each) with a
+scenarios/thermal_contraction_bar.toml in its heat-flux reading (ends cooled by 9.30e4 W/m^2 each,
+the DEM in thermal sub-increments: the scene's commented alternative, set here) with a
 shorter bar (about 150 spheres), a coarser mesh and 0.4 s of cooling: the mean cooling rate of a
 flux-cooled bar is 2 q / (rho c L) = 7.2 K/s on 16 mm, so its mean cooling passes the fixed-end
 crack drop T / (2 E_c beta) = 1.42 K at ~0.2 s. What is checked, from the physics:
@@ -11,8 +12,7 @@ crack drop T / (2 E_c beta) = 1.42 K at ~0.2 s. What is checked, from the physic
   conservatively) is conserved to 1e-10 relative;
 - the quasi-static DEM converged at every macro step (unbalanced-force ratio below the tolerance
   in every thermal sub-increment; loose spheres of the crack held, ``mechanics.rattler_contacts``).
-An energy balance of the whole run is not checked: the thermal component does not publish the heat
-that crosses its boundary faces (its total energy alone is not conserved).
+The energy balance of the shrunk scene, both readings, is tests/scenarios/test_thermal_contraction_balance.py.
 """
 
 from pathlib import Path
@@ -23,9 +23,13 @@ import pytest
 from scenarios.thermal_contraction_bar import end_layer_spheres, macro_crack, run_coupled
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
-# the other reading of the paper's Fig. 7 (the scene's commented alternative): ends held at 333.16 K
+# the scene's own reading: ends held at 333.16 K (the remesh test below runs it)
 HELD_ENDS = [f'thermal.boundary.{face}={{ kind = "temperature", value = 333.16 }}' for face in ("zmin", "zmax")]
-SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.4", "coupling.dt_max=0.02"]
+# the heat-flux reading of Fig. 7 (the scene's commented alternative; the shrunk bar runs it to 0.4 s)
+FLUX_ENDS = [*(f'thermal.boundary.{face}={{ kind = "flux", value = -9.30e4 }}' for face in ("zmin", "zmax")),
+             "mechanics.thermal_increment=1e-4"]
+SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.4", "coupling.dt_max=0.02",
+          *FLUX_ENDS]
 
 
 @pytest.fixture(scope="module")
