@@ -16,6 +16,9 @@ from solvers.thermal.properties import solid_cell_properties
 #: remesh: ~1e-292 of a sphere's volume, so its cells carry no heat capacity (a positive value, as
 #: solid_density_factor takes a zero reference for "no reference")
 _NO_CAPACITY = 1e-300
+#: [J/K] below this a sphere's capacity is the placeholder's (_NO_CAPACITY m^3 of reference volume, ~1e-294 J/K;
+#: a real sphere has ~1e-4 J/K)
+_PLACEHOLDER_CAPACITY = 1e-200
 
 
 class RemeshMixin:
@@ -103,15 +106,22 @@ class RemeshMixin:
         part = mesh.cell_particle[solid]
         present = np.bincount(part, minlength=n)[:n] > 0
         kept = np.bincount(part, weights=capacity[solid] * u[solid], minlength=n)[:n]
+        new_capacity = np.bincount(part, weights=capacity[solid], minlength=n)[:n]
+        # a sphere that had no capacity and gained none but the placeholder (_NO_CAPACITY) holds no heat
+        # to speak of: it keeps the overlap temperatures, which the DEM reads as its temperature (without
+        # this it took 0 K whenever another sphere lost its cells in the same remesh, and shrank by beta T)
+        placeholder = present & ~(sphere_capacity > 0) & (new_capacity < _PLACEHOLDER_CAPACITY)
         # a sphere that had no capacity (gaining cells, it keeps none: _NO_CAPACITY) keeps the overlap temperatures
         target = np.where(present, np.where(sphere_capacity > 0, sphere_heat, kept), 0.0)
         lost = float(sphere_heat[~present].sum())
         if lost != 0.0:  # handed on as the capacity was: to the spheres in proportion to what they gained
-            gained = np.maximum(np.bincount(part, weights=capacity[solid], minlength=n)[:n] - sphere_capacity, 0.0)
-            gained = np.where(present, gained, 0.0)
+            gained = np.maximum(new_capacity - sphere_capacity, 0.0)
+            takers = present & ~placeholder
+            gained = np.where(takers, gained, 0.0)
             # (a sphere that had no capacity holds only what it is handed: its "kept" heat is at the gained capacity)
             target = np.where(sphere_capacity > 0, target, 0.0)
-            target += lost * gained / gained.sum() if gained.sum() > 0 else lost * present / max(present.sum(), 1)
+            target += lost * gained / gained.sum() if gained.sum() > 0 else lost * takers / max(takers.sum(), 1)
+            target = np.where(placeholder, kept, target)
         u[solid] = fit_group_heat(u[solid], capacity[solid], part, target)
         self._remesh_fluid_heat = float(fluid_heat)  # fitted when the network's remapped state comes
         return u

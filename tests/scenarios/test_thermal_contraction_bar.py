@@ -132,3 +132,32 @@ def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
     assert moved.max() < 0.01, np.sort(moved)[-5:]
     slack = 1e-9 * t_old.max()  # round-off of the fits
     assert t_new.min() >= t_old.min() - slack and t_new.max() <= t_old.max() + slack, (t_new.min(), t_new.max())
+
+
+def test_repeated_remeshes_keep_every_sphere_temperature_in_range():
+    """The same 2 ms held-ends bar remeshed three times (each remesh another mesh of the same packing):
+    small cut spheres have cells in one mesh and none in the next, so in one remesh some sphere loses
+    all its cells while another that had none gains some. The gaining sphere holds only the placeholder
+    capacity (solvers/thermal/remesh.py ``_NO_CAPACITY``); its temperature, which the DEM turns into its
+    radius, must be its cells' overlap temperature, not 0 K (measured before the fix: 0 K at the second
+    remesh, a sphere that would shrink by beta T = 31%)."""
+    from cosim.run import build
+    from cosim.scene import load_scene
+
+    scene = load_scene(SCENE, [*SHRUNK[:2], *HELD_ENDS, "time.end=0.002"])
+    _, c = build(scene)
+    c.initialize()
+    c.run(0.002)
+    th = next(x for x in c.components if x.name == "thermal")
+    th._refresh()
+    t_old = th.cell_temperature()
+    slack = 1e-9 * t_old.max()  # round-off of the fits
+    for _ in range(3):
+        c._remesh(c.time)
+        th.receive(c.fields)  # the network's remapped state (published by the remesh)
+        th._refresh()
+        th.publish(c.fields)
+        t_cell, t_sphere = th.cell_temperature(), np.asarray(c.fields["particle.temperature"])
+        # a remesh moves no material: every cell and sphere within the range before the remeshes
+        assert t_cell.min() >= t_old.min() - slack and t_cell.max() <= t_old.max() + slack, (t_cell.min(), t_cell.max())
+        assert t_sphere.min() >= t_old.min() - slack and t_sphere.max() <= t_old.max() + slack, t_sphere.min()
