@@ -273,7 +273,9 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
     Returns per mode the broken bonds (tension, shear), the assembly's zz stress [Pa], the positions,
     sphere temperatures and pore pressures, and the differences: positions (largest and RMS [m], and
     the largest displacement of the dynamic run), bonds in a different state, sphere temperatures
-    [K] and pore pressures [Pa] (largest; NaN if the two runs ended on different meshes).
+    [K] and pore pressures [Pa] (largest and pore-volume RMS; if the two runs ended on different
+    meshes, the quasi-static pressures as the overlap-volume mean on the dynamic run's pores,
+    :meth:`cosim.mesh.remap.Remap.vp_intensive`).
     """
     import time
 
@@ -286,7 +288,8 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
         out[mode] = dict(broken=mech.broken_bond_counts(), stress=float(mech.stress()[2, 2]),
                          positions=mech.positions.copy(), initial=mech._x0.copy(), wall=time.perf_counter() - start,
                          bond_state=mech.bond_state, temperature=np.array(c.fields["particle.temperature"]),
-                         pressure=np.array(hyd.pressure), remeshes=sum(bool(r.remeshed) for r in c.records))
+                         pressure=np.array(hyd.pressure), remeshes=sum(bool(r.remeshed) for r in c.records),
+                         mesh=c.mesh)
     q, d = out["quasi_static"], out["dynamic"]
     diff = np.linalg.norm(q["positions"] - d["positions"], axis=1)
     moved = np.linalg.norm(d["positions"] - d["initial"], axis=1)
@@ -295,8 +298,14 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
     out["dynamic_displacement_max"] = float(moved.max())
     out["bonds_differing"] = int(np.count_nonzero(q["bond_state"] != d["bond_state"]))
     out["temperature_max"] = float(np.max(np.abs(q["temperature"] - d["temperature"])))
-    same_pores = q["pressure"].shape == d["pressure"].shape  # (not after different remeshes)
-    out["pressure_max"] = float(np.max(np.abs(q["pressure"] - d["pressure"]))) if same_pores else float("nan")
+    pressure_q = q["pressure"]
+    if q["remeshes"] or d["remeshes"]:  # not the same pores (without a remesh both keep the initial mesh's)
+        from cosim.mesh.remap import Remap
+
+        pressure_q = Remap(q["mesh"], d["mesh"]).vp_intensive(pressure_q)
+    dp = pressure_q - d["pressure"]
+    out["pressure_max"] = float(np.max(np.abs(dp)))
+    out["pressure_rms"] = float(np.sqrt(np.average(dp**2, weights=d["mesh"].volumes[d["mesh"].fluid_cells])))
     return out
 
 
@@ -318,7 +327,8 @@ def main(argv=None) -> None:
           f"(largest dynamic displacement {r['dynamic_displacement_max'] * 1e6:.3g} um); "
           f"bonds in a different state: {r['bonds_differing']}")
     print(f"sphere temperatures: largest difference {r['temperature_max']:.3g} K; pore pressures: largest difference "
-          f"{r['pressure_max']:.3g} Pa; remeshes {r['quasi_static']['remeshes']} / {r['dynamic']['remeshes']}")
+          f"{r['pressure_max']:.3g} Pa, RMS {r['pressure_rms']:.3g} Pa; remeshes {r['quasi_static']['remeshes']} / "
+          f"{r['dynamic']['remeshes']}")
 
 
 if __name__ == "__main__":
