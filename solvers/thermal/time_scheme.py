@@ -59,9 +59,9 @@ import logging
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
 
 from cosim.component import StepFailed
+from solvers.thermal.kept_pattern import KeptPattern
 from solvers.thermal.linear_solvers import SparseSolver
 
 log = logging.getLogger(__name__)
@@ -84,120 +84,6 @@ def gershgorin_explicit_limit(capacity, k_mat) -> float:
     with np.errstate(divide="ignore"):
         limits = np.where(row > 0, 2.0 * capacity / np.where(row > 0, row, 1.0), np.inf)
     return float(limits.min())
-
-
-@njit(cache=True)
-def _diagonal_places(indptr, indices):
-    """The place of each row's diagonal entry in a CSR matrix with sorted indices (-1: none)."""
-    n = indptr.shape[0] - 1
-    out = np.full(n, -1, dtype=np.int64)
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                out[i] = k
-                break
-            if indices[k] > i:
-                break
-    return out
-
-
-class KeptPattern:
-    """A sparse matrix's pattern with every diagonal entry stored, kept for sums that change only its
-    values: :math:`M \\pm \\mathrm{diag}(v)`, a scalar multiple, a sum with another kept pattern, filled
-    into fixed places instead of scipy's sum (which merges and sorts the two patterns, each time).
-
-    The same arithmetic as scipy's sparse sums: every entry of a sum of two matrices is one addition
-    of its two values (a stored value plus 0 is that value), so the values are equal bit for bit; and
-    the same pattern: scipy drops the entries that are exactly zero, and so does :meth:`matrix`.
-    ``base`` is taken canonical (duplicates summed, indices sorted); the rows without a diagonal entry
-    get an explicit zero one."""
-
-    def __init__(self, base):
-        source = sp.csr_matrix(base)
-        n = source.shape[0]
-        canonical = bool(source.has_canonical_format)
-        diagonal = _diagonal_places(source.indptr, source.indices) if canonical else None
-        if diagonal is not None and diagonal.min(initial=0) >= 0:  # canonical with every diagonal: as it is
-            self.shape, self.indices, self.indptr = source.shape, source.indices.copy(), source.indptr.copy()
-            self.values = np.array(source.data, dtype=np.float64)  #: the base's values in this pattern
-            self.diagonal = diagonal  #: the places of the diagonal entries, row by row
-            self._refillable, self._source, self._source_places = True, (source.shape, self.indptr, self.indices), None
-            return
-        m = sp.csr_matrix(source, dtype=np.float64, copy=True)
-        m.sum_duplicates()
-        rows = np.repeat(np.arange(n), np.diff(m.indptr))
-        if np.count_nonzero(m.indices == rows) < n:  # the missing diagonal entries, as stored zeros
-            ones = sp.csr_matrix((np.ones(len(m.indices)), m.indices, m.indptr), shape=m.shape)
-            pattern = (ones + sp.identity(n, format="csr")).tocsr()
-            p_rows = np.repeat(np.arange(n), np.diff(pattern.indptr))
-            values = np.zeros(len(pattern.indices))
-            values[np.searchsorted(p_rows * n + pattern.indices, rows * n + m.indices)] = m.data
-            m, rows = sp.csr_matrix((values, pattern.indices, pattern.indptr), shape=m.shape), p_rows
-        self.shape, self.indices, self.indptr = m.shape, m.indices, m.indptr
-        self.values = m.data
-        self.diagonal = np.flatnonzero(m.indices == rows)
-        # the places of the source's entries, for :meth:`refill` (a canonical source only: no duplicates)
-        self._refillable = canonical
-        self._source = (source.shape, source.indptr.copy(), source.indices.copy())
-        self._source_places = self.places_of(np.repeat(np.arange(n), np.diff(source.indptr)), source.indices)
-
-    @property
-    def rows(self) -> np.ndarray:
-        """The row of every entry."""
-        return np.repeat(np.arange(self.shape[0]), np.diff(self.indptr))
-
-    def places_of(self, rows, cols) -> np.ndarray:
-        """The places of the entries (rows, cols), all in this pattern."""
-        n = self.shape[1]
-        return np.searchsorted(self.rows * n + self.indices, np.asarray(rows, dtype=np.int64) * n + cols)
-
-    def refill(self, base) -> bool:
-        """Take the values of ``base`` if it has the pattern this was built from (as stored: the same
-        indptr and indices), as a new pattern of it would; False (nothing changed) otherwise."""
-        source = sp.csr_matrix(base)
-        shape, indptr, indices = self._source
-        if not (self._refillable and source.shape == shape and np.array_equal(source.indptr, indptr)
-                and np.array_equal(source.indices, indices)):
-            return False
-        if self._source_places is None:  # the pattern is the source's
-            self.values = np.array(source.data, dtype=np.float64)
-            return True
-        values = np.zeros(len(self.indices))
-        values[self._source_places] = source.data
-        self.values = values
-        return True
-
-    def places_in(self, other: "KeptPattern") -> np.ndarray:
-        """The places of this pattern's entries in ``other``'s, which holds them all."""
-        return other.places_of(self.rows, self.indices)
-
-    def union(self, other: "KeptPattern") -> "KeptPattern":
-        """The pattern of both (values zero)."""
-        ones = lambda k: sp.csr_matrix((np.ones(len(k.indices)), k.indices, k.indptr), shape=k.shape)  # noqa: E731
-        union = KeptPattern(ones(self) + ones(other))
-        union.values = np.zeros(len(union.indices))
-        return union
-
-    def add_diagonal(self, diagonal, values=None, scale: float = 1.0, sign: float = 1.0) -> np.ndarray:
-        """The values of :math:`\\mathrm{diag}(v) + s M` (``sign`` -1: :math:`s M - \\mathrm{diag}(v)`)
-        for M this pattern's ``values`` (default the base's) and v ``diagonal``."""
-        values = self.values if values is None else values
-        data = values * scale if scale != 1.0 else values.copy()
-        if sign > 0:
-            data[self.diagonal] = diagonal + data[self.diagonal]
-        else:
-            data[self.diagonal] = data[self.diagonal] - diagonal
-        return data
-
-    def matrix(self, data) -> sp.csr_matrix:
-        """The CSR matrix of ``data`` in this pattern (its exact zeros dropped, as scipy's sums drop them)."""
-        if data.all():
-            out = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
-            out.has_sorted_indices = True
-            return out
-        out = sp.csr_matrix((data.copy(), self.indices.copy(), self.indptr.copy()), shape=self.shape)
-        out.eliminate_zeros()
-        return out
 
 
 class TimeScheme:

@@ -1,11 +1,12 @@
-"""The step matrices filled into kept patterns (:class:`solvers.thermal.time_scheme.KeptPattern`) against
+"""The step matrices filled into kept patterns (:class:`solvers.thermal.kept_pattern.KeptPattern`) against
 scipy's sparse sums they replace: the same values bit for bit and the same pattern (scipy drops exact
 zeros), including rows without a stored diagonal and entries that cancel exactly."""
 
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.thermal.time_scheme import KeptPattern, TimeScheme
+from solvers.thermal.kept_pattern import KeptPattern
+from solvers.thermal.time_scheme import TimeScheme
 
 
 def _random(n, density, seed, holes=()):
