@@ -98,13 +98,9 @@ def test_the_dem_converged_at_every_step(cracked):
     assert np.all(iterations > 0)  # every step relaxed (a sub-increment that missed the tolerance raises StepFailed)
 
 
-def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
-    """The shrunk bar with its ends held at 333.16 K (the scene's other reading) cooled 2 ms (steep
-    profiles at the held ends), then remeshed: each sphere keeps its
-    heat and capacity, so its mean temperature; once the network's remapped pore state has come, the
-    total energy is the old one and every cell is within the old range. (A global correction of the
-    remesh's 0.1% interim capacity mismatch over the cells with headroom raised the coldest sphere of
-    the 50 mm bar by 16 K at one remesh and made the dynamic DEM explode.)"""
+def held_bar_cooled_2ms():
+    """The shrunk bar with its ends held at 333.16 K (the scene's reading) cooled 2 ms: the coupler,
+    its thermal component and the cell temperatures then."""
     from cosim.run import build
     from cosim.scene import load_scene
 
@@ -114,7 +110,17 @@ def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
     c.run(0.002)
     th = next(x for x in c.components if x.name == "thermal")
     th._refresh()
-    t_old = th.cell_temperature()
+    return c, th, th.cell_temperature()
+
+
+def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
+    """The shrunk bar with its ends held at 333.16 K (the scene's reading) cooled 2 ms (steep
+    profiles at the held ends), then remeshed: each sphere keeps its
+    heat and capacity, so its mean temperature; once the network's remapped pore state has come, the
+    total energy is the old one and every cell is within the old range. (A global correction of the
+    remesh's 0.1% interim capacity mismatch over the cells with headroom raised the coldest sphere of
+    the 50 mm bar by 16 K at one remesh and made the dynamic DEM explode.)"""
+    c, th, t_old = held_bar_cooled_2ms()
     n = c.fields.size("particle")
     sphere_old = c.mesh.cell_to_particle_mean(t_old, n)
     energy = th.energy()
@@ -141,16 +147,7 @@ def test_repeated_remeshes_keep_every_sphere_temperature_in_range():
     capacity (solvers/thermal/remesh.py ``_NO_CAPACITY``); its temperature, which the DEM turns into its
     radius, must be its cells' overlap temperature, not 0 K (measured before the fix: 0 K at the second
     remesh, a sphere that would shrink by beta T = 31%)."""
-    from cosim.run import build
-    from cosim.scene import load_scene
-
-    scene = load_scene(SCENE, [*SHRUNK[:2], *HELD_ENDS, "time.end=0.002"])
-    _, c = build(scene)
-    c.initialize()
-    c.run(0.002)
-    th = next(x for x in c.components if x.name == "thermal")
-    th._refresh()
-    t_old = th.cell_temperature()
+    c, th, t_old = held_bar_cooled_2ms()
     slack = 1e-9 * t_old.max()  # round-off of the fits
     for _ in range(3):
         c._remesh(c.time)
