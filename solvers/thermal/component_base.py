@@ -157,7 +157,8 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
     def _rebuild(self) -> None:
         self.lam, self.rho_c, self.cp = self._cell_properties()
         capacity, k_mat, source, limiter = self._assemble()
-        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points())
+        # the unknowns' points only if a factorisation needs them (a step split-solved or refined does not)
+        self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points)
         self._unknown_capacity = self._capacity_of_unknowns()
         self._dirty = False
 

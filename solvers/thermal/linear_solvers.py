@@ -225,8 +225,17 @@ class SparseSolver:
         return n <= DIRECT_LIMIT if self.mode == "auto" else self.mode == "direct"
 
     def set_points(self, points) -> None:
-        """The unknowns' coordinates (N, 3) [m] for the LU's ordering (factors are kept: same unknowns)."""
-        self.points = None if points is None else np.asarray(points, dtype=np.float64)
+        """The unknowns' coordinates (N, 3) [m] for the LU's ordering (factors are kept: same unknowns), or
+        a callable returning them (or None), called when a factorisation first needs them: a step solved
+        without one (the split solve, a refinement with kept factors) never computes them."""
+        self.points = points if callable(points) else None if points is None else np.asarray(points, dtype=np.float64)
+
+    def _ordering_points(self):
+        """The points of :meth:`set_points` (evaluated and kept if given as a callable)."""
+        if callable(self.points):
+            points = self.points()
+            self.points = None if points is None else np.asarray(points, dtype=np.float64)
+        return self.points
 
     def _amg(self, a_mat):
         import pyamg
@@ -237,14 +246,15 @@ class SparseSolver:
     def _factorise(self, a_mat, single=None):
         single = self.single_precision if single is None else single
         if self._lu_matrix is not a_mat:
-            if self.points is not None and len(self.points) == a_mat.shape[0]:
+            points = self._ordering_points()
+            if points is not None and len(points) == a_mat.shape[0]:
                 try:
-                    self._lu = (SingleLU if single else OrderedLU)(a_mat, self.points)
+                    self._lu = (SingleLU if single else OrderedLU)(a_mat, points)
                 except RuntimeError:  # singular in float32 (a pivot lost to its rounding): float64 from here on
                     if not single:
                         raise
                     self._double_from_now()
-                    self._lu = OrderedLU(a_mat, self.points)
+                    self._lu = OrderedLU(a_mat, points)
             else:
                 self._lu = spla.splu(sp.csc_matrix(a_mat))
             self._lu_matrix = a_mat

@@ -110,7 +110,8 @@ class TimeScheme:
     def set_system(self, capacity, k_mat, source, limiter=None, explicit=None, points=None) -> None:
         """``explicit(u) -> (source (M,), face_flux (F,))``: a deferred correction evaluated at the
         step's start (TVD advection), added to the source of the high-order step. ``points`` (N, 3):
-        the unknowns' coordinates, for the ordering of sparse LU factors. The solvers keep their
+        the unknowns' coordinates, for the ordering of sparse LU factors (or a callable giving them, called
+        when a factorisation first needs them). The solvers keep their
         factors, and reuse them for the new matrices while these stay close (see
         :mod:`solvers.thermal.linear_solvers`). A new system has no capacity inflow (:meth:`set_inflow`)."""
         self.solver.set_points(points)
