@@ -33,7 +33,7 @@ import scipy.sparse.linalg as spla
 
 from cosim.component import StepFailed
 from solvers.thermal.ordering import OrderedLU, nested_dissection
-from solvers.thermal.split_solve import row_contraction, split_solve  # noqa: F401 (row_contraction: re-exported)
+from solvers.thermal.split_solve import StiffBlock, row_contraction, split_solve  # noqa: F401 (row_contraction: re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -168,6 +168,8 @@ class SparseSolver:
         #: at most this relaxed by Jacobi (0: never; the LU or AMG path alone, as the callers had it)
         self.jacobi_below = 0.0
         self.split_solves = 0  #: solves done by the split iteration
+        self._split_block = None  #: the last split solve's stiff rows and block LU (kept for the next one)
+        self.block_factorizations = 0  #: LUs of stiff blocks made by the split solves
         #: LU factors in single precision (:class:`SingleLU`, with the unknowns' points), every solve refined
         #: to :data:`REFINE_RTOL` in float64; a matrix whose single factors do not refine is factorised in
         #: float64, and the solver stays there (False: float64 factors, as before)
@@ -185,19 +187,21 @@ class SparseSolver:
             m = sp.csr_matrix(m)
             return {"data": m.data.copy(), "indices": m.indices.copy(), "indptr": m.indptr.copy(), "n": m.shape[0]}
 
+        block = self._split_block
         return {"lu": data(self._lu_matrix), "amg": data(self._amg_matrix),
-                "amg_iterations": -1 if self._amg_iterations is None else int(self._amg_iterations)}
+                "amg_iterations": -1 if self._amg_iterations is None else int(self._amg_iterations),
+                "split": None if block is None else {"n": block.n, "rows": block.rows.copy(), "block": data(block.matrix)}}
 
     def snapshot(self):
         """The kept factors and their reference matrices (objects, not copies: they are never changed
         in place), for :meth:`rewind` after a refused step."""
         return (self._lu, self._lu_matrix, self._pending_lu, self._amg_matrix, self._preconditioner,
-                self._amg_iterations, self._pending_amg)
+                self._amg_iterations, self._pending_amg, self._split_block)
 
     def rewind(self, kept) -> None:
         """Back to the factors of :meth:`snapshot` (the counters keep counting)."""
         (self._lu, self._lu_matrix, self._pending_lu, self._amg_matrix, self._preconditioner,
-         self._amg_iterations, self._pending_amg) = kept
+         self._amg_iterations, self._pending_amg, self._split_block) = kept
 
     def restore_reference(self, state) -> None:
         """Rebuild the factors of :meth:`reference_state`'s matrices (kept if they are already these)."""
@@ -220,6 +224,12 @@ class SparseSolver:
             self._amg_matrix = self._preconditioner = None
             self._pending_amg = matrix(state["amg"])
         self._amg_iterations = None if int(state["amg_iterations"]) < 0 else int(state["amg_iterations"])
+        split, block = state.get("split"), self._split_block
+        if split is None:
+            self._split_block = None
+        elif block is None or block.n != split["n"] or not np.array_equal(block.rows, split["rows"]) \
+                or not same(block.matrix, split["block"]):
+            self._split_block = StiffBlock(split["n"], np.array(split["rows"]), sp.csc_matrix(matrix(split["block"])))
 
     def direct(self, n: int) -> bool:
         return n <= DIRECT_LIMIT if self.mode == "auto" else self.mode == "direct"
@@ -328,7 +338,10 @@ class SparseSolver:
         the LU or AMG path solves)."""
         if not self.jacobi_below > 0:
             return None
-        x, iterations = split_solve(a_mat, b, x0, self.jacobi_below, REFINE_RTOL)
+        kept = self._split_block
+        x, iterations, self._split_block = split_solve(a_mat, b, x0, self.jacobi_below, REFINE_RTOL, kept)
+        if self._split_block is not None and self._split_block is not kept:
+            self.block_factorizations += 1
         self.iterations += iterations
         if x is not None:
             self.split_solves += 1

@@ -60,16 +60,62 @@ def _diagonal_and_contraction(a):
         return diagonal, np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
 
 
-def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float):
-    """``(x, iterations)``: x from ``x0`` with :math:`|b - A x| \\le` ``rtol`` :math:`|b|`, or None.
+@njit(cache=True)
+def _rows_product(indptr, indices, data, rows, z):
+    """``(A z)[rows]`` of a CSR matrix, each row summed in the order of its entries from 0 (the
+    arithmetic of scipy's product of the row slice ``A[rows] @ z``, without forming the slice)."""
+    out = np.zeros(rows.shape[0])
+    for m in range(rows.shape[0]):
+        i = rows[m]
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * z[indices[k]]
+        out[m] = acc
+    return out
+
+
+#: a kept block LU whose iteration took more than this many iterations is dropped (the next solve factorises
+#: its own block: one ``splu`` of the block costs about as much as ten products with the whole matrix)
+KEPT_BLOCK_MAX_ITERATIONS = 6
+
+
+class StiffBlock:
+    """The stiff rows S of a split solve and the LU of their block :math:`A_{SS}` (``matrix``, CSC), kept
+    for the next systems of the same size while their stiff rows are the same: a later matrix's block,
+    changed by a move or new capacities, is then solved by the block Gauss-Seidel iteration with the
+    older LU (converging while the block changed little; the residual decides, as ever)."""
+
+    def __init__(self, n: int, rows, matrix):
+        self.n, self.rows, self.matrix = int(n), rows, matrix
+        self.lu = spla.splu(matrix)  # RuntimeError when singular
+
+    @classmethod
+    def of(cls, a, rows):
+        """The block of the CSR matrix ``a`` on ``rows``, or None when it is singular."""
+        try:
+            return cls(a.shape[0], rows, sp.csc_matrix(a[rows][:, rows]))
+        except RuntimeError:  # a singular block: the caller's other path decides
+            return None
+
+    def fits(self, n: int, rows) -> bool:
+        return self.n == n and np.array_equal(self.rows, rows)
+
+
+def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock | None = None):
+    """``(x, iterations, block)``: x from ``x0`` with :math:`|b - A x| \\le` ``rtol`` :math:`|b|`, or None;
+    ``block`` the :class:`StiffBlock` to keep for the next solve (``kept``: the last one, used when its
+    stiff rows are this matrix's; its LU is of an older matrix's block).
 
     The rows J whose :func:`row_contraction` is at most ``jacobi_below`` are relaxed by Jacobi, the
     others S solved exactly with the LU of their block (block Gauss-Seidel, J first):
     :math:`z_J = r_J / A_{ii}`, :math:`z_S = A_{SS}^{-1}(r_S - A_{SJ} z_J)`, :math:`x \\leftarrow x + z`,
     :math:`r = b - A x`. The error of the J rows shrinks by their bound (<= ``jacobi_below``) per
     iteration and that of S follows them (:math:`e_S = -A_{SS}^{-1} A_{SJ} e_J`, a weighted mean of
-    neighbours' errors for a diagonally dominant A), so two to four iterations reach 1e-13. x is None
-    when S holds more than :data:`SPLIT_MAX_SHARE` of the rows or its block is singular, after
+    neighbours' errors for a diagonally dominant A), so two to four iterations reach 1e-13. With a
+    kept LU of an older block :math:`\\tilde A_{SS}` the S rows' error also shrinks by
+    :math:`\\|I - \\tilde A_{SS}^{-1} A_{SS}\\|` (the block's relative change, ~1e-5 over a DEM step);
+    when that iteration fails, the solve is repeated with the block's own LU. x is None when S holds
+    more than :data:`SPLIT_MAX_SHARE` of the rows or its block is singular, after
     :data:`JACOBI_MAX_ITERATIONS`, or when an iteration does not halve the residual.
     """
     a = sp.csr_matrix(a_mat)
@@ -78,20 +124,31 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float):
     stiff = contraction > jacobi_below
     n_s = int(np.count_nonzero(stiff))
     if n_s > SPLIT_MAX_SHARE * n:
-        return None, 0
+        return None, 0, kept
     s_idx = np.flatnonzero(stiff)
     inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, diagonal))  # Jacobi on J, none on S
-    block_lu = a_s = None
-    if n_s:
-        a_s = a[s_idx]  # the S rows (a row slice); A_SJ z_J is a_s @ z, z zero on S
-        try:
-            block_lu = spla.splu(sp.csc_matrix(a_s[:, s_idx]))
-        except RuntimeError:  # a singular block: the caller's other path decides
-            return None, 0
+    block = kept if kept is not None and kept.fits(n, s_idx) else None
+    total = 0
+    for fresh in ((False, True) if block is not None else (True,)):
+        if fresh and n_s:
+            block = StiffBlock.of(a, s_idx)
+            if block is None:
+                return None, total, None
+        x, count = _iterate(a, b, x0, inv_diag, block if n_s else None, rtol)
+        total += count
+        if x is not None:
+            return x, total, block if fresh or count <= KEPT_BLOCK_MAX_ITERATIONS else None
+    return None, total, block
+
+
+def _iterate(a, b, x0, inv_diag, block, rtol):
+    """``(x, iterations)`` of :func:`split_solve`'s iteration (``block``: the stiff rows and an LU of
+    their block, None: no stiff rows), x None when it does not converge."""
     x = np.array(x0, dtype=np.float64)
     norm_b = float(np.linalg.norm(b)) or 1.0
     r = b - a @ x
     norm_r, last = float(np.linalg.norm(r)), np.inf
+    data = np.asarray(a.data, dtype=np.float64)
     for count in range(JACOBI_MAX_ITERATIONS + 1):
         if norm_r <= rtol * norm_b:
             return x, count
@@ -99,8 +156,9 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float):
             break
         last = norm_r
         z = inv_diag * r  # the J rows' Jacobi update, zero on S
-        if n_s:
-            z[s_idx] = block_lu.solve(r[s_idx] - a_s @ z)
+        if block is not None:  # A_SJ z_J is (A z)_S, z zero on S
+            rows = block.rows
+            z[rows] = block.lu.solve(r[rows] - _rows_product(a.indptr, a.indices, data, rows, z))
         x += z
         r = b - a @ x
         norm_r = float(np.linalg.norm(r))
