@@ -149,7 +149,7 @@ class FiniteVolumeHeat(ThermalComponentBase):
                 mesh, fluxes.get("channel.mass_flux"), self.cp, fluxes.get("contact_channel.mass_flux"),
                 fluxes.get("boundary.mass_flux"), held, pattern,
             )
-            k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
+            k_mat, source = (k_mat, advection[0]), source + advection[1]  # K as the pair (summed by the time scheme)
         if limiter is not None:
             limiter = limiter.with_advection(advection)
         self._explicit = None

@@ -27,6 +27,30 @@ def _diagonal_places(indptr, indices):
     return out
 
 
+@njit(cache=True)
+def _without_zeros(indptr, indices, data):
+    """``(indptr, indices, data)`` of the CSR matrix without its entries that are exactly zero (the
+    arrays scipy's ``eliminate_zeros`` leaves, made in one pass into new arrays)."""
+    n = indptr.shape[0] - 1
+    kept = 0
+    for k in range(data.shape[0]):
+        if data[k] != 0.0:
+            kept += 1
+    out_ptr = np.empty(n + 1, dtype=indptr.dtype)
+    out_ind = np.empty(kept, dtype=indices.dtype)
+    out_data = np.empty(kept)
+    m = 0
+    out_ptr[0] = 0
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if data[k] != 0.0:
+                out_ind[m] = indices[k]
+                out_data[m] = data[k]
+                m += 1
+        out_ptr[i + 1] = m
+    return out_ptr, out_ind, out_data
+
+
 class KeptPattern:
     """A sparse matrix's pattern with every diagonal entry stored, kept for sums that change only its
     values: :math:`M \\pm \\mathrm{diag}(v)`, a scalar multiple, a sum with another kept pattern, filled
@@ -121,6 +145,7 @@ class KeptPattern:
             out = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
             out.has_sorted_indices = True
             return out
-        out = sp.csr_matrix((data.copy(), self.indices.copy(), self.indptr.copy()), shape=self.shape)
-        out.eliminate_zeros()
+        indptr, indices, values = _without_zeros(self.indptr, self.indices, np.asarray(data, dtype=np.float64))
+        out = sp.csr_matrix((values, indices, indptr), shape=self.shape)
+        out.has_sorted_indices = True
         return out

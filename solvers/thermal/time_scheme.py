@@ -98,7 +98,8 @@ class TimeScheme:
         self.solver = SparseSolver(linear_solver, component)
         self.low_solver = SparseSolver(linear_solver, component)
         self.component = component
-        self.capacity = self.k_mat = self.source = self.limiter = None
+        self.capacity = self.source = self.limiter = None
+        self._k_mat = self._base_k_value = self._base_low_value = self._low_value = self._k_sum = None
         self._limit = None
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
         #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] whose face fluxes (``corrected``:
@@ -113,17 +114,26 @@ class TimeScheme:
         the unknowns' coordinates, for the ordering of sparse LU factors (or a callable giving them, called
         when a factorisation first needs them). The solvers keep their
         factors, and reuse them for the new matrices while these stay close (see
-        :mod:`solvers.thermal.linear_solvers`). A new system has no capacity inflow (:meth:`set_inflow`)."""
+        :mod:`solvers.thermal.linear_solvers`). A new system has no capacity inflow (:meth:`set_inflow`).
+        ``k_mat`` may be given as a pair of matrices whose sum it is (the conduction operator kept through
+        moves and the step's advection matrix): summed into the kept pattern of their union (the values
+        and pattern of scipy's sum, :class:`KeptPattern`), whose pattern, unlike that of scipy's sum, does
+        not change with the directions of the fluxes (scipy drops the explicit zeros of the advection
+        matrix's fixed pattern, where a channel's other direction would be)."""
         self.solver.set_points(points)
         self.low_solver.set_points(points)
         self.capacity = np.asarray(capacity, dtype=np.float64)
-        self.k_mat = self._base_k = sp.csr_matrix(k_mat)
+        if isinstance(k_mat, tuple):
+            self._k_sum, self._base_k_value = (sp.csr_matrix(k_mat[0]), sp.csr_matrix(k_mat[1])), None
+        else:
+            self._k_sum, self._base_k_value = None, sp.csr_matrix(k_mat)
+        self._k_mat = None
         self.base_source = np.asarray(source, dtype=np.float64)
         self.source = self.base_source
         self.explicit = explicit
         self._explicit_flux = None
         self.limiter = self._base_limiter = limiter
-        self._low = self._base_low = None if limiter is None else limiter.low_order_matrix()
+        self._base_low_value = self._low_value = None  # the low-order operator, made when first needed
         self._inflow = None
         self._limit = None
         self._lhs_cache = {}
@@ -134,29 +144,79 @@ class TimeScheme:
         self._current = {"high": "k", "low": "low"}  # the pattern of each operator (and its values, below)
         self._values = {"high": None, "low": None}  # None: the pattern's base values
 
+    @property
+    def _base_k(self):
+        """The system's K (a sum given as a pair: in the kept pattern of the pair's union)."""
+        if self._base_k_value is None:
+            k = self._pattern("k")
+            self._base_k_value = k.matrix(k.values)
+        return self._base_k_value
+
+    @property
+    def k_mat(self):
+        """The step's operator: K, or :math:`K - \\mathrm{diag}(d)` with a capacity inflow (made when first read)."""
+        if self._k_mat is None:
+            values = self._values["high"]
+            self._k_mat = self._base_k if values is None else self._pattern(self._current["high"]).matrix(values)
+        return self._k_mat
+
+    @property
+    def _base_low(self):
+        """K, s of the limiter's low-order operator (:meth:`CorrectionLimiter.low_order_matrix`) or None."""
+        if self._base_low_value is None and self._base_limiter is not None:
+            self._base_low_value = self._base_limiter.low_order_matrix()
+        return self._base_low_value
+
+    @property
+    def _low(self):
+        """K, s of the low-order step: the limiter's, or with a capacity inflow its sum in a kept pattern."""
+        low = self._low_value
+        if low is None:
+            return self._base_low
+        if isinstance(low[0], KeptPattern):
+            self._low_value = low = (low[0].matrix(low[1]), low[2])
+        return low
+
     def _pattern(self, key: str) -> KeptPattern:
         """The kept pattern of K ("k"), of the upwind advection matrix ("advection"), of the two-point
         operator with advection ("low"), and of that operator as a sum of the two-point one and the
-        advection ("low_sum", with the places of each part: ``plain_places``, ``advection_places``)."""
+        advection ("low_sum", with the places of each part: ``plain_places``, ``advection_places``); K
+        given as a pair ("k" then a sum as "low_sum", of the pair's parts, the second one "k_second"), and
+        its values those of the sum."""
         if key not in self._patterns:
             old = self._old_patterns.get(key)
-            if key in ("k", "low", "advection"):
+            if key == "k" and self._k_sum is not None:
+                limiter = self._base_limiter  # the pair's second part, the limiter's advection matrix as a rule
+                same = limiter is not None and limiter.advection is not None and limiter.advection[0] is self._k_sum[1]
+                pattern = self._sum_pattern(old, self._k_sum[0], "advection" if same else "k_second")
+                values = np.zeros(len(pattern.indices))
+                values[pattern.plain_places] = pattern.plain_values
+                second = pattern.advection_places
+                values[second] = values[second] + pattern.advection.values
+                pattern.values = values
+            elif key in ("k", "low", "advection", "k_second"):
                 source = {"k": lambda: self._base_k, "low": lambda: self._base_low[0],
-                          "advection": lambda: self._base_limiter.advection[0]}[key]()
+                          "advection": lambda: self._base_limiter.advection[0], "k_second": lambda: self._k_sum[1]}[key]()
                 pattern = old if old is not None and old.refill(source) else KeptPattern(source)
             else:
-                plain_source = self._base_limiter.parts.plain[0]
-                advection = self._pattern("advection")
-                if old is not None and old.advection is advection and old.plain.refill(plain_source):
-                    pattern = old
-                else:
-                    plain = KeptPattern(plain_source)
-                    pattern = plain.union(advection)
-                    pattern.plain, pattern.advection = plain, advection
-                    pattern.plain_places, pattern.advection_places = plain.places_in(pattern), advection.places_in(pattern)
-                pattern.plain_values = pattern.plain.values
+                pattern = self._sum_pattern(old, self._base_limiter.parts.plain[0], "advection")
             self._patterns[key] = pattern
         return self._patterns[key]
+
+    def _sum_pattern(self, old, plain_source, second_key: str) -> KeptPattern:
+        """The kept pattern of ``plain_source`` plus the matrix of the kept pattern ``second_key`` (their
+        union, with the places of each: ``plain_places``, ``advection_places``, and ``plain_values``);
+        ``old``, a last system's, taken again while both parts keep their patterns."""
+        advection = self._pattern(second_key)
+        if old is not None and getattr(old, "advection", None) is advection and old.plain.refill(plain_source):
+            pattern = old
+        else:
+            plain = KeptPattern(plain_source)
+            pattern = plain.union(advection)
+            pattern.plain, pattern.advection = plain, advection
+            pattern.plain_places, pattern.advection_places = plain.places_in(pattern), advection.places_in(pattern)
+        pattern.plain_values = pattern.plain.values
+        return pattern
 
     def set_inflow(self, inflow) -> None:
         """The conservative form of the fluid's energy equation (module docstring): ``inflow`` (M,)
@@ -167,15 +227,15 @@ class TimeScheme:
         if inflow is self._inflow:
             return
         self._inflow = inflow
-        self.k_mat, self.limiter, self._low = self._base_k, self._base_limiter, self._base_low
+        self._k_mat = self._low_value = None
+        self.limiter = self._base_limiter
         self._current, self._values = {"high": "k", "low": "low"}, {"high": None, "low": None}
         if inflow is not None:
             # K - diag(d), A - diag(d) and the two-point operator plus A - diag(d), filled into kept
             # patterns (:class:`KeptPattern`: the values of scipy's sums, bit for bit)
             d = np.asarray(inflow, dtype=np.float64)
             k = self._pattern("k")
-            self._values["high"] = k.add_diagonal(d, sign=-1.0)
-            self.k_mat = k.matrix(self._values["high"])
+            self._values["high"] = k.add_diagonal(d, sign=-1.0)  # its matrix made when read (:attr:`k_mat`)
             if self._base_limiter is not None:  # the low-order step and the limiter's advection share it
                 n = len(self.capacity)
                 if self._base_limiter.advection is not None:
@@ -193,7 +253,7 @@ class TimeScheme:
                 values[low.plain_places] = low.plain_values
                 values[low.advection_places] = values[low.advection_places] + a_values
                 self._current["low"], self._values["low"] = "low_sum", values
-                self._low = (low.matrix(values), self._base_limiter.parts.plain[1] + s_adv)
+                self._low_value = (low, values, self._base_limiter.parts.plain[1] + s_adv)  # the matrix when read
         self._limit = None
         self._lhs_cache = {}
 
@@ -279,10 +339,11 @@ class TimeScheme:
 
     def _limited_step(self, u, dt, c0):
         """The high-order step limited against the two-point backward-Euler (explicit: forward-Euler) step."""
-        k_low, s_low = self._low
+        low = self._low_value  # its source (the matrix only for the explicit step: made when read)
+        s_low = low[2] if low is not None and isinstance(low[0], KeptPattern) else self._low[1]
         guess_low, guess_high = self._guesses(u, dt)
         if self.theta == 0.0 and self.scheme != "tr_bdf2":
-            x_low = (c0 * u + dt * (s_low - k_low @ u)) / self.capacity
+            x_low = (c0 * u + dt * (s_low - self._low[0] @ u)) / self.capacity
             low_states = [(1.0, u)]
         else:
             x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, guess_low)

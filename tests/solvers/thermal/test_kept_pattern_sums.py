@@ -118,3 +118,30 @@ def test_patterns_taken_again_for_a_new_system_with_new_values():
         scheme.set_inflow(d)
         assert _same(scheme._lhs("high", 10.0, 1.0), (sp.diags(cap * 10.0) + (kk - sp.diags(d))).tocsr())
         assert _same(scheme._lhs("low", 10.0, 1.0), (sp.diags(cap * 10.0) + (pp + (aa - sp.diags(d)))).tocsr())
+
+
+def test_k_given_as_a_sum_equals_scipys_sum_and_keeps_its_pattern():
+    """K given as the pair (conduction, advection), as the finite-volume backend gives it: the step
+    matrices equal scipy's sums of the module docstring bit for bit (values and pattern), and the
+    pair's kept pattern is taken again when the advection's values put exact zeros elsewhere (a flux
+    that changed direction: scipy's sum then has another pattern, which made K's places be found
+    again at every step)."""
+    n = 40
+    k, plain, adv = _random(n, 0.1, 16), _random(n, 0.1, 17), _random(n, 0.08, 18, holes=(3,))
+    cap = np.linspace(1.0, 2.0, n)
+    d = np.random.default_rng(19).normal(size=n)
+    scheme = TimeScheme("implicit")
+    patterns = []
+    for flip in (False, True):
+        a = adv.copy()
+        if flip:  # half the advection entries exactly zero (stored), as the fixed upwind pattern has them
+            a.data[::2] = 0.0
+        scheme.set_system(cap, (k, a), np.zeros(n), _Limiter(plain, np.ones(n), (a, np.zeros(n))))
+        total = (k + a).tocsr()
+        assert _same(scheme._lhs("high", 10.0, 1.0), (sp.diags(cap * 10.0) + total).tocsr())
+        assert _same(scheme.k_mat, total)
+        scheme.set_inflow(d)
+        assert _same(scheme._lhs("high", 10.0, 1.0), (sp.diags(cap * 10.0) + (total - sp.diags(d))).tocsr())
+        assert _same(scheme.k_mat, (total - sp.diags(d)).tocsr())
+        patterns.append(scheme._pattern("k"))
+    assert patterns[0] is patterns[1]
