@@ -36,7 +36,7 @@ import copy
 
 import numpy as np
 
-from solvers.thermal.limiter_kernels import iterative_zalesak, repair_bounds, vertex_bounds
+from solvers.thermal.limiter_kernels import iterative_zalesak, repair_bounds, repair_must_fail, vertex_bounds
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
 #: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
@@ -45,6 +45,10 @@ PASSES = 20
 #: a repaired value may pass its bound by this fraction of the largest bound (the round-off of the
 #: transfers, ~1e-16 relative each; 1e-12 of 300 K is 3e-10 K, inside the 1e-9 K of the tests)
 BOUND_SLACK = 1e-12
+#: the round-off of a repaired value, in units of its spacing per round: each round changes a cell by at
+#: most 8 transfers (4 faces, both ways), each rounded to half a spacing; twice that (the certainty test
+#: of :func:`~solvers.thermal.limiter_kernels.repair_must_fail` errs only towards running the repair)
+REPAIR_ROUNDOFF = 8.0
 
 
 def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cells):
@@ -156,11 +160,17 @@ class CorrectionLimiter:
             lower_old, upper_old = self.local_bounds(x_old)
             lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
         if self.method == "repair":  # needs no face fluxes: they are formed only if it fails
-            x, transfers = repair_bounds(x_high, 1.0 / factor, lower, upper, self.cell_a, self.cell_b, self.passes)
             slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
-            if np.all((x <= upper + slack) & (x >= lower - slack)):
-                self.limited_faces, self.weights_min = transfers, 1.0
-                return x
+            weight = 1.0 / factor
+            # not run where it is certain to fail (a violation whose neighbours have too little room, e.g. a
+            # cell at the field's maximum overshooting by round-off of the corrected solve): the same result
+            margin = REPAIR_ROUNDOFF * self.passes * float(np.spacing(max(float(np.abs(x_high).max(initial=0.0)),
+                                                                       float(np.abs(upper).max(initial=0.0)), 1.0)))
+            if not repair_must_fail(x_high, weight, lower, upper, self.cell_a, self.cell_b, slack, margin):
+                x, transfers = repair_bounds(x_high, weight, lower, upper, self.cell_a, self.cell_b, self.passes)
+                if np.all((x <= upper + slack) & (x >= lower - slack)):
+                    self.limited_faces, self.weights_min = transfers, 1.0
+                    return x
             self.repair_failures += 1  # a violation whose neighbours had no room: flux-corrected transport
         flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
         flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)

@@ -207,3 +207,79 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
         if moved[f]:
             transfers += 1
     return x, transfers
+
+
+@njit(cache=True)
+def repair_must_fail(x_high, weight, lower, upper, cells_a, cells_b, slack, margin):
+    """Whether :func:`repair_bounds` is certain to leave a cell outside ``[lower - slack, upper + slack]``
+    (then the caller goes to flux-corrected transport without running it; the result is the same).
+
+    A cell i above its bound gives heat only to face neighbours within their bounds, each at most its
+    room up :math:`w_j (upper_j - x_j)`, which can only shrink unless j gives heat to a cell below its
+    bound (j is next to one, or is one); a neighbour above its bound ends at it, so with no room but
+    round-off. So when no neighbour of i is, or is next to, a cell below its bound, i ends at least at
+    :math:`x_i - \\sum_j R^+_j / w_i`; if that is above ``upper_i + slack`` (with ``margin`` [K] for the
+    round-off of the transfers, in i and each neighbour), the repair fails. The same below a bound."""
+    n = x_high.shape[0]
+    nf = cells_a.shape[0]
+    state = np.zeros(n, dtype=np.int8)
+    for i in range(n):
+        if x_high[i] > upper[i] + slack:
+            state[i] = 1
+        elif x_high[i] < lower[i] - slack:
+            state[i] = -1
+        elif x_high[i] > upper[i]:
+            state[i] = 2  # a violator within the slack: it gives heat too (its room is zero)
+        elif x_high[i] < lower[i]:
+            state[i] = -2
+    # near_below[j]: j is below its bound or next to such a cell (its room up may grow); near_above alike
+    near_below = np.zeros(n, dtype=np.bool_)
+    near_above = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        if state[i] < 0:
+            near_below[i] = True
+        elif state[i] > 0:
+            near_above[i] = True
+    for f in range(nf):
+        a = cells_a[f]
+        b = cells_b[f]
+        if b < 0:
+            continue
+        if state[a] < 0:
+            near_below[b] = True
+        elif state[a] > 0:
+            near_above[b] = True
+        if state[b] < 0:
+            near_below[a] = True
+        elif state[b] > 0:
+            near_above[a] = True
+    room = np.zeros(n)  # for a violator beyond the slack: what its neighbours can take (give) at most [J]
+    open_ = np.zeros(n, dtype=np.bool_)  # a neighbour whose room may grow: no certainty
+    for f in range(nf):
+        a = cells_a[f]
+        b = cells_b[f]
+        if b < 0:
+            continue
+        for i, j in ((a, b), (b, a)):
+            if state[i] == 1:
+                if near_below[j]:
+                    open_[i] = True
+                elif state[j] == 0:
+                    room[i] += weight[j] * (upper[j] - x_high[j] + margin)
+                else:  # above its bound: ends at it
+                    room[i] += weight[j] * margin
+            elif state[i] == -1:
+                if near_above[j]:
+                    open_[i] = True
+                elif state[j] == 0:
+                    room[i] += weight[j] * (x_high[j] - lower[j] + margin)
+                else:
+                    room[i] += weight[j] * margin
+    for i in range(n):
+        if open_[i]:
+            continue
+        if state[i] == 1 and x_high[i] - room[i] / weight[i] - margin > upper[i] + slack:
+            return True
+        if state[i] == -1 and x_high[i] + room[i] / weight[i] + margin < lower[i] - slack:
+            return True
+    return False

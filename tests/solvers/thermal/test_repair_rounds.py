@@ -35,3 +35,42 @@ def test_rounds_until_none_moves_equal_single_rounds_in_turn():
     assert transfers > 0
     # the energy (sum of w x) is moved, not made: round-off of ~1e3 transfers of O(1) values
     assert abs(float(w @ full) - float(w @ x)) < 1e-11 * float(np.abs(w * x).sum())
+
+
+def _fails(x, w, lower, upper, a, b, slack):
+    out, _ = repair_bounds(x, w, lower, upper, a, b, 20)
+    return not np.all((out <= upper + slack) & (out >= lower - slack))
+
+
+def test_a_certain_failure_is_one():
+    """:func:`repair_must_fail` (the repair skipped, flux-corrected transport taken) never says so when
+    the repair would succeed: 300 random rings (the repair run to compare; 55 fail, 36 of them
+    predicted); and it sees the failure of the coupled benchmark's kind, a cell at the field's maximum
+    overshooting by more than the slack with every neighbour at the maximum too."""
+    from solvers.thermal.limiter_kernels import repair_must_fail
+
+    predicted = failed = 0
+    for seed in range(300):
+        x, w, lower, upper, a, b = _chain_case(n=60, seed=seed)
+        inside = np.clip(x, lower, upper)
+        x = inside + (x - inside) * np.random.default_rng(seed).uniform(0.0, 0.3)  # some repairable, some not
+        slack = 1e-12 * float(np.abs(upper).max())
+        margin = 8.0 * 20 * float(np.spacing(max(np.abs(x).max(), np.abs(upper).max())))
+        fails = _fails(x, w, lower, upper, a, b, slack)
+        must = repair_must_fail(x, w, lower, upper, a, b, slack, margin)
+        assert fails or not must, seed  # a predicted failure is a failure
+        predicted += must
+        failed += fails
+    assert 20 <= predicted <= failed < 300  # not vacuous: both outcomes occur, and most failures are predicted
+    # the benchmark's case: all at 323.16 K (bounds included), one cell 5e-10 K above (slack 3.2e-10 K)
+    n = 50
+    idx = np.arange(n)
+    a, b = idx.astype(np.int64), ((idx + 1) % n).astype(np.int64)
+    x = np.full(n, 323.16)
+    lower, upper = x - 0.01, x.copy()
+    x[7] += 5e-10
+    slack, margin = 1e-12 * 323.16, 8.0 * 20 * float(np.spacing(323.16))
+    w = np.ones(n)
+    assert _fails(x, w, lower, upper, a, b, slack) and repair_must_fail(x, w, lower, upper, a, b, slack, margin)
+    upper[8] += 1e-9  # one neighbour with the room: repaired, and not predicted to fail
+    assert not _fails(x, w, lower, upper, a, b, slack) and not repair_must_fail(x, w, lower, upper, a, b, slack, margin)
