@@ -139,9 +139,11 @@ class KeptPattern:
             data[self.diagonal] = data[self.diagonal] - diagonal
         return data
 
-    def matrix(self, data) -> sp.csr_matrix:
-        """The CSR matrix of ``data`` in this pattern (its exact zeros dropped, as scipy's sums drop them)."""
-        if data.all():
+    def matrix(self, data, zeros: bool = False) -> sp.csr_matrix:
+        """The CSR matrix of ``data`` in this pattern: its exact zeros dropped, as scipy's sums drop them,
+        or (``zeros``) kept as stored entries (a matrix only multiplied or solved with: the same products
+        bit for bit, and no pass over the entries; it shares this pattern's index arrays)."""
+        if zeros or data.all():
             out = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
             out.has_sorted_indices = True
             return out

@@ -247,7 +247,7 @@ class TimeScheme:
                         self._patterns["advection"] = old if old is not None and old.refill(zero) else KeptPattern(zero)
                     a = self._patterns["advection"]
                     a_values, s_adv = a.add_diagonal(d, sign=-1.0), np.zeros(n)
-                self.limiter = self._base_limiter.with_advection((a.matrix(a_values), s_adv))
+                self.limiter = self._base_limiter.with_advection((a.matrix(a_values, zeros=True), s_adv))  # multiplied only
                 low = self._pattern("low_sum")
                 values = np.zeros(len(low.indices))
                 values[low.plain_places] = low.plain_values
@@ -281,10 +281,11 @@ class TimeScheme:
 
     def _diagonal_sum(self, which: str, diagonal, k_coefficient: float):
         """``diag(diagonal) + k_coefficient * K`` (K the ``which`` operator) in K's kept pattern (the
-        values and pattern of scipy's sum, :class:`KeptPattern`)."""
+        values of scipy's sum, :class:`KeptPattern`; its exact zeros kept as stored entries: the matrix is
+        only solved with)."""
         pattern = self._pattern(self._current[which])
         values = self._values[which]
-        return pattern.matrix(pattern.add_diagonal(diagonal, values, scale=k_coefficient))
+        return pattern.matrix(pattern.add_diagonal(diagonal, values, scale=k_coefficient), zeros=True)
 
     def _solve(self, which, diag_coefficient, k_coefficient, rhs, guess, capacity=None):
         """Solve ``(diag_coefficient C + k_coefficient K) x = rhs`` with the ``which`` ("high"/"low") operator."""

@@ -1,6 +1,6 @@
 """The step matrices filled into kept patterns (:class:`solvers.thermal.kept_pattern.KeptPattern`) against
 scipy's sparse sums they replace: the same values bit for bit and the same pattern (scipy drops exact
-zeros), including rows without a stored diagonal and entries that cancel exactly."""
+zeros; the step matrices solved with keep them as stored entries), including rows without a stored diagonal and entries that cancel exactly."""
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,7 +22,10 @@ def _random(n, density, seed, holes=()):
 
 
 def _same(a, b):
-    a, b = sp.csr_matrix(a), sp.csr_matrix(b)
+    """The same values bit for bit and the same pattern once ``a``'s stored zeros are dropped (the step
+    matrices keep them as entries: they are only solved with)."""
+    a, b = sp.csr_matrix(a, copy=True), sp.csr_matrix(b)
+    a.eliminate_zeros()
     a.sort_indices(), b.sort_indices()
     return (np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
             and np.array_equal(a.data, b.data))
