@@ -94,8 +94,17 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         mesh, opt = self.mesh, self.options
         materials = getattr(self.context, "materials", None) or []
         specimen = getattr(self.context, "specimen", None)
-        lam, rho_c = solid_cell_properties(mesh, materials, None if specimen is None else specimen.material)
-        rho_c *= solid_density_factor(mesh, getattr(self, "_reference_volumes", None))  # each sphere keeps its mass
+        material = None if specimen is None else specimen.material
+        reference = getattr(self, "_reference_volumes", None)
+        # the solid's part, kept while the mesh's volumes and kinds and the spheres' reference volumes are the
+        # same arrays (a move and a remesh replace them): a move and the next fluid state share it
+        key = (mesh, mesh.volumes, mesh.cell_kind, reference, materials, material)
+        kept = getattr(self, "_solid_properties", None)
+        if kept is None or len(kept[0]) != len(key) or any(a is not b for a, b in zip(kept[0], key)):
+            lam, rho_c = solid_cell_properties(mesh, materials, material)
+            rho_c *= solid_density_factor(mesh, reference)  # each sphere keeps its mass
+            self._solid_properties = kept = (key, lam, rho_c)
+        lam, rho_c = kept[1].copy(), kept[2].copy()
         f = opt.fluid
         if self._fluid_state is not None and len(self._fluid_state[0]) == mesh.n_vp:
             fraction, rho_l, rho_g = self._fluid_state
