@@ -72,6 +72,7 @@ class KeptPattern:
             self.values = np.array(source.data, dtype=np.float64)  #: the base's values in this pattern
             self.diagonal = diagonal  #: the places of the diagonal entries, row by row
             self._refillable, self._source, self._source_places = True, (source.shape, self.indptr, self.indices), None
+            self._source_arrays = (source.indptr, source.indices)  # the source's own index arrays (see refill)
             return
         m = sp.csr_matrix(source, dtype=np.float64, copy=True)
         m.sum_duplicates()
@@ -89,6 +90,7 @@ class KeptPattern:
         # the places of the source's entries, for :meth:`refill` (a canonical source only: no duplicates)
         self._refillable = canonical
         self._source = (source.shape, source.indptr.copy(), source.indices.copy())
+        self._source_arrays = (source.indptr, source.indices)
         self._source_places = self.places_of(np.repeat(np.arange(n), np.diff(source.indptr)), source.indices)
 
     @property
@@ -106,8 +108,11 @@ class KeptPattern:
         indptr and indices), as a new pattern of it would; False (nothing changed) otherwise."""
         source = sp.csr_matrix(base)
         shape, indptr, indices = self._source
-        if not (self._refillable and source.shape == shape and np.array_equal(source.indptr, indptr)
-                and np.array_equal(source.indices, indices)):
+        # the same index arrays as the source's (a matrix made on a fixed pattern, e.g. the upwind advection's,
+        # shares them; scipy's matrices never change them in place once canonical): the same pattern
+        shared = source.indptr is self._source_arrays[0] and source.indices is self._source_arrays[1]
+        if not (self._refillable and source.shape == shape and (shared or (np.array_equal(source.indptr, indptr)
+                                                                          and np.array_equal(source.indices, indices)))):
             return False
         if self._source_places is None:  # the pattern is the source's
             self.values = np.array(source.data, dtype=np.float64)
