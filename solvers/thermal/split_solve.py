@@ -74,8 +74,8 @@ def _rows_product(indptr, indices, data, rows, z):
     return out
 
 
-#: a kept block LU whose iteration took more than this many iterations is dropped (the next solve factorises
-#: its own block: one ``splu`` of the block costs about as much as ten products with the whole matrix)
+#: the iteration with a kept block LU stops after this many iterations, and the solve is repeated with the
+#: block's own LU (one ``splu`` of the block costs about as much as ten products with the whole matrix)
 KEPT_BLOCK_MAX_ITERATIONS = 6
 
 
@@ -114,7 +114,8 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock
     neighbours' errors for a diagonally dominant A), so two to four iterations reach 1e-13. With a
     kept LU of an older block :math:`\\tilde A_{SS}` the S rows' error also shrinks by
     :math:`\\|I - \\tilde A_{SS}^{-1} A_{SS}\\|` (the block's relative change, ~1e-5 over a DEM step);
-    when that iteration fails, the solve is repeated with the block's own LU. x is None when S holds
+    when that iteration fails or takes more than :data:`KEPT_BLOCK_MAX_ITERATIONS`, the solve is
+    repeated with the block's own LU. x is None when S holds
     more than :data:`SPLIT_MAX_SHARE` of the rows or its block is singular, after
     :data:`JACOBI_MAX_ITERATIONS`, or when an iteration does not halve the residual.
     """
@@ -134,25 +135,26 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock
             block = StiffBlock.of(a, s_idx)
             if block is None:
                 return None, total, None
-        x, count = _iterate(a, b, x0, inv_diag, block if n_s else None, rtol)
+        x, count = _iterate(a, b, x0, inv_diag, block if n_s else None, rtol,
+                            JACOBI_MAX_ITERATIONS if fresh else KEPT_BLOCK_MAX_ITERATIONS)
         total += count
         if x is not None:
-            return x, total, block if fresh or count <= KEPT_BLOCK_MAX_ITERATIONS else None
+            return x, total, block
     return None, total, block
 
 
-def _iterate(a, b, x0, inv_diag, block, rtol):
+def _iterate(a, b, x0, inv_diag, block, rtol, max_iterations):
     """``(x, iterations)`` of :func:`split_solve`'s iteration (``block``: the stiff rows and an LU of
-    their block, None: no stiff rows), x None when it does not converge."""
+    their block, None: no stiff rows), x None when it does not converge in ``max_iterations``."""
     x = np.array(x0, dtype=np.float64)
     norm_b = float(np.linalg.norm(b)) or 1.0
     r = b - a @ x
     norm_r, last = float(np.linalg.norm(r)), np.inf
     data = np.asarray(a.data, dtype=np.float64)
-    for count in range(JACOBI_MAX_ITERATIONS + 1):
+    for count in range(max_iterations + 1):
         if norm_r <= rtol * norm_b:
             return x, count
-        if not np.isfinite(norm_r) or norm_r > 0.5 * last:  # stagnating at round-off or diverging
+        if not np.isfinite(norm_r) or norm_r > 0.5 * last or count == max_iterations:  # stagnating or diverging
             break
         last = norm_r
         z = inv_diag * r  # the J rows' Jacobi update, zero on S

@@ -136,3 +136,36 @@ def test_a_restored_run_steps_with_the_saved_runs_kept_operator():
     mesh.move_nodes(moved(1.5e-3), 1.0)
     comp.step(0.05)  # with the operator of x0 again, not one built at these nodes
     np.testing.assert_array_equal(comp.cell_temperature(), first)
+
+
+def test_the_stiff_blocks_lu_is_kept_for_a_moved_matrix_and_restored():
+    """A later matrix with the same stiff rows (every entry moved by 1e-5, as over a DEM step) is solved
+    with the first block's LU (no second block factorisation) to the same residual, against scipy's
+    direct solve; one moved by 30% in the stiff block takes its own LU (the kept one would not refine in
+    6 iterations); a solver restored from the reference state solves bit for bit as the first one."""
+    a_mat, b = stiff_system()
+    solver = SparseSolver("direct")
+    solver.jacobi_below = 0.02
+    solver.solve(a_mat, b, np.zeros(len(b)))
+    assert solver.block_factorizations == 1
+    state = solver.reference_state()
+    moved = a_mat.copy()
+    moved.data *= 1.0 + 1e-5 * np.random.default_rng(1).standard_normal(len(moved.data))
+    moved = ((moved + moved.T) * 0.5).tocsr()
+    x = solver.solve(moved, b, np.zeros(len(b)))
+    assert solver.split_solves == 2 and solver.block_factorizations == 1  # the kept LU served
+    assert relative_residual(moved, x, b) <= REFINE_RTOL
+    # 1e-10: the 1e-13 residual times the matrix's condition (~1e3)
+    np.testing.assert_allclose(x, spla.spsolve(moved.tocsc(), b), rtol=1e-10)
+    restored = SparseSolver("direct")
+    restored.jacobi_below = 0.02
+    restored.restore_reference(state)
+    np.testing.assert_array_equal(restored.solve(moved, b, np.zeros(len(b))), x)
+    far = moved.copy()
+    stiff = np.flatnonzero(row_contraction(moved) > 0.02)
+    d = far.diagonal()
+    d[stiff] *= 1.3  # the stiff block's diagonal 30% larger: still stiff, but the kept LU is far off
+    far.setdiag(d)
+    y = solver.solve(far, b, np.zeros(len(b)))
+    assert solver.block_factorizations == 2
+    np.testing.assert_allclose(y, spla.spsolve(far.tocsc(), b), rtol=1e-10)
