@@ -49,12 +49,25 @@ and 19% at resolution 96 (min 0.27); their faces' fluxes move towards the two-po
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def local_slots(cells, n_cells: int, *columns):
     """Arrange per-face entries by cell: ``cells`` (E,) the cell of each entry (at most 4 per cell),
     ``columns`` arrays (E, ...) each. Returns the arrays (M, 4, ...) (zero where a cell has fewer
     entries) and the mask (M, 4) of the filled slots."""
+    (sorted_cells, slot, order), filled = _slot_places(cells, n_cells)
+    out = []
+    for col in columns:
+        arr = np.zeros((n_cells, 4) + col.shape[1:], dtype=np.float64)
+        arr[sorted_cells, slot] = col[order]
+        out.append(arr)
+    return out, filled
+
+
+def _slot_places(cells, n_cells: int):
+    """``(sorted_cells, slot, order)`` of :func:`local_slots` (entry ``order[i]`` goes to slot
+    ``slot[i]`` of cell ``sorted_cells[i]``) and the mask (M, 4) of the filled slots."""
     order = np.argsort(cells, kind="stable")
     sorted_cells = cells[order]
     first = np.searchsorted(sorted_cells, np.arange(n_cells))
@@ -63,12 +76,29 @@ def local_slots(cells, n_cells: int, *columns):
         raise ValueError("a tetrahedron has at most 4 faces; got a cell with more face entries")
     filled = np.zeros((n_cells, 4), dtype=bool)
     filled[sorted_cells, slot] = True
-    out = []
-    for col in columns:
-        arr = np.zeros((n_cells, 4) + col.shape[1:], dtype=np.float64)
-        arr[sorted_cells, slot] = col[order]
-        out.append(arr)
-    return out, filled
+    return (sorted_cells, slot, order), filled
+
+
+def _energy_form(p, w):
+    """:math:`\\mathrm{sym}(P_c^\\top W_c)` (M, 4, 4) from the slots (M, 4, 3) of ``p`` and ``w``."""
+    q = np.einsum("csk,ctk->cst", p, w)  # energy D_s p_s . (W_t D_t)
+    return 0.5 * (q + q.transpose(0, 2, 1))
+
+
+def _scaled_form(sym, s, filled):
+    """:math:`N_c` (M, 4, 4) of the module docstring from :func:`_energy_form` and the shares in slots."""
+    s = np.where(filled, np.maximum(s, 1e-300), 1.0)  # an empty slot: an uncoupled unit entry (eigenvalue 1 of I + N)
+    inv_sqrt = 1.0 / np.sqrt(s)
+    return sym * inv_sqrt[:, :, None] * inv_sqrt[:, None, :]
+
+
+def _condition_of(n_mat):
+    """:math:`\\mu_c = \\max(0, -\\lambda_{min}(N_c))` (M,) of the forms ``n_mat`` (M, 4, 4); inf for a
+    form that is not finite."""
+    finite = np.all(np.isfinite(n_mat), axis=(1, 2))
+    mu = np.full(len(n_mat), np.inf)  # a degenerate cell (no finite local form): no correction (psi = 0)
+    mu[finite] = np.maximum(-np.linalg.eigvalsh(n_mat[finite])[:, 0], 0.0)
+    return mu
 
 
 def local_condition(n_cells: int, cells, gradient_weight, correction_weight, share):
@@ -81,22 +111,82 @@ def local_condition(n_cells: int, cells, gradient_weight, correction_weight, sha
     this cell [W/K] (the two shares of an interior face sum to :math:`G_f`; a Dirichlet face's is :math:`g_j`).
     """
     (w, p, s), filled = local_slots(np.asarray(cells), n_cells, gradient_weight, correction_weight, share)
-    s = np.where(filled, np.maximum(s, 1e-300), 1.0)  # an empty slot: an uncoupled unit entry (eigenvalue 1 of I + N)
-    q = np.einsum("csk,ctk->cst", p, w)  # energy D_s p_s . (W_t D_t)
-    inv_sqrt = 1.0 / np.sqrt(s)
-    n_mat = 0.5 * (q + q.transpose(0, 2, 1)) * inv_sqrt[:, :, None] * inv_sqrt[:, None, :]
-    finite = np.all(np.isfinite(n_mat), axis=(1, 2))
-    mu = np.full(n_cells, np.inf)  # a degenerate cell (no finite local form): no correction (psi = 0)
-    mu[finite] = np.maximum(-np.linalg.eigvalsh(n_mat[finite])[:, 0], 0.0)
-    return mu
+    return _condition_of(_scaled_form(_energy_form(p, w), s, filled))
 
 
 #: rounds of re-splitting the two-point conductances towards the cells that need them (each split is
 #: valid; measured on the §3 mesh at resolution 24: 21% of the cells limited with halves, 8% after 4 rounds)
 REBALANCE_ROUNDS = 4
 
+@njit(cache=True)
+def _smallest_eigenvalue_kernel(sym, s, filled, mu):
+    """:math:`\\mu_c` into ``mu`` (M,) of :math:`N_c` built from ``sym`` (M, 4, 4) and the shares ``s``
+    (M, 4) as :func:`_scaled_form` does, by cyclic Jacobi rotations (each a similarity transform, so the
+    eigenvalues are kept; the diagonal converges to them to round-off, ~1e-15 of the form's largest
+    eigenvalue against LAPACK's); inf for a form that is not finite."""
+    a = np.empty((4, 4))
+    inv = np.empty(4)
+    for c in range(sym.shape[0]):
+        for i in range(4):
+            inv[i] = 1.0 / np.sqrt(max(s[c, i], 1e-300) if filled[c, i] else 1.0)
+        finite = True
+        for i in range(4):
+            for j in range(4):
+                x = sym[c, i, j] * inv[i] * inv[j]
+                finite = finite and np.isfinite(x)
+                a[i, j] = x
+        if not finite:
+            mu[c] = np.inf
+            continue
+        for sweep in range(50):
+            off = 0.0
+            for p in range(3):
+                for q in range(p + 1, 4):
+                    off += abs(a[p, q])
+            if off == 0.0:  # every rotation since sweep 4 zeroes the entries below its diagonal's round-off
+                break
+            for p in range(3):
+                for q in range(p + 1, 4):
+                    apq = a[p, q]
+                    if apq == 0.0:
+                        continue
+                    g = 100.0 * abs(apq)
+                    if sweep > 3 and abs(a[p, p]) + g == abs(a[p, p]) and abs(a[q, q]) + g == abs(a[q, q]):
+                        a[p, q] = a[q, p] = 0.0  # below the round-off of both diagonal entries
+                        continue
+                    h = a[q, q] - a[p, p]
+                    if abs(h) + g == abs(h):
+                        t = apq / h
+                    else:
+                        theta = 0.5 * h / apq
+                        t = 1.0 / (abs(theta) + np.sqrt(1.0 + theta * theta))
+                        if theta < 0.0:
+                            t = -t
+                    cs = 1.0 / np.sqrt(1.0 + t * t)
+                    sn = t * cs
+                    tau = sn / (1.0 + cs)
+                    a[p, p] -= t * apq
+                    a[q, q] += t * apq
+                    a[p, q] = a[q, p] = 0.0
+                    for r in range(4):
+                        if r != p and r != q:
+                            gr, hr = a[r, p], a[r, q]
+                            a[r, p] = a[p, r] = gr - sn * (hr + gr * tau)
+                            a[r, q] = a[q, r] = hr + sn * (gr - hr * tau)
+        lowest = min(min(a[0, 0], a[1, 1]), min(a[2, 2], a[3, 3]))
+        mu[c] = max(-lowest, 0.0)
 
-def dissipative_cell_weights(n_cells: int, faces, dirichlet, rounds: int = REBALANCE_ROUNDS):
+
+def _fast_condition(sym, s, filled):
+    """:func:`local_condition`'s :math:`\\mu_c` (M,) from the forms and the shares in slots, by
+    :func:`_smallest_eigenvalue_kernel` (a 4 x 4 Jacobi solve per cell, ~2x faster than LAPACK's batched
+    ``eigvalsh``)."""
+    mu = np.empty(len(sym))
+    _smallest_eigenvalue_kernel(sym, s, filled, mu)
+    return mu
+
+
+def dissipative_cell_weights(n_cells: int, faces, dirichlet, rounds: int = REBALANCE_ROUNDS, lapack: bool = False):
     """The weights :math:`\\psi_c = \\min(1, 1/\\mu_c)` (M,) of the module docstring.
 
     ``faces`` = ``(cell_a, cell_b, w_a, w_b, p_a, p_b, conductance)`` of the interior faces: the
@@ -110,17 +200,27 @@ def dissipative_cell_weights(n_cells: int, faces, dirichlet, rounds: int = REBAL
     with the larger :math:`\\mu` (cell factors :math:`\\omega_c \\leftarrow \\omega_c \\mu_c^{1/2}`,
     :math:`\\theta_a = \\omega_a/(\\omega_a+\\omega_b)` within [0.02, 0.98]); the split with the least
     total :math:`\\sum_c (1 - \\psi_c)` is kept.
+
+    The forms :math:`\\mathrm{sym}(P_c^\\top W_c)` are formed once; each round scales them by its split
+    and solves the cells' 4 x 4 eigenvalue problems by :func:`_fast_condition` (``lapack``: by
+    :func:`local_condition`'s LAPACK solves instead; the weights of the two agree to round-off).
     """
     fa, fb, w_a, w_b, p_a, p_b, g_face = faces
     cd, w_d, p_d, g_bnd = dirichlet
     cells = np.concatenate([fa, fb, cd])
     w = np.concatenate([-w_a, w_b, -w_d])  # D_f = T_a - T_b, D_j = T_c - T_f
     p = np.concatenate([p_a, p_b, p_d])
+    (sorted_cells, slot, order), filled = _slot_places(cells, n_cells)
+    w_s, p_s = np.zeros((n_cells, 4, 3)), np.zeros((n_cells, 4, 3))
+    w_s[sorted_cells, slot], p_s[sorted_cells, slot] = w[order], p[order]
+    sym = _energy_form(p_s, w_s)
+    s = np.zeros((n_cells, 4))
     omega = np.ones(n_cells)
     best, best_loss = None, np.inf
     for _ in range(rounds + 1):
         theta = np.clip(omega[fa] / (omega[fa] + omega[fb]), 0.02, 0.98)
-        mu = local_condition(n_cells, cells, w, p, np.concatenate([theta * g_face, (1.0 - theta) * g_face, g_bnd]))
+        s[sorted_cells, slot] = np.concatenate([theta * g_face, (1.0 - theta) * g_face, g_bnd])[order]
+        mu = _condition_of(_scaled_form(sym, s, filled)) if lapack else _fast_condition(sym, s, filled)
         psi = np.where(mu > 1.0, 1.0 / np.maximum(mu, 1.0), 1.0)  # 1/inf = 0
         loss = float(np.sum(1.0 - psi))
         if loss < best_loss:

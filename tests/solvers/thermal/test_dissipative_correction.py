@@ -9,6 +9,8 @@ former operator, ``dissipative=False``) the symmetric part of C^-1/2 K C^-1/2 ha
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -16,6 +18,8 @@ import scipy.sparse.linalg as spla
 
 from cosim.mesh import FLUID, SharedMesh, build_mesh
 from cosim.specimen import random_packing
+import solvers.thermal.dissipative_correction as dc
+import solvers.thermal.finite_volume_operator as fvo
 from solvers.thermal.dissipative_correction import dissipative_cell_weights, local_condition
 from solvers.thermal.finite_volume_operator import boundary_face_conditions, conduction_parts
 from solvers.thermal.options import parse_options
@@ -120,3 +124,51 @@ def test_the_cell_weight_makes_the_local_form_semi_definite_and_no_smaller():
         assert lowest >= -1e-12 * share.max()  # semi-definite (round-off)
         if psi < 1.0:
             assert lowest <= 1e-9 * share.max()  # and singular: no larger weight would do
+
+
+@pytest.fixture(scope="module")
+def moved_sliver_mesh(sliver_mesh):
+    """The sliver mesh with every node moved by a random 2 um (1e-3 of the 2 mm radii): a mesh the kept
+    operator is rebuilt for after a DEM move, slivers and degenerate Dirichlet faces included."""
+    mesh, lam, capacity = sliver_mesh
+    moved = copy.copy(mesh)
+    moved.move_nodes(mesh.nodes + 2e-6 * np.random.default_rng(4).standard_normal(mesh.nodes.shape), 1.0)
+    return moved, lam
+
+
+def test_the_jacobi_weights_are_the_lapack_ones_on_a_moved_mesh(moved_sliver_mesh, monkeypatch):
+    # the build's 4 x 4 eigenvalues by Jacobi rotations (dissipative_correction._fast_condition) against
+    # LAPACK's eigvalsh (the former build, lapack=True), through the whole operator of a moved mesh
+    mesh, lam = moved_sliver_mesh
+    kind, value = boundary_face_conditions(mesh, HELD)
+    parts = conduction_parts(mesh, lam, kind, value)
+    original = fvo.dissipative_cell_weights
+    monkeypatch.setattr(fvo, "dissipative_cell_weights", lambda *a, **k: original(*a, **k, lapack=True))
+    former = conduction_parts(mesh, lam, kind, value)
+    assert np.any(former.cell_weight < 1.0)  # the weights are at work on this mesh
+    # 1e-13: round-off of two eigenvalue solvers (measured 1.3e-15 on the 2k-sphere benchmark mesh)
+    assert np.abs(parts.cell_weight - former.cell_weight).max() < 1e-13
+    k_new, k_old = parts.linear_matrix()[0], former.linear_matrix()[0]
+    assert abs(k_new - k_old).max() < 1e-13 * abs(k_old).max()
+
+
+def test_the_jacobi_eigenvalues_of_degenerate_forms():
+    # forms with entries from 1e-3 to 1e300 (a share clamped at 1e-300: a face of no conductance), empty
+    # slots and non-finite entries: the smallest eigenvalue as LAPACK's eigvalsh gives it
+    rng = np.random.default_rng(2)
+    q = rng.standard_normal((400, 4, 4))
+    sym = 0.5 * (q + q.transpose(0, 2, 1))
+    share = rng.uniform(0.1, 2.0, (400, 4))
+    share[::5, 1] = 0.0  # clamped to 1e-300: entries up to ~1e300
+    share[1::7, 2] *= 1e-3
+    filled = np.ones((400, 4), dtype=bool)
+    filled[2::9, 3] = False
+    sym[2::9, 3, :] = sym[2::9, :, 3] = 0.0
+    sym[3, 0, 0] = np.nan
+    fast = dc._fast_condition(sym, share, filled)
+    lapack = dc._condition_of(dc._scaled_form(sym, share, filled))
+    assert np.isinf(fast[3]) and np.isinf(lapack[3])
+    ok = np.isfinite(lapack)
+    assert np.any(fast[ok] > 1.0) and np.any(fast[ok] == 0.0)
+    # 1e-12 relative to the eigenvalue: both solvers are accurate to round-off of the Schur complement
+    assert np.allclose(fast[ok], lapack[ok], rtol=1e-12, atol=1e-12)
