@@ -143,7 +143,7 @@ def _smallest_eigenvalue_kernel(sym, s, filled, mu):
             for p in range(3):
                 for q in range(p + 1, 4):
                     off += abs(a[p, q])
-            if off == 0.0:  # every rotation since sweep 4 zeroes the entries below its diagonal's round-off
+            if off == 0.0:  # a rotation zeroes an entry below the round-off of its two diagonal entries
                 break
             for p in range(3):
                 for q in range(p + 1, 4):
@@ -151,7 +151,7 @@ def _smallest_eigenvalue_kernel(sym, s, filled, mu):
                     if apq == 0.0:
                         continue
                     g = 100.0 * abs(apq)
-                    if sweep > 3 and abs(a[p, p]) + g == abs(a[p, p]) and abs(a[q, q]) + g == abs(a[q, q]):
+                    if abs(a[p, p]) + g == abs(a[p, p]) and abs(a[q, q]) + g == abs(a[q, q]):
                         a[p, q] = a[q, p] = 0.0  # below the round-off of both diagonal entries
                         continue
                     h = a[q, q] - a[p, p]
