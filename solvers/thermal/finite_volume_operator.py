@@ -46,6 +46,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from solvers.thermal.dissipative_correction import dissipative_cell_weights
 
@@ -80,12 +81,32 @@ def cell_heights(nodes, cells):
     """Smallest altitude of each tetrahedron [m], :math:`h_c = 3 V_c / \\max_k A_{c,k}` (the distance of
     a vertex to the plane of the largest face): the shortest length the cell's face geometry
     (normal distances, normals) is measured on. ``nodes`` (N, 3) [m], ``cells`` (M, 4)."""
-    p = nodes[cells]  # (M, 4, 3)
-    volume = np.abs(np.einsum("ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0])) / 6.0
-    largest = np.zeros(len(cells))
-    for a, b, c in ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2)):  # the four faces (a fixed loop of 4, not over cells)
-        largest = np.maximum(largest, 0.5 * np.linalg.norm(np.cross(p[:, b] - p[:, a], p[:, c] - p[:, a]), axis=1))
-    return 3.0 * volume / np.maximum(largest, 1e-300)
+    out = np.empty(len(cells))
+    _cell_heights_kernel(np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(cells, dtype=np.int64), out)
+    return out
+
+
+@njit(cache=True)
+def _cross(u0, u1, u2, v0, v1, v2):
+    return u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+
+
+@njit(cache=True)
+def _cell_heights_kernel(nodes, cells, out):
+    """:func:`cell_heights` per cell: the volume :math:`|((x_1 - x_0) \\times (x_2 - x_0)) \\cdot (x_3 - x_0)| / 6`
+    and the four face areas :math:`|(x_b - x_a) \\times (x_c - x_a)| / 2`, in numpy's order of operations."""
+    faces = ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2))
+    for c in range(cells.shape[0]):
+        x = nodes[cells[c, 0]]
+        e1, e2, e3 = nodes[cells[c, 1]] - x, nodes[cells[c, 2]] - x, nodes[cells[c, 3]] - x
+        n0, n1, n2 = _cross(e1[0], e1[1], e1[2], e2[0], e2[1], e2[2])
+        volume = abs(n0 * e3[0] + n1 * e3[1] + n2 * e3[2]) / 6.0
+        largest = 0.0
+        for a, b, d in faces:
+            pa, pb, pd = nodes[cells[c, a]], nodes[cells[c, b]], nodes[cells[c, d]]
+            m0, m1, m2 = _cross(pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2], pd[0] - pa[0], pd[1] - pa[1], pd[2] - pa[2])
+            largest = max(largest, 0.5 * np.sqrt(m0 * m0 + m1 * m1 + m2 * m2))
+        out[c] = 3.0 * volume / max(largest, 1e-300)
 
 
 def geometry_lag(nodes, reference_nodes, cells, heights) -> float:
@@ -122,12 +143,13 @@ def least_squares_weights(mesh, kind):
     neumann = ~dirichlet
     nn = mesh.boundary_normal[neumann]
 
-    normal = np.zeros((m, 3, 3))
     outer = np.einsum("ij,ik->ijk", delta, delta) * inv_len2[:, None, None]
-    np.add.at(normal, fa, outer)
-    np.add.at(normal, fb, outer)
-    np.add.at(normal, bc[dirichlet], np.einsum("ij,ik->ijk", dbd, dbd) * dbd_inv_len2[:, None, None])
-    np.add.at(normal, bc[neumann], np.einsum("ij,ik->ijk", nn, nn))
+    # the normal matrices: the sums np.add.at gives over fa, fb, the Dirichlet and the other boundary faces
+    # in turn; bincount adds in the order of its input, so the same sums in the same order, ~4x faster
+    cells = np.concatenate([fa, fb, bc[dirichlet], bc[neumann]])
+    terms = np.ascontiguousarray(np.concatenate([outer, outer, np.einsum("ij,ik->ijk", dbd, dbd) * dbd_inv_len2[:, None, None],
+                                                 np.einsum("ij,ik->ijk", nn, nn)]).reshape(-1, 9).T)
+    normal = np.stack([np.bincount(cells, terms[i], minlength=m) for i in range(9)], axis=1).reshape(m, 3, 3)
     scale = np.trace(normal, axis1=1, axis2=2)
     ninv = np.empty_like(normal)
     good = np.abs(np.linalg.det(normal)) > 1e-9 * np.maximum(scale, 1e-300) ** 3
