@@ -211,16 +211,21 @@ def dissipative_cell_weights(n_cells: int, faces, dirichlet, rounds: int = REBAL
     w = np.concatenate([-w_a, w_b, -w_d])  # D_f = T_a - T_b, D_j = T_c - T_f
     p = np.concatenate([p_a, p_b, p_d])
     (sorted_cells, slot, order), filled = _slot_places(cells, n_cells)
-    w_s, p_s = np.zeros((n_cells, 4, 3)), np.zeros((n_cells, 4, 3))
-    w_s[sorted_cells, slot], p_s[sorted_cells, slot] = w[order], p[order]
-    sym = _energy_form(p_s, w_s)
-    s = np.zeros((n_cells, 4))
+    place = np.empty(len(cells), dtype=np.int64)
+    place[order] = 4 * sorted_cells + slot  # the flat slot of each entry
+    w_s, p_s = np.zeros((4 * n_cells, 3)), np.zeros((4 * n_cells, 3))
+    w_s[place], p_s[place] = w, p
+    sym = _energy_form(p_s.reshape(n_cells, 4, 3), w_s.reshape(n_cells, 4, 3))
+    nf = len(fa)
+    s = np.zeros(4 * n_cells)
+    s[place[2 * nf:]] = g_bnd
     omega = np.ones(n_cells)
     best, best_loss = None, np.inf
     for _ in range(rounds + 1):
         theta = np.clip(omega[fa] / (omega[fa] + omega[fb]), 0.02, 0.98)
-        s[sorted_cells, slot] = np.concatenate([theta * g_face, (1.0 - theta) * g_face, g_bnd])[order]
-        mu = _condition_of(_scaled_form(sym, s, filled)) if lapack else _fast_condition(sym, s, filled)
+        s[place[:nf]], s[place[nf:2 * nf]] = theta * g_face, (1.0 - theta) * g_face
+        shares = s.reshape(n_cells, 4)
+        mu = _condition_of(_scaled_form(sym, shares, filled)) if lapack else _fast_condition(sym, shares, filled)
         psi = np.where(mu > 1.0, 1.0 / np.maximum(mu, 1.0), 1.0)  # 1/inf = 0
         loss = float(np.sum(1.0 - psi))
         if loss < best_loss:
