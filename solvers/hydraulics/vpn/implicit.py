@@ -33,6 +33,15 @@ by pore, but when ``dt`` exceeds a pore's relaxation time :math:`V/(g\,\partial_
 orders, as in a liquid network stepped in seconds, it turns the round-off of the flux sums into
 pressure errors of that many orders.)
 
+Linear liquid. With the linear liquid's density (linear in P) the residual at the step's fixed
+conductances is affine in the pressures and the Newton matrix is its exact Jacobian, so one
+Newton update solves the step: its refined linear solve (:mod:`.newton_lu`) stops as soon as its
+estimated error is below the Newton's pressure tolerance (``newton_tolerance`` of the largest
+pressure) in every pore, and the step is converged when that update is taken whole (the next
+update would be below the tolerance, the Newton's own stop). At the DEM's step on the coupled
+benchmark's network (an update of up to 2 MPa, a refinement contraction of 2e-4 to 6e-3 per
+triangular-solve pair) that is 1 pair less per step than the relative residual of 1e-13.
+
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
 negative (PR water: 5.5 MPa/K). Negative pressure is physics, not a failure: a liquid is
@@ -111,6 +120,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
 
     def max_dt(self) -> float:
         return np.inf
+
+    @property
+    def _affine(self) -> bool:
+        """Whether the density is linear in the pressure (the linear liquid), so that the step's
+        residual, at its fixed conductances, is affine in the pressures."""
+        return getattr(self._model, "name", None) == "linear"
 
     def _conductances(self, directions=None):
         """Mass conductances of channels and held faces [kg/(Pa s)], upwind from the current state
@@ -217,7 +232,13 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 L = self._laplacian(system.g, system.gb) if L is None else L
                 matrix = self._newton_matrix(system.V_new, P, dt, L)
                 fresh = True
-            delta = self._solver.solve(matrix, R, self._newton_pattern())
+            # an affine residual (the linear liquid's density, conductances fixed over the step) with
+            # its exact Jacobian: the Newton update is the exact solution, so its linear solve may stop
+            # at the Newton's own pressure tolerance (module docstring, "Linear liquid")
+            affine = fresh and self._affine
+            delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None)
+            solved_within = affine and self._solver.within_tolerance
+            full = delta
             found = self._line_search(system, P, delta, norm, tol * p_scale)
             if found is None:
                 if not fresh:  # retry with the exact Jacobian of this iterate
@@ -226,7 +247,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
                                  f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
             P_new, R_new, size_new, norm_new, delta = found
-            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale
+            # (the whole update taken and its error estimated below the tolerance: the next
+            # update would be below it as well)
+            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale or (solved_within and delta is full)
             P, size = P_new, size_new
             self.newton_iterations += 1
             if converged_in_pressure:

@@ -31,7 +31,10 @@ system's GMRES too): an ill-conditioned network (weak contact channels, closed p
 stops there, ~1e-8 relative on the advection bar, where a fresh LU's solve reaches no further
 either. A refinement step that does not halve the residual before either, or
 :data:`MAX_REFINEMENTS` steps, refactorise at once (the matrix has changed too much for the kept
-factors). A refined solve that took more than :data:`REFACTOR_AFTER` steps factorises for the next
+factors). Given a tolerance per entry of the solution (the Newton's pressure tolerance, for the
+linear liquid's affine system, :mod:`.implicit`), the refinement stops as well once its
+estimated error, :math:`q/(1-q)` times the last correction at the contraction :math:`q` of the
+last two corrections (below 1/2), is below it in every entry. A refined solve that took more than :data:`REFACTOR_AFTER` steps factorises for the next
 solve: a factorisation costs ~50 refined steps (measured, CPU: 24 ms against 0.5 ms per
 triangular-solve pair at 7,234 pores, 66 ms against 1.2 ms at 6,511), and eight steps are a rate
 of ~0.02 per step, an aged factorisation. A fresh factorisation's solve is
@@ -127,12 +130,19 @@ class NewtonLU:
         self.reuses = 0  #: solves by refinement with kept factors
         self.refinements = 0  #: refinement steps (triangular-solve pairs) made in those
         self.solves = 0  #: Newton systems solved
+        #: whether the last solve stopped at its ``tolerance`` (its estimated error below it), not at
+        #: the relative residual or the round-off floor
+        self.within_tolerance = False
 
-    def solve(self, J, R, pattern: NewtonPattern):
+    def solve(self, J, R, pattern: NewtonPattern, tolerance=None):
         """``delta`` with ``J delta = R`` (J of ``pattern``, symmetric with a positive diagonal).
+        With ``tolerance`` (the units of delta) the refinement also stops once the estimated error
+        of delta, ``q/(1-q)`` times the last correction at the observed contraction ``q``, is below
+        it (module docstring, "Stopping"); :attr:`within_tolerance` says whether it did.
         Raises :class:`StepFailed` when a fresh factorisation's solve leaves more than
         :data:`FRESH_RTOL`."""
         self.solves += 1
+        self.within_tolerance = False
         f = self._factors
         same_pattern = f is not None and f.matrix.shape == J.shape and np.array_equal(f.matrix.indptr, J.indptr) \
             and np.array_equal(f.matrix.indices, J.indices)
@@ -141,21 +151,23 @@ class NewtonLU:
             B = pattern.scaled(J, f.scale)
             if np.array_equal(B.data, f.matrix.data):  # the factorised matrix itself
                 return f.scale * f.solve(c)
-            y = self._refine(f, B, c)
+            y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale)
             if y is not None:
                 return f.scale * y
         return self._fresh(J, R, pattern)
 
-    def _refine(self, f, B, c):
+    def _refine(self, f, B, c, tolerance=None):
         """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
-        None when it is given up."""
+        None when it is given up. ``tolerance`` (per entry of y, the scaled units): stop as well
+        once the estimated error of y is below it in every entry."""
         norm_c = float(np.linalg.norm(c))
         if norm_c == 0.0:
             return np.zeros_like(c)
         y = np.zeros_like(c)
-        r, last = c, norm_c
+        r, last, step_last = c, norm_c, np.inf
         for count in range(1, MAX_REFINEMENTS + 1):
-            y_new = y + f.solve(r)
+            correction = f.solve(r)
+            y_new = y + correction
             r_new = c - B @ y_new
             self.refinements += 1
             norm_r = float(np.linalg.norm(r_new))
@@ -164,6 +176,17 @@ class NewtonLU:
                 self.reuses += 1
                 self._refactor = count > REFACTOR_AFTER
                 return y_new
+            if tolerance is not None and np.isfinite(norm_r):
+                # the error of y_new is the sum of the corrections still to come, ~ q/(1-q) of this one
+                # at the contraction q of the last two steps (in the tolerance's weighted max norm)
+                step = float(np.max(np.abs(correction) / tolerance))
+                q = step / step_last
+                if count > 1 and q < 0.5 and step * q / (1.0 - q) <= 1.0:
+                    self.reuses += 1
+                    self._refactor = count > REFACTOR_AFTER
+                    self.within_tolerance = True
+                    return y_new
+                step_last = step
             if not (np.isfinite(norm_r) and norm_r <= 0.5 * last):
                 return None  # diverging or stagnating above the floor
             y, r, last = y_new, r_new, norm_r

@@ -66,10 +66,12 @@ def test_the_kept_factors_give_the_fresh_factorisations_pressures():
     kept, _ = cooled_network()
     fresh, _ = cooled_network(fresh_every_step=True)
     assert fresh.factorisations >= STEPS
-    # the refinement converges to the fresh solve's accuracy: Newton sees the same updates and takes as
-    # many iterations (29; refinement stopped after one step would leave Newton 39), give or take the one
-    # update whose size lands within round-off of the 1e-10 stop (28 for the fresh LU on some machines)
-    assert abs(kept.newton_iterations - fresh.newton_iterations) <= 1
+    # linear water: the refined solve stops once its estimated error is below Newton's pressure tolerance
+    # and that update ends the step (12 iterations, 27 refinement steps; before, refined to 1e-13: 29
+    # iterations, 85 steps); the fresh LU's solves leave more and Newton iterates them away (28). Never
+    # more iterations than the fresh run's, give or take the one update whose size lands within
+    # round-off of the 1e-10 stop
+    assert kept.newton_iterations <= fresh.newton_iterations + 1
     # Newton stops at a pressure update below newton_tolerance (1e-10) of the largest pressure (2e6 Pa at
     # the start; the cooled sealed water ends in tension, -0.24 MPa): both runs are converged to ~2e-4 Pa
     # (measured: they differ by 5e-12 relative); 1e-9 relative (2e-4 Pa) allows that and no wrong solve
@@ -86,3 +88,35 @@ def test_a_restored_network_steps_bit_identically_with_the_restored_factors():
     assert before == 1 and restarted.factorisations == 0
     np.testing.assert_array_equal(restarted.pressure, whole.pressure)
     np.testing.assert_array_equal(restarted.liquid_mass, whole.liquid_mass)
+
+
+def test_a_refined_solve_stops_within_its_tolerance():
+    """NewtonLU.solve with a tolerance: the kept factors of J0 solve J = J0 + 0.1% noise on the diagonal
+    (contraction below 1e-2 per refinement step); the returned update is within the tolerance of
+    scipy's direct solve of J (the second solver), with fewer refinement steps than to 1e-13."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    from solvers.hydraulics.vpn.newton_lu import NewtonLU, NewtonPattern
+
+    n = 400
+    rng = np.random.default_rng(3)
+    i = np.arange(n - 1)
+    pattern = NewtonPattern(n, i, i + 1)
+    g = rng.uniform(1.0, 10.0, n - 1)
+    diag = 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+    R = rng.uniform(-1e5, 1e5, n)
+    counts = []
+    for tolerance in (None, 1e-3):
+        lu = NewtonLU()
+        lu.solve(pattern.matrix(-g, diag), R, pattern)  # factorises J0
+        J = pattern.matrix(-g, diag * (1.0 + 1e-3 * rng.uniform(-1.0, 1.0, n)))
+        before = lu.refinements
+        delta = lu.solve(J, R, pattern, tolerance)
+        counts.append(lu.refinements - before)
+        exact = spsolve(sparse.csc_matrix(J), R)
+        if tolerance is not None:
+            assert lu.within_tolerance
+            # the stop's error estimate q/(1-q) x the last correction bounds the error: at most the tolerance
+            assert np.max(np.abs(delta - exact)) <= tolerance
+    assert counts[1] < counts[0]
