@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .network import add_by_owner, channel_shear_owners, particle_fluid_forces
+from .network import add_channel_shear, channel_shear_owners, packed_shear_owners, particle_fluid_forces
 
 
 class PoreExchange:
@@ -118,17 +118,14 @@ class PoreExchange:
         a contact channel's wall shear goes half to each sphere of its contact, along the channel's
         direction (kept with its geometry, ``hydraulics.geometry_tolerance``)."""
         m, P = self.mesh, self.pressure
-        shear = ((P[self._i] - P[self._j]) * self._h * self._b)[:, None] * self._direction
-        face_shear, contact_shear = self.channels.split(shear)
         key = (m.channel_face, m.node_particle, m.face_nodes, m.contact_channel_pair)
         kept = getattr(self, "_shear_owners", None)
         if kept is None or any(a is not b for a, b in zip(kept[0], key)):  # the connectivity changed (a remesh)
             pair = m.contact_channel_pair
-            kept = self._shear_owners = (key, channel_shear_owners(m), [np.ascontiguousarray(pair[:, side], dtype=np.int64)
-                                                                          for side in (0, 1)])
-        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, face_shear, kept[1])
-        if len(contact_shear) and n_particles:
-            half = 0.5 * contact_shear
-            for side in (0, 1):
-                add_by_owner(force, kept[2][side], half)
+            kept = self._shear_owners = (key, packed_shear_owners(channel_shear_owners(m)),
+                                         [np.ascontiguousarray(pair[:, side], dtype=np.int64) for side in (0, 1)])
+        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, None)
+        if len(self._i):
+            add_channel_shear(force, P, self._i, self._j, self._h, self._b, np.ascontiguousarray(self._direction),
+                              self.channels.n_face, *kept[1], *kept[2])
         return force

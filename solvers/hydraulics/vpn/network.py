@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from cosim.mesh import FLUID
-from cosim.mesh.geometry import channel_geometry, triangle_area_vectors
+from cosim.mesh.geometry import channel_geometry
 from solvers.hydraulics.apertures import face_aperture, gap_aperture
 
 __all__ = [
@@ -173,8 +173,7 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
     face, vp, particle, sign = faces
     force = np.zeros((n_particles, 3))
     if len(face):
-        f = (excess_pressure[vp] * sign)[:, None] * triangle_area_vectors(mesh.nodes, mesh.face_nodes[face])  # A n
-        add_by_owner(force, np.ascontiguousarray(particle, dtype=np.int64), f)
+        add_pressure_forces(force, mesh.nodes, mesh.face_nodes, face, vp, particle, sign, excess_pressure)
     if channel_shear_force is not None and len(channel_shear_force) and n_particles:
         for sel, owner, share in (channel_shear_owners(mesh) if owners is None else owners):
             add_by_owner(force, owner, channel_shear_force[sel] * share[:, None])
@@ -195,6 +194,73 @@ def channel_shear_owners(mesh):
         if len(sel):
             out.append((sel, np.ascontiguousarray(owners[sel, k], dtype=np.int64), share[sel]))
     return out
+
+
+@njit(cache=True)
+def add_pressure_forces(force, nodes, face_nodes, face, vp, particle, sign, excess_pressure):
+    """``add_by_owner(force, particle, (excess_pressure[vp] * sign)[:, None] * A)`` with ``A`` the area
+    vectors ``0.5 (x1 - x0) x (x2 - x0)`` of the faces ``face`` (:func:`cosim.mesh.geometry.triangle_area_vectors`):
+    the same products and sums in the same order, in one pass without the (F, 3) temporaries."""
+    n = force.shape[0]
+    tmp = np.zeros((n, 3))
+    a = np.empty(3)
+    for e in range(face.shape[0]):
+        o = particle[e]
+        if o >= n:
+            continue
+        f = face[e]
+        k0, k1, k2 = face_nodes[f, 0], face_nodes[f, 1], face_nodes[f, 2]
+        ux, uy, uz = nodes[k1, 0] - nodes[k0, 0], nodes[k1, 1] - nodes[k0, 1], nodes[k1, 2] - nodes[k0, 2]
+        vx, vy, vz = nodes[k2, 0] - nodes[k0, 0], nodes[k2, 1] - nodes[k0, 1], nodes[k2, 2] - nodes[k0, 2]
+        a[0] = 0.5 * (uy * vz - uz * vy)
+        a[1] = 0.5 * (uz * vx - ux * vz)
+        a[2] = 0.5 * (ux * vy - uy * vx)
+        p = excess_pressure[vp[e]] * sign[e]
+        for c in range(3):
+            tmp[o, c] += p * a[c]
+    for q in range(n):
+        for c in range(3):
+            force[q, c] += tmp[q, c]
+
+
+def packed_shear_owners(owners):
+    """:func:`channel_shear_owners`' groups as ``(channels, particle, share, starts)`` for
+    :func:`add_channel_shear` (group g: entries ``starts[g]:starts[g + 1]``)."""
+    starts = np.cumsum([0] + [len(sel) for sel, _, _ in owners]).astype(np.int64)
+    if not owners:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), starts
+    return (np.concatenate([o[0] for o in owners]).astype(np.int64), np.concatenate([o[1] for o in owners]).astype(np.int64),
+            np.concatenate([o[2] for o in owners]).astype(np.float64), starts)
+
+
+@njit(cache=True)
+def add_channel_shear(force, P, i, j, h, b, direction, n_face, sel, owner, share, starts, pair0, pair1):
+    """The channels' wall shear ``(P_i - P_j) h b`` along ``direction`` (C + K, 3) added to ``force``: a face
+    channel's to the particles of :func:`packed_shear_owners` times their share, a contact channel's half
+    to each sphere of its pair (``pair0``, ``pair1`` (K,)). The same products and sums in the same
+    order as ``add_by_owner`` per owner group and side of :func:`particle_fluid_forces`, in one pass."""
+    n = force.shape[0]
+    tmp = np.zeros((n, 3))
+    for g in range(starts.shape[0] - 1):
+        tmp[:] = 0.0
+        for e in range(starts[g], starts[g + 1]):
+            o = owner[e]
+            if o < n:
+                c = sel[e]
+                s = (P[i[c]] - P[j[c]]) * h[c] * b[c]
+                for a in range(3):
+                    tmp[o, a] += (s * direction[c, a]) * share[e]
+        force += tmp
+    for pair in (pair0, pair1):
+        tmp[:] = 0.0
+        for k in range(pair.shape[0]):
+            o = pair[k]
+            if o < n:
+                c = n_face + k
+                s = (P[i[c]] - P[j[c]]) * h[c] * b[c]
+                for a in range(3):
+                    tmp[o, a] += 0.5 * (s * direction[c, a])
+        force += tmp
 
 
 @njit(cache=True)
