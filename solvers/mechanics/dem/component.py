@@ -28,7 +28,7 @@ from cosim.materials import Material
 
 from . import kernels
 from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
-from .contact_law import (STIFFNESS_RATIO, TENSILE_STRENGTH, critical_time_step, love_weber_stress, normal_stiffness,
+from .contact_law import (STIFFNESS_RATIO, TENSILE_STRENGTH, critical_time_step, normal_stiffness, pair_stress_sum,
                           sphere_inertia, sphere_mass, spring_energy, thermal_radius)
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
@@ -419,9 +419,8 @@ class DemMechanics(SwitchedReads):
 
     def stress(self) -> np.ndarray:
         """Love-Weber average stress of the last step's pair forces [Pa], tension positive."""
-        branch = self._x[self._pj] - self._x[self._pi]
-        normal = branch / np.linalg.norm(branch, axis=1)[:, None]
-        return love_weber_stress(branch, self._fn[:, None] * normal + self._shear, self.volume())
+        # love_weber_stress's sum of f (x) l over the pairs in one compiled pass (no (C, 3) temporaries)
+        return -pair_stress_sum(self._x, self._pi, self._pj, self._fn, self._shear) / self.volume()
 
     def kinetic_energy(self, velocity=None, angular_velocity=None) -> float:
         """``sum m v^2/2 + I w^2/2`` [J] of the given (default: current half-step) velocities."""

@@ -118,6 +118,26 @@ def spring_energy(normal_force, shear_force, normal_stiffness, shear_stiffness):
     return 0.5 * float(np.sum(np.asarray(normal_force) ** 2 / normal_stiffness) + np.sum(shear))
 
 
+@njit(cache=True)
+def pair_stress_sum(x, pi, pj, fn, shear):
+    """``sum_c f_c (x) l_c`` (3, 3) of the pairs ``pi -> pj`` at positions ``x``: branch ``l = x[pj] - x[pi]``,
+    force ``fn l/|l| + shear`` (the pair forces of :func:`love_weber_stress`), in one pass."""
+    out = np.zeros((3, 3))
+    l = np.empty(3)
+    f = np.empty(3)
+    for c in range(pi.shape[0]):
+        a, b = pi[c], pj[c]
+        for k in range(3):
+            l[k] = x[b, k] - x[a, k]
+        norm = np.sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2])
+        for k in range(3):
+            f[k] = fn[c] * (l[k] / norm) + shear[c, k]
+        for r in range(3):
+            for k in range(3):
+                out[r, k] += f[r] * l[k]
+    return out
+
+
 def love_weber_stress(branch, contact_force, volume):
     """Average stress of an assembly [Pa], tension positive (Love-Weber).
 

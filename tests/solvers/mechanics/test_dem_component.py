@@ -202,3 +202,22 @@ def test_undoing_a_step_replays_the_good_ones_bit_identically(specimen):
     dem._replay[1].pop()  # as if this step had failed its check (a failed step is not listed as good)
     dem._undo_last_step()
     assert states_equal(before, dem.save_state()) is None
+
+
+def test_the_published_stress_is_love_webers_sum_of_the_pair_forces():
+    """The compiled pair sum (contact_law.pair_stress_sum, what publish uses) against the array formula
+    love_weber_stress(branch, fn n + shear, V) (sigma = -1/V sum f (x) l) on random pairs."""
+    from solvers.mechanics.dem.contact_law import love_weber_stress, pair_stress_sum
+
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0.0, 1e-2, (50, 3))
+    pi, pj = rng.integers(0, 50, 400), rng.integers(0, 50, 400)
+    keep = pi != pj
+    pi, pj = pi[keep], pj[keep]
+    fn, shear = rng.uniform(-1.0, 1.0, len(pi)), rng.uniform(-0.3, 0.3, (len(pi), 3))
+    branch = x[pj] - x[pi]
+    expected = love_weber_stress(branch, fn[:, None] * branch / np.linalg.norm(branch, axis=1)[:, None] + shear, 2e-6)
+    # the two sum ~400 terms in different orders (round-off ~1e-14 of the largest entry); 1e-12 of it is far
+    # below what a sign or a factor in the pair forces changes (order 1)
+    np.testing.assert_allclose(-pair_stress_sum(x, pi, pj, fn, shear) / 2e-6, expected,
+                               rtol=0, atol=1e-12 * np.abs(expected).max())
