@@ -38,7 +38,11 @@ conductances is affine in the pressures and the Newton matrix is its exact Jacob
 Newton update solves the step: its refined linear solve (:mod:`.newton_lu`) stops as soon as its
 estimated error is below the Newton's pressure tolerance (``newton_tolerance`` of the largest
 pressure) in every pore, and the step is converged when that update is taken whole (the next
-update would be below the tolerance, the Newton's own stop). At the DEM's step on the coupled
+update would be below the tolerance, the Newton's own stop) and the uniform pressure change that
+the per-part mass correction below would make of the summed residual is below it as well (else
+Newton goes on: with a step far beyond the pores' relaxation times, as the advection bar's 1 s,
+the boundary fluxes turn a pressure error within the tolerance into a large summed residual).
+At the DEM's step on the coupled
 benchmark's network (an update of up to 2 MPa, a refinement contraction of 2e-4 to 6e-3 per
 triangular-solve pair) that is 1 pair less per step than the relative residual of 1e-13.
 
@@ -165,6 +169,17 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             self._parts_key = key
         return self._part_label, self._part_count
 
+    def _part_shift(self, system, P, R) -> float:
+        """The largest uniform pressure change [Pa] that :meth:`_conservative_masses` would give a
+        connected part for the residual ``R`` at ``P``: its summed residual over its compliance (the
+        channel fluxes cancel in the sum; the boundary fluxes times dt do not, and in a network
+        stepped far beyond its pores' relaxation times they turn a small pressure error into a large
+        summed residual)."""
+        label, parts = self._parts()
+        model, T = self._model, self.temperature
+        compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
+        return float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
+
     def _laplacian(self, g, gb):
         """The weighted graph Laplacian L(g) as ``(off (C,), diagonal (V,))``: -g at (i, j) and (j, i)
         of every channel, the sum of the pore's channel and held-face conductances on the diagonal."""
@@ -249,7 +264,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             P_new, R_new, size_new, norm_new, delta = found
             # (the whole update taken and its error estimated below the tolerance: the next
             # update would be below it as well)
-            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale or (solved_within and delta is full)
+            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale or (
+                solved_within and delta is full and self._part_shift(system, P_new, R_new) <= tol * p_scale)
             P, size = P_new, size_new
             self.newton_iterations += 1
             if converged_in_pressure:

@@ -120,3 +120,33 @@ def test_a_refined_solve_stops_within_its_tolerance():
             # the stop's error estimate q/(1-q) x the last correction bounds the error: at most the tolerance
             assert np.max(np.abs(delta - exact)) <= tolerance
     assert counts[1] < counts[0]
+
+
+def test_the_early_stop_holds_with_pressure_held_faces_at_long_steps():
+    """The cooled network of cooled_network with pressures held at xmin (0.3 MPa) and xmax (0.1 MPa),
+    stepped at 1 s (far beyond the pores' relaxation times): kept factors against a fresh
+    factorisation every step (the second solver). The refined solve's stop at the Newton's pressure
+    tolerance is not the step's end here: the held faces' dt * g_b turn its pressure error into a
+    large summed residual of the parts (implicit.py, "Linear liquid"), and Newton goes on."""
+    options = dict(OPTIONS, boundary={"xmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
+                                      "xmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}})
+    runs = []
+    for fresh_every_step in (False, True):
+        mesh = SharedMesh.structured_box(BOX, (6, 3, 3), solid=False)
+        fields = FieldStore()
+        comp = create_vpn_implicit(options)
+        comp.initialize(mesh, fields)
+        fields["cell.temperature"] = np.full(mesh.n_cells, 323.16)
+        comp.receive(fields)
+        comp.impose(pressure=np.random.default_rng(7).uniform(2e5, 2e6, mesh.n_vp))
+        x = mesh.centroids[:, 0] / BOX[1][0]
+        for k in range(STEPS):
+            fields["cell.temperature"] = 323.16 - COOLING * (k + 1) * (0.5 + x)
+            comp.receive(fields)
+            if fresh_every_step:
+                comp._solver.restore(None)
+            comp.step(DT)
+        runs.append(comp.pressure.copy())
+    # measured: 2.0e-6 relative, as with the refinement to 1e-13 before the early stop (1.97e-6); the
+    # early stop taken as the step's end without the parts' check gives 7.5e-2
+    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-5, atol=0)
