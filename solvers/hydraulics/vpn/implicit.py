@@ -42,9 +42,9 @@ update would be below the tolerance, the Newton's own stop) and the uniform pres
 the per-part mass correction below would make of the summed residual is below it as well (else
 Newton goes on: with a step far beyond the pores' relaxation times, as the advection bar's 1 s,
 the boundary fluxes turn a pressure error within the tolerance into a large summed residual).
-At the DEM's step on the coupled
-benchmark's network (an update of up to 2 MPa, a refinement contraction of 2e-4 to 6e-3 per
-triangular-solve pair) that is 1 pair less per step than the relative residual of 1e-13.
+At the DEM's step on the coupled benchmark's network (an update of up to 2 MPa, a refinement
+contraction of 2e-4 to 6e-3 per triangular-solve pair) that is 4.45 pairs per step instead of the
+5.5 to a relative residual of 1e-13.
 
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
