@@ -26,13 +26,14 @@ DT = 1.0  # [s]
 COOLING = 0.3  # [K] per step, at mid-length
 
 
-def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_at: int | None = None):
+def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_at: int | None = None, options=OPTIONS):
     """The sealed box network, random initial pressures, cooled by COOLING per step; with
     ``fresh_every_step`` its kept factors are dropped before every step (each step factorises its
-    own Newton matrix); with ``restart_at = k`` the state after step k goes on in a new component."""
+    own Newton matrix); with ``restart_at = k`` the state after step k goes on in a new component;
+    ``options`` those of the component (default OPTIONS: sealed)."""
     mesh = SharedMesh.structured_box(BOX, (6, 3, 3), solid=False)
     fields = FieldStore()
-    comp = create_vpn_implicit(OPTIONS)
+    comp = create_vpn_implicit(options)
     comp.initialize(mesh, fields)
     fields["cell.temperature"] = np.full(mesh.n_cells, 323.16)
     comp.receive(fields)
@@ -48,7 +49,7 @@ def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_a
         comp.step(DT)
         if k == restart_at:
             state, factorisations = comp.save_state(), comp.factorisations
-            comp = create_vpn_implicit(OPTIONS)
+            comp = create_vpn_implicit(options)
             comp.initialize(mesh, fields)
             comp.restore_state(state)
     return comp, factorisations
@@ -130,23 +131,7 @@ def test_the_early_stop_holds_with_pressure_held_faces_at_long_steps():
     large summed residual of the parts (implicit.py, "Linear liquid"), and Newton goes on."""
     options = dict(OPTIONS, boundary={"xmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
                                       "xmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}})
-    runs = []
-    for fresh_every_step in (False, True):
-        mesh = SharedMesh.structured_box(BOX, (6, 3, 3), solid=False)
-        fields = FieldStore()
-        comp = create_vpn_implicit(options)
-        comp.initialize(mesh, fields)
-        fields["cell.temperature"] = np.full(mesh.n_cells, 323.16)
-        comp.receive(fields)
-        comp.impose(pressure=np.random.default_rng(7).uniform(2e5, 2e6, mesh.n_vp))
-        x = mesh.centroids[:, 0] / BOX[1][0]
-        for k in range(STEPS):
-            fields["cell.temperature"] = 323.16 - COOLING * (k + 1) * (0.5 + x)
-            comp.receive(fields)
-            if fresh_every_step:
-                comp._solver.restore(None)
-            comp.step(DT)
-        runs.append(comp.pressure.copy())
+    runs = [cooled_network(fresh_every_step, options=options)[0].pressure for fresh_every_step in (False, True)]
     # measured: 2.0e-6 relative, as with the refinement to 1e-13 before the early stop (1.97e-6); the
     # early stop taken as the step's end without the parts' check gives 7.5e-2
     np.testing.assert_allclose(runs[0], runs[1], rtol=1e-5, atol=0)
