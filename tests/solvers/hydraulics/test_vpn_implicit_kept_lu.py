@@ -26,13 +26,14 @@ DT = 1.0  # [s]
 COOLING = 0.3  # [K] per step, at mid-length
 
 
-def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_at: int | None = None):
+def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_at: int | None = None, options=OPTIONS):
     """The sealed box network, random initial pressures, cooled by COOLING per step; with
     ``fresh_every_step`` its kept factors are dropped before every step (each step factorises its
-    own Newton matrix); with ``restart_at = k`` the state after step k goes on in a new component."""
+    own Newton matrix); with ``restart_at = k`` the state after step k goes on in a new component;
+    ``options`` those of the component (default OPTIONS: sealed)."""
     mesh = SharedMesh.structured_box(BOX, (6, 3, 3), solid=False)
     fields = FieldStore()
-    comp = create_vpn_implicit(OPTIONS)
+    comp = create_vpn_implicit(options)
     comp.initialize(mesh, fields)
     fields["cell.temperature"] = np.full(mesh.n_cells, 323.16)
     comp.receive(fields)
@@ -48,7 +49,7 @@ def cooled_network(fresh_every_step: bool = False, steps: int = STEPS, restart_a
         comp.step(DT)
         if k == restart_at:
             state, factorisations = comp.save_state(), comp.factorisations
-            comp = create_vpn_implicit(OPTIONS)
+            comp = create_vpn_implicit(options)
             comp.initialize(mesh, fields)
             comp.restore_state(state)
     return comp, factorisations
@@ -66,10 +67,12 @@ def test_the_kept_factors_give_the_fresh_factorisations_pressures():
     kept, _ = cooled_network()
     fresh, _ = cooled_network(fresh_every_step=True)
     assert fresh.factorisations >= STEPS
-    # the refinement converges to the fresh solve's accuracy: Newton sees the same updates and takes as
-    # many iterations (29; refinement stopped after one step would leave Newton 39), give or take the one
-    # update whose size lands within round-off of the 1e-10 stop (28 for the fresh LU on some machines)
-    assert abs(kept.newton_iterations - fresh.newton_iterations) <= 1
+    # linear water: the refined solve stops once its estimated error is below Newton's pressure tolerance
+    # and that update ends the step (12 iterations, 27 refinement steps; before, refined to 1e-13: 29
+    # iterations, 85 steps); the fresh LU's solves leave more and Newton iterates them away (28). Never
+    # more iterations than the fresh run's, give or take the one update whose size lands within
+    # round-off of the 1e-10 stop
+    assert kept.newton_iterations <= fresh.newton_iterations + 1
     # Newton stops at a pressure update below newton_tolerance (1e-10) of the largest pressure (2e6 Pa at
     # the start; the cooled sealed water ends in tension, -0.24 MPa): both runs are converged to ~2e-4 Pa
     # (measured: they differ by 5e-12 relative); 1e-9 relative (2e-4 Pa) allows that and no wrong solve
@@ -86,3 +89,49 @@ def test_a_restored_network_steps_bit_identically_with_the_restored_factors():
     assert before == 1 and restarted.factorisations == 0
     np.testing.assert_array_equal(restarted.pressure, whole.pressure)
     np.testing.assert_array_equal(restarted.liquid_mass, whole.liquid_mass)
+
+
+def test_a_refined_solve_stops_within_its_tolerance():
+    """NewtonLU.solve with a tolerance: the kept factors of J0 solve J = J0 + 0.1% noise on the diagonal
+    (contraction below 1e-2 per refinement step); the returned update is within the tolerance of
+    scipy's direct solve of J (the second solver), with fewer refinement steps than to 1e-13."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    from solvers.hydraulics.vpn.newton_lu import NewtonLU, NewtonPattern
+
+    n = 400
+    rng = np.random.default_rng(3)
+    i = np.arange(n - 1)
+    pattern = NewtonPattern(n, i, i + 1)
+    g = rng.uniform(1.0, 10.0, n - 1)
+    diag = 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+    R = rng.uniform(-1e5, 1e5, n)
+    counts = []
+    for tolerance in (None, 1e-3):
+        lu = NewtonLU()
+        lu.solve(pattern.matrix(-g, diag), R, pattern)  # factorises J0
+        J = pattern.matrix(-g, diag * (1.0 + 1e-3 * rng.uniform(-1.0, 1.0, n)))
+        before = lu.refinements
+        delta = lu.solve(J, R, pattern, tolerance)
+        counts.append(lu.refinements - before)
+        exact = spsolve(sparse.csc_matrix(J), R)
+        if tolerance is not None:
+            assert lu.within_tolerance
+            # the stop's error estimate q/(1-q) x the last correction bounds the error: at most the tolerance
+            assert np.max(np.abs(delta - exact)) <= tolerance
+    assert counts[1] < counts[0]
+
+
+def test_the_early_stop_holds_with_pressure_held_faces_at_long_steps():
+    """The cooled network of cooled_network with pressures held at xmin (0.3 MPa) and xmax (0.1 MPa),
+    stepped at 1 s (far beyond the pores' relaxation times): kept factors against a fresh
+    factorisation every step (the second solver). The refined solve's stop at the Newton's pressure
+    tolerance is not the step's end here: the held faces' dt * g_b turn its pressure error into a
+    large summed residual of the parts (implicit.py, "Linear liquid"), and Newton goes on."""
+    options = dict(OPTIONS, boundary={"xmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
+                                      "xmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}})
+    runs = [cooled_network(fresh_every_step, options=options)[0].pressure for fresh_every_step in (False, True)]
+    # measured: 2.0e-6 relative, as with the refinement to 1e-13 before the early stop (1.97e-6); the
+    # early stop taken as the step's end without the parts' check gives 7.5e-2
+    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-5, atol=0)
