@@ -192,10 +192,12 @@ class BalanceMonitor:
         q_cond = sum(w * self._conduction_in(parts, v, last["corrected"]) for w, v in states)
         total = sum(w * float(np.sum(scheme.source - scheme.k_mat @ v)) for w, v in states)  # 1^T (s - K' v)
         h_in = h_out = 0.0
-        bflux = comp._fluxes.get("boundary.mass_flux") if comp.advection else None
-        if bflux is not None and np.any(bflux):
+        for phase in comp.advected_phases() if comp.advection else []:  # each phase with its own c_p
+            bflux = phase.boundary
+            if bflux is None or not np.any(bflux):
+                continue
             cells = comp.mesh.boundary_cell
-            cp = comp.cp[cells]
+            cp = phase.specific_heat[cells]
             inflow, outflow = bflux < 0, bflux > 0
             for w, v in states:  # entering at the held temperature where there is one, else at its cell's
                 t_in = np.where(np.isnan(held[inflow]), v[cells[inflow]], held[inflow])

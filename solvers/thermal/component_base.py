@@ -33,11 +33,11 @@ import numpy as np
 from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
 from cosim.wiring import SwitchedReads
-from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS
+from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS, GAS_FLUX_FIELDS, LIQUID_FLUX_FIELDS, PHASE_FLUX_FIELDS
 from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
-from solvers.thermal.properties import (capacity_inflow, fluid_cell_properties, homogenised_fluid,
+from solvers.thermal.properties import (AdvectedPhase, fluid_cell_properties, homogenised_fluid, phase_capacity_inflow,
                                         solid_cell_properties, solid_density_factor, particle_solid_volumes)
 from solvers.thermal.remesh import RemeshMixin
 from solvers.thermal.time_scheme import TimeScheme
@@ -63,6 +63,7 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         self._set_switches({"advection": (options.advection, FLUX_FIELDS),
                             "fluid_from_hydraulics": (options.fluid_from_hydraulics, FLUID_FIELDS)})
         self.writes = frozenset({"cell.temperature", "particle.temperature"})
+        self._phase_reads = frozenset()  # the per-phase fluxes connected (a two-phase network publishes them)
         self.time = 0.0
         self.mesh = None
         self._scheme = TimeScheme(options.scheme, options.linear_solver, component=f"thermal.{self.backend}")
@@ -79,6 +80,25 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         self._heat_capacity = self._heat_capacity_of = None
         self._inflow = None
         self._exchanged = False  # whether the initial exchange's receive has happened
+
+    # --- reads -----------------------------------------------------------------------------
+
+    @property
+    def optional_reads(self) -> frozenset[str]:
+        """The switches' unset fields (:class:`cosim.wiring.SwitchedReads`) and, unless advection is off,
+        the per-phase mass fluxes (read with advection where a component publishes them)."""
+        extra = frozenset(PHASE_FLUX_FIELDS) if self._switches["advection"][0] is not False else frozenset()
+        return super().optional_reads | extra
+
+    def connect(self, connected) -> None:
+        super().connect(connected)
+        self._phase_reads = frozenset(PHASE_FLUX_FIELDS) & frozenset(connected) if self.advection else frozenset()
+        self._update_reads()
+
+    def _update_reads(self) -> None:
+        super()._update_reads()
+        if self.advection and getattr(self, "_phase_reads", None):
+            self.reads = self.reads | self._phase_reads
 
     # --- properties ------------------------------------------------------------------------
 
@@ -284,14 +304,90 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
             x = scheme.step(u, dt)
         else:
             c0 = self._state_capacity() if u is self.u else scheme.capacity
-            f = self._fluxes
-            key = (f.get("channel.mass_flux"), f.get("contact_channel.mass_flux"), f.get("boundary.mass_flux"), self.cp)
-            if self._inflow is None or any(a is not b for a, b in zip(key, self._inflow[0])):
-                self._inflow = (key, capacity_inflow(self.mesh, self.cp, *key[:3]))
+            if c0 is not scheme.capacity and (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5):
+                self._advect_moved_mass(c0, dt)
+            phases = self.advected_phases()
+            key = tuple(a for phase in phases for a in phase)
+            if self._inflow is None or len(key) != len(self._inflow[0]) or any(a is not b for a, b in zip(key, self._inflow[0])):
+                self._inflow = (key, phase_capacity_inflow(self.mesh, phases))
             scheme.set_inflow(self._inflow[1])
             x = scheme.step(u, dt, start_capacity=None if c0 is scheme.capacity else c0)
         self._heat_capacity, self._heat_capacity_of = scheme.capacity, x
         return x
+
+    def advected_phases(self) -> list[AdvectedPhase]:
+        """What advection carries (:class:`~solvers.thermal.properties.AdvectedPhase`): the liquid and the
+        gas, each by its own mass fluxes with its own specific heat per cell, when the per-phase fluxes
+        were received (in the layout of the totals) and the network carries gas (a gas flux or a pore
+        with gas); else the total fluxes with the cells' mixture c_p (single-phase, or only totals
+        published: then a liquid network's results are those of the totals bit for bit)."""
+        f = self._fluxes
+        totals, liquid, gas = ([f.get(n) for n in names] for names in (FLUX_FIELDS, LIQUID_FLUX_FIELDS, GAS_FLUX_FIELDS))
+        split = any(x is not None for x in liquid) and all(
+            (t is None) == (q is None) == (p is None) and (t is None or len(t) == len(q) == len(p))
+            for t, q, p in zip(totals, liquid, gas))
+        if split and not (any(p is not None and np.any(p) for p in gas) or self._pores_hold_gas()):
+            split = False
+        if not split:
+            phases = [AdvectedPhase(self.cp, *totals)]
+        else:
+            cp_l, cp_g = self._phase_specific_heats()
+            phases = [AdvectedPhase(cp_l, *liquid), AdvectedPhase(cp_g, *gas)]
+        scale = getattr(self, "_flux_scale", 1.0)
+        if scale == 1.0:
+            return phases
+        # the fluxes times the scale of the mass moved (_advect_moved_mass), the same arrays while it holds
+        key = (scale, *(x for phase in phases for x in phase))
+        kept = getattr(self, "_scaled_phases", None)
+        if kept is None or len(kept[0]) != len(key) or kept[0][0] != scale or any(a is not b for a, b in zip(key[1:], kept[0][1:])):
+            scaled = [AdvectedPhase(p.specific_heat, *(None if x is None else scale * x for x in p[1:])) for p in phases]
+            kept = self._scaled_phases = (key, scaled)
+        return kept[1]
+
+    def _pores_hold_gas(self) -> bool:
+        """Whether some pore's gas fraction is positive (the received fluid state, else the constants)."""
+        fraction = self._fluid_state[0] if self._fluid_state is not None else self.options.fluid.liquid_fraction
+        return bool(np.any(np.asarray(fraction) < 1.0))
+
+    def _phase_specific_heats(self):
+        """(liquid, gas) specific heat per cell (M,) [J/(kg K)], the fluid's constants in the FLUID cells
+        and 0 elsewhere; kept per mesh (the same arrays while it lasts)."""
+        kept = getattr(self, "_phase_cp", None)
+        if kept is None or kept[0] is not self.mesh:
+            fluid, f = self.mesh.cell_kind == FLUID, self.options.fluid
+            kept = self._phase_cp = (self.mesh, np.where(fluid, f.heat_capacity, 0.0), np.where(fluid, f.gas_heat_capacity, 0.0))
+        return kept[1], kept[2]
+
+    def _advect_moved_mass(self, c0, dt) -> None:
+        r"""Scale the advected fluxes so that the step carries the mass the network moved between the
+        pore states it goes between (the capacities ``c0`` the temperatures are at and the operator's).
+
+        The published fluxes are rates averaged over the network's last step, which need not be this
+        step: with thermal before hydraulics in a Lie split the fluxes are those of the previous macro
+        step, and an adaptive coupler grows the step by 1.5 (or halves it on a retry). Advected over
+        dt, they move dt / dt_prev times the mass that changed the capacities, and
+        :math:`C^{n+1} - C^n \ne \Delta t\, d`: a uniform temperature is no longer kept (measured on
+        the shrunk §4 bar: 378.9 K from 372.16 K with ends at 333.16 K). The span the fluxes cover is
+        the one scalar that makes their capacity inflow the capacity change,
+        :math:`\tau = \sum_i \Delta C_i d_i / \sum_i d_i^2` over the pores (exact, to round-off, when
+        the network's per-phase mass balance is the flux form of the fluxes published), so the step
+        advects the fluxes times :math:`\tau / \Delta t` (1 when the network stepped the same dt).
+        Energy stays conserved (the flux form of any flux); kept for the later sub-steps of a macro
+        step (which start from the operator's capacities). Unconditionally stable schemes only (an
+        explicit step's limit is taken before the step)."""
+        before, self._flux_scale = getattr(self, "_flux_scale", 1.0), 1.0
+        fluid = self.mesh.fluid_cells
+        d = phase_capacity_inflow(self.mesh, self.advected_phases())[fluid]
+        norm = float(np.dot(d, d))
+        if norm > 0.0:
+            change = np.asarray(self._scheme.capacity, dtype=np.float64)[fluid] - np.asarray(c0, dtype=np.float64)[fluid]
+            scale = max(float(np.dot(change, d)) / norm / dt, 0.0)
+        else:
+            scale = 1.0
+        self._flux_scale = scale
+        if scale != before:  # the operator was built with the other scale
+            self._dirty = True
+            self._refresh()
 
     def receive(self, fields) -> None:
         if fields is None:
@@ -316,13 +412,14 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
                     ref[fluid] = self.mesh.volumes[fluid]
                 self._dirty = True
         if self.advection:
-            for name in FLUX_FIELDS:
+            for name in FLUX_FIELDS + PHASE_FLUX_FIELDS:
                 if name not in fields:
                     continue
                 flux = np.array(fields[name], dtype=np.float64)
                 old = self._fluxes.get(name)
                 if old is None or flux.shape != old.shape or not np.array_equal(flux, old):
                     self._fluxes[name] = flux
+                    self._flux_scale = 1.0  # new rates: scaled again at the first step from a new pore state
                     self._dirty = True
         # the first receive after initialize (the initial exchange's) gives the pore water the initial
         # temperatures are at: the operator is built with it now (a move of the mesh before the first

@@ -21,6 +21,11 @@ MATERIALS = (
 
 #: what advection reads: interior channels, contact channels and boundary faces [kg/s]
 FLUX_FIELDS = ("channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux")
+#: the same per phase (a two-phase network's), in the order of FLUX_FIELDS: read with advection when
+#: published, so that each phase is upwinded by its own flux with its own specific heat
+LIQUID_FLUX_FIELDS = ("channel.liquid_mass_flux", "contact_channel.liquid_mass_flux", "boundary.liquid_mass_flux")
+GAS_FLUX_FIELDS = ("channel.gas_mass_flux", "contact_channel.gas_mass_flux", "boundary.gas_mass_flux")
+PHASE_FLUX_FIELDS = LIQUID_FLUX_FIELDS + GAS_FLUX_FIELDS
 #: the pore fluid state of the hydraulics (liquid fraction, liquid and gas densities)
 FLUID_FIELDS = ("vp.liquid_fraction", "vp.liquid_density", "vp.gas_density")
 
@@ -31,6 +36,8 @@ DECLARATION = Declaration(
     materials=MATERIALS,
     reads=tuple(Read(n, required=False, reader="thermal advection",
                      fix="enable [hydraulics] or set thermal.advection = false") for n in FLUX_FIELDS)
+    + tuple(Read(n, required=False, reader="thermal advection (per phase, when published)",
+                 fix="enable [hydraulics] or set thermal.advection = false") for n in PHASE_FLUX_FIELDS)
     + tuple(Read(n, required=False, reader="thermal",
                  fix="enable [hydraulics] or set thermal.fluid_from_hydraulics = false") for n in FLUID_FIELDS),
     writes=("cell.temperature", "particle.temperature"),

@@ -48,6 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solvers.thermal.dissipative_correction import dissipative_cell_weights
+from solvers.thermal.properties import AdvectedPhase
 
 ADIABATIC, TEMPERATURE, FLUX = 0, 1, 2
 KIND_CODE = {"adiabatic": ADIABATIC, "temperature": TEMPERATURE, "flux": FLUX}
@@ -385,28 +386,59 @@ def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None,
     (incompressible flow), and keeps a uniform temperature uniform when they do not.
     Returns ``(A, source)``: the net heat gained by cell i by advection is ``(source - A @ T)[i]``;
     A on the fixed pattern of :class:`AdvectionPattern` (``pattern``: the mesh's, if kept), with
-    explicit zeros where a channel's other direction would be.
+    explicit zeros where a channel's other direction would be. One phase (or the homogenised
+    mixture); :func:`phase_advection_operator` sums phases that each flow their own way.
     """
+    return phase_advection_operator(mesh, [AdvectedPhase(specific_heat, mass_flux, contact_flux, boundary_flux)],
+                                    held_temperature, pattern)
+
+
+def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None):
+    """:func:`upwind_advection_operator` summed over ``phases``
+    (:class:`~solvers.thermal.properties.AdvectedPhase`), each upwinded by the direction of its own flux.
+
+    Phase k adds :math:`|\\dot m_{k,c}|\\, c_{p,k,u_k} (T_{u_k} - T_{w_k})` to its downwind cell
+    :math:`w_k` of channel c, and the enthalpy :math:`|\\dot m_{k,j}|\\, c_{p,k,c} T_{f,j}` of its
+    inflow through a held boundary face j; liquid and gas through one channel may go opposite ways.
+    With the phases' own specific heats this is the enthalpy flux
+    :math:`\\sum_k \\dot m_k c_{p,k} T_{u_k}` the capacity inflow of
+    :func:`~solvers.thermal.properties.phase_capacity_inflow` belongs to (a mixture c_p with the total
+    flux misbooks it when the phases move at different rates). Values of all phases are summed on the
+    pattern's places before one assembly; one phase gives :func:`upwind_advection_operator`'s matrix."""
     pattern = AdvectionPattern(mesh) if pattern is None else pattern
+    values, source = None, np.zeros(pattern.n)
+    held = None
+    for phase in phases:
+        if held is None and phase.boundary is not None and len(phase.boundary):
+            held = (np.full(len(phase.boundary), np.nan) if held_temperature is None
+                    else np.asarray(held_temperature, dtype=np.float64))
+        v = _upwind_values(mesh, pattern, phase, held, source)
+        values = v if values is None else values + v
+    if values is None:
+        values = np.zeros(4 * len(pattern.cell_a) + len(mesh.boundary_cell))
+    return pattern.matrix(values), source
+
+
+def _upwind_values(mesh, pattern, phase, held, source):
+    """The values of one phase in the order of :class:`AdvectionPattern`; its inflow enthalpy is added to ``source``."""
     a, b = pattern.cell_a, pattern.cell_b
+    specific_heat = phase.specific_heat
     mdot = np.zeros(len(a))
-    if mass_flux is not None:
-        mdot[: pattern.n_face] = mass_flux
-    if contact_flux is not None and len(contact_flux):
-        mdot[pattern.n_face:] = contact_flux
+    if phase.channel is not None:
+        mdot[: pattern.n_face] = phase.channel
+    if phase.contact is not None and len(phase.contact):
+        mdot[pattern.n_face:] = phase.contact
     forward = mdot >= 0  # from a to b: b is downwind
     g = np.abs(mdot) * specific_heat[np.where(forward, a, b)]
     zero = np.zeros_like(g)
     # (a, a), (a, b) when b is upwind; (b, b), (b, a) when a is: the pattern's order
     values = [np.where(forward, zero, g), np.where(forward, zero, -g), np.where(forward, g, zero), np.where(forward, -g, zero)]
-    source = np.zeros(pattern.n)
     gb = np.zeros(len(mesh.boundary_cell))
-    if boundary_flux is not None and len(boundary_flux):
-        bflux = np.asarray(boundary_flux, dtype=np.float64)
-        held = np.full(len(bflux), np.nan) if held_temperature is None else np.asarray(held_temperature, dtype=np.float64)
+    if phase.boundary is not None and len(phase.boundary):
+        bflux = np.asarray(phase.boundary, dtype=np.float64)
         inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))
         cells = mesh.boundary_cell[inflow]
         gb[inflow] = -bflux[inflow] * specific_heat[cells]
         np.add.at(source, cells, gb[inflow] * held[inflow])
     values.append(gb)
-    return pattern.matrix(np.concatenate(values)), source
+    return np.concatenate(values)

@@ -8,9 +8,9 @@ One unknown per tetrahedron (SOLID and FLUID alike), :math:`C_i dT_i/dt = s_i - 
   each step bounded by a two-point backward-Euler step, so no new extrema at any conductivity
   contrast and step, with every time scheme;
 - in FLUID cells, the homogenised pore fluid (paper eq. 4–7) and, when advection is on, upwind
-  advection of enthalpy through channels and contact channels, and the enthalpy of the fluid that
-  enters through a boundary face: at the face's held temperature where it has one, else at its
-  cell's (no term); no advection matrix at all when every flux is zero; optionally TVD face
+  advection of enthalpy through channels and contact channels (each phase of a two-phase network by
+  its own flux and specific heat), and the enthalpy of the fluid that enters through a boundary
+  face: at the face's held temperature where it has one, else at its cell's (no term); no advection matrix at all when every flux is zero; optionally TVD face
   temperatures on the channels (:mod:`solvers.thermal.tvd_advection`);
 - boundary conditions per specimen face; theta or TR-BDF2 time stepping
   (:mod:`solvers.thermal.time_scheme`), residual-checked solves (:mod:`solvers.thermal.linear_solvers`).
@@ -32,7 +32,7 @@ from solvers.thermal.finite_volume_operator import (
     conduction_parts,
     geometry_lag,
     least_squares_gradient,
-    upwind_advection_operator,
+    phase_advection_operator,
 )
 from solvers.thermal.limited_correction import CorrectionLimiter
 from solvers.thermal.tvd_advection import TvdCorrection
@@ -139,23 +139,20 @@ class FiniteVolumeHeat(ThermalComponentBase):
         parts, limiter = self._conduction(kind, value)
         k_mat, source = parts.linear_matrix()
         advection = None
-        fluxes = self._fluxes
-        if self.advection and any(np.any(f) for f in fluxes.values()):
+        phases = self.advected_phases() if self.advection else []
+        if any(f is not None and np.any(f) for phase in phases for f in phase[1:]):
             held = np.where(kind == TEMPERATURE, value, np.nan)
             pattern = getattr(self, "_advection_pattern", None)
             if pattern is None or not pattern.fits(mesh):
                 pattern = self._advection_pattern = AdvectionPattern(mesh)
-            advection = upwind_advection_operator(
-                mesh, fluxes.get("channel.mass_flux"), self.cp, fluxes.get("contact_channel.mass_flux"),
-                fluxes.get("boundary.mass_flux"), held, pattern,
-            )
+            advection = phase_advection_operator(mesh, phases, held, pattern)
             k_mat, source = (k_mat + advection[0]).tocsr(), source + advection[1]
         if limiter is not None:
             limiter = limiter.with_advection(advection)
         self._explicit = None
-        channel = fluxes.get("channel.mass_flux")
-        if advection is not None and opt.advection_scheme != "upwind" and channel is not None and np.any(channel):
-            self._explicit = TvdCorrection(mesh, channel, self.cp, self._tvd_gradient(kind, value), opt.advection_scheme)
+        channels = [(p.channel, p.specific_heat) for p in phases if p.channel is not None and np.any(p.channel)]
+        if advection is not None and opt.advection_scheme != "upwind" and channels:
+            self._explicit = TvdCorrection(mesh, channels, self._tvd_gradient(kind, value), opt.advection_scheme)
         return self.rho_c * mesh.volumes, k_mat, source, limiter
 
     def _cell_values(self, u):

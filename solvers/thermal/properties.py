@@ -8,6 +8,7 @@ capacity rho c_p [J/(m^3 K)].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -165,6 +166,20 @@ def fluid_cell_properties(mesh, lam, rho_c, fluid_conductivity, fluid_volumetric
     return lam, rho_c
 
 
+class AdvectedPhase(NamedTuple):
+    """One fluid phase advected by its own mass fluxes (or the homogenised mixture by the total ones).
+
+    Each phase is upwinded by the direction of its own flux: the enthalpy a channel carries is
+    :math:`\\sum_k |\\dot m_k|\\, c_{p,k}(u_k)\\, T_{u_k}` over the phases k, :math:`u_k` the upwind
+    cell of phase k (liquid and gas may flow in opposite directions through one channel). Signs as in
+    :func:`capacity_inflow`; a flux None (or empty) carries nothing."""
+
+    specific_heat: np.ndarray  #: (M,) [J/(kg K)] of the phase in each cell (0 in solid cells)
+    channel: np.ndarray | None = None  #: (C,) [kg/s] face channels, first to second cell
+    contact: np.ndarray | None = None  #: (K,) [kg/s] contact channels, first to second pore
+    boundary: np.ndarray | None = None  #: (G,) [kg/s] boundary faces, positive out of the specimen
+
+
 def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, boundary_flux=None) -> np.ndarray:
     """Net inflow of heat capacity (M,) [W/K] into every cell by the upwind mass fluxes.
 
@@ -181,6 +196,7 @@ def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, b
     (the pore network's own mass balance); :math:`\\mathrm{diag}(d)` turns the upwind operator of the
     temperature form, :math:`C\\,dT/dt = \\sum_{in} |\\dot m| c_{p,u} (T_u - T_i)`, into that of the
     conservative form :math:`d(CT)/dt = \\sum_{in} |\\dot m| c_{p,u} T_u - \\sum_{out} |\\dot m| c_{p,i} T_i`.
+    One phase (or the mixture); :func:`phase_capacity_inflow` sums the phases.
     """
     m = mesh.n_cells
     cp = np.asarray(specific_heat, dtype=np.float64)
@@ -202,3 +218,20 @@ def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, b
         cells = mesh.boundary_cell
         d -= np.bincount(cells, np.asarray(boundary_flux, dtype=np.float64) * cp[cells], m)
     return d
+
+
+def phase_capacity_inflow(mesh, phases) -> np.ndarray:
+    """:func:`capacity_inflow` summed over ``phases`` (:class:`AdvectedPhase`), each upwinded by its own flux.
+
+    With two phases, :math:`d_i = \\sum_k \\big(\\sum_{c:\\,w_k(c)=i} |\\dot m_{k,c}|\\, c_{p,k,u_k(c)} -
+    \\sum_{c:\\,u_k(c)=i} |\\dot m_{k,c}|\\, c_{p,k,i} - \\sum_{j:\\,b(j)=i} \\dot m_{k,j}\\, c_{p,k,i}\\big)`:
+    with constant phase specific heats its time integral is the change of a pore's heat capacity
+    :math:`\\sum_k c_{p,k} M_k` (the ``"mass"`` average's :math:`\\rho c_p V`) when each phase's mass
+    changes by the net inflow of its own fluxes (the network's per-phase mass balance). A single
+    phase gives :func:`capacity_inflow` bit for bit.
+    """
+    d = None
+    for phase in phases:
+        part = capacity_inflow(mesh, phase.specific_heat, phase.channel, phase.contact, phase.boundary)
+        d = part if d is None else d + part
+    return np.zeros(mesh.n_cells) if d is None else d

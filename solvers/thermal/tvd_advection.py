@@ -11,6 +11,11 @@ The correction flux :math:`\\Phi_c = |\\dot m_c| c_{p,u} (T_f - T_u)` [W] leaves
 evaluated at the step's start (the upwind part stays implicit); with the monotone correction it is
 part of the high-order step that the limiter bounds, so it creates no new extrema either.
 Contact channels keep plain upwinding (they have no face and no geometry for a gradient).
+
+With two phases each phase k is corrected on its own flux and its own upwind cell (liquid and gas may
+cross a channel in opposite directions): :math:`\\Phi_c = \\sum_k |\\dot m_{k,c}| c_{p,k,u_k}
+(T_{f,k} - T_{u_k})`, the face temperature :math:`T_{f,k}` from phase k's ratio r, as the upwind
+part (:func:`solvers.thermal.finite_volume_operator.phase_advection_operator`) is.
 """
 
 from __future__ import annotations
@@ -31,17 +36,22 @@ def flux_limiter(r, name: str):
 
 
 class TvdCorrection:
-    """``(source (M,), face_flux (F,))`` of the limited correction at a temperature (see the module docstring)."""
+    """``(source (M,), face_flux (F,))`` of the limited correction at a temperature (see the module docstring).
 
-    def __init__(self, mesh, mass_flux, specific_heat, gradient, limiter: str):
+    ``phases``: ``(mass_flux (C,) [kg/s], specific_heat (M,) [J/(kg K)])`` per advected phase (one:
+    the mixture with the total flux), each limited on its own upwind direction; the gradient is shared."""
+
+    def __init__(self, mesh, phases, gradient, limiter: str):
         faces = mesh.face_cells[mesh.channel_face]
-        mdot = np.asarray(mass_flux, dtype=np.float64)
-        forward = mdot >= 0
-        self.up = np.where(forward, faces[:, 0], faces[:, 1])
-        self.down = np.where(forward, faces[:, 1], faces[:, 0])
-        self.sign = np.where(forward, 1.0, -1.0)  # the flux out of face_cells[., 0] is sign * Phi
-        self.g = np.abs(mdot) * specific_heat[self.up]
-        self.d = mesh.centroids[self.down] - mesh.centroids[self.up]
+        self.phases = []
+        for mass_flux, specific_heat in phases:
+            mdot = np.asarray(mass_flux, dtype=np.float64)
+            forward = mdot >= 0
+            up = np.where(forward, faces[:, 0], faces[:, 1])
+            down = np.where(forward, faces[:, 1], faces[:, 0])
+            sign = np.where(forward, 1.0, -1.0)  # the flux out of face_cells[., 0] is sign * Phi
+            g = np.abs(mdot) * np.asarray(specific_heat, dtype=np.float64)[up]
+            self.phases.append((up, down, sign, g, mesh.centroids[down] - mesh.centroids[up]))
         self.gmat, self.g0 = gradient
         self.faces = mesh.channel_face
         self.n_faces = len(mesh.face_cells)
@@ -51,11 +61,18 @@ class TvdCorrection:
 
     def __call__(self, t):
         grad = (self.gmat @ t + self.g0).reshape(-1, 3)
-        delta = t[self.down] - t[self.up]
-        flat = np.abs(delta) <= 1e-12 * max(float(np.ptp(t)) if len(t) else 0.0, 1e-300)
-        r = np.where(flat, 1.0, 2.0 * np.einsum("ij,ij->i", grad[self.up], self.d) / np.where(flat, 1.0, delta) - 1.0)
-        phi = 0.5 * self.g * flux_limiter(r, self.limiter) * delta
-        source = np.bincount(self.down, phi, self.n_cells) - np.bincount(self.up, phi, self.n_cells)
-        face_flux = np.zeros(self.n_faces)
-        face_flux[self.faces] = self.sign * phi
-        return source, face_flux
+        scale = max(float(np.ptp(t)) if len(t) else 0.0, 1e-300)
+        source, face_flux = None, np.zeros(self.n_faces)
+        for up, down, sign, g, d in self.phases:
+            delta = t[down] - t[up]
+            flat = np.abs(delta) <= 1e-12 * scale
+            r = np.where(flat, 1.0, 2.0 * np.einsum("ij,ij->i", grad[up], d) / np.where(flat, 1.0, delta) - 1.0)
+            phi = 0.5 * g * flux_limiter(r, self.limiter) * delta
+            part = np.bincount(down, phi, self.n_cells) - np.bincount(up, phi, self.n_cells)
+            if source is None:
+                source = part
+                face_flux[self.faces] = sign * phi
+            else:
+                source = source + part
+                face_flux[self.faces] += sign * phi
+        return (np.zeros(self.n_cells) if source is None else source), face_flux

@@ -112,7 +112,13 @@ def test_hydraulics_switches_on_advection_and_the_fluid_fields():
     comp = create_fvm({}, context)
     assert comp.reads == frozenset()  # nothing connected yet: no advection, constant fluid
     comp.connect(written & comp.optional_reads)
-    assert comp.reads == {"channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux"} | fluid
+    totals = {"channel.mass_flux", "contact_channel.mass_flux", "boundary.mass_flux"}
+    # the network publishes each phase's fluxes too: advection reads them (each phase upwinded on its own)
+    phases = {name.replace(".mass", f".{k}_mass") for name in totals for k in ("liquid", "gas")}
+    assert comp.reads == totals | phases | fluid
+    comp = create_fvm({"advection": True}, context)  # a source of the totals only: no per-phase read
+    comp.connect(totals & comp.optional_reads)
+    assert comp.reads == totals
     comp = create_fvm({"advection": False}, context)
     comp.connect(written & comp.optional_reads)
     assert comp.reads == fluid
