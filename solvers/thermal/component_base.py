@@ -44,6 +44,17 @@ from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
+#: the moved-mass span (ThermalComponentBase._advect_moved_mass) is fitted only when the capacities
+#: changed by more than this fraction of the largest (below it the change is round-off of a balanced flow)
+MOVED_MASS_FLOOR = 1e-12
+#: and when the fluxes' capacity inflow times the span reproduces the change to this fraction of it
+#: (a network whose masses follow its published fluxes: 1e-15 measured on the §4 bar; a remesh's
+#: remapped masses or the volume average of c_p do not, and keep the fluxes as published)
+MOVED_MASS_FIT = 1e-6
+#: a span within this of the step is the step (the fit's round-off; the single-phase scenes then
+#: advect the published fluxes bit for bit)
+MOVED_MASS_SAME_STEP = 1e-9
+
 
 class ThermalComponentBase(RemeshMixin, SwitchedReads):
     """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
@@ -378,12 +389,17 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         before, self._flux_scale = getattr(self, "_flux_scale", 1.0), 1.0
         fluid = self.mesh.fluid_cells
         d = phase_capacity_inflow(self.mesh, self.advected_phases())[fluid]
-        norm = float(np.dot(d, d))
-        if norm > 0.0:
-            change = np.asarray(self._scheme.capacity, dtype=np.float64)[fluid] - np.asarray(c0, dtype=np.float64)[fluid]
-            scale = max(float(np.dot(change, d)) / norm / dt, 0.0)
-        else:
-            scale = 1.0
+        c1 = np.asarray(self._scheme.capacity, dtype=np.float64)[fluid]
+        change = c1 - np.asarray(c0, dtype=np.float64)[fluid]
+        norm, scale = float(np.dot(d, d)), 1.0
+        # the span is observable only where the mass moved changes the capacities (not in a steady,
+        # balanced flow: d = 0 and no change for any span) and the fluxes explain that change
+        if norm > 0.0 and np.abs(change).max() > MOVED_MASS_FLOOR * np.abs(c1).max():
+            span = float(np.dot(change, d)) / norm
+            if np.abs(change - span * d).max() <= MOVED_MASS_FIT * np.abs(change).max() and span > 0.0:
+                scale = span / dt
+                if abs(scale - 1.0) <= MOVED_MASS_SAME_STEP:
+                    scale = 1.0  # the network's step is this one (the fit's round-off): the fluxes as published
         self._flux_scale = scale
         if scale != before:  # the operator was built with the other scale
             self._dirty = True
