@@ -44,10 +44,11 @@ from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
-#: the moved-mass span (ThermalComponentBase._advect_moved_mass) is fitted only when the capacities
-#: changed by more than this fraction of the largest (below it the change is round-off of a balanced flow)
+#: the moved-mass span (ThermalComponentBase._advect_moved_mass) is fitted only when the fluxes' capacity
+#: inflow over the step exceeds this fraction of the largest capacity (below it: a balanced flow, round-off)
 MOVED_MASS_FLOOR = 1e-12
-#: and when the fluxes' capacity inflow times the span reproduces the change to this fraction of it
+#: and when the fluxes' capacity inflow times the span reproduces the change to this fraction of the
+#: larger of the change and the inflow over the step
 #: (a network whose masses follow its published fluxes: 1e-15 measured on the §4 bar; a remesh's
 #: remapped masses or the volume average of c_p do not, and keep the fluxes as published)
 MOVED_MASS_FIT = 1e-6
@@ -315,7 +316,7 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
             x = scheme.step(u, dt)
         else:
             c0 = self._state_capacity() if u is self.u else scheme.capacity
-            if c0 is not scheme.capacity and (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5):
+            if scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5:
                 self._advect_moved_mass(c0, dt)
             phases = self.advected_phases()
             key = tuple(a for phase in phases for a in phase)
@@ -383,20 +384,25 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         :math:`\tau = \sum_i \Delta C_i d_i / \sum_i d_i^2` over the pores (exact, to round-off, when
         the network's per-phase mass balance is the flux form of the fluxes published), so the step
         advects the fluxes times :math:`\tau / \Delta t` (1 when the network stepped the same dt).
-        Energy stays conserved (the flux form of any flux); kept for the later sub-steps of a macro
-        step (which start from the operator's capacities). Unconditionally stable schemes only (an
-        explicit step's limit is taken before the step)."""
+        Energy stays conserved (the flux form of any flux). A step from the same pore state again
+        (a later sub-step, or a network whose state did not change) moved no mass: its span is 0
+        (the fluxes would otherwise change the capacities by dt d that the pores do not show: 331.8 K
+        against ends held at 333.16 K in the full §4 scene). A coupler takes one sub-step of an
+        unconditionally stable scheme per macro step (its max_dt is inf); only those schemes are
+        scaled (an explicit step's limit is taken before the step)."""
         before, self._flux_scale = getattr(self, "_flux_scale", 1.0), 1.0
         fluid = self.mesh.fluid_cells
         d = phase_capacity_inflow(self.mesh, self.advected_phases())[fluid]
         c1 = np.asarray(self._scheme.capacity, dtype=np.float64)[fluid]
         change = c1 - np.asarray(c0, dtype=np.float64)[fluid]
         norm, scale = float(np.dot(d, d)), 1.0
-        # the span is observable only where the mass moved changes the capacities (not in a steady,
-        # balanced flow: d = 0 and no change for any span) and the fluxes explain that change
-        if norm > 0.0 and np.abs(change).max() > MOVED_MASS_FLOOR * np.abs(c1).max():
-            span = float(np.dot(change, d)) / norm
-            if np.abs(change - span * d).max() <= MOVED_MASS_FIT * np.abs(change).max() and span > 0.0:
+        # the span is observable only where the fluxes change the capacities (not in a balanced, steady
+        # flow: d = 0, no change for any span) and where they explain the change; no change with fluxes
+        # that would make one (the same pore state again, a later sub-step) is a span of 0
+        size = max(np.abs(change).max(initial=0.0), dt * np.abs(d).max(initial=0.0))
+        if norm > 0.0 and dt * np.abs(d).max() > MOVED_MASS_FLOOR * np.abs(c1).max(initial=0.0):
+            span = max(float(np.dot(change, d)) / norm, 0.0)
+            if np.abs(change - span * d).max() <= MOVED_MASS_FIT * size:
                 scale = span / dt
                 if abs(scale - 1.0) <= MOVED_MASS_SAME_STEP:
                     scale = 1.0  # the network's step is this one (the fit's round-off): the fluxes as published
