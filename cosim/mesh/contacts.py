@@ -26,7 +26,10 @@ off-diagonal entries :math:`-G_{rs}` are the contact channels: one channel per p
 :math:`S_{rs} = \max(0, -G_{rs})` (a negative coupling, from obtuse triangles, is dropped). This is
 the sheet's own flux at any uniform aperture h. A channel's ``length`` is the distance between the
 two pores' centroids and its ``width`` :math:`b = S_{rs} L` (so that :math:`h^3 b / (12 \mu L)` is
-its conductance).
+its conductance), at most the length of the sheet's boundary: no strip across a sheet is wider than
+the sheet's whole edge. The bound holds on sound meshes by itself (b at most 0.75 of it on the §4
+bar's first mesh), and it caps the sheets of a mesh with flat cells, whose flat triangles have
+cotangent weights without bound (S up to 5e4 and b up to 262 m measured on a remeshed cracked bar).
 
 The other construction, one pipe per contact joining the fluid cells around its rim (PFC's
 domain–pipe model), needs a chosen pipe width and a chosen graph among the rim pores (a ring? a
@@ -46,7 +49,8 @@ from numba import njit
 
 from cosim.mesh.shared_mesh import FLUID, SOLID
 
-__all__ = ["ContactSheets", "contact_sheets", "contact_channel_geometry", "attach_contact_channels", "sheet_stiffness"]
+__all__ = ["ContactSheets", "contact_sheets", "contact_channel_geometry", "attach_contact_channels", "sheet_stiffness",
+           "sheet_perimeters"]
 
 _EDGES = np.array([[0, 1], [1, 2], [2, 0]])
 _TET_EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
@@ -255,9 +259,22 @@ def sheet_stiffness(nodes, triangles):
     return np.einsum("fai,fbi->fab", e, e) / np.maximum(4.0 * area, 1e-300)[:, None, None]
 
 
+def sheet_perimeters(nodes, face_nodes, sheets: ContactSheets) -> np.ndarray:
+    """Length of each contact sheet's boundary (S,) [m]: its edges that belong to one of its faces only."""
+    tri = face_nodes[sheets.sheet_face]
+    contact = np.repeat(np.repeat(np.arange(len(sheets.pairs)), np.diff(sheets.face_start)), 3)
+    a, b = tri.ravel(), tri[:, [1, 2, 0]].ravel()
+    n = len(nodes)
+    _, inverse, counts = np.unique((contact * n + np.minimum(a, b)) * n + np.maximum(a, b), return_inverse=True,
+                                   return_counts=True)
+    once = counts[inverse.ravel()] == 1
+    edge = np.linalg.norm(nodes[a[once]] - nodes[b[once]], axis=1)
+    return np.bincount(contact[once], edge, minlength=len(sheets.pairs))
+
+
 def contact_channel_geometry(mesh, sheets: ContactSheets):
-    """Length L [m], dimensionless conductance factor S [-] and width b = S L [m] of the contact
-    channels (K,) at the mesh's current nodes (module docstring)."""
+    """Length L [m], dimensionless conductance factor S [-] and width b = S L [m], at most the length
+    of the sheet's boundary, of the contact channels (K,) at the mesh's current nodes (module docstring)."""
     stiffness = sheet_stiffness(mesh.nodes, mesh.face_nodes[sheets.sheet_face])
     channel_start = np.searchsorted(sheets.channel_contact, np.arange(len(sheets.pairs) + 1)).astype(np.int64)
     shape = np.zeros(sheets.n_channels)
@@ -267,7 +284,8 @@ def contact_channel_geometry(mesh, sheets: ContactSheets):
     c = mesh.centroids[mesh.fluid_cells]
     length = np.linalg.norm(c[sheets.channel_vp[:, 1]] - c[sheets.channel_vp[:, 0]], axis=1) \
         if sheets.n_channels else np.zeros(0)
-    return length, shape, shape * length
+    width = np.minimum(shape * length, sheet_perimeters(mesh.nodes, mesh.face_nodes, sheets)[sheets.channel_contact])
+    return length, shape, width
 
 
 def attach_contact_channels(mesh) -> ContactSheets:
