@@ -17,7 +17,7 @@ merged, contact-circle samples are moved off their common plane by a random smal
 coplanar), flat cells of coplanar box-face points are dropped (they lie on the box surface), and no
 point lies between a box face and a margin of 0.1 spacing inside it: surface, circle and pore samples
 there are left to the face grid, and a sphere centre there (a cut sphere's, once the motion has moved
-it off its face) is placed on the face.
+it off its face) is placed on the face as a fixed point of the face grid.
 """
 
 from __future__ import annotations
@@ -189,7 +189,8 @@ def mesh_points(centres, r_true, box, resolution: int, rng, pore_points: bool = 
     box points, contact-circle samples, sphere centres, surface samples (placed at
     ``surface_radius_factor(resolution)`` times the radius) and, with ``pore_points``, pore samples;
     of two points closer than a quarter of the spacing the earlier in that order is kept. A centre
-    closer to a box face than the margin (0.1 spacing), or outside the box, is placed on that face."""
+    closer to a box face than the margin (0.1 spacing), or outside the box, is placed on that face as
+    a box point (-1)."""
     # the mesh makes a polyhedron of each sphere; inflate it so that it keeps the sphere's volume
     r = r_true * surface_radius_factor(resolution)
     n_p = len(r)
@@ -205,11 +206,13 @@ def mesh_points(centres, r_true, box, resolution: int, rng, pore_points: bool = 
     inside_box = lambda p: np.all((p > lo + margin) & (p < hi - margin), axis=1)  # noqa: E731
     keep_s, keep_c = inside_box(surf), inside_box(circ)
     # so do the centres: one closer to a face than the margin, or beyond it (a cut sphere's centre on
-    # a face that the motion has moved a few um off it), is placed on that face, where it still rides
-    # its sphere (one exactly on a face, as in a cut packing, stays where it is)
+    # a face that the motion has moved a few um off it), is placed on that face as a point of the face
+    # grid (fixed: a node riding the sphere there would leave the face as the sphere shrinks); one
+    # exactly on a face, as in a cut packing, stays where it is and rides its sphere
     on_face = np.where(centres < lo + margin, lo, np.where(centres > hi - margin, hi, centres))
+    centre_owner = np.where(np.all(on_face == centres, axis=1), np.arange(n_p), -1)
     points = np.concatenate([boxp, circ[keep_c], on_face, surf[keep_s]])
-    owner = np.concatenate([np.full(len(boxp), -1), circ_owner[keep_c], np.arange(n_p), surf_owner[keep_s]])
+    owner = np.concatenate([np.full(len(boxp), -1), circ_owner[keep_c], centre_owner, surf_owner[keep_s]])
     if pore_points:
         pore, pore_owner = _pore_points(box, spacing, centres, r_true, rng, margin)
         points = np.concatenate([points, pore])

@@ -3,7 +3,7 @@ centres ON its box faces; once the motion has moved them a few um off a face, th
 not make them nodes a few um from the face (cells that thin invert at a um of motion, and their
 pores are squeezed to tens of MPa: docs/paper_comparison.md §4), nor nodes outside the box (the mesh
 would no longer fill the box). A centre closer to a face than the box margin that every other
-interior point keeps (0.1 of the sample spacing) is placed on the face, where it rides its sphere.
+interior point keeps (0.1 of the sample spacing) is placed on the face, as a fixed face-grid point.
 The specimen: the §4 bar's packing rule (scenarios/thermal_contraction_bar.toml: radii 1.2-1.8 mm,
 porosity 0.10, overlap 0.6, cut) on the shrunk bar of tests/scenarios/test_thermal_contraction_bar.py.
 """
@@ -72,14 +72,13 @@ def test_centres_moved_off_a_face_make_no_thin_cells(cut_bar, d):
     dist = face_distance(m.nodes, s.box)
     on = dist == 0.0
     assert dist[~on].min() >= margin  # the builder's own rule, now for the centres too
-    # each cut sphere's centre node: the node riding it within the merge distance (a quarter of the
-    # spacing) of its centre; its surface samples lie a radius (>= 1.2 mm) away. A centre within the
-    # merge distance of an earlier point (face grid, contact circle) has none.
+    # each cut sphere's centre node: the node within the merge distance (a quarter of the spacing) of
+    # its centre (no two kept points are closer; its surface samples lie a radius, >= 1.2 mm, away).
+    # A centre within the merge distance of an earlier point (face grid, contact circle) has none.
     merge = 2.5 * margin
     centre_node = []
     for i in cut:
-        k = np.flatnonzero(m.node_particle == i)
-        centre_node.extend(k[np.linalg.norm(m.nodes[k] - moved[i], axis=1) < merge])
+        centre_node.extend(np.flatnonzero(np.linalg.norm(m.nodes - moved[i], axis=1) < merge))
     assert len(centre_node) > 0.5 * len(cut)
     at_centres = np.isin(m.cells, centre_node).any(axis=1)
     # cells of points no closer than the margin to a face are of the margin's thickness up to the
