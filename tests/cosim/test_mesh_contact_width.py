@@ -9,23 +9,21 @@ tests/solvers/hydraulics/test_contact_channels.py ``_split_bar``), the rectangle
 
 import numpy as np
 
-from cosim.mesh import FLUID, SOLID, SharedMesh
+from cosim.mesh import SharedMesh
 from cosim.mesh.contacts import attach_contact_channels, contact_channel_geometry, sheet_perimeters
+from tests.solvers.hydraulics.test_contact_channels import _split_bar
 
 SIZE, SHAPE, ENDS = (2e-3, 2e-3, 1e-2), (2, 4, 20), 2
 
 
 def split_bar(nodes=None):
-    box = np.array([[0, 0, 0], SIZE], float)
-    base = SharedMesh.structured_box(box, SHAPE, solid=False)
-    c = base.centroids
-    dz = SIZE[2] / SHAPE[2]
-    fluid = (c[:, 2] < ENDS * dz) | (c[:, 2] > SIZE[2] - ENDS * dz)
-    particle = np.where(fluid, -1, (c[:, 0] > 0.5 * SIZE[0]).astype(np.int64))
-    m = SharedMesh(base.nodes if nodes is None else nodes, base.cells, np.where(fluid, FLUID, SOLID).astype(np.int8),
-                   particle, box)
-    attach_contact_channels(m)
-    return m
+    """The split bar of tests/solvers/hydraulics/test_contact_channels.py, at ``nodes`` if given."""
+    m, _ = _split_bar(SHAPE, ENDS, SIZE)
+    if nodes is None:
+        return m
+    moved = SharedMesh(nodes, m.cells, m.cell_kind, m.cell_particle, m.box)
+    attach_contact_channels(moved)
+    return moved
 
 
 def test_the_perimeter_of_the_planar_sheet():
