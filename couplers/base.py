@@ -477,7 +477,10 @@ class Coupler(ABC):
             except StepFailed as err:
                 if not self.adaptive:
                     raise
+                remeshed_for = self.scheme_state.get("remesh.reason", "") if record.remeshed else ""
                 self._restore(snap)
+                if remeshed_for and not record.accepted_inversion:  # the retry remeshes too (remesh_policy)
+                    self.remesh_policy.keep(self, remeshed_for)
                 if isinstance(err, MeshInverted):  # kept across the rollback (see _maybe_remesh)
                     self.scheme_state["remesh.inverted"] = np.array([err.volume, h])
                 if h / 2 < self.dt_min:

@@ -13,6 +13,18 @@ ratio ``q = V / V_built`` is watched at the end of each macro step:
   has grown since the last remesh, so that a crack opening between two spheres gets fluid cells;
   at most once per ``min_interval`` [s] (quality remeshes are never delayed).
 
+- **kept across a retry**: when an adaptive step remeshed for the cells' quality (or its prediction)
+  and then failed later in the step (a component after the motion refused it), the retry, shorter,
+  remeshes at the same point too (``scheme_state["remesh.kept"]``, the refused step's reason): the
+  longer step saw the cells degrade within its horizon, and a shorter retry's own prediction may
+  not (its motion and horizon are shorter), so it would go on with the cells the longer step had
+  to rebuild. Without it the §4 flux bar's 0.25 s step at 3.90 s remeshed (ratio predicted to
+  fall to -0.319), failed in the hydraulics on the new mesh (singular Newton matrix), and its
+  0.125 s retry kept the old mesh (its own prediction 0.035 > 0.001): a sealed pore (one fluid
+  cell, 13% gas) lost 20% of its volume in that step on the old cells, went to alpha = 0.9997 and
+  651 MPa, and the next step broke 583 bonds. A remesh resets that (the pore network remaps the
+  intensive state, and the new cells start with no volume rate).
+
 A motion that inverts a cell within one step cannot be seen coming; an adaptive coupler treats it
 as a failed step and retries smaller (``couplers.base.Coupler._maybe_remesh``), which limits the
 motion per step. A motion that does not shrink with the step (a quasi-static packing snapping to a
@@ -58,6 +70,7 @@ class RemeshPolicy:
         """Remember the state after a remesh at time ``now`` [s]."""
         s = coupler.scheme_state
         s["remesh.last_time"] = float(now)
+        s.pop("remesh.kept", None)  # done
         s["remesh.broken_bonds"] = self._broken(coupler)
         s.setdefault("remesh.reason", "")  # why the last remesh happened (kept for the record)
         if coupler.mesh is not None:
@@ -83,6 +96,8 @@ class RemeshPolicy:
             predicted = q + (q - previous) * (coupler.dt / dt)
             if predicted.min(initial=1.0) < self.quality:
                 reason = f"cell volume ratio predicted to fall to {predicted.min():.3g} < quality {self.quality} next step"
+        if not reason and s.get("remesh.kept"):
+            reason = f"kept from the refused longer step: {s['remesh.kept']}"
         if not reason and self.on_bond_break:
             broken = self._broken(coupler)
             waited = now - s.get("remesh.last_time", -np.inf) >= self.min_interval * (1 - 1e-12)
@@ -90,3 +105,9 @@ class RemeshPolicy:
                 reason = f"{broken - s.get('remesh.broken_bonds', 0)} bonds broke"
         s["remesh.reason"] = reason
         return bool(reason)
+
+    def keep(self, coupler, reason: str) -> None:
+        """A step that remeshed for ``reason`` was refused after the remesh and rolled back: unless the
+        reason was bond breaks (the retry breaks its own), its retry remeshes at the same point."""
+        if reason and not reason.endswith("bonds broke"):
+            coupler.scheme_state["remesh.kept"] = reason.removeprefix("kept from the refused longer step: ")
