@@ -14,7 +14,10 @@ centroid, or FLUID if none does, so that the contact surface of two spheres is t
 The contact channels (:mod:`cosim.mesh.contacts`) are built on the finished mesh.
 Slivers are avoided by point placement: points closer than a quarter of the sample spacing are
 merged, contact-circle samples are moved off their common plane by a random small offset (no four
-coplanar), and flat cells of coplanar box-face points are dropped (they lie on the box surface).
+coplanar), flat cells of coplanar box-face points are dropped (they lie on the box surface), and no
+point lies between a box face and a margin of 0.1 spacing inside it: surface, circle and pore samples
+there are left to the face grid, and a sphere centre there (a cut sphere's, once the motion has moved
+it off its face) is placed on the face.
 """
 
 from __future__ import annotations
@@ -185,7 +188,8 @@ def mesh_points(centres, r_true, box, resolution: int, rng, pore_points: bool = 
     """The points of the Delaunay tetrahedralisation and the particle each rides on (-1: a box point):
     box points, contact-circle samples, sphere centres, surface samples (placed at
     ``surface_radius_factor(resolution)`` times the radius) and, with ``pore_points``, pore samples;
-    of two points closer than a quarter of the spacing the earlier in that order is kept."""
+    of two points closer than a quarter of the spacing the earlier in that order is kept. A centre
+    closer to a box face than the margin (0.1 spacing), or outside the box, is placed on that face."""
     # the mesh makes a polyhedron of each sphere; inflate it so that it keeps the sphere's volume
     r = r_true * surface_radius_factor(resolution)
     n_p = len(r)
@@ -200,7 +204,11 @@ def mesh_points(centres, r_true, box, resolution: int, rng, pore_points: bool = 
     margin = 0.1 * spacing
     inside_box = lambda p: np.all((p > lo + margin) & (p < hi - margin), axis=1)  # noqa: E731
     keep_s, keep_c = inside_box(surf), inside_box(circ)
-    points = np.concatenate([boxp, circ[keep_c], centres, surf[keep_s]])
+    # so do the centres: one closer to a face than the margin, or beyond it (a cut sphere's centre on
+    # a face that the motion has moved a few um off it), is placed on that face, where it still rides
+    # its sphere (one exactly on a face, as in a cut packing, stays where it is)
+    on_face = np.where(centres < lo + margin, lo, np.where(centres > hi - margin, hi, centres))
+    points = np.concatenate([boxp, circ[keep_c], on_face, surf[keep_s]])
     owner = np.concatenate([np.full(len(boxp), -1), circ_owner[keep_c], np.arange(n_p), surf_owner[keep_s]])
     if pore_points:
         pore, pore_owner = _pore_points(box, spacing, centres, r_true, rng, margin)
