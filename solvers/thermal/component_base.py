@@ -73,6 +73,7 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         self._dirty = True
         self._keep_heat = False  # after a remesh: the next rebuild (the pore fluid received) keeps each unknown's heat
         self._remesh_fluid_heat = None  # after a remesh by body: the old fluid heat [J] the pores are fitted to
+        self._hosts = None  # after a remesh: where the spheres that have no solid cells are (solvers/thermal/remesh.py)
         # the conservative step (_advance): the heat capacities the temperatures u are at, for the array u they
         # were taken with (another u, set by initialize, a restore, a remesh or a rescale keeping heat, is at
         # the capacities of the operator built for it), and the capacity inflow of the last fluxes
@@ -337,12 +338,7 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         fields["cell.temperature"] = t_cell
         if fields.size("particle") is None:
             raise ValueError("thermal: the FieldStore has no particle count; set_size('particle', P) first")
-        t_particle = self.mesh.cell_to_particle_mean(t_cell, self.n_particles)
-        empty = ~np.isfinite(t_particle)
-        if np.any(empty):  # a sphere with no solid cell (swallowed by its neighbours): the mean solid temperature
-            solid = self.mesh.cell_kind != FLUID
-            t_particle[empty] = np.average(t_cell[solid], weights=self.mesh.volumes[solid]) if np.any(solid) else np.nan
-        fields["particle.temperature"] = t_particle
+        fields["particle.temperature"] = self.sphere_temperatures(t_cell)  # (a sphere without solid cells: remesh.py)
 
     def save_state(self) -> object:
         # the heat capacity of the unknowns at the last rebuild (with the fluid properties received
@@ -355,6 +351,8 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
                 "cell_reference_volumes": self._cell_reference_volumes.copy(),
                 "solvers": self._scheme.solver_state(), "keep_heat": self._keep_heat,
                 "remesh_fluid_heat": self._remesh_fluid_heat,
+                # where the spheres without solid cells since a remesh are (their temperature follows it)
+                "hosts": None if self._hosts is None else {k: v.copy() for k, v in self._hosts.items()},
                 # the heat capacities the temperatures are at (the conservative step starts from them)
                 "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
                 "exchanged": self._exchanged,
@@ -366,6 +364,8 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         self.time = state["time"]
         self._keep_heat = bool(state.get("keep_heat", False))
         self._remesh_fluid_heat = state.get("remesh_fluid_heat")
+        hosts = state.get("hosts")
+        self._hosts = None if hosts is None else {k: np.array(v) for k, v in hosts.items()}
         self._exchanged = bool(state.get("exchanged", True))
         heat = state.get("heat_capacity")
         self._heat_capacity = None if heat is None else np.array(heat, dtype=np.float64)

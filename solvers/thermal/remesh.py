@@ -39,6 +39,8 @@ class RemeshMixin:
         jumping with the fluid's heat capacity)."""
         self._refresh()
         t_old = self.cell_temperature()
+        published = self.sphere_temperatures(t_old)  # what the DEM read before: kept through the remesh
+        old_mesh = self.mesh
         c_old = self.rho_c * self.mesh.volumes
         energy_old = float(np.dot(c_old, t_old))
         c_remapped = np.asarray(remap.cells_extensive(c_old), dtype=np.float64)
@@ -46,7 +48,7 @@ class RemeshMixin:
         by_body = (self._cell_unknowns and self._reference_volumes is not None and self.fluid_from_hydraulics
                    and self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp)
         if by_body:
-            old_mesh, sphere_heat, sphere_capacity = self.mesh, self._sphere_heat(c_old * t_old), self._sphere_heat(c_old)
+            sphere_heat, sphere_capacity = self._sphere_heat(c_old * t_old), self._sphere_heat(c_old)
             fluid_heat = float(np.dot(c_old, t_old * (old_mesh.cell_kind == FLUID)))
         if self._fluid_state is not None and len(self._fluid_state[0]) == self.mesh.n_vp:
             self._fluid_state = tuple(np.asarray(remap.vp_intensive(a), dtype=np.float64) for a in self._fluid_state)
@@ -60,14 +62,112 @@ class RemeshMixin:
         self._fluxes = {name: f for name, f in self._fluxes.items() if len(f) == sizes[name.split(".")[0]]}
         self._rebuild()
         t_new = np.where(c_remapped > 0, e_remapped / np.where(c_remapped > 0, c_remapped, 1.0), np.nanmean(t_old))
+        t_new = self._regained_at(old_mesh, t_new, published)
         self._keep_heat = self.fluid_from_hydraulics
         self._remesh_fluid_heat = None
         if by_body:
             self.u = self._heat_by_body(t_new, sphere_heat, sphere_capacity, fluid_heat)
-            return
-        self.u = self._unknowns_from_cells(t_new)
-        free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
-        self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
+        else:
+            self.u = self._unknowns_from_cells(t_new)
+            free = self._capacity_of_unknowns()  # energy() is linear in u with these weights on the free unknowns
+            self.u = correct_total(self.u, free, energy_old - self.energy() + float(np.dot(free, self.u)))
+        self._hosts = self._remapped_hosts(remap, old_mesh, published)
+
+    def sphere_temperatures(self, t_cell) -> np.ndarray:
+        """Per particle, the temperature [K] the DEM reads (``particle.temperature``): the volume mean of
+        its solid cells; for a sphere without solid cells on this mesh that had some before a remesh
+        (:meth:`_remapped_hosts`), the mean over its host cells plus the offset it had there; for one
+        that never had any (swallowed by its neighbours from the start), the mean solid temperature."""
+        mesh = self.mesh
+        t = mesh.cell_to_particle_mean(t_cell, self.n_particles)
+        hosts = getattr(self, "_hosts", None)
+        if hosts is not None and hosts["weights"].shape[1] == mesh.n_cells:
+            ids, weights = hosts["ids"], hosts["weights"]
+            empty = ~np.isfinite(t[ids])  # (a host entry is dropped at the next remesh once its sphere has cells)
+            t[ids[empty]] = weights[empty] @ t_cell / weights[empty].sum(axis=1) + hosts["offset"][empty]
+        empty = ~np.isfinite(t)
+        if np.any(empty):
+            solid = mesh.cell_kind != FLUID
+            t[empty] = np.average(t_cell[solid], weights=mesh.volumes[solid]) if np.any(solid) else np.nan
+        return t
+
+    def _regained_at(self, old_mesh, t_new, published) -> np.ndarray:
+        """``t_new`` with the cells of each sphere that had no solid cell on ``old_mesh`` and has some now
+        shifted to the temperature the DEM read for it (``published``). Such a sphere holds only the
+        placeholder capacity (:data:`_NO_CAPACITY`) unless it is handed the heat of a sphere that lost
+        its cells (then :meth:`_heat_by_body` fits it to that heat), so the shift moves no energy."""
+        mesh = self.mesh
+        n = self.n_particles
+        solid_new, solid_old = mesh.cell_kind != FLUID, old_mesh.cell_kind != FLUID
+        had = np.bincount(old_mesh.cell_particle[solid_old], minlength=n)[:n] > 0
+        has = np.bincount(mesh.cell_particle[solid_new], minlength=n)[:n] > 0
+        regained = has & ~had
+        if not np.any(regained):
+            return t_new
+        cells = solid_new & regained[np.where(solid_new, mesh.cell_particle, 0)]
+        mean = mesh.cell_to_particle_mean(t_new, n)
+        t_new = np.array(t_new, dtype=np.float64)
+        t_new[cells] += (published - mean)[mesh.cell_particle[cells]]
+        return t_new
+
+    def _remapped_hosts(self, remap, old_mesh, published):
+        """Where the spheres without solid cells on the new mesh are: per such sphere, the new cells over
+        its old solid cells (or over its old hosts), as overlap volumes [m^3] (the new solid cells among
+        them where there are any: their temperatures are final at the remesh, the pores' are fitted to
+        the fluid heat later), and the offset [K] that keeps the temperature the DEM reads for it
+        (``published``) through the remesh. The sphere's heat and capacity went to the spheres that took
+        its material (:meth:`_kept_reference_volumes`); its own temperature then follows theirs. None
+        when every sphere has cells (or none had hosts)."""
+        new = self.mesh
+        n = self.n_particles
+        solid_new, solid_old = new.cell_kind != FLUID, old_mesh.cell_kind != FLUID
+        empty_new = ~(np.bincount(new.cell_particle[solid_new], minlength=n)[:n] > 0)
+        had = np.bincount(old_mesh.cell_particle[solid_old], minlength=n)[:n] > 0
+        old_hosts = getattr(self, "_hosts", None)
+        columns, ids = [], []
+        for p in np.flatnonzero(empty_new & had):  # lost its cells now: the new cells over them
+            columns.append(np.where(solid_old & (old_mesh.cell_particle == p), old_mesh.volumes, 0.0))
+            ids.append(p)
+        if old_hosts is not None and old_hosts["weights"].shape[1] == old_mesh.n_cells:
+            for p, w in zip(old_hosts["ids"], old_hosts["weights"]):
+                if empty_new[p] and not had[p]:  # no cells before or now: the new cells over its old hosts
+                    columns.append(w)
+                    ids.append(p)
+        weights = np.zeros((0, new.n_cells))
+        if ids:
+            weights = np.asarray(remap.cells_extensive(np.stack(columns, axis=1)), dtype=np.float64).T
+            on_solid = weights * solid_new
+            weights = np.where((on_solid.sum(axis=1) > 0)[:, None], on_solid, weights)
+        ids = np.asarray(ids, dtype=np.int64)
+        never = np.setdiff1d(np.flatnonzero(empty_new & ~had), ids)  # never had cells: where it is
+        if len(never):
+            ids, weights = np.concatenate([ids, never]), np.vstack([weights, self._hosts_by_position(never)])
+        total = weights.sum(axis=1)
+        keep = total > 0
+        ids, weights, total = ids[keep], weights[keep], total[keep]
+        if not len(ids):
+            return None
+        offset = published[ids] - weights @ self.cell_temperature() / total
+        return {"ids": ids, "weights": weights, "offset": offset}
+
+    def _hosts_by_position(self, ids) -> np.ndarray:
+        """Host weights (len(ids), M) [m^3] of spheres that have no solid cell and had none: the volumes
+        of the solid cells whose centroids lie in the sphere, else of the 4 solid cells nearest its centre
+        (a cut sphere mostly outside the box)."""
+        from scipy.spatial import cKDTree
+
+        mesh = self.mesh
+        weights = np.zeros((len(ids), mesh.n_cells))
+        solid = np.flatnonzero(mesh.cell_kind != FLUID)
+        if mesh.sphere_centres is None or not len(solid):
+            return weights
+        tree = cKDTree(mesh.centroids[solid])
+        for row, p in enumerate(ids):
+            x, r = mesh.sphere_centres[p], mesh.sphere_radii[p]
+            inside = tree.query_ball_point(x, r)
+            near = inside if inside else np.atleast_1d(tree.query(x, k=min(4, len(solid)))[1])
+            weights[row, solid[near]] = mesh.volumes[solid[near]]
+        return weights
 
     def _sphere_heat(self, heat) -> np.ndarray:
         """Per particle, the sum of ``heat`` (per cell, e.g. [J] or [J/K]) over its solid cells on the current mesh."""
