@@ -151,6 +151,7 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
             self.u = self._unknowns_from_cells(np.asarray(fields["cell.temperature"], dtype=np.float64))
         else:
             self.u = self._unknowns_from_cells(np.full(mesh.n_cells, self.options.initial_temperature))
+        self._hosts = self._initial_hosts()  # the spheres without solid cells: read where they are (remesh.py)
         self._exchanged = False  # the initial exchange's receive is still to come
         if fields is not None and fields.size("cell") == mesh.n_cells and fields.size("particle") is not None:
             self.publish(fields)  # initial values for whoever reads them before the first exchange

@@ -76,8 +76,8 @@ class RemeshMixin:
     def sphere_temperatures(self, t_cell) -> np.ndarray:
         """Per particle, the temperature [K] the DEM reads (``particle.temperature``): the volume mean of
         its solid cells; for a sphere without solid cells on this mesh that had some before a remesh
-        (:meth:`_remapped_hosts`), the mean over its host cells plus the offset it had there; for one
-        that never had any (swallowed by its neighbours from the start), the mean solid temperature."""
+        (:meth:`_remapped_hosts`) or none from the start (:meth:`_initial_hosts`), the mean over its host
+        cells plus the offset that kept it through the remeshes; failing those, the mean solid temperature."""
         mesh = self.mesh
         t = mesh.cell_to_particle_mean(t_cell, self.n_particles)
         hosts = getattr(self, "_hosts", None)
@@ -149,6 +149,22 @@ class RemeshMixin:
             return None
         offset = published[ids] - weights @ self.cell_temperature() / total
         return {"ids": ids, "weights": weights, "offset": offset}
+
+    def _initial_hosts(self):
+        """The hosts of the spheres that have no solid cell on the first mesh (swallowed by their neighbours
+        or mostly outside the box): the cells where they are (:meth:`_hosts_by_position`), no offset; None
+        when every sphere has cells (or the mesh is not a packing's)."""
+        mesh = self.mesh
+        if self._reference_volumes is None or mesh.sphere_centres is None:
+            return None
+        n = self.n_particles
+        solid = mesh.cell_kind != FLUID
+        ids = np.flatnonzero(~(np.bincount(mesh.cell_particle[solid], minlength=n)[:n] > 0))
+        weights = self._hosts_by_position(ids)
+        keep = weights.sum(axis=1) > 0
+        if not np.any(keep):
+            return None
+        return {"ids": ids[keep], "weights": weights[keep], "offset": np.zeros(int(keep.sum()))}
 
     def _hosts_by_position(self, ids) -> np.ndarray:
         """Host weights (len(ids), M) [m^3] of spheres that have no solid cell and had none: the volumes
