@@ -365,8 +365,9 @@ class ThermalComponentBase(RemeshMixin, SwitchedReads):
         self.time = state["time"]
         self._keep_heat = bool(state.get("keep_heat", False))
         self._remesh_fluid_heat = state.get("remesh_fluid_heat")
-        hosts = state.get("hosts")
-        self._hosts = None if hosts is None else {k: np.array(v) for k, v in hosts.items()}
+        if "hosts" in state:  # (a state saved before hosts were kept: those of initialize)
+            hosts = state["hosts"]
+            self._hosts = None if hosts is None else {k: np.array(v) for k, v in hosts.items()}
         self._exchanged = bool(state.get("exchanged", True))
         heat = state.get("heat_capacity")
         self._heat_capacity = None if heat is None else np.array(heat, dtype=np.float64)
