@@ -93,7 +93,8 @@ class RemeshMixin:
 
     def _regained_at(self, old_mesh, t_new, published) -> np.ndarray:
         """``t_new`` with the cells of each sphere that had no solid cell on ``old_mesh`` and has some now
-        shifted to the temperature the DEM read for it (``published``). Such a sphere holds only the
+        at the temperature the DEM read for it (``published``; one value, as a shift of the overlap
+        temperatures could push a cell out of the old range). Such a sphere holds only the
         placeholder capacity (:data:`_NO_CAPACITY`) unless it is handed the heat of a sphere that lost
         its cells (then :meth:`_heat_by_body` fits it to that heat), so the shift moves no energy."""
         mesh = self.mesh
@@ -105,9 +106,8 @@ class RemeshMixin:
         if not np.any(regained):
             return t_new
         cells = solid_new & regained[np.where(solid_new, mesh.cell_particle, 0)]
-        mean = mesh.cell_to_particle_mean(t_new, n)
         t_new = np.array(t_new, dtype=np.float64)
-        t_new[cells] += (published - mean)[mesh.cell_particle[cells]]
+        t_new[cells] = published[mesh.cell_particle[cells]]  # uniform: in range where the value read is
         return t_new
 
     def _remapped_hosts(self, remap, old_mesh, published):
