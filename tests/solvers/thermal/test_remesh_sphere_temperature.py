@@ -6,8 +6,8 @@ The DEM turns a sphere's temperature into its radius, r = r0 (1 + beta (T - T_re
 (8 x 8 x 16 mm, resolution 8) whose cut spheres' centres have moved off the box faces by up to 10 um,
 each of two remeshes gives a few small cut spheres solid cells in one mesh and none in the next (and back).
 Before the fix such a sphere was published at the bar's mean solid temperature as soon as it had no
-cell (+22 K measured here on the first remesh, +1.6 K on the §4 heat-flux bar at 0.443 s), and one
-regaining cells took the overlap temperatures of its new cells (+13 K). The expected values:
+cell (+22 K measured here on the first remesh; +1.46 K on the §4 heat-flux bar at 0.811 s, sphere 487
+losing its one cell), and one regaining cells took the overlap temperatures of its new cells (+13 K). The expected values:
 
 - a sphere present in both meshes and not handed heat keeps its heat and its capacity
   (``test_remesh_sphere_capacity``), so its volume-mean temperature, to round-off;
