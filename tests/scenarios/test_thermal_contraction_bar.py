@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.mesh.shared_mesh import SOLID
 from scenarios.thermal_contraction_bar import end_layer_spheres, macro_crack, run_coupled
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
@@ -113,6 +114,17 @@ def held_bar_cooled_2ms():
     return c, th, th.cell_temperature()
 
 
+def _sphere_capacity(th, n):
+    """Per sphere, the heat capacity of its solid cells [J/K]."""
+    m = th.mesh
+    solid = m.cell_kind == SOLID
+    return np.bincount(m.cell_particle[solid], weights=(th.rho_c * m.volumes)[solid], minlength=n)
+
+
+def _has_cells(mesh, n):
+    return np.bincount(mesh.cell_particle[mesh.cell_kind == SOLID], minlength=n) > 0
+
+
 def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
     """The shrunk bar with its ends held at 333.16 K (the scene's reading) cooled 2 ms (steep
     profiles at the held ends), then remeshed: each sphere keeps its
@@ -123,21 +135,29 @@ def test_a_remesh_keeps_every_sphere_heat_and_every_temperature_in_range():
     c, th, t_old = held_bar_cooled_2ms()
     n = c.fields.size("particle")
     sphere_old = c.mesh.cell_to_particle_mean(t_old, n)
+    cap_old, had = _sphere_capacity(th, n), _has_cells(c.mesh, n)
     energy = th.energy()
     c._remesh(c.time)
     th.receive(c.fields)  # the network's remapped state (published by the remesh)
     th._refresh()
     t_new = th.cell_temperature()
     sphere_new = c.mesh.cell_to_particle_mean(t_new, n)
-    both = np.isfinite(sphere_old) & np.isfinite(sphere_new)
+    cap_new, has = _sphere_capacity(th, n), _has_cells(c.mesh, n)
     assert t_old.max() - t_old.min() > 20.0  # the case: a steep profile at the held ends
     assert th.energy() == pytest.approx(energy, rel=1e-12)  # kept by body, round-off of sums over ~2k cells
-    moved = np.abs(sphere_new[both] - sphere_old[both])
-    assert np.median(moved) < 1e-9, np.median(moved)  # round-off of T ~ 370 K: most spheres keep their heat exactly
-    # a sphere handed the heat of a sphere that lost its cells moves towards it: measured 0.86 K at most
-    # (a cut sphere 0.3 um outside y = 0 loses its 4 cells at 372.16 K; 3.3e-3 K before the builder put
-    # centres off a face on it, when that centre was a node outside the box); 1 K: above the measured
-    assert moved.max() < 1.0, np.sort(moved)[-5:]
+    # a sphere in both meshes keeps its heat and capacity, so its temperature, unless it was handed the
+    # heat and capacity of a sphere that lost all its cells (capacity grown beyond round-off: then it
+    # mixes with it, and lies between its own and the lost spheres' old temperatures)
+    lost = had & ~has
+    handed = had & has & (cap_new > cap_old * (1 + 1e-12))  # 1e-12: round-off of the capacity sums
+    kept = had & has & ~handed
+    assert np.count_nonzero(kept) > n // 2, (np.count_nonzero(kept), np.count_nonzero(handed), n)  # not vacuous: most spheres (126 of 143 measured)
+    moved = np.abs(sphere_new - sphere_old)[kept]
+    assert moved.max() < 1e-9, np.sort(moved)[-5:]  # round-off of T ~ 370 K
+    if np.any(handed):
+        lo = np.minimum(sphere_old[handed], sphere_old[lost].min())
+        hi = np.maximum(sphere_old[handed], sphere_old[lost].max())
+        assert np.all(sphere_new[handed] >= lo - 1e-9) and np.all(sphere_new[handed] <= hi + 1e-9)
     slack = 1e-9 * t_old.max()  # round-off of the fits
     assert t_new.min() >= t_old.min() - slack and t_new.max() <= t_old.max() + slack, (t_new.min(), t_new.max())
 
