@@ -82,14 +82,27 @@ class RemeshMixin:
         t = mesh.cell_to_particle_mean(t_cell, self.n_particles)
         hosts = getattr(self, "_hosts", None)
         if hosts is not None and hosts["weights"].shape[1] == mesh.n_cells:
-            ids, weights = hosts["ids"], hosts["weights"]
-            empty = ~np.isfinite(t[ids])  # (a host entry is dropped at the next remesh once its sphere has cells)
-            t[ids[empty]] = weights[empty] @ t_cell / weights[empty].sum(axis=1) + hosts["offset"][empty]
+            ids, rows = hosts["ids"], self._host_rows(hosts["weights"])
+            empty = np.flatnonzero(~np.isfinite(t[ids]))  # (a host entry is dropped at the next remesh once its sphere has cells)
+            if len(empty):
+                w = rows[empty]
+                t[ids[empty]] = w @ t_cell / np.asarray(w.sum(axis=1)).ravel() + hosts["offset"][empty]
         empty = ~np.isfinite(t)
         if np.any(empty):
             solid = mesh.cell_kind != FLUID
             t[empty] = np.average(t_cell[solid], weights=mesh.volumes[solid]) if np.any(solid) else np.nan
         return t
+
+    def _host_rows(self, weights):
+        """The host weights (hosts, M) as a sparse matrix, kept while the dense array is the same: each
+        sphere has a few host cells, and a dense product over every cell at each publish cost ~10 ms
+        on the 2,273-sphere benchmark (hundreds of spheres without cells at its resolution 4)."""
+        kept = getattr(self, "_host_rows_kept", None)
+        if kept is None or kept[0] is not weights:
+            from scipy.sparse import csr_matrix
+
+            kept = self._host_rows_kept = (weights, csr_matrix(weights))
+        return kept[1]
 
     def _regained_at(self, old_mesh, t_new, published) -> np.ndarray:
         """``t_new`` with the cells of each sphere that had no solid cell on ``old_mesh`` and has some now
