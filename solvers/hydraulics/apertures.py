@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["face_aperture", "gap_aperture", "contact_opening", "reference_overlap", "contact_aperture",
-           "DEFAULT_CONTACT_APERTURE"]
+__all__ = ["face_aperture", "gap_aperture", "contact_opening", "reference_overlap", "expanded_overlap",
+           "contact_aperture", "DEFAULT_CONTACT_APERTURE"]
 
 #: default residual aperture of an intact contact h0 [m]: the intact heat-bar specimen (porosity
 #: 0.10) has k = 96 m^-1 * h0^3, so 0.5 um gives k = 1.2e-17 m^2, the middle of the range measured
@@ -52,8 +52,9 @@ def contact_opening(centres, radii, pairs, reference_overlap):
 
     with u the current overlap of the spheres ``pairs`` (K, 2) at ``centres`` (P, 3) [m] and
     ``radii`` (P,) [m] (thermal expansion included), and :math:`u_0` the ``reference_overlap`` (K,)
-    [m] of the stress-free packing (a bond keeps the overlap of its initial state, as the DEM does;
-    a pair apart there has u0 < 0, its reference gap). A contact pressed together (u > u0) has no
+    [m] of the stress-free packing at the current radii (:func:`expanded_overlap`: a bond keeps the
+    overlap of its initial state scaled by its thermal strain, as the DEM does; a pair apart there
+    has u0 < 0, its reference gap). A contact pressed together (u > u0) has no
     opening; a pair apart opens by the growth of its gap only (:func:`reference_overlap`).
     """
     centres = np.asarray(centres, dtype=np.float64)
@@ -79,6 +80,19 @@ def reference_overlap(centres, radii, pairs):
     radii = np.asarray(radii, dtype=np.float64)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     return radii[pairs[:, 0]] + radii[pairs[:, 1]] - np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
+
+
+def expanded_overlap(reference_overlap, radii, reference_radii, pairs):
+    r"""The reference overlaps at the current radii [m] (K,):
+    :math:`u_0\,(r_a + r_b) / (r_{0a} + r_{0b})` (the packing as built, scaled by the pair's thermal
+    strain, is stress-free: the DEM's ``mechanics.bond_reference = "expanding"``), so that a uniform
+    thermal strain opens no contact; ``radii`` (P,) the current radii, ``reference_radii`` (P,) those of
+    the reference packing [m]."""
+    radii = np.asarray(radii, dtype=np.float64)
+    reference_radii = np.asarray(reference_radii, dtype=np.float64)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    a, b = pairs[:, 0], pairs[:, 1]
+    return np.asarray(reference_overlap, dtype=np.float64) * ((radii[a] + radii[b]) / (reference_radii[a] + reference_radii[b]))
 
 
 def contact_aperture(residual_aperture: float, opening):

@@ -123,6 +123,9 @@ class DemMechanics(SwitchedReads):
         self._pi, self._pj, self._state = pairs.pi, pairs.pj, pairs.state
         d = np.linalg.norm(self._x[self._pj] - self._x[self._pi], axis=1)
         self._u0 = self._r0[self._pi] + self._r0[self._pj] - d
+        # the rest overlaps as built and their pairs' radius sums (options.bond_reference; _set_radii)
+        self._u0_built = self._u0.copy()
+        self._r_sum0 = self._r0[self._pi] + self._r0[self._pj]
         self._props = np.ascontiguousarray(self._pair_props(self._pi, self._pj))
         self._shear = np.zeros((len(self._pi), 3))
         self._fn = np.zeros(len(self._pi))
@@ -214,7 +217,7 @@ class DemMechanics(SwitchedReads):
                 self._t_ref = np.where(np.isnan(self._t_ref), temperature, self._t_ref)
             self._r_target = thermal_radius(self._r0, self._beta, temperature, self._t_ref)
             if not (self.mode == "quasi_static" and self.options.thermal_increment):
-                self._r = self._r_target.copy()
+                self._set_radii(self._r_target.copy())
             self._rebuild_if_grown(self._r_target)
         if self.fluid_forces and "particle.fluid_force" in fields:
             self._fluid = np.array(fields["particle.fluid_force"], dtype=np.float64)
@@ -274,6 +277,15 @@ class DemMechanics(SwitchedReads):
         self._r_ref = self._r.copy()
         self.rebuilds += 1
 
+    def _set_radii(self, radii) -> None:
+        """Take the thermal radii; with ``bond_reference = "expanding"`` the persistent pairs' rest
+        overlaps follow them, ``u0 = u0_built (r_a + r_b) / (r0_a + r0_b)`` (options.py)."""
+        self._r = radii
+        if self.options.bond_reference == "expanding":
+            npers = self._n_persistent
+            pi, pj = self._pi[:npers], self._pj[:npers]
+            self._u0[:npers] = self._u0_built * ((radii[pi] + radii[pj]) / self._r_sum0)
+
     def _rebuild_if_grown(self, radii) -> None:
         if 2.0 * float(np.max(radii - self._r_ref, initial=0.0)) >= self._skin:
             self._rebuild()
@@ -319,7 +331,7 @@ class DemMechanics(SwitchedReads):
         r_from, r_to = self._r.copy(), self._r_target.copy()
         if not np.isfinite(h):  # nothing touches anything: nothing to relax
             self._x[moving] += dt * self._v_prescribed[moving]
-            self._r = r_to
+            self._set_radii(r_to)
             self._v_published = (self._x - x_start) / dt
             return
         n_sub = 1
@@ -329,7 +341,7 @@ class DemMechanics(SwitchedReads):
         done = 0
         for k in range(1, n_sub + 1):
             if o.thermal_increment:
-                self._r = r_to if k == n_sub else r_from + (r_to - r_from) * (k / n_sub)
+                self._set_radii(r_to if k == n_sub else r_from + (r_to - r_from) * (k / n_sub))
             # the plates move by v dt / n in one relaxation step at velocity v dt / (n h), so that the incremental
             # shear springs see the increment (a bare jump of the positions would skip its tangential part)
             plates = 0

@@ -20,6 +20,15 @@ Defaults and their sources:
   equilibrium under a net fluid force or moment: it gets inertia relief (``floating.relieve_floating``:
   its resultant is taken by its rigid-body acceleration, its rigid motion is held). 0 turns all three off.
 * ``neighbour_skin = 0.15``: Verlet skin for new (non-bonded) contacts, as a fraction of the mean radius.
+* ``bond_reference = "expanding"``: the rest overlap of a persistent pair (its overlap as built, at
+  which it is stress-free) expands with its two spheres, ``u0 (r_a + r_b) / (r0_a + r0_b)``, so that
+  the packing as built, scaled by a uniform thermal strain, is stress-free again: a free body heated
+  or cooled uniformly carries no stress (thermoelasticity), a body with fixed ends carries
+  ``E_c beta dT`` over the centre distance. ``"fixed"``: the rest overlap stays as built (a rest length
+  that does not expand); a uniform temperature change then loads every bond by ``kn beta dT u0``,
+  which differs between bonds of different overlap: on the §4 packing (u0 up to 0.43 of the centre
+  distance) a free bar cooled by 39 K would carry bond strains of up to 1.4%, several times the
+  failure strain (docs/paper_comparison.md §4).
 """
 
 from __future__ import annotations
@@ -77,6 +86,9 @@ class DemOptions(StrictOptions):
     max_iterations: int = Field(100_000, ge=1, le=100_000_000, description="quasi-static relaxation cap per step")
     relaxation_damping: float = Field(0.3, ge=0, lt=1, description="local damping during quasi-static relaxation [-]")
     rattler_contacts: int = Field(3, ge=0, le=12, description="quasi-static: fewer pairs: no rotation, none: held; unsupported clusters: inertia relief; 0: off [-]")
+    bond_reference: Literal["expanding", "fixed"] = Field(
+        "expanding", description="the rest overlap of a persistent pair: expanding with its spheres' thermal radii "
+        "(a uniformly heated free body stays stress-free) or fixed as built")
     thermal_increment: float | None = Field(
         None, gt=0, le=0.1, description="quasi-static: largest thermal radius change |dr/r| per relaxation; a step's "
         "change of the radii is applied in equal sub-increments, each relaxed (None: all at once) [-]")

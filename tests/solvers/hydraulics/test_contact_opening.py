@@ -1,10 +1,11 @@
 """Contact-channel openings through moves and remeshes (solvers.hydraulics.apertures, vpn.channels).
 
 Expected values: a channel's aperture is h0 plus the normal opening of its pair beyond the
-reference packing, w = max(0, u0 - u) with u = ra + rb - |xb - xa| and u0 the signed overlap of
-the specimen as built (DESIGN.md §1; docs/paper_comparison.md §4): a bond opens by what it
-separated beyond its stress-free overlap, and a pair apart by the growth of its gap, never by the
-gap itself. For a motion given in closed form (a uniform stretch and a uniform shrink of the
+reference packing, w = max(0, u0 s - u) with u = ra + rb - |xb - xa|, u0 the signed overlap of
+the specimen as built (DESIGN.md §1; docs/paper_comparison.md §4) and s = (ra + rb) / (r0a + r0b)
+the pair's thermal strain (the DEM's expanding bond reference): a bond opens by what it separated
+beyond its stress-free overlap, a pair apart by the growth of its gap, never by the gap itself,
+and a uniform thermal strain opens nothing. For a motion given in closed form (a uniform stretch and a uniform shrink of the
 radii) each pair's opening is known from its two spheres alone, and bounded by that motion.
 """
 
@@ -16,11 +17,26 @@ from cosim.fields import FieldStore
 from cosim.mesh import build_mesh
 from cosim.scene import load_scene
 from solvers.hydraulics import create_vpn_implicit, parse_options
-from solvers.hydraulics.apertures import contact_opening, reference_overlap
+from solvers.hydraulics.apertures import contact_opening, expanded_overlap, reference_overlap
 from solvers.hydraulics.vpn.channels import network_channels
 
 H0 = 5e-7
 STRETCH, SHRINK = 2e-4, 1e-4  # uniform strain of the centres, relative shrink of the radii
+
+
+def test_a_uniform_thermal_strain_opens_no_contact():
+    """Centres and radii scaled by one s about a point (a free body heated or cooled uniformly): the
+    DEM's bonds are stress-free there (mechanics.bond_reference = "expanding"), so no contact opens;
+    with the reference overlap as built it would open by (1 - s) u0 (29 um on the §4 bar at -3.2%)."""
+    centres0 = np.array([[0.0, 0, 0], [1.5e-3, 0, 0], [4e-3, 0, 0]])
+    radii0 = np.array([1e-3, 1e-3, 1e-3])
+    pairs = np.array([[0, 1], [1, 2]])
+    u0 = reference_overlap(centres0, radii0, pairs)
+    s = 1 - 0.032
+    centres, radii = s * centres0, s * radii0
+    np.testing.assert_allclose(contact_opening(centres, radii, pairs, expanded_overlap(u0, radii, radii0, pairs)),
+                               0.0, atol=1e-18)  # round-off of mm coordinates
+    np.testing.assert_allclose(contact_opening(centres, radii, pairs, u0), [(1 - s) * 0.5e-3, 0.0], rtol=1e-9)
 
 
 def test_a_pair_apart_opens_by_the_growth_of_its_gap_only():
@@ -77,12 +93,13 @@ def test_a_remesh_keeps_each_opening_the_pair_s_own_separation(bar):
     comp.initialize(mesh0, FieldStore())
     comp._bind(mesh1)
     _, h = comp.channels.split(comp._h)
-    # each pair's opening from its two spheres: the growth of |xb - xa| - ra - rb since the packing
+    # each pair's opening from its two spheres: w = u0 s - u = |xb - xa| - s |xb0 - xa0| with the
+    # pair's thermal strain s = (ra + rb) / (ra0 + rb0) (uniform here: 1 - SHRINK)
     x1, r1 = mesh1.sphere_centres, mesh1.sphere_radii
-    growth = _gap(x1, r1, pairs) - _gap(spec.positions, spec.radii, pairs)
-    np.testing.assert_allclose(h, H0 + np.maximum(0.0, growth), rtol=1e-9, atol=1e-15)  # round-off of the gaps
-    # the motion bounds every opening: stretch of the centre distance plus the radii's shrink
     d0 = np.linalg.norm(spec.positions[pairs[:, 1]] - spec.positions[pairs[:, 0]], axis=1)
-    bound = STRETCH * d0 + SHRINK * (spec.radii[pairs[:, 0]] + spec.radii[pairs[:, 1]])
-    assert np.all(h - H0 <= bound * (1 + 1e-9))  # 1e-9: round-off of the gaps
+    d1 = np.linalg.norm(x1[pairs[:, 1]] - x1[pairs[:, 0]], axis=1)
+    strain = (r1[pairs[:, 0]] + r1[pairs[:, 1]]) / (spec.radii[pairs[:, 0]] + spec.radii[pairs[:, 1]])
+    np.testing.assert_allclose(h, H0 + np.maximum(0.0, d1 - strain * d0), rtol=1e-9, atol=1e-15)  # round-off of the gaps
+    # the motion gives every opening in closed form: (1 + STRETCH) d0 - (1 - SHRINK) d0
+    np.testing.assert_allclose(h - H0, (STRETCH + SHRINK) * d0, rtol=1e-6, atol=1e-15)  # round-off of h - h0 (1e-9 m of 1e-7)
     assert h.max() < 5e-6  # every aperture within 10 h0 here (the old whole-gap opening gave 0.6 mm)

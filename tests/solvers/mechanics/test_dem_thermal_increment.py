@@ -18,7 +18,7 @@ from solvers.mechanics.dem import DemMechanics
 
 MAT = Material()
 R = 1.0e-3  # [m]
-CRITICAL = MAT.tensile_strength / (2 * MAT.young_modulus * MAT.thermal_expansion)  # [K] equal-sphere chain, 118 K
+CRITICAL = MAT.tensile_strength / (1.8 * MAT.young_modulus * MAT.thermal_expansion)  # [K] the equal-sphere chain at 1.8 R spacing, 131 K (test_dem_verification.py)
 
 
 def cooled_once(drop, **options):

@@ -171,14 +171,17 @@ def test_shear_breaks_at_cohesion_plus_friction():
 
 # --- fixed-end chain cooled until it cracks -----------------------------------------------------
 
-def cooled_chain(mode, profile):
+SPACING = 1.8  # centre distance / R of the chain below
+
+
+def cooled_chain(mode, profile, reference="expanding"):
     """A chain of 8 equal bonded spheres along x, both ends fixed, cooled with the temperature drop
     ``mean_drop * profile``; returns the mean drop (over the bonds' spheres) at the first crack."""
     n = 8
     x = np.zeros((n, 3))
-    x[:, 0] = np.arange(n) * 1.8 * R  # 20 % initial overlap, stress-free
+    x[:, 0] = np.arange(n) * SPACING * R  # 20 % initial overlap, stress-free
     spec = Specimen(x, np.full(n, R), [[-R, -R, -R], [x[-1, 0] + R, R, R]], [[k, k + 1] for k in range(n - 1)])
-    dem = DemMechanics(spec, options={"mode": mode, "thermal_expansion": True, "boundaries": [
+    dem = DemMechanics(spec, options={"mode": mode, "thermal_expansion": True, "bond_reference": reference, "boundaries": [
         {"region": "xmin", "thickness": 0.5 * R, "kind": "fixed"},
         {"region": "xmax", "thickness": 0.5 * R, "kind": "fixed"}]})
     assert [len(g) for g in dem.groups.values()] == [1, 1]
@@ -206,15 +209,27 @@ PROFILES = {"uniform": np.ones(8), "graded": np.linspace(0.6, 1.4, 8)}
 @pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("mode", ["dynamic", "quasi_static"])
 def test_fixed_end_chain_cracks_at_thermal_strength(mode, profile):
-    """Expected: the bonds of a chain with fixed ends carry one force (series springs); bond k's
-    overlap falls by beta R (dT_k + dT_k+1) as the radii shrink, so the force is
-    kn beta R (2 mean dT) = 2 E_c beta R^2 dT_mean with kn = E_c R, and it reaches T R^2 at
-    dT_mean = T / (2 E_c beta) (DESIGN.md §1 / §3) = 118.2 K for the defaults."""
-    expected = MAT.tensile_strength / (2 * MAT.young_modulus * MAT.thermal_expansion)
+    """Expected: the bonds of a chain with fixed ends carry one force (series springs). Bond k's
+    overlap falls by beta R (dT_k + dT_k+1) as the radii shrink and its rest overlap u0 = (2 - 1.8) R
+    by beta u0 dT (mechanics.bond_reference = "expanding"), so its stretch is beta d0 dT over the
+    centre distance d0 = 1.8 R, the thermal strain of the bond's length; the force
+    kn beta d0 dT_mean = 1.8 E_c beta R^2 dT_mean with kn = E_c R reaches T R^2 at
+    dT_mean = T / (1.8 E_c beta) = 131.3 K for the defaults."""
+    expected = MAT.tensile_strength / (SPACING * MAT.young_modulus * MAT.thermal_expansion)
     drop = cooled_chain(mode, PROFILES[profile])
     # 5 % (issue 4); the shrinking radii themselves lower kn and Rmin^2 by ~0.1 %
     assert drop == pytest.approx(expected, rel=5e-2)
     assert drop == pytest.approx(expected, rel=1e-2)  # what is actually reached (also reported)
+
+
+@pytest.mark.parametrize("mode", ["dynamic", "quasi_static"])
+def test_fixed_end_chain_with_the_fixed_reference(mode):
+    """With the rest overlap kept as built (mechanics.bond_reference = "fixed") only the radii shrink:
+    the stretch is beta (2 R) dT, the force 2 E_c beta R^2 dT, T R^2 at dT = T / (2 E_c beta) = 118.2 K
+    (DESIGN.md §1 / §3), 10 % earlier than the expanding reference's 131.3 K."""
+    expected = MAT.tensile_strength / (2 * MAT.young_modulus * MAT.thermal_expansion)
+    drop = cooled_chain(mode, PROFILES["uniform"], reference="fixed")
+    assert drop == pytest.approx(expected, rel=1e-2)  # as above: the radii's own ~0.1 % and the 0.25 K steps
 
 
 def test_new_contact_is_frictional_only():
