@@ -135,8 +135,17 @@ def single_or_double_lu(matrix):
     13,182- and 55,566-pore boxes at 1e-3 s steps (GMRES then takes the same 2 solves per update
     as in double precision, each ~1/4 cheaper), 1.3e-2 on the heat bar's packing mesh at 1e-3 s
     (2.55 solves per update instead of 2: slower) and 7e-2 to 2e5 at 1 s steps (a closed part nearly
-    singular: GMRES fails). Deterministic, so a saved state rebuilds the same factor."""
-    single = OrderedLU(matrix, np.float32)
+    singular: GMRES fails). Deterministic, so a saved state rebuilds the same factor.
+
+    A single-precision factorisation that SuperLU finds exactly singular goes to double precision
+    too: a closed part of two pores joined by one channel, at a step 1e10 times its relaxation time
+    (the §4 bar at 0.15 s steps; a two-cell pocket a remesh leaves sealed), has the scaled block
+    [[1, -(1 - e)], [-(1 + e'), 1]] whose determinant, ~C / (dt G) ~ 5e-11, is below float32's
+    resolution: its second pivot rounds to exactly 0, while the double factor solves it."""
+    try:
+        single = OrderedLU(matrix, np.float32)
+    except RuntimeError:  # exactly singular in float32 ("Factor is exactly singular")
+        return OrderedLU(matrix)
     if single.precision == np.float32:
         v = np.random.default_rng(0).standard_normal(matrix.shape[0])
         residual = np.sqrt(np.sum((v - matrix @ single.solve(v)) ** 2)) / np.sqrt(np.sum(v * v))

@@ -65,3 +65,53 @@ def test_a_failed_single_precision_factor_is_redone_in_double(monkeypatch):
     assert factor.lu is not noisy and factor.lu.precision == np.float64 and not factor.exact
     assert factor.as_data()["double"]  # and a restart rebuilds it in double precision
     np.testing.assert_allclose(x, spsolve(A, b), rtol=1e-10)  # well conditioned (~4e2), as above
+
+
+def test_a_factor_exactly_singular_in_single_precision_is_made_in_double():
+    # the scaled block of a closed pair of pores at a step ~1e10 times their relaxation time (the §4
+    # bar's, logged at 0.30 s and after its remeshes): det = 1 - (1 - 7e-6)(1 + 7e-6) ~ 5e-11, which
+    # float32 rounds to an exactly zero pivot; in double precision the block is regular
+    e = 7.03e-6
+    A = sparse.csc_matrix(np.array([[1.0, -(1.0 - e)], [-(1.0 + e - 2e-11), 1.0]]))
+    lu = single_or_double_lu(A)  # (raised "Factor is exactly singular" before)
+    assert lu.precision == np.float64
+    b = np.array([1.0, -0.5])
+    x = lu.solve(b)
+    np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-4)  # cond ~1e11: backward error ~1e-16 x 1e11 x |x|
+
+
+def test_a_closed_pair_of_pores_at_a_long_step_is_solved():
+    """Two tetrahedral pores sharing a face, sealed from everything else (the closed two-pore pockets the
+    §4 bar's meshes hold), 13% gas, one of them squeezed by 5% of its volume in a 1 s step: a step 1e10
+    times the pair's relaxation time, whose pressure system's float32 factor was exactly singular
+    ("singular Newton matrix", a retried step). Expected: the pair is closed, so each phase's mass is
+    conserved, and at dt >> tau it ends at one pressure, which the pair's own mass balance and EOS
+    give: the split of the pair's phase masses in the pair's end volume (solvers.fluids.split_two_phase)."""
+    from cosim.fields import FieldStore
+    from cosim.mesh import FLUID, SharedMesh
+    from solvers.fluids import split_two_phase
+    from solvers.hydraulics import create_vpn_implicit
+
+    s = 1e-3
+    nodes = np.array([[0, 0, 0], [s, 0, 0], [0, s, 0], [0, 0, s], [0, 0, -s]], float)
+    mesh = SharedMesh(nodes, np.array([[0, 1, 2, 3], [0, 2, 1, 4]]), np.array([FLUID, FLUID], np.int8),
+                      np.array([-1, -1]), np.array([[0, 0, -s], [s, s, s]]))
+    comp = create_vpn_implicit({"phases": "two_phase", "initial_liquid_fraction": 0.87})
+    comp.initialize(mesh, FieldStore(mesh.entity_sizes()))
+    assert len(comp._i) == 1  # the pair: one face channel, no boundary flow
+    V = comp.volume.copy()
+    m_q, m_p = comp.liquid_mass.sum(), comp.gas_mass.sum()
+    comp.volume_rate = np.array([-0.05 * V[0], 0.0])
+    comp.step(1.0)
+    V[0] *= 0.95
+    np.testing.assert_allclose(comp.volume, V, rtol=1e-15)
+    # flux form: the one channel's flux leaves one pore and enters the other (round-off of m + dt F)
+    np.testing.assert_allclose([comp.liquid_mass.sum(), comp.gas_mass.sum()], [m_q, m_p], rtol=1e-15)
+    P, a, _, _ = split_two_phase(comp.liquid, comp.gas, np.array([m_q]), np.array([m_p]), np.array([V.sum()]),
+                                 comp.temperature[:1])
+    assert P[0] > 1.2e5  # the squeeze raised the pair's pressure (13% gas, -2.5% volume)
+    # volume-mean pressure and liquid volume: the pair's split to 1e-9 (Newton's 1e-10 of the mass; the
+    # pores' own pressures scatter by ~1e-7 about it, the accepted residual in flux form times dt / tau)
+    np.testing.assert_allclose(np.dot(comp.pressure, V) / V.sum(), P[0], rtol=1e-9)
+    np.testing.assert_allclose(comp.pressure, P[0], rtol=1e-6)
+    np.testing.assert_allclose(np.dot(comp.liquid_fraction, V), a[0] * V.sum(), rtol=1e-9)
