@@ -99,6 +99,7 @@ from .implicit_two_phase_kernels import JacobianPattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
 from .implicit_two_phase_predictor import StepPredictor
 from .implicit_two_phase_state import temperature_predicted_pressure
+from .step_bounds import check_step_change
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +228,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
                 start = (start[0], self._start_state(start[0], V, T))
             st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
+        check_step_change(self.options, dt, self.pressure, new_state[0], self.liquid_fraction, new_state[1])
         # commit (nothing above changed the state)
         if self._reset_pending:
             self._reset_average()

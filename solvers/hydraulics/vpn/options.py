@@ -56,6 +56,8 @@ from cosim.options import StrictOptions as _Strict
 from cosim.options import face_boundary, parse
 from solvers.hydraulics.apertures import DEFAULT_CONTACT_APERTURE
 
+from .step_bounds import DEFAULT_MAX_FRACTION_CHANGE, DEFAULT_MAX_PRESSURE_CHANGE
+
 
 class FluidChoice(BaseModel):
     """A phase's fluid model: ``backend`` and ``fluid`` of :func:`solvers.fluids.fluid_model`; any
@@ -143,6 +145,19 @@ class VpnOptions(_Strict):
     max_newton_iterations: int = Field(50, ge=2, le=10_000, description="vpn_implicit: Newton iterations per step before giving up")
     pressure_solver: Literal["lu", "amg", "auto"] = Field(
         "auto", description="vpn_implicit, two phases: preconditioner of the pressure solves (auto: LU below 500,000 pores)")
+    max_pressure_change: float | None = Field(
+        DEFAULT_MAX_PRESSURE_CHANGE, gt=0, le=1.0e6,
+        description="vpn_implicit: largest change of a pore's pressure in one step, relative to the larger of its "
+        "pressure at the step's start and pressure_change_floor [-]; a step beyond it is refused (StepTooLargeError: "
+        "an adaptive coupler retries it smaller); None: unbounded (docs/speed-accuracy.md)")
+    pressure_change_floor: float | None = Field(
+        None, gt=0, le=1.0e10, description="vpn_implicit: the pressure [Pa] below which max_pressure_change is "
+        "relative to this value rather than to |P|; None: the network's pressure scale, the largest of "
+        "initial_pressure and the pressure-held faces' values")
+    max_fraction_change: float | None = Field(
+        DEFAULT_MAX_FRACTION_CHANGE, gt=0, le=1,
+        description="vpn_implicit, two phases: largest change of a pore's liquid fraction in one step [-]; beyond it "
+        "the step is refused as for max_pressure_change; None: unbounded")
 
     def pressure_boundaries(self):
         return [(tag, bc) for tag, bc in self.boundary.items() if bc.kind == "pressure"]

@@ -1,0 +1,71 @@
+r"""The bound on a step's change of the pore state (``hydraulics.max_pressure_change``,
+``hydraulics.pressure_change_floor``, ``hydraulics.max_fraction_change``) of the implicit networks.
+
+Backward Euler is stable at any step, so nothing in the implicit networks limits how far a pore's
+state moves in one step: a sealed pore (no open channel, or channels too tight to drain it within
+the step) squeezed by the packing's motion takes whatever pressure its mass and new volume give,
+and a nearly liquid-filled one goes to hundreds of MPa (the liquid's bulk modulus times the
+squeeze). Reservoir simulators bound the change of the primary variables per step instead and cut
+the step when it is passed (TOUGH2/3's relative change of the primary variables, Eclipse's
+DPMAX/DSMAX, OpenGeoSys's adaptive stepping); this is that bound. A step is refused, with
+:class:`cosim.component.StepTooLargeError` and the state unchanged, when some pore's
+
+.. math:: |P^{n+1}_i - P^n_i| > \text{max\_pressure\_change} \cdot \max(|P^n_i|, \text{pressure\_change\_floor})
+   \quad\text{or}\quad |\alpha^{n+1}_i - \alpha^n_i| > \text{max\_fraction\_change};
+
+an adaptive coupler then retries the step smaller, so that the motion that squeezes the pore is
+taken in pieces and the other components see the pressure as it builds up (a DEM relaxation, a
+remesh before a cell collapses), instead of one step's jump to it. The floor keeps the bound
+meaningful for pores near zero or in tension.
+
+Defaults (measured on the scenes; docs/speed-accuracy.md "The pore network's step bound"):
+``max_pressure_change = 20`` (2 MPa per step from the 0.1 MPa of the §4 bar), ``max_fraction_change
+= 0.5``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cosim.component import StepTooLargeError
+
+__all__ = ["DEFAULT_MAX_PRESSURE_CHANGE", "DEFAULT_MAX_FRACTION_CHANGE", "pressure_floor", "check_step_change"]
+
+#: ``hydraulics.max_pressure_change``'s default [-] (module docstring)
+DEFAULT_MAX_PRESSURE_CHANGE = 2.0
+#: ``hydraulics.max_fraction_change``'s default [-] (module docstring)
+DEFAULT_MAX_FRACTION_CHANGE = 0.5
+
+
+def pressure_floor(options) -> float:
+    """The pressure [Pa] below which ``max_pressure_change`` is relative to it rather than to |P|:
+    ``options.pressure_change_floor``, or the network's pressure scale (the largest of the initial
+    pressure and the pressure-held faces' values)."""
+    if options.pressure_change_floor is not None:
+        return float(options.pressure_change_floor)
+    return max([float(options.initial_pressure)] + [float(bc.value) for _, bc in options.pressure_boundaries()])
+
+
+def check_step_change(options, dt, p_old, p_new, a_old=None, a_new=None) -> None:
+    """Raise :class:`cosim.component.StepTooLargeError` naming the pore, its change and the option when
+    the step of ``dt`` [s] from pressures ``p_old`` to ``p_new`` (V,) [Pa] (and liquid fractions
+    ``a_old`` to ``a_new``, two phases) passes ``options.max_pressure_change`` or
+    ``options.max_fraction_change`` (module docstring); None bounds nothing."""
+    bound = options.max_pressure_change
+    if bound is not None and len(p_old):
+        floor = pressure_floor(options)
+        ratio = np.abs(p_new - p_old) / np.maximum(np.abs(p_old), floor)
+        k = int(np.argmax(ratio))
+        if not ratio[k] <= bound:  # (a NaN is refused too)
+            raise StepTooLargeError(
+                f"hydraulics: pore {k}'s pressure would change from {p_old[k]:.4g} to {p_new[k]:.4g} Pa in the step of "
+                f"{dt:.3g} s, {ratio[k]:.3g} x max(|P|, {floor:.4g} Pa) > hydraulics.max_pressure_change = {bound:g}; "
+                "take a smaller step")
+    bound = options.max_fraction_change
+    if bound is not None and a_old is not None and len(a_old):
+        change = np.abs(a_new - a_old)
+        k = int(np.argmax(change))
+        if not change[k] <= bound:
+            raise StepTooLargeError(
+                f"hydraulics: pore {k}'s liquid fraction would change from {a_old[k]:.4g} to {a_new[k]:.4g} in the step "
+                f"of {dt:.3g} s, > hydraulics.max_fraction_change = {bound:g}; take a smaller step")
