@@ -44,6 +44,12 @@ Defaults and their sources:
   (``thermal.geometry_tolerance``); its error is in docs/speed-accuracy.md.
 * ``reference_pressure = None``: the initial pressure; particle forces come from P − P_ref (the
   specimen is stress-free in its initial, fluid-filled state).
+* ``max_pressure_change = 5``, ``pressure_change_floor = None``, ``max_fraction_change = 0.5``
+  (``vpn_implicit``): a step that changes a pore's pressure by more than 5 times the larger of its
+  pressure and the network's pressure scale (the initial and held pressures), or its liquid
+  fraction by more than 0.5, is refused with :class:`cosim.component.StepTooLargeError` (an
+  adaptive coupler retries it smaller): a sealed pore squeezed within one step otherwise takes any
+  pressure (:mod:`.step_bounds`; the scenes' largest ordinary changes in docs/speed-accuracy.md).
 """
 
 from __future__ import annotations

@@ -15,12 +15,19 @@ DPMAX/DSMAX, OpenGeoSys's adaptive stepping); this is that bound. A step is refu
 
 an adaptive coupler then retries the step smaller, so that the motion that squeezes the pore is
 taken in pieces and the other components see the pressure as it builds up (a DEM relaxation, a
-remesh before a cell collapses), instead of one step's jump to it. The floor keeps the bound
-meaningful for pores near zero or in tension.
+remesh before a cell collapses), instead of one step's jump to it.
 
-Defaults (measured on the scenes; docs/speed-accuracy.md "The pore network's step bound"):
-``max_pressure_change = 20`` (2 MPa per step from the 0.1 MPa of the §4 bar), ``max_fraction_change
-= 0.5``.
+The floor (``pressure_change_floor``, by default the network's pressure scale: the largest of the
+initial pressure and the pressure-held faces' values) keeps the bound meaningful for pores near
+zero or in tension, and lets a scene whose held faces drive the pores across their pressure range
+do so (the §3 bar, held at 1 and 0.1 MPa, moves pores by up to 11 times max(|P|, 0.1 MPa) in its
+1 s steps, 2.0 times its 1 MPa scale).
+
+Defaults (docs/speed-accuracy.md, "``hydraulics.max_pressure_change``"): ``max_pressure_change = 5``
+(at the §4 bar's 0.1 MPa, 0.5 MPa per step; a pore's pressure at most x6 per step above it), 3.8
+times the largest change of an accepted step over the §4 bar's 17 s (1.31) and 2.5 times the §3
+bar's (2.00); ``max_fraction_change = 0.5``, 3 times the §4 bar's largest (0.164). A sealed pore
+squeezed as in the 651 MPa event (6,500 times the scale in one step) is refused.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from cosim.component import StepTooLargeError
 __all__ = ["DEFAULT_MAX_PRESSURE_CHANGE", "DEFAULT_MAX_FRACTION_CHANGE", "pressure_floor", "check_step_change"]
 
 #: ``hydraulics.max_pressure_change``'s default [-] (module docstring)
-DEFAULT_MAX_PRESSURE_CHANGE = 2.0
+DEFAULT_MAX_PRESSURE_CHANGE = 5.0
 #: ``hydraulics.max_fraction_change``'s default [-] (module docstring)
 DEFAULT_MAX_FRACTION_CHANGE = 0.5
 

@@ -51,7 +51,7 @@ def _halving(comp, end):
 def test_a_sealed_pore_squeezed_beyond_the_bound_refuses_the_step():
     comp = _sealed_pore()
     before = comp.save_state()
-    with pytest.raises(StepTooLargeError, match=r"pore 0's pressure .* hydraulics\.max_pressure_change = 2; take a "
+    with pytest.raises(StepTooLargeError, match=r"pore 0's pressure .* hydraulics\.max_pressure_change = 5; take a "
                                                 r"smaller step") as err:
         comp.step(1.0)
     assert "\n" not in str(err.value)
@@ -82,8 +82,8 @@ def test_halved_steps_pass_and_reach_the_sealed_pores_own_end_state():
 
 
 def test_every_accepted_step_keeps_within_the_bound():
-    # bound 0.5 x max(|P|, 1e5 Pa), steps recorded: no accepted step passes it, and the floor sets
-    # the first steps' allowance (0.5 x 1e5 Pa from the start at 101,325 Pa)
+    # bound 0.5 x max(|P|, floor), the floor the network's scale (its initial 101,325 Pa), steps recorded:
+    # no accepted step passes it
     comp = _sealed_pore(max_pressure_change=0.5)
     changes, dt = [], 1.0
     while comp.time < 1.0 - 1e-12:
@@ -112,7 +112,7 @@ def test_the_fraction_bound_refuses_a_step_that_fills_the_pore():
 def test_the_single_phase_network_is_bounded_too():
     comp = _sealed_pore(initial_liquid_fraction=1.0, liquid={"backend": "linear", "fluid": "water"})
     m0, V0 = comp.liquid_mass.copy(), comp.volume.copy()
-    with pytest.raises(StepTooLargeError, match="pore 0's pressure .* hydraulics.max_pressure_change = 2"):
+    with pytest.raises(StepTooLargeError, match="pore 0's pressure .* hydraulics.max_pressure_change = 5"):
         comp.step(1.0)  # a 20% squeeze of linear water (K ~ 2.2 GPa): ~500 MPa
     accepted, refused = _halving(comp, 1.0)
     assert refused >= 1 and accepted >= 2
@@ -138,7 +138,7 @@ def test_bad_bounds_are_refused_in_one_line(options, message):
 
 
 def test_the_floor_is_the_networks_pressure_scale_by_default():
-    # a held face at 1 MPa sets the scale: a pore may move by 2 x 1 MPa per step from 0.1 MPa (the §3 bar's
+    # a held face at 1 MPa sets the scale: a pore may move by 5 x 1 MPa per step from 0.1 MPa (the §3 bar's
     # first step, 0.1 -> ~1 MPa, is within it); given, the floor replaces that scale
     from solvers.hydraulics.vpn.step_bounds import pressure_floor
 
