@@ -26,7 +26,7 @@ do so (the §3 bar, held at 1 and 0.1 MPa, moves pores by up to 11 times max(|P|
 Defaults (docs/speed-accuracy.md, "``hydraulics.max_pressure_change``"): ``max_pressure_change = 5``
 (at the §4 bar's 0.1 MPa, 0.5 MPa per step; a pore's pressure at most x6 per step above it), 3.8
 times the largest change of an accepted step over the §4 bar's 17 s (1.31) and 2.5 times the §3
-bar's (2.00); ``max_fraction_change = 0.5``, 3 times the §4 bar's largest (0.164). A sealed pore
+bar's (2.00); ``max_fraction_change = 0.5``, 2 times the §4 bar's largest (0.247). A sealed pore
 squeezed as in the 651 MPa event (6,500 times the scale in one step) is refused.
 """
 
