@@ -93,7 +93,7 @@ from .channels import FACE
 from .component import VirtualPoreNetwork
 from .implicit_system import StepSystem
 from .newton_lu import NewtonLU, NewtonPattern
-from .step_bounds import check_step_change
+from .step_bounds import check_step_change, part_scale
 from .two_level import two_level_solve
 
 log = logging.getLogger(__name__)
@@ -212,7 +212,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         kept = self._solver.snapshot()
         try:
             result = self._newton_step(dt)
-            check_step_change(self.options, dt, self.pressure, result[0])  # (module step_bounds)
+            check_step_change(self.options, dt, self.pressure, result[0], scale=part_scale(self.pressure, *self._parts()))
         except (FloatingPointError, StepFailed) as err:
             # the kept factors are state too (the next step refines with them): a refused step keeps the old ones
             self._solver.rewind(kept)

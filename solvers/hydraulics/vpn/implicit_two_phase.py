@@ -99,7 +99,7 @@ from .implicit_two_phase_kernels import JacobianPattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
 from .implicit_two_phase_predictor import StepPredictor
 from .implicit_two_phase_state import temperature_predicted_pressure
-from .step_bounds import check_step_change
+from .step_bounds import channel_parts, check_step_change, part_scale
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +228,9 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
                 start = (start[0], self._start_state(start[0], V, T))
             st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
-        check_step_change(self.options, dt, self.pressure, new_state[0], self.liquid_fraction, new_state[1])
+        if self.options.max_pressure_change is not None or self.options.max_fraction_change is not None:
+            scale = part_scale(self.pressure, *channel_parts(len(V), self._i, self._j, self._h**3 * self._b > 0.0))
+            check_step_change(self.options, dt, self.pressure, new_state[0], self.liquid_fraction, new_state[1], scale)
         # commit (nothing above changed the state)
         if self._reset_pending:
             self._reset_average()

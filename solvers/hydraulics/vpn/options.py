@@ -45,8 +45,9 @@ Defaults and their sources:
 * ``reference_pressure = None``: the initial pressure; particle forces come from P − P_ref (the
   specimen is stress-free in its initial, fluid-filled state).
 * ``max_pressure_change = 5``, ``pressure_change_floor = None``, ``max_fraction_change = 0.5``
-  (``vpn_implicit``): a step that changes a pore's pressure by more than 5 times the larger of its
-  pressure and the network's pressure scale (the initial and held pressures), or its liquid
+  (``vpn_implicit``): a step that changes a pore's pressure by more than 5 times the larger of the
+  largest pressure of its connected part and the network's pressure scale (the initial and held
+  pressures), or its liquid
   fraction by more than 0.5, is refused with :class:`cosim.component.StepTooLargeError` (an
   adaptive coupler retries it smaller): a sealed pore squeezed within one step otherwise takes any
   pressure (:mod:`.step_bounds`; the scenes' largest ordinary changes in docs/speed-accuracy.md).
@@ -153,8 +154,8 @@ class VpnOptions(_Strict):
         "auto", description="vpn_implicit, two phases: preconditioner of the pressure solves (auto: LU below 500,000 pores)")
     max_pressure_change: float | None = Field(
         DEFAULT_MAX_PRESSURE_CHANGE, gt=0, le=1.0e6,
-        description="vpn_implicit: largest change of a pore's pressure in one step, relative to the larger of its "
-        "pressure at the step's start and pressure_change_floor [-]; a step beyond it is refused (StepTooLargeError: "
+        description="vpn_implicit: largest change of a pore's pressure in one step, relative to the larger of the "
+        "largest |P| of its connected part at the step's start and pressure_change_floor [-]; a step beyond it is refused (StepTooLargeError: "
         "an adaptive coupler retries it smaller); None: unbounded (docs/speed-accuracy.md)")
     pressure_change_floor: float | None = Field(
         None, gt=0, le=1.0e10, description="vpn_implicit: the pressure [Pa] below which max_pressure_change is "

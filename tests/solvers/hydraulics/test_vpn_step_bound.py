@@ -146,3 +146,20 @@ def test_the_floor_is_the_networks_pressure_scale_by_default():
     assert pressure_floor(held) == 1e6
     assert pressure_floor(create_vpn_implicit({"initial_pressure": 3e5}).options) == 3e5
     assert pressure_floor(create_vpn_implicit({"pressure_change_floor": 5e4}).options) == 5e4
+
+
+def test_pores_equalising_with_their_part_are_not_refused():
+    # a closed two-phase box with pressures imposed at 0.1-10 MPa (100 x the network's 0.1 MPa scale):
+    # the low pores rise by many times their own pressure in one step, by flow from their part alone,
+    # which the part's scale (its largest |P|, 10 MPa) allows; a bound relative to each pore's own |P|
+    # would refuse the step
+    mesh = SharedMesh.structured_box([[0, 0, 0], [4e-3, 2e-3, 2e-3]], (4, 2, 2), solid=False)
+    comp = create_vpn_implicit({"initial_liquid_fraction": 0.87, "gamma": 0.2})
+    comp.initialize(mesh, FieldStore(mesh.entity_sizes()))
+    comp.impose(pressure=np.random.default_rng(1).uniform(1e5, 1e7, mesh.n_vp))
+    p0 = comp.pressure.copy()
+    comp.step(1e-6)
+    own = np.abs(comp.pressure - p0) / np.maximum(np.abs(p0), 101325.0)
+    assert own.max() > 5  # beyond the default bound per pore's own pressure
+    assert np.ptp(comp.pressure) < 0.5 * np.ptp(p0)  # and equalising (flow, not a squeeze)
+    assert np.abs(comp.pressure - p0).max() <= 5 * np.abs(p0).max()  # within the part's scale
