@@ -74,6 +74,9 @@ def _scene_dict(edge, resolution, dt, pore_points):
             {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
         "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
                        "initial_pressure": 1e5, "initial_liquid_fraction": 1.0,
+                       # unbounded: the sub-cycled pull degenerates cells (a pore -2 -> +57 MPa in one macro step),
+                       # which the step bound would refuse on this fixed-step coupler (docs/speed-accuracy.md)
+                       "max_pressure_change": None,
                        "boundary": {"zmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
                                     "zmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}}},
         "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": 323.16, "advection": True,

@@ -212,7 +212,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         kept = self._solver.snapshot()
         try:
             result = self._newton_step(dt)
-            check_step_change(self.options, dt, self.pressure, result[0], scale=part_scale(self.pressure, *self._parts()))
+            if self.options.max_pressure_change is not None:
+                check_step_change(self.options, dt, self.pressure, result[0], scale=part_scale(self.pressure, *self._parts()))
         except (FloatingPointError, StepFailed) as err:
             # the kept factors are state too (the next step refines with them): a refused step keeps the old ones
             self._solver.rewind(kept)
