@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -25,11 +26,9 @@ class StepSystem:
         """Net outflow of every pore in flux form (differences first: no cancellation of L_ii P)
         and the sum of the magnitudes of its fluxes (the scale of its round-off)."""
         net = self.network
-        n, i, j, hb = len(self.V_new), net._i, net._j, net._held_vp
-        f, fb = self.g * (P[i] - P[j]), self.gb * (P[hb] - net._held_pressure)
-        out = np.bincount(i, f, n) - np.bincount(j, f, n) + np.bincount(hb, fb, n) - self.inflow
-        size = np.bincount(i, np.abs(f), n) + np.bincount(j, np.abs(f), n) + np.bincount(hb, np.abs(fb), n)
-        return out, size
+        out, size = _outflow(len(self.V_new), net._i, net._j, net._held_vp, self.g, self.gb,
+                             np.ascontiguousarray(P, dtype=np.float64), net._held_pressure)
+        return out - self.inflow, size
 
     def residual(self, P):
         """The mass residual (V,) [kg] and the flux magnitudes of :meth:`outflow`."""
@@ -44,3 +43,28 @@ class StepSystem:
         is far beyond the pore's own relaxation time V / (g dP/drho)."""
         tol = self.network.options.newton_tolerance
         return np.maximum(self.m_old + 100.0 * np.finfo(float).eps * self.dt * size / tol, 1e-300)
+
+
+@njit(cache=True)
+def _outflow(n, i, j, hb, g, gb, P, held_pressure):
+    """``(bincount(i, f) - bincount(j, f) + bincount(hb, fb), bincount(i, |f|) + bincount(j, |f|) +
+    bincount(hb, |fb|))`` with ``f = g (P_i - P_j)``, ``fb = gb (P_hb - held_pressure)``: the sums of
+    :meth:`StepSystem.outflow` in numpy's order (each from 0 in the order of the entries), in one
+    pass without the temporaries (bit-identical)."""
+    out_i, out_j, out_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    size_i, size_j, size_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    for k in range(i.shape[0]):
+        f = g[k] * (P[i[k]] - P[j[k]])
+        out_i[i[k]] += f
+        out_j[j[k]] += f
+        size_i[i[k]] += abs(f)
+        size_j[j[k]] += abs(f)
+    for k in range(hb.shape[0]):
+        f = gb[k] * (P[hb[k]] - held_pressure[k])
+        out_b[hb[k]] += f
+        size_b[hb[k]] += abs(f)
+    out, size = np.empty(n), np.empty(n)
+    for v in range(n):
+        out[v] = out_i[v] - out_j[v] + out_b[v]
+        size[v] = size_i[v] + size_j[v] + size_b[v]
+    return out, size
