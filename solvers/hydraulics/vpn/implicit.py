@@ -44,7 +44,8 @@ Newton goes on: with a step far beyond the pores' relaxation times, as the advec
 the boundary fluxes turn a pressure error within the tolerance into a large summed residual).
 At the DEM's step on the coupled benchmark's network (an update of up to 2 MPa, a refinement
 contraction of 2e-4 to 6e-3 per triangular-solve pair) that is 4.45 pairs per step instead of the
-5.5 to a relative residual of 1e-13.
+5.5 to a relative residual of 1e-13; with the step's first system started from the span of the
+last steps' updates (:mod:`.newton_lu`, "Start") 3 pairs.
 
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
@@ -251,7 +252,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             # its exact Jacobian: the Newton update is the exact solution, so its linear solve may stop
             # at the Newton's own pressure tolerance (module docstring, "Linear liquid")
             affine = fresh and self._affine
-            delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None)
+            # the step's first system recycles the kept solutions of the steps before as its start
+            delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None,
+                                       recycle=iteration == 0)
             solved_within = affine and self._solver.within_tolerance
             full = delta
             found = self._line_search(system, P, delta, norm, tol * p_scale)

@@ -42,9 +42,24 @@ accepted to a relative residual of :data:`FRESH_RTOL` (it is a Newton direction:
 residual is exact and the line search checks it; measured up to 2.5e-6 on the advection bar with
 degenerate contact apertures); above that :class:`cosim.component.StepFailed`.
 
-The kept factors are state: :meth:`NewtonLU.state` gives the factorised matrix and its scaling as
-arrays, and :meth:`NewtonLU.restore` rebuilds the identical factorisation, so that a
-restored network steps bit-identically.
+**Start.** A step's first Newton system (``recycle``) starts its refinement from the Galerkin
+solution :math:`y_0 = Q (Q^T B Q)^{-1} Q^T c` in the span Q (orthonormalised) of the last
+:data:`RECYCLED` such systems' solutions, the best start in that span in B's energy norm (never
+worse than zero there). On a mesh that follows the DEM, the steps' updates are driven by the
+particles' smooth motion, so the next one lies nearly in the span of the last few: on the coupled
+benchmark's network (2,273 spheres, 6,511 pores, updates of up to 2.8 MPa to be solved to 1e-10
+of the largest pressure) the start leaves 1e-4 to 1e-5 of the residual, and the refinement needs
+3 triangular-solve pairs instead of 4.6 on average (5 as the factors age), for one product of B
+with the span and a QR of it (~0.8 ms against ~1.3 ms per pair). The contraction q of the stop
+is then at least the one seen at the last stop: from a good start the first two corrections
+understate the contraction of the slower components left in its error (measured: errors up to 29
+times the tolerance from 12 kept solutions with the two-correction estimate, at most 0.75 with
+this). A solve that reaches the relative residual or the floor is within its tolerance too when
+the estimate says so.
+
+The kept factors and solutions are state: :meth:`NewtonLU.state` gives the factorised matrix, its
+scaling and the kept solutions as arrays, and :meth:`NewtonLU.restore` rebuilds the identical
+factorisation, so that a restored network steps bit-identically.
 """
 
 from __future__ import annotations
@@ -67,6 +82,10 @@ REFACTOR_AFTER = 8
 FRESH_RTOL = 1e-3
 #: the backward-stable floor, in ulps of ||B||_1 ||y|| + ||c||
 FLOOR_ULPS = 64.0
+#: solutions of the recycled solves (a step's first Newton system) kept as the start's subspace
+#: (module docstring, "Start"; measured on the coupled benchmark: 3 refinement steps from 6 or more
+#: of them, 4-5 from 3, 4.6 on average from a zero start)
+RECYCLED = 6
 #: SuperLU pivots on the diagonal unless it is below this fraction of its column's largest entry: the
 #: scaled Newton matrix is symmetric positive definite with a unit diagonal, which needs no pivoting,
 #: and a row exchange would undo the symmetric order (SuperLU's default, 1, on the coupled
@@ -130,19 +149,34 @@ class NewtonLU:
         self.reuses = 0  #: solves by refinement with kept factors
         self.refinements = 0  #: refinement steps (triangular-solve pairs) made in those
         self.solves = 0  #: Newton systems solved
+        #: the last RECYCLED solutions of the recycled solves (physical units, never changed in place)
+        self._history = ()
+        #: the contraction per refinement step seen at the last stop within a tolerance (0: none yet)
+        self._contraction = 0.0
         #: whether the last solve stopped at its ``tolerance`` (its estimated error below it), not at
         #: the relative residual or the round-off floor
         self.within_tolerance = False
 
-    def solve(self, J, R, pattern: NewtonPattern, tolerance=None):
+    def solve(self, J, R, pattern: NewtonPattern, tolerance=None, recycle: bool = False):
         """``delta`` with ``J delta = R`` (J of ``pattern``, symmetric with a positive diagonal).
         With ``tolerance`` (the units of delta) the refinement also stops once the estimated error
         of delta, ``q/(1-q)`` times the last correction at the observed contraction ``q``, is below
         it (module docstring, "Stopping"); :attr:`within_tolerance` says whether it did.
+        ``recycle``: the refinement starts from the Galerkin solution in the span of the last
+        :data:`RECYCLED` recycled solves' solutions, and this one's joins them (module docstring,
+        "Start": a step's first Newton system, whose solutions follow the mesh's smooth motion).
         Raises :class:`StepFailed` when a fresh factorisation's solve leaves more than
         :data:`FRESH_RTOL`."""
         self.solves += 1
         self.within_tolerance = False
+        if self._history and len(self._history[0]) != len(R):
+            self._history = ()  # a new network (remesh)
+        delta = self._solve(J, R, pattern, tolerance, recycle)
+        if recycle:
+            self._history = (self._history + (delta,))[-RECYCLED:]
+        return delta
+
+    def _solve(self, J, R, pattern, tolerance, recycle):
         f = self._factors
         same_pattern = f is not None and f.matrix.shape == J.shape and np.array_equal(f.matrix.indptr, J.indptr) \
             and np.array_equal(f.matrix.indices, J.indices)
@@ -151,20 +185,38 @@ class NewtonLU:
             B = pattern.scaled(J, f.scale)
             if np.array_equal(B.data, f.matrix.data):  # the factorised matrix itself
                 return f.scale * f.solve(c)
-            y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale)
+            start = self._start(B, c, f.scale) if recycle else None
+            y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
             if y is not None:
                 return f.scale * y
         return self._fresh(J, R, pattern)
 
-    def _refine(self, f, B, c, tolerance=None):
+    def _start(self, B, c, scale):
+        """``(y0, c - B y0)``: the Galerkin solution of ``B y = c`` in the span of the kept solutions
+        (in the scaling ``scale``), the best start there in B's energy norm; None without any."""
+        if not self._history:
+            return None
+        Q, _ = np.linalg.qr(np.stack(self._history, axis=1) / scale[:, None])
+        BQ = B @ Q
+        w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
+        keep = w > 1e-12 * w.max(initial=0.0)
+        if not np.all(np.isfinite(w)) or not keep.any():
+            return None
+        a = V[:, keep] @ ((V[:, keep].T @ (Q.T @ c)) / w[keep])
+        y0, r0 = Q @ a, c - BQ @ a
+        if not (np.all(np.isfinite(y0)) and np.all(np.isfinite(r0))):
+            return None
+        return y0, r0
+
+    def _refine(self, f, B, c, tolerance=None, start=None):
         """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
         None when it is given up. ``tolerance`` (per entry of y, the scaled units): stop as well
-        once the estimated error of y is below it in every entry."""
+        once the estimated error of y is below it in every entry. ``start``: ``(y0, c - B y0)``."""
         norm_c = float(np.linalg.norm(c))
         if norm_c == 0.0:
             return np.zeros_like(c)
-        y = np.zeros_like(c)
-        r, last, step_last = c, norm_c, np.inf
+        y, r = (np.zeros_like(c), c) if start is None else start
+        last, step_last = float(np.linalg.norm(r)), np.inf
         for count in range(1, MAX_REFINEMENTS + 1):
             correction = f.solve(r)
             y_new = y + correction
@@ -172,21 +224,26 @@ class NewtonLU:
             self.refinements += 1
             norm_r = float(np.linalg.norm(r_new))
             floor = FLOOR_ULPS * np.finfo(float).eps * (f.norm1 * float(np.linalg.norm(y_new)) + norm_c)
-            if np.isfinite(norm_r) and (norm_r <= REFINE_RTOL * norm_c or norm_r <= floor):
-                self.reuses += 1
-                self._refactor = count > REFACTOR_AFTER
-                return y_new
+            within = False
             if tolerance is not None and np.isfinite(norm_r):
                 # the error of y_new is the sum of the corrections still to come, ~ q/(1-q) of this one
                 # at the contraction q of the last two steps (in the tolerance's weighted max norm)
+                # (q at least the last stop's: the first two corrections of a good start can
+                # understate the contraction of the slower components left in its error)
                 step = float(np.max(np.abs(correction) / tolerance))
-                q = step / step_last
-                if count > 1 and q < 0.5 and step * q / (1.0 - q) <= 1.0:
-                    self.reuses += 1
-                    self._refactor = count > REFACTOR_AFTER
-                    self.within_tolerance = True
-                    return y_new
+                seen = step / step_last
+                q = max(seen, self._contraction)
+                within = count > 1 and q < 0.5 and step * q / (1.0 - q) <= 1.0
                 step_last = step
+            # (a solve at the relative residual or the floor is within the tolerance too when its
+            # estimate says so: the Newton step may then end on it)
+            if within or (np.isfinite(norm_r) and (norm_r <= REFINE_RTOL * norm_c or norm_r <= floor)):
+                self.reuses += 1
+                self._refactor = count > REFACTOR_AFTER
+                self.within_tolerance = within
+                if within:
+                    self._contraction = seen
+                return y_new
             if not (np.isfinite(norm_r) and norm_r <= 0.5 * last):
                 return None  # diverging or stagnating above the floor
             y, r, last = y_new, r_new, norm_r
@@ -199,7 +256,7 @@ class NewtonLU:
             raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
         B = pattern.scaled(J, d)
         self._factors = _Factors(B, d)
-        self._refactor = False
+        self._refactor, self._contraction = False, 0.0
         self.factorizations += 1
         c = d * R
         y = self._factors.solve(c)
@@ -213,12 +270,13 @@ class NewtonLU:
     # --- the kept factors as state
 
     def snapshot(self):
-        """The kept factors (objects, never changed in place), for :meth:`rewind` after a refused step."""
-        return self._factors, self._refactor
+        """The kept factors and solutions (objects, never changed in place), for :meth:`rewind` after a
+        refused step."""
+        return self._factors, self._refactor, self._history, self._contraction
 
     def rewind(self, kept) -> None:
         """Back to the factors of :meth:`snapshot` (the counters keep counting)."""
-        self._factors, self._refactor = kept
+        self._factors, self._refactor, self._history, self._contraction = kept
 
     def state(self):
         """The factorised matrix and its scaling as arrays (None when no factors are kept)."""
@@ -226,12 +284,14 @@ class NewtonLU:
         if f is None:
             return None
         return {"data": f.matrix.data.copy(), "indices": f.matrix.indices.copy(), "indptr": f.matrix.indptr.copy(),
-                "scale": f.scale.copy(), "refactor": bool(self._refactor)}
+                "scale": f.scale.copy(), "refactor": bool(self._refactor),
+                "history": np.array(self._history).reshape(len(self._history), len(f.scale)),
+                "contraction": float(self._contraction)}
 
     def restore(self, state) -> None:
         """The factors of :meth:`state` (rebuilt: SuperLU is deterministic), or none for None."""
         if state is None:
-            self._factors, self._refactor = None, False
+            self._factors, self._refactor, self._history, self._contraction = None, False, (), 0.0
             return
         f = self._factors
         same = f is not None and all(np.array_equal(a, np.asarray(state[k])) for k, a in
@@ -243,3 +303,6 @@ class NewtonLU:
                                        shape=(n, n))
             self._factors = _Factors(matrix, np.array(state["scale"]))
         self._refactor = bool(state["refactor"])
+        # (a former layout without them: no kept solutions, the start from zero)
+        self._history = tuple(np.array(h, dtype=np.float64) for h in state.get("history", ()))
+        self._contraction = float(state.get("contraction", 0.0))

@@ -135,3 +135,43 @@ def test_the_early_stop_holds_with_pressure_held_faces_at_long_steps():
     # measured: 2.0e-6 relative, as with the refinement to 1e-13 before the early stop (1.97e-6); the
     # early stop taken as the step's end without the parts' check gives 7.5e-2
     np.testing.assert_allclose(runs[0], runs[1], rtol=1e-5, atol=0)
+
+
+def test_a_recycled_start_cuts_the_refinement_within_its_tolerance():
+    """NewtonLU.solve with ``recycle``: a chain of Newton systems as a moving mesh gives them (the
+    diagonal drifting by 1e-3 per step, as the pores' volumes, the right-hand side smooth in the step,
+    as the DEM's volume changes); each update against scipy's direct solve of its own J (the second
+    solver), and the refinement steps against the same chain solved from a zero start."""
+    from scipy import sparse
+    from scipy.sparse.linalg import spsolve
+
+    from solvers.hydraulics.vpn.newton_lu import NewtonLU, NewtonPattern
+
+    n = 400
+    rng = np.random.default_rng(5)
+    i = np.arange(n - 1)
+    pattern = NewtonPattern(n, i, i + 1)
+    g = rng.uniform(1.0, 10.0, n - 1)
+    diag = 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+    drift = rng.uniform(-1.0, 1.0, n)
+    R0, R1, R2 = (rng.uniform(-1e5, 1e5, n) for _ in range(3))
+    # [units of delta, ~1e4]: 8 orders below the update (the benchmark's network: 10); at 1e-6 the
+    # refinement reaches the relative residual 1e-13 first, whose error on this chain is above it
+    tolerance = 1e-4
+    counts = []
+    for recycle in (False, True):
+        lu = NewtonLU()
+        lu.solve(pattern.matrix(-g, diag), R0, pattern, recycle=recycle)  # factorises J0
+        before = lu.refinements
+        for k in range(1, 16):
+            J = pattern.matrix(-g, diag * (1.0 + 1e-3 * k * drift))
+            R = R0 + k * R1 + k * k * R2
+            factorised = lu.factorizations
+            delta = lu.solve(J, R, pattern, tolerance, recycle=recycle)
+            assert lu.within_tolerance or lu.factorizations > factorised  # (aged factors: a fresh LU's solve)
+            # the stop's error estimate bounds the error: at most the tolerance
+            assert np.max(np.abs(delta - spsolve(sparse.csc_matrix(J), R))) <= tolerance
+        counts.append(lu.refinements - before)
+    # measured: 95 refinement steps (and one factorisation more) from zero, 42 from the recycled
+    # start (a quadratic R: the span of three solutions holds the next one but for the drift of J)
+    assert counts[1] < 0.6 * counts[0], counts
