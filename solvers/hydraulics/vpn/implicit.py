@@ -84,6 +84,7 @@ import hashlib
 import logging
 
 import numpy as np
+from numba import njit
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
@@ -138,9 +139,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         P, T, rho = self.pressure, self.temperature, self._density()
         mu = self._model.dynamic_viscosity(P, T)
         i, j, hb = self._i, self._j, self._held_vp
-        up = P[i] >= P[j] if directions is None else directions[0]
-        g = np.where(up, rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
-                     rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
+        if directions is None:
+            f64 = lambda x: np.ascontiguousarray(np.broadcast_to(x, P.shape), dtype=np.float64)  # noqa: E731
+            g = _upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
+        else:
+            g = np.where(directions[0], rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
+                         rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
         held_rho, held_mu = self.held_density(self.phases), self.held_viscosity(self.phases)
         out = P[hb] >= self._held_pressure if directions is None else directions[1]
         gb = np.where(out, rho[hb] * cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hb]),
@@ -161,8 +165,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
     def _parts(self):
         """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
         ``(label (V,), count)``, recomputed only when the set of open channels changes."""
+        seen = getattr(self, "_parts_of", None)
+        if seen is not None and seen[0] is self.mesh and seen[1] is self._h and seen[2] is self._b:
+            return self._part_label, self._part_count  # the same channel arrays (never changed in place)
         open_ = self._h**3 * self._b > 0.0
         key = (id(self.mesh), len(open_), _digest(np.packbits(open_)))
+        self._parts_of = (self.mesh, self._h, self._b)
         if self._parts_key != key:
             n = len(self.volume)
             graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
@@ -440,6 +448,18 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         else:
             self.gas_mass = mass
         self._update_state()
+
+
+@njit(cache=True)
+def _upwind_conductance(i, j, h, b, L, P, rho, mu):
+    """The channels' upwind mass conductances ``rho_up h^3 b / (12 mu_up L)`` (upwind: pore i where
+    P_i >= P_j) in one pass, the products of :func:`.channel_flow.cubic_law_conductance` in its order
+    (bit-identical)."""
+    out = np.empty(i.shape[0])
+    for k in range(i.shape[0]):
+        u = i[k] if P[i[k]] >= P[j[k]] else j[k]
+        out[k] = rho[u] * (h[k] * h[k] * h[k] * b[k] / (12.0 * mu[u] * L[k]))
+    return out
 
 
 def _digest(*arrays) -> str:

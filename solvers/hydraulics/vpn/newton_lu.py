@@ -65,6 +65,7 @@ factorisation, so that a restored network steps bit-identically.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
@@ -111,13 +112,38 @@ class NewtonPattern:
 
     def matrix(self, off, diagonal):
         """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""
-        data = np.bincount(self.position, np.concatenate([off, off, diagonal]), self.nnz)
+        data = _assemble(self.position, np.ascontiguousarray(off, dtype=np.float64),
+                         np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
         return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
     def scaled(self, matrix, d):
         """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
-        return sparse.csr_matrix((matrix.data * d[self.rows] * d[self.indices], self.indices, self.indptr),
-                                 shape=(self.n, self.n))
+        return sparse.csr_matrix((_scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices),
+                                  self.indices, self.indptr), shape=(self.n, self.n))
+
+
+@njit(cache=True)
+def _assemble(position, off, diagonal, nnz):
+    """``bincount(position, concatenate([off, off, diagonal]), nnz)`` without the temporaries (the same
+    sums in the same order: bit-identical)."""
+    data = np.zeros(nnz)
+    c = off.shape[0]
+    for k in range(c):
+        data[position[k]] += off[k]
+    for k in range(c):
+        data[position[c + k]] += off[k]
+    for k in range(diagonal.shape[0]):
+        data[position[2 * c + k]] += diagonal[k]
+    return data
+
+
+@njit(cache=True)
+def _scaled(data, d, rows, indices):
+    """``data * d[rows] * d[indices]`` in one pass (bit-identical)."""
+    out = np.empty(data.shape[0])
+    for k in range(data.shape[0]):
+        out[k] = data[k] * d[rows[k]] * d[indices[k]]
+    return out
 
 
 class _Factors:
