@@ -91,6 +91,17 @@ def test_a_restored_network_steps_bit_identically_with_the_restored_factors():
     np.testing.assert_array_equal(restarted.liquid_mass, whole.liquid_mass)
 
 
+def _chain(seed, n=400):
+    """A chain of ``n`` pores with random conductances: ``(n, rng, pattern, g, diagonal)`` of its Newton
+    matrix (off-diagonal -g, unit capacity on the diagonal)."""
+    from solvers.hydraulics.vpn.newton_lu import NewtonPattern
+
+    rng = np.random.default_rng(seed)
+    i = np.arange(n - 1)
+    g = rng.uniform(1.0, 10.0, n - 1)
+    return n, rng, NewtonPattern(n, i, i + 1), g, 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+
+
 def test_a_refined_solve_stops_within_its_tolerance():
     """NewtonLU.solve with a tolerance: the kept factors of J0 solve J = J0 + 0.1% noise on the diagonal
     (contraction below 1e-2 per refinement step); the returned update is within the tolerance of
@@ -98,14 +109,9 @@ def test_a_refined_solve_stops_within_its_tolerance():
     from scipy import sparse
     from scipy.sparse.linalg import spsolve
 
-    from solvers.hydraulics.vpn.newton_lu import NewtonLU, NewtonPattern
+    from solvers.hydraulics.vpn.newton_lu import NewtonLU
 
-    n = 400
-    rng = np.random.default_rng(3)
-    i = np.arange(n - 1)
-    pattern = NewtonPattern(n, i, i + 1)
-    g = rng.uniform(1.0, 10.0, n - 1)
-    diag = 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+    n, rng, pattern, g, diag = _chain(3)
     R = rng.uniform(-1e5, 1e5, n)
     counts = []
     for tolerance in (None, 1e-3):
@@ -145,14 +151,9 @@ def test_a_recycled_start_cuts_the_refinement_within_its_tolerance():
     from scipy import sparse
     from scipy.sparse.linalg import spsolve
 
-    from solvers.hydraulics.vpn.newton_lu import NewtonLU, NewtonPattern
+    from solvers.hydraulics.vpn.newton_lu import NewtonLU
 
-    n = 400
-    rng = np.random.default_rng(5)
-    i = np.arange(n - 1)
-    pattern = NewtonPattern(n, i, i + 1)
-    g = rng.uniform(1.0, 10.0, n - 1)
-    diag = 1.0 + np.bincount(i, g, n) + np.bincount(i + 1, g, n)
+    n, rng, pattern, g, diag = _chain(5)
     drift = rng.uniform(-1.0, 1.0, n)
     R0, R1, R2 = (rng.uniform(-1e5, 1e5, n) for _ in range(3))
     # [units of delta, ~1e4]: 8 orders below the update (the benchmark's network: 10); at 1e-6 the
