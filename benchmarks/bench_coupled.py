@@ -163,7 +163,8 @@ def case(target, edge, resolution, steps, substeps, pore_points=True):
         out[key] = timed(coupler, steps if k == 1 else max(1, steps // 5))
         hyd, th = comps["hydraulics"], comps["thermal"]
         low = th._scheme.low_solver
-        out[key + "_solvers"] = (f"vpn LU {hyd.factorisations}, refined solves {hyd._solver.reuses}; thermal LU "
+        out[key + "_solvers"] = (f"vpn LU {hyd.factorisations}, refined solves {hyd._solver.reuses} "
+                                 f"({hyd._solver.refinements} triangular-solve pairs); thermal LU "
                                  f"{th.solver.factorizations + low.factorizations}, AMG "
                                  f"{th.solver.hierarchies + low.hierarchies}, split solves "
                                  f"{getattr(th.solver, 'split_solves', 0) + getattr(low, 'split_solves', 0)}, "
