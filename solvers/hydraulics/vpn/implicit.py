@@ -44,7 +44,8 @@ Newton goes on: with a step far beyond the pores' relaxation times, as the advec
 the boundary fluxes turn a pressure error within the tolerance into a large summed residual).
 At the DEM's step on the coupled benchmark's network (an update of up to 2 MPa, a refinement
 contraction of 2e-4 to 6e-3 per triangular-solve pair) that is 4.45 pairs per step instead of the
-5.5 to a relative residual of 1e-13.
+5.5 to a relative residual of 1e-13; with the step's first system started from the span of the
+last steps' updates (:mod:`.newton_lu`, "Start") 3 pairs.
 
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
@@ -83,6 +84,7 @@ import hashlib
 import logging
 
 import numpy as np
+from numba import njit
 from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
@@ -138,9 +140,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         P, T, rho = self.pressure, self.temperature, self._density()
         mu = self._model.dynamic_viscosity(P, T)
         i, j, hb = self._i, self._j, self._held_vp
-        up = P[i] >= P[j] if directions is None else directions[0]
-        g = np.where(up, rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
-                     rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
+        if directions is None:
+            f64 = lambda x: np.ascontiguousarray(np.broadcast_to(x, P.shape), dtype=np.float64)  # noqa: E731
+            g = _upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
+        else:
+            g = np.where(directions[0], rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
+                         rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
         held_rho, held_mu = self.held_density(self.phases), self.held_viscosity(self.phases)
         out = P[hb] >= self._held_pressure if directions is None else directions[1]
         gb = np.where(out, rho[hb] * cubic_law_conductance(self._held_h, self._held_b, self._held_L, mu[hb]),
@@ -161,8 +166,12 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
     def _parts(self):
         """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
         ``(label (V,), count)``, recomputed only when the set of open channels changes."""
+        seen = getattr(self, "_parts_of", None)
+        if seen is not None and seen[0] is self.mesh and seen[1] is self._h and seen[2] is self._b:
+            return self._part_label, self._part_count  # the same channel arrays (never changed in place)
         open_ = self._h**3 * self._b > 0.0
         key = (id(self.mesh), len(open_), _digest(np.packbits(open_)))
+        self._parts_of = (self.mesh, self._h, self._b)
         if self._parts_key != key:
             n = len(self.volume)
             graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
@@ -254,7 +263,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             # its exact Jacobian: the Newton update is the exact solution, so its linear solve may stop
             # at the Newton's own pressure tolerance (module docstring, "Linear liquid")
             affine = fresh and self._affine
-            delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None)
+            # the step's first system recycles the kept solutions of the steps before as its start
+            delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None,
+                                       recycle=iteration == 0)
             solved_within = affine and self._solver.within_tolerance
             full = delta
             found = self._line_search(system, P, delta, norm, tol * p_scale)
@@ -440,6 +451,18 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         else:
             self.gas_mass = mass
         self._update_state()
+
+
+@njit(cache=True)
+def _upwind_conductance(i, j, h, b, L, P, rho, mu):
+    """The channels' upwind mass conductances ``rho_up h^3 b / (12 mu_up L)`` (upwind: pore i where
+    P_i >= P_j) in one pass, the products of :func:`.channel_flow.cubic_law_conductance` in its order
+    (bit-identical)."""
+    out = np.empty(i.shape[0])
+    for k in range(i.shape[0]):
+        u = i[k] if P[i[k]] >= P[j[k]] else j[k]
+        out[k] = rho[u] * (h[k] * h[k] * h[k] * b[k] / (12.0 * mu[u] * L[k]))
+    return out
 
 
 def _digest(*arrays) -> str:
