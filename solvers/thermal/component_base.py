@@ -186,7 +186,9 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             self.publish(fields)  # initial values for whoever reads them before the first exchange
 
     def _rebuild(self) -> None:
-        self.lam, self.rho_c, self.cp = self._cell_properties()
+        # the cell properties taken for this build already (:meth:`_scale_before_build`), else now
+        props, self._next_properties = getattr(self, "_next_properties", None), None
+        self.lam, self.rho_c, self.cp = props if props is not None else self._cell_properties()
         capacity, k_mat, source, limiter = self._assemble()
         # the unknowns' points only if a factorisation needs them (a step split-solved or refined does not)
         self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points)
@@ -275,6 +277,7 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
     def step(self, dt: float) -> None:
         if not dt > 0:
             raise ValueError(f"thermal.{self.backend}: dt must be positive, got {dt!r}")
+        scaled = self._scale_before_build(dt)
         limit = self.stability_limit()
         if dt > limit * (1.0 + 1e-12):
             raise StepTooLargeError(
@@ -284,8 +287,34 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             )
         self._keep_heat = False  # the step is taken with the fluid received (a later change of it does not keep heat)
         self._remesh_fluid_heat = None
-        self.u = self._advance(self.u, dt)
+        try:
+            self.u = self._advance(self.u, dt, scaled)
+        finally:
+            self._next_properties = None
         self.time += dt
+
+    def _scale_before_build(self, dt) -> bool:
+        """Whether the moved-mass scale of the step's fluxes (:meth:`_advect_moved_mass`) was taken before
+        the operator is built, from the capacities the build will give (:meth:`_system_capacity`), so that
+        the step's operator is built once, with that scale (a scale taken after a build needs a second
+        one): the conservative form of an unconditionally stable scheme, with a system to build."""
+        scheme = self._scheme
+        if not (self.conservative and (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5)) or self._keep_heat:
+            return False
+        self._take_move()
+        if not self._dirty:
+            return False
+        capacity = self._system_capacity()
+        if capacity is None:
+            return False
+        c0 = self._heat_capacity if self._heat_capacity is not None and self._heat_capacity_of is self.u else capacity
+        self._advect_moved_mass(c0, dt, capacity)
+        return True
+
+    def _system_capacity(self):
+        """The unknowns' heat capacities (N,) [J/K] the next build's system will have, its cell properties
+        kept for that build; None where only a build gives them."""
+        return None
 
     @property
     def conservative(self) -> bool:
@@ -306,17 +335,18 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             return self._heat_capacity
         return self._scheme.capacity
 
-    def _advance(self, u, dt):
+    def _advance(self, u, dt, scaled=False):
         """One step of the time scheme; in the conservative form from the capacities u is at to the
         operator's (the pore water the network holds at the step's end) with the capacity inflow of the
-        fluxes, so that :math:`\\sum C u` changes by the boundary terms alone (exactly)."""
+        fluxes, so that :math:`\\sum C u` changes by the boundary terms alone (exactly). ``scaled``: the
+        fluxes' moved-mass scale was taken before the build (:meth:`_scale_before_build`)."""
         scheme = self._scheme
         if not self.conservative:
             scheme.set_inflow(None)
             x = scheme.step(u, dt)
         else:
             c0 = self._state_capacity() if u is self.u else scheme.capacity
-            if scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5:
+            if (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5) and not scaled:
                 self._advect_moved_mass(c0, dt)
             phases = self.advected_phases()
             key = tuple(a for phase in phases for a in phase)

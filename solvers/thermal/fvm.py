@@ -170,5 +170,10 @@ class FiniteVolumeHeat(ThermalComponentBase):
         self.lam, self.rho_c, self.cp = self._cell_properties()
         return self._capacity_of_unknowns()
 
+    def _system_capacity(self):
+        """The cell capacities the next build gives (:meth:`_assemble`), its properties kept for it."""
+        self.lam, self.rho_c, self.cp = self._next_properties = self._cell_properties()
+        return self.rho_c * self.mesh.volumes
+
     def _unknown_points(self):
         return self.mesh.centroids

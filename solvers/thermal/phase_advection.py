@@ -73,7 +73,7 @@ class PhaseAdvectionMixin:
             kept = self._phase_cp = (self.mesh, np.where(fluid, f.heat_capacity, 0.0), np.where(fluid, f.gas_heat_capacity, 0.0))
         return kept[1], kept[2]
 
-    def _advect_moved_mass(self, c0, dt) -> None:
+    def _advect_moved_mass(self, c0, dt, capacity=None) -> None:
         r"""Scale the advected fluxes so that the step carries the mass the network moved between the
         pore states it goes between (the capacities ``c0`` the temperatures are at and the operator's).
 
@@ -92,11 +92,15 @@ class PhaseAdvectionMixin:
         (the fluxes would otherwise change the capacities by dt d that the pores do not show: 331.8 K
         against ends held at 333.16 K in the full §4 scene). A coupler takes one sub-step of an
         unconditionally stable scheme per macro step (its max_dt is inf); only those schemes are
-        scaled (an explicit step's limit is taken before the step)."""
+        scaled (an explicit step's limit is taken before the step). ``capacity``: the operator's
+        capacities when it is still to be built (else the built one's)."""
         before, self._flux_scale = getattr(self, "_flux_scale", 1.0), 1.0
         fluid = self.mesh.fluid_cells
-        d = phase_capacity_inflow(self.mesh, self.advected_phases())[fluid]
-        c1 = np.asarray(self._scheme.capacity, dtype=np.float64)[fluid]
+        phases = self.advected_phases()
+        inflow = phase_capacity_inflow(self.mesh, phases)
+        self._inflow = (tuple(a for phase in phases for a in phase), inflow)  # the step's, if the fluxes stay unscaled
+        d = inflow[fluid]
+        c1 = np.asarray(self._scheme.capacity if capacity is None else capacity, dtype=np.float64)[fluid]
         change = c1 - np.asarray(c0, dtype=np.float64)[fluid]
         norm, scale = float(np.dot(d, d)), 1.0
         # the span is observable only where the fluxes change the capacities (not in a balanced, steady
