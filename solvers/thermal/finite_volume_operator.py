@@ -48,6 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from solvers.thermal.advection_kernels import geometry_lag_kernel, upwind_values_kernel
 from solvers.thermal.dissipative_correction import dissipative_cell_weights
 from solvers.thermal.properties import AdvectedPhase
 
@@ -114,13 +115,11 @@ def geometry_lag(nodes, reference_nodes, cells, heights) -> float:
     """:math:`\\max_c \\max_{n \\in c} |x_n - x_n^{ref}| / h_c` [-]: the largest displacement of a node
     since ``reference_nodes`` relative to the smallest altitude ``heights`` (M,) [m] of a cell it
     belongs to (:func:`cell_heights` at the reference). A face's normal distances and normal change
-    by at most about this fraction; inf for a degenerate reference cell (h = 0)."""
+    by at most about this fraction; past any tolerance for a degenerate reference cell (h = 0: the largest float, inf unmoved)."""
     if len(cells) == 0:
         return 0.0
-    shift = np.sqrt(np.einsum("ij,ij->i", nodes - reference_nodes, nodes - reference_nodes))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = shift[cells].max(axis=1) / heights
-    return float(np.nan_to_num(ratio, nan=np.inf).max())
+    return float(geometry_lag_kernel(np.asarray(nodes, dtype=np.float64), np.asarray(reference_nodes, dtype=np.float64),
+                                     np.asarray(cells), np.asarray(heights, dtype=np.float64)))  # one compiled pass
 
 
 def harmonic_face_conductance(area, d_a, d_b, lam_a, lam_b):
@@ -442,25 +441,14 @@ def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None):
 
 
 def _upwind_values(mesh, pattern, phase, held, source):
-    """The values of one phase in the order of :class:`AdvectionPattern`; its inflow enthalpy is added to ``source``."""
-    a, b = pattern.cell_a, pattern.cell_b
-    specific_heat = phase.specific_heat
-    mdot = np.zeros(len(a))
-    if phase.channel is not None:
-        mdot[: pattern.n_face] = phase.channel
-    if phase.contact is not None and len(phase.contact):
-        mdot[pattern.n_face:] = phase.contact
-    forward = mdot >= 0  # from a to b: b is downwind
-    g = np.abs(mdot) * specific_heat[np.where(forward, a, b)]
-    zero = np.zeros_like(g)
-    # (a, a), (a, b) when b is upwind; (b, b), (b, a) when a is: the pattern's order
-    values = [np.where(forward, zero, g), np.where(forward, zero, -g), np.where(forward, g, zero), np.where(forward, -g, zero)]
-    gb = np.zeros(len(mesh.boundary_cell))
-    if phase.boundary is not None and len(phase.boundary):
-        bflux = np.asarray(phase.boundary, dtype=np.float64)
-        inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))
-        cells = mesh.boundary_cell[inflow]
-        gb[inflow] = -bflux[inflow] * specific_heat[cells]
-        np.add.at(source, cells, gb[inflow] * held[inflow])
-    values.append(gb)
-    return np.concatenate(values)
+    """The values of one phase in the order of :class:`AdvectionPattern`; its inflow enthalpy is added to
+    ``source`` (one compiled pass, :func:`~solvers.thermal.advection_kernels.upwind_values_kernel`, the
+    values of the former array form bit for bit)."""
+    empty = np.zeros(0)
+    channel = empty if phase.channel is None else np.asarray(phase.channel, dtype=np.float64)
+    contact = empty if phase.contact is None or not len(phase.contact) else np.asarray(phase.contact, dtype=np.float64)
+    with_boundary = phase.boundary is not None and len(phase.boundary) > 0
+    boundary = np.asarray(phase.boundary, dtype=np.float64) if with_boundary else empty
+    return upwind_values_kernel(pattern.cell_a, pattern.cell_b, pattern.n_face, channel, contact,
+                                np.asarray(phase.specific_heat, dtype=np.float64), np.asarray(mesh.boundary_cell),
+                                boundary, held if with_boundary else empty, source, with_boundary)

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cosim.mesh import FLUID, SOLID
+from solvers.thermal.advection_kernels import capacity_inflow_kernel
 
 
 def homogenised_fluid(liquid_fraction, liquid_density, gas_density, liquid_conductivity, gas_conductivity,
@@ -198,26 +199,16 @@ def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, b
     conservative form :math:`d(CT)/dt = \\sum_{in} |\\dot m| c_{p,u} T_u - \\sum_{out} |\\dot m| c_{p,i} T_i`.
     One phase (or the mixture); :func:`phase_capacity_inflow` sums the phases.
     """
-    m = mesh.n_cells
     cp = np.asarray(specific_heat, dtype=np.float64)
-    pairs, fluxes = [], []
-    if channel_flux is not None and len(channel_flux):
-        pairs.append(mesh.face_cells[mesh.channel_face])
-        fluxes.append(np.asarray(channel_flux, dtype=np.float64))
-    if contact_flux is not None and len(contact_flux):
-        pairs.append(mesh.fluid_cells[mesh.contact_channel_vp])
-        fluxes.append(np.asarray(contact_flux, dtype=np.float64))
-    d = np.zeros(m)
-    if pairs:
-        faces, mdot = np.concatenate(pairs), np.concatenate(fluxes)
-        up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
-        down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
-        g = np.abs(mdot) * cp[up]
-        d += np.bincount(down, g, m) - np.bincount(up, g, m)
-    if boundary_flux is not None and len(boundary_flux):
-        cells = mesh.boundary_cell
-        d -= np.bincount(cells, np.asarray(boundary_flux, dtype=np.float64) * cp[cells], m)
-    return d
+    empty = np.zeros(0)
+    channel = np.asarray(channel_flux, dtype=np.float64) if channel_flux is not None and len(channel_flux) else empty
+    contact = np.asarray(contact_flux, dtype=np.float64) if contact_flux is not None and len(contact_flux) else empty
+    boundary = np.asarray(boundary_flux, dtype=np.float64) if boundary_flux is not None and len(boundary_flux) else empty
+    # one compiled pass: d_i = sum of the inflows' |m| c_p,u minus the outflows', in the order of the channels
+    # (face channels, then contact channels), as bincount sums them (solvers/thermal/advection_kernels.py)
+    return capacity_inflow_kernel(mesh.n_cells, cp, mesh.face_cells, mesh.channel_face, channel, mesh.fluid_cells,
+                                  mesh.contact_channel_vp, contact, mesh.boundary_cell, boundary,
+                                  bool(len(channel) or len(contact)), bool(len(boundary)))
 
 
 def phase_capacity_inflow(mesh, phases) -> np.ndarray:

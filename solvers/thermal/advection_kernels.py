@@ -1,0 +1,121 @@
+"""Compiled (numba) passes of the upwind advection's per-step arrays: the capacity inflow
+(:func:`solvers.thermal.properties.capacity_inflow`), the values of the upwind advection matrix in the
+order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``) and the
+geometry lag (:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
+
+The same arithmetic as the array forms they replace, in the same order of summation (``bincount`` and
+``np.add.at`` add their terms one by one in the order of the input), so the results are equal bit
+for bit (tests/solvers/thermal/test_advection_kernels.py); one pass each, without the gathered index
+arrays and the temporaries of the vectorised forms (at a DEM step of the 2,273-sphere benchmark the
+heat step formed them at every step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _upwind(k, n_face, face_cells, channel_face, fluid_cells, contact_vp, channel, contact):
+    """(a, b, mdot) of channel k of the concatenation face channels, then contact channels."""
+    if k < n_face:
+        f = channel_face[k]
+        return face_cells[f, 0], face_cells[f, 1], channel[k]
+    j = k - n_face
+    return fluid_cells[contact_vp[j, 0]], fluid_cells[contact_vp[j, 1]], contact[j]
+
+
+@njit(cache=True, error_model="numpy")
+def capacity_inflow_kernel(n_cells, cp, face_cells, channel_face, channel, fluid_cells, contact_vp, contact,
+                           boundary_cell, boundary, pairs, with_boundary):
+    """:func:`solvers.thermal.properties.capacity_inflow`: ``pairs`` whether any channel flux is given
+    (``channel`` empty for none: then ``channel_face`` is not read), ``with_boundary`` the boundary's."""
+    d = np.zeros(n_cells)
+    if pairs:
+        n_face = channel.shape[0]
+        total = n_face + contact.shape[0]
+        gain = np.zeros(n_cells)
+        loss = np.zeros(n_cells)
+        for k in range(total):
+            a, b, mdot = _upwind(k, n_face, face_cells, channel_face, fluid_cells, contact_vp, channel, contact)
+            if mdot >= 0:
+                up, down = a, b
+            else:
+                up, down = b, a
+            g = np.abs(mdot) * cp[up]
+            gain[down] += g
+            loss[up] += g
+        for i in range(n_cells):
+            d[i] += gain[i] - loss[i]
+    if with_boundary:
+        out = np.zeros(n_cells)
+        for j in range(boundary.shape[0]):
+            c = boundary_cell[j]
+            out[c] += boundary[j] * cp[c]
+        for i in range(n_cells):
+            d[i] -= out[i]
+    return d
+
+
+@njit(cache=True, error_model="numpy")
+def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_cell, boundary, held, source,
+                         with_boundary):
+    """The values of one phase in the order of ``AdvectionPattern`` ((a, a), (a, b), (b, b), (b, a) per
+    channel block, then the boundary faces' diagonal), the enthalpy of its inflow through held
+    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``)."""
+    n = cell_a.shape[0]
+    g_b = boundary_cell.shape[0]
+    values = np.zeros(4 * n + g_b)
+    for k in range(n):
+        if k < n_face:
+            mdot = channel[k] if channel.shape[0] else 0.0
+        else:
+            mdot = contact[k - n_face] if contact.shape[0] else 0.0
+        if mdot >= 0:  # from a to b: b is downwind
+            g = np.abs(mdot) * cp[cell_a[k]]
+            values[k] = 0.0
+            values[n + k] = 0.0
+            values[2 * n + k] = g
+            values[3 * n + k] = -g
+        else:
+            g = np.abs(mdot) * cp[cell_b[k]]
+            values[k] = g
+            values[n + k] = -g
+            values[2 * n + k] = 0.0
+            values[3 * n + k] = 0.0
+    if with_boundary:
+        for j in range(g_b):
+            q = boundary[j]
+            if q < 0 and np.isfinite(held[j]):
+                c = boundary_cell[j]
+                gb = -q * cp[c]
+                values[4 * n + j] = gb
+                source[c] += gb * held[j]
+    return values
+
+
+@njit(cache=True, error_model="numpy")
+def geometry_lag_kernel(nodes, reference_nodes, cells, heights):
+    """:func:`solvers.thermal.finite_volume_operator.geometry_lag`: a degenerate reference cell (h = 0)
+    gives the largest float when moved, inf when not (0 / 0; both far past any tolerance)."""
+    n = nodes.shape[0]
+    shift = np.empty(n)
+    for i in range(n):
+        dx = nodes[i, 0] - reference_nodes[i, 0]
+        dy = nodes[i, 1] - reference_nodes[i, 1]
+        dz = nodes[i, 2] - reference_nodes[i, 2]
+        shift[i] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    out = -np.inf
+    for c in range(cells.shape[0]):
+        s = shift[cells[c, 0]]
+        for k in range(1, cells.shape[1]):
+            s = max(s, shift[cells[c, k]])
+        r = s / heights[c]
+        if np.isnan(r):  # 0 / 0
+            r = np.inf
+        elif r == np.inf:  # as np.nan_to_num(nan=inf) reads it: the largest float
+            r = np.finfo(np.float64).max
+        if r > out:
+            out = r
+    return out

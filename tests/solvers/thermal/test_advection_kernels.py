@@ -1,0 +1,140 @@
+"""The compiled passes of solvers/thermal/advection_kernels.py against the array forms they replaced.
+
+Expected values: the vectorised numpy forms of capacity_inflow, _upwind_values and geometry_lag as
+they were before the compiled passes (main 3db29f5, copied below). The compiled passes add the same
+terms in the same order (bincount and np.add.at add theirs one by one, in input order), so the
+results must be equal bit for bit: asserted with ``array_equal``, no tolerance. Inputs: a structured
+box with contact channels between random pores (some parallel to face channels, so cells gather
+several terms), fluxes of both signs and exact zeros, held and free boundary faces.
+"""
+
+import numpy as np
+
+from cosim.mesh import SharedMesh
+from solvers.thermal.finite_volume_operator import (AdvectionPattern, _upwind_values, cell_heights, geometry_lag,
+                                                    phase_advection_operator)
+from solvers.thermal.properties import AdvectedPhase, capacity_inflow, phase_capacity_inflow
+
+
+def _capacity_inflow_array(mesh, specific_heat, channel_flux=None, contact_flux=None, boundary_flux=None):
+    m = mesh.n_cells
+    cp = np.asarray(specific_heat, dtype=np.float64)
+    pairs, fluxes = [], []
+    if channel_flux is not None and len(channel_flux):
+        pairs.append(mesh.face_cells[mesh.channel_face])
+        fluxes.append(np.asarray(channel_flux, dtype=np.float64))
+    if contact_flux is not None and len(contact_flux):
+        pairs.append(mesh.fluid_cells[mesh.contact_channel_vp])
+        fluxes.append(np.asarray(contact_flux, dtype=np.float64))
+    d = np.zeros(m)
+    if pairs:
+        faces, mdot = np.concatenate(pairs), np.concatenate(fluxes)
+        up = np.where(mdot >= 0, faces[:, 0], faces[:, 1])
+        down = np.where(mdot >= 0, faces[:, 1], faces[:, 0])
+        g = np.abs(mdot) * cp[up]
+        d += np.bincount(down, g, m) - np.bincount(up, g, m)
+    if boundary_flux is not None and len(boundary_flux):
+        cells = mesh.boundary_cell
+        d -= np.bincount(cells, np.asarray(boundary_flux, dtype=np.float64) * cp[cells], m)
+    return d
+
+
+def _upwind_values_array(mesh, pattern, phase, held, source):
+    a, b = pattern.cell_a, pattern.cell_b
+    specific_heat = phase.specific_heat
+    mdot = np.zeros(len(a))
+    if phase.channel is not None:
+        mdot[: pattern.n_face] = phase.channel
+    if phase.contact is not None and len(phase.contact):
+        mdot[pattern.n_face:] = phase.contact
+    forward = mdot >= 0
+    g = np.abs(mdot) * specific_heat[np.where(forward, a, b)]
+    zero = np.zeros_like(g)
+    values = [np.where(forward, zero, g), np.where(forward, zero, -g), np.where(forward, g, zero), np.where(forward, -g, zero)]
+    gb = np.zeros(len(mesh.boundary_cell))
+    if phase.boundary is not None and len(phase.boundary):
+        bflux = np.asarray(phase.boundary, dtype=np.float64)
+        inflow = np.flatnonzero((bflux < 0) & np.isfinite(held))
+        cells = mesh.boundary_cell[inflow]
+        gb[inflow] = -bflux[inflow] * specific_heat[cells]
+        np.add.at(source, cells, gb[inflow] * held[inflow])
+    values.append(gb)
+    return np.concatenate(values)
+
+
+def _geometry_lag_array(nodes, reference_nodes, cells, heights):
+    shift = np.sqrt(np.einsum("ij,ij->i", nodes - reference_nodes, nodes - reference_nodes))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = shift[cells].max(axis=1) / heights
+    return float(np.nan_to_num(ratio, nan=np.inf).max())
+
+
+def _mesh_and_fluxes(seed):
+    mesh = SharedMesh.structured_box([[0, 0, 0], [3e-3, 2e-3, 1e-3]], (6, 4, 2), solid=False)
+    rng = np.random.default_rng(seed)
+    mesh.contact_channel_vp = rng.integers(0, mesh.n_vp, (40, 2))
+    mesh.contact_channel_vp[:5] = mesh.channel_vp[:5]  # parallel to face channels: several terms per entry
+    mdot = rng.normal(0.0, 1e-9, mesh.n_channels)
+    mdot[::7] = 0.0  # exact zeros (upwind a, -0.0 entries)
+    contact = rng.normal(0.0, 1e-10, 40)
+    cp = rng.uniform(1e3, 4e3, mesh.n_cells)
+    bflux = rng.normal(0.0, 1e-9, len(mesh.boundary_cell))
+    held = np.where(rng.random(len(bflux)) < 0.5, 293.15, np.nan)
+    return mesh, mdot, contact, cp, bflux, held
+
+
+def _same(a, b):
+    """Equal bit for bit (the signs of zeros too)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_capacity_inflow_equals_the_array_form_bit_for_bit():
+    for seed in range(4):
+        mesh, mdot, contact, cp, bflux, held = _mesh_and_fluxes(seed)
+        for args in ((mdot, contact, bflux), (mdot, None, bflux), (None, contact, None), (mdot, contact, None),
+                     (None, None, bflux), (None, None, None), (mdot, np.zeros(0), bflux)):
+            got, ref = capacity_inflow(mesh, cp, *args), _capacity_inflow_array(mesh, cp, *args)
+            assert _same(got, ref), args
+        # two phases flowing opposite ways: the sum of the phases' passes
+        phases = [AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(0.5 * cp, -mdot, 2 * contact, -bflux)]
+        ref = _capacity_inflow_array(mesh, cp, mdot, contact, bflux) + _capacity_inflow_array(mesh, 0.5 * cp, -mdot, 2 * contact, -bflux)
+        assert _same(phase_capacity_inflow(mesh, phases), ref)
+
+
+def test_upwind_values_equal_the_array_form_bit_for_bit():
+    for seed in range(4):
+        mesh, mdot, contact, cp, bflux, held = _mesh_and_fluxes(seed)
+        pattern = AdvectionPattern(mesh)
+        for phase in (AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(cp, mdot, None, bflux),
+                      AdvectedPhase(cp, None, contact, None), AdvectedPhase(cp, mdot, contact, None)):
+            s_got, s_ref = np.full(mesh.n_cells, 0.25), np.full(mesh.n_cells, 0.25)
+            h = held if phase.boundary is not None else None
+            got = _upwind_values(mesh, pattern, phase, h, s_got)
+            ref = _upwind_values_array(mesh, pattern, phase, h, s_ref)
+            assert _same(got, ref) and _same(s_got, s_ref)
+        # and the assembled operator of two phases (values summed before the one assembly)
+        phases = [AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(0.5 * cp, -mdot, contact, -bflux)]
+        a_mat, source = phase_advection_operator(mesh, phases, held, pattern)
+        s_ref = np.zeros(mesh.n_cells)
+        v0 = _upwind_values_array(mesh, pattern, phases[0], held, s_ref)
+        v1 = _upwind_values_array(mesh, pattern, phases[1], held, s_ref)
+        values = v0 + v1
+        ref = pattern.matrix(values)
+        assert _same(a_mat.data, ref.data) and _same(a_mat.indices, ref.indices) and _same(source, s_ref)
+
+
+def test_geometry_lag_equals_the_array_form():
+    mesh, *_ = _mesh_and_fluxes(0)
+    rng = np.random.default_rng(3)
+    heights = cell_heights(mesh.nodes, mesh.cells)
+    for scale in (0.0, 1e-9, 1e-5):
+        moved = mesh.nodes + rng.normal(0.0, scale, mesh.nodes.shape)
+        assert geometry_lag(moved, mesh.nodes, mesh.cells, heights) == _geometry_lag_array(moved, mesh.nodes, mesh.cells, heights)
+    # a degenerate reference cell (h = 0): past any tolerance, moved (the largest float) or not (0 / 0: inf)
+    flat = heights.copy()
+    flat[3] = 0.0
+    moved = mesh.nodes + rng.normal(0.0, 1e-9, mesh.nodes.shape)
+    lag = geometry_lag(moved, mesh.nodes, mesh.cells, flat)
+    assert lag == _geometry_lag_array(moved, mesh.nodes, mesh.cells, flat) and lag > 1e300
+    assert geometry_lag(mesh.nodes, mesh.nodes, mesh.cells, flat) == np.inf == _geometry_lag_array(mesh.nodes, mesh.nodes, mesh.cells, flat)
