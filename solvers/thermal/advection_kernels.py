@@ -16,14 +16,16 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, error_model="numpy")
-def _upwind(k, n_face, face_cells, channel_face, fluid_cells, contact_vp, channel, contact):
-    """(a, b, mdot) of channel k of the concatenation face channels, then contact channels."""
-    if k < n_face:
-        f = channel_face[k]
-        return face_cells[f, 0], face_cells[f, 1], channel[k]
-    j = k - n_face
-    return fluid_cells[contact_vp[j, 0]], fluid_cells[contact_vp[j, 1]], contact[j]
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_upwind(a, b, mdot, cp, gain, loss):
+    """|mdot| c_p,u gained by the downwind cell of a channel from a to b, lost by the upwind one."""
+    if mdot >= 0:
+        up, down = a, b
+    else:
+        up, down = b, a
+    g = np.abs(mdot) * cp[up]
+    gain[down] += g
+    loss[up] += g
 
 
 @njit(cache=True, error_model="numpy")
@@ -33,19 +35,13 @@ def capacity_inflow_kernel(n_cells, cp, face_cells, channel_face, channel, fluid
     (``channel`` empty for none: then ``channel_face`` is not read), ``with_boundary`` the boundary's."""
     d = np.zeros(n_cells)
     if pairs:
-        n_face = channel.shape[0]
-        total = n_face + contact.shape[0]
         gain = np.zeros(n_cells)
         loss = np.zeros(n_cells)
-        for k in range(total):
-            a, b, mdot = _upwind(k, n_face, face_cells, channel_face, fluid_cells, contact_vp, channel, contact)
-            if mdot >= 0:
-                up, down = a, b
-            else:
-                up, down = b, a
-            g = np.abs(mdot) * cp[up]
-            gain[down] += g
-            loss[up] += g
+        for k in range(channel.shape[0]):  # the face channels, then the contact channels
+            f = channel_face[k]
+            _add_upwind(face_cells[f, 0], face_cells[f, 1], channel[k], cp, gain, loss)
+        for k in range(contact.shape[0]):
+            _add_upwind(fluid_cells[contact_vp[k, 0]], fluid_cells[contact_vp[k, 1]], contact[k], cp, gain, loss)
         for i in range(n_cells):
             d[i] += gain[i] - loss[i]
     if with_boundary:
