@@ -15,6 +15,7 @@ solid cell of a mesh without spheres keeping its own mass: :math:`C_i^{new} = C_
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray:
@@ -74,24 +75,65 @@ def fit_group_heat(t, capacity, group, energy) -> np.ndarray:
     """
     tg = np.asarray(t, dtype=np.float64)
     cn = np.asarray(capacity, dtype=np.float64)
-    g = np.asarray(group)
+    g = np.asarray(group, dtype=np.int64)
     energy = np.asarray(energy, dtype=np.float64)
-    n_groups = len(energy)
-    cap = np.bincount(g, weights=cn, minlength=n_groups)
-    held = cap > 0
-    mean = np.where(held, energy / np.where(held, cap, 1.0), 0.0)
-    defect = energy - np.bincount(g, weights=cn * tg, minlength=n_groups)
-    shifted = tg + np.where(held, defect / np.where(held, cap, 1.0), 0.0)[g]
+    if len(g) and (g.min() < 0 or g.max() >= len(energy)):
+        raise ValueError(f"fit_group_heat: group indices must lie in [0, {len(energy)})")
+    return _fit_group_heat(tg, cn, g, energy)
+
+
+@njit(cache=True, error_model="numpy")
+def _nan_min(a, b):
+    """np.minimum's: NaN if either is."""
+    if a != a or b != b:
+        return np.nan
+    return a if a <= b else b
+
+
+@njit(cache=True, error_model="numpy")
+def _nan_max(a, b):
+    """np.maximum's: NaN if either is."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b
+
+
+@njit(cache=True, error_model="numpy")
+def _fit_group_heat(tg, cn, g, energy):
+    """:func:`fit_group_heat` in one compiled pass per stage: the arithmetic of its array form (the
+    sums of ``bincount`` in input order, ``np.minimum.at``'s, ``np.clip``'s), bit for bit."""
+    n, n_groups = tg.shape[0], energy.shape[0]
+    cap = np.zeros(n_groups)
+    heat = np.zeros(n_groups)
     lo = np.full(n_groups, np.inf)
     hi = np.full(n_groups, -np.inf)
-    np.minimum.at(lo, g, tg)
-    np.maximum.at(hi, g, tg)
-    lo, hi = np.minimum(lo, mean), np.maximum(hi, mean)
-    # the largest s per unknown with mean + s (shifted - mean) in [lo, hi] (inf where it does not move)
-    step = shifted - mean[g]
-    room = np.where(step > 0, hi[g] - mean[g], lo[g] - mean[g])
-    moving = step != 0
-    ratio = np.where(moving, room / np.where(moving, step, 1.0), np.inf)
+    for i in range(n):
+        k = g[i]
+        cap[k] += cn[i]
+        heat[k] += cn[i] * tg[i]
+        lo[k] = _nan_min(lo[k], tg[i])
+        hi[k] = _nan_max(hi[k], tg[i])
+    mean = np.zeros(n_groups)
+    shift = np.zeros(n_groups)
+    for k in range(n_groups):
+        if cap[k] > 0:
+            mean[k] = energy[k] / cap[k]
+            shift[k] = (energy[k] - heat[k]) / cap[k]
+        lo[k] = _nan_min(lo[k], mean[k])
+        hi[k] = _nan_max(hi[k], mean[k])
+    # the largest s per group with mean + s (shifted - mean) in [lo, hi] (inf where it does not move)
     s = np.ones(n_groups)
-    np.minimum.at(s, g, np.clip(ratio, 0.0, 1.0))
-    return np.where(held[g], mean[g] + s[g] * step, tg)
+    step = np.empty(n)
+    for i in range(n):
+        k = g[i]
+        step[i] = (tg[i] + shift[k]) - mean[k]
+        room = hi[k] - mean[k] if step[i] > 0 else lo[k] - mean[k]
+        ratio = room / step[i] if step[i] != 0 else np.inf
+        if ratio == ratio:  # np.clip(ratio, 0, 1): NaN stays NaN
+            ratio = min(max(ratio, 0.0), 1.0)
+        s[k] = _nan_min(s[k], ratio)
+    out = np.empty(n)
+    for i in range(n):
+        k = g[i]
+        out[i] = mean[k] + s[k] * step[i] if cap[k] > 0 else tg[i]
+    return out
