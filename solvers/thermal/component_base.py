@@ -122,8 +122,13 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         key = (mesh, mesh.volumes, mesh.cell_kind, reference, materials, material)
         kept = getattr(self, "_solid_properties", None)
         if kept is None or len(kept[0]) != len(key) or any(a is not b for a, b in zip(kept[0], key)):
-            lam, rho_c = solid_cell_properties(mesh, materials, material)
-            rho_c *= solid_density_factor(mesh, reference)  # each sphere keeps its mass
+            # the materials' values, kept while the mesh's kinds are (a move changes only the density factor)
+            table_key = (mesh, mesh.cell_kind, materials, material)
+            table = getattr(self, "_solid_table", None)
+            if table is None or any(a is not b for a, b in zip(table[0], table_key)):
+                table = self._solid_table = (table_key, *solid_cell_properties(mesh, materials, material))
+            lam = table[1]
+            rho_c = table[2] * solid_density_factor(mesh, reference)  # each sphere keeps its mass
             self._solid_properties = kept = (key, lam, rho_c)
         lam, rho_c = kept[1].copy(), kept[2].copy()
         f = opt.fluid

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-__all__ = ["KeptPattern"]
+__all__ = ["KeptPattern", "sum_in_places"]
 
 
 @njit(cache=True)
@@ -49,6 +49,24 @@ def _without_zeros(indptr, indices, data):
                 m += 1
         out_ptr[i + 1] = m
     return out_ptr, out_ind, out_data
+
+
+@njit(cache=True)
+def _sum_in_places(n, first_places, first, second_places, second):
+    out = np.zeros(n)
+    for k in range(first_places.shape[0]):
+        out[first_places[k]] = first[k]
+    for k in range(second_places.shape[0]):
+        out[second_places[k]] = out[second_places[k]] + second[k]
+    return out
+
+
+def sum_in_places(n: int, first_places, first, second_places, second) -> np.ndarray:
+    """The values (n,) of a sum of two matrices in their union's pattern: ``first`` put at ``first_places``
+    (distinct places), then ``second`` added at ``second_places`` (one addition per entry, as
+    ``values[places] = values[places] + second``: the same values bit for bit), in one compiled pass."""
+    return _sum_in_places(int(n), np.asarray(first_places), np.asarray(first, dtype=np.float64),
+                          np.asarray(second_places), np.asarray(second, dtype=np.float64))
 
 
 class KeptPattern:

@@ -85,8 +85,8 @@ class RemeshMixin:
             ids, rows = hosts["ids"], self._host_rows(hosts["weights"])
             empty = np.flatnonzero(~np.isfinite(t[ids]))  # (a host entry is dropped at the next remesh once its sphere has cells)
             if len(empty):
-                w = rows[empty]
-                t[ids[empty]] = w @ t_cell / np.asarray(w.sum(axis=1)).ravel() + hosts["offset"][empty]
+                w, total = self._host_slice(hosts["weights"], rows, empty)
+                t[ids[empty]] = w @ t_cell / total + hosts["offset"][empty]
         empty = ~np.isfinite(t)
         if np.any(empty):
             solid = mesh.cell_kind != FLUID
@@ -103,6 +103,15 @@ class RemeshMixin:
 
             kept = self._host_rows_kept = (weights, csr_matrix(weights))
         return kept[1]
+
+    def _host_slice(self, weights, rows, empty):
+        """The host rows of the spheres ``empty`` (a sparse slice) and their sums, kept while the hosts
+        and those spheres are the same (between remeshes, at every publish: the slice cost ~0.6 ms)."""
+        kept = getattr(self, "_host_slice_kept", None)
+        if kept is None or kept[0] is not weights or not np.array_equal(kept[1], empty):
+            w = rows[empty]
+            kept = self._host_slice_kept = (weights, empty.copy(), w, np.asarray(w.sum(axis=1)).ravel())
+        return kept[2], kept[3]
 
     def _regained_at(self, old_mesh, t_new, published) -> np.ndarray:
         """``t_new`` with the cells of each sphere that had no solid cell on ``old_mesh`` and has some now

@@ -61,7 +61,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cosim.component import StepFailed
-from solvers.thermal.kept_pattern import KeptPattern
+from solvers.thermal.kept_pattern import KeptPattern, sum_in_places
 from solvers.thermal.linear_solvers import SparseSolver
 
 log = logging.getLogger(__name__)
@@ -189,11 +189,8 @@ class TimeScheme:
                 limiter = self._base_limiter  # the pair's second part, the limiter's advection matrix as a rule
                 same = limiter is not None and limiter.advection is not None and limiter.advection[0] is self._k_sum[1]
                 pattern = self._sum_pattern(old, self._k_sum[0], "advection" if same else "k_second")
-                values = np.zeros(len(pattern.indices))
-                values[pattern.plain_places] = pattern.plain_values
-                second = pattern.advection_places
-                values[second] = values[second] + pattern.advection.values
-                pattern.values = values
+                pattern.values = sum_in_places(len(pattern.indices), pattern.plain_places, pattern.plain_values,
+                                               pattern.advection_places, pattern.advection.values)
             elif key in ("k", "low", "advection", "k_second"):
                 source = {"k": lambda: self._base_k, "low": lambda: self._base_low[0],
                           "advection": lambda: self._base_limiter.advection[0], "k_second": lambda: self._k_sum[1]}[key]()
@@ -249,9 +246,7 @@ class TimeScheme:
                     a_values, s_adv = a.add_diagonal(d, sign=-1.0), np.zeros(n)
                 self.limiter = self._base_limiter.with_advection((a.matrix(a_values, zeros=True), s_adv))  # multiplied only
                 low = self._pattern("low_sum")
-                values = np.zeros(len(low.indices))
-                values[low.plain_places] = low.plain_values
-                values[low.advection_places] = values[low.advection_places] + a_values
+                values = sum_in_places(len(low.indices), low.plain_places, low.plain_values, low.advection_places, a_values)
                 self._current["low"], self._values["low"] = "low_sum", values
                 self._low_value = (low, values, self._base_limiter.parts.plain[1] + s_adv)  # the matrix when read
         self._limit = None

@@ -148,3 +148,17 @@ def test_k_given_as_a_sum_equals_scipys_sum_and_keeps_its_pattern():
         assert _same(scheme.k_mat, (total - sp.diags(d)).tocsr())
         patterns.append(scheme._pattern("k"))
     assert patterns[0] is patterns[1]
+
+
+def test_sum_in_places_gives_scipys_sum_bit_for_bit():
+    """A sum of two matrices in their union's pattern (the kept K = conduction + advection and the
+    low-order sum): equal to scipy's sum, entries that cancel exactly included."""
+    from solvers.thermal.kept_pattern import sum_in_places
+
+    a, b = _random(60, 0.08, 11), _random(60, 0.05, 12)
+    b = sp.csr_matrix(b + sp.csr_matrix((-a.data[:5], a.indices[:5], np.minimum(a.indptr, 5)), shape=a.shape))  # some cancel
+    b.sum_duplicates()
+    pa, pb = KeptPattern(a), KeptPattern(b)
+    union = pa.union(pb)
+    values = sum_in_places(len(union.indices), pa.places_in(union), pa.values, pb.places_in(union), pb.values)
+    assert _same(union.matrix(values, zeros=True), a + b)
