@@ -69,6 +69,14 @@ def sum_in_places(n: int, first_places, first, second_places, second) -> np.ndar
                           np.asarray(second_places), np.asarray(second, dtype=np.float64))
 
 
+def _same_memory(a, b) -> bool:
+    """Whether the arrays are views of the same memory (same address, shape, strides and type; scipy's
+    conversion of a CSR matrix gives views of its index arrays, not the arrays). ``b`` is held by the
+    pattern, so its memory cannot have been given to another array."""
+    return a is b or (a.__array_interface__["data"][0] == b.__array_interface__["data"][0] and a.shape == b.shape
+                      and a.strides == b.strides and a.dtype == b.dtype)
+
+
 class KeptPattern:
     """A sparse matrix's pattern with every diagonal entry stored, kept for sums that change only its
     values: :math:`M \\pm \\mathrm{diag}(v)`, a scalar multiple, a sum with another kept pattern, filled
@@ -128,7 +136,7 @@ class KeptPattern:
         shape, indptr, indices = self._source
         # the same index arrays as the source's (a matrix made on a fixed pattern, e.g. the upwind advection's,
         # shares them; scipy's matrices never change them in place once canonical): the same pattern
-        shared = source.indptr is self._source_arrays[0] and source.indices is self._source_arrays[1]
+        shared = _same_memory(source.indptr, self._source_arrays[0]) and _same_memory(source.indices, self._source_arrays[1])
         if not (self._refillable and source.shape == shape and (shared or (np.array_equal(source.indptr, indptr)
                                                                           and np.array_equal(source.indices, indices)))):
             return False
