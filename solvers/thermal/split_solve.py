@@ -32,13 +32,14 @@ def row_contraction(a_mat) -> np.ndarray:
     return _diagonal_and_contraction(sp.csr_matrix(a_mat))[1]
 
 
-@njit(cache=True)
-def _diagonal_and_abs_row_sums(indptr, indices, data):
-    """``(diagonal, row sums of |A|)`` (N,) of a CSR matrix, each summed in the order of the entries
-    from 0 (the arithmetic of scipy's ``diagonal()`` and of ``|A| @ ones``)."""
+@njit(cache=True, error_model="numpy")
+def _diagonal_and_contraction_kernel(indptr, indices, data):
+    """``(diagonal, row_contraction)`` (N,) of a CSR matrix: the diagonal and the row sums of |A| each
+    summed in the order of the entries from 0 (the arithmetic of scipy's ``diagonal()`` and of
+    ``|A| @ ones``), the contraction :math:`(\sum_j |A_{ij}| - |A_{ii}|) / |A_{ii}|` (inf with a zero diagonal)."""
     n = indptr.shape[0] - 1
     diag = np.zeros(n)
-    row = np.zeros(n)
+    contraction = np.empty(n)
     for i in range(n):
         d = 0.0
         r = 0.0
@@ -47,17 +48,36 @@ def _diagonal_and_abs_row_sums(indptr, indices, data):
                 d += data[k]
             r += abs(data[k])
         diag[i] = d
-        row[i] = r
-    return diag, row
+        a = abs(d)
+        contraction[i] = (r - a) / a if a > 0 else np.inf
+    return diag, contraction
 
 
 def _diagonal_and_contraction(a):
     """``(diagonal, row_contraction)`` of the CSR matrix ``a`` in one pass over its entries."""
-    diagonal, row = _diagonal_and_abs_row_sums(a.indptr, a.indices, np.asarray(a.data, dtype=np.float64))
-    diag = np.abs(diagonal)
-    off = row - diag
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return diagonal, np.where(diag > 0, off / np.where(diag > 0, diag, 1.0), np.inf)
+    return _diagonal_and_contraction_kernel(a.indptr, a.indices, np.asarray(a.data, dtype=np.float64))
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobi_split(diagonal, contraction, jacobi_below):
+    """``(stiff rows, inverse diagonal)``: the rows whose contraction exceeds ``jacobi_below`` (ascending),
+    and 1 / A_ii on the others, 0 on them."""
+    n = diagonal.shape[0]
+    inv_diag = np.empty(n)
+    count = 0
+    for i in range(n):
+        if contraction[i] > jacobi_below:
+            count += 1
+    rows = np.empty(count, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if contraction[i] > jacobi_below:
+            rows[m] = i
+            m += 1
+            inv_diag[i] = 0.0
+        else:
+            inv_diag[i] = 1.0 / diagonal[i]
+    return rows, inv_diag
 
 
 @njit(cache=True)
@@ -122,12 +142,10 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock
     a = sp.csr_matrix(a_mat)
     n = a.shape[0]
     diagonal, contraction = _diagonal_and_contraction(a)
-    stiff = contraction > jacobi_below
-    n_s = int(np.count_nonzero(stiff))
+    s_idx, inv_diag = _jacobi_split(diagonal, contraction, float(jacobi_below))  # Jacobi on J, none on S
+    n_s = len(s_idx)
     if n_s > SPLIT_MAX_SHARE * n:
         return None, 0, kept
-    s_idx = np.flatnonzero(stiff)
-    inv_diag = np.where(stiff, 0.0, 1.0 / np.where(stiff, 1.0, diagonal))  # Jacobi on J, none on S
     block = kept if kept is not None and kept.fits(n, s_idx) else None
     total = 0
     for fresh in ((False, True) if block is not None else (True,)):
