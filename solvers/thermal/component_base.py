@@ -293,7 +293,7 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         self._keep_heat = False  # the step is taken with the fluid received (a later change of it does not keep heat)
         self._remesh_fluid_heat = None
         try:
-            self.u = self._advance(self.u, dt, scaled)
+            self.u = self._advance(self.u, dt, scaled=True) if scaled else self._advance(self.u, dt)  # (fem: no scale)
         finally:
             self._next_properties = None
         self.time += dt

@@ -36,7 +36,7 @@ def row_contraction(a_mat) -> np.ndarray:
 def _diagonal_and_contraction_kernel(indptr, indices, data):
     """``(diagonal, row_contraction)`` (N,) of a CSR matrix: the diagonal and the row sums of |A| each
     summed in the order of the entries from 0 (the arithmetic of scipy's ``diagonal()`` and of
-    ``|A| @ ones``), the contraction :math:`(\sum_j |A_{ij}| - |A_{ii}|) / |A_{ii}|` (inf with a zero diagonal)."""
+    ``|A| @ ones``), the contraction :math:`(\\sum_j |A_{ij}| - |A_{ii}|) / |A_{ii}|` (inf with a zero diagonal)."""
     n = indptr.shape[0] - 1
     diag = np.zeros(n)
     contraction = np.empty(n)
