@@ -122,8 +122,13 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         key = (mesh, mesh.volumes, mesh.cell_kind, reference, materials, material)
         kept = getattr(self, "_solid_properties", None)
         if kept is None or len(kept[0]) != len(key) or any(a is not b for a, b in zip(kept[0], key)):
-            lam, rho_c = solid_cell_properties(mesh, materials, material)
-            rho_c *= solid_density_factor(mesh, reference)  # each sphere keeps its mass
+            # the materials' values, kept while the mesh's kinds are (a move changes only the density factor)
+            table_key = (mesh, mesh.cell_kind, materials, material)
+            table = getattr(self, "_solid_table", None)
+            if table is None or any(a is not b for a, b in zip(table[0], table_key)):
+                table = self._solid_table = (table_key, *solid_cell_properties(mesh, materials, material))
+            lam = table[1]
+            rho_c = table[2] * solid_density_factor(mesh, reference)  # each sphere keeps its mass
             self._solid_properties = kept = (key, lam, rho_c)
         lam, rho_c = kept[1].copy(), kept[2].copy()
         f = opt.fluid
@@ -186,7 +191,9 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             self.publish(fields)  # initial values for whoever reads them before the first exchange
 
     def _rebuild(self) -> None:
-        self.lam, self.rho_c, self.cp = self._cell_properties()
+        # the cell properties taken for this build already (:meth:`_scale_before_build`), else now
+        props, self._next_properties = getattr(self, "_next_properties", None), None
+        self.lam, self.rho_c, self.cp = props if props is not None else self._cell_properties()
         capacity, k_mat, source, limiter = self._assemble()
         # the unknowns' points only if a factorisation needs them (a step split-solved or refined does not)
         self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points)
@@ -275,6 +282,7 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
     def step(self, dt: float) -> None:
         if not dt > 0:
             raise ValueError(f"thermal.{self.backend}: dt must be positive, got {dt!r}")
+        scaled = self._scale_before_build(dt)
         limit = self.stability_limit()
         if dt > limit * (1.0 + 1e-12):
             raise StepTooLargeError(
@@ -284,8 +292,34 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             )
         self._keep_heat = False  # the step is taken with the fluid received (a later change of it does not keep heat)
         self._remesh_fluid_heat = None
-        self.u = self._advance(self.u, dt)
+        try:
+            self.u = self._advance(self.u, dt, scaled=True) if scaled else self._advance(self.u, dt)  # (fem: no scale)
+        finally:
+            self._next_properties = None
         self.time += dt
+
+    def _scale_before_build(self, dt) -> bool:
+        """Whether the moved-mass scale of the step's fluxes (:meth:`_advect_moved_mass`) was taken before
+        the operator is built, from the capacities the build will give (:meth:`_system_capacity`), so that
+        the step's operator is built once, with that scale (a scale taken after a build needs a second
+        one): the conservative form of an unconditionally stable scheme, with a system to build."""
+        scheme = self._scheme
+        if not (self.conservative and (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5)) or self._keep_heat:
+            return False
+        self._take_move()
+        if not self._dirty:
+            return False
+        capacity = self._system_capacity()
+        if capacity is None:
+            return False
+        c0 = self._heat_capacity if self._heat_capacity is not None and self._heat_capacity_of is self.u else capacity
+        self._advect_moved_mass(c0, dt, capacity)
+        return True
+
+    def _system_capacity(self):
+        """The unknowns' heat capacities (N,) [J/K] the next build's system will have, its cell properties
+        kept for that build; None where only a build gives them."""
+        return None
 
     @property
     def conservative(self) -> bool:
@@ -306,17 +340,18 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             return self._heat_capacity
         return self._scheme.capacity
 
-    def _advance(self, u, dt):
+    def _advance(self, u, dt, scaled=False):
         """One step of the time scheme; in the conservative form from the capacities u is at to the
         operator's (the pore water the network holds at the step's end) with the capacity inflow of the
-        fluxes, so that :math:`\\sum C u` changes by the boundary terms alone (exactly)."""
+        fluxes, so that :math:`\\sum C u` changes by the boundary terms alone (exactly). ``scaled``: the
+        fluxes' moved-mass scale was taken before the build (:meth:`_scale_before_build`)."""
         scheme = self._scheme
         if not self.conservative:
             scheme.set_inflow(None)
             x = scheme.step(u, dt)
         else:
             c0 = self._state_capacity() if u is self.u else scheme.capacity
-            if scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5:
+            if (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5) and not scaled:
                 self._advect_moved_mass(c0, dt)
             phases = self.advected_phases()
             key = tuple(a for phase in phases for a in phase)

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-__all__ = ["KeptPattern"]
+__all__ = ["KeptPattern", "sum_in_places"]
 
 
 @njit(cache=True)
@@ -49,6 +49,32 @@ def _without_zeros(indptr, indices, data):
                 m += 1
         out_ptr[i + 1] = m
     return out_ptr, out_ind, out_data
+
+
+@njit(cache=True)
+def _sum_in_places(n, first_places, first, second_places, second):
+    out = np.zeros(n)
+    for k in range(first_places.shape[0]):
+        out[first_places[k]] = first[k]
+    for k in range(second_places.shape[0]):
+        out[second_places[k]] = out[second_places[k]] + second[k]
+    return out
+
+
+def sum_in_places(n: int, first_places, first, second_places, second) -> np.ndarray:
+    """The values (n,) of a sum of two matrices in their union's pattern: ``first`` put at ``first_places``
+    (distinct places), then ``second`` added at ``second_places`` (one addition per entry, as
+    ``values[places] = values[places] + second``: the same values bit for bit), in one compiled pass."""
+    return _sum_in_places(int(n), np.asarray(first_places), np.asarray(first, dtype=np.float64),
+                          np.asarray(second_places), np.asarray(second, dtype=np.float64))
+
+
+def _same_memory(a, b) -> bool:
+    """Whether the arrays are views of the same memory (same address, shape, strides and type; scipy's
+    conversion of a CSR matrix gives views of its index arrays, not the arrays). ``b`` is held by the
+    pattern, so its memory cannot have been given to another array."""
+    return a is b or (a.__array_interface__["data"][0] == b.__array_interface__["data"][0] and a.shape == b.shape
+                      and a.strides == b.strides and a.dtype == b.dtype)
 
 
 class KeptPattern:
@@ -110,7 +136,7 @@ class KeptPattern:
         shape, indptr, indices = self._source
         # the same index arrays as the source's (a matrix made on a fixed pattern, e.g. the upwind advection's,
         # shares them; scipy's matrices never change them in place once canonical): the same pattern
-        shared = source.indptr is self._source_arrays[0] and source.indices is self._source_arrays[1]
+        shared = _same_memory(source.indptr, self._source_arrays[0]) and _same_memory(source.indices, self._source_arrays[1])
         if not (self._refillable and source.shape == shape and (shared or (np.array_equal(source.indptr, indptr)
                                                                           and np.array_equal(source.indices, indices)))):
             return False
