@@ -29,7 +29,10 @@ from .contact_law import (COHESION, FRICTION, STIFFNESS_RATIO, TENSILE_STRENGTH,
                           shear_bond_strength, tensile_bond_strength)
 
 
-@njit(cache=True, fastmath=True)
+# IEEE arithmetic, no fastmath: with fastmath=True the machine code that numba compiled in a process and the
+# code it loaded from its cache in the next one rounded differently (the same scene, two runs, spheres apart by
+# ~1e-18 m/s after one step, a different crack later: tests/scenarios/test_determinism.py).
+@njit(cache=True)
 def pair_forces(pi, pj, state, u0, props, shear, fn, break_time, x, v, w, r, young, force, torque, dt, time):
     """Add every pair's force and torque to ``force``/``torque``; break bonds that exceed their strength.
 
@@ -156,7 +159,7 @@ def pair_forces(pi, pj, state, u0, props, shear, fn, break_time, x, v, w, r, you
     return total, active, new_tension, new_shear
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _damped(acc, vel, alpha, dt):
     """Cundall local damping of one degree of freedom, YADE's second-order form:
     ``a <- a (1 - alpha sign(a (v + a dt/2)))``, i.e. ``F <- F - alpha |F| sign(v)`` with v at the step."""
@@ -168,7 +171,7 @@ def _damped(acc, vel, alpha, dt):
     return acc
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def integrate(x, v, w, q, force, torque, external, mass, inertia, dof, v_prescribed, velocity_scale,
               alpha, dt, x_ref):
     """Leapfrog (Stormer-Verlet) for positions and rotations, Cundall damping per degree of freedom.
