@@ -5,10 +5,11 @@ make two processes differ: Python's salted ``hash()`` of strings (the set and di
 follow from it; ``PYTHONHASHSEED`` differs per process), memory read before it is written, and
 compiled code that is not the same in both. The last one was real: the DEM kernels were compiled
 with ``fastmath=True``, and numba's machine code for them differed between a process that compiled
-them (a fresh ``NUMBA_CACHE_DIR``) and one that loaded them from the cache; the §4 scene's first
-macro step then moved 60 of its 608 spheres differently (velocities ~1e-18 m/s apart), which grew
-into a different crack. The kernels are now compiled with IEEE arithmetic
-(solvers/mechanics/dem/kernels.py).
+them (a fresh ``NUMBA_CACHE_DIR``) and one that loaded them from the cache; after the §4 scene's
+first macro step 60 of its 608 sphere positions differed (by 7e-25 m) and nearly all velocities (by
+1e-18 m/s), 1e-8 m by 0.8 s, where the remesh policy then halved a step in one run and not in the
+other (a different step sequence and crack from there). The kernels are now compiled with IEEE
+arithmetic (solvers/mechanics/dem/kernels.py).
 
 So each test runs twice in two subprocesses with different hash seeds, the first with an empty
 numba cache (it compiles and writes the cache), the second with that cache (it loads the compiled
