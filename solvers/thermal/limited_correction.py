@@ -25,8 +25,12 @@ exactly; the result never leaves the low-order solution's local range, so there 
 at any conductivity contrast and step (with every implicit scheme: the ringing of Crank–Nicolson
 and of TR-BDF2's trapezoidal stage in the stiff small cells is cut too); and energy is conserved
 exactly (each face's :math:`\\alpha_f F_f` leaves one cell and enters the other). With advection
-the upwind term is in both steps and its share of :math:`x^H - x^L` is added unlimited (the bounds
-are then not guaranteed where the correction changes the advected temperature). The explicit
+the upwind term is in both steps and its share of :math:`x^H - x^L`, :math:`A (\\sum_k w_k v_k - x^L)`,
+is limited with the conduction's as face fluxes of its own (:func:`advection_face_fluxes`: each
+channel's enthalpy from its upwind cell to its downwind one, and what the operator takes out of a cell
+alone): added unlimited, it carried the corrected step's ringing at a held end, ~1e-6 K through the
+whole bar, into pores at the field's maximum (the §4 bar held at 333.16 K rose to 372.16 + 2.1e-5 K
+in 2 ms). The explicit
 scheme is limited against the explicit two-point step (monotone within its Fourier limit).
 """
 
@@ -92,6 +96,26 @@ def iterative_zalesak_arrays(cells_a, cells_b, d_a, d_b, x, lower, upper, passes
         if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
             break
     return x, taken
+
+
+def advection_face_fluxes(matrix, v):
+    r"""The product ``matrix @ v`` of an advection operator as face fluxes for :func:`iterative_zalesak`:
+    ``(cells_a, cells_b, flux)`` with :math:`(A v)_i = \sum_{f: a_f = i} F_f - \sum_{f: b_f = i} F_f`.
+
+    Each off-diagonal entry :math:`A_{ij}` is a pair face from j to i carrying :math:`F = -A_{ij} v_j`
+    (an upwind channel: the enthalpy :math:`|\dot m| c_p v_u` out of its upwind cell into its downwind
+    one, conservative); what is left of each column, :math:`\sum_i A_{ij} v_j`, is a one-sided face of
+    cell j (``cells_b`` -1): in the flux form the enthalpy leaving through boundary faces, in the
+    temperature form also the capacity inflow :math:`-d_j v_j`."""
+    coo = matrix.tocoo()
+    off = coo.row != coo.col
+    rows, cols, values = coo.row[off], coo.col[off], coo.data[off]
+    n = matrix.shape[1]
+    column = np.bincount(coo.col, coo.data, n)
+    one_sided = np.flatnonzero(column)
+    cells_a = np.concatenate([cols, one_sided]).astype(np.int64)
+    cells_b = np.concatenate([rows, np.full(len(one_sided), -1)]).astype(np.int64)
+    return cells_a, cells_b, np.concatenate([-values * v[cols], column[one_sided] * v[one_sided]])
 
 
 class CorrectionLimiter:
@@ -177,13 +201,14 @@ class CorrectionLimiter:
         if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
             flux[: len(extra_flux)] += extra_flux
         cells_a, cells_b = self.faces_a, self.faces_b
+        if self.advection is not None:  # the advection's share of x^H - x^L, limited with the conduction's
+            difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
+            adv_a, adv_b, adv_flux = advection_face_fluxes(self.advection[0], difference)
+            cells_a, cells_b = np.concatenate([cells_a, adv_a]), np.concatenate([cells_b, adv_b])
+            flux = np.concatenate([flux, adv_flux])
         d_a = factor[cells_a] * flux
         d_b = np.where(cells_b >= 0, factor[np.maximum(cells_b, 0)] * flux, 0.0)
-        base = x_low.copy()
-        if self.advection is not None:
-            difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
-            base = base - factor * (self.advection[0] @ difference)
-        x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, base, lower, upper, self.passes)
+        x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low.copy(), lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
         return x
