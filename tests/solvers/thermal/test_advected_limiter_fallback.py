@@ -1,0 +1,101 @@
+"""The monotone limiter's flux-corrected-transport fallback with advection (solvers/thermal/limited_correction.py).
+
+When the corrected (non-orthogonal) step overshoots where its neighbours have no room to take the excess
+(the 39 K step at a held end of the §4 bar rings by ~2 K), the repair fails and the step is the two-point
+step plus the limited difference of the two. The advection's share of that difference,
+A (x^H - x^L), used to be added unlimited: the ringing, ~1e-6 K through the whole bar after the implicit
+solve, was advected into pores at the field's maximum. The full §4 scene with advection and held ends
+rose to 372.16 + 2.1e-5 K in its first 2 ms; the shrunk bar below (solid conductivity 42 W/(m K), so
+that its interior is still at the start temperature when the fluid moves) to 372.16 + 1.67e-6 K in 1 ms.
+
+Expected: the discrete maximum principle (the two-point step is an M-matrix step in the conservative form
+when the capacities change by the fluxes' inflow, and Zalesak's weights keep the combination within its
+local range), so no cell leaves [333.16, 372.16] K, the held and the initial temperatures; and the
+heat is kept between the steps (the steps' own boundary heat is not bookable here: see below).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from scenarios.balance import BalanceMonitor
+from scenarios.thermal_contraction_bar import run_coupled
+from solvers.thermal.limited_correction import advection_face_fluxes
+
+SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "thermal_contraction_bar.toml"
+HELD, START = 333.16, 372.16  # [K] the held ends and the initial temperature
+SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=0.001",
+          "materials.solid.thermal_conductivity=42.0",
+          *(f'thermal.boundary.{end}={{kind="temperature", value={HELD}}}' for end in ("zmin", "zmax")),
+          "thermal.advection=true"]
+
+
+@pytest.fixture(scope="module")
+def advected():
+    monitor, extremes, booked, closures = {}, [], [], []
+
+    def on_step(c, record):
+        closures.extend((s["booked"], s["closure"]) for s in monitor["m"]._pending)  # this macro step's thermal steps
+        monitor["m"].on_step(c, record)
+        thermal = next(x for x in c.components if x.name == "thermal")
+        t = thermal.cell_temperature()
+        extremes.append((t.min(), t.max()))
+        booked.append(thermal._scheme.last_step["booked"])
+
+    coupler = run_coupled(SCENE, SHRUNK, on_step, lambda c: monitor.setdefault("m", BalanceMonitor(c).attach()))
+    return coupler, monitor["m"], np.array(extremes), booked, closures
+
+
+def test_the_fallback_keeps_the_maximum_principle(advected):
+    coupler, _, extremes, booked, _ = advected
+    thermal = next(x for x in coupler.components if x.name == "thermal")
+    assert thermal.advection and thermal.conservative
+    assert any(np.any(p.channel) or np.any(p.contact) for p in thermal.advected_phases())  # the fluid moves
+    assert not all(booked)  # flux-corrected transport limited faces: the fallback is what is tested here
+    # the round-off of the refined LU solves of the two-point step (measured 7.7e-12 K, 2e-14 relative,
+    # here and 9.1e-12 K on the full §4 bar); the unlimited advection share gave 1.67e-6 K
+    slack = 1e-11 * START
+    assert extremes[:, 1].max() <= START + slack, extremes[:, 1].max() - START
+    assert extremes[:, 0].min() >= HELD - slack, extremes[:, 0].min() - HELD
+
+
+def test_the_fallback_keeps_the_heat_outside_its_steps(advected):
+    # What the balance monitor can book here: every thermal step of this set-up is limited by
+    # flux-corrected transport at a held face, whose limited boundary heat is internal to the limiter
+    # (scenarios/balance.py: such steps are counted in unbooked_steps and book the high-order face flux;
+    # residual 2.6e-6 relative here, the same before this fix). The limited advection share itself is
+    # conservative: its faces are pairs but for the boundary outflow (test below), applied pairwise.
+    _, monitor, _, _, closures = advected
+    e = monitor.result()["energy"]
+    assert e.stored < 0 and e.boundary < 0  # the bar cools through its held ends
+    assert e.sources["unadvected_mass"] == 0.0  # advection on: the moved fluid carries its heat
+    assert monitor.unbooked_steps == len(closures) > 0
+    # the moves and the receives keep the heat (round-off of the capacity rescaling, ~1e-13 J per step)
+    assert abs(e.parts["outside_steps"]) < 1e-10 * e.scale
+
+
+@pytest.mark.parametrize("form", ["flux", "temperature"])
+def test_the_advection_face_fluxes_are_the_operator(form):
+    # an upwind operator on 6 cells, 5 channels and a boundary outflow at cell 5: the flux form has
+    # +g at its upwind cell's diagonal and -g at (downwind, upwind); the temperature form +g at the
+    # downwind diagonal and -g at (downwind, upwind). The face fluxes must give A v exactly (their
+    # definition in advection_face_fluxes), and the pairs carry the channel enthalpies g v_u
+    rng = np.random.default_rng(3)
+    up, down = np.array([0, 1, 1, 3, 4]), np.array([1, 2, 3, 4, 5])
+    g = rng.uniform(0.5, 2.0, len(up))
+    diagonal = up if form == "flux" else down
+    rows = np.concatenate([diagonal, down, [5]])
+    cols = np.concatenate([diagonal, up, [5]])
+    values = np.concatenate([g, -g, [0.7]])
+    a = sp.csr_matrix((values, (rows, cols)), shape=(6, 6))
+    v = rng.normal(size=6)
+    cells_a, cells_b, flux = advection_face_fluxes(a, v)
+    result = np.bincount(cells_a, flux, 6) - np.bincount(cells_b[cells_b >= 0], flux[cells_b >= 0], 6)
+    assert np.allclose(result, a @ v, rtol=0, atol=1e-14)  # sums of a few products of O(1) numbers
+    pairs = cells_b >= 0
+    assert sorted(zip(cells_a[pairs], cells_b[pairs])) == sorted(zip(up, down))  # each channel upwind -> downwind
+    if form == "flux":  # conservative: only the boundary outflow is one-sided, and carries sum(A v)
+        assert np.array_equal(cells_a[~pairs], [5])
+        assert np.isclose(flux[~pairs].sum(), (a @ v).sum(), rtol=0, atol=1e-14)  # O(1) sums, round-off
