@@ -19,10 +19,12 @@ packing's median overlap: the crack timing tests the thermal field.
   along z in windows of one median diameter; the crack is the window with most of them, its
   **time** the first frame at which that window holds half of its final count, its **position**
   the distance of the window centre from the nearer end (paper: one tensile crack near the top edge);
-- **the through-crack**: the cross-section that cuts the bar, the plane z (every 0.1 mm) with the
-  smallest fraction of the bonds crossing it intact, bonds to a fixed sphere counted (a crack along
-  a fixed end layer detaches the bar from it) but not bonds between two fixed spheres; its intact
-  fraction at the end and the first frame at which that fraction fell to a half;
+- **the crack opening**: where the bar opened, the plane z at which the spheres within one median
+  diameter above it have moved (along z, since the start) farther from those within one diameter
+  below it than anywhere else (the pieces on either side of a crack between fixed ends contract
+  towards their ends), the opening at the end (the bar's whole restrained contraction is
+  beta dT L = 1.6 mm) and the first frame at which it was half of that; a crack's surface is rough,
+  so this finds it where the count of broken bonds per window need not;
 - **d50**: twice the median sphere radius at the start and at the end (paper 6.032 -> 5.837 mm,
   3.2%; the initial temperature is inferred from it in the TOML, so its change is not a
   prediction) and the diameter reduction per sphere along the bar (paper: smallest mid-bar);
@@ -84,31 +86,33 @@ def macro_crack(bonds, positions0, radius0, states, times, box) -> dict:
                 free_broken=int(np.count_nonzero(final)), mid=mid, free=free)
 
 
-def through_crack(bonds, positions0, radius0, states, times, box, spacing: float = 1e-4) -> dict:
-    """The cross-section plane the bar is cut along: the plane z (every ``spacing`` [m] between the
-    ends) whose crossing bonds (one sphere centre on either side, as built; bonds between two spheres
-    of a fixed end layer left out, which hold nothing of the bar; at least half the median plane's
-    count) are the least intact at the last frame. Returns its z [m], distance from the nearer end [m], crossing bonds, intact ones at the
-    end and the first time [s] at which half or fewer of them were intact."""
+def crack_opening(positions, times, box, width) -> dict:
+    """Where the bar opened: the plane z at which the mean axial displacement of the spheres within
+    ``width`` above it exceeds that of the spheres within ``width`` below it by the most at the last
+    frame (a crack between fixed ends takes the contraction of the pieces on either side: they move
+    apart), tried every ``width / 20`` between the ends. ``positions`` (F, P, 3) per frame. Returns its
+    z [m], distance from the nearer end [m], the opening [m] and the first time [s] at which the
+    opening there reached half its final value."""
     z_min, z_max = box[0][2], box[1][2]
-    ends = end_layer_spheres(positions0[:, 2], radius0, z_min, z_max)
-    holding = ~(ends[bonds[:, 0]] & ends[bonds[:, 1]])
-    za, zb = positions0[bonds[:, 0], 2], positions0[bonds[:, 1], 2]
-    lo, hi = np.minimum(za, zb), np.maximum(za, zb)
-    planes = np.arange(z_min + spacing, z_max - spacing / 2, spacing)
-    crossing = (lo[None, :] < planes[:, None]) & (hi[None, :] > planes[:, None]) & holding[None, :]  # (Z, B)
-    n = crossing.sum(axis=1)
-    intact = (crossing & (states[-1] == 0)[None, :]).sum(axis=1)
-    # a cross-section of the bar: at least half the median plane's crossing bonds (planes by the
-    # faces cross only a few bonds reaching out of the end layers)
-    section = n >= 0.5 * np.median(n)
-    fraction = np.where(section, intact / np.maximum(n, 1), np.inf)
-    k = int(np.argmin(fraction))
-    per_frame = np.count_nonzero((states == 0) & crossing[k][None, :], axis=1)
-    half = np.flatnonzero(per_frame <= n[k] / 2)
-    zc = float(planes[k])
-    return dict(z=zc, from_end=min(zc - z_min, z_max - zc), crossing=int(n[k]), intact=int(intact[k]),
-                time=float(times[half[0]]) if len(half) else float("nan"))
+    z0 = positions[0][:, 2]
+    planes = np.arange(z_min + width, z_max - width + width / 40, width / 20)
+
+    def jumps(frame, at):
+        dz = positions[frame][:, 2] - z0
+        out = np.full(len(at), -np.inf)
+        for k, c in enumerate(at):
+            above, below = (z0 > c) & (z0 <= c + width), (z0 < c) & (z0 >= c - width)
+            if np.any(above) and np.any(below):
+                out[k] = dz[above].mean() - dz[below].mean()
+        return out
+
+    last = jumps(-1, planes)
+    k = int(np.argmax(last))
+    zc, opening = float(planes[k]), float(last[k])
+    history = np.array([jumps(f, planes[k:k + 1])[0] for f in range(len(times))])
+    half = np.flatnonzero(history >= opening / 2)
+    return dict(z=zc, from_end=min(zc - z_min, z_max - zc), opening=opening,
+                time=float(times[half[0]]) if len(half) and opening > 0 else float("nan"))
 
 
 def fixed_end_bonds(bonds, positions0, radius0, states, box) -> np.ndarray:
@@ -148,12 +152,12 @@ def analyse(data: dict, bonds: np.ndarray, box) -> dict:
     zone = np.abs(pores[:, 2] - crack["z"]) <= crack["width"] / 2
     p_initial = float(np.nanmean(f["vp.pressure"][0]))
     zone_mean = float(np.average(pressure[zone], weights=volumes[zone])) if np.any(zone) else float("nan")
-    cut = through_crack(bonds, x0, r0, f["bond.state"], t, box)
+    cut = crack_opening(f["particle.position"], t, box, crack["width"])
     cut_zone = np.abs(pores[:, 2] - cut["z"]) <= crack["width"] / 2
     cut["mean_pressure"] = float(np.average(pressure[cut_zone], weights=volumes[cut_zone])) if np.any(cut_zone) else float("nan")
     return dict(
         time=t, broken_tension=f["assembly.broken_bonds_tension"].ravel(), broken_shear=f["assembly.broken_bonds_shear"].ravel(),
-        crack=crack, through_crack=cut, d50_initial=d50, d50_final=2.0 * float(np.median(r1)),
+        crack=crack, opened=cut, d50_initial=d50, d50_final=2.0 * float(np.median(r1)),
         reduction=1.0 - r1 / r0, z=x1[:, 2] - box[0][2], x=x1, temperature=temp,
         max_temperature=float(temp[k]), max_temperature_z=float(x1[k, 2] - box[0][2]),
         centre_line=(x1[axis, 2] - box[0][2], temp[axis]), mid_section=np.abs(x1[:, 0] - centre[0]) <= d50 / 2,
@@ -184,16 +188,16 @@ def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span
 
 
 def table(result: dict) -> str:
-    c, cut = result["crack"], result["through_crack"]
+    c, cut = result["crack"], result["opened"]
     rows = [
         ("macro-crack: distance from the nearer end [mm]", "near the top edge", f"{c['from_end'] * 1e3:.1f} (z = {c['z'] * 1e3:.1f})"),
         ("macro-crack: time it formed [s]", "-", f"{c['time']:.4g}"),
         ("broken bonds in the crack window, tension / shear", "tension", f"{c['tension']} / {c['shear']}"),
-        ("through-crack: distance from the nearer end [mm]", "near the top edge",
+        ("opened crack: distance from the nearer end [mm]", "near the top edge",
          f"{cut['from_end'] * 1e3:.1f} (z = {cut['z'] * 1e3:.1f})"),
-        ("through-crack: crossing bonds intact at the end / all", "0", f"{cut['intact']} / {cut['crossing']}"),
-        ("through-crack: time half its bonds were broken [s]", "-", f"{cut['time']:.4g}"),
-        ("mean pore pressure at the through-crack [MPa]", "0.0116", f"{cut['mean_pressure'] / 1e6:.4f}"),
+        ("opened crack: opening at the end [mm]", "-", f"{cut['opening'] * 1e3:.3f}"),
+        ("opened crack: time it was half open [s]", "-", f"{cut['time']:.4g}"),
+        ("mean pore pressure at the opened crack [MPa]", "0.0116", f"{cut['mean_pressure'] / 1e6:.4f}"),
         ("broken bonds in all, tension / shear", "-", f"{int(result['broken_tension'][-1])} / {int(result['broken_shear'][-1])}"),
         ("broken bonds: both spheres fixed / one fixed / none", "-", " / ".join(str(int(k)) for k in result["by_fixed"][-1])),
         ("d50 initial [mm] (the §3 packing)", "6.032", f"{result['d50_initial'] * 1e3:.3f}"),
