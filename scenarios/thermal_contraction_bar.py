@@ -31,9 +31,9 @@ packing's median overlap: the crack timing tests the thermal field.
 - **temperature**: the highest sphere temperature at the end and its z (paper 333.44 K near the
   crack edge), the centre line (spheres within one d50 of the axis) and the mid-section (spheres
   within d50/2 of the plane x = centre);
-- **pore pressure** in the damaged zone: the pores of the last mesh within d50/2 of the crack
-  plane, their lowest and their volume-mean pressure at the end, and their drop from the
-  initial 0.1 MPa (paper: 0.0116 MPa, 0.0884 below the initial).
+- **pore pressure** in the damaged zone: the pores of the last mesh within d50/2 of the opened
+  crack, their volume-mean pressure at the end and its drop from the initial 0.1 MPa (paper:
+  0.0116 MPa, 0.0884 below the initial); the same, and the lowest, in the densest window.
 
 PNGs: ``<run>_diameter.png``, ``<run>_temperature.png``, ``<run>_broken_bonds.png``, ``<run>_pressure.png``.
 """
@@ -190,14 +190,16 @@ def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span
 def table(result: dict) -> str:
     c, cut = result["crack"], result["opened"]
     rows = [
-        ("macro-crack: distance from the nearer end [mm]", "near the top edge", f"{c['from_end'] * 1e3:.1f} (z = {c['z'] * 1e3:.1f})"),
-        ("macro-crack: time it formed [s]", "-", f"{c['time']:.4g}"),
-        ("broken bonds in the crack window, tension / shear", "tension", f"{c['tension']} / {c['shear']}"),
+        ("densest window of broken free bonds: from the nearer end [mm]", "near the top edge", f"{c['from_end'] * 1e3:.1f} (z = {c['z'] * 1e3:.1f})"),
+        ("densest window: time half its bonds were broken [s]", "-", f"{c['time']:.4g}"),
+        ("broken bonds in the densest window, tension / shear", "tension", f"{c['tension']} / {c['shear']}"),
         ("opened crack: distance from the nearer end [mm]", "near the top edge",
          f"{cut['from_end'] * 1e3:.1f} (z = {cut['z'] * 1e3:.1f})"),
         ("opened crack: opening at the end [mm]", "-", f"{cut['opening'] * 1e3:.3f}"),
         ("opened crack: time it was half open [s]", "-", f"{cut['time']:.4g}"),
         ("mean pore pressure at the opened crack [MPa]", "0.0116", f"{cut['mean_pressure'] / 1e6:.4f}"),
+        ("drop at the opened crack from the initial [MPa]", "0.0884",
+         f"{(result['initial_pressure'] - cut['mean_pressure']) / 1e6:.4f}"),
         ("broken bonds in all, tension / shear", "-", f"{int(result['broken_tension'][-1])} / {int(result['broken_shear'][-1])}"),
         ("broken bonds: both spheres fixed / one fixed / none", "-", " / ".join(str(int(k)) for k in result["by_fixed"][-1])),
         ("d50 initial [mm] (the §3 packing)", "6.032", f"{result['d50_initial'] * 1e3:.3f}"),
@@ -207,9 +209,9 @@ def table(result: dict) -> str:
         ("diameter reduction, middle fifth / end fifths [%]", "smallest mid-bar",
          f"{result['reduction_mid_ends'][0] * 100:.3f} / {result['reduction_mid_ends'][1] * 100:.3f}"),
         ("highest sphere temperature at the end [K]", "333.44", f"{result['max_temperature']:.2f} (z = {result['max_temperature_z'] * 1e3:.1f} mm)"),
-        ("lowest pore pressure in the crack zone [MPa]", "0.0116", f"{result['zone_min_pressure'] / 1e6:.4f}"),
-        ("mean pore pressure in the crack zone [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
-        ("drop of the crack-zone mean from the initial [MPa]", "0.0884", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
+        ("lowest pore pressure in the densest window [MPa]", "-", f"{result['zone_min_pressure'] / 1e6:.4f}"),
+        ("mean pore pressure in the densest window [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
+        ("drop of the densest window's mean from the initial [MPa]", "-", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
         ("loose bound of the advection left out, sum |M| c_l 39 K [W]", "-", f"{result['advective_bound']:.3g}"),
     ]
     w = max(len(r[0]) for r in rows)
@@ -226,7 +228,7 @@ def plot(result: dict, stem: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = []
-    zc = result["crack"]["z"] * 1e3 - 0.0
+    zc, zo = result["crack"]["z"] * 1e3, result["opened"]["z"] * 1e3
 
     def save(fig, name):
         path = stem.with_name(f"{stem.name}_{name}.png")
@@ -237,7 +239,8 @@ def plot(result: dict, stem: Path) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(6, 4))
     sc = ax.scatter(result["reduction"] * 100, result["z"] * 1e3, c=result["x"][:, 0] * 1e3, s=10, cmap="viridis")
-    ax.axhline(zc, color="C3", lw=0.8, ls="--", label="macro-crack window")
+    ax.axhline(zc, color="C3", lw=0.8, ls="--", label="densest window of broken free bonds")
+    ax.axhline(zo, color="C1", lw=1.0, ls="-", label="opened crack")
     ax.set_xlabel("diameter reduction 1 - d/d0 [%]")
     ax.set_ylabel("z [mm]")
     fig.colorbar(sc, ax=ax, label="x [mm]")
@@ -255,6 +258,7 @@ def plot(result: dict, stem: Path) -> list[Path]:
     order = np.argsort(z)
     a2.plot(temp[order], z[order] * 1e3, "o-", ms=3)
     a2.axhline(zc, color="C3", lw=0.8, ls="--")
+    a2.axhline(zo, color="C1", lw=1.0, ls="-")
     a2.set_xlabel("sphere temperature [K]")
     a2.set_ylabel("z [mm]")
     a2.set_title("centre line (spheres within d50 of the axis)")
@@ -272,6 +276,7 @@ def plot(result: dict, stem: Path) -> list[Path]:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
     a1.scatter(result["pressure"] / 1e6, result["pores"][:, 2] * 1e3 - 0.0, s=2, alpha=0.5)
     a1.axhline(zc, color="C3", lw=0.8, ls="--")
+    a1.axhline(zo, color="C1", lw=1.0, ls="-")
     a1.set_xlabel("pore pressure at the end [MPa]")
     a1.set_ylabel("z [mm]")
     a2.semilogx(t, result["min_pressure_over_time"] / 1e6)
