@@ -12,10 +12,10 @@ bonds of different overlap want different contractions: a free bar of the §4 ki
 import numpy as np
 import pytest
 
-from cosim.fields import FieldStore
 from cosim.materials import Material
 from cosim.specimen import bar_specimen
 from solvers.mechanics.dem import DemMechanics
+from tests.solvers.mechanics.test_dem_thermal_increment import cool_in_one_step
 
 BETA = 8.3e-4  # [1/K] the §4 solid's linear expansion
 DROP = 12.0  # [K] a 1% shrink (the §4 bar's mean cooling over 17 s is 39 K, d50 -3.23%)
@@ -32,16 +32,7 @@ def cooled_free_bar(specimen, reference):
     (in sub-increments of 1e-4 of the radius as the §4 scene, 100 relaxations). Returns the DEM."""
     dem = DemMechanics(specimen, [Material(thermal_expansion=BETA)], options={
         "mode": "quasi_static", "thermal_expansion": True, "thermal_increment": 1e-4, "bond_reference": reference})
-    fields = FieldStore()
-    n = specimen.n_particles
-    fields.set_size("particle", n)
-    fields["particle.temperature"] = np.full(n, 372.16)
-    dem.initialize(None, fields)
-    dem.receive(fields)  # T_ref
-    fields["particle.temperature"] = np.full(n, 372.16 - DROP)
-    dem.receive(fields)
-    dem.step(1.0)
-    return dem
+    return cool_in_one_step(dem, 372.16, DROP)
 
 
 def bond_strength(specimen):

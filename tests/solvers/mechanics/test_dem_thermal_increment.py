@@ -33,12 +33,19 @@ def cooled_once(drop, **options):
     dem = DemMechanics(spec, options={"mode": "quasi_static", "thermal_expansion": True, **options, "boundaries": [
         {"region": "xmin", "thickness": 0.5 * R, "kind": "fixed"},
         {"region": "xmax", "thickness": 0.5 * R, "kind": "fixed"}]})
+    return cool_in_one_step(dem, 293.15, drop)
+
+
+def cool_in_one_step(dem, start, drop):
+    """Initialise ``dem`` at the uniform temperature ``start`` [K] (its reference), then cool every
+    sphere by ``drop`` [K] in one exchange and one quasi-static step of 1 s. Returns ``dem``."""
+    n = len(dem.radii)
     fields = FieldStore()
     fields.set_size("particle", n)
-    fields["particle.temperature"] = np.full(n, 293.15)
+    fields["particle.temperature"] = np.full(n, start)
     dem.initialize(None, fields)
     dem.receive(fields)  # T_ref
-    fields["particle.temperature"] = np.full(n, 293.15 - drop)
+    fields["particle.temperature"] = np.full(n, start - drop)
     dem.receive(fields)
     dem.step(1.0)
     return dem
