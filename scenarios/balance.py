@@ -22,10 +22,14 @@ sub-steps, positive out of the specimen) [kg/s].
   heat flux q A on flux faces) at the states of the step the scheme publishes
   (``TimeScheme.last_step``: backward Euler the step's end state, Crank-Nicolson the mean of start
   and end, TR-BDF2 its three states; with the monotone limiter those of the high-order step, since
-  its repair moves heat through interior faces only);
+  its repair moves heat through interior faces only; when flux-corrected transport takes the step,
+  whose temperatures are the low-order step's plus limited face fluxes, those of the two-point step
+  less the heat its limited fluxes take out through the held faces, ``last_step["limited_out"]``);
 - :math:`H_{in} = \sum_{j:\dot m_j<0} |\dot m_j| c_p T_{f,j}` the enthalpy of the water entering
   through held faces, :math:`H_{out} = \sum_{j:\dot m_j>0} \dot m_j c_p T_c` that of the water
-  leaving at its cell's temperature [W] (the boundary mass fluxes the thermal step used).
+  leaving at its cell's temperature [W] (the boundary mass fluxes the thermal step used); after
+  flux-corrected transport :math:`H_{out}` also holds the net outflow of its limited advection share
+  (the boundary columns of the advection operator in the flux form).
 
 Each step's stored change is E after it minus E after the previous step (E(0): that of the first
 step's start). The thermal step's conservative form (:mod:`solvers.thermal.time_scheme`) goes from
@@ -37,9 +41,10 @@ network moved into each pore included. The residual is split into two parts: ``s
 with the operator of the step (round-off; checks the fluxes booked above are the scheme's), and
 ``outside_steps``, the change of E between the end of one step and the start of the next
 (:math:`\sum_c (C^{n+1}_c - C^n_c) T^n_c` for a step in the temperature form, which starts from the
-new capacities; zero for the conservative one). Steps whose boundary heat is not observable
-(flux-corrected transport limited a face: its face weights are internal to the limiter) are counted
-in ``unbooked_steps``.
+new capacities; zero for the conservative one). Steps taken by flux-corrected transport are counted
+in ``limited_steps``; their boundary heat is the one their temperatures imply, as above (booking the
+high-order step's instead left 2.6e-6 relative on the shrunk §4 bar with advection and held ends,
+tests/solvers/thermal/test_advected_limiter_fallback.py; 4.7e-13 now).
 
 **A source of the model, booked beside the boundary** (``Balance.sources``): with
 ``thermal.advection = false`` and the pore water from the network, thermal's capacities follow the
@@ -138,7 +143,7 @@ class BalanceMonitor:
         self._energy = None  # E = sum C T after the last step booked [J] (None: before the first)
         # (mesh, liquid and gas mass per pore) the last step booked was taken with (the unadvected mass)
         self._pore_masses = None
-        self.unbooked_steps = 0  #: thermal steps whose boundary heat is the limiter's internal (not booked)
+        self.limited_steps = 0  #: thermal steps taken by flux-corrected transport (their boundary heat: the limited one)
         self._parts_key = None
         if self.thermal is not None:
             self._wrap_thermal()
@@ -190,7 +195,12 @@ class BalanceMonitor:
         x, c_new = comp.u, scheme.capacity
         parts, held = self._conduction_parts()
         q_cond = sum(w * self._conduction_in(parts, v, last["corrected"]) for w, v in states)
-        total = sum(w * float(np.sum(scheme.source - scheme.k_mat @ v)) for w, v in states)  # 1^T (s - K' v)
+        k_op, s_op = scheme.step_operator(last["operator"])
+        total = sum(w * float(np.sum(s_op - k_op @ v)) for w, v in states)  # 1^T (s - K' v)
+        # flux-corrected transport: its limited face fluxes out through the held faces and the advection's boundary
+        limited_cond, limited_adv = last["limited_out"] or (0.0, 0.0)
+        q_cond -= limited_cond
+        total -= limited_cond + limited_adv
         h_in = h_out = 0.0
         for phase in comp.advected_phases() if comp.advection else []:  # each phase with its own c_p
             bflux = phase.boundary
@@ -203,6 +213,7 @@ class BalanceMonitor:
                 t_in = np.where(np.isnan(held[inflow]), v[cells[inflow]], held[inflow])
                 h_in += w * float(np.sum(-bflux[inflow] * cp[inflow] * t_in))
                 h_out += w * float(np.sum(bflux[outflow] * cp[outflow] * v[cells[outflow]]))
+        h_out += limited_adv  # its net outflow (in the flux form, the boundary columns of the advection operator)
         start = float(np.dot(c_old, u))  # the energy the scheme started from
         before = self._pending[-1]["energy"] if self._pending else self._energy
         before = start if before is None else before  # E(0): that of the first step's start
@@ -211,7 +222,7 @@ class BalanceMonitor:
         masses, unadvected = self._unadvected_mass(masses, u)
         return {"stored": energy - before, "energy": energy, "outside": start - before - unadvected,
                 "closure": energy - start - dt * total, "conduction": dt * q_cond,
-                "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out, "booked": bool(last["booked"]),
+                "enthalpy_in": dt * h_in, "enthalpy_out": dt * h_out, "limited": last["limited_out"] is not None,
                 "unadvected": unadvected, "masses": masses}
 
     def _unadvected_mass(self, before, u):
@@ -288,7 +299,7 @@ class BalanceMonitor:
             self._energy, self._pore_masses = s["energy"], s["masses"]
             e["unadvected_mass"] += s["unadvected"]
             e["abs"] += abs(s["conduction"]) + abs(s["enthalpy_in"]) + abs(s["enthalpy_out"]) + abs(s["unadvected"])
-            self.unbooked_steps += not s["booked"]
+            self.limited_steps += s["limited"]
         self._pending.clear()
 
     def attach(self):

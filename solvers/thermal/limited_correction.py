@@ -143,6 +143,10 @@ class CorrectionLimiter:
         self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
+        #: the last combination's heat out of the specimen through its one-sided faces [W], (conduction
+        #: through the held faces, advection's boundary share): :math:`\sum \alpha_f F_f` over them; None
+        #: after a repair (it moves heat through interior faces only)
+        self.boundary_out = None
 
     def with_advection(self, advection):
         """This limiter (same parts and faces) with another upwind advection matrix (or None)."""
@@ -193,7 +197,7 @@ class CorrectionLimiter:
             if not repair_must_fail(x_high, weight, lower, upper, self.cell_a, self.cell_b, slack, margin):
                 x, transfers = repair_bounds(x_high, weight, lower, upper, self.cell_a, self.cell_b, self.passes)
                 if np.all((x <= upper + slack) & (x >= lower - slack)):
-                    self.limited_faces, self.weights_min = transfers, 1.0
+                    self.limited_faces, self.weights_min, self.boundary_out = transfers, 1.0, None
                     return x
             self.repair_failures += 1  # a violation whose neighbours had no room: flux-corrected transport
         flux = sum(w * self.face_fluxes(v, True) for w, v in high_states)
@@ -211,6 +215,12 @@ class CorrectionLimiter:
         x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low.copy(), lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+        # the heat x takes through the boundary beyond x_low's: each one-sided face's alpha F leaves the specimen
+        # (the pairs cancel), so C x - C x_low sums to -dt times these
+        n_faces = len(self.faces_a)
+        limited = taken * flux
+        self.boundary_out = (float(limited[len(self.cell_a):n_faces].sum()),
+                             float(limited[n_faces:][cells_b[n_faces:] < 0].sum()))
         return x
 
     def local_bounds(self, x):

@@ -102,9 +102,12 @@ class TimeScheme:
         self._k_mat = self._base_k_value = self._base_low_value = self._low_value = self._k_sum = None
         self._limit = None
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
-        #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] whose face fluxes (``corrected``:
-        #: with the non-orthogonal correction, else two-point) are the step's boundary heat, ``booked``: whether
-        #: they are (False after flux-corrected transport limited a face: its face weights are internal)
+        #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] of the ``operator``
+        #: ("high": the scheme's, "low": the two-point one; :meth:`step_operator`) whose face fluxes (``corrected``:
+        #: with the non-orthogonal correction, else two-point) are the step's boundary heat, and ``limited_out``
+        #: (conduction, advection) [W]: the heat flux-corrected transport took out through the boundary beyond
+        #: the low-order step's (None: no such term), so that
+        #: :math:`\sum C^{n+1} x - \sum C^n u^n = \Delta t\,(\sum_k w_k \mathbf 1^T (s - K' v_k) - \mathrm{limited})`
         self.last_step = None
         self._history = None  #: (u^n, x_low, x_high, dt) of the last limited step (first guesses of the next)
 
@@ -301,7 +304,8 @@ class TimeScheme:
             self.source = self.base_source + extra
         if self.limiter is None:
             x, states = self._high_order_step(u, dt, c0)
-            self.last_step = {"start": u, "start_capacity": c0, "states": states, "corrected": True, "booked": True}
+            self.last_step = {"start": u, "start_capacity": c0, "states": states, "corrected": True, "operator": "high",
+                              "limited_out": None}
         else:
             x = self._limited_step(u, dt, c0)
         if not np.all(np.isfinite(x)):
@@ -350,18 +354,27 @@ class TimeScheme:
         except StepFailed as err:
             self.high_order_failures += 1
             log.warning("%s; the two-point solution is taken for this step", err)
-            self.last_step = {"start": u, "start_capacity": c0, "states": low_states, "corrected": False, "booked": True}
+            self.last_step = {"start": u, "start_capacity": c0, "states": low_states, "corrected": False,
+                              "operator": "low", "limited_out": None}
             return x_low
         limiter = self.limiter
         failures = limiter.repair_failures
         x = limiter.combine(x_high, x_low, dt / self.capacity, high_states, low_states, u, self._explicit_flux)
         # the repair moves heat through interior faces only: the boundary faces carry the high-order step's
-        # flux; flux-corrected transport weights them too (its weights are internal: not booked) unless
-        # it limited no face (x = x_high)
-        repaired = limiter.method == "repair" and limiter.repair_failures == failures
-        self.last_step = {"start": u, "start_capacity": c0, "states": high_states, "corrected": True,
-                          "booked": repaired or limiter.limited_faces == 0}
+        # flux; flux-corrected transport's x is the low-order step plus its limited face fluxes, so its boundary
+        # heat is the low-order step's plus what those take out through the one-sided faces
+        if limiter.method == "repair" and limiter.repair_failures == failures:
+            self.last_step = {"start": u, "start_capacity": c0, "states": high_states, "corrected": True,
+                              "operator": "high", "limited_out": None}
+        else:
+            self.last_step = {"start": u, "start_capacity": c0, "states": low_states, "corrected": False,
+                              "operator": "low", "limited_out": limiter.boundary_out}
         return x
+
+    def step_operator(self, which: str):
+        """(K', s) of the last step's ``operator`` (:attr:`last_step`): "high" the scheme's (with a deferred
+        correction's source), "low" the limiter's two-point one (both with the capacity inflow)."""
+        return (self.k_mat, self.source) if which == "high" else self._low
 
     def _guesses(self, u, dt):
         """First guesses of the limited step's two solves: the low-order solution as u plus the last

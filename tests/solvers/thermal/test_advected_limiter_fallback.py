@@ -10,8 +10,10 @@ that its interior is still at the start temperature when the fluid moves) to 372
 
 Expected: the discrete maximum principle (the two-point step is an M-matrix step in the conservative form
 when the capacities change by the fluxes' inflow, and Zalesak's weights keep the combination within its
-local range), so no cell leaves [333.16, 372.16] K, the held and the initial temperatures; and the
-heat is kept between the steps (the steps' own boundary heat is not bookable here: see below).
+local range), so no cell leaves [333.16, 372.16] K, the held and the initial temperatures; and the whole
+run's energy balances: the heat a limited step books through its held faces and with the advected enthalpy
+is the low-order step's plus the limited face fluxes of its one-sided faces, which is what its accepted
+temperatures take (solvers/thermal/time_scheme.py ``last_step``, scenarios/balance.py).
 """
 
 from pathlib import Path
@@ -34,26 +36,26 @@ SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=
 
 @pytest.fixture(scope="module")
 def advected():
-    monitor, extremes, booked, closures = {}, [], [], []
+    monitor, extremes, limited, closures = {}, [], [], []
 
     def on_step(c, record):
-        closures.extend((s["booked"], s["closure"]) for s in monitor["m"]._pending)  # this macro step's thermal steps
+        closures.extend((s["limited"], s["closure"]) for s in monitor["m"]._pending)  # this macro step's thermal steps
         monitor["m"].on_step(c, record)
         thermal = next(x for x in c.components if x.name == "thermal")
         t = thermal.cell_temperature()
         extremes.append((t.min(), t.max()))
-        booked.append(thermal._scheme.last_step["booked"])
+        limited.append(thermal._scheme.last_step["limited_out"])
 
     coupler = run_coupled(SCENE, SHRUNK, on_step, lambda c: monitor.setdefault("m", BalanceMonitor(c).attach()))
-    return coupler, monitor["m"], np.array(extremes), booked, closures
+    return coupler, monitor["m"], np.array(extremes), limited, closures
 
 
 def test_the_fallback_keeps_the_maximum_principle(advected):
-    coupler, _, extremes, booked, _ = advected
+    coupler, _, extremes, limited, _ = advected
     thermal = next(x for x in coupler.components if x.name == "thermal")
     assert thermal.advection and thermal.conservative
     assert any(np.any(p.channel) or np.any(p.contact) for p in thermal.advected_phases())  # the fluid moves
-    assert not all(booked)  # flux-corrected transport limited faces: the fallback is what is tested here
+    assert any(out is not None for out in limited)  # flux-corrected transport took steps: the fallback is tested here
     # the round-off of the refined LU solves of the two-point step (measured 7.7e-12 K, 2e-14 relative,
     # here and 9.1e-12 K on the full §4 bar); the unlimited advection share gave 1.67e-6 K
     slack = 1e-11 * START
@@ -61,17 +63,21 @@ def test_the_fallback_keeps_the_maximum_principle(advected):
     assert extremes[:, 0].min() >= HELD - slack, extremes[:, 0].min() - HELD
 
 
-def test_the_fallback_keeps_the_heat_outside_its_steps(advected):
-    # What the balance monitor can book here: every thermal step of this set-up is limited by
-    # flux-corrected transport at a held face, whose limited boundary heat is internal to the limiter
-    # (scenarios/balance.py: such steps are counted in unbooked_steps and book the high-order face flux;
-    # residual 2.6e-6 relative here, the same before this fix). The limited advection share itself is
-    # conservative: its faces are pairs but for the boundary outflow (test below), applied pairwise.
+def test_the_whole_run_energy_balances_through_limited_steps(advected):
+    # E = sum C T changes by the booked boundary heat (scenarios/balance.py): every thermal step here is
+    # taken by flux-corrected transport (the repair failed: the held ends' 39 K step) and books the
+    # low-order step's boundary heat plus the limited fluxes of its one-sided faces. Booking the high-order
+    # step's instead left 2.6e-6 relative (-1.38e-6 J of -0.529 J, all in part "step").
     _, monitor, _, _, closures = advected
     e = monitor.result()["energy"]
     assert e.stored < 0 and e.boundary < 0  # the bar cools through its held ends
     assert e.sources["unadvected_mass"] == 0.0  # advection on: the moved fluid carries its heat
-    assert monitor.unbooked_steps == len(closures) > 0
+    assert monitor.limited_steps == len(closures) > 0 and all(limited for limited, _ in closures)
+    # the round-off of the refined LU solves (REFINE_RTOL 1e-13 of the right-hand side ~C T / dt) and of the
+    # limiter's sums over ~5 steps; measured 4.7e-13 relative (the 1e-10 of issue 13's balances)
+    assert e.relative < 1e-10, e.line("energy")
+    # each limited step closes on the heat it books (measured 2.2e-14 J in all): the booking is the step's own
+    assert abs(e.parts["step"]) < 1e-10 * e.scale
     # the moves and the receives keep the heat (round-off of the capacity rescaling, ~1e-13 J per step)
     assert abs(e.parts["outside_steps"]) < 1e-10 * e.scale
 
