@@ -105,3 +105,54 @@ def test_the_advection_face_fluxes_are_the_operator(form):
     if form == "flux":  # conservative: only the boundary outflow is one-sided, and carries sum(A v)
         assert np.array_equal(cells_a[~pairs], [5])
         assert np.isclose(flux[~pairs].sum(), (a @ v).sum(), rtol=0, atol=1e-14)  # O(1) sums, round-off
+
+
+def test_a_limited_step_books_what_its_temperatures_take_through_the_boundary():
+    # A chain of 6 pores (tests/verification/test_thermal_conservative_advection.py's: unequal channel
+    # fluxes, water in at pore 0 at 290 K, out at pore 5), with a held face at pore 5 (280 K) and
+    # Crank-Nicolson at a large step (it rings, so flux-corrected transport limits faces) in the
+    # conservative form. Expected (time_scheme.py last_step): sum C^{n+1} x - sum C^n u = dt (enthalpy in -
+    # out of the low-order step's state + two-point conduction at it - the limited one-sided fluxes).
+    # Both limited parts are needed: through the held face and the advection's boundary outflow.
+    from solvers.thermal.finite_volume_operator import ConductionParts, upwind_advection_operator
+    from solvers.thermal.limited_correction import CorrectionLimiter
+    from solvers.thermal.properties import capacity_inflow
+    from solvers.thermal.time_scheme import TimeScheme
+    from types import SimpleNamespace
+
+    n, cp, t_in, t_held = 6, 4180.0, 290.0, 280.0
+    mesh = SimpleNamespace(n_cells=n, face_cells=np.array([[i, i + 1] for i in range(n - 1)]), channel_face=np.arange(n - 1),
+                           fluid_cells=np.arange(n), contact_channel_vp=np.zeros((0, 2), dtype=int),
+                           boundary_cell=np.array([0, n - 1]))
+    channel = np.array([1.0, 0.9, 1.2, -0.3, 0.8]) * 1e-6  # [kg/s], one channel backwards
+    boundary = np.array([-1.1e-6, 0.7e-6])  # in at face 0, out at face 1 [kg/s]
+    i = np.arange(n - 1)
+    div = sp.csr_matrix((np.r_[np.ones(n - 1), -np.ones(n - 1)], (np.r_[i, i], np.r_[i, i + 1])), shape=(n - 1, n))
+    select = sp.csr_matrix(([1.0], ([0], [n - 1])), shape=(1, n))
+    parts = ConductionParts(div=div, select=select, conductance=np.full(n - 1, 1.0), boundary_conductance=np.array([2.0]),
+                            held=np.array([t_held]), dirichlet=np.array([1]), flux_source=np.zeros(n))
+    cpn = np.full(n, cp)
+    a_mat, s_adv = upwind_advection_operator(mesh, channel, cpn, None, boundary, np.array([t_in, np.nan]))
+    d = capacity_inflow(mesh, cpn, channel, None, boundary)
+    rng = np.random.default_rng(1)
+    dt = 50.0
+    c_old = cp * 1e-3 * (1.0 + rng.random(n))
+    c_new = c_old + dt * d
+    u = 300.0 + 40.0 * (np.arange(n) % 2)  # a saw-tooth: the trapezoidal step overshoots
+    k_plain, s_plain = parts.plain
+    ts = TimeScheme("crank_nicolson", "direct")
+    ts.set_system(c_new, (k_plain + a_mat).tocsr(), s_plain + s_adv,
+                  CorrectionLimiter(parts, advection=(a_mat, s_adv), method="fct"))
+    ts.set_inflow(d)
+    x = ts.step(u, dt, start_capacity=c_old)
+    last = ts.last_step
+    assert ts.limiter.limited_faces > 0 and last["operator"] == "low"  # the fallback limited faces
+    (w, v), = last["states"]
+    enthalpy = -boundary[0] * cp * t_in - boundary[1] * cp * v[n - 1]
+    conduction = -2.0 * (v[n - 1] - t_held)
+    out_held, out_advection = last["limited_out"]
+    stored = np.dot(c_new, x) - np.dot(c_old, u)
+    # round-off of a 6x6 LU solve and the limiter's sums: ~1e-16 of the energies (~30 J)
+    tolerance = 1e-12 * np.dot(c_old, u)
+    assert abs(stored - dt * w * (enthalpy + conduction - out_held - out_advection)) < tolerance
+    assert min(abs(dt * out_held), abs(dt * out_advection)) > 1e3 * tolerance  # each part far above it
