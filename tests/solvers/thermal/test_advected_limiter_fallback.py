@@ -17,6 +17,7 @@ temperatures take (solvers/thermal/time_scheme.py ``last_step``, scenarios/balan
 """
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -24,7 +25,10 @@ import scipy.sparse as sp
 
 from scenarios.balance import BalanceMonitor
 from scenarios.thermal_contraction_bar import run_coupled
-from solvers.thermal.limited_correction import advection_face_fluxes
+from solvers.thermal.finite_volume_operator import ConductionParts, upwind_advection_operator
+from solvers.thermal.limited_correction import CorrectionLimiter, advection_face_fluxes
+from solvers.thermal.properties import capacity_inflow
+from solvers.thermal.time_scheme import TimeScheme
 
 SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "thermal_contraction_bar.toml"
 HELD, START = 333.16, 372.16  # [K] the held ends and the initial temperature
@@ -114,12 +118,6 @@ def test_a_limited_step_books_what_its_temperatures_take_through_the_boundary():
     # conservative form. Expected (time_scheme.py last_step): sum C^{n+1} x - sum C^n u = dt (enthalpy in -
     # out of the low-order step's state + two-point conduction at it - the limited one-sided fluxes).
     # Both limited parts are needed: through the held face and the advection's boundary outflow.
-    from solvers.thermal.finite_volume_operator import ConductionParts, upwind_advection_operator
-    from solvers.thermal.limited_correction import CorrectionLimiter
-    from solvers.thermal.properties import capacity_inflow
-    from solvers.thermal.time_scheme import TimeScheme
-    from types import SimpleNamespace
-
     n, cp, t_in, t_held = 6, 4180.0, 290.0, 280.0
     mesh = SimpleNamespace(n_cells=n, face_cells=np.array([[i, i + 1] for i in range(n - 1)]), channel_face=np.arange(n - 1),
                            fluid_cells=np.arange(n), contact_channel_vp=np.zeros((0, 2), dtype=int),
@@ -152,7 +150,7 @@ def test_a_limited_step_books_what_its_temperatures_take_through_the_boundary():
     conduction = -2.0 * (v[n - 1] - t_held)
     out_held, out_advection = last["limited_out"]
     stored = np.dot(c_new, x) - np.dot(c_old, u)
-    # round-off of a 6x6 LU solve and the limiter's sums: ~1e-16 of the energies (~30 J)
+    # round-off of a 6x6 LU solve and of the limiter's sums: ~1e-16 of the energies (~1e4 J) summed
     tolerance = 1e-12 * np.dot(c_old, u)
     assert abs(stored - dt * w * (enthalpy + conduction - out_held - out_advection)) < tolerance
     assert min(abs(dt * out_held), abs(dt * out_advection)) > 1e3 * tolerance  # each part far above it
