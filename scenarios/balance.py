@@ -64,12 +64,13 @@ fluid heat (:mod:`solvers.thermal.move`), so it adds round-off to ``outside_step
 :math:`|outside - unadvected| \le 2.3\cdot10^{-13}` J); the whole balance closes to 5.7e-12 (held ends,
 stored change -9.99 J, source -2.75e-3 J) and 3.6e-13 relative (flux ends, -0.119 J, source -1.10e-5 J).
 With ``thermal.advection = true`` the source is zero and the held-end run closes to 5.7e-12. With a
-remesh at every bond break (41 in 10 ms) the run closes to 1.1e-5 relative only: a step where
-flux-corrected transport limited a held face books the high-order step's face flux instead of the
-limited one (-6.1e-5 J in one step, part ``step``, counted in ``unbooked_steps``), and a few steps
-among refused and halved ones around remeshes change E between steps by up to 4e-5 J more than the
-source (``outside_steps`` -8.3e-5 J, not located); through the other remeshes ~1e-13 J
-(:mod:`solvers.thermal.remesh`).
+remesh at every bond break (``mesh.remesh.on_bond_break = true``; on this version 11 remeshes in the
+11 steps of 10 ms, 4 of the steps taken by flux-corrected transport) the held-end run closes to
+2.5e-14 relative (stored -10.94 J; part ``step`` -1.9e-13 J, ``outside_steps`` 4.5e-13 J): through each
+remesh ~1e-13 J (:mod:`solvers.thermal.remesh`). (An earlier version, 41 remeshes among refused and
+halved steps, closed to 1.1e-5 only: -6.1e-5 J of it a limited step's boundary heat booked from the
+high-order step, and -8.3e-5 J in ``outside_steps`` from a few of those steps, not located and not
+seen in this run.)
 
 E(0) is booked with the pore water thermal's initial temperatures are at; part
 ``initial_exchange`` is the energy by which it misses the water the network holds after the
