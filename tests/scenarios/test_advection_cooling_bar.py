@@ -102,8 +102,8 @@ def test_energy_of_the_whole_specimen_balances(balances):
     # each step starts from the energy the last one ended with (the same capacities and temperatures:
     # exactly); the temperature form started from the new capacities (+1.0 J here)
     assert parts["outside_steps"] == 0.0
-    # every step booked: the repair limiter leaves the boundary faces' flux the high-order step's
-    assert balances.unbooked_steps == 0
+    # every step repaired (none by flux-corrected transport): the boundary faces' flux is the high-order step's
+    assert balances.limited_steps == 0
     # the network is initialised at thermal's first temperatures: the pore water thermal starts from is
     # the network's (main published it at 293.15 K, 998 instead of 992 kg/m^3: -4.07 J)
     assert parts["initial_exchange"] == 0.0

@@ -68,6 +68,6 @@ def test_the_energy_of_the_whole_run_balances(booked):
     # the mesh keep each sphere's and each pore's heat (round-off)
     assert abs(e.parts["outside_steps"]) < 1e-10 * e.scale
     # the thermal steps close on the boundary heat booked, also the steps where flux-corrected transport
-    # weighted faces (counted in unbooked_steps: its weights are the limiter's)
+    # weighted faces (counted in limited_steps, booked with their limited boundary heat)
     assert abs(e.parts["step"]) < 1e-10 * e.scale
     assert e.parts["initial_exchange"] == 0.0  # the network fills at thermal's initial temperatures
