@@ -10,11 +10,14 @@ that its interior is still at the start temperature when the fluid moves) to 372
 
 Expected: the discrete maximum principle (the two-point step is an M-matrix step in the conservative form
 when the capacities change by the fluxes' inflow, and Zalesak's weights keep the combination within its
-local range), so no cell leaves [333.16, 372.16] K, the held and the initial temperatures; and the
-heat is kept between the steps (the steps' own boundary heat is not bookable here: see below).
+local range), so no cell leaves [333.16, 372.16] K, the held and the initial temperatures; and the whole
+run's energy balances: the heat a limited step books through its held faces and with the advected enthalpy
+is the low-order step's plus the limited face fluxes of its one-sided faces, which is what its accepted
+temperatures take (solvers/thermal/time_scheme.py ``last_step``, scenarios/balance.py).
 """
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,7 +25,10 @@ import scipy.sparse as sp
 
 from scenarios.balance import BalanceMonitor
 from scenarios.thermal_contraction_bar import run_coupled
-from solvers.thermal.limited_correction import advection_face_fluxes
+from solvers.thermal.finite_volume_operator import ConductionParts, upwind_advection_operator
+from solvers.thermal.limited_correction import CorrectionLimiter, advection_face_fluxes
+from solvers.thermal.properties import capacity_inflow
+from solvers.thermal.time_scheme import TimeScheme
 
 SCENE = Path(__file__).resolve().parents[3] / "scenarios" / "thermal_contraction_bar.toml"
 HELD, START = 333.16, 372.16  # [K] the held ends and the initial temperature
@@ -34,26 +40,26 @@ SHRUNK = ["specimen.size=[0.008, 0.008, 0.016]", "mesh.resolution=8", "time.end=
 
 @pytest.fixture(scope="module")
 def advected():
-    monitor, extremes, booked, closures = {}, [], [], []
+    monitor, extremes, limited, closures = {}, [], [], []
 
     def on_step(c, record):
-        closures.extend((s["booked"], s["closure"]) for s in monitor["m"]._pending)  # this macro step's thermal steps
+        closures.extend((s["limited"], s["closure"]) for s in monitor["m"]._pending)  # this macro step's thermal steps
         monitor["m"].on_step(c, record)
         thermal = next(x for x in c.components if x.name == "thermal")
         t = thermal.cell_temperature()
         extremes.append((t.min(), t.max()))
-        booked.append(thermal._scheme.last_step["booked"])
+        limited.append(thermal._scheme.last_step["limited_out"])
 
     coupler = run_coupled(SCENE, SHRUNK, on_step, lambda c: monitor.setdefault("m", BalanceMonitor(c).attach()))
-    return coupler, monitor["m"], np.array(extremes), booked, closures
+    return coupler, monitor["m"], np.array(extremes), limited, closures
 
 
 def test_the_fallback_keeps_the_maximum_principle(advected):
-    coupler, _, extremes, booked, _ = advected
+    coupler, _, extremes, limited, _ = advected
     thermal = next(x for x in coupler.components if x.name == "thermal")
     assert thermal.advection and thermal.conservative
     assert any(np.any(p.channel) or np.any(p.contact) for p in thermal.advected_phases())  # the fluid moves
-    assert not all(booked)  # flux-corrected transport limited faces: the fallback is what is tested here
+    assert any(out is not None for out in limited)  # flux-corrected transport took steps: the fallback is tested here
     # the round-off of the refined LU solves of the two-point step (measured 7.7e-12 K, 2e-14 relative,
     # here and 9.1e-12 K on the full §4 bar); the unlimited advection share gave 1.67e-6 K
     slack = 1e-11 * START
@@ -61,17 +67,21 @@ def test_the_fallback_keeps_the_maximum_principle(advected):
     assert extremes[:, 0].min() >= HELD - slack, extremes[:, 0].min() - HELD
 
 
-def test_the_fallback_keeps_the_heat_outside_its_steps(advected):
-    # What the balance monitor can book here: every thermal step of this set-up is limited by
-    # flux-corrected transport at a held face, whose limited boundary heat is internal to the limiter
-    # (scenarios/balance.py: such steps are counted in unbooked_steps and book the high-order face flux;
-    # residual 2.6e-6 relative here, the same before this fix). The limited advection share itself is
-    # conservative: its faces are pairs but for the boundary outflow (test below), applied pairwise.
+def test_the_whole_run_energy_balances_through_limited_steps(advected):
+    # E = sum C T changes by the booked boundary heat (scenarios/balance.py): every thermal step here is
+    # taken by flux-corrected transport (the repair failed: the held ends' 39 K step) and books the
+    # low-order step's boundary heat plus the limited fluxes of its one-sided faces. Booking the high-order
+    # step's instead left 2.6e-6 relative (-1.38e-6 J of -0.529 J, all in part "step").
     _, monitor, _, _, closures = advected
     e = monitor.result()["energy"]
     assert e.stored < 0 and e.boundary < 0  # the bar cools through its held ends
     assert e.sources["unadvected_mass"] == 0.0  # advection on: the moved fluid carries its heat
-    assert monitor.unbooked_steps == len(closures) > 0
+    assert monitor.limited_steps == len(closures) > 0 and all(limited for limited, _ in closures)
+    # the round-off of the refined LU solves (REFINE_RTOL 1e-13 of the right-hand side ~C T / dt) and of the
+    # limiter's sums over ~5 steps; measured 4.7e-13 relative (the 1e-10 of issue 13's balances)
+    assert e.relative < 1e-10, e.line("energy")
+    # each limited step closes on the heat it books (measured 2.2e-14 J in all): the booking is the step's own
+    assert abs(e.parts["step"]) < 1e-10 * e.scale
     # the moves and the receives keep the heat (round-off of the capacity rescaling, ~1e-13 J per step)
     assert abs(e.parts["outside_steps"]) < 1e-10 * e.scale
 
@@ -99,3 +109,48 @@ def test_the_advection_face_fluxes_are_the_operator(form):
     if form == "flux":  # conservative: only the boundary outflow is one-sided, and carries sum(A v)
         assert np.array_equal(cells_a[~pairs], [5])
         assert np.isclose(flux[~pairs].sum(), (a @ v).sum(), rtol=0, atol=1e-14)  # O(1) sums, round-off
+
+
+def test_a_limited_step_books_what_its_temperatures_take_through_the_boundary():
+    # A chain of 6 pores (tests/verification/test_thermal_conservative_advection.py's: unequal channel
+    # fluxes, water in at pore 0 at 290 K, out at pore 5), with a held face at pore 5 (280 K) and
+    # Crank-Nicolson at a large step (it rings, so flux-corrected transport limits faces) in the
+    # conservative form. Expected (time_scheme.py last_step): sum C^{n+1} x - sum C^n u = dt (enthalpy in -
+    # out of the low-order step's state + two-point conduction at it - the limited one-sided fluxes).
+    # Both limited parts are needed: through the held face and the advection's boundary outflow.
+    n, cp, t_in, t_held = 6, 4180.0, 290.0, 280.0
+    mesh = SimpleNamespace(n_cells=n, face_cells=np.array([[i, i + 1] for i in range(n - 1)]), channel_face=np.arange(n - 1),
+                           fluid_cells=np.arange(n), contact_channel_vp=np.zeros((0, 2), dtype=int),
+                           boundary_cell=np.array([0, n - 1]))
+    channel = np.array([1.0, 0.9, 1.2, -0.3, 0.8]) * 1e-6  # [kg/s], one channel backwards
+    boundary = np.array([-1.1e-6, 0.7e-6])  # in at face 0, out at face 1 [kg/s]
+    i = np.arange(n - 1)
+    div = sp.csr_matrix((np.r_[np.ones(n - 1), -np.ones(n - 1)], (np.r_[i, i], np.r_[i, i + 1])), shape=(n - 1, n))
+    select = sp.csr_matrix(([1.0], ([0], [n - 1])), shape=(1, n))
+    parts = ConductionParts(div=div, select=select, conductance=np.full(n - 1, 1.0), boundary_conductance=np.array([2.0]),
+                            held=np.array([t_held]), dirichlet=np.array([1]), flux_source=np.zeros(n))
+    cpn = np.full(n, cp)
+    a_mat, s_adv = upwind_advection_operator(mesh, channel, cpn, None, boundary, np.array([t_in, np.nan]))
+    d = capacity_inflow(mesh, cpn, channel, None, boundary)
+    rng = np.random.default_rng(1)
+    dt = 50.0
+    c_old = cp * 1e-3 * (1.0 + rng.random(n))
+    c_new = c_old + dt * d
+    u = 300.0 + 40.0 * (np.arange(n) % 2)  # a saw-tooth: the trapezoidal step overshoots
+    k_plain, s_plain = parts.plain
+    ts = TimeScheme("crank_nicolson", "direct")
+    ts.set_system(c_new, (k_plain + a_mat).tocsr(), s_plain + s_adv,
+                  CorrectionLimiter(parts, advection=(a_mat, s_adv), method="fct"))
+    ts.set_inflow(d)
+    x = ts.step(u, dt, start_capacity=c_old)
+    last = ts.last_step
+    assert ts.limiter.limited_faces > 0 and last["operator"] == "low"  # the fallback limited faces
+    (w, v), = last["states"]
+    enthalpy = -boundary[0] * cp * t_in - boundary[1] * cp * v[n - 1]
+    conduction = -2.0 * (v[n - 1] - t_held)
+    out_held, out_advection = last["limited_out"]
+    stored = np.dot(c_new, x) - np.dot(c_old, u)
+    # round-off of a 6x6 LU solve and of the limiter's sums: ~1e-16 of the energies (~1e4 J) summed
+    tolerance = 1e-12 * np.dot(c_old, u)
+    assert abs(stored - dt * w * (enthalpy + conduction - out_held - out_advection)) < tolerance
+    assert min(abs(dt * out_held), abs(dt * out_advection)) > 1e3 * tolerance  # each part far above it
