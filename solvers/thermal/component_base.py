@@ -298,29 +298,6 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             self._next_properties = None
         self.time += dt
 
-    def _scale_before_build(self, dt) -> bool:
-        """Whether the moved-mass scale of the step's fluxes (:meth:`_advect_moved_mass`) was taken before
-        the operator is built, from the capacities the build will give (:meth:`_system_capacity`), so that
-        the step's operator is built once, with that scale (a scale taken after a build needs a second
-        one): the conservative form of an unconditionally stable scheme, with a system to build."""
-        scheme = self._scheme
-        if not (self.conservative and (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5)) or self._keep_heat:
-            return False
-        self._take_move()
-        if not self._dirty:
-            return False
-        capacity = self._system_capacity()
-        if capacity is None:
-            return False
-        c0 = self._heat_capacity if self._heat_capacity is not None and self._heat_capacity_of is self.u else capacity
-        self._advect_moved_mass(c0, dt, capacity)
-        return True
-
-    def _system_capacity(self):
-        """The unknowns' heat capacities (N,) [J/K] the next build's system will have, its cell properties
-        kept for that build; None where only a build gives them."""
-        return None
-
     @property
     def conservative(self) -> bool:
         """Whether the step takes the conservative form of the fluid's energy equation: with advection and

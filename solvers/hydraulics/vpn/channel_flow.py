@@ -56,6 +56,7 @@ s = 1 or s = 0 gives :math:`\eta = 1/2` and the cubic law of the phase present
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "cubic_law_conductance",
@@ -132,3 +133,15 @@ def two_layer_mass_flow(liquid_density, gas_density, aperture, width, length, li
     g_h = dp / np.asarray(length) * np.asarray(aperture)
     return (np.asarray(liquid_density) * k_q * dp, np.asarray(gas_density) * k_p * dp,
             g_h * eta, g_h * (1.0 - eta))
+
+
+@njit(cache=True)
+def upwind_conductance(i, j, h, b, L, P, rho, mu):
+    """The channels' upwind mass conductances ``rho_up h^3 b / (12 mu_up L)`` (upwind: pore i where
+    P_i >= P_j) in one pass, the products of :func:`cubic_law_conductance` in its order
+    (bit-identical)."""
+    out = np.empty(i.shape[0])
+    for k in range(i.shape[0]):
+        u = i[k] if P[i[k]] >= P[j[k]] else j[k]
+        out[k] = rho[u] * (h[k] * h[k] * h[k] * b[k] / (12.0 * mu[u] * L[k]))
+    return out

@@ -49,6 +49,7 @@ from .exchange import PoreExchange
 from .network import boundary_arrays, boundary_half_channels, interface_faces
 from .rates import PoreRates, Rates
 from .state import PoreState
+from .step_bounds import channel_parts
 
 log = logging.getLogger(__name__)
 
@@ -327,6 +328,23 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         with np.errstate(divide="ignore", invalid="ignore"):
             guess = self.pressure * (1.0 + (vq + vp - 1.0) / (self.pressure * (vq / (rq * c2[0]) + vp / (rp * c2[1]))))
         return np.where(np.isfinite(guess) & (guess > 0.0), guess, self.pressure)
+
+    def _parts(self):
+        """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
+        ``(label (V,), count)`` (:func:`.step_bounds.channel_parts`), recomputed only when the set of
+        open channels changes."""
+        seen = getattr(self, "_parts_of", None)
+        if seen is not None and seen[0] is self.mesh and seen[1] is self._h and seen[2] is self._b:
+            return self._part_label, self._part_count  # the same channel arrays (never changed in place)
+        open_ = self._h**3 * self._b > 0.0
+        digest = hashlib.blake2b(np.packbits(open_).tobytes(), digest_size=16).hexdigest()  # the same in every process
+        key = (id(self.mesh), len(open_), digest)  # the old mesh is still referenced (_parts_of) here: ids differ
+        self._parts_of = (self.mesh, self._h, self._b)
+        if getattr(self, "_parts_key", None) != key:
+            self._part_label, self._part_count = channel_parts(len(self.volume), self._i, self._j, open_)
+            self._parts_key = key
+        return self._part_label, self._part_count
+
 
 def _geometry_digest(mesh) -> tuple:
     """Identifies what the channel geometry depends on between remeshes (a new topology rebinds the

@@ -80,17 +80,13 @@ Stokes flow does.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 
 import numpy as np
-from numba import njit
-from scipy import sparse
-from scipy.sparse.csgraph import connected_components
 
 from cosim.component import StepFailed
 
-from .channel_flow import cubic_law_conductance
+from .channel_flow import cubic_law_conductance, upwind_conductance
 from .channels import FACE
 from .component import VirtualPoreNetwork
 from .implicit_system import StepSystem
@@ -113,7 +109,6 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         self._pattern = None  #: the Newton matrix's pattern (.newton_lu.NewtonPattern) of the channel set
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
-        self._parts_key = None
 
     @property
     def _model(self):
@@ -142,7 +137,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         i, j, hb = self._i, self._j, self._held_vp
         if directions is None:
             f64 = lambda x: np.ascontiguousarray(np.broadcast_to(x, P.shape), dtype=np.float64)  # noqa: E731
-            g = _upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
+            g = upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
         else:
             g = np.where(directions[0], rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
                          rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
@@ -162,22 +157,6 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if pattern is None or pattern.key != (len(self.volume), self._i.tobytes(), self._j.tobytes()):
             pattern = self._pattern = NewtonPattern(len(self.volume), self._i, self._j)
         return pattern
-
-    def _parts(self):
-        """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
-        ``(label (V,), count)``, recomputed only when the set of open channels changes."""
-        seen = getattr(self, "_parts_of", None)
-        if seen is not None and seen[0] is self.mesh and seen[1] is self._h and seen[2] is self._b:
-            return self._part_label, self._part_count  # the same channel arrays (never changed in place)
-        open_ = self._h**3 * self._b > 0.0
-        key = (id(self.mesh), len(open_), _digest(np.packbits(open_)))
-        self._parts_of = (self.mesh, self._h, self._b)
-        if self._parts_key != key:
-            n = len(self.volume)
-            graph = sparse.coo_matrix((np.ones(int(open_.sum())), (self._i[open_], self._j[open_])), shape=(n, n))
-            self._part_count, self._part_label = connected_components(graph, directed=False)
-            self._parts_key = key
-        return self._part_label, self._part_count
 
     def _part_shift(self, system, P, R) -> float:
         """The largest uniform pressure change [Pa] that :meth:`_conservative_masses` would give a
@@ -451,23 +430,3 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         else:
             self.gas_mass = mass
         self._update_state()
-
-
-@njit(cache=True)
-def _upwind_conductance(i, j, h, b, L, P, rho, mu):
-    """The channels' upwind mass conductances ``rho_up h^3 b / (12 mu_up L)`` (upwind: pore i where
-    P_i >= P_j) in one pass, the products of :func:`.channel_flow.cubic_law_conductance` in its order
-    (bit-identical)."""
-    out = np.empty(i.shape[0])
-    for k in range(i.shape[0]):
-        u = i[k] if P[i[k]] >= P[j[k]] else j[k]
-        out[k] = rho[u] * (h[k] * h[k] * h[k] * b[k] / (12.0 * mu[u] * L[k]))
-    return out
-
-
-def _digest(*arrays) -> str:
-    """A digest of the arrays' bytes, the same in every process (Python's hash of bytes is salted)."""
-    h = hashlib.blake2b(digest_size=16)
-    for a in arrays:
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()

@@ -99,7 +99,7 @@ from .implicit_two_phase_kernels import JacobianPattern
 from .implicit_two_phase_newton import TwoPhaseNewton, _interleave
 from .implicit_two_phase_predictor import StepPredictor
 from .implicit_two_phase_state import temperature_predicted_pressure
-from .step_bounds import channel_parts, check_step_change, part_scale
+from .step_bounds import check_step_change, part_scale
 
 log = logging.getLogger(__name__)
 
@@ -229,7 +229,7 @@ class ImplicitTwoPhaseNetwork(TwoPhaseNewton, VirtualPoreNetwork):
             st, out, flux, face_flux, iterations, up = self._newton(dt, V, T, x_old, pore_mass, start)
         x_new, clipped, new_state = self._flux_form_masses(dt, V, T, x_old - dt * out, tol * pore_mass, st)
         if self.options.max_pressure_change is not None or self.options.max_fraction_change is not None:
-            scale = part_scale(self.pressure, *channel_parts(len(V), self._i, self._j, self._h**3 * self._b > 0.0))
+            scale = part_scale(self.pressure, *self._parts())
             check_step_change(self.options, dt, self.pressure, new_state[0], self.liquid_fraction, new_state[1], scale)
         # commit (nothing above changed the state)
         if self._reset_pending:
