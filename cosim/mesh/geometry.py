@@ -19,10 +19,27 @@ _LOCAL_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
 
 def tet_signed_volumes(nodes, cells):
-    """Signed volumes :math:`V = \\det[x_1 - x_0, x_2 - x_0, x_3 - x_0] / 6` [m^3]."""
-    p = nodes[cells]
-    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
-    return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    """Signed volumes :math:`V = \\det[x_1 - x_0, x_2 - x_0, x_3 - x_0] / 6` [m^3]: :math:`a \\cdot (b \\times c) / 6`
+    with :math:`a, b, c` the edges from node 0, in one compiled pass (at every move of the mesh)."""
+    cells = np.asarray(cells)
+    out = np.empty(len(cells))
+    if len(cells):
+        _tet_volumes_kernel(np.ascontiguousarray(nodes, dtype=np.float64), np.ascontiguousarray(cells, dtype=np.int64), out)
+    return out
+
+
+@njit(cache=True)
+def _tet_volumes_kernel(x, cells, out):
+    """The arithmetic of ``einsum("ij,ij->i", a, np.cross(b, c)) / 6``, the former numpy form: the same products,
+    summed in the order numpy's einsum sums three of them, ``(p0 + p2) + p1`` (checked on this build over the
+    cells of a 2k-sphere mesh), so that the volumes and the volume rates formed from their differences are
+    unchanged to the bit."""
+    for m in range(cells.shape[0]):
+        i0, i1, i2, i3 = cells[m, 0], cells[m, 1], cells[m, 2], cells[m, 3]
+        a0, a1, a2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+        b0, b1, b2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+        c0, c1, c2 = x[i3, 0] - x[i0, 0], x[i3, 1] - x[i0, 1], x[i3, 2] - x[i0, 2]
+        out[m] = ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
 
 
 def orient_positive(nodes, cells):
