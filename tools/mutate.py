@@ -71,6 +71,7 @@ APERTURES, TWO_PHASE = "solvers/hydraulics/apertures.py", "solvers/hydraulics/vp
 TWO_PHASE_KERNELS = "solvers/hydraulics/vpn/implicit_two_phase_kernels.py"
 TWO_PHASE_NEWTON = "solvers/hydraulics/vpn/implicit_two_phase_newton.py"
 BASE, ACCELERATION = "couplers/base.py", "couplers/acceleration.py"
+MESH_FOLLOWING = "couplers/mesh_following.py"
 TR_BDF2 = (T + "test_thermal_tr_bdf2.py",)
 MONOTONE = (T + "test_thermal_monotone.py", T + "test_thermal_tr_bdf2.py::test_order_two_with_the_monotone_correction")
 ADVECTION = (T + "test_thermal_advection_tvd.py", T + "test_thermal_open_bar.py")
@@ -150,7 +151,7 @@ MUTANTS = [
     M("dem.shear_stiffness_dropped", KERNELS, "        ks = props[k, STIFFNESS_RATIO] * kn\n        # carry",
       "        ks = 0.0 * kn\n        # carry", DEM),
     # --- coupler --------------------------------------------------------------------------------
-    M("coupler.volume_rate_sign", BASE, 'self.fields["cell.volume_rate"] = self.mesh.move_nodes(',
+    M("coupler.volume_rate_sign", MESH_FOLLOWING, 'self.fields["cell.volume_rate"] = self.mesh.move_nodes(',
       'self.fields["cell.volume_rate"] = -self.mesh.move_nodes(', COUPLER),
     M("coupler.substep_size", BASE, "        h = dt / n\n", "        h = dt / (n + 1)\n", COUPLER),
     M("coupler.substep_count_floor", BASE, "return max(1, math.ceil(need - 1e-12))",
