@@ -4,11 +4,16 @@ sparse LU of the Newton matrix, kept across iterations and steps together with i
 The Newton matrix :math:`J = \mathrm{diag}(V/\partial_\rho P) + \Delta t\,\mathcal{L}(g)` (symmetric
 positive definite, fixed pattern per channel set, :class:`NewtonPattern`) is factorised as
 :math:`D J D`, :math:`D = \mathrm{diag}(J)^{-1/2}` (unit diagonal: the pivots compare pores of any
-size and stiffness alike), by scipy's SuperLU in its symmetric minimum-degree order of
-:math:`B + B^T` with diagonal pivots (fill 2.8e5 and 0.5 ms per solve on the advection bar's 7,234
-pores, 9.4e5 and 1.2 ms on the coupled benchmark's 6,511 and 2.4e6 and 5.9 ms on its 23,794 at
-resolution 8; the geometric nested dissection of the thermal steps, :mod:`solvers.thermal.ordering`,
-gives 7.1e5 / 1.3 ms, 1.5e6 / 3.4 ms and 4.9e6 / 21 ms on these pore graphs). A later Newton
+size and stiffness alike), by scipy's SuperLU with diagonal pivots in the METIS nested-dissection
+order of the pore graph (:func:`.pressure_factors.nested_dissection_order`, as the two-phase
+network's; SuperLU's symmetric minimum-degree order of :math:`B + B^T` without pymetis). Measured on
+the coupled benchmark's cubes (``benchmarks/bench_coupled.py``, resolution 4, no pore points; best
+of 5, CPU, load ~4): 6,450 pores, fill 8.2e5 against 1.01e6 with the minimum degree, 1.53 against
+1.84 ms per triangular-solve pair; 30,778 pores, fill 7.5e6 against 1.22e7, 11.8 against 18.7 ms
+per pair and a factorisation of 0.52 against 1.88 s; on the advection bar's long 7,234-pore network
+the two orders are alike (fill 2.76e5 / 2.79e5, 0.46 / 0.38 ms per pair). (The geometric nested
+dissection of the thermal steps, :mod:`solvers.thermal.ordering`, gave more fill than the minimum
+degree on these pore graphs: 7.1e5 against 2.8e5 on the bar.) A later Newton
 matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
 **in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
 :math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
@@ -70,6 +75,7 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
+from solvers.hydraulics.vpn.pressure_factors import nested_dissection_order
 
 #: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
 #: on a well-conditioned network: the Newton matrix is then solved exactly and linear water converges
@@ -151,12 +157,22 @@ class _Factors:
 
     def __init__(self, scaled, d):
         self.matrix, self.scale = scaled, d
-        self.lu = splu(sparse.csc_matrix(scaled), permc_spec="MMD_AT_PLUS_A",
-                       options={"SymmetricMode": True, "DiagPivotThresh": PIVOT_THRESHOLD})
+        csc = sparse.csc_matrix(scaled)
+        options = {"SymmetricMode": True, "DiagPivotThresh": PIVOT_THRESHOLD}
+        self.order = nested_dissection_order(csc)  # new-to-old; None without pymetis
+        if self.order is None:
+            self.lu = splu(csc, permc_spec="MMD_AT_PLUS_A", options=options)
+        else:
+            p = self.order
+            self.lu = splu(csc[p][:, p].tocsc(), permc_spec="NATURAL", options=options)
         self.norm1 = float(abs(scaled).sum(axis=0).max())  # ||B||_1 (symmetric: also ||B||_inf)
 
     def solve(self, c):
-        return self.lu.solve(c)
+        if self.order is None:
+            return self.lu.solve(c)
+        x = np.empty(len(c))
+        x[self.order] = self.lu.solve(np.ascontiguousarray(c[self.order]))
+        return x
 
     @property
     def fill(self) -> int:
