@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .network import add_channel_shear, channel_shear_owners, packed_shear_owners, particle_fluid_forces
+from .network import (add_channel_shear, add_volume_work_forces, channel_shear_owners, packed_shear_owners,
+                      particle_fluid_forces)
 
 
 class PoreExchange:
@@ -114,7 +115,8 @@ class PoreExchange:
         fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
 
     def fluid_forces(self, n_particles: int) -> np.ndarray:
-        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`);
+        """Pressure and channel wall-shear forces on the particles (P, 3) [N] (:func:`.network.particle_fluid_forces`,
+        or with ``hydraulics.pressure_force = "volume_work"`` the pressure's by :func:`.network.add_volume_work_forces`);
         a contact channel's wall shear goes half to each sphere of its contact, along the channel's
         direction (kept with its geometry, ``hydraulics.geometry_tolerance``)."""
         m, P = self.mesh, self.pressure
@@ -124,7 +126,11 @@ class PoreExchange:
             pair = m.contact_channel_pair
             kept = self._shear_owners = (key, packed_shear_owners(channel_shear_owners(m)),
                                          [np.ascontiguousarray(pair[:, side], dtype=np.int64) for side in (0, 1)])
-        force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, None)
+        if self.options.pressure_force == "volume_work":
+            force = np.zeros((n_particles, 3))
+            add_volume_work_forces(force, m, P - self.reference_pressure)
+        else:
+            force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, None)
         if len(self._i):
             add_channel_shear(force, P, self._i, self._j, self._h, self._b, np.ascontiguousarray(self._direction),
                               self.channels.n_face, *kept[1], *kept[2])

@@ -140,6 +140,12 @@ class VpnOptions(_Strict):
     initial_temperature: float = Field(293.15, gt=0, le=1.0e4, description="initial (and, thermal off, constant) pore temperature [K]")
     read_temperature: bool | None = Field(None, description="read cell.temperature; None: when the scene has thermal")
     reference_pressure: float | None = Field(None, ge=0, le=1.0e10, description="particle forces from P - reference [Pa]; None: initial_pressure")
+    pressure_force: Literal["faces", "volume_work"] = Field(
+        "faces",
+        description="the pore pressure's force on the particles: 'faces' = (P - P_ref) A n on every pore-solid face "
+        "(the paper's); 'volume_work' = sum over the pores of (P - P_ref) dV/dx of the pore's nodes on the particle, "
+        "the transpose of the volume rate the network receives, so that the power on the particles is sum (P - P_ref) "
+        "dV/dt (energy-consistent: the undrained network adds no negative stiffness; docs/coupling.md)")
     boundary: Boundary = Boundary()
     geometry_tolerance: float = Field(
         1e-2, ge=0, le=0.1,
