@@ -47,6 +47,10 @@ class _Unrelaxed(StepFailed):
     """A quasi-static step whose relaxation did not reach the tolerance (undone by :meth:`DemMechanics.step`)."""
 
 
+class _Unstable(StepFailed):
+    """A particle outran the neighbour list's skin in one step (undone by :meth:`DemMechanics.step`)."""
+
+
 class DemMechanics(SwitchedReads):
     """Bonded spheres with translation and rotation; see the module docstring.
 
@@ -181,7 +185,7 @@ class DemMechanics(SwitchedReads):
             self._replay = (self.save_state(), [])  # taken once per macro step: see _undo_last_step
         try:
             self._advance(dt)
-        except _Unrelaxed:
+        except (_Unrelaxed, _Unstable):
             self._undo_last_step()
             raise
         for attr, what in (("_x", "position"), ("_v", "velocity"), ("_w", "angular velocity")):
@@ -290,6 +294,26 @@ class DemMechanics(SwitchedReads):
         if 2.0 * float(np.max(radii - self._r_ref, initial=0.0)) >= self._skin:
             self._rebuild()
 
+    def _check_skin(self, dt: float) -> None:
+        """:class:`_Unstable` if a particle moved more than the skin since the neighbour list was built.
+
+        The kernel stops at the first step after which a particle has moved more than half the skin
+        (:meth:`_disp2_limit`), so such a particle covered more than half the skin in that one step:
+        contacts it crossed on the way may be missing from the list, and a motion that fast is a
+        blow-up (the default skin, 0.15 mean radii, is 1e-4 m on 0.65 mm spheres: half of it in a
+        step of 1.3e-7 s is 400 m/s), e.g. an external force the packing cannot hold. Left alone it
+        runs on to finite positions of 1e150 m and more, on which the neighbour search overflows.
+        """
+        if not self._skin > 0:
+            return
+        moved = np.sqrt(np.einsum("ij,ij->i", self._x - self._x_ref, self._x - self._x_ref))
+        i = int(np.argmax(moved))
+        if moved[i] > self._skin:
+            raise _Unstable(
+                f"mechanics.dem: particle {i} moved {moved[i]:.4g} m since the neighbour list was built, beyond its skin "
+                f"{self._skin:.4g} m, half of it or more in one step of {dt:.4g} s (speed {np.linalg.norm(self._v[i]):.3g} "
+                f"m/s, external force {np.linalg.norm(self._external[i]):.3g} N): the motion is unstable; the step is undone")
+
     def _disp2_limit(self) -> float:
         half = 0.5 * self._skin - float(np.max(self._r - self._r_ref, initial=0.0))
         return max(half, 0.0) ** 2
@@ -308,6 +332,7 @@ class DemMechanics(SwitchedReads):
             if not np.isfinite(self._x).all():  # no neighbour search on non-finite positions; step() reports it
                 break
             if rebuild:
+                self._check_skin(dt)
                 self._rebuild()
             elif ratio < tolerance:
                 break
