@@ -18,7 +18,29 @@ Two figures per packing (wall time per macro step, best of 3 chunks, single thre
   on this machine class; the target is at least 5 times faster.
 - **the sub-cycled step**: the macro step is ``K`` DEM steps (``--substeps``, default 100); the DEM
   sub-cycles, flow and heat take one implicit step each (what a scene runs); per macro step and per
-  DEM sub-step.
+  DEM sub-step. Here the DEM does not read the fluid's force (``mechanics.fluid_forces = false``;
+  the network still computes and publishes it) and the network's step bound is on (its default
+  ``max_pressure_change``): see "The two-way case blows up" below.
+
+The two-way case blows up. With the fluid's force on the spheres, the coupled state grows without
+bound whatever the step: at the DEM's own step (the YADE-like case) the lowest pore pressure goes
+from -0.33 MPa after 10 steps to -22 MPa (pore 939) after 40, and 51 bonds break by step 60; with
+the DEM step cut to a third it follows the same curve in time (doubling every 0.39 us), so it is no
+time-step stability limit. The force of a pore on a sphere is its excess pressure times the area
+vectors of the pore-solid faces (:func:`solvers.hydraulics.vpn.network.particle_fluid_forces`),
+while the pore's volume changes with the sphere's motion by the derivative of its tetrahedron's
+volume (a face moved with its sphere changes it by a third of its area times the motion, the rest
+going to the pore's neighbours): ``|G - dV/dx| = 1.16 |G|`` over the network (G: the forces per unit
+pressure), and the coupled stiffness per mass (bonds plus the undrained liquid, ``G K/V dV/dx``) has
+real eigenvalues to -8.4e12 1/s^2 and below (the bonds' alone: 6.7e10 to 2.4e13), modes that grow by
+e in 0.35 us. With the force taken as the volume's derivative instead (virtual work) the coupled
+stiffness has none below 1.2e11 and the YADE-like case stays within -0.32..0.68 MPa over 80 steps;
+the sub-cycled case still blows up (141 m/s in its 5th macro step), the pressure of a force held
+over 100 DEM steps lagging a liquid stiffness as large as the bonds' (up to 7.5 times a sphere's
+bond stiffness). Before, the sub-cycled case went from -2 to +57 MPa in its 3rd macro step, 350 m/s
+in its 4th, and the DEM's neighbour search overflowed in its 5th; the YADE-like case is kept as it
+was (two-way, the step bound off): at ``--steps 3`` its 10 steps (1 + 3 x 3) end before the growth
+shows, at the default 10 its 31 reach its start (-2.65 MPa at step 30).
 
 Single thread: OpenBLAS is held to one thread (``OPENBLAS_NUM_THREADS=1`` unless set): its level-1
 calls on the ~15k-long vectors of the solves (norms) otherwise wake a second thread, whose spinning
@@ -52,12 +74,16 @@ JACOBI = True
 HYDRAULICS = {}
 
 
-def scene(edge, resolution, dt, pore_points=True, thermal=None, hydraulics=None):
+def scene(edge, resolution, dt, pore_points=True, thermal=None, hydraulics=None, two_way=True):
     """The benchmark's scene; a ``resolution`` below the scene's minimum (8) is set after validation
-    (the mesh builder itself accepts 4 surface points per sphere)."""
+    (the mesh builder itself accepts 4 surface points per sphere). ``two_way = False``: the DEM does
+    not read the fluid's force and the network's step bound is on (the sub-cycled case, module docstring)."""
     from cosim.scene import scene_from_dict
 
     d = _scene_dict(edge, max(resolution, 8), dt, pore_points)
+    if not two_way:
+        d["mechanics"]["fluid_forces"] = False
+        del d["hydraulics"]["max_pressure_change"]  # its default
     d["thermal"].update(THERMAL if thermal is None else thermal)
     d["hydraulics"].update(HYDRAULICS if hydraulics is None else hydraulics)
     built = scene_from_dict(d)
@@ -74,8 +100,7 @@ def _scene_dict(edge, resolution, dt, pore_points):
             {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
         "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
                        "initial_pressure": 1e5, "initial_liquid_fraction": 1.0,
-                       # unbounded: the sub-cycled pull degenerates cells (a pore -2 -> +57 MPa in one macro step),
-                       # which the step bound would refuse on this fixed-step coupler (docs/speed-accuracy.md)
+                       # unbounded in the two-way (YADE-like) case, as it was timed before (module docstring)
                        "max_pressure_change": None,
                        "boundary": {"zmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
                                     "zmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}}},
@@ -110,12 +135,13 @@ def timed(coupler, steps):
 
 def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None, hydraulics=None):
     """``(run, coupler, components)``: a freshly built packing, initialised, its macro step ``substeps``
-    DEM steps of safety x max_dt."""
+    DEM steps of safety x max_dt; sub-cycled (``substeps > 1``) without the fluid's force on the DEM."""
     from cosim.build import build_coupler, build_run
 
-    run = build_run(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics))
+    two_way = substeps == 1
+    run = build_run(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics, two_way))
     comps = {c.name: c for c in run.components}
-    coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics), run)
+    coupler = build_coupler(scene(edge, resolution, 1e-7, pore_points, thermal, hydraulics, two_way), run)
     if not (JACOBI if jacobi is None else jacobi):
         for solver in (comps["thermal"]._scheme.solver, comps["thermal"]._scheme.low_solver):
             solver.jacobi_below = 0.0
@@ -206,8 +232,8 @@ def main(argv=None):
         HYDRAULICS.update(tomllib.loads(item))
     if args.error_steps:
         for t in args.sizes:
-            for k in (1, args.substeps):  # the sub-cycled run for a few macro steps (the pull soon degenerates cells)
-                error(SIZES[t], args.resolution, args.pore_points, k, args.error_steps if k == 1 else min(args.error_steps, 3))
+            for k in (1, args.substeps):
+                error(SIZES[t], args.resolution, args.pore_points, k, args.error_steps)
         return
     peer = {2_000: 17.5e-3, 9_000: 122e-3}
     rows = []
