@@ -4,7 +4,9 @@ The class only wires state to the kernels: the contact law is in :mod:`.contact_
 :mod:`.kernels`, the neighbour list in :mod:`.neighbours`. Two modes:
 
 * ``dynamic``: one leapfrog step of true inertia per :meth:`DemMechanics.step`; ``max_dt`` is
-  ``safety * min sqrt(m/K)`` over the free particles (translation and rotation);
+  ``safety * min sqrt(m/K)`` over the free particles (translation and rotation), and at most ``safety``
+  times the fastest particle's time to cover half the neighbour skin; a step after which a particle
+  has outrun the skin is refused (:meth:`DemMechanics._check_skin`);
 * ``quasi_static``: a step applies the load increment (plate displacement ``v dt``, the radii from
   the last received temperatures) and then relaxes the assembly with fictitious dynamics and
   ``relaxation_damping`` until the unbalanced-force ratio is below ``tolerance`` (at most
@@ -152,9 +154,14 @@ class DemMechanics(SwitchedReads):
         self.publish(fields)
 
     def max_dt(self) -> float:
+        """``safety`` times the smaller of the critical step and the time the fastest particle takes to
+        cover half the neighbour skin (so that no particle outruns the list in one step, :meth:`_check_skin`;
+        this binds only for particles in flight, e.g. fragments with no pair to stiffen them)."""
         if self.mode == "quasi_static":
             return np.inf
-        self._max_dt = self.options.safety * self.critical_time_step()
+        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", self._v, self._v), initial=0.0)))
+        kinematic = 0.5 * self._skin / speed if speed > 0 and self._skin > 0 else np.inf
+        self._max_dt = self.options.safety * min(self.critical_time_step(), kinematic)
         return self._max_dt
 
     def critical_time_step(self) -> float:
