@@ -85,7 +85,7 @@ def _blow_up_scene(edge):
 
 
 def test_the_sub_cycled_benchmark_scene_stops_with_the_dem_named():
-    """138 spheres, 100 DEM steps per macro step: before, the 10th macro step raised cKDTree's
+    """137 spheres, 100 DEM steps per macro step: before, the 10th macro step raised cKDTree's
     "Encountering floating point overflow" (ValueError); now the 8th fails with the DEM's sentence."""
     from cosim.build import build_coupler, build_run
 
