@@ -62,6 +62,17 @@ def test_a_sphere_moving_less_than_half_the_skin_per_step_passes(specimen):
     assert dem.rebuilds > rebuilds  # the list was due: the check ran and let it pass
 
 
+def test_a_particle_in_flight_limits_the_step_to_half_the_skin(specimen):
+    """max_dt = safety x min(critical step, half the skin / the fastest speed) (DemMechanics.max_dt): a
+    sphere at a speed covering the skin in a tenth of the critical step binds it; at rest it does not."""
+    dem = _pushed(specimen, 0.0)
+    at_rest, skin, safety = dem.max_dt(), dem._skin, dem.options.safety
+    speed = 10 * skin / (at_rest / safety)
+    dem._v[4] = [0.0, -0.6 * speed, 0.8 * speed]  # white box: the sphere in flight
+    assert dem.max_dt() == pytest.approx(safety * 0.5 * skin / speed, rel=1e-12)  # the same products: round-off
+    assert dem.max_dt() < at_rest / 10
+
+
 def _blow_up_scene(edge):
     """The coupled benchmark's scene (bonded DEM pulled at 0.01 m/s + linear-water network with 0.2 MPa
     across z + implicit heat, the mesh at 4 points per sphere, no pore points) on an ``edge`` cube."""
