@@ -316,29 +316,99 @@ def run_coupled(scene_path, overrides=(), on_step=None, on_start=None):
     return coupler
 
 
-def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
+def section_stress(mech, fractions=(0.25, 0.5, 0.75)) -> np.ndarray:
+    """Axial stress [Pa] (tension positive) of a DEM assembly across the planes ``z = z_min + f (z_max - z_min)``
+    of its box, one per fraction ``f``: minus the z force that the pairs crossing a plane exert on the spheres above
+    it, over the cross-section (the box's, with the change of the centres' lateral extent, as
+    :meth:`DemMechanics.volume`). In equilibrium with no body force every plane carries the end reaction; unlike the
+    assembly's Love-Weber zz stress (:meth:`DemMechanics.stress`, a mean over the whole box) it leaves out the fixed
+    end layers, which cannot contract laterally and, cooled through the ends, are the coldest."""
+    x, pi, pj = mech._x, mech._pi, mech._pj
+    branch = x[pj] - x[pi]
+    force = mech._fn[:, None] * branch / np.linalg.norm(branch, axis=1)[:, None] + mech._shear  # on pj (pair_stress_sum)
+    (x0, y0, z0), (x1, y1, z1) = mech._box
+    grown = np.ptp(x, axis=0) - mech._extent0
+    area = (x1 - x0 + grown[0]) * (y1 - y0 + grown[1])
+    low, high = np.minimum(x[pi, 2], x[pj, 2]), np.maximum(x[pi, 2], x[pj, 2])
+    out = []
+    for f in fractions:
+        plane = z0 + f * (z1 - z0)
+        cross = (low < plane) & (high >= plane)
+        out.append(-float(np.sum(force[cross, 2] * np.sign(branch[cross, 2]))) / area)
+    return np.array(out)
+
+
+def loose_spheres(mech, below: int = 3) -> np.ndarray:
+    """Free spheres held by fewer than ``below`` intact bonds (as built: the rattlers of the quasi-static mode,
+    ``mechanics.rattler_contacts``). With no contact moments a sphere on one or two bonds can roll about them
+    at no cost: the dynamic mode lets a fluid force drive it, the quasi-static mode does not rotate it."""
+    n = len(mech.radii)
+    bonds = np.flatnonzero(mech._state[:mech.n_bonds] == 0)
+    held = np.bincount(mech._pi[bonds], minlength=n) + np.bincount(mech._pj[bonds], minlength=n)
+    return np.flatnonzero((held < below) & (mech._dof == 0))
+
+
+def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_every: int = 50) -> dict:
     """The same scene run to ``end`` [s] with the DEM quasi-static and dynamic: the quasi-static error.
 
-    Returns per mode the broken bonds (tension, shear), the assembly's zz stress [Pa], the positions,
-    sphere temperatures and pore pressures, and the differences: positions (largest and RMS [m], and
-    the largest displacement of the dynamic run), bonds in a different state, sphere temperatures
-    [K] and pore pressures [Pa] (largest and pore-volume RMS; if the two runs ended on different
-    meshes, the quasi-static pressures as the overlap-volume mean on the dynamic run's pores,
-    :meth:`cosim.mesh.remap.Remap.vp_intensive`).
+    Returns per mode the broken bonds (tension, shear), the assembly's Love-Weber zz stress [Pa]
+    (``stress``) and the axial stress across the planes at 1/4, 1/2 and 3/4 of the bar (``section``,
+    :func:`section_stress`), both also per macro step (``history``: time, broken bonds, stress, mid
+    section) and, sampled every ``sample_every`` DEM steps over the last macro step, their range
+    (``last_step``: the dynamic run's oscillation; one sample quasi-static), the positions, sphere
+    temperatures and pore pressures, the volume-mean pore pressure, the remeshes, and the largest
+    displacement of the spheres on fewer than 3 bonds (:func:`loose_spheres`). The differences:
+    positions (largest and RMS [m], and the largest displacement of the dynamic run), bonds in a
+    different state, sphere temperatures [K] and pore pressures [Pa] (largest and pore-volume RMS; if
+    the two runs ended on different meshes, the quasi-static pressures as the overlap-volume mean on
+    the dynamic run's pores, :meth:`cosim.mesh.remap.Remap.vp_intensive`), and both stresses at the
+    last macro-step end both runs share before their first broken bond (``elastic``: there the two
+    must agree to the relaxation's tolerance).
     """
     import time
 
     out = {}
     for mode in ("quasi_static", "dynamic"):
         start = time.perf_counter()
-        c = run_coupled(scene_path, [f"time.end={end}", f"mechanics.mode={mode}", *extra])
+        history, samples, last = [], [], {}
+
+        def on_start(c):
+            mech = next(comp for comp in c.components if comp.name == "mechanics")
+            step, count = mech.step, [0]
+
+            def sampled(dt):
+                step(dt)
+                count[0] += 1
+                if count[0] % sample_every == 0 or mech.mode == "quasi_static":
+                    samples.append((mech.time, mech.stress()[2, 2], section_stress(mech, (0.5,))[0]))
+
+            mech.step = sampled  # the coupler's sub-steps (a retried macro step resamples)
+
+        def on_step(c, record):
+            mech = next(comp for comp in c.components if comp.name == "mechanics")
+            history.append((c.time, sum(mech.broken_bond_counts()), mech.stress()[2, 2], section_stress(mech, (0.5,))[0]))
+            s = np.array(samples) if samples else np.full((1, 3), np.nan)
+            back = np.flatnonzero(np.diff(s[:, 0]) < 0)  # a rollback: keep the samples of the accepted try
+            last["samples"] = s[back[-1] + 1:] if len(back) else s
+            samples.clear()
+
+        c = run_coupled(scene_path, [f"time.end={end}", f"mechanics.mode={mode}", *extra], on_step, on_start)
         mech = next(comp for comp in c.components if comp.name == "mechanics")
         hyd = next(comp for comp in c.components if comp.name == "hydraulics")
+        loose = loose_spheres(mech)
+        vol = c.mesh.volumes[c.mesh.fluid_cells]
+        s = last["samples"]
         out[mode] = dict(broken=mech.broken_bond_counts(), stress=float(mech.stress()[2, 2]),
+                         section=section_stress(mech), history=np.array(history),
+                         last_step=dict(stress=(s[:, 1].min(), s[:, 1].mean(), s[:, 1].max()),
+                                        section=(s[:, 2].min(), s[:, 2].mean(), s[:, 2].max()), samples=len(s)),
                          positions=mech.positions.copy(), initial=mech._x0.copy(), wall=time.perf_counter() - start,
                          bond_state=mech.bond_state, temperature=np.array(c.fields["particle.temperature"]),
-                         pressure=np.array(hyd.pressure), remeshes=sum(bool(r.remeshed) for r in c.records),
-                         mesh=c.mesh)
+                         pressure=np.array(hyd.pressure), mean_pressure=float(np.average(np.asarray(hyd.pressure)[:len(vol)],
+                                                                                         weights=vol)),
+                         remeshes=sum(bool(r.remeshed) for r in c.records), mesh=c.mesh, loose=len(loose),
+                         loose_displacement=float(np.max(np.linalg.norm(mech.positions[loose] - mech._x0[loose], axis=1),
+                                                         initial=0.0)))
     q, d = out["quasi_static"], out["dynamic"]
     diff = np.linalg.norm(q["positions"] - d["positions"], axis=1)
     moved = np.linalg.norm(d["positions"] - d["initial"], axis=1)
@@ -355,7 +425,19 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=()) -> dict:
     dp = pressure_q - d["pressure"]
     out["pressure_max"] = float(np.max(np.abs(dp)))
     out["pressure_rms"] = float(np.sqrt(np.average(dp**2, weights=d["mesh"].volumes[d["mesh"].fluid_cells])))
+    out["elastic"] = elastic_stage(q["history"], d["history"])
     return out
+
+
+def elastic_stage(history_q, history_d) -> dict:
+    """The last macro-step end (rows ``time, broken, stress, section``) both histories share with no bond broken yet:
+    its time and each mode's stress and mid-section stress [Pa] there (NaN if they share none)."""
+    tq, td = np.round(history_q[:, 0], 12), np.round(history_d[:, 0], 12)
+    common = np.intersect1d(tq[history_q[:, 1] == 0], td[history_d[:, 1] == 0])
+    if not len(common):
+        return dict(time=float("nan"))
+    rq, rd = history_q[tq == common[-1]][-1], history_d[td == common[-1]][-1]
+    return dict(time=float(common[-1]), stress=(rq[2], rd[2]), section=(rq[3], rd[3]))
 
 
 def main(argv=None) -> None:
@@ -370,8 +452,17 @@ def main(argv=None) -> None:
     r = compare_mechanics_modes(args.scene, args.end, args.set)
     for mode in ("quasi_static", "dynamic"):
         m = r[mode]
-        print(f"{mode:>12}: broken tension/shear {m['broken'][0]}/{m['broken'][1]}, stress_zz {m['stress'] / 1e6:.4g} MPa, "
-              f"wall {m['wall']:.1f} s")
+        lo, mean, hi = (v / 1e6 for v in m["last_step"]["section"])
+        print(f"{mode:>12}: broken tension/shear {m['broken'][0]}/{m['broken'][1]}, stress_zz {m['stress'] / 1e6:.4g} MPa "
+              f"(whole box), section {' / '.join(f'{v / 1e6:.4g}' for v in m['section'])} MPa (z = 1/4, 1/2, 3/4; "
+              f"last macro step {lo:.4g} - {hi:.4g}, mean {mean:.4g}, {m['last_step']['samples']} samples), "
+              f"mean pore pressure {m['mean_pressure'] / 1e3:.2f} kPa, {m['loose']} spheres on < 3 bonds moved up to "
+              f"{m['loose_displacement'] * 1e6:.3g} um, wall {m['wall']:.1f} s")
+    e = r["elastic"]
+    if np.isfinite(e["time"]):
+        print(f"before the first broken bond (t = {e['time']:.4g} s): stress_zz {e['stress'][0] / 1e6:.4g} / "
+              f"{e['stress'][1] / 1e6:.4g} MPa, mid-section {e['section'][0] / 1e6:.4g} / {e['section'][1] / 1e6:.4g} MPa "
+              f"(quasi-static / dynamic)")
     print(f"positions: largest difference {r['position_max'] * 1e6:.3g} um, RMS {r['position_rms'] * 1e6:.3g} um "
           f"(largest dynamic displacement {r['dynamic_displacement_max'] * 1e6:.3g} um); "
           f"bonds in a different state: {r['bonds_differing']}")
