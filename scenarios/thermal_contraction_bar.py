@@ -361,9 +361,9 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_ever
     positions (largest and RMS [m], and the largest displacement of the dynamic run), bonds in a
     different state, sphere temperatures [K] and pore pressures [Pa] (largest and pore-volume RMS; if
     the two runs ended on different meshes, the quasi-static pressures as the overlap-volume mean on
-    the dynamic run's pores, :meth:`cosim.mesh.remap.Remap.vp_intensive`), and both stresses at the
-    last macro-step end both runs share before their first broken bond (``elastic``: there the two
-    must agree to the relaxation's tolerance).
+    the dynamic run's pores, :meth:`cosim.mesh.remap.Remap.vp_intensive`), and both stresses before
+    the first broken bond (``elastic``, :func:`elastic_stage`: there the two must agree to the
+    relaxation's tolerance).
     """
     import time
 
@@ -430,14 +430,16 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_ever
 
 
 def elastic_stage(history_q, history_d) -> dict:
-    """The last macro-step end (rows ``time, broken, stress, section``) both histories share with no bond broken yet:
-    its time and each mode's stress and mid-section stress [Pa] there (NaN if they share none)."""
-    tq, td = np.round(history_q[:, 0], 12), np.round(history_d[:, 0], 12)
-    common = np.intersect1d(tq[history_q[:, 1] == 0], td[history_d[:, 1] == 0])
-    if not len(common):
+    """Both modes before their first broken bond (rows ``time, broken, stress, section`` per macro step): the
+    earlier of the two runs' last macro-step ends with no bond broken, ``t``, and each mode's stress and
+    mid-section stress [Pa] there, interpolated linearly in time between its unbroken macro steps (the runs'
+    adaptive steps part once one retries); NaN if either broke a bond at its first step."""
+    rows = [h[h[:, 1] == 0] for h in (history_q, history_d)]
+    if not all(len(r) for r in rows):
         return dict(time=float("nan"))
-    rq, rd = history_q[tq == common[-1]][-1], history_d[td == common[-1]][-1]
-    return dict(time=float(common[-1]), stress=(rq[2], rd[2]), section=(rq[3], rd[3]))
+    t = min(r[-1, 0] for r in rows)
+    return dict(time=float(t), stress=tuple(float(np.interp(t, r[:, 0], r[:, 2])) for r in rows),
+                section=tuple(float(np.interp(t, r[:, 0], r[:, 3])) for r in rows))
 
 
 def main(argv=None) -> None:

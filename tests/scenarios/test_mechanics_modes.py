@@ -19,7 +19,7 @@ import pytest
 
 from cosim.build import build_specimen
 from cosim.scene import load_scene
-from scenarios.thermal_contraction_bar import compare_mechanics_modes, loose_spheres, section_stress
+from scenarios.thermal_contraction_bar import compare_mechanics_modes, elastic_stage, loose_spheres, section_stress
 from solvers.mechanics.dem.component import DemMechanics
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
@@ -122,3 +122,13 @@ def test_the_dynamic_modes_loose_sphere_rolls_under_the_fluid_force(fluid_compar
     # the bar's own elastic motion is ~1 um here (every sphere, either mode): x 20 is a sphere that rolled
     assert d["loose_displacement"] > 20 * max(q["loose_displacement"], 1e-6), (q["loose_displacement"], d["loose_displacement"])
     assert q["loose_displacement"] < 5e-6
+
+
+def test_the_elastic_stage_is_read_where_both_modes_are_unbroken():
+    # rows time, broken, stress, section; the dynamic run's steps part from the quasi-static one's at 0.2 s
+    q = np.array([[0.1, 0, 1.0, 0.5], [0.3, 0, 3.0, 1.5], [0.4, 2, 3.5, 1.6]])
+    d = np.array([[0.1, 0, 1.0, 0.5], [0.2, 0, 2.2, 1.1], [0.35, 1, 3.0, 1.4]])
+    e = elastic_stage(q, d)
+    assert e["time"] == 0.2  # the dynamic run's last unbroken step; the quasi-static one interpolated there
+    assert np.allclose(e["stress"], (2.0, 2.2)) and np.allclose(e["section"], (1.0, 1.1))
+    assert np.isnan(elastic_stage(q, d[2:])["time"])
