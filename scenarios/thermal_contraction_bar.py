@@ -319,16 +319,17 @@ def run_coupled(scene_path, overrides=(), on_step=None, on_start=None):
 def section_stress(mech, fractions=(0.25, 0.5, 0.75)) -> np.ndarray:
     """Axial stress [Pa] (tension positive) of a DEM assembly across the planes ``z = z_min + f (z_max - z_min)``
     of its box, one per fraction ``f``: minus the z force that the pairs crossing a plane exert on the spheres above
-    it, over the cross-section (the box's, with the change of the centres' lateral extent, as
-    :meth:`DemMechanics.volume`). In equilibrium with no body force every plane carries the end reaction; unlike the
-    assembly's Love-Weber zz stress (:meth:`DemMechanics.stress`, a mean over the whole box) it leaves out the fixed
-    end layers, which cannot contract laterally and, cooled through the ends, are the coldest."""
+    it, over the box's cross-section as built. In equilibrium with no body force every plane carries the end
+    reaction; unlike the assembly's Love-Weber zz stress (:meth:`DemMechanics.stress`, a mean over the whole box) it
+    leaves out the fixed end layers, which cannot contract laterally and, cooled through the ends, are the coldest.
+    The area is not taken from the spheres' extent (as :meth:`DemMechanics.volume` does): one sphere that rolls out
+    of the surface sets that extent (+20% of the area in the §4 dynamic run), while the bar's own lateral strain,
+    beta dT, is ~3e-4 here."""
     x, pi, pj = mech._x, mech._pi, mech._pj
     branch = x[pj] - x[pi]
     force = mech._fn[:, None] * branch / np.linalg.norm(branch, axis=1)[:, None] + mech._shear  # on pj (pair_stress_sum)
     (x0, y0, z0), (x1, y1, z1) = mech._box
-    grown = np.ptp(x, axis=0) - mech._extent0
-    area = (x1 - x0 + grown[0]) * (y1 - y0 + grown[1])
+    area = (x1 - x0) * (y1 - y0)
     low, high = np.minimum(x[pi, 2], x[pj, 2]), np.maximum(x[pi, 2], x[pj, 2])
     out = []
     for f in fractions:
@@ -352,7 +353,8 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_ever
     """The same scene run to ``end`` [s] with the DEM quasi-static and dynamic: the quasi-static error.
 
     Returns per mode the broken bonds (tension, shear), the assembly's Love-Weber zz stress [Pa]
-    (``stress``) and the axial stress across the planes at 1/4, 1/2 and 3/4 of the bar (``section``,
+    (``stress``, over :meth:`DemMechanics.volume`, which the spheres' extent stretches; ``stress_built``, the same
+    sum over the box as built) and the axial stress across the planes at 1/4, 1/2 and 3/4 of the bar (``section``,
     :func:`section_stress`), both also per macro step (``history``: time, broken bonds, stress, mid
     section) and, sampled every ``sample_every`` DEM steps over the last macro step, their range
     (``last_step``: the dynamic run's oscillation; one sample quasi-static), the positions, sphere
@@ -398,7 +400,9 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_ever
         loose = loose_spheres(mech)
         vol = c.mesh.volumes[c.mesh.fluid_cells]
         s = last["samples"]
+        box_volume = float(np.prod(mech._box[1] - mech._box[0]))
         out[mode] = dict(broken=mech.broken_bond_counts(), stress=float(mech.stress()[2, 2]),
+                         stress_built=float(mech.stress()[2, 2]) * mech.volume() / box_volume, volume=mech.volume(),
                          section=section_stress(mech), history=np.array(history),
                          last_step=dict(stress=(s[:, 1].min(), s[:, 1].mean(), s[:, 1].max()),
                                         section=(s[:, 2].min(), s[:, 2].mean(), s[:, 2].max()), samples=len(s)),
@@ -456,7 +460,8 @@ def main(argv=None) -> None:
         m = r[mode]
         lo, mean, hi = (v / 1e6 for v in m["last_step"]["section"])
         print(f"{mode:>12}: broken tension/shear {m['broken'][0]}/{m['broken'][1]}, stress_zz {m['stress'] / 1e6:.4g} MPa "
-              f"(whole box), section {' / '.join(f'{v / 1e6:.4g}' for v in m['section'])} MPa (z = 1/4, 1/2, 3/4; "
+              f"(whole box; {m['stress_built'] / 1e6:.4g} MPa over the box as built, the published one over "
+              f"{m['volume'] * 1e6:.4g} cm^3), section {' / '.join(f'{v / 1e6:.4g}' for v in m['section'])} MPa (z = 1/4, 1/2, 3/4; "
               f"last macro step {lo:.4g} - {hi:.4g}, mean {mean:.4g}, {m['last_step']['samples']} samples), "
               f"mean pore pressure {m['mean_pressure'] / 1e3:.2f} kPa, {m['loose']} spheres on < 3 bonds moved up to "
               f"{m['loose_displacement'] * 1e6:.3g} um, wall {m['wall']:.1f} s")

@@ -57,14 +57,30 @@ def test_every_plane_carries_the_end_reaction(cooled):
     mech = cooled["quasi_static"]
     sections = section_stress(mech, PLANES)
     (x0, y0, _), (x1, y1, _) = mech._box
-    grown = np.ptp(mech.positions, axis=0) - mech._extent0
-    area = (x1 - x0 + grown[0]) * (y1 - y0 + grown[1])
+    area = (x1 - x0) * (y1 - y0)
     # statics: the pairs into the lower fixed layer pull it up (+z) by the tension, those into the upper one down
     reaction = np.array([mech.group_force(name)[2] for name in ("zmin", "zmax")]) * np.array([1.0, -1.0]) / area
     assert sections.min() > 0  # cooled between fixed ends: tension
     # 1e-3: the relaxation stops at an unbalanced-force ratio of 1e-3 of the mean pair force (measured: 2e-4)
     assert np.abs(sections / reaction.mean() - 1).max() < 1e-3, (sections, reaction)
     assert abs(reaction[0] / reaction[1] - 1) < 1e-3, reaction
+
+
+def test_a_sphere_off_the_planes_does_not_set_the_section(cooled):
+    """A sphere that carries almost nothing, moved 5 mm sideways out of the bar (the §4 dynamic run's loose spheres
+    rolled up to 2.5 mm; the spheres' extent then grew the box's area by 20%): statics, the same force crosses
+    every plane, so the same stress."""
+    mech = cooled["quasi_static"]
+    before = section_stress(mech, PLANES)
+    k = int(loose_spheres(mech)[0])
+    x = mech._x[k].copy()
+    try:
+        mech._x[k, 0] += 5e-3  # the stored pair forces are kept: only where the sphere sits changes
+        after = section_stress(mech, PLANES)
+    finally:
+        mech._x[k] = x
+    # 1e-3: its bonds' share of a section (measured ~1e-5: it hangs on fewer than 3 bonds)
+    assert np.abs(after / before - 1).max() < 1e-3, (before, after)
 
 
 def test_the_modes_relax_the_cooled_bar_to_one_stress(cooled):
