@@ -467,7 +467,7 @@ def main(argv=None) -> None:
               f"{m['loose_displacement'] * 1e6:.3g} um, wall {m['wall']:.1f} s")
     e = r["elastic"]
     if np.isfinite(e["time"]):
-        print(f"before the first broken bond (t = {e['time']:.4g} s): stress_zz {e['stress'][0] / 1e6:.4g} / "
+        print(f"before the first broken bond (t = {e['time']:.4g} s): stress_zz (published) {e['stress'][0] / 1e6:.4g} / "
               f"{e['stress'][1] / 1e6:.4g} MPa, mid-section {e['section'][0] / 1e6:.4g} / {e['section'][1] / 1e6:.4g} MPa "
               f"(quasi-static / dynamic)")
     print(f"positions: largest difference {r['position_max'] * 1e6:.3g} um, RMS {r['position_rms'] * 1e6:.3g} um "

@@ -4,8 +4,10 @@ scenarios/thermal_contraction_bar.py ``compare_mechanics_modes`` runs the scene 
 dynamic; the axial stress it compares is the force across planes of the bar over its cross-section
 (``section_stress``) beside the assembly's Love-Weber mean over the whole box, which also holds the
 laterally held, coldest end layers. What is checked:
-- at equilibrium every plane carries the end reaction (statics: no body force acts), and the stress
-  of a uniformly cooled fixed-end bar is the same whichever mode relaxed it;
+- at equilibrium every plane carries the end reaction (statics: no body force acts), a sphere moved
+  out of the bar does not change it (the published stress's volume follows the spheres' extent, which
+  loose spheres that rolled out of the §4 dynamic bar grew by 20%), and the stress of a uniformly
+  cooled fixed-end bar is the same whichever mode relaxed it;
 - on the shrunk coupled scene, before any bond breaks and with the fluid forces off, the two modes
   give one axial stress to the relaxation's tolerance (docs/paper_comparison.md §4: on the full bar
   to 0.15 s they then break the same 8 bonds, 0.08% apart; with the fluid forces on, the dynamic
