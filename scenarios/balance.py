@@ -59,7 +59,8 @@ on: the moved heat is advected) nor across a remesh (the first pore state after 
 heat as a whole). ``Balance.residual`` is the stored change minus the boundary terms and the sources.
 
 **A moving, remeshed, two-phase run** (the §4 scene, tests/scenarios/test_thermal_contraction_balance.py,
-8 x 8 x 16 mm, 10 ms, advection off): a move of the mesh keeps each sphere's heat and each pore's
+8 x 8 x 16 mm, 10 ms, thermal advection off and on, each with held and flux ends; the figures here are
+advection off's, the test file's are both): a move of the mesh keeps each sphere's heat and each pore's
 fluid heat (:mod:`solvers.thermal.move`), so it adds round-off to ``outside_steps`` (per step
 :math:`|outside - unadvected| \le 2.3\cdot10^{-13}` J); the whole balance closes to 5.7e-12 (held ends,
 stored change -9.99 J, source -2.75e-3 J) and 3.6e-13 relative (flux ends, -0.119 J, source -1.10e-5 J).

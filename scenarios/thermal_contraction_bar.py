@@ -178,8 +178,9 @@ def reduction_mid_ends(z, reduction, length) -> tuple[float, float]:
 
 def advective_heat_bound(fields, heat_capacity: float = 4182.0, temperature_span: float = 38.95) -> float:
     """Largest over frames of ``sum |M| c_l dT`` [W]: every channel's mass flux carrying water across the
-    whole cooling ``dT`` (a loose upper bound of the advective heat flow the scene leaves out: most of
-    these fluxes join pores at nearly one temperature)."""
+    whole cooling ``dT``: a loose upper bound of the heat the pore flow carries (what thermal advection moves
+    when on, what the scene would leave out with it off; most of these fluxes join pores at nearly one
+    temperature)."""
     total = 0.0
     for name in ("channel.mass_flux", "contact_channel.mass_flux"):
         if name in fields:
@@ -212,7 +213,7 @@ def table(result: dict) -> str:
         ("lowest pore pressure in the densest window [MPa]", "-", f"{result['zone_min_pressure'] / 1e6:.4f}"),
         ("mean pore pressure in the densest window [MPa]", "-", f"{result['zone_mean_pressure'] / 1e6:.4f}"),
         ("drop of the densest window's mean from the initial [MPa]", "-", f"{(result['initial_pressure'] - result['zone_mean_pressure']) / 1e6:.4f}"),
-        ("loose bound of the advection left out, sum |M| c_l 39 K [W]", "-", f"{result['advective_bound']:.3g}"),
+        ("loose bound of the heat the flow carries, sum |M| c_l 39 K [W]", "-", f"{result['advective_bound']:.3g}"),
     ]
     w = max(len(r[0]) for r in rows)
     lines = [f"{'quantity':<{w}}  {'paper':>18}  here"]
