@@ -145,7 +145,7 @@ class VpnOptions(_Strict):
         description="the pore pressure's force on the particles: 'faces' = (P - P_ref) A n on every pore-solid face "
         "(the paper's); 'volume_work' = sum over the pores of (P - P_ref) dV/dx of the pore's nodes on the particle, "
         "the transpose of the volume rate the network receives, so that the power on the particles is sum (P - P_ref) "
-        "dV/dt (energy-consistent: the undrained network adds no negative stiffness; docs/coupling.md)")
+        "dV/dt (energy-consistent: a conservative force; docs/coupling.md)")
     boundary: Boundary = Boundary()
     geometry_tolerance: float = Field(
         1e-2, ge=0, le=0.1,
