@@ -33,7 +33,8 @@ volume (a face moved with its sphere changes it by a third of its area times the
 going to the pore's neighbours): ``|G - dV/dx| = 1.16 |G|`` over the network (G: the forces per unit
 pressure), and the coupled stiffness per mass (bonds plus the undrained liquid, ``G K/V dV/dx``) has
 real eigenvalues to -8.4e12 1/s^2 and below (the bonds' alone: 6.7e10 to 2.4e13), modes that grow by
-e in 0.35 us. With the force taken as the volume's derivative instead (virtual work) the coupled
+e in 0.35 us. With the force taken as the volume's derivative instead (virtual work; now
+``hydraulics.pressure_force = "volume_work"``, docs/coupling.md) the coupled
 stiffness has none below 1.2e11 and the YADE-like case stays within -0.32..0.68 MPa over 80 steps;
 the sub-cycled case still blows up (141 m/s in its 5th macro step), the pressure of a force held
 over 100 DEM steps lagging a liquid stiffness as large as the bonds' (up to 7.5 times a sphere's
