@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from cosim.mesh import FLUID
-from cosim.mesh.geometry import channel_geometry
+from cosim.mesh.geometry import channel_geometry, tet_volume_gradients
 from solvers.hydraulics.apertures import face_aperture, gap_aperture
 
 __all__ = [
@@ -183,36 +183,18 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
 def add_volume_work_forces(force, mesh, excess_pressure):
     r"""The pores' pressure forces as the transpose of their volume rates, added to ``force`` (P, 3) [N]:
     :math:`F_o \mathrel{+}= \sum_c (P_c - P_{ref}) \sum_{k \in c,\ \mathrm{owner}(k) = o} \partial V_c/\partial x_k`
-    over the fluid cells c and their nodes k riding on particle o (a box node carries nothing). A rigid
+    over the fluid cells c and their nodes k riding on particle o (a box node carries nothing;
+    :math:`\partial V/\partial x_k` by :func:`cosim.mesh.geometry.tet_volume_gradients`). A rigid
     translation ``v`` of the particles then does the power :math:`\sum_o F_o \cdot v_o = \sum_c (P_c - P_{ref})
     \dot V_c`, the pressure-volume work of the network (``hydraulics.pressure_force = "volume_work"``)."""
-    if len(force) and mesh.n_vp:
-        _volume_work_kernel(force, mesh.nodes, np.ascontiguousarray(mesh.cells[mesh.fluid_cells], dtype=np.int64),
-                            np.ascontiguousarray(mesh.node_particle, dtype=np.int64),
-                            np.ascontiguousarray(excess_pressure, dtype=np.float64))
-
-
-@njit(cache=True)
-def _volume_work_kernel(force, x, cells, owner, p):
-    r""":func:`add_volume_work_forces`: per fluid cell (its row of ``cells``) and node k,
-    :math:`\partial V/\partial x_k = -\tfrac{1}{6} (x_j - x_i) \times (x_l - x_i)` over the face (i, j, l)
-    opposite k, outward for a positively oriented cell (:func:`cosim.mesh.geometry.tet_volume_gradients`)."""
-    n = force.shape[0]
-    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
-    for c in range(cells.shape[0]):
-        pc = p[c]
-        if pc == 0.0:
-            continue
-        for k in range(4):
-            o = owner[cells[c, k]]
-            if o < 0 or o >= n:
-                continue
-            i, j, l = cells[c, faces[k, 0]], cells[c, faces[k, 1]], cells[c, faces[k, 2]]
-            ux, uy, uz = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
-            vx, vy, vz = x[l, 0] - x[i, 0], x[l, 1] - x[i, 1], x[l, 2] - x[i, 2]
-            force[o, 0] -= pc * (uy * vz - uz * vy) / 6.0
-            force[o, 1] -= pc * (uz * vx - ux * vz) / 6.0
-            force[o, 2] -= pc * (ux * vy - uy * vx) / 6.0
+    if not (len(force) and mesh.n_vp):
+        return
+    cells = mesh.cells[mesh.fluid_cells]
+    weights = np.asarray(excess_pressure, dtype=np.float64)[:, None, None] * tet_volume_gradients(mesh.nodes, cells)
+    owner = mesh.node_particle[cells].ravel()
+    riding = owner >= 0
+    add_by_owner(force, np.ascontiguousarray(owner[riding], dtype=np.int64),
+                 np.ascontiguousarray(weights.reshape(-1, 3)[riding]))
 
 
 def channel_shear_owners(mesh):
