@@ -1,6 +1,6 @@
 """The §4 scene's two DEM modes against each other, and the axial stress the comparison reads.
 
-scenarios/thermal_contraction_bar.py ``compare_mechanics_modes`` runs the scene quasi-static and
+scenarios/thermal_contraction_modes.py ``compare_mechanics_modes`` runs the scene quasi-static and
 dynamic; the axial stress it compares is the force across planes of the bar over its cross-section
 (``section_stress``) beside the assembly's Love-Weber mean over the whole box, which also holds the
 laterally held, coldest end layers. What is checked:
@@ -21,7 +21,7 @@ import pytest
 
 from cosim.build import build_specimen
 from cosim.scene import load_scene
-from scenarios.thermal_contraction_bar import compare_mechanics_modes, elastic_stage, loose_spheres, section_stress
+from scenarios.thermal_contraction_modes import compare_mechanics_modes, elastic_stage, loose_spheres, section_stress
 from solvers.mechanics.dem.component import DemMechanics
 
 SCENE = Path(__file__).resolve().parents[2] / "scenarios" / "thermal_contraction_bar.toml"
