@@ -60,14 +60,32 @@ def tet_volume_gradients(nodes, cells):
 
     :math:`\\partial V / \\partial x_k = -\\tfrac{1}{3} A_k n_k`, with :math:`A_k n_k` the
     outward area vector of the face opposite node k. Used for the volume rate
-    :math:`\\dot V = \\sum_k \\partial V/\\partial x_k \\cdot \\dot x_k`.
+    :math:`\\dot V = \\sum_k \\partial V/\\partial x_k \\cdot \\dot x_k`; one compiled pass
+    (:func:`tet_node_gradient`).
     """
-    p = nodes[cells]
-    grads = np.empty(p.shape)
-    for k, (i, j, l) in enumerate(_LOCAL_FACES):
-        # outward area vector of face (i, j, l) for a positively oriented tet: 0.5 (xj - xi) x (xl - xi)
-        grads[:, k] = -np.cross(p[:, j] - p[:, i], p[:, l] - p[:, i]) / 6.0
-    return grads
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    out = np.empty((len(cells), 4, 3))
+    if len(cells):
+        _tet_volume_gradients_kernel(np.ascontiguousarray(nodes, dtype=np.float64), cells, out)
+    return out
+
+
+@njit(cache=True)
+def tet_node_gradient(x, cells, m, k):
+    """dV/dx of cell ``m`` with respect to its local node ``k``: the face (i, j, l) opposite it (``_LOCAL_FACES``),
+    outward for a positively oriented cell, gives ``-(x_j - x_i) x (x_l - x_i) / 6`` (the products and order of
+    numpy's ``cross``, so the same bits as the former numpy form)."""
+    i, j, l = cells[m, _LOCAL_FACES[k, 0]], cells[m, _LOCAL_FACES[k, 1]], cells[m, _LOCAL_FACES[k, 2]]
+    a0, a1, a2 = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
+    b0, b1, b2 = x[l, 0] - x[i, 0], x[l, 1] - x[i, 1], x[l, 2] - x[i, 2]
+    return -(a1 * b2 - a2 * b1) / 6.0, -(a2 * b0 - a0 * b2) / 6.0, -(a0 * b1 - a1 * b0) / 6.0
+
+
+@njit(cache=True)
+def _tet_volume_gradients_kernel(x, cells, out):
+    for m in range(cells.shape[0]):
+        for k in range(4):
+            out[m, k, 0], out[m, k, 1], out[m, k, 2] = tet_node_gradient(x, cells, m, k)
 
 
 def cell_faces(cells):

@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from cosim.mesh import FLUID
-from cosim.mesh.geometry import channel_geometry, tet_volume_gradients
+from cosim.mesh.geometry import channel_geometry, tet_node_gradient
 from solvers.hydraulics.apertures import face_aperture, gap_aperture
 
 __all__ = [
@@ -184,17 +184,34 @@ def add_volume_work_forces(force, mesh, excess_pressure):
     r"""The pores' pressure forces as the transpose of their volume rates, added to ``force`` (P, 3) [N]:
     :math:`F_o \mathrel{+}= \sum_c (P_c - P_{ref}) \sum_{k \in c,\ \mathrm{owner}(k) = o} \partial V_c/\partial x_k`
     over the fluid cells c and their nodes k riding on particle o (a box node carries nothing;
-    :math:`\partial V/\partial x_k` by :func:`cosim.mesh.geometry.tet_volume_gradients`). A rigid
+    :math:`\partial V/\partial x_k` by :func:`cosim.mesh.geometry.tet_node_gradient`). A rigid
     translation ``v`` of the particles then does the power :math:`\sum_o F_o \cdot v_o = \sum_c (P_c - P_{ref})
     \dot V_c`, the pressure-volume work of the network (``hydraulics.pressure_force = "volume_work"``)."""
     if not (len(force) and mesh.n_vp):
         return
-    cells = mesh.cells[mesh.fluid_cells]
-    weights = np.asarray(excess_pressure, dtype=np.float64)[:, None, None] * tet_volume_gradients(mesh.nodes, cells)
-    owner = mesh.node_particle[cells].ravel()
-    riding = owner >= 0
-    add_by_owner(force, np.ascontiguousarray(owner[riding], dtype=np.int64),
-                 np.ascontiguousarray(weights.reshape(-1, 3)[riding]))
+    cells = np.ascontiguousarray(mesh.cells[mesh.fluid_cells], dtype=np.int64)
+    _volume_work_kernel(force, np.ascontiguousarray(mesh.nodes, dtype=np.float64), cells,
+                        np.ascontiguousarray(mesh.node_particle, dtype=np.int64),
+                        np.ascontiguousarray(excess_pressure, dtype=np.float64))
+
+
+@njit(cache=True)
+def _volume_work_kernel(force, x, cells, node_particle, excess):
+    """:func:`add_volume_work_forces` in one pass: the products ``excess[c] * dV_c/dx_k`` summed per owner from 0
+    in the order cell, node (the sums of ``add_by_owner`` over the riding nodes), then added to ``force``."""
+    n = force.shape[0]
+    tmp = np.zeros((n, 3))
+    for c in range(cells.shape[0]):
+        for k in range(4):
+            o = node_particle[cells[c, k]]
+            if 0 <= o < n:
+                g0, g1, g2 = tet_node_gradient(x, cells, c, k)
+                tmp[o, 0] += excess[c] * g0
+                tmp[o, 1] += excess[c] * g1
+                tmp[o, 2] += excess[c] * g2
+    for p in range(n):
+        for a in range(3):
+            force[p, a] += tmp[p, a]
 
 
 def channel_shear_owners(mesh):
