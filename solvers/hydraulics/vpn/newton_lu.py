@@ -75,6 +75,7 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
+from solvers.hydraulics.vpn.ldlt_solve import from_superlu
 from solvers.hydraulics.vpn.pressure_factors import nested_dissection_order
 
 #: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
@@ -166,12 +167,15 @@ class _Factors:
             p = self.order
             self.lu = splu(csc[p][:, p].tocsc(), permc_spec="NATURAL", options=options)
         self.norm1 = float(abs(scaled).sum(axis=0).max())  # ||B||_1 (symmetric: also ||B||_inf)
+        #: the factors' solve as L D L^T (:mod:`.ldlt_solve`), or None: SuperLU's own
+        self._ldlt = from_superlu(self.lu)
 
     def solve(self, c):
+        solve = self.lu.solve if self._ldlt is None else self._ldlt.solve
         if self.order is None:
-            return self.lu.solve(c)
+            return solve(c)
         x = np.empty(len(c))
-        x[self.order] = self.lu.solve(np.ascontiguousarray(c[self.order]))
+        x[self.order] = solve(np.ascontiguousarray(c[self.order]))
         return x
 
     @property
