@@ -11,9 +11,10 @@ streams one factor's entries twice instead of L's and U's once each, half the me
 take in cache. In floating point SuperLU's U equals :math:`D L^T` up to round-off only, so the two
 solves agree to round-off (the refinement of :mod:`.newton_lu` corrects both to its tolerance alike).
 
-Measured on the coupled benchmark's network (``benchmarks/bench_coupled.py``, 2,273 spheres, 6,450
-pores, factors 8.2e5 entries; best of 21, wall, one process alternating): see BENCHMARKS.md,
-"The network's triangular solves as L D L^T".
+Measured on the coupled benchmark's networks (``benchmarks/bench_coupled.py``; best of 21, wall, one
+process alternating): 0.44-0.47 against SuperLU's 0.66-0.70 ms per pair at 6,450 pores (factors 8.2e5
+entries, in cache), 8.5-8.9 against 9.0-9.7 ms at 30,778 pores (7.5e6 entries, streamed from memory);
+BENCHMARKS.md, "The YADE-like step's floor, kernel by kernel".
 """
 
 from __future__ import annotations
