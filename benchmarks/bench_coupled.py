@@ -227,10 +227,13 @@ def main(argv=None):
 
     global JACOBI
     JACOBI = args.jacobi
-    for item in args.thermal:
-        THERMAL.update(tomllib.loads(item))
-    for item in args.hydraulics:
-        HYDRAULICS.update(tomllib.loads(item))
+    for flag, items, target in (("--thermal", args.thermal, THERMAL), ("--hydraulics", args.hydraulics, HYDRAULICS)):
+        for item in items:
+            try:
+                target.update(tomllib.loads(item))
+            except tomllib.TOMLDecodeError as err:
+                parser.error(f"{flag} {item!r}: not KEY=VALUE in TOML ({err}); a string is quoted: "
+                             "--hydraulics 'pressure_force=\"volume_work\"'")
     if args.error_steps:
         for t in args.sizes:
             for k in (1, args.substeps):
