@@ -16,7 +16,7 @@ from solvers.mechanics.dem import DemMechanics
 from solvers.mechanics.dem.gauge_volume import face_layers, gauge_volume, layer_gaps
 
 WIDTH, HEIGHT = 5e-3, 10e-3  # [m] the tension bar of tests/solvers/mechanics/test_dem_bar.py
-EXACT = 1e-12  # the formulas are a few products and means of the same numbers: round-off only
+EXACT = 1e-12  # the formulas are a few products and means of the same numbers: round-off only (abs=0: V ~ 2.5e-7 m^3)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def box_volume(dem):
 
 
 def test_the_volume_as_built_is_the_box(dem):
-    assert dem.volume() == pytest.approx(box_volume(dem), rel=EXACT)
+    assert dem.volume() == pytest.approx(box_volume(dem), rel=EXACT, abs=0)
 
 
 def test_a_homogeneous_stretch_scales_the_volume_by_the_product_of_the_stretches(moved):
@@ -48,7 +48,7 @@ def test_a_homogeneous_stretch_scales_the_volume_by_the_product_of_the_stretches
     stretch, shift = np.array([1.002, 0.999, 1.0025]), np.array([1e-4, -2e-4, 3e-5])
     centre = dem._x.mean(axis=0)
     dem._x[:] = centre + (dem._x - centre) * stretch + shift
-    assert dem.volume() == pytest.approx(box_volume(dem) * np.prod(stretch), rel=EXACT)
+    assert dem.volume() == pytest.approx(box_volume(dem) * np.prod(stretch), rel=EXACT, abs=0)
 
 
 def test_one_surface_sphere_moved_by_its_radius_moves_the_volume_by_one_over_its_layer(moved):
@@ -62,7 +62,7 @@ def test_one_surface_sphere_moved_by_its_radius_moves_the_volume_by_one_over_its
     before, gap = dem.volume(), layer_gaps(dem._x, layers)[0]
     dem._x[k, 0] -= dem._r0[k]
     expected = before * (gap + dem._r0[k] / len(low_x)) / gap
-    assert dem.volume() == pytest.approx(expected, rel=EXACT)
+    assert dem.volume() == pytest.approx(expected, rel=EXACT, abs=0)
     # the extent grows the x edge by r (0.4-0.6 mm of 5 mm: ~10%); the layer mean by r / n, n = 25 here: < 1/10 of it
     assert dem.volume() / before - 1 < 0.1 * dem._r0[k] / WIDTH
 
@@ -83,7 +83,7 @@ def test_the_gauge_follows_the_plates(moved):
     dem._x[dem.groups["zmin"], 2] -= d
     dem._x[dem.groups["zmax"], 2] += d
     gaps0 = layer_gaps(dem._x0, dem._face_layers)
-    assert dem.volume() == pytest.approx(box_volume(dem) * (gaps0[2] + 2 * d) / gaps0[2], rel=EXACT)
+    assert dem.volume() == pytest.approx(box_volume(dem) * (gaps0[2] + 2 * d) / gaps0[2], rel=EXACT, abs=0)
 
 
 def test_an_axis_without_a_gauge_keeps_its_edge():
