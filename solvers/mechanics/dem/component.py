@@ -32,7 +32,7 @@ from . import kernels
 from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
 from .contact_law import (STIFFNESS_RATIO, TENSILE_STRENGTH, critical_time_step, normal_stiffness, pair_stress_sum,
                           sphere_inertia, sphere_mass, spring_energy, thermal_radius)
-from .gauge_volume import face_layers, gauge_volume, layer_gaps
+from .gauge_volume import built_gaps, face_layers, gauge_elongations, gauge_volume
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
 
@@ -113,7 +113,7 @@ class DemMechanics(SwitchedReads):
         self._external = self._mass[:, None] * self._gravity[None, :]
         self._box = specimen.box.copy()
         self._face_layers = face_layers(self._x, self._r0, self._box)  # the stress's volume gauges (volume())
-        self._gaps0 = layer_gaps(self._x, self._face_layers)
+        self._gaps0 = built_gaps(self._x, self._face_layers)
         # T_ref: the option if given, else taken at the first receive (NaN until then; see receive)
         self._t_ref = np.full(n, np.nan if o.reference_temperature is None else o.reference_temperature)
         self.time = 0.0
@@ -460,9 +460,9 @@ class DemMechanics(SwitchedReads):
         self._replay = None
 
     def volume(self) -> float:
-        """Volume for the average stress [m^3]: the box as built stretched by the strain between the mean centres
-        of its face layers (:mod:`.gauge_volume`: exact for a homogeneous stretch, one sphere moves it by 1/n)."""
-        return gauge_volume(self._box, layer_gaps(self._x, self._face_layers), self._gaps0)
+        """Volume for the average stress [m^3]: the box as built stretched by the strain between its face layers'
+        median displacements (:mod:`.gauge_volume`: exact for a homogeneous stretch; a loose sphere does not move it)."""
+        return gauge_volume(self._box, gauge_elongations(self._x, self._x0, self._face_layers), self._gaps0)
 
     def stress(self) -> np.ndarray:
         """Love-Weber average stress of the last step's pair forces [Pa], tension positive."""

@@ -3,30 +3,33 @@ measured between the sphere layers at its faces.
 
 A bonded specimen has no walls that would give its current volume (YADE's ``utils.getStress(volume)``
 and PFC's measurement regions both leave the volume to the user). The volume here is the box as built,
-stretched along each axis by the nominal strain of a gauge whose ends are the mean centres of the two
-face layers (the spheres that reached that face of the box as built, as an extensometer's knife edges
-or the plate layers of a uniaxial test):
+stretched along each axis by the nominal strain of a gauge whose ends move with the two face layers
+(the spheres that reached that face of the box as built, as an extensometer's knife edges or the plate
+layers of a uniaxial test), each end by the median displacement of its layer:
 
 .. math::
 
-    V = V_\\mathrm{box} \\prod_a \\frac{g_a}{g_{a,0}}, \\qquad
-    g_a = \\bar x_a(\\mathrm{high}_a) - \\bar x_a(\\mathrm{low}_a)
+    V = V_\\mathrm{box} \\prod_a \\left(1 + \\frac{\\tilde u_a(\\mathrm{high}_a) - \\tilde u_a(\\mathrm{low}_a)}{g_a}\\right),
+    \\qquad g_a = \\tilde x_a(\\mathrm{high}_a) - \\tilde x_a(\\mathrm{low}_a)
 
-with :math:`\\bar x_a(S)` the mean centre coordinate of the layer :math:`S` along axis :math:`a` and
-:math:`g_{a,0}` its value as built. Why this and not the extent of all centres (the earlier choice):
+with :math:`\\tilde u_a(S)` the median displacement along axis :math:`a` of the spheres of layer :math:`S`
+since the build and :math:`\\tilde x_a(S)` the median of their coordinate as built. Why this and not the
+extent of all centres (the earlier choice):
 
-* a homogeneous stretch ``x -> diag(s) x + t`` of all centres multiplies every gauge by its ``s_a``,
-  so the volume by ``prod s_a``, exactly (the extent would add ``(s_a - 1)`` times the extent to the
-  box's edge, not ``(s_a - 1)`` times the edge);
-* one sphere moving by ``d`` along ``a`` moves a gauge by ``d / n`` at most (``n`` the spheres of its
-  layer: 95 per side face of the §4 bar, 25-37 on the tension bar's), and not at all if it is in no face
-  layer; the extent followed the one outermost sphere, and a sphere that rolled 2.5 mm out of the §4
-  bar's surface grew the volume by 20% (docs/paper_comparison.md §4);
-* a face held by a boundary group (the fixed or velocity-driven end layers of the DEM, the spheres within
-  the largest radius of the face) holds the layer of the spheres that reach it, so the gauge follows
-  the plates exactly.
+* a homogeneous stretch ``x -> diag(s) (x - c) + c + t`` of all centres (``s > 0``) orders a layer's
+  displacements as its coordinates, so each gauge grows by ``(s_a - 1) g_a`` and the volume is multiplied
+  by ``prod s_a``, exactly (the extent added ``(s_a - 1)`` times the extent to the box's edge);
+* fewer than half of a layer moving, by any amount, moves its median by no more than the spread of the
+  others' displacements: at rest, not at all. The §4 dynamic bar's five loose spheres (on fewer than 3
+  bonds) rolled 0.2-2.7 mm (docs/paper_comparison.md §4) while the rest moved by microns; the extent then
+  grew the volume by 16%, a mean over the 95 spheres of a side layer would still have moved by 27 um
+  (0.3% of the width, 20 times the bar's lateral strain there), the medians moved as in the quasi-static
+  run, to 0.15 um;
+* a face held by a boundary group with its default thickness (the DEM's fixed or velocity-driven end
+  layers: the spheres within the largest radius of the face) holds every sphere of its layer, so the
+  gauge follows the plates exactly.
 
-O(number of face spheres) per call, with the layers found once.
+O(number of face spheres) per call (six medians), with the layers and their built medians found once.
 """
 
 from __future__ import annotations
@@ -47,19 +50,28 @@ def face_layers(positions, radii, box) -> list[tuple[np.ndarray, np.ndarray]]:
             for a in range(3)]
 
 
-def layer_gaps(positions, layers) -> np.ndarray:
-    """Per axis, the distance [m] from the low face layer's mean centre to the high one's (0 if a layer is empty)."""
+def built_gaps(positions, layers) -> np.ndarray:
+    """Per axis, the gauge length [m]: the median coordinate of the high face layer less that of the low one
+    (0 if a layer is empty)."""
     x = np.asarray(positions)
-    return np.array([x[high, a].mean() - x[low, a].mean() if len(low) and len(high) else 0.0
+    return np.array([np.median(x[high, a]) - np.median(x[low, a]) if len(low) and len(high) else 0.0
                      for a, (low, high) in enumerate(layers)])
 
 
-def gauge_volume(box, gaps, gaps_built) -> float:
-    """``V_box prod_a g_a / g_a0`` [m^3]; an axis without a gauge as built (``g_a0 <= 0``: an empty layer, or
-    one layer that reaches both faces) keeps its built edge."""
+def gauge_elongations(positions, built, layers) -> np.ndarray:
+    """Per axis, the change of the gauge [m]: the high face layer's median displacement along the axis since
+    ``built`` less the low one's (0 if a layer is empty)."""
+    x, x0 = np.asarray(positions), np.asarray(built)
+    return np.array([np.median(x[high, a] - x0[high, a]) - np.median(x[low, a] - x0[low, a])
+                     if len(low) and len(high) else 0.0 for a, (low, high) in enumerate(layers)])
+
+
+def gauge_volume(box, elongations, gaps) -> float:
+    """``V_box prod_a (1 + e_a / g_a)`` [m^3]; an axis without a gauge (``g_a <= 0``: an empty layer, or one
+    layer that reaches both faces) keeps its built edge."""
     box = np.asarray(box, float)
-    gaps, gaps_built = np.asarray(gaps, float), np.asarray(gaps_built, float)
+    elongations, gaps = np.asarray(elongations, float), np.asarray(gaps, float)
     stretch = np.ones(3)
-    has = gaps_built > 0
-    stretch[has] = gaps[has] / gaps_built[has]
+    has = gaps > 0
+    stretch[has] = 1.0 + elongations[has] / gaps[has]
     return float(np.prod((box[1] - box[0]) * stretch))
