@@ -21,9 +21,9 @@ def section_stress(mech, fractions=(0.25, 0.5, 0.75)) -> np.ndarray:
     it, over the box's cross-section as built. In equilibrium with no body force every plane carries the end
     reaction; unlike the assembly's Love-Weber zz stress (:meth:`DemMechanics.stress`, a mean over the whole box) it
     leaves out the fixed end layers, which cannot contract laterally and, cooled through the ends, are the coldest.
-    The area is not taken from the spheres' extent (as :meth:`DemMechanics.volume` does): one sphere that rolls out
-    of the surface sets that extent (+20% of the area in the §4 dynamic run), while the bar's own lateral strain,
-    beta dT, is ~3e-4 here."""
+    The area is the box's as built: the bar's own lateral strain, beta dT, is ~3e-4 here (the published stress's
+    volume, :meth:`DemMechanics.volume`, follows it through the face layers' median displacements; the spheres'
+    extent, which it followed before, grew the area by 20% in the §4 dynamic run when one sphere rolled off)."""
     x, pi, pj = mech._x, mech._pi, mech._pj
     branch = x[pj] - x[pi]
     force = mech._fn[:, None] * branch / np.linalg.norm(branch, axis=1)[:, None] + mech._shear  # on pj (pair_stress_sum)
@@ -52,7 +52,7 @@ def compare_mechanics_modes(scene_path, end: float = 0.01, extra=(), sample_ever
     """The same scene run to ``end`` [s] with the DEM quasi-static and dynamic: the quasi-static error.
 
     Returns per mode the broken bonds (tension, shear), the assembly's Love-Weber zz stress [Pa]
-    (``stress``, over :meth:`DemMechanics.volume`, which the spheres' extent stretches; ``stress_built``, the same
+    (``stress``, over :meth:`DemMechanics.volume`, the box stretched by its face layers' strain; ``stress_built``, the same
     sum over the box as built) and the axial stress across the planes at 1/4, 1/2 and 3/4 of the bar (``section``,
     :func:`section_stress`), both also per macro step (``history``: time, broken bonds, stress, mid
     section) and, sampled every ``sample_every`` DEM steps over the last macro step, their range

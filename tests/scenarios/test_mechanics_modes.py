@@ -5,9 +5,9 @@ dynamic; the axial stress it compares is the force across planes of the bar over
 (``section_stress``) beside the assembly's Love-Weber mean over the whole box, which also holds the
 laterally held, coldest end layers. What is checked:
 - at equilibrium every plane carries the end reaction (statics: no body force acts), a sphere moved
-  out of the bar does not change it (the published stress's volume follows the spheres' extent, which
-  loose spheres that rolled out of the §4 dynamic bar grew by 20%), and the stress of a uniformly
-  cooled fixed-end bar is the same whichever mode relaxed it;
+  out of the bar does not change it (nor the published stress's volume: tests/solvers/mechanics/
+  test_dem_volume.py), and the stress of a uniformly cooled fixed-end bar is the same whichever mode
+  relaxed it;
 - on the shrunk coupled scene, before any bond breaks and with the fluid forces off, the two modes
   give one axial stress to the relaxation's tolerance (docs/paper_comparison.md §4: on the full bar
   to 0.15 s they then break the same 8 bonds, 0.08% apart; with the fluid forces on, the dynamic
@@ -70,8 +70,7 @@ def test_every_plane_carries_the_end_reaction(cooled):
 
 def test_a_sphere_off_the_planes_does_not_set_the_section(cooled):
     """A sphere that carries almost nothing, moved 5 mm sideways out of the bar (the §4 dynamic run's loose spheres
-    rolled up to 2.5 mm; the spheres' extent then grew the box's area by 20%): statics, the same force crosses
-    every plane, so the same stress."""
+    rolled up to 2.7 mm): statics, the same force crosses every plane, so the same stress."""
     mech = cooled["quasi_static"]
     before = section_stress(mech, PLANES)
     k = int(loose_spheres(mech)[0])
