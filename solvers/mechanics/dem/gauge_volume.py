@@ -25,6 +25,9 @@ extent of all centres (the earlier choice):
   grew the volume by 16%, a mean over the 95 spheres of a side layer would still have moved by 27 um
   (0.3% of the width, 20 times the bar's lateral strain there), the medians moved as in the quasi-static
   run, to 0.15 um;
+* the extent cannot shrink below that of fixed end layers, which cannot contract sideways; the median of
+  a side layer follows its free majority: over the 17 s of the §4 scene the x and y gauges shorten by 2.8%
+  and 2.0% (the radii by 3.2%) while the extent grew by 2.6% and 0.8%;
 * a face held by a boundary group with its default thickness (the DEM's fixed or velocity-driven end
   layers: the spheres within the largest radius of the face) holds every sphere of its layer, so the
   gauge follows the plates exactly.
