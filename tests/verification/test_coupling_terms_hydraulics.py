@@ -11,7 +11,16 @@ the particles.
 * Pressure force on a particle in a uniform pressure gradient G: :math:`F = -\\oint P n\\, dA = -G V_s`
   (Gauss; Archimedes' law in a linear field). The pore pressure sits at the cell centroids, a
   first-order offset from the wall, so the discrete force converges linearly and Richardson's
-  extrapolation of two meshes gives -G V_s.
+  extrapolation of two meshes gives -G V_s (the face law, ``hydraulics.pressure_force = "faces"``).
+  The volume-work law (the default) gives the particle :math:`\\sum_c P_c \\partial V_c/\\partial x` over its
+  nodes, :math:`= \\int P \\nabla\\varphi` with :math:`\\varphi` the P1 hat function that is 1 on the
+  particle's nodes (:math:`\\partial V_c/\\partial x_k = V_c \\nabla\\lambda_k`, and a linear P integrates
+  over a tetrahedron to V_c times its centroid value); by parts, :math:`F = -G (V_s + \\int_{fluid}
+  \\varphi)` with :math:`\\int_{fluid} \\varphi = \\sum_c V_c k_c / 4` (k_c: the particle's nodes in fluid cell
+  c): the buoyancy of the particle and of a share of its adjacent pore layer, which vanishes with the cells.
+* With the volume-work law a face whose nodes ride on a particle also takes the pressure difference of
+  the two pores it separates: moving it by dx along its normal changes each tetrahedron (V = A H / 3) by
+  A dx / 3, so it gets :math:`(P_0 - P_1) A / 3` on top of the channel's wall shear.
 * Wall shear of a Poiseuille channel (parallel plates, gap h, width b, length L, pressure drop dP):
   :math:`u(y) = \\frac{dP}{2\\mu L} y (h - y)`, :math:`\\tau_w = \\mu u'(0) = \\frac{h\\, dP}{2L}` on each wall,
   so both walls together carry :math:`2 \\tau_w b L = dP\\, h\\, b`, along the flow.
@@ -25,6 +34,7 @@ from cosim.mesh import FLUID, SOLID, SharedMesh
 from solvers.fluids import fluid_model
 from solvers.fluids.linear import LINEAR_CONSTANTS
 from solvers.hydraulics import create_vpn, create_vpn_implicit
+from solvers.hydraulics.vpn.network import add_volume_work_forces, interface_faces, particle_fluid_forces
 
 FACTORIES = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}
 EDGE = 1e-3  # [m]
@@ -122,9 +132,18 @@ def solid_block_in_fluid(n, side=4e-3):
     return SharedMesh(mesh.nodes, mesh.cells, kind, particle, mesh.box)
 
 
-def gradient_force(backend, n, gradient):
-    mesh = solid_block_in_fluid(n)
-    comp = FACTORIES[backend]({"liquid": {"backend": "linear", "fluid": "water"}})
+def riding_block_in_fluid(n, side=4e-3):
+    """:func:`solid_block_in_fluid` with the solid cube's nodes riding on particle 0 (as the mesh builder
+    sets them for a sphere's surface), the other nodes on the box."""
+    mesh = solid_block_in_fluid(n, side)
+    node_particle = np.full(len(mesh.nodes), -1)
+    node_particle[np.unique(mesh.cells[mesh.cell_kind == SOLID])] = 0
+    return SharedMesh(mesh.nodes, mesh.cells, mesh.cell_kind, mesh.cell_particle, mesh.box, node_particle=node_particle)
+
+
+def gradient_force(backend, n, gradient, law="faces"):
+    mesh = (solid_block_in_fluid if law == "faces" else riding_block_in_fluid)(n)
+    comp = FACTORIES[backend]({"liquid": {"backend": "linear", "fluid": "water"}, "pressure_force": law})
     fields = FieldStore()
     comp.initialize(mesh, fields)
     comp.impose(pressure=2e5 + mesh.centroids[mesh.fluid_cells] @ gradient)
@@ -132,8 +151,22 @@ def gradient_force(backend, n, gradient):
     return fields["particle.fluid_force"][0], mesh.solid_volume()
 
 
+def pressure_part(n, gradient, law):
+    """The pressure's force alone on particle 0 (no wall shear) by the network's two laws
+    (solvers/hydraulics/vpn/network.py; the component publishes them: tests/solvers/hydraulics/test_volume_work_force.py),
+    and the mesh."""
+    mesh = riding_block_in_fluid(n)
+    excess = 1e5 + mesh.centroids[mesh.fluid_cells] @ gradient  # [Pa] over a reference pressure
+    if law == "faces":
+        return particle_fluid_forces(1, mesh, interface_faces(mesh), excess, None)[0], mesh
+    force = np.zeros((1, 3))
+    add_volume_work_forces(force, mesh, excess)
+    return force[0], mesh
+
+
 @pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
 def test_pressure_gradient_pushes_a_particle_with_minus_g_times_its_volume(backend):
+    # the face law (pinned: its first-order error is the centroids' offset, so Richardson's extrapolation is exact)
     gradient = np.array([1e7, -3e6, 5e6])  # [Pa/m]
     coarse, volume = gradient_force(backend, 4, gradient)
     fine, volume_fine = gradient_force(backend, 8, gradient)
@@ -147,6 +180,25 @@ def test_pressure_gradient_pushes_a_particle_with_minus_g_times_its_volume(backe
     np.testing.assert_allclose(2 * fine - coarse, exact, rtol=0, atol=1e-10 * scale)
 
 
+def test_volume_work_force_in_a_pressure_gradient_is_the_hat_functions_buoyancy():
+    gradient = np.array([1e7, -3e6, 5e6])  # [Pa/m]
+    errors = []
+    for n in (4, 8, 16):
+        force, mesh = pressure_part(n, gradient, "volume_work")
+        fluid = mesh.fluid_cells
+        on_block = (mesh.node_particle[mesh.cells[fluid]] == 0).sum(axis=1)  # k_c
+        layer = float(np.sum(mesh.volumes[fluid] * on_block / 4.0))  # integral of the hat function over the fluid
+        expected = -gradient * (mesh.solid_volume() + layer)  # module docstring: the Galerkin identity
+        scale = np.linalg.norm(expected)
+        np.testing.assert_allclose(force, expected, rtol=0, atol=1e-12 * scale)  # round-off of ~1e4 cell sums
+        errors.append(np.linalg.norm(force + gradient * mesh.solid_volume()))
+    # the layer's share vanishes with the cells: (a + h)^3 - a^3 over a^3 for the cube of half-side a, first order
+    assert errors[1] < 0.5 * errors[0] and errors[2] < 0.5 * errors[1], errors
+    # the face law on the same mesh: its pressure part is the block's own buoyancy plus the centroids' offset
+    faces, _ = pressure_part(16, gradient, "faces")
+    assert np.linalg.norm(faces + gradient * mesh.solid_volume()) < errors[2]
+
+
 def bipyramid_channel(d=1e-3):
     """Two fluid tetrahedra sharing the triangle (0,0,0), (0,2e-3,0), (0,0,1e-3) (its nodes ride on
     particle 0), apexes at x = -d and +d: one straight channel along x normal to its face."""
@@ -157,11 +209,12 @@ def bipyramid_channel(d=1e-3):
                       box, node_particle=node_particle)
 
 
+@pytest.mark.parametrize("law", ["faces", "volume_work"])
 @pytest.mark.parametrize("backend", ["vpn", "vpn_implicit"])
-def test_wall_shear_of_a_poiseuille_channel(backend):
+def test_wall_shear_of_a_poiseuille_channel(backend, law):
     gamma = 0.5
     mesh = bipyramid_channel()
-    comp = FACTORIES[backend]({"gamma": gamma, "liquid": {"backend": "linear", "fluid": "water"}})
+    comp = FACTORIES[backend]({"gamma": gamma, "liquid": {"backend": "linear", "fluid": "water"}, "pressure_force": law})
     fields = FieldStore()
     fields.set_size("particle", 1)
     comp.initialize(mesh, fields)
@@ -174,7 +227,9 @@ def test_wall_shear_of_a_poiseuille_channel(backend):
     dp = comp.pressure[0] - comp.pressure[1]
     assert dp == pytest.approx(2e5, rel=1e-12)
     expected = np.array([dp * h * b, 0.0, 0.0])  # [N], both walls, along the flow (+x)
-    # no solid cell: the particle feels the shear only; closed-form geometry, round-off only
+    if law == "volume_work":  # the face between the pores rides on the particle: + (P0 - P1) A / 3 (module docstring)
+        expected[0] += dp * area / 3
+    # no solid cell: with the face law the particle feels the shear only; closed-form geometry, round-off only
     np.testing.assert_allclose(fields["particle.fluid_force"][0], expected, rtol=0, atol=1e-12 * expected[0])
 
 

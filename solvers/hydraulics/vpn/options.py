@@ -141,11 +141,13 @@ class VpnOptions(_Strict):
     read_temperature: bool | None = Field(None, description="read cell.temperature; None: when the scene has thermal")
     reference_pressure: float | None = Field(None, ge=0, le=1.0e10, description="particle forces from P - reference [Pa]; None: initial_pressure")
     pressure_force: Literal["faces", "volume_work"] = Field(
-        "faces",
-        description="the pore pressure's force on the particles: 'faces' = (P - P_ref) A n on every pore-solid face "
-        "(the paper's); 'volume_work' = sum over the pores of (P - P_ref) dV/dx of the pore's nodes on the particle, "
-        "the transpose of the volume rate the network receives, so that the power on the particles is sum (P - P_ref) "
-        "dV/dt (energy-consistent: a conservative force; docs/coupling.md)")
+        "volume_work",
+        description="the pore pressure's force on the particles: 'volume_work' (default) = sum over the pores of "
+        "(P - P_ref) dV/dx of the pore's nodes on the particle, the transpose of the volume rate the network receives, "
+        "so that the power on the particles is sum (P - P_ref) dV/dt: a conservative force, whose undrained stiffness "
+        "is symmetric; 'faces' = (P - P_ref) A n on every pore-solid face (the paper's), not the derivative of the "
+        "pore volumes: with water-filled pores it gives the coupled stiffness negative eigenvalues and a pulled "
+        "packing's pressures grow without bound (docs/coupling.md)")
     boundary: Boundary = Boundary()
     geometry_tolerance: float = Field(
         1e-2, ge=0, le=0.1,

@@ -157,8 +157,8 @@ def test_save_restore_roundtrip():
 
 
 def test_pressure_forces_close_on_the_box(small_mesh):
-    # sum over particles of (P - Pref) A n_{f->s} = -(P - Pref) sum over fluid box faces of A n_out (Gauss)
-    comp, fields = _component(small_mesh, liquid=LINEAR_WATER)
+    # the face law: sum over particles of (P - Pref) A n_{f->s} = -(P - Pref) sum over fluid box faces of A n_out (Gauss)
+    comp, fields = _component(small_mesh, liquid=LINEAR_WATER, pressure_force="faces")
     comp.impose(pressure=comp.reference_pressure + 1e5)
     comp.publish(fields)
     force = fields["particle.fluid_force"]
