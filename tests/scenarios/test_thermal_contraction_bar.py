@@ -63,8 +63,8 @@ def test_the_bar_cracks_in_tension(cracked):
 
 
 @pytest.mark.xfail(strict=True, reason="not reproduced at 0.4 s: the crack window has added "
-                   "almost no pore volume yet (the whole pore space +0.15%, its gas +2.1%), so its pores drop with the "
-                   "rest (volume mean 96.95 kPa against a median of 96.75 kPa); the paper's drop to 0.0116 MPa needs the "
+                   "almost no pore volume yet (the whole pore space +0.11%, its gas +2.0%), so its pores drop with the "
+                   "rest (volume mean 97.43 kPa against a median of 97.30 kPa, either hydraulics.pressure_force); the paper's drop to 0.0116 MPa needs the "
                    "window's gas volume x 8.6 (Boyle), a crack opening of ~0.18 mm here against the bar's whole thermal "
                    "contraction beta dT L = 39 um at 0.4 s; see docs/paper_comparison.md §4")
 def test_the_crack_pores_lose_pressure(cracked):
