@@ -22,8 +22,9 @@ Two figures per packing (wall time per macro step, best of 3 chunks, single thre
   the network still computes and publishes it) and the network's step bound is on (its default
   ``max_pressure_change``): see "The two-way case blows up" below.
 
-The two-way case blows up. With the fluid's force on the spheres, the coupled state grows without
-bound whatever the step: at the DEM's own step (the YADE-like case) the lowest pore pressure goes
+The two-way case blew up with the paper's face law (``hydraulics.pressure_force = "faces"``, the
+default before "volume_work"; ``--hydraulics 'pressure_force="faces"'`` runs it). With that force on the
+spheres, the coupled state grows without bound whatever the step: at the DEM's own step (the YADE-like case) the lowest pore pressure goes
 from -0.33 MPa after 10 steps to -22 MPa (pore 939) after 40, and 51 bonds break by step 60; with
 the DEM step cut to a third it follows the same curve in time (doubling every 0.39 us), so it is no
 time-step stability limit. The force of a pore on a sphere is its excess pressure times the area
@@ -33,15 +34,15 @@ volume (a face moved with its sphere changes it by a third of its area times the
 going to the pore's neighbours): ``|G - dV/dx| = 1.16 |G|`` over the network (G: the forces per unit
 pressure), and the coupled stiffness per mass (bonds plus the undrained liquid, ``G K/V dV/dx``) has
 real eigenvalues to -8.4e12 1/s^2 and below (the bonds' alone: 6.7e10 to 2.4e13), modes that grow by
-e in 0.35 us. With the force taken as the volume's derivative instead (virtual work; now
-``hydraulics.pressure_force = "volume_work"``, docs/coupling.md) the coupled
+e in 0.35 us. With the force taken as the volume's derivative instead (virtual work,
+``hydraulics.pressure_force = "volume_work"``, now the default and so this benchmark's; docs/coupling.md) the coupled
 stiffness has none below 1.2e11 and the YADE-like case stays within -0.32..0.68 MPa over 80 steps;
 the sub-cycled case still blows up (141 m/s in its 5th macro step), the pressure of a force held
 over 100 DEM steps lagging a liquid stiffness as large as the bonds' (up to 7.5 times a sphere's
 bond stiffness). Before, the sub-cycled case went from -2 to +57 MPa in its 3rd macro step, 350 m/s
-in its 4th, and the DEM's neighbour search overflowed in its 5th; the YADE-like case is kept as it
-was (two-way, the step bound off): at ``--steps 3`` its 10 steps (1 + 3 x 3) end before the growth
-shows, at the default 10 its 31 reach its start (-2.65 MPa at step 30).
+in its 4th, and the DEM's neighbour search overflowed in its 5th. The YADE-like case stays two-way
+with the step bound off; with the face law its 10 steps at ``--steps 3`` (1 + 3 x 3) ended before the
+growth showed, its 31 at the default 10 reached its start (-2.65 MPa at step 30).
 
 Single thread: OpenBLAS is held to one thread (``OPENBLAS_NUM_THREADS=1`` unless set): its level-1
 calls on the ~15k-long vectors of the solves (norms) otherwise wake a second thread, whose spinning
