@@ -348,10 +348,12 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
                 if getattr(self, "u", None) is not None:
                     self._take_move()  # a move before it is taken at the pore fluid it happened in
-                if self._exchanged and old is not None and self.advection \
+                if self._exchanged and old is not None and self.advection and not self._keep_heat \
                         and (self._heat_capacity is None or self._heat_capacity_of is not self.u):
                     # the temperatures are at the capacities of the pore water received before (not built
                     # yet, e.g. the initial exchange's): build them, so that the next step starts from them
+                    # (after a remesh they are at none yet: the rebuild with the pores' state received keeps
+                    # each cell's heat, _rebuild_keeping_heat, also in a retry or a restart of that step)
                     self._refresh()
                     self._heat_capacity, self._heat_capacity_of = self._scheme.capacity, self.u
                 self._fluid_state = state
@@ -402,6 +404,10 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
                 # the heat capacities the temperatures are at (the conservative step starts from them)
                 "heat_capacity": self._heat_capacity.copy() if self._heat_capacity_of is self.u else None,
                 "exchanged": self._exchanged,
+                # a move of the mesh not taken yet (the DEM moved it after this step): u and the capacity
+                # above are at the nodes before it, and the restored component takes it as this one would
+                "move_pending": self.mesh is not None and (self.mesh.nodes is not self._geometry[0]
+                                                           or self.mesh.volumes is not self._geometry[1]),
                 # where the operator kept through moves of the mesh was built (thermal.geometry_tolerance)
                 "geometry": self._geometry_state()}
 
@@ -429,7 +435,9 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         if state.get("capacity") is not None:  # the next move of the mesh rescales from it, as the run would
             self._unknown_capacity = np.array(state["capacity"])
         if self.mesh is not None:  # the state is that of the mesh as it is now (a coupler restores the nodes first):
-            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # no move to take (the saved run had none pending)
+            self._geometry = (self.mesh.nodes, self.mesh.volumes)  # no move to take, unless the saved run had one
+            if state.get("move_pending", False):  # pending: taken from the saved capacity at the next refresh
+                self._geometry = (None, None)
         self._scheme.restore_solver_state(state.get("solvers"))
         self._restore_geometry(state.get("geometry"))
 
