@@ -211,9 +211,13 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
             else:
                 self._rebuild()
 
+    def _move_pending(self) -> bool:
+        """Whether the mesh moved since the last move taken (its nodes or volumes are new arrays)."""
+        return self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]
+
     def _take_move(self) -> None:
         """Take a move of the mesh not taken yet (at the pore fluid the system was built with)."""
-        if self.mesh.nodes is not self._geometry[0] or self.mesh.volumes is not self._geometry[1]:
+        if self._move_pending():
             self._geometry = (self.mesh.nodes, self.mesh.volumes)
             self._keep_heat_through_move()
 
@@ -406,8 +410,7 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
                 "exchanged": self._exchanged,
                 # a move of the mesh not taken yet (the DEM moved it after this step): u and the capacity
                 # above are at the nodes before it, and the restored component takes it as this one would
-                "move_pending": self.mesh is not None and (self.mesh.nodes is not self._geometry[0]
-                                                           or self.mesh.volumes is not self._geometry[1]),
+                "move_pending": self.mesh is not None and self._move_pending(),
                 # where the operator kept through moves of the mesh was built (thermal.geometry_tolerance)
                 "geometry": self._geometry_state()}
 

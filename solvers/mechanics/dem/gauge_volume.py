@@ -56,17 +56,19 @@ def face_layers(positions, radii, box) -> list[tuple[np.ndarray, np.ndarray]]:
 def built_gaps(positions, layers) -> np.ndarray:
     """Per axis, the gauge length [m]: the median coordinate of the high face layer less that of the low one
     (0 if a layer is empty)."""
-    x = np.asarray(positions)
-    return np.array([np.median(x[high, a]) - np.median(x[low, a]) if len(low) and len(high) else 0.0
-                     for a, (low, high) in enumerate(layers)])
+    return _median_differences(np.asarray(positions), layers)
 
 
 def gauge_elongations(positions, built, layers) -> np.ndarray:
     """Per axis, the change of the gauge [m]: the high face layer's median displacement along the axis since
     ``built`` less the low one's (0 if a layer is empty)."""
-    x, x0 = np.asarray(positions), np.asarray(built)
-    return np.array([np.median(x[high, a] - x0[high, a]) - np.median(x[low, a] - x0[low, a])
-                     if len(low) and len(high) else 0.0 for a, (low, high) in enumerate(layers)])
+    return _median_differences(np.asarray(positions) - np.asarray(built), layers)
+
+
+def _median_differences(values, layers) -> np.ndarray:
+    """Per axis a, the median of ``values[:, a]`` over the high layer less that over the low one (0 if either is empty)."""
+    return np.array([np.median(values[high, a]) - np.median(values[low, a]) if len(low) and len(high) else 0.0
+                     for a, (low, high) in enumerate(layers)])
 
 
 def gauge_volume(box, elongations, gaps) -> float:
