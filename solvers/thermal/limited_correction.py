@@ -39,8 +39,10 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+import scipy.sparse as sp
 
-from solvers.thermal.limiter_kernels import iterative_zalesak, repair_bounds, repair_must_fail, vertex_bounds
+from solvers.thermal.limiter_kernels import (face_increments, iterative_zalesak, repair_bounds, repair_must_fail,
+                                            vertex_bounds)
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
 #: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
@@ -83,11 +85,14 @@ def zalesak_weights(increment_out_a, cells_a, cells_b, low, lower, upper, n_cell
 
 def iterative_zalesak_arrays(cells_a, cells_b, d_a, d_b, x, lower, upper, passes):
     """The array form of :func:`solvers.thermal.limiter_kernels.iterative_zalesak` (the reference of
-    its test): ``passes`` applications of :func:`zalesak_weights` to what the last one left."""
+    its test): ``(x, taken, passes_run)``, up to ``passes`` applications of :func:`zalesak_weights` to what
+    the last one left."""
     n = len(x)
     inner = cells_b >= 0
     taken = np.zeros(len(d_a))
+    run = 0
     for _ in range(passes):  # iterative limiting: each pass applies what the last one left
+        run += 1
         remaining = 1.0 - taken
         alpha = zalesak_weights((remaining * d_a, remaining * d_b), cells_a, cells_b, x, lower, upper, n)
         step = alpha * remaining
@@ -95,7 +100,7 @@ def iterative_zalesak_arrays(cells_a, cells_b, d_a, d_b, x, lower, upper, passes
         taken = taken + step
         if np.all(alpha >= 1.0) or float(step.max(initial=0.0)) < 1e-3:
             break
-    return x, taken
+    return x, taken, run
 
 
 def advection_face_fluxes(matrix, v):
@@ -106,16 +111,24 @@ def advection_face_fluxes(matrix, v):
     (an upwind channel: the enthalpy :math:`|\dot m| c_p v_u` out of its upwind cell into its downwind
     one, conservative); what is left of each column, :math:`\sum_i A_{ij} v_j`, is a one-sided face of
     cell j (``cells_b`` -1): in the flux form the enthalpy leaving through boundary faces, in the
-    temperature form also the capacity inflow :math:`-d_j v_j`."""
-    coo = matrix.tocoo()
-    off = coo.row != coo.col
-    rows, cols, values = coo.row[off], coo.col[off], coo.data[off]
-    n = matrix.shape[1]
-    column = np.bincount(coo.col, coo.data, n)
-    one_sided = np.flatnonzero(column)
-    cells_a = np.concatenate([cols, one_sided]).astype(np.int64)
-    cells_b = np.concatenate([rows, np.full(len(one_sided), -1)]).astype(np.int64)
-    return cells_a, cells_b, np.concatenate([-values * v[cols], column[one_sided] * v[one_sided]])
+    temperature form also the capacity inflow :math:`-d_j v_j`. Stored zeros are faces too, and the pair
+    faces come in the order of the matrix's entries, the one-sided ones by column
+    (:func:`~solvers.thermal.limiter_kernels.face_increments`, which forms them)."""
+    m = _csr(matrix)
+    empty = np.zeros(0, dtype=np.int64)
+    cells_a, cells_b, flux, _, _ = face_increments(empty, empty, np.zeros(0), m.indptr, m.indices, m.data,
+                                                   np.asarray(v, dtype=np.float64), np.ones(m.shape[1]))
+    return cells_a, cells_b, flux
+
+
+def _csr(matrix):
+    """``matrix`` as CSR (itself when it is one: no copy) with float64 values."""
+    m = matrix if matrix.format == "csr" else sp.csr_matrix(matrix)
+    return m if m.dtype == np.float64 else m.astype(np.float64)
+
+
+#: the CSR arrays of no advection operator, for :func:`face_increments`
+_NO_ROWS = (np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
 
 
 class CorrectionLimiter:
@@ -143,6 +156,7 @@ class CorrectionLimiter:
         self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
+        self.passes_run = 0  #: the limiter passes of the last flux-corrected combination
         #: the last combination's heat out of the specimen through its one-sided faces [W], (conduction
         #: through the held faces, advection's boundary share): :math:`\sum \alpha_f F_f` over them; None
         #: after a repair (it moves heat through interior faces only)
@@ -204,15 +218,16 @@ class CorrectionLimiter:
         flux = flux - sum(w * self.face_fluxes(v, False) for w, v in low_states)
         if extra_flux is not None:  # a deferred correction's interior face fluxes (a to b), in the high-order step only
             flux[: len(extra_flux)] += extra_flux
-        cells_a, cells_b = self.faces_a, self.faces_b
+        factor = np.asarray(factor, dtype=np.float64)
         if self.advection is not None:  # the advection's share of x^H - x^L, limited with the conduction's
             difference = sum(w * v for w, v in high_states) - sum(w * v for w, v in low_states)
-            adv_a, adv_b, adv_flux = advection_face_fluxes(self.advection[0], difference)
-            cells_a, cells_b = np.concatenate([cells_a, adv_a]), np.concatenate([cells_b, adv_b])
-            flux = np.concatenate([flux, adv_flux])
-        d_a = factor[cells_a] * flux
-        d_b = np.where(cells_b >= 0, factor[np.maximum(cells_b, 0)] * flux, 0.0)
-        x, taken = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low.copy(), lower, upper, self.passes)
+            m = _csr(self.advection[0])
+            rows = (m.indptr, m.indices, m.data)
+        else:
+            rows, difference = _NO_ROWS, factor
+        # the conduction faces, then the advection's (advection_face_fluxes), and their increments
+        cells_a, cells_b, flux, d_a, d_b = face_increments(self.faces_a, self.faces_b, flux, *rows, difference, factor)
+        x, taken, self.passes_run = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low, lower, upper, self.passes)
         self.weights_min = float(taken.min()) if len(taken) else 1.0
         self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
         # the heat x takes through the boundary beyond x_low's: each one-sided face's alpha F leaves the specimen

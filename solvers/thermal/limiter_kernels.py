@@ -15,10 +15,17 @@ from numba import njit
 
 @njit(cache=True, error_model="numpy")
 def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
-    """``(x, taken)``: up to ``passes`` passes of Zalesak's limiter, each applying to ``x`` the admissible
-    part of what the last left of the face increments (face f adds ``-d_a[f]`` to ``cells_a[f]`` and
-    ``+d_b[f]`` to ``cells_b[f]``; ``cells_b[f] < 0``: a boundary face); ``taken`` (F,) the total
-    weight of each face in [0, 1]. Stops when no face was limited or every weight of a pass is < 1e-3."""
+    """``(x, taken, passes_run)``: up to ``passes`` passes of Zalesak's limiter, each applying to ``x`` the
+    admissible part of what the last left of the face increments (face f adds ``-d_a[f]`` to ``cells_a[f]``
+    and ``+d_b[f]`` to ``cells_b[f]``; ``cells_b[f] < 0``: a boundary face); ``taken`` (F,) the total
+    weight of each face in [0, 1]. Stops when no face was limited (every face's weight of the pass is 1)
+    or every face's step of the pass is < 1e-3.
+
+    A face with nothing left (``taken == 1`` exactly: after its first unlimited pass, most faces) adds
+    exact zeros to every sum, so the passes run over the others only (the same sums in the same order,
+    bit for bit). Nor can it change the stop test: its weight of a later pass is the smaller ``r_minus``
+    of its cells (what the formula gives for a zero increment), and a cell's ``r_minus`` is below 1 only
+    when a face with something left takes heat out of it, whose weight is then at most that ``r_minus``."""
     n = x0.shape[0]
     nf = cells_a.shape[0]
     x = x0.copy()
@@ -31,13 +38,17 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
     r_minus = np.empty(n)
     out_a = np.zeros(n)
     in_b = np.zeros(n)
-    step = np.empty(nf)
+    active = np.arange(nf)  # the faces with something left, ascending
+    n_active = nf
+    run = 0
     for _ in range(passes):
+        run += 1
         p_plus_a[:] = 0.0
         p_plus_b[:] = 0.0
         p_minus_a[:] = 0.0
         p_minus_b[:] = 0.0
-        for f in range(nf):
+        for m in range(n_active):
+            f = active[m]
             remaining = 1.0 - taken[f]
             inc = -(remaining * d_a[f])
             a = cells_a[f]
@@ -57,7 +68,10 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
             r_minus[i] = min(1.0, room_down / pm) if pm < 0 else 1.0
         all_full = True
         largest = 0.0
-        for f in range(nf):
+        out_a[:] = 0.0
+        in_b[:] = 0.0
+        for m in range(n_active):
+            f = active[m]
             remaining = 1.0 - taken[f]
             a = cells_a[f]
             side_a = r_plus[a] if -(remaining * d_a[f]) > 0 else r_minus[a]
@@ -69,22 +83,23 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
             if alpha < 1.0:
                 all_full = False
             s = alpha * remaining
-            step[f] = s
             largest = max(largest, s)
-        out_a[:] = 0.0
-        in_b[:] = 0.0
-        for f in range(nf):
-            out_a[cells_a[f]] += step[f] * d_a[f]
-            b = cells_b[f]
+            out_a[a] += s * d_a[f]
             if b >= 0:
-                in_b[b] += step[f] * d_b[f]
+                in_b[b] += s * d_b[f]
+            taken[f] = taken[f] + s
         for i in range(n):
             x[i] = x[i] - out_a[i] + in_b[i]
-        for f in range(nf):
-            taken[f] = taken[f] + step[f]
         if all_full or largest < 1e-3:
             break
-    return x, taken
+        kept = 0
+        for m in range(n_active):
+            f = active[m]
+            if taken[f] != 1.0:  # 1 - taken == 0 exactly iff taken == 1
+                active[kept] = f
+                kept += 1
+        n_active = kept
+    return x, taken, run
 
 
 @njit(cache=True)
@@ -283,3 +298,62 @@ def repair_must_fail(x_high, weight, lower, upper, cells_a, cells_b, slack, marg
         if state[i] == -1 and x_high[i] + room[i] / weight[i] + margin < lower[i] - slack:
             return True
     return False
+
+
+@njit(cache=True)
+def face_increments(faces_a, faces_b, conduction, indptr, indices, data, v, factor):
+    r"""``(cells_a, cells_b, flux, d_a, d_b)``: the faces of :func:`iterative_zalesak` and their increments
+    [K], in one pass: the conduction faces (``faces_a``, ``faces_b``, flux ``conduction`` [W]), then the
+    advection operator's product with ``v`` as face fluxes (the CSR matrix ``indptr, indices, data``; no rows:
+    none), as :func:`solvers.thermal.limited_correction.advection_face_fluxes` defines them: each stored
+    off-diagonal entry :math:`A_{ij}` a pair face j -> i with :math:`F = -A_{ij} v_j`, in the order of the
+    entries, then each column with a non-zero sum :math:`\sum_i A_{ij}` a one-sided face of cell j with
+    :math:`F = v_j \sum_i A_{ij}`, by ascending j (the column sums in the order of the entries: the arithmetic
+    of ``np.bincount`` over the COO form). ``d_a = factor[cells_a] F``, ``d_b = factor[cells_b] F`` (0 for
+    a one-sided face), ``factor`` = :math:`\Delta t / C`."""
+    nc = faces_a.shape[0]
+    n = factor.shape[0]
+    n_rows = indptr.shape[0] - 1
+    column = np.zeros(n)
+    pairs = 0
+    for i in range(n_rows):
+        for k in range(indptr[i], indptr[i + 1]):
+            column[indices[k]] += data[k]
+            if indices[k] != i:
+                pairs += 1
+    one_sided = 0
+    if n_rows > 0:
+        for j in range(n):
+            if column[j] != 0.0:
+                one_sided += 1
+    nf = nc + pairs + one_sided
+    cells_a = np.empty(nf, dtype=np.int64)
+    cells_b = np.empty(nf, dtype=np.int64)
+    flux = np.empty(nf)
+    for f in range(nc):
+        cells_a[f] = faces_a[f]
+        cells_b[f] = faces_b[f]
+        flux[f] = conduction[f]
+    f = nc
+    for i in range(n_rows):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i:
+                cells_a[f] = j
+                cells_b[f] = i
+                flux[f] = -data[k] * v[j]
+                f += 1
+    if n_rows > 0:
+        for j in range(n):
+            if column[j] != 0.0:
+                cells_a[f] = j
+                cells_b[f] = -1
+                flux[f] = column[j] * v[j]
+                f += 1
+    d_a = np.empty(nf)
+    d_b = np.empty(nf)
+    for f in range(nf):
+        d_a[f] = factor[cells_a[f]] * flux[f]
+        b = cells_b[f]
+        d_b[f] = factor[b] * flux[f] if b >= 0 else 0.0
+    return cells_a, cells_b, flux, d_a, d_b

@@ -154,3 +154,42 @@ def test_a_limited_step_books_what_its_temperatures_take_through_the_boundary():
     tolerance = 1e-12 * np.dot(c_old, u)
     assert abs(stored - dt * w * (enthalpy + conduction - out_held - out_advection)) < tolerance
     assert min(abs(dt * out_held), abs(dt * out_advection)) > 1e3 * tolerance  # each part far above it
+
+
+def test_the_compiled_face_increments_equal_the_array_forms_bit_for_bit():
+    # the reference: the array code the faces and increments were formed by before (tocoo, bincount of the
+    # columns, concatenations), on an operator with stored zeros (a channel whose flux is zero: still a pair
+    # face), a column summing to exactly zero (no one-sided face) and one to non-zero
+    from solvers.thermal.limiter_kernels import face_increments
+
+    rng = np.random.default_rng(7)
+    n = 40
+    a = sp.random(n, n, density=0.15, random_state=rng, format="csr")
+    a.data[:5] = 0.0  # stored zeros
+    a = (a + sp.diags(rng.uniform(1, 2, n))).tocsr()
+    a.data[a.indices == 3] = 0.0  # column 3 sums to zero: no one-sided face there
+    v, factor = rng.normal(size=n), rng.uniform(0.5, 2.0, n)
+    faces_a, faces_b = rng.integers(0, n, 30), np.concatenate([rng.integers(0, n, 25), np.full(5, -1)])
+    conduction = rng.normal(size=30)
+
+    coo = a.tocoo()
+    off = coo.row != coo.col
+    column = np.bincount(coo.col, coo.data, n)
+    one_sided = np.flatnonzero(column)
+    ref_a = np.concatenate([faces_a, coo.col[off], one_sided])
+    ref_b = np.concatenate([faces_b, coo.row[off], np.full(len(one_sided), -1)])
+    ref_flux = np.concatenate([conduction, -coo.data[off] * v[coo.col[off]], column[one_sided] * v[one_sided]])
+    ref_d_a = factor[ref_a] * ref_flux
+    ref_d_b = np.where(ref_b >= 0, factor[np.maximum(ref_b, 0)] * ref_flux, 0.0)
+    assert 3 not in one_sided and np.count_nonzero(coo.data[off] == 0.0) > 0  # the cases named above occur
+
+    got = face_increments(faces_a, faces_b, conduction, a.indptr, a.indices, a.data, v, factor)
+    for value, ref in zip(got, (ref_a, ref_b, ref_flux, ref_d_a, ref_d_b)):
+        assert np.array_equal(value, ref)
+    cells_a, cells_b, flux = advection_face_fluxes(a, v)  # the advection's faces alone
+    assert np.array_equal(cells_a, ref_a[30:]) and np.array_equal(cells_b, ref_b[30:]) and np.array_equal(flux, ref_flux[30:])
+    # no advection operator: the conduction faces alone
+    empty = face_increments(faces_a, faces_b, conduction, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                            np.zeros(0), factor, factor)
+    for value, ref in zip(empty, (ref_a, ref_b, ref_flux, ref_d_a, ref_d_b)):
+        assert np.array_equal(value, ref[:30])

@@ -90,10 +90,73 @@ def random_faces(rng, n_cells=400, n_faces=1500, n_boundary=60):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_compiled_limiter_passes_equal_the_array_formulas_bit_for_bit(seed):
     args = random_faces(np.random.default_rng(seed))
-    x_arrays, taken_arrays = iterative_zalesak_arrays(*args, 20)
-    x_kernel, taken_kernel = iterative_zalesak(*args, 20)
+    x_arrays, taken_arrays, run_arrays = iterative_zalesak_arrays(*args, 20)
+    x_kernel, taken_kernel, run_kernel = iterative_zalesak(*args, 20)
     assert np.array_equal(x_kernel, x_arrays) and np.array_equal(taken_kernel, taken_arrays)
+    assert run_kernel == run_arrays > 1  # the same stop; and passes after the first (over the unfinished faces)
     assert 0 < taken_kernel.min() < 1  # the case limits (not a trivial all-accepted one)
+
+
+@pytest.mark.parametrize("limiter", ["kernel", "arrays"])
+def test_the_limiter_stops_only_when_no_face_of_a_pass_was_limited(limiter):
+    # cell 0 (bounds +-0.5 about 0) gains 1 by face 0 and loses 1 by face 1: Zalesak's pass bounds the gains
+    # and the losses apart (r+ = r- = 0.5), so both take half and x_0 stays 0; the second pass takes the rest
+    # (its gains and losses 0.5 each: r = 1). Face 2, the last, gains cell 1 0.1 and is never limited: a stop
+    # test on the last face's weight alone would end after the first pass with faces 0 and 1 at 0.5.
+    cells_a, cells_b = np.array([0, 0, 1]), np.array([-1, -1, -1])
+    d_a, d_b = np.array([-1.0, 1.0, -0.1]), np.zeros(3)
+    x, lower, upper = np.zeros(2), np.array([-0.5, -10.0]), np.array([0.5, 10.0])
+    run = iterative_zalesak if limiter == "kernel" else iterative_zalesak_arrays
+    x_new, taken, passes = run(cells_a, cells_b, d_a, d_b, x, lower, upper, 20)
+    assert passes == 2  # the hand count above
+    assert np.array_equal(taken, np.ones(3))  # every face taken in full: x^H, within its bounds
+    assert np.array_equal(x_new, [0.0, 0.1])  # x_0 = 0 - 1 + 1 (exact), x_1 = 0 + 0.1
+
+
+def test_the_limiter_passes_over_unfinished_faces_equal_passes_over_all_faces():
+    # the reference: the kernel as it was (every pass over every face), written out here
+    def all_faces(cells_a, cells_b, d_a, d_b, x, lower, upper, passes):
+        x, taken, n = x.copy(), np.zeros(len(d_a)), len(x)
+        for run in range(1, passes + 1):
+            p_plus, p_minus = np.zeros(n), np.zeros(n)
+            p_plus_b, p_minus_b = np.zeros(n), np.zeros(n)
+            for f in range(len(d_a)):
+                inc = -((1.0 - taken[f]) * d_a[f])
+                p_plus[cells_a[f]] += max(inc, 0.0)
+                p_minus[cells_a[f]] += min(inc, 0.0)
+                if cells_b[f] >= 0:
+                    inc_b = (1.0 - taken[f]) * d_b[f]
+                    p_plus_b[cells_b[f]] += max(inc_b, 0.0)
+                    p_minus_b[cells_b[f]] += min(inc_b, 0.0)
+            pp, pm = p_plus + p_plus_b, p_minus + p_minus_b
+            r_plus = [min(1.0, max(upper[i] - x[i], 0.0) / pp[i]) if pp[i] > 0 else 1.0 for i in range(n)]
+            r_minus = [min(1.0, min(lower[i] - x[i], 0.0) / pm[i]) if pm[i] < 0 else 1.0 for i in range(n)]
+            step = np.zeros(len(d_a))
+            full = True
+            for f in range(len(d_a)):
+                remaining = 1.0 - taken[f]
+                a, b = cells_a[f], cells_b[f]
+                side_a = r_plus[a] if -(remaining * d_a[f]) > 0 else r_minus[a]
+                side_b = (r_plus[b] if remaining * d_b[f] > 0 else r_minus[b]) if b >= 0 else 1.0
+                full = full and min(side_a, side_b) >= 1.0
+                step[f] = min(side_a, side_b) * remaining
+            out_a, in_b = np.zeros(n), np.zeros(n)
+            for f in range(len(d_a)):
+                out_a[cells_a[f]] += step[f] * d_a[f]
+                if cells_b[f] >= 0:
+                    in_b[cells_b[f]] += step[f] * d_b[f]
+            x = x - out_a + in_b
+            taken = taken + step
+            if full or step.max(initial=0.0) < 1e-3:
+                break
+        return x, taken, run
+
+    for seed in (5, 6):
+        args = random_faces(np.random.default_rng(seed), n_cells=60, n_faces=200, n_boundary=10)
+        x_ref, taken_ref, run_ref = all_faces(*args, 20)
+        x, taken, run = iterative_zalesak(*args, 20)
+        assert np.array_equal(x, x_ref) and np.array_equal(taken, taken_ref) and run == run_ref  # bit for bit
+        assert np.count_nonzero(taken == 1.0) > 0 and run > 1  # finished faces skipped in later passes
 
 
 def test_vertex_bounds_are_the_range_over_the_cells_sharing_a_node():
