@@ -9,7 +9,13 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-__all__ = ["KeptPattern", "sum_in_places"]
+__all__ = ["KeptPattern", "as_csr", "sum_in_places"]
+
+
+def as_csr(matrix):
+    """``matrix`` as a CSR matrix: itself when it is one (scipy's ``csr_matrix(m)`` of a CSR matrix makes
+    a new object on the same arrays, after its format checks), else converted."""
+    return matrix if getattr(matrix, "format", None) == "csr" else sp.csr_matrix(matrix)
 
 
 @njit(cache=True)
@@ -132,7 +138,7 @@ class KeptPattern:
     def refill(self, base) -> bool:
         """Take the values of ``base`` if it has the pattern this was built from (as stored: the same
         indptr and indices), as a new pattern of it would; False (nothing changed) otherwise."""
-        source = sp.csr_matrix(base)
+        source = as_csr(base)
         shape, indptr, indices = self._source
         # the same index arrays as the source's (a matrix made on a fixed pattern, e.g. the upwind advection's,
         # shares them; scipy's matrices never change them in place once canonical): the same pattern

@@ -39,8 +39,8 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-import scipy.sparse as sp
 
+from solvers.thermal.kept_pattern import as_csr
 from solvers.thermal.limiter_kernels import (face_increments, iterative_zalesak, repair_bounds, repair_must_fail,
                                             vertex_bounds)
 
@@ -123,7 +123,7 @@ def advection_face_fluxes(matrix, v):
 
 def _csr(matrix):
     """``matrix`` as CSR (itself when it is one: no copy) with float64 values."""
-    m = matrix if matrix.format == "csr" else sp.csr_matrix(matrix)
+    m = as_csr(matrix)
     return m if m.dtype == np.float64 else m.astype(np.float64)
 
 

@@ -21,11 +21,14 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
     weight of each face in [0, 1]. Stops when no face was limited (every face's weight of the pass is 1)
     or every face's step of the pass is < 1e-3.
 
-    A face with nothing left (``taken == 1`` exactly: after its first unlimited pass, most faces) adds
-    exact zeros to every sum, so the passes run over the others only (the same sums in the same order,
-    bit for bit). Nor can it change the stop test: its weight of a later pass is the smaller ``r_minus``
-    of its cells (what the formula gives for a zero increment), and a cell's ``r_minus`` is below 1 only
-    when a face with something left takes heat out of it, whose weight is then at most that ``r_minus``."""
+    The same sums in the same order as every pass over every face, bit for bit, with less work: a face
+    with nothing left (``taken == 1`` exactly: after its first unlimited pass, most faces) adds exact
+    zeros to every sum, and so does a face whose increments are zero (a stored zero of the advection
+    operator: half its entries, where a channel's other direction would be); the passes run over the
+    others, and a zero face's weight, the smaller ``r_minus`` of its cells (what the formula gives for a
+    zero increment), is formed alone. A face with nothing left cannot change the stop test either: its
+    weight is that ``r_minus`` too, and a cell's ``r_minus`` is below 1 only when a face with something
+    left takes heat out of it, whose weight is then at most that ``r_minus``."""
     n = x0.shape[0]
     nf = cells_a.shape[0]
     x = x0.copy()
@@ -38,8 +41,17 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
     r_minus = np.empty(n)
     out_a = np.zeros(n)
     in_b = np.zeros(n)
-    active = np.arange(nf)  # the faces with something left, ascending
-    n_active = nf
+    moving = np.empty(nf, dtype=np.int64)  # the faces with something left, ascending: with increments
+    zero = np.empty(nf, dtype=np.int64)  # and with zero increments
+    n_moving = 0
+    n_zero = 0
+    for f in range(nf):
+        if d_a[f] == 0.0 and (cells_b[f] < 0 or d_b[f] == 0.0):
+            zero[n_zero] = f
+            n_zero += 1
+        else:
+            moving[n_moving] = f
+            n_moving += 1
     run = 0
     for _ in range(passes):
         run += 1
@@ -47,8 +59,8 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
         p_plus_b[:] = 0.0
         p_minus_a[:] = 0.0
         p_minus_b[:] = 0.0
-        for m in range(n_active):
-            f = active[m]
+        for m in range(n_moving):
+            f = moving[m]
             remaining = 1.0 - taken[f]
             inc = -(remaining * d_a[f])
             a = cells_a[f]
@@ -70,8 +82,8 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
         largest = 0.0
         out_a[:] = 0.0
         in_b[:] = 0.0
-        for m in range(n_active):
-            f = active[m]
+        for m in range(n_moving):
+            f = moving[m]
             remaining = 1.0 - taken[f]
             a = cells_a[f]
             side_a = r_plus[a] if -(remaining * d_a[f]) > 0 else r_minus[a]
@@ -88,18 +100,37 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
             if b >= 0:
                 in_b[b] += s * d_b[f]
             taken[f] = taken[f] + s
+        for m in range(n_zero):  # no increment: r_minus on both sides, nothing added to out_a, in_b
+            f = zero[m]
+            side_b = 1.0
+            if cells_b[f] >= 0:
+                side_b = r_minus[cells_b[f]]
+            alpha = min(r_minus[cells_a[f]], side_b)
+            if alpha < 1.0:
+                all_full = False
+            s = alpha * (1.0 - taken[f])
+            largest = max(largest, s)
+            taken[f] = taken[f] + s
         for i in range(n):
             x[i] = x[i] - out_a[i] + in_b[i]
         if all_full or largest < 1e-3:
             break
-        kept = 0
-        for m in range(n_active):
-            f = active[m]
-            if taken[f] != 1.0:  # 1 - taken == 0 exactly iff taken == 1
-                active[kept] = f
-                kept += 1
-        n_active = kept
+        n_moving = _unfinished(moving, n_moving, taken)
+        n_zero = _unfinished(zero, n_zero, taken)
     return x, taken, run
+
+
+@njit(cache=True)
+def _unfinished(faces, count, taken):
+    """The first ``count`` of ``faces`` without those with nothing left (``1 - taken == 0`` exactly, i.e.
+    ``taken == 1``), in place, in order; their number."""
+    kept = 0
+    for m in range(count):
+        f = faces[m]
+        if taken[f] != 1.0:
+            faces[kept] = f
+            kept += 1
+    return kept
 
 
 @njit(cache=True)

@@ -16,6 +16,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit
 
+from solvers.thermal.kept_pattern import as_csr
+
 #: the split iteration is tried while the exactly solved block holds at most this share of the rows (a
 #: larger one is a large step: the kept LU serves it)
 SPLIT_MAX_SHARE = 0.25
@@ -139,7 +141,7 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock
     more than :data:`SPLIT_MAX_SHARE` of the rows or its block is singular, after
     :data:`JACOBI_MAX_ITERATIONS`, or when an iteration does not halve the residual.
     """
-    a = sp.csr_matrix(a_mat)
+    a = as_csr(a_mat)
     n = a.shape[0]
     diagonal, contraction = _diagonal_and_contraction(a)
     s_idx, inv_diag = _jacobi_split(diagonal, contraction, float(jacobi_below))  # Jacobi on J, none on S

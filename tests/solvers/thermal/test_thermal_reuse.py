@@ -151,12 +151,18 @@ def test_the_limiter_passes_over_unfinished_faces_equal_passes_over_all_faces():
                 break
         return x, taken, run
 
-    for seed in (5, 6):
-        args = random_faces(np.random.default_rng(seed), n_cells=60, n_faces=200, n_boundary=10)
+    for seed, zeros in ((5, 0.0), (6, 0.0), (7, 0.5), (8, 0.5)):
+        rng = np.random.default_rng(seed)
+        cells_a, cells_b, d_a, d_b, x0, lower, upper = random_faces(rng, n_cells=60, n_faces=200, n_boundary=10)
+        zero = rng.random(len(d_a)) < zeros  # faces with zero increments (the advection's stored zeros), +-0
+        d_a[zero], d_b[zero] = np.where(rng.random(zero.sum()) < 0.5, 0.0, -0.0), 0.0
+        args = (cells_a, cells_b, d_a, d_b, x0, lower, upper)
         x_ref, taken_ref, run_ref = all_faces(*args, 20)
         x, taken, run = iterative_zalesak(*args, 20)
         assert np.array_equal(x, x_ref) and np.array_equal(taken, taken_ref) and run == run_ref  # bit for bit
         assert np.count_nonzero(taken == 1.0) > 0 and run > 1  # finished faces skipped in later passes
+        if zeros:  # zero faces limited (their cells' r_minus < 1): they count in the limited faces
+            assert np.count_nonzero(taken[zero] < 1.0) > 0
 
 
 def test_vertex_bounds_are_the_range_over_the_cells_sharing_a_node():
