@@ -45,13 +45,12 @@ def iterative_zalesak(cells_a, cells_b, d_a, d_b, x0, lower, upper, passes):
     zero = np.empty(nf, dtype=np.int64)  # and with zero increments
     n_moving = 0
     n_zero = 0
-    for f in range(nf):
-        if d_a[f] == 0.0 and (cells_b[f] < 0 or d_b[f] == 0.0):
-            zero[n_zero] = f
-            n_zero += 1
-        else:
-            moving[n_moving] = f
-            n_moving += 1
+    for f in range(nf):  # without a branch (the zeros alternate with the other faces)
+        is_zero = (d_a[f] == 0.0) & ((cells_b[f] < 0) | (d_b[f] == 0.0))
+        zero[n_zero] = f
+        moving[n_moving] = f
+        n_zero += is_zero
+        n_moving += 1 - is_zero
     run = 0
     for _ in range(passes):
         run += 1
