@@ -4,7 +4,9 @@ The same arithmetic as the array functions there (:func:`~solvers.thermal.limite
 applied pass after pass, and the vertex-neighbourhood bounds), in the same order of summation, so the
 results are identical bit for bit (tested); one call runs all passes without the temporary arrays of
 the vectorised form (measured on the §3 bar, 28,484 cells, 57k faces: 20 passes in ~6 ms against
-~170 ms vectorised).
+~170 ms vectorised). The passes after the first run over the faces with something left, and the faces
+with zero increments are kept out of the sums (:func:`iterative_zalesak`): on the coupled benchmark's
+107k faces (56k of them zero) its 4 passes took 5.6 ms, now 2.4 ms, standalone (BENCHMARKS.md).
 """
 
 from __future__ import annotations
