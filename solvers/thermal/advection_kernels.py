@@ -1,7 +1,8 @@
 """Compiled (numba) passes of the upwind advection's per-step arrays: the capacity inflow
 (:func:`solvers.thermal.properties.capacity_inflow`), the values of the upwind advection matrix in the
-order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``) and the
-geometry lag (:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
+order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``), their
+sum into the pattern's places (``AdvectionPattern.matrix``) and the geometry lag
+(:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
 
 The same arithmetic as the array forms they replace, in the same order of summation (``bincount`` and
 ``np.add.at`` add their terms one by one in the order of the input), so the results are equal bit
@@ -89,6 +90,17 @@ def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_
                 values[4 * n + j] = gb
                 source[c] += gb * held[j]
     return values
+
+
+@njit(cache=True, error_model="numpy")
+def sum_into_places_kernel(position, values, n_places):
+    """``np.bincount(position, values, n_places)`` for ``position`` within ``[0, n_places)``: each value added
+    to its place one by one in the order of the values, as bincount adds them (~2x faster: no pass for
+    the largest position, no conversion of the index array)."""
+    out = np.zeros(n_places)
+    for i in range(position.shape[0]):
+        out[position[i]] += values[i]
+    return out
 
 
 @njit(cache=True, error_model="numpy")

@@ -48,7 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from solvers.thermal.advection_kernels import geometry_lag_kernel, upwind_values_kernel
+from solvers.thermal.advection_kernels import geometry_lag_kernel, sum_into_places_kernel, upwind_values_kernel
 from solvers.thermal.dissipative_correction import dissipative_cell_weights
 from solvers.thermal.properties import AdvectedPhase
 
@@ -381,7 +381,8 @@ class AdvectionPattern:
         return self.mesh is mesh and len(self.cell_a) == len(mesh.channel_face) + len(mesh.contact_channel_vp)
 
     def matrix(self, values):
-        data = np.bincount(self.position, values, self.nnz)
+        # np.bincount(self.position, values, self.nnz) bit for bit, in one compiled pass
+        data = sum_into_places_kernel(self.position, np.asarray(values, dtype=np.float64), self.nnz)
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
 

@@ -124,6 +124,21 @@ def test_upwind_values_equal_the_array_form_bit_for_bit():
         assert _same(a_mat.data, ref.data) and _same(a_mat.indices, ref.indices) and _same(source, s_ref)
 
 
+def test_pattern_sum_equals_bincount_bit_for_bit():
+    # AdvectionPattern.matrix sums the values into the places in a compiled pass: np.bincount's sums, in its
+    # order (the diagonal places gather terms of several channels, of both blocks and of boundary faces)
+    for seed in range(3):
+        mesh, mdot, contact, cp, bflux, held = _mesh_and_fluxes(seed)
+        pattern = AdvectionPattern(mesh)
+        rng = np.random.default_rng(seed)
+        values = rng.normal(0.0, 1.0, len(pattern.position)) * 10.0 ** rng.integers(-8, 8, len(pattern.position))
+        values[::5] = 0.0
+        values[1::11] = -0.0
+        got = pattern.matrix(values)
+        assert _same(got.data, np.bincount(pattern.position, values, pattern.nnz))
+        assert np.bincount(pattern.position, minlength=pattern.nnz).max() > 2  # places that gather several terms
+
+
 def test_geometry_lag_equals_the_array_form():
     mesh, *_ = _mesh_and_fluxes(0)
     rng = np.random.default_rng(3)
