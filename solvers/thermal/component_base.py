@@ -1,6 +1,7 @@
 """What the finite-volume and finite-element thermal components share: options, the fields they
-read and write, material properties per cell, the time scheme, exchange, state, a moving mesh and
-remeshing (solvers/thermal/remesh.py) and what advection carries (solvers/thermal/phase_advection.py).
+read and write, material properties per cell (solvers/thermal/cell_properties.py), the time scheme,
+exchange, state, a moving mesh and remeshing (solvers/thermal/remesh.py) and what advection carries
+(solvers/thermal/phase_advection.py).
 
 A backend supplies four methods over its unknowns u (cell or node temperatures [K]):
 ``_assemble() -> (capacity, K, s, limiter)`` (a monotone
@@ -37,15 +38,15 @@ from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS, PHASE_FLUX_FI
 from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
-from solvers.thermal.properties import (fluid_cell_properties, homogenised_fluid, phase_capacity_inflow,
-                                        solid_cell_properties, solid_density_factor, particle_solid_volumes)
+from solvers.thermal.properties import phase_capacity_inflow, particle_solid_volumes
+from solvers.thermal.cell_properties import CellPropertiesMixin
 from solvers.thermal.phase_advection import PhaseAdvectionMixin
 from solvers.thermal.remesh import RemeshMixin
 from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
-class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
+class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
     """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
 
     name = "thermal"
@@ -109,59 +110,6 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         if specimen is not None:
             return int(specimen.n_particles)
         return max(1, int(self.mesh.cell_particle.max()) + 1) if self.mesh.n_cells else 1
-
-    def _cell_properties(self):
-        """(lam, rho_c, c_p) per cell: conductivity, volumetric and specific heat capacity."""
-        mesh, opt = self.mesh, self.options
-        materials = getattr(self.context, "materials", None) or []
-        specimen = getattr(self.context, "specimen", None)
-        material = None if specimen is None else specimen.material
-        reference = getattr(self, "_reference_volumes", None)
-        # the solid's part, kept while the mesh's volumes and kinds and the spheres' reference volumes are the
-        # same arrays (a move and a remesh replace them): a move and the next fluid state share it
-        key = (mesh, mesh.volumes, mesh.cell_kind, reference, materials, material)
-        kept = getattr(self, "_solid_properties", None)
-        if kept is None or len(kept[0]) != len(key) or any(a is not b for a, b in zip(kept[0], key)):
-            # the materials' values, kept while the mesh's kinds are (a move changes only the density factor)
-            table_key = (mesh, mesh.cell_kind, materials, material)
-            table = getattr(self, "_solid_table", None)
-            if table is None or any(a is not b for a, b in zip(table[0], table_key)):
-                table = self._solid_table = (table_key, *solid_cell_properties(mesh, materials, material))
-            lam = table[1]
-            rho_c = table[2] * solid_density_factor(mesh, reference)  # each sphere keeps its mass
-            self._solid_properties = kept = (key, lam, rho_c)
-        lam, rho_c = kept[1].copy(), kept[2].copy()
-        f = opt.fluid
-        if self._fluid_state is not None and len(self._fluid_state[0]) == mesh.n_vp:
-            fraction, rho_l, rho_g = self._fluid_state
-        else:
-            fraction, rho_l, rho_g = f.liquid_fraction, f.density, f.gas_density
-        rho, lam_f, cp_f = homogenised_fluid(
-            fraction, rho_l, rho_g, f.thermal_conductivity, f.gas_thermal_conductivity, f.heat_capacity,
-            f.gas_heat_capacity, opt.heat_capacity_average,
-        )
-        fluid_cell_properties(mesh, lam, rho_c, lam_f, rho * cp_f)
-        rho_c *= self._cell_mass_factor()  # each pore keeps its fluid mass, a solid cell without a sphere its own
-        cp = np.zeros(mesh.n_cells)
-        cp[mesh.cell_kind == FLUID] = cp_f
-        return lam, rho_c, cp
-
-    def _cell_mass_factor(self) -> np.ndarray:
-        """Per cell, :math:`V_{ref} / V` (1 where no reference volume is kept: a sphere's solid cells)."""
-        ref = getattr(self, "_cell_reference_volumes", None)
-        volumes = self.mesh.volumes
-        if ref is None or len(ref) != len(volumes):
-            return np.ones(len(volumes))
-        held = np.isfinite(ref) & (volumes > 0)
-        return np.where(held, ref / np.where(held, volumes, 1.0), 1.0)
-
-    def _initial_cell_reference_volumes(self) -> np.ndarray:
-        """The current cell volumes (M,) [m^3], NaN in the solid cells of the spheres (which keep
-        their mass by the sphere's density)."""
-        ref = np.array(self.mesh.volumes, dtype=np.float64)
-        if self._reference_volumes is not None:
-            ref[self.mesh.cell_kind != FLUID] = np.nan
-        return ref
 
     # --- the contract ----------------------------------------------------------------------
 
@@ -233,15 +181,8 @@ class ThermalComponentBase(RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
         if new is None:
             self._rebuild_keeping_heat()
             return
-        old = self._unknown_capacity
-        mesh = self.mesh
-        group = np.full(len(new), -1, dtype=np.int64)
-        n_groups = 0
-        if self._cell_unknowns and self._reference_volumes is not None and len(new) == mesh.n_cells:
-            solid = mesh.cell_kind != FLUID
-            group[solid] = mesh.cell_particle[solid]
-            n_groups = len(self._reference_volumes)
-        self.u = redistribute_group_heat(self.u, old, new, group, n_groups)
+        group, n_groups = self._move_groups(len(new))
+        self.u = redistribute_group_heat(self.u, self._unknown_capacity, new, group, n_groups)
         self._unknown_capacity = new
         # the temperatures are at the moved capacities (the conservative step starts from them)
         self._heat_capacity, self._heat_capacity_of = new, self.u

@@ -47,18 +47,35 @@ def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray
     little: the common shift, and a contraction towards the mean by :math:`1 - s_g` of the order of
     the shift over the group's range (where the shift pushes its extreme cell past the old bound).
     """
-    t = np.asarray(t, dtype=np.float64)
-    c_old = np.asarray(c_old, dtype=np.float64)
-    c_new = np.asarray(c_new, dtype=np.float64)
-    group = np.asarray(group)
-    keep = (c_old > 0) & (c_new > 0)
-    out = np.where(keep, t * c_old / np.where(keep, c_new, 1.0), t)  # group -1: each keeps its heat
-    grouped = group >= 0
-    if not np.any(grouped) or n_groups == 0:
-        return out
-    g = group[grouped]
-    energy = np.bincount(g, weights=c_old[grouped] * t[grouped], minlength=n_groups)
-    out[grouped] = fit_group_heat(t[grouped], c_new[grouped], g, energy)
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    c_old = np.ascontiguousarray(c_old, dtype=np.float64)
+    c_new = np.ascontiguousarray(c_new, dtype=np.float64)
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    if n_groups == 0:
+        group = np.full(len(t), -1, dtype=np.int64)  # no groups: each keeps its heat
+    elif len(group) and group.max() >= n_groups:
+        raise ValueError(f"redistribute_group_heat: group indices must lie in [-1, {n_groups})")
+    # one compiled pass: group -1 keeps its heat, each group its energy (the former array form's sums, in
+    # its order: tests/solvers/thermal/test_move_kernel.py)
+    return _redistribute_group_heat(t, c_old, c_new, group, n_groups)
+
+
+@njit(cache=True, error_model="numpy")
+def _redistribute_group_heat(t, c_old, c_new, group, n_groups):
+    """:func:`redistribute_group_heat`: each unknown of group -1 keeps its heat, each group the heat
+    :math:`\\sum_i C_i^{old} T_i` summed in input order (bincount's), fitted by :func:`_fit_group_heat_into`."""
+    n = t.shape[0]
+    out = np.empty(n)
+    energy = np.zeros(n_groups)
+    for i in range(n):
+        if group[i] >= 0:
+            energy[group[i]] += c_old[i] * t[i]
+        elif c_old[i] > 0 and c_new[i] > 0:
+            out[i] = t[i] * c_old[i] / c_new[i]
+        else:
+            out[i] = t[i]
+    if n_groups:
+        _fit_group_heat_into(out, t, c_new, group, energy)
     return out
 
 
@@ -79,7 +96,9 @@ def fit_group_heat(t, capacity, group, energy) -> np.ndarray:
     energy = np.asarray(energy, dtype=np.float64)
     if len(g) and (g.min() < 0 or g.max() >= len(energy)):
         raise ValueError(f"fit_group_heat: group indices must lie in [0, {len(energy)})")
-    return _fit_group_heat(tg, cn, g, energy)
+    out = np.empty(len(tg))
+    _fit_group_heat_into(out, tg, cn, g, energy)
+    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -99,9 +118,10 @@ def _nan_max(a, b):
 
 
 @njit(cache=True, error_model="numpy")
-def _fit_group_heat(tg, cn, g, energy):
-    """:func:`fit_group_heat` in one compiled pass per stage: the arithmetic of its array form (the
-    sums of ``bincount`` in input order, ``np.minimum.at``'s, ``np.clip``'s), bit for bit."""
+def _fit_group_heat_into(out, tg, cn, g, energy):
+    """:func:`fit_group_heat` into ``out`` in one compiled pass per stage: the arithmetic of its array form
+    (the sums of ``bincount`` in input order, ``np.minimum.at``'s, ``np.clip``'s), bit for bit; the
+    unknowns of group -1 are left out (``out`` keeps their values)."""
     n, n_groups = tg.shape[0], energy.shape[0]
     cap = np.zeros(n_groups)
     heat = np.zeros(n_groups)
@@ -109,6 +129,8 @@ def _fit_group_heat(tg, cn, g, energy):
     hi = np.full(n_groups, -np.inf)
     for i in range(n):
         k = g[i]
+        if k < 0:
+            continue
         cap[k] += cn[i]
         heat[k] += cn[i] * tg[i]
         lo[k] = _nan_min(lo[k], tg[i])
@@ -126,14 +148,15 @@ def _fit_group_heat(tg, cn, g, energy):
     step = np.empty(n)
     for i in range(n):
         k = g[i]
+        if k < 0:
+            continue
         step[i] = (tg[i] + shift[k]) - mean[k]
         room = hi[k] - mean[k] if step[i] > 0 else lo[k] - mean[k]
         ratio = room / step[i] if step[i] != 0 else np.inf
         if ratio == ratio:  # np.clip(ratio, 0, 1): NaN stays NaN
             ratio = min(max(ratio, 0.0), 1.0)
         s[k] = _nan_min(s[k], ratio)
-    out = np.empty(n)
     for i in range(n):
         k = g[i]
-        out[i] = mean[k] + s[k] * step[i] if cap[k] > 0 else tg[i]
-    return out
+        if k >= 0:
+            out[i] = mean[k] + s[k] * step[i] if cap[k] > 0 else tg[i]

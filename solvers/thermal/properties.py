@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from cosim.mesh import FLUID, SOLID
 from solvers.thermal.advection_kernels import capacity_inflow_kernel
@@ -117,18 +118,64 @@ def solid_density_factor(mesh, reference_volumes) -> np.ndarray:
     ``reference_volumes`` (P,) [m^3]: :func:`particle_solid_volumes` of the initial mesh. Returns
     :math:`V_{p,0} / V_p` in SOLID cells and 1 elsewhere (everywhere when ``reference_volumes`` is None).
     """
-    factor = np.ones(mesh.n_cells)
     if reference_volumes is None:
-        return factor
-    ref = np.asarray(reference_volumes, dtype=np.float64)
-    now = particle_solid_volumes(mesh, len(ref))
-    if len(now) != len(ref):
-        return factor
-    solid = mesh.cell_kind == SOLID
-    p = mesh.cell_particle[solid]
-    ok = (ref[p] > 0) & (now[p] > 0)
-    factor[solid] = np.where(ok, ref[p] / np.where(ok, now[p], 1.0), 1.0)
+        return np.ones(mesh.n_cells)
+    # one compiled pass each for the particles' volumes (bincount's sums, in its order) and the factors
+    return _solid_density_factor(mesh.cell_kind == SOLID, mesh.cell_particle, np.asarray(mesh.volumes, dtype=np.float64),
+                                 np.ascontiguousarray(reference_volumes, dtype=np.float64))
+
+
+@njit(cache=True, error_model="numpy")
+def _solid_density_factor(solid, particle, volumes, ref):
+    """:func:`solid_density_factor`: each SOLID cell's :math:`V_{p,0} / V_p` (1 where either is not
+    positive, everywhere where a particle index is past ``ref``), 1 in the other cells."""
+    n = solid.shape[0]
+    factor = np.ones(n)
+    now = np.zeros(ref.shape[0])
+    for i in range(n):
+        if solid[i]:
+            if particle[i] >= ref.shape[0]:
+                return factor  # more particles than reference volumes: no factor
+            now[particle[i]] += volumes[i]
+    for i in range(n):
+        if solid[i]:
+            p = particle[i]
+            if ref[p] > 0 and now[p] > 0:
+                factor[i] = ref[p] / now[p]
     return factor
+
+
+def cell_properties(solid_lam, solid_rho_c, fluid_cells, fluid_lam, fluid_rho_c, fluid_cp, mass_reference, volumes):
+    """(lam, rho_c, cp) per cell (M,): ``solid_lam``, ``solid_rho_c`` (M,) outside the FLUID cells
+    ``fluid_cells`` (V,), there the pores' ``fluid_lam`` [W/(m K)], ``fluid_rho_c`` [J/(m^3 K)] and
+    ``fluid_cp`` [J/(kg K)] (V,) (cp 0 elsewhere); rho_c times :math:`V_{ref} / V` where
+    ``mass_reference`` (M,) [m^3] is finite and the volume positive (a cell keeping its mass;
+    ``mass_reference`` None: nowhere). One compiled pass: the values of
+    :func:`fluid_cell_properties` and the mass factor's product, bit for bit."""
+    held = mass_reference is not None
+    ref = np.ascontiguousarray(mass_reference, dtype=np.float64) if held else np.zeros(0)
+    return _cell_properties(np.asarray(solid_lam, dtype=np.float64), np.asarray(solid_rho_c, dtype=np.float64),
+                            np.asarray(fluid_cells, dtype=np.int64), np.ascontiguousarray(fluid_lam, dtype=np.float64),
+                            np.ascontiguousarray(fluid_rho_c, dtype=np.float64), np.ascontiguousarray(fluid_cp, dtype=np.float64),
+                            held, ref, np.asarray(volumes, dtype=np.float64))
+
+
+@njit(cache=True, error_model="numpy")
+def _cell_properties(solid_lam, solid_rho_c, fluid_cells, fluid_lam, fluid_rho_c, fluid_cp, held, ref, volumes):
+    """:func:`cell_properties` in one pass over the pores and one over the cells."""
+    lam = solid_lam.copy()
+    rho_c = solid_rho_c.copy()
+    cp = np.zeros(lam.shape[0])
+    for v in range(fluid_cells.shape[0]):
+        c = fluid_cells[v]
+        lam[c] = fluid_lam[v]
+        rho_c[c] = fluid_rho_c[v]
+        cp[c] = fluid_cp[v]
+    if held:
+        for i in range(lam.shape[0]):
+            if np.isfinite(ref[i]) and volumes[i] > 0:
+                rho_c[i] *= ref[i] / volumes[i]
+    return lam, rho_c, cp
 
 
 def solid_cell_properties(mesh, materials, specimen_material=None):

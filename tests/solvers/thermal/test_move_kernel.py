@@ -62,3 +62,33 @@ def test_fit_group_heat_equals_the_array_form_bit_for_bit(seed):
 def test_a_group_index_out_of_range_is_refused():
     with pytest.raises(ValueError, match="group indices"):
         fit_group_heat(np.ones(3), np.ones(3), np.array([0, 1, 3]), np.ones(3))
+
+
+def _redistribute_array(t, c_old, c_new, group, n_groups):
+    """redistribute_group_heat's array form before its compiled pass (b91b23d)."""
+    keep = (c_old > 0) & (c_new > 0)
+    out = np.where(keep, t * c_old / np.where(keep, c_new, 1.0), t)
+    grouped = group >= 0
+    if not np.any(grouped) or n_groups == 0:
+        return out
+    g = group[grouped]
+    energy = np.bincount(g, weights=c_old[grouped] * t[grouped], minlength=n_groups)
+    out[grouped] = _fit_array(t[grouped], c_new[grouped], g, energy)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_redistribute_group_heat_equals_its_array_form_bit_for_bit(seed):
+    # the one compiled pass over all unknowns against the former masks, bincount and fit on the grouped ones
+    rng = np.random.default_rng(10 + seed)
+    n, n_groups = 500, 23
+    t = rng.uniform(290.0, 330.0, n)
+    c_old = rng.uniform(1e-4, 1e-2, n)
+    c_new = c_old * rng.uniform(0.8, 1.2, n)
+    c_old[3], c_new[4], c_new[5] = 0.0, 0.0, np.nan  # no capacity before, after, none known: the temperature stays
+    group = np.where(rng.random(n) < 0.6, rng.integers(0, n_groups, n), -1)
+    for g, k in ((group, n_groups), (np.full(n, -1), n_groups), (group, 0)):  # (no groups: each keeps its heat)
+        out = redistribute_group_heat(t, c_old, c_new, g, k)
+        assert out.tobytes() == _redistribute_array(t, c_old, c_new, g, k).tobytes()
+    with pytest.raises(ValueError, match="group indices"):
+        redistribute_group_heat(t, c_old, c_new, np.where(group == 0, n_groups, group), n_groups)
