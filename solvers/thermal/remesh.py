@@ -6,8 +6,9 @@ the fluid state and the rebuild)."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from cosim.mesh import FLUID
+from cosim.mesh import FLUID, SOLID
 from cosim.mesh.remap import correct_total
 from solvers.thermal.move import fit_group_heat
 from solvers.thermal.properties import solid_cell_properties
@@ -79,7 +80,9 @@ class RemeshMixin:
         (:meth:`_remapped_hosts`) or none from the start (:meth:`_initial_hosts`), the mean over its host
         cells plus the offset that kept it through the remeshes; failing those, the mean solid temperature."""
         mesh = self.mesh
-        t = mesh.cell_to_particle_mean(t_cell, self.n_particles)
+        # mesh.cell_to_particle_mean's volume means (its bincount sums, in their order) in one compiled pass
+        t = _particle_means(mesh.cell_kind == SOLID, mesh.cell_particle, np.asarray(mesh.volumes, dtype=np.float64),
+                            np.asarray(t_cell, dtype=np.float64), self.n_particles)
         hosts = getattr(self, "_hosts", None)
         if hosts is not None and hosts["weights"].shape[1] == mesh.n_cells:
             ids, rows = hosts["ids"], self._host_rows(hosts["weights"])
@@ -295,3 +298,21 @@ class RemeshMixin:
         per_volume = np.ones(n)
         per_volume[new.cell_particle[solid_new]] = rho_c0[solid_new]  # the material's rho c of each present particle
         return np.where(present, np.maximum(target / per_volume, _NO_CAPACITY), self._reference_volumes)
+
+
+@njit(cache=True, error_model="numpy")
+def _particle_means(solid, particle, volumes, values, n_particles):
+    """Per particle (at least ``n_particles``), the volume mean of ``values`` over its SOLID cells, NaN
+    for one without cells: :meth:`cosim.mesh.SharedMesh.cell_to_particle_mean` bit for bit (its two
+    bincount sums add their terms in the order of the cells)."""
+    n = n_particles
+    for i in range(solid.shape[0]):
+        if solid[i] and particle[i] >= n:
+            n = particle[i] + 1
+    num = np.zeros(n)
+    den = np.zeros(n)
+    for i in range(solid.shape[0]):
+        if solid[i]:
+            num[particle[i]] += volumes[i] * values[i]
+            den[particle[i]] += volumes[i]
+    return num / den
