@@ -103,6 +103,21 @@ def sum_into_places_kernel(position, values, n_places):
     return out
 
 
+def same_values(a, b) -> bool:
+    """``np.array_equal(a, b)`` of two float arrays (False where either holds NaN), stopping at the first
+    difference: a received field that changed (the fluxes, at every step) costs no full comparison."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return a.shape == b.shape and _same_values_kernel(a.ravel(), b.ravel())
+
+
+@njit(cache=True)
+def _same_values_kernel(a, b):
+    for i in range(a.shape[0]):
+        if not a[i] == b[i]:
+            return False
+    return True
+
+
 @njit(cache=True, error_model="numpy")
 def geometry_lag_kernel(nodes, reference_nodes, cells, heights):
     """:func:`solvers.thermal.finite_volume_operator.geometry_lag`: a degenerate reference cell (h = 0)

@@ -39,6 +39,7 @@ from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import phase_capacity_inflow, particle_solid_volumes
+from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.cell_properties import CellPropertiesMixin
 from solvers.thermal.phase_advection import PhaseAdvectionMixin
 from solvers.thermal.remesh import RemeshMixin
@@ -288,9 +289,10 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         if fields is None:
             return
         if self.fluid_from_hydraulics and all(name in fields for name in FLUID_FIELDS):
-            state = tuple(np.array(fields[name], dtype=np.float64) for name in FLUID_FIELDS)
+            received = [fields[name] for name in FLUID_FIELDS]  # compared first, copied if new
             old = self._fluid_state
-            if old is None or any(a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(old, state)):
+            if old is None or not all(same_values(a, b) for a, b in zip(old, received)):
+                state = tuple(np.array(a, dtype=np.float64) for a in received)
                 if getattr(self, "u", None) is not None:
                     self._take_move()  # a move before it is taken at the pore fluid it happened in
                 if self._exchanged and old is not None and self.advection and not self._keep_heat \
@@ -312,10 +314,10 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
             for name in FLUX_FIELDS + PHASE_FLUX_FIELDS:
                 if name not in fields:
                     continue
-                flux = np.array(fields[name], dtype=np.float64)
+                flux = fields[name]
                 old = self._fluxes.get(name)
-                if old is None or flux.shape != old.shape or not np.array_equal(flux, old):
-                    self._fluxes[name] = flux
+                if old is None or not same_values(flux, old):
+                    self._fluxes[name] = np.array(flux, dtype=np.float64)
                     self._flux_scale = 1.0  # new rates: scaled again at the first step from a new pore state
                     self._dirty = True
         # the first receive after initialize (the initial exchange's) gives the pore water the initial

@@ -13,6 +13,7 @@ import numpy as np
 from cosim.mesh import SharedMesh
 from solvers.thermal.finite_volume_operator import (AdvectionPattern, _upwind_values, cell_heights, geometry_lag,
                                                     phase_advection_operator)
+from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.properties import AdvectedPhase, capacity_inflow, phase_capacity_inflow
 
 
@@ -137,6 +138,25 @@ def test_pattern_sum_equals_bincount_bit_for_bit():
         got = pattern.matrix(values)
         assert _same(got.data, np.bincount(pattern.position, values, pattern.nnz))
         assert np.bincount(pattern.position, minlength=pattern.nnz).max() > 2  # places that gather several terms
+
+
+def test_same_values_is_array_equal():
+    # the receive's early-exit comparison against np.array_equal: a difference first, last, a NaN (never
+    # equal), another shape, -0.0 against 0.0 (equal), lists
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=1000)
+    cases = [a.copy(), a[:-1].copy(), a.reshape(10, 100).copy(), np.where(a == a[0], -0.0, a)]
+    for i in (0, 499, 999):
+        b = a.copy()
+        b[i] = np.nextafter(b[i], np.inf)
+        cases.append(b)
+    nan = a.copy()
+    nan[7] = np.nan
+    cases.append(nan)
+    zeros = np.zeros(5)
+    for b in cases:
+        assert same_values(a, b) == np.array_equal(a, b)
+    assert not same_values(nan, nan) and same_values(zeros, -zeros) and same_values([1.0, 2.0], np.array([1.0, 2.0]))
 
 
 def test_geometry_lag_equals_the_array_form():
