@@ -57,38 +57,59 @@ def capacity_inflow_kernel(n_cells, cp, face_cells, channel_face, channel, fluid
 
 @njit(cache=True, error_model="numpy")
 def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_cell, boundary, held, source,
-                         with_boundary):
+                         with_boundary, inflow):
     """The values of one phase in the order of ``AdvectionPattern`` ((a, a), (a, b), (b, b), (b, a) per
     channel block, then the boundary faces' diagonal), the enthalpy of its inflow through held
-    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``)."""
+    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``). ``inflow``: zeros
+    (M,) that receive the phase's capacity inflow from the same products (:func:`capacity_inflow_kernel`'s
+    sums, in its order: the given fluxes' channels, then the boundary faces), or empty for none."""
     n = cell_a.shape[0]
     g_b = boundary_cell.shape[0]
     values = np.zeros(4 * n + g_b)
+    with_inflow = inflow.shape[0] > 0
+    gain = np.zeros(inflow.shape[0])
+    loss = np.zeros(inflow.shape[0])
     for k in range(n):
         if k < n_face:
-            mdot = channel[k] if channel.shape[0] else 0.0
+            given = channel.shape[0] > 0
+            mdot = channel[k] if given else 0.0
         else:
-            mdot = contact[k - n_face] if contact.shape[0] else 0.0
+            given = contact.shape[0] > 0
+            mdot = contact[k - n_face] if given else 0.0
         if mdot >= 0:  # from a to b: b is downwind
             g = np.abs(mdot) * cp[cell_a[k]]
             values[k] = 0.0
             values[n + k] = 0.0
             values[2 * n + k] = g
             values[3 * n + k] = -g
+            if with_inflow and given:
+                gain[cell_b[k]] += g
+                loss[cell_a[k]] += g
         else:
             g = np.abs(mdot) * cp[cell_b[k]]
             values[k] = g
             values[n + k] = -g
             values[2 * n + k] = 0.0
             values[3 * n + k] = 0.0
+            if with_inflow and given:
+                gain[cell_a[k]] += g
+                loss[cell_b[k]] += g
+    if with_inflow and (channel.shape[0] > 0 or contact.shape[0] > 0):
+        for i in range(inflow.shape[0]):
+            inflow[i] += gain[i] - loss[i]
     if with_boundary:
+        out = np.zeros(inflow.shape[0])
         for j in range(g_b):
             q = boundary[j]
+            if with_inflow:
+                out[boundary_cell[j]] += q * cp[boundary_cell[j]]
             if q < 0 and np.isfinite(held[j]):
                 c = boundary_cell[j]
                 gb = -q * cp[c]
                 values[4 * n + j] = gb
                 source[c] += gb * held[j]
+        for i in range(inflow.shape[0]):
+            inflow[i] -= out[i]
     return values
 
 

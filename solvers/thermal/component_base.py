@@ -307,7 +307,7 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
                 # the new fluid state holds the pore's fluid mass at its current volume
                 ref = getattr(self, "_cell_reference_volumes", None)
                 if ref is not None and len(ref) == self.mesh.n_cells:
-                    fluid = self.mesh.cell_kind == FLUID
+                    fluid = self.mesh.fluid_cells  # (the FLUID cells, in order)
                     ref[fluid] = self.mesh.volumes[fluid]
                 self._dirty = True
         if self.advection:

@@ -415,7 +415,7 @@ def upwind_advection_operator(mesh, mass_flux, specific_heat, contact_flux=None,
                                     held_temperature, pattern)
 
 
-def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None):
+def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None, inflow=False):
     """:func:`upwind_advection_operator` summed over ``phases``
     (:class:`~solvers.thermal.properties.AdvectedPhase`), each upwinded by the direction of its own flux.
 
@@ -426,25 +426,33 @@ def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None):
     :math:`\\sum_k \\dot m_k c_{p,k} T_{u_k}` the capacity inflow of
     :func:`~solvers.thermal.properties.phase_capacity_inflow` belongs to (a mixture c_p with the total
     flux misbooks it when the phases move at different rates). Values of all phases are summed on the
-    pattern's places before one assembly; one phase gives :func:`upwind_advection_operator`'s matrix."""
+    pattern's places before one assembly; one phase gives :func:`upwind_advection_operator`'s matrix.
+    ``inflow``: also return the phases' capacity inflow, from the same passes
+    (:func:`~solvers.thermal.properties.phase_capacity_inflow` bit for bit), as a third value."""
     pattern = AdvectionPattern(mesh) if pattern is None else pattern
-    values, source = None, np.zeros(pattern.n)
+    values, source, total = None, np.zeros(pattern.n), None
     held = None
     for phase in phases:
         if held is None and phase.boundary is not None and len(phase.boundary):
             held = (np.full(len(phase.boundary), np.nan) if held_temperature is None
                     else np.asarray(held_temperature, dtype=np.float64))
-        v = _upwind_values(mesh, pattern, phase, held, source)
+        d = np.zeros(pattern.n) if inflow else None
+        v = _upwind_values(mesh, pattern, phase, held, source, d)
         values = v if values is None else values + v
+        if inflow:
+            total = d if total is None else total + d  # summed as phase_capacity_inflow sums the phases
     if values is None:
         values = np.zeros(4 * len(pattern.cell_a) + len(mesh.boundary_cell))
+    if inflow:
+        return pattern.matrix(values), source, np.zeros(pattern.n) if total is None else total
     return pattern.matrix(values), source
 
 
-def _upwind_values(mesh, pattern, phase, held, source):
+def _upwind_values(mesh, pattern, phase, held, source, inflow=None):
     """The values of one phase in the order of :class:`AdvectionPattern`; its inflow enthalpy is added to
     ``source`` (one compiled pass, :func:`~solvers.thermal.advection_kernels.upwind_values_kernel`, the
-    values of the former array form bit for bit)."""
+    values of the former array form bit for bit); ``inflow`` (M,) zeros, if given, receive the phase's
+    capacity inflow (:func:`~solvers.thermal.properties.capacity_inflow`'s)."""
     empty = np.zeros(0)
     channel = empty if phase.channel is None else np.asarray(phase.channel, dtype=np.float64)
     contact = empty if phase.contact is None or not len(phase.contact) else np.asarray(phase.contact, dtype=np.float64)
@@ -452,4 +460,5 @@ def _upwind_values(mesh, pattern, phase, held, source):
     boundary = np.asarray(phase.boundary, dtype=np.float64) if with_boundary else empty
     return upwind_values_kernel(pattern.cell_a, pattern.cell_b, pattern.n_face, channel, contact,
                                 np.asarray(phase.specific_heat, dtype=np.float64), np.asarray(mesh.boundary_cell),
-                                boundary, held if with_boundary else empty, source, with_boundary)
+                                boundary, held if with_boundary else empty, source, with_boundary,
+                                empty if inflow is None else inflow)

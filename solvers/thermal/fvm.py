@@ -145,7 +145,9 @@ class FiniteVolumeHeat(ThermalComponentBase):
             pattern = getattr(self, "_advection_pattern", None)
             if pattern is None or not pattern.fits(mesh):
                 pattern = self._advection_pattern = AdvectionPattern(mesh)
-            advection = phase_advection_operator(mesh, phases, held, pattern)
+            advection = phase_advection_operator(mesh, phases, held, pattern, inflow=self.conservative)
+            if self.conservative:  # the capacity inflow of these fluxes from the same passes, for the step (_advance)
+                self._inflow, advection = (tuple(a for phase in phases for a in phase), advection[2]), advection[:2]
             k_mat, source = (k_mat, advection[0]), source + advection[1]  # K as the pair (summed by the time scheme)
         if limiter is not None:
             limiter = limiter.with_advection(advection)

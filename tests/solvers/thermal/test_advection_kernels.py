@@ -114,9 +114,15 @@ def test_upwind_values_equal_the_array_form_bit_for_bit():
             got = _upwind_values(mesh, pattern, phase, h, s_got)
             ref = _upwind_values_array(mesh, pattern, phase, h, s_ref)
             assert _same(got, ref) and _same(s_got, s_ref)
+            # the capacity inflow from the same pass: capacity_inflow's (the array form's) bit for bit
+            d = np.zeros(mesh.n_cells)
+            _upwind_values(mesh, pattern, phase, h, np.zeros(mesh.n_cells), d)
+            assert _same(d, _capacity_inflow_array(mesh, cp, *phase[1:]))
         # and the assembled operator of two phases (values summed before the one assembly)
         phases = [AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(0.5 * cp, -mdot, contact, -bflux)]
-        a_mat, source = phase_advection_operator(mesh, phases, held, pattern)
+        a_mat, source, inflow = phase_advection_operator(mesh, phases, held, pattern, inflow=True)
+        assert _same(inflow, phase_capacity_inflow(mesh, phases))
+        assert _same(phase_advection_operator(mesh, [], held, pattern, inflow=True)[2], np.zeros(mesh.n_cells))
         s_ref = np.zeros(mesh.n_cells)
         v0 = _upwind_values_array(mesh, pattern, phases[0], held, s_ref)
         v1 = _upwind_values_array(mesh, pattern, phases[1], held, s_ref)
