@@ -135,7 +135,10 @@ class FiniteVolumeHeat(ThermalComponentBase):
 
     def _assemble(self):
         mesh, opt = self.mesh, self.options
-        kind, value = boundary_face_conditions(mesh, opt.boundary)
+        kept = getattr(self, "_boundary_kept", None)  # per boundary face, kept while the mesh and the options are
+        if kept is None or kept[0] is not mesh or kept[1] is not mesh.boundary_tag or kept[2] is not opt.boundary:
+            kept = self._boundary_kept = (mesh, mesh.boundary_tag, opt.boundary, *boundary_face_conditions(mesh, opt.boundary))
+        kind, value = kept[3], kept[4]
         parts, limiter = self._conduction(kind, value)
         k_mat, source = parts.linear_matrix()
         advection = None

@@ -38,12 +38,19 @@ class PhaseAdvectionMixin:
         published: then a liquid network's results are those of the totals bit for bit)."""
         f = self._fluxes
         totals, liquid, gas = ([f.get(n) for n in names] for names in (FLUX_FIELDS, LIQUID_FLUX_FIELDS, GAS_FLUX_FIELDS))
-        split = any(x is not None for x in liquid) and all(
-            (t is None) == (q is None) == (p is None) and (t is None or len(t) == len(q) == len(p))
-            for t, q, p in zip(totals, liquid, gas))
-        if split and not (any(p is not None and np.any(p) for p in gas) or self._pores_hold_gas()):
-            split = False
-        if not split:
+        # whether to split, kept while the fluxes (new arrays at every receive that changes them) and the
+        # pores' state are the same
+        key = (*totals, *liquid, *gas, self._fluid_state, self.options.fluid.liquid_fraction)
+        kept = getattr(self, "_split_kept", None)
+        if kept is None or len(kept[0]) != len(key) or any(a is not b for a, b in zip(kept[0][:-1], key[:-1])) \
+                or kept[0][-1] != key[-1]:
+            split = any(x is not None for x in liquid) and all(
+                (t is None) == (q is None) == (p is None) and (t is None or len(t) == len(q) == len(p))
+                for t, q, p in zip(totals, liquid, gas))
+            if split and not (any(p is not None and np.any(p) for p in gas) or self._pores_hold_gas()):
+                split = False
+            kept = self._split_kept = (key, split)
+        if not kept[1]:
             phases = [AdvectedPhase(self.cp, *totals)]
         else:
             cp_l, cp_g = self._phase_specific_heats()

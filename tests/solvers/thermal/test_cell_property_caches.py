@@ -1,11 +1,13 @@
-"""The cell properties' compiled passes and kept parts (solvers/thermal/cell_properties.py).
+"""The cell properties' compiled passes and kept parts (solvers/thermal/cell_properties.py), and the
+heat component's other kept inputs of a step (the phases' split, the boundary conditions per face).
 
 Expected values: the array forms the compiled passes replaced (b91b23d, copied below: the solid
 density factor's bincount and masks, the fluid cells' masked assignment and the pores' mass
 factor, cosim's cell_to_particle_mean); the passes add the same terms in the same order, so the
 results are equal bit for bit (``tobytes``, no tolerance). Each kept part (the solid's, the
-fluid's, a move's groups) must be rebuilt when what it is computed from changes: a move of the
-mesh, a new fluid state, a changed fluid constant, another mesh.
+fluid's, a move's groups, the split, the boundary conditions) must be rebuilt when what it is
+computed from changes: a move of the mesh, a new fluid state, a changed fluid constant, another
+mesh, a gas flux received, other boundary options.
 """
 
 import numpy as np
@@ -143,3 +145,39 @@ def test_kept_parts_are_rebuilt_when_their_inputs_change(specimen):
     assert group is not groups[0] and n_groups == len(comp2._reference_volumes)
     np.testing.assert_array_equal(group, np.where(other.cell_kind == SOLID, other.cell_particle, -1))
     assert comp._move_groups(other.n_cells + 1)[1] == 0  # node unknowns (another count): no groups
+
+
+def test_kept_split_and_boundary_conditions_follow_their_inputs(specimen):
+    # advected_phases keeps whether to split the phases while the fluxes and the pores' state are the same
+    # arrays: a gas flux received (a new array) or a pore state with gas splits them, all liquid again does not
+    from solvers.thermal.declaration import FLUX_FIELDS, GAS_FLUX_FIELDS, LIQUID_FLUX_FIELDS
+    from solvers.thermal.finite_volume_operator import boundary_face_conditions
+
+    mesh, comp = _component(specimen)
+    sizes = (mesh.n_channels, len(mesh.contact_channel_vp), len(mesh.boundary_cell))
+    rng = np.random.default_rng(2)
+    for names in (FLUX_FIELDS, LIQUID_FLUX_FIELDS):
+        comp._fluxes.update({n: rng.normal(0.0, 1e-9, k) for n, k in zip(names, sizes)})
+    comp._fluxes.update({n: np.zeros(k) for n, k in zip(GAS_FLUX_FIELDS, sizes)})
+    assert len(comp.advected_phases()) == 1  # no gas anywhere: the totals with the mixture's c_p
+    kept = comp._split_kept
+    assert len(comp.advected_phases()) == 1 and comp._split_kept is kept
+    comp._fluxes[GAS_FLUX_FIELDS[0]] = rng.normal(0.0, 1e-12, sizes[0])  # gas flows: liquid and gas apart
+    assert len(comp.advected_phases()) == 2 and comp._split_kept is not kept
+    comp._fluxes[GAS_FLUX_FIELDS[0]] = np.zeros(sizes[0])
+    assert len(comp.advected_phases()) == 1
+    v = len(mesh.fluid_cells)
+    comp._fluid_state = (np.full(v, 0.9), np.full(v, 990.0), np.full(v, 1.2))  # pores hold gas (no gas flux)
+    assert len(comp.advected_phases()) == 2
+    # the boundary conditions per face, kept while the mesh and the options are the same objects
+    comp._assemble()
+    kept = comp._boundary_kept
+    comp._assemble()
+    assert comp._boundary_kept is kept
+    boundary = {"zmin": {"kind": "temperature", "value": 290.0}}
+    comp.options = comp.options.model_copy(update={"boundary": type(comp.options.boundary).model_validate(boundary)})
+    comp._assemble()
+    kind, value = boundary_face_conditions(mesh, comp.options.boundary)
+    assert comp._boundary_kept is not kept and np.any(kind != kept[3])
+    np.testing.assert_array_equal(comp._boundary_kept[3], kind)
+    np.testing.assert_array_equal(comp._boundary_kept[4], value)
