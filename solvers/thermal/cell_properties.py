@@ -77,9 +77,10 @@ class CellPropertiesMixin:
         return ref
 
     def _move_groups(self, n: int):
-        """``(group, n_groups)`` of :func:`~solvers.thermal.move.redistribute_group_heat` for ``n`` unknowns:
-        with cell unknowns on a packing, each solid cell in its sphere's group, every other unknown -1;
-        kept while the mesh, its kinds and particles and the spheres' count are the same."""
+        """``(group, n_groups, members)`` of :func:`~solvers.thermal.move.redistribute_group_heat` for ``n``
+        unknowns: with cell unknowns on a packing, each solid cell in its sphere's group (``members``),
+        every other unknown -1; kept while the mesh, its kinds and particles and the spheres' count are
+        the same."""
         mesh, ref = self.mesh, self._reference_volumes
         grouped = self._cell_unknowns and ref is not None and n == mesh.n_cells
         key = (mesh, mesh.cell_kind, mesh.cell_particle, n, len(ref) if grouped else 0)
@@ -89,5 +90,5 @@ class CellPropertiesMixin:
             if grouped:
                 solid = mesh.cell_kind != FLUID
                 group[solid] = mesh.cell_particle[solid]
-            kept = self._move_groups_kept = (key, group)
-        return kept[1], kept[0][4]
+            kept = self._move_groups_kept = (key, group, np.flatnonzero(group >= 0))
+        return kept[1], kept[0][4], kept[2]

@@ -182,8 +182,8 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         if new is None:
             self._rebuild_keeping_heat()
             return
-        group, n_groups = self._move_groups(len(new))
-        self.u = redistribute_group_heat(self.u, self._unknown_capacity, new, group, n_groups)
+        group, n_groups, members = self._move_groups(len(new))
+        self.u = redistribute_group_heat(self.u, self._unknown_capacity, new, group, n_groups, members)
         self._unknown_capacity = new
         # the temperatures are at the moved capacities (the conservative step starts from them)
         self._heat_capacity, self._heat_capacity_of = new, self.u

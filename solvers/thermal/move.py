@@ -18,12 +18,12 @@ import numpy as np
 from numba import njit
 
 
-def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray:
+def redistribute_group_heat(t, c_old, c_new, group, n_groups: int, members=None) -> np.ndarray:
     r"""Temperatures (N,) [K] after a move: each group's heat kept, each in its group's old range.
 
     ``t`` (N,) [K] the temperatures before the move at the capacities ``c_old`` (N,) [J/K];
     ``c_new`` (N,) [J/K] the capacities after it; ``group`` (N,) int in [0, n_groups) or -1 (a group
-    of its own).
+    of its own); ``members``: ``np.flatnonzero(group >= 0)`` if kept by the caller.
 
     A unknown of group -1 keeps its heat: :math:`T_i' = T_i C_i^{old} / C_i^{new}` (:math:`T_i` where
     either capacity is zero). In a group g with heat :math:`E_g = \sum_i C_i^{old} T_i`, capacity
@@ -52,30 +52,30 @@ def redistribute_group_heat(t, c_old, c_new, group, n_groups: int) -> np.ndarray
     c_new = np.ascontiguousarray(c_new, dtype=np.float64)
     group = np.ascontiguousarray(group, dtype=np.int64)
     if n_groups == 0:
-        group = np.full(len(t), -1, dtype=np.int64)  # no groups: each keeps its heat
+        members = np.zeros(0, dtype=np.int64)  # no groups: each keeps its heat
     elif len(group) and group.max() >= n_groups:
         raise ValueError(f"redistribute_group_heat: group indices must lie in [-1, {n_groups})")
+    elif members is None:
+        members = np.flatnonzero(group >= 0)
     # one compiled pass: group -1 keeps its heat, each group its energy (the former array form's sums, in
     # its order: tests/solvers/thermal/test_move_kernel.py)
-    return _redistribute_group_heat(t, c_old, c_new, group, n_groups)
+    return _redistribute_group_heat(t, c_old, c_new, group, n_groups, np.asarray(members, dtype=np.int64))
 
 
 @njit(cache=True, error_model="numpy")
-def _redistribute_group_heat(t, c_old, c_new, group, n_groups):
-    """:func:`redistribute_group_heat`: each unknown of group -1 keeps its heat, each group the heat
-    :math:`\\sum_i C_i^{old} T_i` summed in input order (bincount's), fitted by :func:`_fit_group_heat_into`."""
+def _redistribute_group_heat(t, c_old, c_new, group, n_groups, members):
+    """:func:`redistribute_group_heat`: each unknown keeps its heat, then each group's ``members`` (in
+    input order) the group's heat :math:`\\sum_i C_i^{old} T_i` summed in that order (bincount's),
+    fitted by :func:`_fit_group_heat_into`."""
     n = t.shape[0]
     out = np.empty(n)
-    energy = np.zeros(n_groups)
     for i in range(n):
-        if group[i] >= 0:
-            energy[group[i]] += c_old[i] * t[i]
-        elif c_old[i] > 0 and c_new[i] > 0:
-            out[i] = t[i] * c_old[i] / c_new[i]
-        else:
-            out[i] = t[i]
-    if n_groups:
-        _fit_group_heat_into(out, t, c_new, group, energy)
+        out[i] = t[i] * c_old[i] / c_new[i] if c_old[i] > 0 and c_new[i] > 0 else t[i]
+    energy = np.zeros(n_groups)
+    for i in members:
+        energy[group[i]] += c_old[i] * t[i]
+    if members.shape[0]:
+        _fit_group_heat_into(out, t, c_new, group, energy, members)
     return out
 
 
@@ -97,7 +97,7 @@ def fit_group_heat(t, capacity, group, energy) -> np.ndarray:
     if len(g) and (g.min() < 0 or g.max() >= len(energy)):
         raise ValueError(f"fit_group_heat: group indices must lie in [0, {len(energy)})")
     out = np.empty(len(tg))
-    _fit_group_heat_into(out, tg, cn, g, energy)
+    _fit_group_heat_into(out, tg, cn, g, energy, np.arange(len(tg)))
     return out
 
 
@@ -118,19 +118,17 @@ def _nan_max(a, b):
 
 
 @njit(cache=True, error_model="numpy")
-def _fit_group_heat_into(out, tg, cn, g, energy):
-    """:func:`fit_group_heat` into ``out`` in one compiled pass per stage: the arithmetic of its array form
-    (the sums of ``bincount`` in input order, ``np.minimum.at``'s, ``np.clip``'s), bit for bit; the
-    unknowns of group -1 are left out (``out`` keeps their values)."""
+def _fit_group_heat_into(out, tg, cn, g, energy, members):
+    """:func:`fit_group_heat` of the unknowns ``members`` (ascending) into ``out`` in one compiled pass per
+    stage: the arithmetic of its array form (the sums of ``bincount`` in input order,
+    ``np.minimum.at``'s, ``np.clip``'s), bit for bit; the other unknowns keep their values in ``out``."""
     n, n_groups = tg.shape[0], energy.shape[0]
     cap = np.zeros(n_groups)
     heat = np.zeros(n_groups)
     lo = np.full(n_groups, np.inf)
     hi = np.full(n_groups, -np.inf)
-    for i in range(n):
+    for i in members:
         k = g[i]
-        if k < 0:
-            continue
         cap[k] += cn[i]
         heat[k] += cn[i] * tg[i]
         lo[k] = _nan_min(lo[k], tg[i])
@@ -146,17 +144,14 @@ def _fit_group_heat_into(out, tg, cn, g, energy):
     # the largest s per group with mean + s (shifted - mean) in [lo, hi] (inf where it does not move)
     s = np.ones(n_groups)
     step = np.empty(n)
-    for i in range(n):
+    for i in members:
         k = g[i]
-        if k < 0:
-            continue
         step[i] = (tg[i] + shift[k]) - mean[k]
         room = hi[k] - mean[k] if step[i] > 0 else lo[k] - mean[k]
         ratio = room / step[i] if step[i] != 0 else np.inf
         if ratio == ratio:  # np.clip(ratio, 0, 1): NaN stays NaN
             ratio = min(max(ratio, 0.0), 1.0)
         s[k] = _nan_min(s[k], ratio)
-    for i in range(n):
+    for i in members:
         k = g[i]
-        if k >= 0:
-            out[i] = mean[k] + s[k] * step[i] if cap[k] > 0 else tg[i]
+        out[i] = mean[k] + s[k] * step[i] if cap[k] > 0 else tg[i]

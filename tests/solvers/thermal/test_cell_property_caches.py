@@ -141,9 +141,10 @@ def test_kept_parts_are_rebuilt_when_their_inputs_change(specimen):
     lam4, rho_c4, _ = comp._cell_properties()
     assert comp._solid_properties is not solid_kept
     np.testing.assert_array_equal(rho_c4, comp2._cell_properties()[1])
-    group, n_groups = comp._move_groups(other.n_cells)
+    group, n_groups, members = comp._move_groups(other.n_cells)
     assert group is not groups[0] and n_groups == len(comp2._reference_volumes)
     np.testing.assert_array_equal(group, np.where(other.cell_kind == SOLID, other.cell_particle, -1))
+    np.testing.assert_array_equal(members, np.flatnonzero(other.cell_kind == SOLID))
     assert comp._move_groups(other.n_cells + 1)[1] == 0  # node unknowns (another count): no groups
 
 

@@ -90,5 +90,7 @@ def test_redistribute_group_heat_equals_its_array_form_bit_for_bit(seed):
     for g, k in ((group, n_groups), (np.full(n, -1), n_groups), (group, 0)):  # (no groups: each keeps its heat)
         out = redistribute_group_heat(t, c_old, c_new, g, k)
         assert out.tobytes() == _redistribute_array(t, c_old, c_new, g, k).tobytes()
+        kept = redistribute_group_heat(t, c_old, c_new, g, k, np.flatnonzero(g >= 0))  # the members kept by the caller
+        assert kept.tobytes() == out.tobytes()
     with pytest.raises(ValueError, match="group indices"):
         redistribute_group_heat(t, c_old, c_new, np.where(group == 0, n_groups, group), n_groups)
