@@ -34,12 +34,12 @@ import numpy as np
 from cosim.component import StepTooLargeError
 from cosim.mesh import FLUID
 from cosim.wiring import SwitchedReads
+from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS, PHASE_FLUX_FIELDS
 from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
 from solvers.thermal.properties import phase_capacity_inflow, particle_solid_volumes
-from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.cell_properties import CellPropertiesMixin
 from solvers.thermal.phase_advection import PhaseAdvectionMixin
 from solvers.thermal.remesh import RemeshMixin
