@@ -1,7 +1,8 @@
 """Compiled (numba) passes of the upwind advection's per-step arrays: the capacity inflow
 (:func:`solvers.thermal.properties.capacity_inflow`), the values of the upwind advection matrix in the
-order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``) and the
-geometry lag (:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
+order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``), their
+sum into the pattern's places (``AdvectionPattern.matrix``) and the geometry lag
+(:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
 
 The same arithmetic as the array forms they replace, in the same order of summation (``bincount`` and
 ``np.add.at`` add their terms one by one in the order of the input), so the results are equal bit
@@ -56,39 +57,86 @@ def capacity_inflow_kernel(n_cells, cp, face_cells, channel_face, channel, fluid
 
 @njit(cache=True, error_model="numpy")
 def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_cell, boundary, held, source,
-                         with_boundary):
+                         with_boundary, inflow):
     """The values of one phase in the order of ``AdvectionPattern`` ((a, a), (a, b), (b, b), (b, a) per
     channel block, then the boundary faces' diagonal), the enthalpy of its inflow through held
-    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``)."""
+    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``). ``inflow``: zeros
+    (M,) that receive the phase's capacity inflow from the same products (:func:`capacity_inflow_kernel`'s
+    sums, in its order: the given fluxes' channels, then the boundary faces), or empty for none."""
     n = cell_a.shape[0]
     g_b = boundary_cell.shape[0]
     values = np.zeros(4 * n + g_b)
+    with_inflow = inflow.shape[0] > 0
+    gain = np.zeros(inflow.shape[0])
+    loss = np.zeros(inflow.shape[0])
     for k in range(n):
         if k < n_face:
-            mdot = channel[k] if channel.shape[0] else 0.0
+            given = channel.shape[0] > 0
+            mdot = channel[k] if given else 0.0
         else:
-            mdot = contact[k - n_face] if contact.shape[0] else 0.0
+            given = contact.shape[0] > 0
+            mdot = contact[k - n_face] if given else 0.0
         if mdot >= 0:  # from a to b: b is downwind
             g = np.abs(mdot) * cp[cell_a[k]]
             values[k] = 0.0
             values[n + k] = 0.0
             values[2 * n + k] = g
             values[3 * n + k] = -g
+            if with_inflow and given:
+                gain[cell_b[k]] += g
+                loss[cell_a[k]] += g
         else:
             g = np.abs(mdot) * cp[cell_b[k]]
             values[k] = g
             values[n + k] = -g
             values[2 * n + k] = 0.0
             values[3 * n + k] = 0.0
+            if with_inflow and given:
+                gain[cell_a[k]] += g
+                loss[cell_b[k]] += g
+    if with_inflow and (channel.shape[0] > 0 or contact.shape[0] > 0):
+        for i in range(inflow.shape[0]):
+            inflow[i] += gain[i] - loss[i]
     if with_boundary:
+        out = np.zeros(inflow.shape[0])
         for j in range(g_b):
             q = boundary[j]
+            if with_inflow:
+                out[boundary_cell[j]] += q * cp[boundary_cell[j]]
             if q < 0 and np.isfinite(held[j]):
                 c = boundary_cell[j]
                 gb = -q * cp[c]
                 values[4 * n + j] = gb
                 source[c] += gb * held[j]
+        for i in range(inflow.shape[0]):
+            inflow[i] -= out[i]
     return values
+
+
+@njit(cache=True, error_model="numpy")
+def sum_into_places_kernel(position, values, n_places):
+    """``np.bincount(position, values, n_places)`` for ``position`` within ``[0, n_places)``: each value added
+    to its place one by one in the order of the values, as bincount adds them (~2x faster: no pass for
+    the largest position, no conversion of the index array)."""
+    out = np.zeros(n_places)
+    for i in range(position.shape[0]):
+        out[position[i]] += values[i]
+    return out
+
+
+def same_values(a, b) -> bool:
+    """``np.array_equal(a, b)`` of two float arrays (False where either holds NaN), stopping at the first
+    difference: a received field that changed (the fluxes, at every step) costs no full comparison."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return a.shape == b.shape and _same_values_kernel(a.ravel(), b.ravel())
+
+
+@njit(cache=True)
+def _same_values_kernel(a, b):
+    for i in range(a.shape[0]):
+        if not a[i] == b[i]:
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")

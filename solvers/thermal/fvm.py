@@ -135,7 +135,10 @@ class FiniteVolumeHeat(ThermalComponentBase):
 
     def _assemble(self):
         mesh, opt = self.mesh, self.options
-        kind, value = boundary_face_conditions(mesh, opt.boundary)
+        kept = getattr(self, "_boundary_kept", None)  # per boundary face, kept while the mesh and the options are
+        if kept is None or kept[0] is not mesh or kept[1] is not mesh.boundary_tag or kept[2] is not opt.boundary:
+            kept = self._boundary_kept = (mesh, mesh.boundary_tag, opt.boundary, *boundary_face_conditions(mesh, opt.boundary))
+        kind, value = kept[3], kept[4]
         parts, limiter = self._conduction(kind, value)
         k_mat, source = parts.linear_matrix()
         advection = None
@@ -145,7 +148,9 @@ class FiniteVolumeHeat(ThermalComponentBase):
             pattern = getattr(self, "_advection_pattern", None)
             if pattern is None or not pattern.fits(mesh):
                 pattern = self._advection_pattern = AdvectionPattern(mesh)
-            advection = phase_advection_operator(mesh, phases, held, pattern)
+            advection = phase_advection_operator(mesh, phases, held, pattern, inflow=self.conservative)
+            if self.conservative:  # the capacity inflow of these fluxes from the same passes, for the step (_advance)
+                self._inflow, advection = (tuple(a for phase in phases for a in phase), advection[2]), advection[:2]
             k_mat, source = (k_mat, advection[0]), source + advection[1]  # K as the pair (summed by the time scheme)
         if limiter is not None:
             limiter = limiter.with_advection(advection)

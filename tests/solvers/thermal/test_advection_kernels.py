@@ -13,6 +13,7 @@ import numpy as np
 from cosim.mesh import SharedMesh
 from solvers.thermal.finite_volume_operator import (AdvectionPattern, _upwind_values, cell_heights, geometry_lag,
                                                     phase_advection_operator)
+from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.properties import AdvectedPhase, capacity_inflow, phase_capacity_inflow
 
 
@@ -113,15 +114,55 @@ def test_upwind_values_equal_the_array_form_bit_for_bit():
             got = _upwind_values(mesh, pattern, phase, h, s_got)
             ref = _upwind_values_array(mesh, pattern, phase, h, s_ref)
             assert _same(got, ref) and _same(s_got, s_ref)
+            # the capacity inflow from the same pass: capacity_inflow's (the array form's) bit for bit
+            d = np.zeros(mesh.n_cells)
+            _upwind_values(mesh, pattern, phase, h, np.zeros(mesh.n_cells), d)
+            assert _same(d, _capacity_inflow_array(mesh, cp, *phase[1:]))
         # and the assembled operator of two phases (values summed before the one assembly)
         phases = [AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(0.5 * cp, -mdot, contact, -bflux)]
-        a_mat, source = phase_advection_operator(mesh, phases, held, pattern)
+        a_mat, source, inflow = phase_advection_operator(mesh, phases, held, pattern, inflow=True)
+        assert _same(inflow, phase_capacity_inflow(mesh, phases))
+        assert _same(phase_advection_operator(mesh, [], held, pattern, inflow=True)[2], np.zeros(mesh.n_cells))
         s_ref = np.zeros(mesh.n_cells)
         v0 = _upwind_values_array(mesh, pattern, phases[0], held, s_ref)
         v1 = _upwind_values_array(mesh, pattern, phases[1], held, s_ref)
         values = v0 + v1
         ref = pattern.matrix(values)
         assert _same(a_mat.data, ref.data) and _same(a_mat.indices, ref.indices) and _same(source, s_ref)
+
+
+def test_pattern_sum_equals_bincount_bit_for_bit():
+    # AdvectionPattern.matrix sums the values into the places in a compiled pass: np.bincount's sums, in its
+    # order (the diagonal places gather terms of several channels, of both blocks and of boundary faces)
+    for seed in range(3):
+        mesh, mdot, contact, cp, bflux, held = _mesh_and_fluxes(seed)
+        pattern = AdvectionPattern(mesh)
+        rng = np.random.default_rng(seed)
+        values = rng.normal(0.0, 1.0, len(pattern.position)) * 10.0 ** rng.integers(-8, 8, len(pattern.position))
+        values[::5] = 0.0
+        values[1::11] = -0.0
+        got = pattern.matrix(values)
+        assert _same(got.data, np.bincount(pattern.position, values, pattern.nnz))
+        assert np.bincount(pattern.position, minlength=pattern.nnz).max() > 2  # places that gather several terms
+
+
+def test_same_values_is_array_equal():
+    # the receive's early-exit comparison against np.array_equal: a difference first, last, a NaN (never
+    # equal), another shape, -0.0 against 0.0 (equal), lists
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=1000)
+    cases = [a.copy(), a[:-1].copy(), a.reshape(10, 100).copy(), np.where(a == a[0], -0.0, a)]
+    for i in (0, 499, 999):
+        b = a.copy()
+        b[i] = np.nextafter(b[i], np.inf)
+        cases.append(b)
+    nan = a.copy()
+    nan[7] = np.nan
+    cases.append(nan)
+    zeros = np.zeros(5)
+    for b in cases:
+        assert same_values(a, b) == np.array_equal(a, b)
+    assert not same_values(nan, nan) and same_values(zeros, -zeros) and same_values([1.0, 2.0], np.array([1.0, 2.0]))
 
 
 def test_geometry_lag_equals_the_array_form():
