@@ -77,7 +77,7 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
-from solvers.hydraulics.vpn.ldlt_solve import from_superlu
+from solvers.hydraulics.vpn.ldlt_solve import _ldlt_solve, from_superlu
 from solvers.hydraulics.vpn.pressure_factors import nested_dissection_order
 
 #: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
@@ -127,8 +127,11 @@ class NewtonPattern:
 
     def scaled(self, matrix, d):
         """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
-        return sparse.csr_matrix((_scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices),
-                                  self.indices, self.indptr), shape=(self.n, self.n))
+        return sparse.csr_matrix((self.scaled_data(matrix, d), self.indices, self.indptr), shape=(self.n, self.n))
+
+    def scaled_data(self, matrix, d):
+        """The data of :meth:`scaled` alone (the refinement's products need no matrix object)."""
+        return _scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices)
 
 
 @njit(cache=True)
@@ -155,6 +158,41 @@ def _scaled(data, d, rows, indices):
     return out
 
 
+@njit(cache=True)
+def _csr_residual(indptr, indices, data, c, y, out):
+    """``out = c - A y`` for the CSR matrix ``(data, indices, indptr)``: each row's products summed from
+    0 in the order of its entries, as scipy's ``csr_matvec`` sums them (bit-identical to ``c - A @ y``)."""
+    for i in range(c.shape[0]):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * y[indices[k]]
+        out[i] = c[i] - s
+
+
+@njit(cache=True)
+def _ldlt_refine_step(l_indptr, l_indices, l_data, l_diagonal, perm, order, indptr, indices, data, c, y, r,
+                      correction, y_new, r_new):
+    """One refinement step with L D L^T factors in one pass: ``correction = B^{-1} r`` (the factors of the
+    matrix permuted by ``order`` then by SuperLU's ``perm``, as :meth:`_Factors.solve` moves the entries),
+    ``y_new = y + correction``, ``r_new = c - B y_new`` (B the CSR ``(data, indices, indptr)``): the same
+    operations in the same order as those calls (bit-identical), without their temporaries."""
+    n = r.shape[0]
+    w = np.empty(n)
+    for k in range(n):
+        w[perm[k]] = r[order[k]]
+    _ldlt_solve(l_indptr, l_indices, l_data, l_diagonal, w)
+    for k in range(n):
+        correction[order[k]] = w[perm[k]]
+    for k in range(n):
+        y_new[k] = y[k] + correction[k]
+    _csr_residual(indptr, indices, data, c, y_new, r_new)
+
+
+def _same(a, b) -> bool:
+    """Whether two index arrays are equal (the same object, as a kept pattern's, at once)."""
+    return a is b or np.array_equal(a, b)
+
+
 class _Factors:
     """SuperLU of the scaled matrix ``B = D J D`` (``d`` the diagonal of D); ``solve(c)`` for B."""
 
@@ -171,6 +209,24 @@ class _Factors:
         self.norm1 = float(abs(scaled).sum(axis=0).max())  # ||B||_1 (symmetric: also ||B||_inf)
         #: the factors' solve as L D L^T (:mod:`.ldlt_solve`), or None: SuperLU's own
         self._ldlt = from_superlu(self.lu)
+        #: where :meth:`solve`'s right-hand side entries go before the factors' own permutation (new-to-old)
+        self._order_map = np.arange(len(d), dtype=np.int64) if self.order is None else np.asarray(self.order, np.int64)
+
+    def refine_step(self, data, c, y, r):
+        """``(correction, y_new, r_new)`` of one refinement step of ``B' y = c`` (B' the matrix of the
+        factorised one's pattern with ``data``) from ``y`` with its residual ``r``: ``correction =
+        solve(r)``, ``y_new = y + correction``, ``r_new = c - B' y_new``."""
+        m = self.matrix
+        correction, y_new, r_new = np.empty(len(c)), np.empty(len(c)), np.empty(len(c))
+        if self._ldlt is None:
+            correction[:] = self.solve(r)
+            np.add(y, correction, out=y_new)
+            _csr_residual(m.indptr, m.indices, data, c, y_new, r_new)
+        else:
+            l = self._ldlt
+            _ldlt_refine_step(l._indptr, l._indices, l._data, l._diagonal, l._perm, self._order_map,
+                              m.indptr, m.indices, data, c, y, r, correction, y_new, r_new)
+        return correction, y_new, r_new
 
     def solve(self, c):
         solve = self.lu.solve if self._ldlt is None else self._ldlt.solve
@@ -226,26 +282,27 @@ class NewtonLU:
 
     def _solve(self, J, R, pattern, tolerance, recycle):
         f = self._factors
-        same_pattern = f is not None and f.matrix.shape == J.shape and np.array_equal(f.matrix.indptr, J.indptr) \
-            and np.array_equal(f.matrix.indices, J.indices)
+        same_pattern = f is not None and f.matrix.shape == J.shape and _same(f.matrix.indptr, J.indptr) \
+            and _same(f.matrix.indices, J.indices)
         if same_pattern and not self._refactor:
             c = f.scale * R
-            B = pattern.scaled(J, f.scale)
-            if np.array_equal(B.data, f.matrix.data):  # the factorised matrix itself
+            B = pattern.scaled_data(J, f.scale)  # the data of D J D on the factorised matrix's pattern
+            if np.array_equal(B, f.matrix.data):  # the factorised matrix itself
                 return f.scale * f.solve(c)
-            start = self._start(B, c, f.scale) if recycle else None
+            start = self._start(f, B, c) if recycle else None
             y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
             if y is not None:
                 return f.scale * y
         return self._fresh(J, R, pattern)
 
-    def _start(self, B, c, scale):
-        """``(y0, c - B y0)``: the Galerkin solution of ``B y = c`` in the span of the kept solutions
-        (in the scaling ``scale``), the best start there in B's energy norm; None without any."""
+    def _start(self, f, B, c):
+        """``(y0, c - B y0)``: the Galerkin solution of ``B y = c`` (B the data on the pattern of the
+        factors ``f``) in the span of the kept solutions (in the factors' scaling), the best start there
+        in B's energy norm; None without any."""
         if not self._history:
             return None
-        Q, _ = np.linalg.qr(np.stack(self._history, axis=1) / scale[:, None])
-        BQ = B @ Q
+        Q, _ = np.linalg.qr(np.stack(self._history, axis=1) / f.scale[:, None])
+        BQ = sparse.csr_matrix((B, f.matrix.indices, f.matrix.indptr), shape=f.matrix.shape) @ Q  # (scipy's: faster than a compiled loop)
         w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
         keep = w > 1e-12 * w.max(initial=0.0)
         if not np.all(np.isfinite(w)) or not keep.any():
@@ -258,17 +315,16 @@ class NewtonLU:
 
     def _refine(self, f, B, c, tolerance=None, start=None):
         """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
-        None when it is given up. ``tolerance`` (per entry of y, the scaled units): stop as well
-        once the estimated error of y is below it in every entry. ``start``: ``(y0, c - B y0)``."""
+        None when it is given up. ``B``: the data of the matrix on the factors' pattern. ``tolerance``
+        (per entry of y, the scaled units): stop as well once the estimated error of y is below it in
+        every entry. ``start``: ``(y0, c - B y0)``."""
         norm_c = float(np.linalg.norm(c))
         if norm_c == 0.0:
             return np.zeros_like(c)
         y, r = (np.zeros_like(c), c) if start is None else start
         last, step_last = float(np.linalg.norm(r)), np.inf
         for count in range(1, MAX_REFINEMENTS + 1):
-            correction = f.solve(r)
-            y_new = y + correction
-            r_new = c - B @ y_new
+            correction, y_new, r_new = f.refine_step(B, c, y, r)
             self.refinements += 1
             norm_r = float(np.linalg.norm(r_new))
             floor = FLOOR_ULPS * np.finfo(float).eps * (f.norm1 * float(np.linalg.norm(y_new)) + norm_c)

@@ -63,3 +63,40 @@ def test_newton_factors_use_it_and_agree():
         ref[f.order] = f.lu.solve(np.ascontiguousarray(c[f.order]))
     # round-off: U = D L^T holds to round-off only (module docstring)
     assert np.max(np.abs(f.solve(c) - ref)) <= 1e-9 * np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize("superlu", [False, True])
+def test_a_fused_refinement_step_is_the_separate_calls_bit_identically(superlu):
+    # newton_lu's refinement step in one compiled pass (_Factors.refine_step): expected, the calls it replaces,
+    # f.solve(r), y + correction and c - B' @ y_new with scipy's CSR product, to the last bit (same operations in
+    # the same order); with SuperLU's own solve (no L D L^T) the same through the fallback
+    A = network_matrix(600, seed=7)
+    d = 1.0 / np.sqrt(A.diagonal())
+    B = sparse.csr_matrix(sparse.diags(d) @ A @ sparse.diags(d))
+    B.sort_indices()
+    f = _Factors(B, d)
+    if superlu:
+        f._ldlt = None
+    rng = np.random.default_rng(4)
+    data = B.data * (1.0 + 1e-3 * rng.uniform(-1.0, 1.0, B.nnz))  # a later matrix of the same pattern
+    data = 0.5 * (data + sparse.csr_matrix((data, B.indices, B.indptr)).T.tocsr().data)  # kept symmetric
+    changed = sparse.csr_matrix((data, B.indices, B.indptr), shape=B.shape)
+    c, y = rng.normal(size=B.shape[0]), rng.normal(size=B.shape[0])
+    r = c - changed @ y
+    correction, y_new, r_new = f.refine_step(data, c, y, r)
+    expected = f.solve(r)
+    np.testing.assert_array_equal(correction, expected)
+    np.testing.assert_array_equal(y_new, y + expected)
+    np.testing.assert_array_equal(r_new, c - changed @ (y + expected))
+
+
+def test_the_compiled_residual_is_scipys_bit_identically():
+    # newton_lu's _csr_residual against scipy's CSR product (expected: c - A @ y)
+    from solvers.hydraulics.vpn.newton_lu import _csr_residual
+
+    A = network_matrix(500, seed=9)
+    rng = np.random.default_rng(5)
+    c, y = rng.normal(size=500), rng.normal(size=500)
+    out = np.empty(500)
+    _csr_residual(A.indptr, A.indices, A.data, c, y, out)
+    np.testing.assert_array_equal(out, c - A @ y)
