@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["face_aperture", "gap_aperture", "contact_opening", "reference_overlap", "expanded_overlap",
-           "contact_aperture", "DEFAULT_CONTACT_APERTURE"]
+           "contact_aperture", "expanded_contact_aperture", "DEFAULT_CONTACT_APERTURE"]
 
 #: default residual aperture of an intact contact h0 [m]: the intact heat-bar specimen (porosity
 #: 0.10) has k = 96 m^-1 * h0^3, so 0.5 um gives k = 1.2e-17 m^2, the middle of the range measured
@@ -116,3 +116,31 @@ def contact_aperture(residual_aperture: float, opening):
     if not residual_aperture >= 0.0:
         raise ValueError(f"hydraulics.contact_aperture = {residual_aperture!r}: must be >= 0 [m]")
     return residual_aperture + np.maximum(0.0, np.asarray(opening, dtype=np.float64))
+
+
+def expanded_contact_aperture(residual_aperture: float, centres, radii, reference_radii, pairs, reference_overlap):
+    r"""``contact_aperture(residual_aperture, contact_opening(centres, radii, pairs, expanded_overlap(
+    reference_overlap, radii, reference_radii, pairs)))`` [m] (K,) in one compiled pass: the same
+    operations in the same order (bit-identical), without the (K,) temporaries of the fancy indexing
+    (0.4 ms a move at the coupled benchmark's 41,515 contact channels)."""
+    if not residual_aperture >= 0.0:
+        raise ValueError(f"hydraulics.contact_aperture = {residual_aperture!r}: must be >= 0 [m]")
+    f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)  # noqa: E731
+    pairs = np.ascontiguousarray(np.asarray(pairs, dtype=np.int64).reshape(-1, 2))
+    u0 = np.ascontiguousarray(np.broadcast_to(np.asarray(reference_overlap, dtype=np.float64), (len(pairs),)))
+    return _expanded_aperture(float(residual_aperture), f64(centres), f64(radii), f64(reference_radii), pairs, u0)
+
+
+@njit(cache=True)
+def _expanded_aperture(h0, centres, radii, reference_radii, pairs, u0):
+    """:func:`expanded_contact_aperture`'s pass: per pair the expression of :func:`expanded_overlap`, then
+    :func:`_opening`'s, then ``h0 + np.maximum(0, w)`` (NaN kept, as numpy's maximum keeps it)."""
+    out = np.empty(pairs.shape[0])
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        expanded = u0[k] * ((radii[a] + radii[b]) / (reference_radii[a] + reference_radii[b]))
+        dx, dy, dz = centres[b, 0] - centres[a, 0], centres[b, 1] - centres[a, 1], centres[b, 2] - centres[a, 2]
+        overlap = radii[a] + radii[b] - np.sqrt(dx * dx + dy * dy + dz * dz)
+        w = max(0.0, expanded - overlap)
+        out[k] = h0 + (w if (w >= 0.0 or w != w) else 0.0)
+    return out

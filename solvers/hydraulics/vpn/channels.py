@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers.hydraulics.apertures import contact_aperture, contact_opening, expanded_overlap, face_aperture, gap_aperture
+from solvers.hydraulics.apertures import contact_aperture, expanded_contact_aperture, face_aperture, gap_aperture
 
 __all__ = ["ChannelSet", "FACE", "CONTACT", "network_channels"]
 
@@ -57,8 +57,8 @@ def contact_channel_aperture(mesh, residual_aperture: float, reference=None, ove
 
     pairs = mesh.contact_channel_pair
     u0 = reference_overlap(reference[0], reference[1], pairs) if overlap0 is None else overlap0
-    u0 = expanded_overlap(u0, mesh.sphere_radii, reference[1], pairs)
-    return contact_aperture(residual_aperture, contact_opening(mesh.sphere_centres, mesh.sphere_radii, pairs, u0))
+    # contact_aperture(h0, contact_opening(centres, radii, pairs, expanded_overlap(u0, radii, radii0, pairs))), one pass
+    return expanded_contact_aperture(residual_aperture, mesh.sphere_centres, mesh.sphere_radii, reference[1], pairs, u0)
 
 
 def network_channels(mesh, options, reference=None, kept: ChannelSet | None = None, overlap0=None) -> ChannelSet:

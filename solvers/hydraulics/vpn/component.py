@@ -132,7 +132,7 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         self._held_rho_p = self.gas.density(P, T) if self.phases != "liquid" else np.zeros(len(P))
         self._held_mu_q = self.liquid.dynamic_viscosity(P, T)
         self._held_mu_p = self.gas.dynamic_viscosity(P, T)
-        self._geometry_digest = None  # a new mesh: refresh in full
+        self._geometry_seen = None  # a new mesh: refresh in full
         self._lag_reference = self.channels = None
         #: the reference packing's overlaps of the contact channels' sphere pairs (their openings' origin)
         self._overlap0 = None
@@ -166,10 +166,9 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         every move, and the pore volumes too, so the mass balance is exact either way."""
         self._cached_rates = None
         m, gamma, aperture = self.mesh, self.options.gamma, self.options.aperture
-        key = _geometry_digest(m)
-        if key == getattr(self, "_geometry_digest", None):
+        if _geometry_unchanged(getattr(self, "_geometry_seen", None), m):
             return
-        self._geometry_digest = key
+        self._geometry_seen = _geometry_inputs(m)
         kept = self.channels if self._geometry_lag_holds() else None
         if kept is None:
             self._lag_reference = self._reference_geometry(m)
@@ -224,7 +223,7 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         held = boundary_half_channels(at, self._held_faces, self.options.gamma, self.options.aperture)
         self._held_vp, self._held_L, self._held_h, self._held_b = held
         self._lag_reference = self._reference_geometry(at)
-        self._geometry_digest = None  # the apertures at the current nodes and spheres, on the kept geometry
+        self._geometry_seen = None  # the apertures at the current nodes and spheres, on the kept geometry
         self._refresh_geometry()
 
     def impose(self, pressure=None, liquid_fraction=None) -> None:
@@ -330,13 +329,15 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         return np.where(np.isfinite(guess) & (guess > 0.0), guess, self.pressure)
 
     def _parts(self):
-        """Connected parts of the network through open channels (h^3 b > 0, as their conductance):
+        """Connected parts of the network through open channels (h h h b > 0, as their conductance):
         ``(label (V,), count)`` (:func:`.step_bounds.channel_parts`), recomputed only when the set of
         open channels changes."""
         seen = getattr(self, "_parts_of", None)
         if seen is not None and seen[0] is self.mesh and seen[1] is self._h and seen[2] is self._b:
             return self._part_label, self._part_count  # the same channel arrays (never changed in place)
-        open_ = self._h**3 * self._b > 0.0
+        # (the numerator of the cubic law as .channel_flow.upwind_conductance forms it: 30 us against 180 us
+        # for h**3 b at the 48,410 channels of the coupled benchmark; the same set unless h^3 b underflows)
+        open_ = self._h * self._h * self._h * self._b > 0.0
         digest = hashlib.blake2b(np.packbits(open_).tobytes(), digest_size=16).hexdigest()  # the same in every process
         key = (id(self.mesh), len(open_), digest)  # the old mesh is still referenced (_parts_of) here: ids differ
         self._parts_of = (self.mesh, self._h, self._b)
@@ -346,11 +347,17 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         return self._part_label, self._part_count
 
 
-def _geometry_digest(mesh) -> tuple:
-    """Identifies what the channel geometry depends on between remeshes (a new topology rebinds the
-    network): the mesh object, its nodes and its spheres (a digest of their bytes)."""
-    h = hashlib.blake2b(digest_size=16)
-    for a in (mesh.nodes, mesh.sphere_centres, mesh.sphere_radii):
-        if a is not None:
-            h.update(np.ascontiguousarray(a).tobytes())
-    return id(mesh), mesh.cells.shape, h.hexdigest()
+def _geometry_inputs(mesh) -> tuple:
+    """What the channel geometry depends on between remeshes (a new topology rebinds the network): the
+    mesh object, its cells' shape and copies of its nodes and spheres (compared by
+    :func:`_geometry_unchanged`: a comparison of the arrays costs a tenth of a digest of their bytes)."""
+    return mesh, mesh.cells.shape, tuple(None if a is None else np.array(a) for a in
+                                         (mesh.nodes, mesh.sphere_centres, mesh.sphere_radii))
+
+
+def _geometry_unchanged(seen, mesh) -> bool:
+    """Whether ``mesh`` holds the inputs ``seen`` (:func:`_geometry_inputs`, or None) of the last refresh."""
+    if seen is None or seen[0] is not mesh or seen[1] != mesh.cells.shape:
+        return False
+    return all((a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+               for a, b in zip(seen[2], (mesh.nodes, mesh.sphere_centres, mesh.sphere_radii)))

@@ -271,8 +271,8 @@ def packed_shear_owners(owners):
 def add_channel_shear(force, P, i, j, h, b, direction, n_face, sel, owner, share, starts, pair0, pair1):
     """The channels' wall shear ``(P_i - P_j) h b`` along ``direction`` (C + K, 3) added to ``force``: a face
     channel's to the particles of :func:`packed_shear_owners` times their share, a contact channel's half
-    to each sphere of its pair (``pair0``, ``pair1`` (K,)). The same products and sums in the same
-    order as ``add_by_owner`` per owner group and side of :func:`particle_fluid_forces`, in one pass."""
+    to each sphere of its pair (``pair0``, ``pair1`` (K,), of the same length). The same products and sums in the
+    same order as ``add_by_owner`` per owner group and side of :func:`particle_fluid_forces`, in one pass."""
     n = force.shape[0]
     tmp = np.zeros((n, 3))
     for g in range(starts.shape[0] - 1):
@@ -285,16 +285,23 @@ def add_channel_shear(force, P, i, j, h, b, direction, n_face, sel, owner, share
                 for a in range(3):
                     tmp[o, a] += (s * direction[c, a]) * share[e]
         force += tmp
-    for pair in (pair0, pair1):
-        tmp[:] = 0.0
-        for k in range(pair.shape[0]):
-            o = pair[k]
-            if o < n:
-                c = n_face + k
-                s = (P[i[c]] - P[j[c]]) * h[c] * b[c]
-                for a in range(3):
-                    tmp[o, a] += 0.5 * (s * direction[c, a])
-        force += tmp
+    # both spheres of the contact channels in one pass (a channel's shear computed once), each side's
+    # sums kept apart and added as before
+    tmp[:] = 0.0
+    other = np.zeros((n, 3))
+    for k in range(pair0.shape[0]):
+        o0, o1 = pair0[k], pair1[k]
+        if o0 < n or o1 < n:
+            c = n_face + k
+            s = (P[i[c]] - P[j[c]]) * h[c] * b[c]
+            for a in range(3):
+                v = 0.5 * (s * direction[c, a])
+                if o0 < n:
+                    tmp[o0, a] += v
+                if o1 < n:
+                    other[o1, a] += v
+    force += tmp
+    force += other
 
 
 @njit(cache=True)

@@ -103,3 +103,23 @@ def test_a_remesh_keeps_each_opening_the_pair_s_own_separation(bar):
     # the motion gives every opening in closed form: (1 + STRETCH) d0 - (1 - SHRINK) d0
     np.testing.assert_allclose(h - H0, (STRETCH + SHRINK) * d0, rtol=1e-6, atol=1e-15)  # round-off of h - h0 (1e-9 m of 1e-7)
     assert h.max() < 5e-6  # every aperture within 10 h0 here (the old whole-gap opening gave 0.6 mm)
+
+
+def test_the_one_pass_contact_aperture_is_the_composed_functions_bit_identically():
+    # expanded_contact_aperture (the network's per-move path) against contact_aperture(h0, contact_opening(...,
+    # expanded_overlap(...))) it replaces, to the last bit: pairs overlapping, touching and apart, radii expanded
+    from solvers.hydraulics.apertures import (contact_aperture, contact_opening, expanded_contact_aperture,
+                                              expanded_overlap, reference_overlap)
+
+    rng = np.random.default_rng(3)
+    n = 60
+    r0 = rng.uniform(0.5e-3, 0.8e-3, n)
+    x0 = rng.uniform(0.0, 5e-3, (n, 3))
+    pairs = rng.integers(0, n, (400, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    u0 = reference_overlap(x0, r0, pairs)
+    radii = r0 * (1.0 + rng.uniform(-1e-3, 1e-3, n))
+    x = x0 + rng.normal(0.0, 2e-5, (n, 3))
+    expected = contact_aperture(5e-7, contact_opening(x, radii, pairs, expanded_overlap(u0, radii, r0, pairs)))
+    assert np.count_nonzero(expected > 5e-7) > 10  # some contacts opened: the opening is exercised
+    np.testing.assert_array_equal(expanded_contact_aperture(5e-7, x, radii, r0, pairs, u0), expected)

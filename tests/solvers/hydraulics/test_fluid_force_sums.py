@@ -45,3 +45,32 @@ def test_row_contraction_equals_scipys_diagonal_and_row_sums():
     got = row_contraction(m)
     assert np.array_equal(got, expected)
     assert np.isinf(got[11])
+
+
+def test_channel_shear_equals_the_owner_sums_per_group_and_side():
+    # add_channel_shear (one compiled pass, both contact sides at once) against add_by_owner per face-node group
+    # and per contact side of the shear (P_i - P_j) h b along each channel's direction (particle_fluid_forces'
+    # sums), bit for bit; some owners beyond the particles (the box's): dropped
+    from solvers.hydraulics.vpn.network import add_channel_shear
+
+    rng = np.random.default_rng(2)
+    n, v, n_face, k = 30, 50, 200, 300
+    c = n_face + k
+    i, j = rng.integers(0, v, c), rng.integers(0, v, c)
+    P, h, b = rng.normal(1e5, 3e4, v), rng.uniform(1e-7, 1e-4, c), rng.uniform(1e-4, 1e-3, c)
+    direction = rng.normal(size=(c, 3))
+    groups = [np.sort(rng.choice(n_face, 120, replace=False)) for _ in range(3)]
+    owners = [rng.integers(0, n + 3, 120) for _ in range(3)]
+    shares = [rng.uniform(0.3, 1.0, 120) for _ in range(3)]
+    pair0, pair1 = rng.integers(0, n + 3, k), rng.integers(0, n + 3, k)
+    shear = ((P[i] - P[j]) * h * b)[:, None] * direction
+    expected = np.zeros((n, 3))
+    for sel, owner, share in zip(groups, owners, shares):
+        add_by_owner(expected, owner, shear[sel] * share[:, None])
+    for pair in (pair0, pair1):
+        add_by_owner(expected, pair, 0.5 * shear[n_face:])
+    starts = np.array([0, 120, 240, 360], dtype=np.int64)
+    got = np.zeros((n, 3))
+    add_channel_shear(got, P, i, j, h, b, direction, n_face, np.concatenate(groups), np.concatenate(owners),
+                      np.concatenate(shares), starts, pair0, pair1)
+    assert np.array_equal(got, expected)

@@ -99,3 +99,25 @@ def test_a_restored_network_keeps_the_saved_geometry_and_steps_identically():
 def test_a_bad_tolerance_names_the_key():
     with pytest.raises(ValueError, match="hydraulics.geometry_tolerance"):
         create_vpn_implicit({"liquid": {"backend": "linear", "fluid": "water"}, "geometry_tolerance": -1.0})
+
+
+def test_the_refresh_sees_every_change_of_the_nodes_and_none_without():
+    # the refresh's check of its inputs (component._geometry_unchanged, kept copies of the nodes and spheres):
+    # an unchanged mesh keeps the channel set object; nodes replaced, or changed in place, rebuild it, as the
+    # digest of their bytes did (expected: the lag-off channel set at the new nodes, network_channels)
+    options = {"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"}, "geometry_tolerance": 0.0}
+    mesh = SharedMesh.structured_box(BOX, (4, 2, 2), solid=False)
+    comp = create_vpn_implicit(options)
+    fields = FieldStore()
+    comp.initialize(mesh, fields)
+    kept = comp.channels
+    comp.receive(fields)
+    assert comp.channels is kept  # nothing moved: nothing recomputed
+    mesh.move_nodes(mesh.nodes * (1.0 + 1e-3), DT)
+    comp.receive(fields)
+    assert comp.channels is not kept
+    np.testing.assert_array_equal(comp._L, network_channels(mesh, comp.options, comp._reference).length)
+    kept = comp.channels
+    mesh.nodes[3, 0] += 1e-5  # in place: the same array object
+    comp.receive(fields)
+    assert comp.channels is not kept
