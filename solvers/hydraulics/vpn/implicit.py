@@ -89,8 +89,9 @@ from cosim.component import StepFailed
 from .channel_flow import cubic_law_conductance, upwind_conductance
 from .channels import FACE
 from .component import VirtualPoreNetwork
-from .implicit_system import StepSystem
+from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU, NewtonPattern
+from .state import PoreState
 from .step_bounds import check_step_change, part_scale
 from .two_level import two_level_solve
 
@@ -170,10 +171,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         return float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
 
     def _laplacian(self, g, gb):
-        """The weighted graph Laplacian L(g) as ``(off (C,), diagonal (V,))``: -g at (i, j) and (j, i)
-        of every channel, the sum of the pore's channel and held-face conductances on the diagonal."""
-        n, i, j = len(self.volume), self._i, self._j
-        return -g, np.bincount(i, g, n) + np.bincount(j, g, n) + np.bincount(self._held_vp, gb, n)
+        """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
+        of every channel, the sum of the pore's channel and held-face conductances on the diagonal
+        (``bincount(i, g) + bincount(j, g) + bincount(held, gb)``, one compiled pass)."""
+        return g, _laplacian_diagonal(len(self.volume), self._i, self._j, np.ascontiguousarray(g, dtype=np.float64),
+                                      self._held_vp, np.ascontiguousarray(gb, dtype=np.float64))
 
     def _inflow(self):
         """Prescribed mass inflow per pore [kg/s] (single phase: all of a mass-flow face's rate)."""
@@ -294,11 +296,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         """The Newton matrix J = diag(V / (dP/drho)) + dt L at the pressures ``P`` (CSR on the channel
         set's pattern; ``L`` as :meth:`_laplacian` gives it)."""
         model, T = self._model, self.temperature
-        off, diagonal = L
+        g, diagonal = L
         diagonal = V_new / model.dpressure_ddensity(model.density(P, T), T) + dt * diagonal
         if not np.all(np.isfinite(diagonal) & (diagonal > 0.0)):
             raise FloatingPointError("the Newton matrix has a non-positive or non-finite diagonal")
-        return self._newton_pattern().matrix(dt * off, diagonal)
+        return self._newton_pattern().laplacian_matrix(dt, g, diagonal)
 
     def _commit(self, dt, P, g, gb, V_new, inflow) -> None:
         """Masses from the Newton pressures, corrected per connected part (module docstring), and
@@ -307,7 +309,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if not (np.all(np.isfinite(m_new)) and np.all(np.isfinite(flux)) and np.all(m_new > 0.0)):
             raise StepFailed("hydraulics.vpn_implicit: the step gives non-finite or non-positive pore masses; "
                              "take a smaller step")
-        old = self.save_state()
+        # what the commit changes: the pores' state and sums and the outflow (not the kept factors nor the
+        # channel geometry, which save_state copies as well)
+        old = PoreState.save_state(self), self.boundary_outflow
         try:
             self._start_average()
             if self.phases == "liquid":
@@ -321,7 +325,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             self.boundary_outflow += dt * float(np.sum(boundary_out))
             self._update_state()
         except FloatingPointError as err:
-            self.restore_state(old)
+            PoreState.restore_state(self, old[0])
+            self.boundary_outflow = old[1]
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
 
     def _conservative_masses(self, dt, P, g, gb, V_new, inflow):

@@ -68,3 +68,19 @@ def _outflow(n, i, j, hb, g, gb, P, held_pressure):
         out[v] = out_i[v] - out_j[v] + out_b[v]
         size[v] = size_i[v] + size_j[v] + size_b[v]
     return out, size
+
+
+@njit(cache=True)
+def _laplacian_diagonal(n, i, j, g, hb, gb):
+    """``bincount(i, g, n) + bincount(j, g, n) + bincount(hb, gb, n)`` in one pass (each sum from 0 in the
+    order of the entries, then added as numpy adds them: bit-identical)."""
+    d_i, d_j, d_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    for k in range(i.shape[0]):
+        d_i[i[k]] += g[k]
+        d_j[j[k]] += g[k]
+    for k in range(hb.shape[0]):
+        d_b[hb[k]] += gb[k]
+    out = np.empty(n)
+    for v in range(n):
+        out[v] = d_i[v] + d_j[v] + d_b[v]
+    return out

@@ -125,6 +125,13 @@ class NewtonPattern:
                          np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
         return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
+    def laplacian_matrix(self, dt, g, diagonal):
+        """:meth:`matrix` of ``off = dt * (-g)`` and ``diagonal``, without the temporaries (bit-identical:
+        ``dt * (-g) == -(dt * g)`` in binary floating point)."""
+        data = _assemble_scaled_off(self.position, float(dt), np.ascontiguousarray(g, dtype=np.float64),
+                                    np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
+        return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
     def scaled(self, matrix, d):
         """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
         return sparse.csr_matrix((self.scaled_data(matrix, d), self.indices, self.indptr), shape=(self.n, self.n))
@@ -144,6 +151,20 @@ def _assemble(position, off, diagonal, nnz):
         data[position[k]] += off[k]
     for k in range(c):
         data[position[c + k]] += off[k]
+    for k in range(diagonal.shape[0]):
+        data[position[2 * c + k]] += diagonal[k]
+    return data
+
+
+@njit(cache=True)
+def _assemble_scaled_off(position, dt, g, diagonal, nnz):
+    """:func:`_assemble` of ``off = -(dt * g)``, formed entry by entry."""
+    data = np.zeros(nnz)
+    c = g.shape[0]
+    for k in range(c):
+        data[position[k]] += -(dt * g[k])
+    for k in range(c):
+        data[position[c + k]] += -(dt * g[k])
     for k in range(diagonal.shape[0]):
         data[position[2 * c + k]] += diagonal[k]
     return data

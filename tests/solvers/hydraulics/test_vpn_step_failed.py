@@ -45,3 +45,25 @@ def test_explicit_non_finite_state_fails_cleanly():
     with pytest.raises(StepFailed, match="hydraulics.vpn"):
         comp.step(min(dt, 1e-15))
     assert states_equal(before, comp.save_state()) is None
+
+
+def test_implicit_commit_that_fails_restores_the_pores(monkeypatch):
+    # a non-finite state found while the step's masses are committed (_update_state raises): the pores, the
+    # flux sums, the time and the outflow are those before the step (the kept factors are the solver's own
+    # state, advanced by the solve as before)
+    comp, fields = _network(create_vpn_implicit, {"liquid": {"backend": "linear", "fluid": "water"}})
+    comp.step(1e-3)
+    comp.receive(fields)
+    comp.step(1e-3)
+    before = comp.save_state()
+
+    def broken(*args, **kwargs):
+        raise FloatingPointError("pore 0 has a non-finite pressure")
+
+    monkeypatch.setattr(comp, "_update_state", broken)
+    with pytest.raises(StepFailed, match="vpn_implicit"):
+        comp.step(1e-3)
+    monkeypatch.undo()
+    after = comp.save_state()
+    assert before.pop("lu") is not None and after.pop("lu") is not None
+    assert states_equal(before, after) is None
