@@ -74,6 +74,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 from scipy import sparse
+from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
@@ -209,6 +210,21 @@ def _ldlt_refine_step(l_indptr, l_indices, l_data, l_diagonal, perm, order, indp
     _csr_residual(indptr, indices, data, c, y_new, r_new)
 
 
+def _orthonormal_basis(vectors, scale):
+    """``np.linalg.qr(np.stack(vectors, axis=1) / scale[:, None])[0]`` (C order) by LAPACK's dgeqrf and
+    dorgqr, the routines numpy's reduced QR calls, on a matrix built in their (Fortran) order: 0.10
+    against 0.20 ms for 6 vectors of 6,450 (the same Q to the last bit with this numpy and scipy).
+    None when LAPACK reports an error."""
+    H = np.empty((len(scale), len(vectors)), order="F")
+    for k, v in enumerate(vectors):
+        np.divide(v, scale, out=H[:, k])
+    qr, tau, _, info = lapack.dgeqrf(H, overwrite_a=True)
+    if info != 0:
+        return None
+    Q, _, info = lapack.dorgqr(qr, tau, overwrite_a=True)
+    return np.ascontiguousarray(Q) if info == 0 else None
+
+
 def _same(a, b) -> bool:
     """Whether two index arrays are equal (the same object, as a kept pattern's, at once)."""
     return a is b or np.array_equal(a, b)
@@ -322,7 +338,9 @@ class NewtonLU:
         in B's energy norm; None without any."""
         if not self._history:
             return None
-        Q, _ = np.linalg.qr(np.stack(self._history, axis=1) / f.scale[:, None])
+        Q = _orthonormal_basis(self._history, f.scale)
+        if Q is None:
+            return None
         BQ = sparse.csr_matrix((B, f.matrix.indices, f.matrix.indptr), shape=f.matrix.shape) @ Q  # (scipy's: faster than a compiled loop)
         w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
         keep = w > 1e-12 * w.max(initial=0.0)

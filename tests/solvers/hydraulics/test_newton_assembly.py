@@ -33,3 +33,21 @@ def test_the_newton_matrix_of_the_conductances_is_the_one_of_the_off_diagonal():
     np.testing.assert_array_equal(got.indptr, expected.indptr)
     np.testing.assert_array_equal(got.indices, expected.indices)
     np.testing.assert_array_equal(got.data, expected.data)
+
+
+def test_the_recycled_start_s_basis_is_numpys_reduced_qr():
+    # newton_lu._orthonormal_basis (LAPACK's dgeqrf + dorgqr on a Fortran-ordered matrix) against numpy's
+    # reduced QR of the same scaled vectors, the basis it replaces: nearly collinear vectors, as the kept
+    # solutions of a smoothly moving mesh; 1e-13: round-off of two LAPACK builds (bit-identical with this
+    # venv's numpy and scipy, which call the same routines)
+    from solvers.hydraulics.vpn.newton_lu import _orthonormal_basis
+
+    rng = np.random.default_rng(8)
+    base = rng.normal(size=500)
+    vectors = tuple(base * (1.0 + 0.01 * k) + 1e-3 * rng.normal(size=500) for k in range(6))
+    scale = rng.uniform(0.5, 2.0, 500)
+    expected = np.linalg.qr(np.stack(vectors, axis=1) / scale[:, None])[0]
+    got = _orthonormal_basis(vectors, scale)
+    assert got.flags["C_CONTIGUOUS"]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(got.T @ got, np.eye(6), rtol=0, atol=1e-13)  # orthonormal (round-off)
