@@ -155,7 +155,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
 
     def _newton_pattern(self) -> NewtonPattern:
         pattern = self._pattern
-        if pattern is None or pattern.key != (len(self.volume), self._i.tobytes(), self._j.tobytes()):
+        if pattern is None or not pattern.serves(len(self.volume), self._i, self._j):
             pattern = self._pattern = NewtonPattern(len(self.volume), self._i, self._j)
         return pattern
 

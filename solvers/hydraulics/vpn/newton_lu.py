@@ -119,6 +119,14 @@ class NewtonPattern:
         self.indices = (unique % n).astype(np.int32)
         self.indptr = np.searchsorted(self.rows, np.arange(n + 1)).astype(np.int32)
         self.key = (n, i.tobytes(), j.tobytes())
+        self._channels = (i, j)  #: the channel arrays given (int64: the same objects as the caller's if they were)
+
+    def serves(self, n, i, j) -> bool:
+        """Whether this is the pattern of pores ``n`` and channels ``i -> j``: at once for the channel arrays it
+        was built from (the network replaces them, never changes them in place), else by their bytes."""
+        if self._channels[0] is i and self._channels[1] is j and self.n == n:
+            return True
+        return self.key == (n, np.asarray(i, np.int64).tobytes(), np.asarray(j, np.int64).tobytes())
 
     def matrix(self, off, diagonal):
         """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""

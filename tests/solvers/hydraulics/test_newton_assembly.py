@@ -51,3 +51,16 @@ def test_the_recycled_start_s_basis_is_numpys_reduced_qr():
     assert got.flags["C_CONTIGUOUS"]
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13)
     np.testing.assert_allclose(got.T @ got, np.eye(6), rtol=0, atol=1e-13)  # orthonormal (round-off)
+
+
+def test_a_kept_pattern_serves_only_its_own_channels():
+    # NewtonPattern.serves, the network's check before reusing its pattern (implicit._newton_pattern): the same
+    # arrays at once, equal copies by their bytes; a changed channel or pore count must rebuild it
+    n, i, j, *_ = _network(9)
+    i, j = i.astype(np.int64), j.astype(np.int64)
+    pattern = NewtonPattern(n, i, j)
+    assert pattern.serves(n, i, j) and pattern.serves(n, i.copy(), j.copy())
+    moved = j.copy()
+    moved[5] = (moved[5] + 1) % n
+    assert not pattern.serves(n, i, moved)
+    assert not pattern.serves(n + 1, i, j)
