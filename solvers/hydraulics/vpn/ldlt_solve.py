@@ -31,7 +31,7 @@ class LDLTSolve:
     def __init__(self, lower, diagonal, perm):
         self._perm = np.ascontiguousarray(perm, dtype=np.int64)  # SuperLU's perm_r = perm_c
         self._indptr = lower.indptr.astype(np.uint64)  # unsigned: no negative-index wrap in the kernel
-        # (32-bit row indices: a third less of the factor to stream per pass, 0.67-0.69 against 0.77 ms
+        # (32-bit row indices: a quarter less of the factor to stream per pass, 0.67-0.69 against 0.77 ms
         # per pair at 6,450 pores with the factors evicted from the caches, as between coupled steps)
         self._indices = lower.indices.astype(np.uint32 if len(diagonal) < 2**32 else np.uint64)
         self._data = np.ascontiguousarray(lower.data, dtype=np.float64)

@@ -15,8 +15,9 @@ the two orders are alike (fill 2.76e5 / 2.79e5, 0.46 / 0.38 ms per pair). (The g
 dissection of the thermal steps, :mod:`solvers.thermal.ordering`, gave more fill than the minimum
 degree on these pore graphs: 7.1e5 against 2.8e5 on the bar.) The factors' triangular solves run as
 :math:`L D L^T` from SuperLU's L and U's diagonal (:mod:`.ldlt_solve`: one factor streamed twice, 0.44-0.47
-against 0.66-0.70 ms per pair at 6,450 pores; SuperLU's own solve where it exchanged rows). A later Newton
-matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
+against 0.66-0.70 ms per pair at 6,450 pores; SuperLU's own solve where it exchanged rows). A refinement step
+(the solve, the update and the residual on the kept pattern) is one compiled pass, :func:`_ldlt_refine_step`.
+A later Newton matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
 **in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
 :math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
 rate :math:`\|I - (DJD)^{-1} D J' D\|`.
