@@ -15,8 +15,9 @@ the two orders are alike (fill 2.76e5 / 2.79e5, 0.46 / 0.38 ms per pair). (The g
 dissection of the thermal steps, :mod:`solvers.thermal.ordering`, gave more fill than the minimum
 degree on these pore graphs: 7.1e5 against 2.8e5 on the bar.) The factors' triangular solves run as
 :math:`L D L^T` from SuperLU's L and U's diagonal (:mod:`.ldlt_solve`: one factor streamed twice, 0.44-0.47
-against 0.66-0.70 ms per pair at 6,450 pores; SuperLU's own solve where it exchanged rows). A later Newton
-matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
+against 0.66-0.70 ms per pair at 6,450 pores; SuperLU's own solve where it exchanged rows). A refinement step
+(the solve, the update and the residual on the kept pattern) is one compiled pass, :func:`_ldlt_refine_step`.
+A later Newton matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
 **in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
 :math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
 rate :math:`\|I - (DJD)^{-1} D J' D\|`.
@@ -74,10 +75,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 from scipy import sparse
+from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
-from solvers.hydraulics.vpn.ldlt_solve import from_superlu
+from solvers.hydraulics.vpn.ldlt_solve import _ldlt_solve, from_superlu
 from solvers.hydraulics.vpn.pressure_factors import nested_dissection_order
 
 #: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
@@ -118,6 +120,14 @@ class NewtonPattern:
         self.indices = (unique % n).astype(np.int32)
         self.indptr = np.searchsorted(self.rows, np.arange(n + 1)).astype(np.int32)
         self.key = (n, i.tobytes(), j.tobytes())
+        self._channels = (i, j)  #: the channel arrays given (int64: the same objects as the caller's if they were)
+
+    def serves(self, n, i, j) -> bool:
+        """Whether this is the pattern of pores ``n`` and channels ``i -> j``: at once for the channel arrays it
+        was built from (the network replaces them, never changes them in place), else by their bytes."""
+        if self._channels[0] is i and self._channels[1] is j and self.n == n:
+            return True
+        return self.key == (n, np.asarray(i, np.int64).tobytes(), np.asarray(j, np.int64).tobytes())
 
     def matrix(self, off, diagonal):
         """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""
@@ -125,10 +135,20 @@ class NewtonPattern:
                          np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
         return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
+    def laplacian_matrix(self, dt, g, diagonal):
+        """:meth:`matrix` of ``off = dt * (-g)`` and ``diagonal``, without the temporaries (bit-identical:
+        ``dt * (-g) == -(dt * g)`` in binary floating point)."""
+        data = _assemble_scaled_off(self.position, float(dt), np.ascontiguousarray(g, dtype=np.float64),
+                                    np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
+        return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
     def scaled(self, matrix, d):
         """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
-        return sparse.csr_matrix((_scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices),
-                                  self.indices, self.indptr), shape=(self.n, self.n))
+        return sparse.csr_matrix((self.scaled_data(matrix, d), self.indices, self.indptr), shape=(self.n, self.n))
+
+    def scaled_data(self, matrix, d):
+        """The data of :meth:`scaled` alone (the refinement's products need no matrix object)."""
+        return _scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices)
 
 
 @njit(cache=True)
@@ -147,12 +167,76 @@ def _assemble(position, off, diagonal, nnz):
 
 
 @njit(cache=True)
+def _assemble_scaled_off(position, dt, g, diagonal, nnz):
+    """:func:`_assemble` of ``off = -(dt * g)``, formed entry by entry."""
+    data = np.zeros(nnz)
+    c = g.shape[0]
+    for k in range(c):
+        data[position[k]] += -(dt * g[k])
+    for k in range(c):
+        data[position[c + k]] += -(dt * g[k])
+    for k in range(diagonal.shape[0]):
+        data[position[2 * c + k]] += diagonal[k]
+    return data
+
+
+@njit(cache=True)
 def _scaled(data, d, rows, indices):
     """``data * d[rows] * d[indices]`` in one pass (bit-identical)."""
     out = np.empty(data.shape[0])
     for k in range(data.shape[0]):
         out[k] = data[k] * d[rows[k]] * d[indices[k]]
     return out
+
+
+@njit(cache=True)
+def _csr_residual(indptr, indices, data, c, y, out):
+    """``out = c - A y`` for the CSR matrix ``(data, indices, indptr)``: each row's products summed from
+    0 in the order of its entries, as scipy's ``csr_matvec`` sums them (bit-identical to ``c - A @ y``)."""
+    for i in range(c.shape[0]):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * y[indices[k]]
+        out[i] = c[i] - s
+
+
+@njit(cache=True)
+def _ldlt_refine_step(l_indptr, l_indices, l_data, l_diagonal, perm, order, indptr, indices, data, c, y, r,
+                      correction, y_new, r_new):
+    """One refinement step with L D L^T factors in one pass: ``correction = B^{-1} r`` (the factors of the
+    matrix permuted by ``order`` then by SuperLU's ``perm``, as :meth:`_Factors.solve` moves the entries),
+    ``y_new = y + correction``, ``r_new = c - B y_new`` (B the CSR ``(data, indices, indptr)``): the same
+    operations in the same order as those calls (bit-identical), without their temporaries."""
+    n = r.shape[0]
+    w = np.empty(n)
+    for k in range(n):
+        w[perm[k]] = r[order[k]]
+    _ldlt_solve(l_indptr, l_indices, l_data, l_diagonal, w)
+    for k in range(n):
+        correction[order[k]] = w[perm[k]]
+    for k in range(n):
+        y_new[k] = y[k] + correction[k]
+    _csr_residual(indptr, indices, data, c, y_new, r_new)
+
+
+def _orthonormal_basis(vectors, scale):
+    """``np.linalg.qr(np.stack(vectors, axis=1) / scale[:, None])[0]`` (C order) by LAPACK's dgeqrf and
+    dorgqr, the routines numpy's reduced QR calls, on a matrix built in their (Fortran) order: 0.10
+    against 0.20 ms for 6 vectors of 6,450 (the same Q to the last bit with this numpy and scipy).
+    None when LAPACK reports an error."""
+    H = np.empty((len(scale), len(vectors)), order="F")
+    for k, v in enumerate(vectors):
+        np.divide(v, scale, out=H[:, k])
+    qr, tau, _, info = lapack.dgeqrf(H, overwrite_a=True)
+    if info != 0:
+        return None
+    Q, _, info = lapack.dorgqr(qr, tau, overwrite_a=True)
+    return np.ascontiguousarray(Q) if info == 0 else None
+
+
+def _same(a, b) -> bool:
+    """Whether two index arrays are equal (the same object, as a kept pattern's, at once)."""
+    return a is b or np.array_equal(a, b)
 
 
 class _Factors:
@@ -171,6 +255,24 @@ class _Factors:
         self.norm1 = float(abs(scaled).sum(axis=0).max())  # ||B||_1 (symmetric: also ||B||_inf)
         #: the factors' solve as L D L^T (:mod:`.ldlt_solve`), or None: SuperLU's own
         self._ldlt = from_superlu(self.lu)
+        #: where :meth:`solve`'s right-hand side entries go before the factors' own permutation (new-to-old)
+        self._order_map = np.arange(len(d), dtype=np.int64) if self.order is None else np.asarray(self.order, np.int64)
+
+    def refine_step(self, data, c, y, r):
+        """``(correction, y_new, r_new)`` of one refinement step of ``B' y = c`` (B' the matrix of the
+        factorised one's pattern with ``data``) from ``y`` with its residual ``r``: ``correction =
+        solve(r)``, ``y_new = y + correction``, ``r_new = c - B' y_new``."""
+        m = self.matrix
+        correction, y_new, r_new = np.empty(len(c)), np.empty(len(c)), np.empty(len(c))
+        if self._ldlt is None:
+            correction[:] = self.solve(r)
+            np.add(y, correction, out=y_new)
+            _csr_residual(m.indptr, m.indices, data, c, y_new, r_new)
+        else:
+            l = self._ldlt
+            _ldlt_refine_step(l._indptr, l._indices, l._data, l._diagonal, l._perm, self._order_map,
+                              m.indptr, m.indices, data, c, y, r, correction, y_new, r_new)
+        return correction, y_new, r_new
 
     def solve(self, c):
         solve = self.lu.solve if self._ldlt is None else self._ldlt.solve
@@ -226,26 +328,29 @@ class NewtonLU:
 
     def _solve(self, J, R, pattern, tolerance, recycle):
         f = self._factors
-        same_pattern = f is not None and f.matrix.shape == J.shape and np.array_equal(f.matrix.indptr, J.indptr) \
-            and np.array_equal(f.matrix.indices, J.indices)
+        same_pattern = f is not None and f.matrix.shape == J.shape and _same(f.matrix.indptr, J.indptr) \
+            and _same(f.matrix.indices, J.indices)
         if same_pattern and not self._refactor:
             c = f.scale * R
-            B = pattern.scaled(J, f.scale)
-            if np.array_equal(B.data, f.matrix.data):  # the factorised matrix itself
+            B = pattern.scaled_data(J, f.scale)  # the data of D J D on the factorised matrix's pattern
+            if np.array_equal(B, f.matrix.data):  # the factorised matrix itself
                 return f.scale * f.solve(c)
-            start = self._start(B, c, f.scale) if recycle else None
+            start = self._start(f, B, c) if recycle else None
             y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
             if y is not None:
                 return f.scale * y
         return self._fresh(J, R, pattern)
 
-    def _start(self, B, c, scale):
-        """``(y0, c - B y0)``: the Galerkin solution of ``B y = c`` in the span of the kept solutions
-        (in the scaling ``scale``), the best start there in B's energy norm; None without any."""
+    def _start(self, f, B, c):
+        """``(y0, c - B y0)``: the Galerkin solution of ``B y = c`` (B the data on the pattern of the
+        factors ``f``) in the span of the kept solutions (in the factors' scaling), the best start there
+        in B's energy norm; None without any."""
         if not self._history:
             return None
-        Q, _ = np.linalg.qr(np.stack(self._history, axis=1) / scale[:, None])
-        BQ = B @ Q
+        Q = _orthonormal_basis(self._history, f.scale)
+        if Q is None:
+            return None
+        BQ = sparse.csr_matrix((B, f.matrix.indices, f.matrix.indptr), shape=f.matrix.shape) @ Q  # (scipy's: faster than a compiled loop)
         w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
         keep = w > 1e-12 * w.max(initial=0.0)
         if not np.all(np.isfinite(w)) or not keep.any():
@@ -258,17 +363,16 @@ class NewtonLU:
 
     def _refine(self, f, B, c, tolerance=None, start=None):
         """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
-        None when it is given up. ``tolerance`` (per entry of y, the scaled units): stop as well
-        once the estimated error of y is below it in every entry. ``start``: ``(y0, c - B y0)``."""
+        None when it is given up. ``B``: the data of the matrix on the factors' pattern. ``tolerance``
+        (per entry of y, the scaled units): stop as well once the estimated error of y is below it in
+        every entry. ``start``: ``(y0, c - B y0)``."""
         norm_c = float(np.linalg.norm(c))
         if norm_c == 0.0:
             return np.zeros_like(c)
         y, r = (np.zeros_like(c), c) if start is None else start
         last, step_last = float(np.linalg.norm(r)), np.inf
         for count in range(1, MAX_REFINEMENTS + 1):
-            correction = f.solve(r)
-            y_new = y + correction
-            r_new = c - B @ y_new
+            correction, y_new, r_new = f.refine_step(B, c, y, r)
             self.refinements += 1
             norm_r = float(np.linalg.norm(r_new))
             floor = FLOOR_ULPS * np.finfo(float).eps * (f.norm1 * float(np.linalg.norm(y_new)) + norm_c)

@@ -1,0 +1,66 @@
+"""The compiled assembly of the implicit network's Newton matrix (solvers/hydraulics/vpn/implicit_system.py,
+newton_lu.py) against the numpy expressions it replaces, bit for bit (the same sums in the same order):
+the Laplacian's diagonal ``bincount(i, g) + bincount(j, g) + bincount(held, gb)`` and the matrix of
+``off = dt * (-g)`` on the channel set's pattern."""
+
+import numpy as np
+
+from solvers.hydraulics.vpn.implicit_system import _laplacian_diagonal
+from solvers.hydraulics.vpn.newton_lu import NewtonPattern
+
+
+def _network(seed=6, n=80, c=400, held=30):
+    rng = np.random.default_rng(seed)
+    i, j = rng.integers(0, n, c), rng.integers(0, n, c)
+    keep = i != j
+    g = 10.0 ** rng.uniform(-15, -9, c)  # contact and face channels' conductances, 6 decades apart
+    return n, i[keep], j[keep], g[keep], rng.integers(0, n, held), rng.uniform(1e-12, 1e-10, held), rng
+
+
+def test_the_laplacian_diagonal_is_the_bincount_sum():
+    n, i, j, g, hb, gb, _ = _network()
+    expected = np.bincount(i, g, n) + np.bincount(j, g, n) + np.bincount(hb, gb, n)
+    np.testing.assert_array_equal(_laplacian_diagonal(n, i, j, g, hb, gb), expected)
+
+
+def test_the_newton_matrix_of_the_conductances_is_the_one_of_the_off_diagonal():
+    n, i, j, g, hb, gb, rng = _network(7)
+    pattern = NewtonPattern(n, i, j)  # parallel channels (repeated pairs) included: summed
+    diagonal = rng.uniform(1e-12, 1e-11, n)
+    dt = 1.3e-7
+    expected = pattern.matrix(dt * (-g), diagonal)
+    got = pattern.laplacian_matrix(dt, g, diagonal)
+    np.testing.assert_array_equal(got.indptr, expected.indptr)
+    np.testing.assert_array_equal(got.indices, expected.indices)
+    np.testing.assert_array_equal(got.data, expected.data)
+
+
+def test_the_recycled_start_s_basis_is_numpys_reduced_qr():
+    # newton_lu._orthonormal_basis (LAPACK's dgeqrf + dorgqr on a Fortran-ordered matrix) against numpy's
+    # reduced QR of the same scaled vectors, the basis it replaces: nearly collinear vectors, as the kept
+    # solutions of a smoothly moving mesh; 1e-13: round-off of two LAPACK builds (bit-identical with this
+    # venv's numpy and scipy, which call the same routines)
+    from solvers.hydraulics.vpn.newton_lu import _orthonormal_basis
+
+    rng = np.random.default_rng(8)
+    base = rng.normal(size=500)
+    vectors = tuple(base * (1.0 + 0.01 * k) + 1e-3 * rng.normal(size=500) for k in range(6))
+    scale = rng.uniform(0.5, 2.0, 500)
+    expected = np.linalg.qr(np.stack(vectors, axis=1) / scale[:, None])[0]
+    got = _orthonormal_basis(vectors, scale)
+    assert got.flags["C_CONTIGUOUS"]
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(got.T @ got, np.eye(6), rtol=0, atol=1e-13)  # orthonormal (round-off)
+
+
+def test_a_kept_pattern_serves_only_its_own_channels():
+    # NewtonPattern.serves, the network's check before reusing its pattern (implicit._newton_pattern): the same
+    # arrays at once, equal copies by their bytes; a changed channel or pore count must rebuild it
+    n, i, j, *_ = _network(9)
+    i, j = i.astype(np.int64), j.astype(np.int64)
+    pattern = NewtonPattern(n, i, j)
+    assert pattern.serves(n, i, j) and pattern.serves(n, i.copy(), j.copy())
+    moved = j.copy()
+    moved[5] = (moved[5] + 1) % n
+    assert not pattern.serves(n, i, moved)
+    assert not pattern.serves(n + 1, i, j)
