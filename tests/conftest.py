@@ -12,7 +12,10 @@ run's temporary folder too.
 import os
 import shutil
 import tempfile
+import time
 
+#: when this run started (every file in its cache folder must be younger: tests/infrastructure)
+RUN_STARTED = time.time()
 #: this run's own folder for every cache a test run writes (removed at exit)
 RUN_TEMP_DIR = tempfile.mkdtemp(prefix="thmcosim-tests-")
 NUMBA_CACHE_DIR = os.path.join(RUN_TEMP_DIR, "numba")
@@ -51,6 +54,12 @@ def pytest_unconfigure(config):
 def run_temp_dir():
     """The run's own temporary folder (holds the numba, CoolProp and matplotlib caches)."""
     return RUN_TEMP_DIR
+
+
+@pytest.fixture(scope="session")
+def run_started():
+    """The time [s since the epoch] this run's conftest was loaded, before its temporary folder was made."""
+    return RUN_STARTED
 
 
 @pytest.fixture(scope="session")

@@ -38,20 +38,24 @@ def test_numba_cache_is_this_runs_own_temporary_folder(run_temp_dir):
     assert os.stat(run_temp_dir).st_uid == os.getuid()
 
 
-def test_every_cached_kernel_compiles_into_the_runs_cache_and_never_loads_one(run_temp_dir):
+def test_every_cached_kernel_compiles_into_the_runs_cache_and_never_loads_an_older_one(run_temp_dir, run_started):
     from solvers.fluids import fluid_model
 
-    fluid_model("peng_robinson", "water").density(np.array([1e6]), np.array([300.0]))  # compiles a kernel now
+    fluid_model("peng_robinson", "water").density(np.array([1e6]), np.array([300.0]))  # compiles (or loads) a kernel
     kernels = _cached_dispatchers()
     assert len(kernels) >= 5, [k.__name__ for k in kernels]
     for kernel in kernels:
-        stats = kernel.stats
-        assert stats.cache_path.startswith(numba.config.CACHE_DIR), (kernel.__name__, stats.cache_path)
-        # a hit is machine code read from disk: in a fresh folder every signature must have been compiled
-        assert sum(stats.cache_hits.values()) == 0, (kernel.__name__, stats.cache_hits)
-    assert any(sum(k.stats.cache_misses.values()) > 0 for k in kernels)  # and at least one compiled here
-    written = [f for _, _, files in os.walk(numba.config.CACHE_DIR) for f in files if f.endswith(".nbi")]
+        assert kernel.stats.cache_path.startswith(numba.config.CACHE_DIR), (kernel.__name__, kernel.stats.cache_path)
+    # the density kernel went through the cache: compiled here (a miss) or read back (a hit) from what a scene
+    # this run started in a subprocess compiled into the same folder (the environment passes it down)
+    assert any(sum(k.stats.cache_misses.values()) + sum(k.stats.cache_hits.values()) > 0 for k in kernels)
+    written = [os.path.join(root, f) for root, _, files in os.walk(numba.config.CACHE_DIR) for f in files
+               if f.endswith((".nbi", ".nbc"))]
     assert written, "compiled kernels left no index in the run's cache folder"
+    # a hit is machine code read from disk: every file it can come from was written by this run, none earlier
+    # (1 s: the coarsest file-time resolution of the file systems the suite runs on)
+    stale = [f for f in written if os.path.getmtime(f) < run_started - 1.0]
+    assert not stale, stale[:3]
 
 
 def test_coolprop_tables_go_to_the_runs_folder(run_temp_dir):
