@@ -30,11 +30,11 @@ from cosim.materials import Material
 
 from . import kernels
 from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
-from .contact_law import (STIFFNESS_RATIO, TENSILE_STRENGTH, critical_time_step, normal_stiffness, pair_stress_sum,
-                          sphere_inertia, sphere_mass, spring_energy, thermal_radius)
-from .gauge_volume import built_gaps, face_layers, gauge_elongations, gauge_volume
+from .contact_law import TENSILE_STRENGTH, critical_time_step, sphere_inertia, sphere_mass, thermal_radius
+from .gauge_volume import built_gaps, face_layers
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
+from .readout import DemReadout
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +54,7 @@ class _Unstable(StepFailed):
     """A particle outran the neighbour list's skin in one step (undone by :meth:`DemMechanics.step`)."""
 
 
-class DemMechanics(SwitchedReads):
+class DemMechanics(DemReadout, SwitchedReads):
     """Bonded spheres with translation and rotation; see the module docstring.
 
     Parameters: ``specimen`` (:class:`cosim.specimen.Specimen`), ``materials`` (a list indexed by
@@ -399,57 +399,7 @@ class DemMechanics(SwitchedReads):
                              f"iterations (mechanics.max_iterations) with unbalanced-force ratio {ratio:.3g} > "
                              f"mechanics.tolerance {o.tolerance:.3g}; the step is undone (retry it smaller)")
 
-    # --- results ------------------------------------------------------------------------------
-
-    @property
-    def positions(self) -> np.ndarray:
-        return self._x
-
-    @property
-    def velocities(self) -> np.ndarray:
-        return self._v
-
-    @property
-    def angular_velocities(self) -> np.ndarray:
-        return self._w
-
-    @property
-    def orientations(self) -> np.ndarray:
-        return self._q
-
-    @property
-    def radii(self) -> np.ndarray:
-        return self._r
-
-    @property
-    def masses(self) -> np.ndarray:
-        return self._mass
-
-    @property
-    def inertias(self) -> np.ndarray:
-        return self._inertia
-
-    @property
-    def bond_state(self) -> np.ndarray:
-        """Per specimen bond: 0 intact, 1 broken in tension, 2 broken in shear."""
-        return self._state[self._bond_slot].copy()
-
-    @property
-    def bond_break_time(self) -> np.ndarray:
-        """Per specimen bond: the time it broke [s] (NaN if intact); the macro-step end in quasi-static mode."""
-        return self._break_time[self._bond_slot].copy()
-
-    def bond_forces(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per specimen bond: normal force [N] (compression positive) and shear force (B, 3) [N] of the last step."""
-        return self._fn[self._bond_slot].copy(), self._shear[self._bond_slot].copy()
-
-    def broken_bond_counts(self) -> tuple[int, int]:
-        state = self.bond_state
-        return int(np.count_nonzero(state == 1)), int(np.count_nonzero(state == 2))
-
-    def group_force(self, name: str) -> np.ndarray:
-        """Sum of the contact forces on a boundary group at the last step [N] (the plate reaction, negated)."""
-        return self._force[self.groups[name]].sum(axis=0)
+    # --- driving ----------------------------------------------------------------------------
 
     def set_boundary_velocity(self, name: str, velocity) -> None:
         """Change the prescribed velocity of a ``velocity`` group [m/s]."""
@@ -458,34 +408,3 @@ class DemMechanics(SwitchedReads):
             raise ValueError(f"mechanics: group {name!r} is not of kind 'velocity'")
         self._v_prescribed[idx] = np.asarray(velocity, dtype=np.float64)
         self._replay = None
-
-    def volume(self) -> float:
-        """Volume for the average stress [m^3]: the box as built stretched by the strain between its face layers'
-        median displacements (:mod:`.gauge_volume`: exact for a homogeneous stretch; a loose sphere does not move it)."""
-        return gauge_volume(self._box, gauge_elongations(self._x, self._x0, self._face_layers), self._gaps0)
-
-    def stress(self) -> np.ndarray:
-        """Love-Weber average stress of the last step's pair forces [Pa], tension positive."""
-        # love_weber_stress's sum of f (x) l over the pairs in one compiled pass (no (C, 3) temporaries)
-        return -pair_stress_sum(self._x, self._pi, self._pj, self._fn, self._shear) / self.volume()
-
-    def kinetic_energy(self, velocity=None, angular_velocity=None) -> float:
-        """``sum m v^2/2 + I w^2/2`` [J] of the given (default: current half-step) velocities."""
-        v = self._v if velocity is None else velocity
-        w = self._w if angular_velocity is None else angular_velocity
-        return 0.5 * float(np.sum(self._mass * np.sum(v * v, axis=1)) + np.sum(self._inertia * np.sum(w * w, axis=1)))
-
-    def elastic_energy(self) -> float:
-        """Spring energy of the last step's pair forces, ``sum Fn^2/(2 kn) + |Fs|^2/(2 ks)`` [J]."""
-        a, b = self._pi, self._pj
-        kn = normal_stiffness(self._young[a], self._r[a], self._young[b], self._r[b])
-        return spring_energy(self._fn, self._shear, kn, self._props[:, STIFFNESS_RATIO] * kn)
-
-    @property
-    def n_bonds(self) -> int:
-        return self._n_bonds
-
-    @property
-    def n_pairs(self) -> int:
-        """Pairs the force kernel visits each step (persistent pairs and contact candidates)."""
-        return len(self._pi)
