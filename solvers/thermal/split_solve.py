@@ -102,10 +102,13 @@ KEPT_BLOCK_MAX_ITERATIONS = 6
 
 
 class StiffBlock:
-    """The stiff rows S of a split solve and the LU of their block :math:`A_{SS}` (``matrix``, CSC), kept
-    for the next systems of the same size while their stiff rows are the same: a later matrix's block,
+    """The exactly solved rows S of a split solve and the LU of their block :math:`A_{SS}` (``matrix``, CSC),
+    kept for the next systems of the same size while their stiff rows are among S: a later matrix's block,
     changed by a move or new capacities, is then solved by the block Gauss-Seidel iteration with the
-    older LU (converging while the block changed little; the residual decides, as ever)."""
+    older LU (converging while the block changed little; the residual decides, as ever). A row of S that
+    is no longer stiff is solved exactly too (it needs it no more, and costs nothing in accuracy); when
+    new stiff rows appear, the block of the union is factorised, so that S grows and settles while the
+    mesh moves (a few rows crossing :data:`jacobi_below` from step to step)."""
 
     def __init__(self, n: int, rows, matrix):
         self.n, self.rows, self.matrix = int(n), rows, matrix
@@ -120,13 +123,35 @@ class StiffBlock:
             return None
 
     def fits(self, n: int, rows) -> bool:
-        return self.n == n and np.array_equal(self.rows, rows)
+        """Whether this block serves a matrix of size ``n`` with the stiff rows ``rows`` (ascending): its
+        rows hold them all."""
+        return self.n == n and _holds(self.rows, rows)
+
+
+def _holds(rows, subset) -> bool:
+    """Whether the ascending int array ``rows`` holds every element of the ascending ``subset``."""
+    if len(subset) > len(rows):
+        return False
+    if len(subset) == 0:
+        return True
+    at = np.searchsorted(rows, subset)
+    return bool(at[-1] < len(rows) and np.array_equal(rows[at], subset))
+
+
+def _block_rows(kept: StiffBlock | None, n: int, stiff):
+    """The rows to factorise for the stiff rows ``stiff`` of a matrix of size ``n``: with those of ``kept``
+    (the same size) too while the union holds at most :data:`SPLIT_MAX_SHARE` of the rows."""
+    if kept is None or kept.n != n:
+        return stiff
+    union = np.union1d(kept.rows, stiff)
+    return union if len(union) <= SPLIT_MAX_SHARE * n else stiff
 
 
 def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock | None = None):
     """``(x, iterations, block)``: x from ``x0`` with :math:`|b - A x| \\le` ``rtol`` :math:`|b|`, or None;
     ``block`` the :class:`StiffBlock` to keep for the next solve (``kept``: the last one, used when its
-    stiff rows are this matrix's; its LU is of an older matrix's block).
+    rows hold this matrix's stiff rows, its LU of an older matrix's block; when they do not, the block of
+    the union of its rows and the stiff ones is factorised).
 
     The rows J whose :func:`row_contraction` is at most ``jacobi_below`` are relaxed by Jacobi, the
     others S solved exactly with the LU of their block (block Gauss-Seidel, J first):
@@ -148,14 +173,19 @@ def split_solve(a_mat, b, x0, jacobi_below: float, rtol: float, kept: StiffBlock
     n_s = len(s_idx)
     if n_s > SPLIT_MAX_SHARE * n:
         return None, 0, kept
+    if n_s == 0:  # Jacobi alone (the kept block stays for the next matrices)
+        x, count = _iterate(a, b, x0, inv_diag, None, rtol, JACOBI_MAX_ITERATIONS)
+        return x, count, kept
     block = kept if kept is not None and kept.fits(n, s_idx) else None
     total = 0
     for fresh in ((False, True) if block is not None else (True,)):
-        if fresh and n_s:
-            block = StiffBlock.of(a, s_idx)
+        if fresh:
+            block = StiffBlock.of(a, _block_rows(kept, n, s_idx))
             if block is None:
                 return None, total, None
-        x, count = _iterate(a, b, x0, inv_diag, block if n_s else None, rtol,
+        if len(block.rows) > n_s:  # the rows of the block that are Jacobi rows now: solved exactly too
+            inv_diag[block.rows] = 0.0
+        x, count = _iterate(a, b, x0, inv_diag, block, rtol,
                             JACOBI_MAX_ITERATIONS if fresh else KEPT_BLOCK_MAX_ITERATIONS)
         total += count
         if x is not None:

@@ -169,3 +169,39 @@ def test_the_stiff_blocks_lu_is_kept_for_a_moved_matrix_and_restored():
     y = solver.solve(far, b, np.zeros(len(b)))
     assert solver.block_factorizations == 2
     np.testing.assert_allclose(y, spla.spsolve(far.tocsc(), b), rtol=1e-10)
+
+
+def test_the_kept_block_serves_while_its_rows_hold_the_stiff_ones_and_grows_to_new_ones():
+    """At a DEM step a few rows cross ``jacobi_below`` as the mesh moves and the capacities change: when
+    the stiff rows are among the kept block's (one of them no longer stiff: the threshold moved past it)
+    the kept LU serves, that row solved exactly too; a new stiff row (a cell's capacity 500 times smaller)
+    factorises the block of the union with the kept rows, the row no longer stiff included, which then
+    serves the new matrix at either threshold. Every solution against scipy's direct solve."""
+    a_mat, b = stiff_system()
+    rho = row_contraction(a_mat)
+    stiff = np.flatnonzero(rho > 0.02)
+    weakest = stiff[np.argmin(rho[stiff])]
+    fewer = 0.5 * (rho[weakest] + np.sort(rho[stiff])[1])  # a threshold past the weakest stiff row
+    new = np.setdiff1d(np.arange(len(b)), stiff)[0]
+    moved = a_mat.tolil()
+    moved[new, new] = a_mat[new, new] - 1e3 + 2.0  # its capacity 1e3 -> 2 (stiff_system's small cells)
+    moved = moved.tocsr()
+    solver = SparseSolver("direct")
+
+    def check(m, jacobi_below, stiff_rows):
+        solver.jacobi_below = jacobi_below
+        assert np.array_equal(np.flatnonzero(row_contraction(m) > jacobi_below), stiff_rows)
+        x = solver.solve(m, b, np.zeros(len(b)))
+        # 1e-10: the 1e-13 residual times the matrix's condition (~1e3)
+        np.testing.assert_allclose(x, spla.spsolve(m.tocsc(), b), rtol=1e-10)
+
+    check(a_mat, 0.02, stiff)
+    assert solver.block_factorizations == 1 and np.array_equal(solver._split_block.rows, stiff)
+    check(a_mat, fewer, np.setdiff1d(stiff, [weakest]))
+    assert solver.block_factorizations == 1  # the kept block served
+    check(moved, fewer, np.union1d(np.setdiff1d(stiff, [weakest]), [new]))
+    assert solver.block_factorizations == 2
+    assert np.array_equal(solver._split_block.rows, np.union1d(stiff, [new]))  # the union's block
+    check(moved, 0.02, np.union1d(stiff, [new]))
+    check(moved, fewer, np.union1d(np.setdiff1d(stiff, [weakest]), [new]))
+    assert solver.block_factorizations == 2 and solver.split_solves == 5 and solver.factorizations == 0
