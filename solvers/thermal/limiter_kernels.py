@@ -185,27 +185,56 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
     asked_up = np.zeros(n)
     asked_down = np.zeros(n)
     moved = np.zeros(nf, dtype=np.bool_)
-    for _ in range(passes):
-        violations = 0
-        for i in range(n):
+    # The first round runs over every cell and face; a later one over the cells whose state can have
+    # changed (the violators and the cells a transfer moved: the others keep their x, so their excess and
+    # rooms) and the faces of a violator (ascending: the sums in the same order; a face with no violator
+    # adds nothing), bit for bit the same as every round over everything.
+    check = np.arange(n)  # the cells to classify this round
+    faces = np.arange(nf)  # the faces of this round
+    pending = np.empty(n, dtype=np.int64)  # the next round's cells to classify
+    face_buffer = np.empty(nf, dtype=np.int64)
+    violators = np.empty(n, dtype=np.int64)
+    listed = np.zeros(n, dtype=np.bool_)  # a cell in the next round's check list
+    face_on = np.zeros(nf, dtype=np.bool_)
+    adjacency_start = np.zeros(0, dtype=np.int64)  # the interior faces of each cell, built for a second round
+    adjacency = np.zeros(0, dtype=np.int64)
+    for round_ in range(passes):
+        n_violators = 0
+        for m in range(check.shape[0]):
+            i = check[m]
             excess[i] = 0.0
             room_up[i] = 0.0
             room_down[i] = 0.0
-            room_sum[i] = 0.0
-            asked_up[i] = 0.0
-            asked_down[i] = 0.0
             if x[i] > upper[i]:
                 excess[i] = weight[i] * (x[i] - upper[i])
-                violations += 1
+                violators[n_violators] = i
+                n_violators += 1
             elif x[i] < lower[i]:
                 excess[i] = weight[i] * (x[i] - lower[i])
-                violations += 1
+                violators[n_violators] = i
+                n_violators += 1
             else:
                 room_up[i] = weight[i] * (upper[i] - x[i])
                 room_down[i] = weight[i] * (x[i] - lower[i])
-        if violations == 0:
+        if n_violators == 0:
             break
-        for f in range(nf):
+        if round_ > 0:
+            if adjacency_start.shape[0] == 0:
+                adjacency_start, adjacency = _cell_faces(cells_a, cells_b, n)
+            n_faces = 0
+            for m in range(n_violators):
+                i = violators[m]
+                for k in range(adjacency_start[i], adjacency_start[i + 1]):
+                    f = adjacency[k]
+                    if not face_on[f]:
+                        face_on[f] = True
+                        face_buffer[n_faces] = f
+                        n_faces += 1
+            faces = np.sort(face_buffer[:n_faces])
+            for m in range(n_faces):
+                face_on[faces[m]] = False
+        for m in range(faces.shape[0]):
+            f = faces[m]
             a = cells_a[f]
             b = cells_b[f]
             if b < 0:
@@ -218,7 +247,8 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
                 room_sum[b] += room_up[a]
             elif excess[b] < 0:
                 room_sum[b] += room_down[a]
-        for f in range(nf):  # what each violator asks of each neighbour
+        for m in range(faces.shape[0]):  # what each violator asks of each neighbour
+            f = faces[m]
             a = cells_a[f]
             b = cells_b[f]
             if b < 0:
@@ -229,7 +259,12 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
                 elif excess[i] < 0 and room_sum[i] > 0:
                     asked_down[j] += min(1.0, -excess[i] / room_sum[i]) * room_down[j]
         moved_now = False
-        for f in range(nf):  # the transfers, each neighbour's requests scaled to its room
+        for m in range(n_violators):
+            listed[violators[m]] = True
+            pending[m] = violators[m]
+        n_check = n_violators
+        for m in range(faces.shape[0]):  # the transfers, each neighbour's requests scaled to its room
+            f = faces[m]
             a = cells_a[f]
             b = cells_b[f]
             if b < 0:
@@ -247,13 +282,49 @@ def repair_bounds(x_high, weight, lower, upper, cells_a, cells_b, passes):
                     x[j] -= t / weight[j]
                     moved[f] = True
                     moved_now = True
+                else:
+                    continue
+                if not listed[j]:
+                    listed[j] = True
+                    pending[n_check] = j
+                    n_check += 1
         if not moved_now:  # nothing moved: x is unchanged, so would every further round be
             break
+        for m in range(faces.shape[0]):  # the sums back to zero (set only at the cells of these faces)
+            f = faces[m]
+            for c in (cells_a[f], cells_b[f]):
+                if c >= 0:
+                    room_sum[c] = 0.0
+                    asked_up[c] = 0.0
+                    asked_down[c] = 0.0
+        check = pending[:n_check].copy()
+        for m in range(n_check):
+            listed[check[m]] = False
     transfers = 0
     for f in range(nf):
         if moved[f]:
             transfers += 1
     return x, transfers
+
+
+@njit(cache=True)
+def _cell_faces(cells_a, cells_b, n):
+    """``(start, faces)``: the interior faces (``cells_b >= 0``) of each cell i, ``faces[start[i]:start[i + 1]]``."""
+    start = np.zeros(n + 1, dtype=np.int64)
+    for f in range(cells_a.shape[0]):
+        if cells_b[f] >= 0:
+            start[cells_a[f] + 1] += 1
+            start[cells_b[f] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    faces = np.empty(start[n], dtype=np.int64)
+    for f in range(cells_a.shape[0]):
+        if cells_b[f] >= 0:
+            for c in (cells_a[f], cells_b[f]):
+                faces[fill[c]] = f
+                fill[c] += 1
+    return start, faces
 
 
 @njit(cache=True)

@@ -74,3 +74,37 @@ def test_a_certain_failure_is_one():
     assert _fails(x, w, lower, upper, a, b, slack) and repair_must_fail(x, w, lower, upper, a, b, slack, margin)
     upper[8] += 1e-9  # one neighbour with the room: repaired, and not predicted to fail
     assert not _fails(x, w, lower, upper, a, b, slack) and not repair_must_fail(x, w, lower, upper, a, b, slack, margin)
+
+
+def _graph_case(n=300, seed=0):
+    """Random faces (about four per cell, some repeated, some one-sided) and a fifth of the cells out of
+    their bounds by up to three times their range: several productive rounds, neighbours shared by violators."""
+    rng = np.random.default_rng(seed)
+    a = rng.integers(0, n, 2 * n)
+    b = rng.integers(0, n, 2 * n)
+    b[rng.random(2 * n) < 0.05] = -1
+    keep = a != b
+    lower = rng.uniform(0.0, 1.0, n)
+    upper = lower + rng.uniform(0.1, 1.0, n)
+    x = lower + rng.uniform(0.0, 1.0, n) * (upper - lower)
+    bad = rng.choice(n, n // 5, replace=False)
+    x[bad] += np.where(rng.random(len(bad)) < 0.5, 1.0, -1.0) * rng.uniform(0.1, 3.0, len(bad)) * (upper - lower)[bad]
+    return x, rng.uniform(0.5, 2.0, n), lower, upper, a[keep].astype(np.int64), b[keep].astype(np.int64)
+
+
+def test_later_rounds_over_the_violators_faces_equal_full_rounds():
+    """The rounds after the first run over the violators and the cells the last round moved, and the
+    violators' faces only: bit for bit the rounds over every cell and face (a single round, which is
+    always a full one, applied in turn), on 40 random graphs and rings that need several rounds."""
+    rounds_needed = []
+    for seed in range(40):
+        x, w, lower, upper, a, b = (_graph_case if seed % 2 else _chain_case)(seed=seed)
+        full, transfers = repair_bounds(x, w, lower, upper, a, b, 20)
+        step, count = x, 0
+        for _ in range(20):
+            nxt, _ = repair_bounds(step, w, lower, upper, a, b, 1)
+            count += not np.array_equal(nxt, step)
+            step = nxt
+        np.testing.assert_array_equal(full, step)
+        rounds_needed.append(count)
+    assert min(rounds_needed) >= 2 and max(rounds_needed) >= 4, rounds_needed  # later rounds are exercised
