@@ -4,8 +4,8 @@ on the rows whose diagonal dominates, an exact block solve on the others.
 An implicit heat step at a DEM time step, :math:`(C/\\Delta t + K)\\,x = b`, is diagonal to the
 cell's Fourier number :math:`K_{ii}\\Delta t / C_i` in each row: ~5e-6 in most cells of a packing mesh
 at 1e-7 s, up to ~0.8 in its slivers. Jacobi alone would converge at the slivers' rate; taking those
-rows S as one block solved exactly (their LU, a few hundred rows) and the rest J by Jacobi, each
-iteration shrinks the error by the J rows' bound. Used by
+rows S as one block solved exactly (their LU: a few hundred rows, ~6,300 of 66,526 on the coupled benchmark's
+9,915-sphere mesh) and the rest J by Jacobi, each iteration shrinks the error by the J rows' bound. Used by
 :class:`~solvers.thermal.linear_solvers.SparseSolver` (``jacobi_below``) before its LU or AMG path.
 """
 
