@@ -150,6 +150,14 @@ class NewtonPattern:
         """The data of :meth:`scaled` alone (the refinement's products need no matrix object)."""
         return _scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices)
 
+    def scaled_data_equal(self, matrix, d, other):
+        """``(scaled_data(matrix, d), np.array_equal(that, other))`` in one pass (``other``: data of
+        this pattern's length, e.g. the factorised matrix's)."""
+        out = np.empty(len(matrix.data))
+        equal = _scaled_equal(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices,
+                              np.ascontiguousarray(other, dtype=np.float64), out)
+        return out, bool(equal)
+
 
 @njit(cache=True)
 def _assemble(position, off, diagonal, nnz):
@@ -187,6 +195,20 @@ def _scaled(data, d, rows, indices):
     for k in range(data.shape[0]):
         out[k] = data[k] * d[rows[k]] * d[indices[k]]
     return out
+
+
+@njit(cache=True)
+def _scaled_equal(data, d, rows, indices, other, out):
+    """``out = data * d[rows] * d[indices]`` (:func:`_scaled`'s products) and whether ``out`` equals
+    ``other`` entry by entry (``np.array_equal``: NaN equals nothing), in one pass."""
+    equal = other.shape[0] == data.shape[0]
+    for k in range(data.shape[0]):
+        out[k] = data[k] * d[rows[k]] * d[indices[k]]
+    if equal:
+        for k in range(data.shape[0]):
+            if out[k] != other[k]:
+                return False
+    return equal
 
 
 @njit(cache=True)
@@ -257,6 +279,19 @@ class _Factors:
         self._ldlt = from_superlu(self.lu)
         #: where :meth:`solve`'s right-hand side entries go before the factors' own permutation (new-to-old)
         self._order_map = np.arange(len(d), dtype=np.int64) if self.order is None else np.asarray(self.order, np.int64)
+
+    def with_data(self, data):
+        """The CSR matrix of the factorised one's pattern with ``data`` (of its length): one kept matrix
+        object whose data is replaced (no constructor per call, 0.07 ms in the step); valid until the
+        next call."""
+        m = self.matrix
+        kept = getattr(self, "_with_data", None)
+        if kept is None:
+            kept = self._with_data = sparse.csr_matrix((m.data.copy(), m.indices, m.indptr), shape=m.shape)
+        if len(data) != len(m.data):
+            raise ValueError(f"with_data: {len(data)} entries for a pattern of {len(m.data)}")
+        kept.data = np.ascontiguousarray(data, dtype=np.float64)
+        return kept
 
     def refine_step(self, data, c, y, r):
         """``(correction, y_new, r_new)`` of one refinement step of ``B' y = c`` (B' the matrix of the
@@ -332,8 +367,9 @@ class NewtonLU:
             and _same(f.matrix.indices, J.indices)
         if same_pattern and not self._refactor:
             c = f.scale * R
-            B = pattern.scaled_data(J, f.scale)  # the data of D J D on the factorised matrix's pattern
-            if np.array_equal(B, f.matrix.data):  # the factorised matrix itself
+            # the data of D J D on the factorised matrix's pattern, and whether it is that matrix itself
+            B, factorised = pattern.scaled_data_equal(J, f.scale, f.matrix.data)
+            if factorised:
                 return f.scale * f.solve(c)
             start = self._start(f, B, c) if recycle else None
             y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
@@ -350,7 +386,7 @@ class NewtonLU:
         Q = _orthonormal_basis(self._history, f.scale)
         if Q is None:
             return None
-        BQ = sparse.csr_matrix((B, f.matrix.indices, f.matrix.indptr), shape=f.matrix.shape) @ Q  # (scipy's: faster than a compiled loop)
+        BQ = f.with_data(B) @ Q  # (scipy's csr_matvecs: faster than a compiled loop)
         w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
         keep = w > 1e-12 * w.max(initial=0.0)
         if not np.all(np.isfinite(w)) or not keep.any():

@@ -64,3 +64,46 @@ def test_a_kept_pattern_serves_only_its_own_channels():
     moved[5] = (moved[5] + 1) % n
     assert not pattern.serves(n, i, moved)
     assert not pattern.serves(n + 1, i, j)
+
+
+def test_the_scaled_data_and_its_comparison_in_one_pass_are_those_of_the_two_calls():
+    # NewtonPattern.scaled_data_equal (the refined solve's D J D and "is it the factorised matrix?")
+    # against scaled_data and np.array_equal, the calls it replaces: bit for bit, and the comparison
+    # false at one changed entry, at a NaN and at another length
+    n, i, j, g, hb, gb, rng = _network(10)
+    pattern = NewtonPattern(n, i, j)
+    J = pattern.laplacian_matrix(1e-7, g, rng.uniform(1e-12, 1e-11, n))
+    d = rng.uniform(0.5, 2.0, n)
+    expected = pattern.scaled_data(J, d)
+    got, equal = pattern.scaled_data_equal(J, d, expected.copy())
+    np.testing.assert_array_equal(got, expected)
+    assert equal is True
+    for k in (0, len(expected) // 2, len(expected) - 1):
+        other = expected.copy()
+        other[k] = np.nextafter(other[k], np.inf)
+        assert pattern.scaled_data_equal(J, d, other)[1] is False
+    other = expected.copy()
+    other[3] = np.nan
+    assert pattern.scaled_data_equal(J, d, other)[1] is False
+    assert pattern.scaled_data_equal(J, d, expected[:-1])[1] is False
+
+
+def test_the_factors_kept_matrix_with_new_data_multiplies_as_a_new_matrix():
+    # _Factors.with_data (one kept CSR object whose data is replaced, the recycled start's B Q) against a
+    # CSR matrix built from the same data and pattern: the same products bit for bit, call after call
+    from scipy import sparse
+
+    from solvers.hydraulics.vpn.newton_lu import _Factors
+
+    n, i, j, g, hb, gb, rng = _network(11)
+    pattern = NewtonPattern(n, i, j)
+    J = pattern.laplacian_matrix(1e-7, g, rng.uniform(1e-12, 1e-11, n) + _laplacian_diagonal(n, i, j, 1e-7 * g, hb, gb))
+    d = 1.0 / np.sqrt(J.diagonal())
+    f = _Factors(pattern.scaled(J, d), d)
+    Q = rng.normal(size=(n, 6))
+    factorised = f.matrix.data.copy()
+    for scale in (1.0, 1.5, 0.25):
+        data = scale * f.matrix.data * rng.uniform(0.9, 1.1, len(f.matrix.data))
+        expected = sparse.csr_matrix((data, f.matrix.indices, f.matrix.indptr), shape=(n, n)) @ Q
+        np.testing.assert_array_equal(f.with_data(data) @ Q, expected)
+    np.testing.assert_array_equal(f.matrix.data, factorised)  # the factorised matrix itself untouched
