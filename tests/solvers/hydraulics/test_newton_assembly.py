@@ -107,3 +107,28 @@ def test_the_factors_kept_matrix_with_new_data_multiplies_as_a_new_matrix():
         expected = sparse.csr_matrix((data, f.matrix.indices, f.matrix.indptr), shape=(n, n)) @ Q
         np.testing.assert_array_equal(f.with_data(data) @ Q, expected)
     np.testing.assert_array_equal(f.matrix.data, factorised)  # the factorised matrix itself untouched
+
+
+def test_a_pattern_s_matrices_are_the_constructor_s_and_independent_of_each_other():
+    # NewtonPattern.with_data (a shallow copy of one kept matrix, its data replaced) against scipy's CSR
+    # constructor of the same data and pattern, the matrix it replaces: the same arrays, shape, products and
+    # diagonal bit for bit; a later matrix of the pattern leaves an earlier one as it was
+    from scipy import sparse
+
+    n, i, j, g, hb, gb, rng = _network(12)
+    pattern = NewtonPattern(n, i, j)
+    first_diagonal = rng.uniform(1e-12, 1e-11, n)
+    first = pattern.laplacian_matrix(1e-7, g, first_diagonal)
+    kept = first.data.copy()
+    second = pattern.laplacian_matrix(3e-7, 2.0 * g, rng.uniform(1e-12, 1e-11, n))
+    for m, data in ((first, kept), (second, second.data.copy())):
+        expected = sparse.csr_matrix((data, pattern.indices, pattern.indptr), shape=(n, n))
+        assert m.format == "csr" and m.shape == expected.shape
+        np.testing.assert_array_equal(m.data, expected.data)
+        np.testing.assert_array_equal(m.indices, expected.indices)
+        np.testing.assert_array_equal(m.indptr, expected.indptr)
+        x = rng.normal(size=n)
+        np.testing.assert_array_equal(m @ x, expected @ x)
+        np.testing.assert_array_equal(m.diagonal(), expected.diagonal())
+    assert not np.array_equal(first.data, second.data)
+    np.testing.assert_array_equal(first.diagonal(), first_diagonal)  # the diagonal given (no channel joins a pore to itself)
