@@ -111,3 +111,27 @@ def test_the_absent_phase_density_published_after_a_step_is_the_eos_closed_form_
     assert np.max(np.abs(gas / first - 1.0)) > 1e-3  # the state moved: the kept guess is not the answer
     # 4 ulps: Newton stops at a step below ~1e-10 of Z, then its error (~step^2) is round-off of the last steps
     np.testing.assert_allclose(gas, expected, rtol=4 * np.finfo(float).eps, atol=0)
+
+
+def test_the_kept_connected_parts_follow_the_open_channel_set():
+    # VirtualPoreNetwork._parts keeps its labels while the open set (h h h b > 0) is the same (compared in
+    # one compiled pass, _same_open_set); expected: step_bounds.channel_parts of the open set itself, rebuilt
+    # when a new aperture array closes channels and again when it reopens them
+    from solvers.hydraulics.vpn.step_bounds import channel_parts
+
+    comp = moved_network(1e-5, steps=1)
+    n = len(comp.volume)
+    first = comp._parts()
+    comp._h = comp._h * 1.01  # a new array, the same open set: the same labels
+    assert comp._parts()[0] is first[0]
+    closed = comp._h.copy()
+    at = np.flatnonzero(comp._i == comp._i[0])  # every channel of pore i[0] ...
+    closed[at] = 0.0
+    closed[np.isin(comp._j, comp._i[0])] = 0.0  # ... both ways: that pore is a part of its own
+    comp._h = closed
+    label, count = comp._parts()
+    expected = channel_parts(n, comp._i, comp._j, closed * closed * closed * comp._b > 0.0)
+    assert count == expected[1] == first[1] + 1
+    np.testing.assert_array_equal(label, expected[0])
+    comp._h = closed * 0.0 + comp._h.max()  # all open again
+    assert comp._parts()[1] == first[1]
