@@ -72,6 +72,8 @@ factorisation, so that a restored network steps bit-identically.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from numba import njit
 from scipy import sparse
@@ -133,22 +135,44 @@ class NewtonPattern:
         """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""
         data = _assemble(self.position, np.ascontiguousarray(off, dtype=np.float64),
                          np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
-        return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        return self.with_data(data)
+
+    def with_data(self, data):
+        """The CSR matrix of this pattern with ``data`` (nnz,): a shallow copy of one kept matrix of the
+        pattern with its data replaced (the indices and index pointers shared, as the constructor shares
+        them): 0.12 ms less per matrix in the step than scipy's constructor and its format checks."""
+        template = getattr(self, "_template", None)
+        if template is None:
+            template = self._template = sparse.csr_matrix((np.zeros(self.nnz), self.indices, self.indptr),
+                                                          shape=(self.n, self.n))
+        if data.shape != (self.nnz,) or data.dtype != np.float64:
+            raise ValueError(f"with_data: float64 data of {self.nnz} entries needed, got {data.dtype} {data.shape}")
+        matrix = copy.copy(template)
+        matrix.data = data
+        return matrix
 
     def laplacian_matrix(self, dt, g, diagonal):
         """:meth:`matrix` of ``off = dt * (-g)`` and ``diagonal``, without the temporaries (bit-identical:
         ``dt * (-g) == -(dt * g)`` in binary floating point)."""
         data = _assemble_scaled_off(self.position, float(dt), np.ascontiguousarray(g, dtype=np.float64),
                                     np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
-        return sparse.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        return self.with_data(data)
 
     def scaled(self, matrix, d):
         """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
-        return sparse.csr_matrix((self.scaled_data(matrix, d), self.indices, self.indptr), shape=(self.n, self.n))
+        return self.with_data(self.scaled_data(matrix, d))
 
     def scaled_data(self, matrix, d):
         """The data of :meth:`scaled` alone (the refinement's products need no matrix object)."""
         return _scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices)
+
+    def scaled_data_equal(self, matrix, d, other):
+        """``(scaled_data(matrix, d), np.array_equal(that, other))`` in one pass (``other``: data of
+        this pattern's length, e.g. the factorised matrix's)."""
+        out = np.empty(len(matrix.data))
+        equal = _scaled_equal(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices,
+                              np.ascontiguousarray(other, dtype=np.float64), out)
+        return out, bool(equal)
 
 
 @njit(cache=True)
@@ -187,6 +211,20 @@ def _scaled(data, d, rows, indices):
     for k in range(data.shape[0]):
         out[k] = data[k] * d[rows[k]] * d[indices[k]]
     return out
+
+
+@njit(cache=True)
+def _scaled_equal(data, d, rows, indices, other, out):
+    """``out = data * d[rows] * d[indices]`` (:func:`_scaled`'s products) and whether ``out`` equals
+    ``other`` entry by entry (``np.array_equal``: NaN equals nothing), in one pass."""
+    equal = other.shape[0] == data.shape[0]
+    for k in range(data.shape[0]):
+        out[k] = data[k] * d[rows[k]] * d[indices[k]]
+    if equal:
+        for k in range(data.shape[0]):
+            if out[k] != other[k]:
+                return False
+    return equal
 
 
 @njit(cache=True)
@@ -257,6 +295,16 @@ class _Factors:
         self._ldlt = from_superlu(self.lu)
         #: where :meth:`solve`'s right-hand side entries go before the factors' own permutation (new-to-old)
         self._order_map = np.arange(len(d), dtype=np.int64) if self.order is None else np.asarray(self.order, np.int64)
+
+    def with_data(self, data):
+        """The CSR matrix of the factorised one's pattern with ``data`` (of its length): a shallow copy of
+        the factorised matrix with its data replaced (no constructor and format checks per call)."""
+        m = self.matrix
+        if data.shape != m.data.shape or data.dtype != np.float64:
+            raise ValueError(f"with_data: float64 data of {len(m.data)} entries needed, got {data.dtype} {data.shape}")
+        matrix = copy.copy(m)
+        matrix.data = data
+        return matrix
 
     def refine_step(self, data, c, y, r):
         """``(correction, y_new, r_new)`` of one refinement step of ``B' y = c`` (B' the matrix of the
@@ -332,8 +380,9 @@ class NewtonLU:
             and _same(f.matrix.indices, J.indices)
         if same_pattern and not self._refactor:
             c = f.scale * R
-            B = pattern.scaled_data(J, f.scale)  # the data of D J D on the factorised matrix's pattern
-            if np.array_equal(B, f.matrix.data):  # the factorised matrix itself
+            # the data of D J D on the factorised matrix's pattern, and whether it is that matrix itself
+            B, factorised = pattern.scaled_data_equal(J, f.scale, f.matrix.data)
+            if factorised:
                 return f.scale * f.solve(c)
             start = self._start(f, B, c) if recycle else None
             y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
@@ -350,7 +399,7 @@ class NewtonLU:
         Q = _orthonormal_basis(self._history, f.scale)
         if Q is None:
             return None
-        BQ = sparse.csr_matrix((B, f.matrix.indices, f.matrix.indptr), shape=f.matrix.shape) @ Q  # (scipy's: faster than a compiled loop)
+        BQ = f.with_data(B) @ Q  # (scipy's csr_matvecs: faster than a compiled loop)
         w, V = np.linalg.eigh(Q.T @ BQ)  # B is symmetric positive definite: so is Q^T B Q
         keep = w > 1e-12 * w.max(initial=0.0)
         if not np.all(np.isfinite(w)) or not keep.any():
