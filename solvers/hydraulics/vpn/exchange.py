@@ -69,24 +69,13 @@ class PoreExchange:
         ``model``'s at each pore's pressure (at least 1 Pa) and temperature, or, where that state
         lies outside the model's domain (no finite positive density, e.g. at a temperature <= 0 K
         from a failed heat step), at the network's ``initial_temperature``. It carries no mass (its
-        volume fraction is 0), so its readers weigh it by zero; it must only be finite.
-
-        A model with ``density_near`` (Peng-Robinson) solves its cubic from the density published last
-        for the same model and pores (Newton from the nearby root, checked to be the closed form's: the
-        same density to a few ulps at a third of the cost, 0.13 against 0.41 ms at 6,450 pores); the
-        first publish, a new model or a new number of pores: the closed form."""
+        volume fraction is 0), so its readers weigh it by zero; it must only be finite."""
         P, T = np.maximum(self.pressure, 1.0), self.temperature
-        last = getattr(self, "_absent_last", None)
-        near = getattr(model, "density_near", None)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            if near is not None and last is not None and last[0] is model and last[1].shape == P.shape:
-                rho = near(P, T, last[1])
-            else:
-                rho = model.density(P, T)
+            rho = model.density(P, T)
         bad = ~(np.isfinite(rho) & (rho > 0.0))
         if np.any(bad):
             rho = np.where(bad, model.density(P, np.full_like(P, self.options.initial_temperature)), rho)
-        self._absent_last = (model, rho)  # (the published array: never changed in place)
         return rho
 
     def channel_fluxes(self):

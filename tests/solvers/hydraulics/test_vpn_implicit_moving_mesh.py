@@ -87,32 +87,6 @@ def test_a_single_phase_network_publishes_a_finite_density_of_its_absent_phase()
     assert gas[0] == comp.gas.density(comp.pressure[:1], comp.temperature[:1])[0]  # elsewhere the pore's own state
 
 
-def test_the_absent_phase_density_published_after_a_step_is_the_eos_closed_form_to_a_few_ulps():
-    # after the first publish, Peng-Robinson air's cubic is solved from the density published last
-    # (Newton from the nearby root, checked to be the closed form's root: cubic_roots.near_compressibility);
-    # expected: the EOS's own closed-form call at the new pressures and temperatures
-    mesh = SharedMesh.structured_box(BOX, (8, 4, 4), solid=False)
-    comp = create_vpn_implicit(OPTIONS)
-    fields = FieldStore()
-    fields.set_size("particle", 0)
-    comp.initialize(mesh, fields)
-    comp.publish(fields)
-    first = np.array(fields["vp.gas_density"])
-    assert np.array_equal(first, comp.gas.density(np.maximum(comp.pressure, 1.0), comp.temperature))  # closed form
-    rng = np.random.default_rng(5)
-    for _ in range(2):
-        fields["cell.volume_rate"] = mesh.move_nodes(mesh.nodes + 1e-4 * rng.uniform(-1, 1, mesh.nodes.shape), DT)
-        comp.receive(fields)
-        comp.temperature = comp.temperature + 7.0  # a heat step's change: the guess is not the answer
-        comp.step(DT)
-        comp.publish(fields)
-    gas = np.asarray(fields["vp.gas_density"])
-    expected = comp.gas.density(np.maximum(comp.pressure, 1.0), comp.temperature)
-    assert np.max(np.abs(gas / first - 1.0)) > 1e-3  # the state moved: the kept guess is not the answer
-    # 4 ulps: Newton stops at a step below ~1e-10 of Z, then its error (~step^2) is round-off of the last steps
-    np.testing.assert_allclose(gas, expected, rtol=4 * np.finfo(float).eps, atol=0)
-
-
 def test_the_kept_connected_parts_follow_the_open_channel_set():
     # VirtualPoreNetwork._parts keeps its labels while the open set (h h h b > 0) is the same (compared in
     # one compiled pass, _same_open_set); expected: step_bounds.channel_parts of the open set itself, rebuilt
