@@ -207,6 +207,20 @@ def case(target, edge, resolution, steps, substeps, pore_points=True):
     return out
 
 
+def read_options(parser, thermal_items, hydraulics_items) -> None:
+    """Fill :data:`THERMAL` and :data:`HYDRAULICS` from ``--thermal`` / ``--hydraulics`` KEY=VALUE items
+    (values read as TOML); a usage error naming the item otherwise."""
+    import tomllib
+
+    for flag, items, target in (("--thermal", thermal_items, THERMAL), ("--hydraulics", hydraulics_items, HYDRAULICS)):
+        for item in items:
+            try:
+                target.update(tomllib.loads(item))
+            except tomllib.TOMLDecodeError as err:
+                parser.error(f"{flag} {item!r}: not KEY=VALUE in TOML ({err}); a string is quoted: "
+                             "--hydraulics 'pressure_force=\"volume_work\"'")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
@@ -224,17 +238,9 @@ def main(argv=None):
     parser.add_argument("--error-steps", type=int, default=0, help="instead of timing: the temperature difference "
                         "after N macro steps against geometry rebuilt at every move and LU solves")
     args = parser.parse_args(argv)
-    import tomllib
-
     global JACOBI
     JACOBI = args.jacobi
-    for flag, items, target in (("--thermal", args.thermal, THERMAL), ("--hydraulics", args.hydraulics, HYDRAULICS)):
-        for item in items:
-            try:
-                target.update(tomllib.loads(item))
-            except tomllib.TOMLDecodeError as err:
-                parser.error(f"{flag} {item!r}: not KEY=VALUE in TOML ({err}); a string is quoted: "
-                             "--hydraulics 'pressure_force=\"volume_work\"'")
+    read_options(parser, args.thermal, args.hydraulics)
     if args.error_steps:
         for t in args.sizes:
             for k in (1, args.substeps):
