@@ -210,7 +210,10 @@ def case(target, edge, resolution, steps, substeps, pore_points=True):
 def read_options(parser, thermal_items, hydraulics_items) -> None:
     """Fill :data:`THERMAL` and :data:`HYDRAULICS` from ``--thermal`` / ``--hydraulics`` KEY=VALUE items
     (values read as TOML); a usage error naming the item otherwise."""
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10: the backport the project depends on there
+        import tomli as tomllib
 
     for flag, items, target in (("--thermal", thermal_items, THERMAL), ("--hydraulics", hydraulics_items, HYDRAULICS)):
         for item in items:
