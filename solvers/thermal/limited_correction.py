@@ -41,8 +41,8 @@ import copy
 import numpy as np
 
 from solvers.thermal.kept_pattern import as_csr
-from solvers.thermal.limiter_kernels import (face_increments, iterative_zalesak, repair_bounds, repair_must_fail,
-                                            vertex_bounds)
+from solvers.thermal.limiter_kernels import face_increments, iterative_zalesak, vertex_bounds
+from solvers.thermal.repair_kernels import repair_bounds, repair_must_fail
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
 #: cancel, so one Zalesak pass (which bounds the sums of the incoming and of the outgoing
@@ -53,7 +53,7 @@ PASSES = 20
 BOUND_SLACK = 1e-12
 #: the round-off of a repaired value, in units of its spacing per round: each round changes a cell by at
 #: most 8 transfers (4 faces, both ways), each rounded to half a spacing; twice that (the certainty test
-#: of :func:`~solvers.thermal.limiter_kernels.repair_must_fail` errs only towards running the repair)
+#: of :func:`~solvers.thermal.repair_kernels.repair_must_fail` errs only towards running the repair)
 REPAIR_ROUNDOFF = 8.0
 
 

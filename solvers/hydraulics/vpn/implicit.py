@@ -90,7 +90,8 @@ from .channel_flow import cubic_law_conductance, upwind_conductance
 from .channels import FACE
 from .component import VirtualPoreNetwork
 from .implicit_system import StepSystem, _laplacian_diagonal
-from .newton_lu import NewtonLU, NewtonPattern
+from .newton_lu import NewtonLU
+from .newton_pattern import NewtonPattern
 from .state import PoreState
 from .step_bounds import check_step_change, part_scale
 from .two_level import two_level_solve
@@ -107,7 +108,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             raise ValueError(f"hydraulics.vpn_implicit is single phase; phases = {phases!r}")
         super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
         self._solver = NewtonLU()  #: the kept factors of the Newton matrix (.newton_lu)
-        self._pattern = None  #: the Newton matrix's pattern (.newton_lu.NewtonPattern) of the channel set
+        self._pattern = None  #: the Newton matrix's pattern (.newton_pattern.NewtonPattern) of the channel set
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
 

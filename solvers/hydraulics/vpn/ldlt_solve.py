@@ -14,7 +14,8 @@ solves agree to round-off (the refinement of :mod:`.newton_lu` corrects both to 
 Measured on the coupled benchmark's networks (``benchmarks/bench_coupled.py``; best of 21, wall, one
 process alternating): 0.44-0.47 against SuperLU's 0.66-0.70 ms per pair at 6,450 pores (factors 8.2e5
 entries, in cache), 8.5-8.9 against 9.0-9.7 ms at 30,778 pores (7.5e6 entries, streamed from memory);
-BENCHMARKS.md, "The YADE-like step's floor, kernel by kernel".
+BENCHMARKS.md, "The YADE-like step's floor, kernel by kernel". A refinement step of :mod:`.newton_lu` (the
+solve, the update and the residual) is one compiled pass here too, :func:`_ldlt_refine_step`.
 """
 
 from __future__ import annotations
@@ -74,3 +75,33 @@ def _ldlt_solve(indptr, indices, data, diagonal, x):
         for k in range(indptr[j], indptr[j + 1]):
             s -= data[k] * x[indices[k]]
         x[j] = s
+
+
+@njit(cache=True)
+def _csr_residual(indptr, indices, data, c, y, out):
+    """``out = c - A y`` for the CSR matrix ``(data, indices, indptr)``: each row's products summed from
+    0 in the order of its entries, as scipy's ``csr_matvec`` sums them (bit-identical to ``c - A @ y``)."""
+    for i in range(c.shape[0]):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * y[indices[k]]
+        out[i] = c[i] - s
+
+
+@njit(cache=True)
+def _ldlt_refine_step(l_indptr, l_indices, l_data, l_diagonal, perm, order, indptr, indices, data, c, y, r,
+                      correction, y_new, r_new):
+    """One refinement step with L D L^T factors in one pass: ``correction = B^{-1} r`` (the factors of the
+    matrix permuted by ``order`` then by SuperLU's ``perm``, as :meth:`.newton_lu._Factors.solve` moves the entries),
+    ``y_new = y + correction``, ``r_new = c - B y_new`` (B the CSR ``(data, indices, indptr)``): the same
+    operations in the same order as those calls (bit-identical), without their temporaries."""
+    n = r.shape[0]
+    w = np.empty(n)
+    for k in range(n):
+        w[perm[k]] = r[order[k]]
+    _ldlt_solve(l_indptr, l_indices, l_data, l_diagonal, w)
+    for k in range(n):
+        correction[order[k]] = w[perm[k]]
+    for k in range(n):
+        y_new[k] = y[k] + correction[k]
+    _csr_residual(indptr, indices, data, c, y_new, r_new)

@@ -16,7 +16,8 @@ dissection of the thermal steps, :mod:`solvers.thermal.ordering`, gave more fill
 degree on these pore graphs: 7.1e5 against 2.8e5 on the bar.) The factors' triangular solves run as
 :math:`L D L^T` from SuperLU's L and U's diagonal (:mod:`.ldlt_solve`: one factor streamed twice, 0.44-0.47
 against 0.66-0.70 ms per pair at 6,450 pores; SuperLU's own solve where it exchanged rows). A refinement step
-(the solve, the update and the residual on the kept pattern) is one compiled pass, :func:`_ldlt_refine_step`.
+(the solve, the update and the residual on the kept pattern) is one compiled pass,
+:func:`.ldlt_solve._ldlt_refine_step`.
 A later Newton matrix :math:`J'` of the same pattern is solved with the kept factors by iterative refinement
 **in the kept scaling** :math:`D`: with :math:`B = D J' D` and :math:`c = D R`,
 :math:`y \leftarrow y + (LU)^{-1}(c - B y)`, the update :math:`D y`. The refinement converges at the
@@ -72,16 +73,14 @@ factorisation, so that a restored network steps bit-identically.
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
-from numba import njit
 from scipy import sparse
 from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from cosim.component import StepFailed
-from solvers.hydraulics.vpn.ldlt_solve import _ldlt_solve, from_superlu
+from solvers.hydraulics.vpn.ldlt_solve import _csr_residual, _ldlt_refine_step, from_superlu
+from solvers.hydraulics.vpn.newton_pattern import NewtonPattern, csr_with_data
 from solvers.hydraulics.vpn.pressure_factors import nested_dissection_order
 
 #: refinement with the kept factors goes on to this relative residual (that of a fresh factorisation
@@ -105,156 +104,6 @@ RECYCLED = 6
 #: and a row exchange would undo the symmetric order (SuperLU's default, 1, on the coupled
 #: benchmark's network: fill 3.6e6 and 0.97 s to factorise, against 9.4e5 and 0.066 s)
 PIVOT_THRESHOLD = 0.01
-
-
-class NewtonPattern:
-    """The CSR pattern (= CSC: symmetric) of the Newton matrix of pores ``n`` and channels ``i -> j``:
-    where each entry of the assembly order (channel i->j, j->i, then the diagonal) lands in the data
-    (parallel channels between two pores are summed), so a matrix is one ``bincount``, no sort."""
-
-    def __init__(self, n, i, j):
-        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
-        diag = np.arange(n, dtype=np.int64)
-        rows, cols = np.concatenate([i, j, diag]), np.concatenate([j, i, diag])
-        unique, self.position = np.unique(rows * n + cols, return_inverse=True)
-        self.n, self.nnz = n, len(unique)
-        self.rows = unique // n  #: the row of every stored entry
-        self.indices = (unique % n).astype(np.int32)
-        self.indptr = np.searchsorted(self.rows, np.arange(n + 1)).astype(np.int32)
-        self.key = (n, i.tobytes(), j.tobytes())
-        self._channels = (i, j)  #: the channel arrays given (int64: the same objects as the caller's if they were)
-
-    def serves(self, n, i, j) -> bool:
-        """Whether this is the pattern of pores ``n`` and channels ``i -> j``: at once for the channel arrays it
-        was built from (the network replaces them, never changes them in place), else by their bytes."""
-        if self._channels[0] is i and self._channels[1] is j and self.n == n:
-            return True
-        return self.key == (n, np.asarray(i, np.int64).tobytes(), np.asarray(j, np.int64).tobytes())
-
-    def matrix(self, off, diagonal):
-        """The CSR matrix with ``off`` (C,) at (i, j) and (j, i) and ``diagonal`` (n,)."""
-        data = _assemble(self.position, np.ascontiguousarray(off, dtype=np.float64),
-                         np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
-        return self.with_data(data)
-
-    def with_data(self, data):
-        """The CSR matrix of this pattern with ``data`` (nnz,): a shallow copy of one kept matrix of the
-        pattern with its data replaced (the indices and index pointers shared, as the constructor shares
-        them): 0.12 ms less per matrix in the step than scipy's constructor and its format checks."""
-        template = getattr(self, "_template", None)
-        if template is None:
-            template = self._template = sparse.csr_matrix((np.zeros(self.nnz), self.indices, self.indptr),
-                                                          shape=(self.n, self.n))
-        if data.shape != (self.nnz,) or data.dtype != np.float64:
-            raise ValueError(f"with_data: float64 data of {self.nnz} entries needed, got {data.dtype} {data.shape}")
-        matrix = copy.copy(template)
-        matrix.data = data
-        return matrix
-
-    def laplacian_matrix(self, dt, g, diagonal):
-        """:meth:`matrix` of ``off = dt * (-g)`` and ``diagonal``, without the temporaries (bit-identical:
-        ``dt * (-g) == -(dt * g)`` in binary floating point)."""
-        data = _assemble_scaled_off(self.position, float(dt), np.ascontiguousarray(g, dtype=np.float64),
-                                    np.ascontiguousarray(diagonal, dtype=np.float64), self.nnz)
-        return self.with_data(data)
-
-    def scaled(self, matrix, d):
-        """``D A D`` (D = diag(d)) of a matrix of this pattern, on the same pattern."""
-        return self.with_data(self.scaled_data(matrix, d))
-
-    def scaled_data(self, matrix, d):
-        """The data of :meth:`scaled` alone (the refinement's products need no matrix object)."""
-        return _scaled(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices)
-
-    def scaled_data_equal(self, matrix, d, other):
-        """``(scaled_data(matrix, d), np.array_equal(that, other))`` in one pass (``other``: data of
-        this pattern's length, e.g. the factorised matrix's)."""
-        out = np.empty(len(matrix.data))
-        equal = _scaled_equal(matrix.data, np.ascontiguousarray(d, dtype=np.float64), self.rows, self.indices,
-                              np.ascontiguousarray(other, dtype=np.float64), out)
-        return out, bool(equal)
-
-
-@njit(cache=True)
-def _assemble(position, off, diagonal, nnz):
-    """``bincount(position, concatenate([off, off, diagonal]), nnz)`` without the temporaries (the same
-    sums in the same order: bit-identical)."""
-    data = np.zeros(nnz)
-    c = off.shape[0]
-    for k in range(c):
-        data[position[k]] += off[k]
-    for k in range(c):
-        data[position[c + k]] += off[k]
-    for k in range(diagonal.shape[0]):
-        data[position[2 * c + k]] += diagonal[k]
-    return data
-
-
-@njit(cache=True)
-def _assemble_scaled_off(position, dt, g, diagonal, nnz):
-    """:func:`_assemble` of ``off = -(dt * g)``, formed entry by entry."""
-    data = np.zeros(nnz)
-    c = g.shape[0]
-    for k in range(c):
-        data[position[k]] += -(dt * g[k])
-    for k in range(c):
-        data[position[c + k]] += -(dt * g[k])
-    for k in range(diagonal.shape[0]):
-        data[position[2 * c + k]] += diagonal[k]
-    return data
-
-
-@njit(cache=True)
-def _scaled(data, d, rows, indices):
-    """``data * d[rows] * d[indices]`` in one pass (bit-identical)."""
-    out = np.empty(data.shape[0])
-    for k in range(data.shape[0]):
-        out[k] = data[k] * d[rows[k]] * d[indices[k]]
-    return out
-
-
-@njit(cache=True)
-def _scaled_equal(data, d, rows, indices, other, out):
-    """``out = data * d[rows] * d[indices]`` (:func:`_scaled`'s products) and whether ``out`` equals
-    ``other`` entry by entry (``np.array_equal``: NaN equals nothing), in one pass."""
-    equal = other.shape[0] == data.shape[0]
-    for k in range(data.shape[0]):
-        out[k] = data[k] * d[rows[k]] * d[indices[k]]
-    if equal:
-        for k in range(data.shape[0]):
-            if out[k] != other[k]:
-                return False
-    return equal
-
-
-@njit(cache=True)
-def _csr_residual(indptr, indices, data, c, y, out):
-    """``out = c - A y`` for the CSR matrix ``(data, indices, indptr)``: each row's products summed from
-    0 in the order of its entries, as scipy's ``csr_matvec`` sums them (bit-identical to ``c - A @ y``)."""
-    for i in range(c.shape[0]):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * y[indices[k]]
-        out[i] = c[i] - s
-
-
-@njit(cache=True)
-def _ldlt_refine_step(l_indptr, l_indices, l_data, l_diagonal, perm, order, indptr, indices, data, c, y, r,
-                      correction, y_new, r_new):
-    """One refinement step with L D L^T factors in one pass: ``correction = B^{-1} r`` (the factors of the
-    matrix permuted by ``order`` then by SuperLU's ``perm``, as :meth:`_Factors.solve` moves the entries),
-    ``y_new = y + correction``, ``r_new = c - B y_new`` (B the CSR ``(data, indices, indptr)``): the same
-    operations in the same order as those calls (bit-identical), without their temporaries."""
-    n = r.shape[0]
-    w = np.empty(n)
-    for k in range(n):
-        w[perm[k]] = r[order[k]]
-    _ldlt_solve(l_indptr, l_indices, l_data, l_diagonal, w)
-    for k in range(n):
-        correction[order[k]] = w[perm[k]]
-    for k in range(n):
-        y_new[k] = y[k] + correction[k]
-    _csr_residual(indptr, indices, data, c, y_new, r_new)
 
 
 def _orthonormal_basis(vectors, scale):
@@ -298,13 +147,8 @@ class _Factors:
 
     def with_data(self, data):
         """The CSR matrix of the factorised one's pattern with ``data`` (of its length): a shallow copy of
-        the factorised matrix with its data replaced (no constructor and format checks per call)."""
-        m = self.matrix
-        if data.shape != m.data.shape or data.dtype != np.float64:
-            raise ValueError(f"with_data: float64 data of {len(m.data)} entries needed, got {data.dtype} {data.shape}")
-        matrix = copy.copy(m)
-        matrix.data = data
-        return matrix
+        the factorised matrix with its data replaced (:func:`.newton_pattern.csr_with_data`)."""
+        return csr_with_data(self.matrix, data)
 
     def refine_step(self, data, c, y, r):
         """``(correction, y_new, r_new)`` of one refinement step of ``B' y = c`` (B' the matrix of the

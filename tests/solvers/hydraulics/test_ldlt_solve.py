@@ -91,8 +91,8 @@ def test_a_fused_refinement_step_is_the_separate_calls_bit_identically(superlu):
 
 
 def test_the_compiled_residual_is_scipys_bit_identically():
-    # newton_lu's _csr_residual against scipy's CSR product (expected: c - A @ y)
-    from solvers.hydraulics.vpn.newton_lu import _csr_residual
+    # ldlt_solve's _csr_residual against scipy's CSR product (expected: c - A @ y)
+    from solvers.hydraulics.vpn.ldlt_solve import _csr_residual
 
     A = network_matrix(500, seed=9)
     rng = np.random.default_rng(5)

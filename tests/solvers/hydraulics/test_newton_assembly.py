@@ -6,7 +6,7 @@ the Laplacian's diagonal ``bincount(i, g) + bincount(j, g) + bincount(held, gb)`
 import numpy as np
 
 from solvers.hydraulics.vpn.implicit_system import _laplacian_diagonal
-from solvers.hydraulics.vpn.newton_lu import NewtonPattern
+from solvers.hydraulics.vpn.newton_pattern import NewtonPattern
 
 
 def _network(seed=6, n=80, c=400, held=30):

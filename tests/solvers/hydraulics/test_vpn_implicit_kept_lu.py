@@ -94,7 +94,7 @@ def test_a_restored_network_steps_bit_identically_with_the_restored_factors():
 def _chain(seed, n=400):
     """A chain of ``n`` pores with random conductances: ``(n, rng, pattern, g, diagonal)`` of its Newton
     matrix (off-diagonal -g, unit capacity on the diagonal)."""
-    from solvers.hydraulics.vpn.newton_lu import NewtonPattern
+    from solvers.hydraulics.vpn.newton_pattern import NewtonPattern
 
     rng = np.random.default_rng(seed)
     i = np.arange(n - 1)

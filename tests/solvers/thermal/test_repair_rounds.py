@@ -1,10 +1,10 @@
-"""The repair of :func:`solvers.thermal.limiter_kernels.repair_bounds` stops when a round moved nothing:
+"""The repair of :func:`solvers.thermal.repair_kernels.repair_bounds` stops when a round moved nothing:
 its result is that of applying single rounds one after another (each round depends only on the
 current values), bit for bit, on a case that needs several productive rounds."""
 
 import numpy as np
 
-from solvers.thermal.limiter_kernels import repair_bounds
+from solvers.thermal.repair_kernels import repair_bounds
 
 
 def _chain_case(n=400, seed=3):
@@ -47,7 +47,7 @@ def test_a_certain_failure_is_one():
     the repair would succeed: 300 random rings (the repair run to compare; 55 fail, 36 of them
     predicted); and it sees the failure of the coupled benchmark's kind, a cell at the field's maximum
     overshooting by more than the slack with every neighbour at the maximum too."""
-    from solvers.thermal.limiter_kernels import repair_must_fail
+    from solvers.thermal.repair_kernels import repair_must_fail
 
     predicted = failed = 0
     for seed in range(300):
