@@ -26,11 +26,57 @@ from cosim.materials import Material
 from cosim.mesh import SharedMesh
 from solvers.thermal import create_fem, create_fvm
 from solvers.thermal.fourier import bar_cooling_fourier_series
-from solvers.thermal.linear_solvers import ITERATIVE_RTOL, jacobi_bicgstab
+from solvers.thermal.linear_solvers import ITERATIVE_RTOL
 
 SOLID = Material(density=2422.74, thermal_conductivity=3.357, heat_capacity=929.51)  # the §3 equivalent solid
 ALPHA = 3.357 / (929.51 * 2422.74)
 ENDS = {"zmin": {"kind": "temperature", "value": 293.16}, "zmax": {"kind": "temperature", "value": 293.16}}
+
+
+# --- the former solver of the implicit heat steps, kept here for the comparison -------------------------
+
+def _dot(a, b) -> float:
+    # einsum's own loop, not BLAS: threaded BLAS dots on a loaded machine were measured 60x slower
+    return float(np.einsum("i,i->", a, b))
+
+
+def jacobi_bicgstab(a_mat, b, x0, inv_diag, rtol: float, maxiter: int = 10_000):
+    """Solve ``a_mat x = b`` by BiCGSTAB (van der Vorst 1992) right-preconditioned with the diagonal
+    ``inv_diag``; stops when |b - A x| <= rtol |b|. Returns ``(x, iterations)``."""
+    x = np.array(x0, dtype=np.float64)
+    r = b - a_mat @ x
+    tol2 = (rtol * np.sqrt(_dot(b, b))) ** 2
+    if _dot(r, r) <= tol2:
+        return x, 0
+    r_hat = r.copy()
+    rho = alpha = omega = 1.0
+    v = np.zeros_like(b)
+    p = np.zeros_like(b)
+    for iteration in range(1, maxiter + 1):
+        rho_new = _dot(r_hat, r)
+        if rho_new == 0.0:
+            break
+        beta = (rho_new / rho) * (alpha / omega)
+        p = r + beta * (p - omega * v)
+        p_hat = inv_diag * p
+        v = a_mat @ p_hat
+        alpha = rho_new / _dot(r_hat, v)
+        s = r - alpha * v
+        x += alpha * p_hat
+        if _dot(s, s) <= tol2:
+            return x, iteration
+        s_hat = inv_diag * s
+        t = a_mat @ s_hat
+        tt = _dot(t, t)
+        omega = _dot(t, s) / tt if tt > 0 else 0.0
+        x += omega * s_hat
+        r = s - omega * t
+        rho = rho_new
+        if _dot(r, r) <= tol2:
+            return x, iteration
+        if omega == 0.0:
+            break
+    raise RuntimeError(f"BiCGSTAB did not converge in {iteration} iterations")
 
 
 def build(factory, mesh, options):
