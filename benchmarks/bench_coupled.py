@@ -2,7 +2,7 @@
 
     python benchmarks/bench_coupled.py [--sizes 2000 9000] [--steps N] [--substeps K] [--resolution 4]
         [--no-pore-points] [--thermal geometry_tolerance=1e-3] [--hydraulics geometry_tolerance=0]
-        [--no-jacobi] [--error-steps N]
+        [--no-jacobi] [--error-steps N [--reference rebuilt|default]]
 
 The specimen is a cube from the scene's packing generator (radii 0.5-0.8 mm, porosity 0.3, overlap
 0.4, seed 1), with one shared mesh (``mesh.resolution`` points per sphere, default 8); the three
@@ -152,14 +152,18 @@ def coupled(edge, resolution, pore_points, substeps, thermal=None, jacobi=None, 
     return run, coupler, comps
 
 
-def error(edge, resolution, pore_points, substeps, steps):
+def error(edge, resolution, pore_points, substeps, steps, reference="rebuilt"):
     """The temperature and pore pressure differences after ``steps`` macro steps between this run's
-    options (THERMAL, HYDRAULICS, JACOBI) and the reference (heat operator and channel geometry
-    rebuilt at every move, LU solves), from the same packing; and the largest change of the
-    reference over those steps (the scale of the difference)."""
+    options (THERMAL, HYDRAULICS, JACOBI) and a reference from the same packing: ``"rebuilt"``, the
+    same options with the heat operator and channel geometry rebuilt at every move and LU solves (the
+    error of the kept geometry and the split solve); ``"default"``, the benchmark's own options (no
+    --thermal / --hydraulics: the implicit, corrected, limited heat step and the network solved to its
+    Newton tolerance), so the error of the knobs given; and the largest change of the reference over
+    those steps (the scale of the difference)."""
     runs = []
-    for thermal, hydraulics, jacobi in (({**THERMAL, "geometry_tolerance": 0.0}, {**HYDRAULICS, "geometry_tolerance": 0.0},
-                                         False), (THERMAL, HYDRAULICS, JACOBI)):
+    ref = (({**THERMAL, "geometry_tolerance": 0.0}, {**HYDRAULICS, "geometry_tolerance": 0.0}, False)
+           if reference == "rebuilt" else ({}, {}, True))
+    for thermal, hydraulics, jacobi in (ref, (THERMAL, HYDRAULICS, JACOBI)):
         _, coupler, comps = coupled(edge, resolution, pore_points, substeps, thermal, jacobi, hydraulics)
         th, hyd = comps["thermal"], comps["hydraulics"]
         t0, p0, m0 = th.cell_temperature().copy(), hyd.pressure.copy(), float(hyd.liquid_mass.sum())
@@ -171,7 +175,7 @@ def error(edge, resolution, pore_points, substeps, steps):
                      p0, hyd.pressure.copy(), m0 - float(hyd.liquid_mass.sum()) - hyd.boundary_outflow))
     (t0, ref, e_ref, c_ref, b_ref, _, p0, p_ref, _), (_, new, e_new, c_new, b_new, j_new, _, p_new, m_new) = runs
     print(f"after {steps} macro steps of {substeps} DEM steps, thermal {THERMAL}, hydraulics {HYDRAULICS}, jacobi "
-          f"{JACOBI}: max |dT| against the reference {np.abs(new - ref).max():.3g} K (reference's own change "
+          f"{JACOBI}: max |dT| against the {reference} reference {np.abs(new - ref).max():.3g} K (reference's own change "
           f"{np.abs(ref - t0).max():.3g} K), max |dP| {np.abs(p_new - p_ref).max():.3g} Pa (reference's own change "
           f"{np.abs(p_ref - p0).max():.3g} Pa), energy {e_new:.15g} against {e_ref:.15g} J, network mass "
           f"balance (initial - now - outflow) {m_new:.3g} kg; CPU per step {c_new * 1e3:.1f} ms against "
@@ -240,14 +244,17 @@ def main(argv=None):
                         help="the heat steps solve with the kept LU only (no Jacobi iteration)")
     parser.add_argument("--error-steps", type=int, default=0, help="instead of timing: the temperature difference "
                         "after N macro steps against geometry rebuilt at every move and LU solves")
+    parser.add_argument("--reference", choices=("rebuilt", "default"), default="rebuilt",
+                        help="--error-steps against: 'rebuilt', the same options with the geometry rebuilt at every "
+                        "move and LU solves; 'default', the benchmark's own options (the error of the knobs given)")
     args = parser.parse_args(argv)
     global JACOBI
     JACOBI = args.jacobi
     read_options(parser, args.thermal, args.hydraulics)
     if args.error_steps:
         for t in args.sizes:
-            for k in (1, args.substeps):
-                error(SIZES[t], args.resolution, args.pore_points, k, args.error_steps)
+            for k in dict.fromkeys((1, args.substeps)):  # (--substeps 1: the YADE-like case alone)
+                error(SIZES[t], args.resolution, args.pore_points, k, args.error_steps, args.reference)
         return
     peer = {2_000: 17.5e-3, 9_000: 122e-3}
     rows = []
