@@ -24,6 +24,9 @@ the particles.
 * Wall shear of a Poiseuille channel (parallel plates, gap h, width b, length L, pressure drop dP):
   :math:`u(y) = \\frac{dP}{2\\mu L} y (h - y)`, :math:`\\tau_w = \\mu u'(0) = \\frac{h\\, dP}{2L}` on each wall,
   so both walls together carry :math:`2 \\tau_w b L = dP\\, h\\, b`, along the flow.
+* The same on a crack between two spheres (the contact channels of their contact sheet, opening w, width
+  W, pressure drop dP along its length): the walls carry :math:`dP\\, w\\, W`, half on each sphere, along
+  the flow; the contact channels' part is what an opening w adds to the force at the same pressures.
 """
 
 import numpy as np
@@ -231,6 +234,63 @@ def test_wall_shear_of_a_poiseuille_channel(backend, law):
         expected[0] += dp * area / 3
     # no solid cell: with the face law the particle feels the shear only; closed-form geometry, round-off only
     np.testing.assert_allclose(fields["particle.fluid_force"][0], expected, rtol=0, atol=1e-12 * expected[0])
+
+
+def _split_bar(shape, ends=2, size=(2e-3, 2e-3, 1e-2)):
+    """A bar of two solid halves (particles 0 | 1 across x = size/2, their contact sheet the plane x =
+    size/2) between fluid end layers ``ends`` cells thick, with the contact channels of that sheet."""
+    from cosim.mesh.contacts import attach_contact_channels
+
+    box = np.array([[0, 0, 0], size], float)
+    base = SharedMesh.structured_box(box, shape, solid=False)
+    z = base.centroids[:, 2]
+    dz = size[2] / shape[2]
+    fluid = (z < ends * dz) | (z > size[2] - ends * dz)
+    particle = np.where(fluid, -1, (base.centroids[:, 0] > 0.5 * size[0]).astype(np.int64))
+    mesh = SharedMesh(base.nodes, base.cells, np.where(fluid, FLUID, SOLID).astype(np.int8), particle, box)
+    attach_contact_channels(mesh)
+    return mesh, size[2] - 2 * ends * dz
+
+
+def contact_shear_of_a_crack(shape, opening=2e-5, drop=2e5):
+    """The force an ``opening`` of the crack adds on each sphere (2, 3) [N], with the pores held at a
+    pressure falling by ``drop`` over the bar's 10 mm along z; and the plate's share of one wall,
+    :math:`dP_{crack} w W / 2` with the drop over the crack's length."""
+    mesh, length = _split_bar(shape)
+    R, d = 5e-3, 1e-4  # two large spheres whose radical plane is x = 1 mm, overlapping by 2d
+    reference = (np.array([[1e-3 - R + d, 1e-3, 5e-3], [1e-3 + R - d, 1e-3, 5e-3]]), np.array([R, R]))
+    forces = []
+    for w in (0.0, opening):
+        now = reference[0].copy()
+        now[1, 0] += w  # the second sphere moved away: the crack opens by w
+        mesh.set_spheres(now, reference[1])
+        comp = create_vpn_implicit({"liquid": {"backend": "linear", "fluid": "water"}, "contact_aperture": 1e-8,
+                                    "pressure_force": "faces"})
+        comp._reference = reference
+        fields = FieldStore()
+        fields.set_size("particle", 2)
+        comp.initialize(mesh, fields)
+        comp.impose(pressure=3e5 - drop * mesh.centroids[mesh.fluid_cells, 2] / 1e-2)  # flow towards +z
+        comp.publish(fields)
+        forces.append(fields["particle.fluid_force"].copy())
+    return forces[1] - forces[0], 0.5 * (drop * length / 1e-2) * opening * 2e-3
+
+
+def test_wall_shear_of_a_crack_goes_half_to_each_sphere_along_the_flow():
+    ratios = []
+    for shape in ((2, 4, 20), (2, 8, 40)):
+        added, plate = contact_shear_of_a_crack(shape)
+        np.testing.assert_allclose(added[0], added[1], rtol=1e-12, atol=0)  # half to each sphere: round-off only
+        ratios.append(added[0, 2] / plate)
+        # the cross-stream part (the channels join pores on either side of the sheet: centroid to centroid)
+        # is a discretisation artefact, first order in the cell size across: ~4% of the shear at 2 cells
+        assert np.hypot(*added[0, :2]) < 0.05 * added[0, 2]
+    # the pores sit at cell centroids beyond the crack's ends, so the channels see a drop larger than the
+    # crack's by a first-order offset (measured +8.6% and +3.8% on these two meshes); the offset halves
+    # with the cells and Richardson's extrapolation of the two is the plate's (measured -1.0%)
+    assert all(1.0 < r < 1.1 for r in ratios), ratios
+    assert ratios[1] - 1.0 < 0.6 * (ratios[0] - 1.0), ratios
+    assert abs(2 * ratios[1] - ratios[0] - 1.0) < 0.02, ratios  # second-order remainder of the extrapolation
 
 
 def test_shrinking_pore_limits_the_explicit_step_to_half_its_volume():
