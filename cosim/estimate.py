@@ -1,7 +1,8 @@
 """What a run will cost, known before its first step: sizes, sub-steps per macro step, wall time.
 
 The wall time comes from a short probe: each component, initialised, takes two of its sub-steps
-(the second is timed; the first pays for compilation and factorisations) from a saved state that is
+(the second is timed; the first pays for compilation and factorisations; a first one over
+:data:`PROBE_BUDGET` stands alone only in a run of few such sub-steps) from a saved state that is
 restored afterwards, so a run that probes gives the same results as one that does not (the
 contract: ``restore_state`` then ``step`` is bit-identical to ``step``). The estimate is
 
@@ -26,8 +27,13 @@ from cosim.scene import SceneError
 #: a run of more sub-steps than this is refused: at the fastest ~10 us per sub-step it takes over a day
 MAX_TOTAL_SUBSTEPS = 1e10
 
-#: the probe stops after the first sub-step of a component if that took longer than this [s]
+#: the probe stops after the first sub-step of a component if that took longer than this [s] and the run
+#: has fewer than :data:`PROBE_SHARE` sub-steps of that component
 PROBE_BUDGET = 5.0
+#: a run with at least this many sub-steps of a component is probed with a second sub-step even after a
+#: long first one (which may be mostly compilation on a fresh cache): the second then costs at most
+#: 1/PROBE_SHARE of the run's own time in that component
+PROBE_SHARE = 20
 
 
 @dataclass
@@ -139,15 +145,18 @@ def _check_substep_limit(scene, coupler, substeps: dict[str, int]) -> None:
                              f"coupling.max_substeps = {limit:,.0f}; use {advice}")
 
 
-def _probe(comp, fields, h: float) -> float:
-    """Wall time of one sub-step of ``h`` [s] of ``comp`` [s]; its state is restored afterwards."""
+def _probe(comp, fields, h: float, run_substeps: float = math.inf) -> float:
+    """Wall time of one sub-step of ``h`` [s] of ``comp`` [s] (the second of two; the first alone when it
+    took over :data:`PROBE_BUDGET` and the run has fewer than :data:`PROBE_SHARE` sub-steps of ``comp``);
+    its state is restored afterwards. (On a fresh numba cache the first sub-step compiles the kernels:
+    14 s against 0.08 s for the heat scene's second, which made the estimate 24 min for a 1.5 min run.)"""
     state = comp.save_state()
     try:
         comp.receive(fields)
         start = time.perf_counter()
         comp.step(h)
         first = time.perf_counter() - start
-        if first > PROBE_BUDGET:
+        if first > PROBE_BUDGET and run_substeps < PROBE_SHARE:
             return first
         start = time.perf_counter()
         comp.step(h)
@@ -188,6 +197,7 @@ def estimate_cost(scene, run, coupler, probe: bool = True) -> CostEstimate:
                          f"{est.substeps[worst]:.3g} of {worst}); at most {MAX_TOTAL_SUBSTEPS:.0e}")
     if probe:
         for comp in coupler.components:
-            est.substep_wall[comp.name] = _probe(comp, coupler.fields, dt / est.substeps[comp.name])
+            total = est.run_substeps.get(comp.name, est.macro_steps * est.substeps[comp.name])
+            est.substep_wall[comp.name] = _probe(comp, coupler.fields, dt / est.substeps[comp.name], total)
     est.peak_memory_mb = peak_memory_mb()
     return est

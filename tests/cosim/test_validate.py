@@ -126,3 +126,36 @@ def test_an_adaptive_estimate_counts_the_growing_steps():
     expected = sum(n for _, n in adaptive_schedule(3.0, 0.01, 1.0, coupler.growth))
     assert estimate.adaptive and estimate.macro_steps == expected < 300  # 300 = the count at the first step
     assert f"at least {expected} macro steps (adaptive)" in estimate.line()
+
+
+class _CompilingOnce:
+    """A component whose first sub-step is slow (compilation on a fresh cache) and the rest fast."""
+
+    def __init__(self, first, later):
+        self.waits, self.steps = [first], later
+
+    def save_state(self):
+        return None
+
+    def restore_state(self, state):
+        pass
+
+    def receive(self, fields):
+        pass
+
+    def step(self, h):
+        import time
+
+        time.sleep(self.waits.pop() if self.waits else self.steps)
+
+
+def test_a_long_first_probe_step_stands_for_the_run_only_when_the_run_is_short(monkeypatch):
+    from cosim import estimate
+
+    monkeypatch.setattr(estimate, "PROBE_BUDGET", 0.05)
+    # a run of many sub-steps: the second sub-step is the figure (0.01 s), not the compiling first (0.2 s)
+    assert estimate._probe(_CompilingOnce(0.2, 0.01), None, 1.0, run_substeps=100) < 0.1  # sleep's overshoot
+    # a run of fewer than PROBE_SHARE sub-steps: the first one alone (a second would cost a share of the run)
+    assert estimate._probe(_CompilingOnce(0.2, 0.01), None, 1.0, run_substeps=estimate.PROBE_SHARE - 1) >= 0.2
+    # a first sub-step within the budget: the second is timed as before
+    assert estimate._probe(_CompilingOnce(0.02, 0.001), None, 1.0, run_substeps=1) < 0.015  # sleep's overshoot
