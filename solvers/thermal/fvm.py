@@ -83,6 +83,16 @@ class FiniteVolumeHeat(ThermalComponentBase):
         self._conduction_cache = (mesh, mesh.nodes, self.lam.copy(), [parts, limiter], reference, geometry)
         return parts, limiter
 
+    def _operator_kept_through_move(self) -> bool:
+        """Whether :meth:`_conduction` would give the last build's operator at the moved nodes: built on this
+        mesh at these conductivities, and these nodes its own or within its geometry lag (the advection
+        matrix follows from the fluxes and the fluid state alone, :meth:`_build_key`)."""
+        cached = getattr(self, "_conduction_cache", None)
+        if cached is None or cached[0] is not self.mesh or getattr(self, "_pending_geometry", None) is not None \
+                or not np.array_equal(cached[2], self.lam):
+            return False
+        return cached[1] is self.mesh.nodes or self._geometry_lag_holds(cached[4])
+
     def _geometry_state(self):
         """The nodes (N, 3) and cell conductivities (M,) the kept operator was built at while it is kept
         through moves (``thermal.geometry_tolerance`` > 0), else None: a restored run builds its operator

@@ -61,8 +61,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from cosim.component import StepFailed
-from solvers.thermal.kept_pattern import KeptPattern, sum_in_places
+from solvers.thermal.kept_pattern import KeptPattern, as_csr, sum_in_places
 from solvers.thermal.linear_solvers import SparseSolver
+from solvers.thermal.stability_kernels import absolute_row_sums, gershgorin_limit
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +101,9 @@ class TimeScheme:
         self.component = component
         self.capacity = self.source = self.limiter = None
         self._k_mat = self._base_k_value = self._base_low_value = self._low_value = self._k_sum = None
-        self._limit = None
+        self._limits = {}  #: Gershgorin's limit with the inflow (True) and without (False), made when first needed
+        self._rows = {}  #: the absolute row sums of each operator (Gershgorin's limit), made when first needed
+        self._products = {}  #: each operator's matrix for products (its exact zeros kept), made when first needed
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
         #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] of the ``operator``
         #: ("high": the scheme's, "low": the two-point one; :meth:`step_operator`) whose face fluxes (``corrected``:
@@ -138,7 +141,7 @@ class TimeScheme:
         self.limiter = self._base_limiter = limiter
         self._base_low_value = self._low_value = None  # the low-order operator, made when first needed
         self._inflow = None
-        self._limit = None
+        self._limits, self._rows, self._products = {}, {}, {}
         self._lhs_cache = {}
         # the kept patterns of this system's matrices (:meth:`_pattern`), made when first used; those of
         # the last systems are taken again while their matrices keep their patterns (a kept operator)
@@ -252,19 +255,86 @@ class TimeScheme:
                 values = sum_in_places(len(low.indices), low.plain_places, low.plain_values, low.advection_places, a_values)
                 self._current["low"], self._values["low"] = "low_sum", values
                 self._low_value = (low, values, self._base_limiter.parts.plain[1] + s_adv)  # the matrix when read
-        self._limit = None
+        self._limits = {k: v for k, v in self._limits.items() if k is False}
+        self._rows = {k: v for k, v in self._rows.items() if not k[1]}  # those without the inflow hold
+        self._products = {}
         self._lhs_cache = {}
 
-    def explicit_limit(self) -> float:
-        """Stability limit [s]: Gershgorin's for theta < 1/2 (of both operators with a limiter), inf otherwise."""
+    @property
+    def inflow(self):
+        """The capacity inflow d (M,) [W/K] of the step's operator (:meth:`set_inflow`), or None."""
+        return self._inflow
+
+    def explicit_limit(self, capacity=None, inflow=None) -> float:
+        """Stability limit [s]: Gershgorin's for theta < 1/2 (of both operators with a limiter), inf otherwise;
+        of the step's operators as they are (with the capacity inflow once one is set, :meth:`set_inflow`), or
+        (``inflow`` False) of the system's without it. Computed once per system and inflow from the operators'
+        absolute row sums, which are kept: ``capacity`` (M,) [J/K], other heat capacities than the system's
+        (a moved mesh's) with the same operators, costs one pass over them."""
         if self.scheme == "tr_bdf2" or self.theta >= 0.5:
             return np.inf
-        if self._limit is None:
-            limit = gershgorin_explicit_limit(self.capacity, self.k_mat)
-            if self._low is not None:
-                limit = min(limit, gershgorin_explicit_limit(self.capacity, self._low[0]))
-            self._limit = limit / (1.0 - 2.0 * self.theta)
-        return self._limit
+        with_inflow = self._inflow is not None and inflow is not False
+        if capacity is not None:
+            return self._gershgorin(np.asarray(capacity, dtype=np.float64), with_inflow)
+        if with_inflow not in self._limits:
+            self._limits[with_inflow] = self._gershgorin(self.capacity, with_inflow)
+        return self._limits[with_inflow]
+
+    def _gershgorin(self, capacity, with_inflow: bool) -> float:
+        """:func:`gershgorin_explicit_limit` of the operator (and the low-order one) at ``capacity``, in
+        compiled passes (:mod:`solvers.thermal.stability_kernels`: the same value bit for bit)."""
+        limit = gershgorin_limit(capacity, self._absolute_rows("high", with_inflow))
+        if self._base_limiter is not None:
+            limit = min(limit, gershgorin_limit(capacity, self._absolute_rows("low", with_inflow)))
+        return limit / (1.0 - 2.0 * self.theta)
+
+    def _absolute_rows(self, which: str, with_inflow: bool) -> np.ndarray:
+        """:math:`\\sum_j |K_{ij}|` (M,) of the ``which`` operator ("high": K, "low": the limiter's two-point
+        one), with the capacity inflow or without, over the matrix where it is made, else over its kept
+        pattern's values without their exact zeros (the entries of the matrix they make: scipy's
+        ``abs(K).sum(axis=1)`` of that matrix, bit for bit). Those without the inflow are kept per system."""
+        key = (which, with_inflow)
+        rows = self._rows.get(key)
+        if rows is not None:
+            return rows
+        if which == "high":
+            values = self._values["high"] if with_inflow else None
+            if values is None and self._base_k_value is not None:
+                rows = absolute_row_sums(self._base_k_value.indptr, self._base_k_value.data)
+            else:
+                pattern = self._pattern(self._current["high"] if with_inflow else "k")
+                rows = absolute_row_sums(pattern.indptr, pattern.values if values is None else values, True)
+        elif with_inflow and isinstance(self._low_value[0], KeptPattern):
+            rows = absolute_row_sums(self._low_value[0].indptr, self._low_value[1], True)
+        elif with_inflow or self._base_low_value is not None or self._base_limiter.advection is None:
+            m = as_csr(self._low[0] if with_inflow else self._base_low[0])
+            rows = absolute_row_sums(m.indptr, m.data)
+        else:  # the two-point operator plus the advection, summed in their union's kept pattern (scipy's sum)
+            low = self._pattern("low_sum")
+            values = sum_in_places(len(low.indices), low.plain_places, low.plain_values, low.advection_places,
+                                   low.advection.values)
+            rows = absolute_row_sums(low.indptr, values, True)
+        self._rows[key] = rows
+        return rows
+
+    def _product(self, which: str):
+        """The ``which`` operator ("high", "low") for products: :attr:`k_mat` or the low-order matrix with
+        their kept patterns' exact zeros kept as stored entries (the same products bit for bit, without the
+        pass that drops them), made once per system and capacity inflow."""
+        m = self._products.get(which)
+        if m is None:
+            if which == "high":
+                values = self._values["high"]
+                if self._k_mat is not None or (values is None and self._base_k_value is not None):
+                    m = self.k_mat
+                else:
+                    pattern = self._pattern(self._current["high"])
+                    m = pattern.matrix(pattern.values if values is None else values, zeros=True)
+            else:
+                low = self._low_value
+                m = low[0].matrix(low[1], zeros=True) if low is not None and isinstance(low[0], KeptPattern) else self._low[0]
+            self._products[which] = m
+        return m
 
     def _lhs(self, which: str, diag_coefficient: float, k_coefficient: float, capacity=None):
         """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size (``capacity``: another
@@ -321,7 +391,7 @@ class TimeScheme:
             c2 = 2.0 / (GAMMA * dt)
             same = c0 is cap or np.array_equal(c0, cap)
             c_star = cap if same else c0 + GAMMA * (cap - c0)  # the capacity at t_n + gamma dt
-            rhs_tr = c0 * c2 * u - self.k_mat @ u + 2.0 * self.source
+            rhs_tr = c0 * c2 * u - self._product("high") @ u + 2.0 * self.source
             u_star = self._solve("high", c2, 1.0, rhs_tr, u if guess is None else 0.5 * (u + guess),
                                  None if same else c_star)
             rhs_bdf2 = c2 * (TR_BDF2_A * c_star * u_star - TR_BDF2_B * c0 * u) + self.source
@@ -329,11 +399,11 @@ class TimeScheme:
             w = 0.5 * GAMMA * TR_BDF2_A
             return x, [(w, u), (w, u_star), (0.5 * GAMMA, x)]
         if self.theta == 0.0:
-            return (c0 * u + dt * (self.source - self.k_mat @ u)) / cap, [(1.0, u)]
+            return (c0 * u + dt * (self.source - self._product("high") @ u)) / cap, [(1.0, u)]
         theta = self.theta
         rhs = c0 / dt * u + self.source
         if theta < 1.0:
-            rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
+            rhs = rhs - (1.0 - theta) * (self._product("high") @ u)
         x = self._solve("high", 1.0 / dt, theta, rhs, u if guess is None else guess)
         return x, ([(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)])
 
@@ -343,7 +413,7 @@ class TimeScheme:
         s_low = low[2] if low is not None and isinstance(low[0], KeptPattern) else self._low[1]
         guess_low, guess_high = self._guesses(u, dt)
         if self.theta == 0.0 and self.scheme != "tr_bdf2":
-            x_low = (c0 * u + dt * (s_low - self._low[0] @ u)) / self.capacity
+            x_low = (c0 * u + dt * (s_low - self._product("low") @ u)) / self.capacity
             low_states = [(1.0, u)]
         else:
             x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, guess_low)
