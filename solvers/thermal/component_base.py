@@ -270,8 +270,9 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         if not dt > 0:
             raise ValueError(f"thermal.{self.backend}: dt must be positive, got {dt!r}")
         scaled = self._scale_before_build(dt)
-        limit = self.stability_limit()
-        if dt > limit * (1.0 + 1e-12):
+        self._refresh()
+        if not self._scheme.allows(dt, 1e-12):  # (dt > stability_limit() * (1 + 1e-12))
+            limit = self.stability_limit()
             raise StepTooLargeError(
                 f"thermal.{self.backend}: an explicit step of {dt:.6g} s exceeds the stability limit of "
                 f"{limit:.6g} s (Fourier/advection); take steps of at most max_dt() = {self.max_dt():.6g} s or "

@@ -101,16 +101,38 @@ def _absolute_row_sums(indptr, data, skip_zeros):
     longest = 0
     for i in range(n):
         longest = max(longest, indptr[i + 1] - indptr[i])
-    buffer = np.empty(longest)
+    buffer = np.empty(longest + 1)
     for i in range(n):
-        m = 0
-        for k in range(indptr[i], indptr[i + 1]):
-            if skip_zeros and data[k] == 0.0:
-                continue
-            buffer[m] = abs(data[k])
-            m += 1
-        if m > 0:  # reduceat: the first value, plus the pairwise sum of the others
-            rows[i] = buffer[0] + _pairwise_sum(buffer, 1, m - 1) if m > 1 else buffer[0]
+        start, end = indptr[i], indptr[i + 1]
+        m = end - start  # the values counted (without the zeros skipped)
+        if m > 8 and skip_zeros:
+            m = 0
+            for k in range(start, end):
+                m += 1 if data[k] != 0.0 else 0
+        if m == 0:
+            continue
+        if m <= 8:
+            # the first value, plus the sequential sum of the others (numpy's sum of fewer than 8); an exact
+            # zero adds nothing to a sum of absolute values, so the zeros skipped are only not counted
+            counted = 0
+            first = 0.0
+            rest = -0.0
+            for k in range(start, end):
+                a = abs(data[k])
+                if counted == 0:
+                    first = a
+                else:
+                    rest += a
+                counted += 1 if (a != 0.0 or not skip_zeros) else 0
+        else:  # the values after the first are 8 or more: numpy's pairwise sum of them (the zeros out)
+            j = 0
+            for k in range(start, end):
+                a = abs(data[k])
+                buffer[j] = a
+                j += 1 if (a != 0.0 or not skip_zeros) else 0
+            first = buffer[0]
+            rest = _pairwise_sum(buffer, 1, m - 1)
+        rows[i] = first + rest if m > 1 else first  # reduceat: the first value, plus the sum of the others
     return rows
 
 

@@ -70,6 +70,9 @@ log = logging.getLogger(__name__)
 GAMMA = 2.0 - np.sqrt(2.0)
 TR_BDF2_A = 1.0 / (GAMMA * (2.0 - GAMMA))
 TR_BDF2_B = (1.0 - GAMMA) ** 2 / (GAMMA * (2.0 - GAMMA))
+#: the relative margin of the bound of Gershgorin's limit with a capacity inflow (TimeScheme.allows) below the
+#: limit: the round-off of the row sums it bounds, ~1e-15 relative per addition, a million times over
+INFLOW_BOUND_MARGIN = 1e-9
 #: implicitness of each theta scheme
 SCHEME_THETA = {"explicit": 0.0, "implicit": 1.0, "crank_nicolson": 0.5}
 
@@ -279,6 +282,26 @@ class TimeScheme:
         if with_inflow not in self._limits:
             self._limits[with_inflow] = self._gershgorin(self.capacity, with_inflow)
         return self._limits[with_inflow]
+
+    def allows(self, dt: float, slack: float = 1e-12) -> bool:
+        """Whether a step of ``dt`` [s] is within :meth:`explicit_limit` (of the step's operators as they are)
+        times ``1 + slack``. With a capacity inflow d the answer is first sought from the bound
+        :math:`\\sum_j |K'_{ij}| \\le \\sum_j |K_{ij}| + |d_i|` (:math:`K' = K - \\mathrm{diag}(d)`, the rows
+        without the inflow kept per system), below the limit by construction (with a margin for the
+        round-off of the sums, :data:`INFLOW_BOUND_MARGIN`): a step within it is allowed without the
+        operator's own row sums (a further pass over its entries), which are taken only above it."""
+        if self.scheme == "tr_bdf2" or self.theta >= 0.5:
+            return True
+        if self._inflow is not None and True not in self._limits:
+            if "bound" not in self._limits:
+                extra = np.abs(np.asarray(self._inflow, dtype=np.float64))
+                bound = gershgorin_limit(self.capacity, self._absolute_rows("high", False) + extra)
+                if self._base_limiter is not None:
+                    bound = min(bound, gershgorin_limit(self.capacity, self._absolute_rows("low", False) + extra))
+                self._limits["bound"] = bound * (1.0 - INFLOW_BOUND_MARGIN) / (1.0 - 2.0 * self.theta)
+            if dt <= self._limits["bound"]:
+                return True
+        return not dt > self.explicit_limit() * (1.0 + slack)
 
     def _gershgorin(self, capacity, with_inflow: bool) -> float:
         """:func:`gershgorin_explicit_limit` of the operator (and the low-order one) at ``capacity``, in
