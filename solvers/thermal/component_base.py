@@ -39,15 +39,16 @@ from solvers.thermal.declaration import FLUID_FIELDS, FLUX_FIELDS, PHASE_FLUX_FI
 from solvers.thermal.linear_solvers import JACOBI_CONTRACTION
 from solvers.thermal.move import fit_group_heat, redistribute_group_heat
 from solvers.thermal.options import ThermalOptions, resolve_fluid
-from solvers.thermal.properties import phase_capacity_inflow, particle_solid_volumes
+from solvers.thermal.properties import particle_solid_volumes
 from solvers.thermal.cell_properties import CellPropertiesMixin
 from solvers.thermal.phase_advection import PhaseAdvectionMixin
 from solvers.thermal.remesh import RemeshMixin
+from solvers.thermal.step_reuse import StepReuseMixin
 from solvers.thermal.time_scheme import TimeScheme
 
 log = logging.getLogger(__name__)
 
-class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin, SwitchedReads):
+class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin, StepReuseMixin, SwitchedReads):
     """The Component contract for heat transfer; see :mod:`solvers.thermal`."""
 
     name = "thermal"
@@ -147,6 +148,8 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         # the unknowns' points only if a factorisation needs them (a step split-solved or refined does not)
         self._scheme.set_system(capacity, k_mat, source, limiter, getattr(self, "_explicit", None), self._unknown_points)
         self._unknown_capacity = self._capacity_of_unknowns()
+        self._built_from = self._build_key()  # (what a move alone keeps: _operator_kept)
+        self._inflow_taken = None
         self._dirty = False
 
     def _refresh(self, operator: bool = True) -> None:
@@ -214,7 +217,8 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         return None
 
     def stability_limit(self) -> float:
-        """The explicit stability limit [s] (inf for implicit schemes)."""
+        """The explicit stability limit [s] (inf for implicit schemes) of the system brought up to date, its
+        operator as it is (with the capacity inflow of the last step, :meth:`_take_inflow`, until a new build)."""
         self._refresh()
         return self._scheme.explicit_limit()
 
@@ -223,14 +227,22 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
         if scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5:  # unconditionally stable: no operator needed yet
             self._refresh(operator=False)  # (a move of the mesh is taken at the fluid state it happened in)
             return np.inf
+        self._take_move()
+        if self._dirty and self._operator_kept():
+            # the mesh only moved since the system was built, and a build now would give the same operators
+            # (the next receive brings the step's fluxes, and the step builds with them): Gershgorin's limit
+            # of the kept operators (a new system has no inflow) at the moved capacities, the value a build
+            # now would give, without the build
+            return self.options.safety * scheme.explicit_limit(self._unknown_capacity, inflow=False)
         return self.options.safety * self.stability_limit()
 
     def step(self, dt: float) -> None:
         if not dt > 0:
             raise ValueError(f"thermal.{self.backend}: dt must be positive, got {dt!r}")
         scaled = self._scale_before_build(dt)
-        limit = self.stability_limit()
-        if dt > limit * (1.0 + 1e-12):
+        self._refresh()
+        if not self._scheme.allows(dt, 1e-12):  # (dt > stability_limit() * (1 + 1e-12))
+            limit = self.stability_limit()
             raise StepTooLargeError(
                 f"thermal.{self.backend}: an explicit step of {dt:.6g} s exceeds the stability limit of "
                 f"{limit:.6g} s (Fourier/advection); take steps of at most max_dt() = {self.max_dt():.6g} s or "
@@ -276,11 +288,7 @@ class ThermalComponentBase(CellPropertiesMixin, RemeshMixin, PhaseAdvectionMixin
             c0 = self._state_capacity() if u is self.u else scheme.capacity
             if (scheme.scheme == "tr_bdf2" or scheme.theta >= 0.5) and not scaled:
                 self._advect_moved_mass(c0, dt)
-            phases = self.advected_phases()
-            key = tuple(a for phase in phases for a in phase)
-            if self._inflow is None or len(key) != len(self._inflow[0]) or any(a is not b for a, b in zip(key, self._inflow[0])):
-                self._inflow = (key, phase_capacity_inflow(self.mesh, phases))
-            scheme.set_inflow(self._inflow[1])
+            self._take_inflow()
             x = scheme.step(u, dt, start_capacity=None if c0 is scheme.capacity else c0)
         self._heat_capacity, self._heat_capacity_of = scheme.capacity, x
         return x

@@ -61,6 +61,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cosim.component import StepFailed
+from solvers.thermal.explicit_limit import ExplicitLimitMixin, gershgorin_explicit_limit  # noqa: F401 (re-exported)
 from solvers.thermal.kept_pattern import KeptPattern, sum_in_places
 from solvers.thermal.linear_solvers import SparseSolver
 
@@ -73,20 +74,7 @@ TR_BDF2_B = (1.0 - GAMMA) ** 2 / (GAMMA * (2.0 - GAMMA))
 SCHEME_THETA = {"explicit": 0.0, "implicit": 1.0, "crank_nicolson": 0.5}
 
 
-def gershgorin_explicit_limit(capacity, k_mat) -> float:
-    """Largest forward-Euler step [s] by Gershgorin's theorem:
-    :math:`\\Delta t \\le \\min_i 2 C_i / \\sum_j |K_{ij}|`. For a two-point (M-matrix) operator this
-    is the classical Fourier limit :math:`\\min_i C_i / \\sum_f G_f` up to boundary terms; with
-    advection it includes the Courant limit :math:`C_i / (\\dot m c_p)`."""
-    if k_mat.shape[0] == 0:
-        return np.inf
-    row = np.asarray(abs(k_mat).sum(axis=1)).ravel()
-    with np.errstate(divide="ignore"):
-        limits = np.where(row > 0, 2.0 * capacity / np.where(row > 0, row, 1.0), np.inf)
-    return float(limits.min())
-
-
-class TimeScheme:
+class TimeScheme(ExplicitLimitMixin):
     """Steps ``u``; ``set_system`` whenever C, K or s change (``limiter``: a
     :class:`~solvers.thermal.limited_correction.CorrectionLimiter`, or None for the linear scheme)."""
 
@@ -100,7 +88,9 @@ class TimeScheme:
         self.component = component
         self.capacity = self.source = self.limiter = None
         self._k_mat = self._base_k_value = self._base_low_value = self._low_value = self._k_sum = None
-        self._limit = None
+        self._limits = {}  #: Gershgorin's limit with the inflow (True) and without (False), made when first needed
+        self._rows = {}  #: the absolute row sums of each operator (Gershgorin's limit), made when first needed
+        self._products = {}  #: each operator's matrix for products (its exact zeros kept), made when first needed
         self.high_order_failures = 0  #: stages where the corrected solve failed and the two-point one was taken
         #: the last step: ``start`` u^n, ``start_capacity`` C^n, ``states`` [(w_k, v_k)] of the ``operator``
         #: ("high": the scheme's, "low": the two-point one; :meth:`step_operator`) whose face fluxes (``corrected``:
@@ -138,7 +128,7 @@ class TimeScheme:
         self.limiter = self._base_limiter = limiter
         self._base_low_value = self._low_value = None  # the low-order operator, made when first needed
         self._inflow = None
-        self._limit = None
+        self._limits, self._rows, self._products = {}, {}, {}
         self._lhs_cache = {}
         # the kept patterns of this system's matrices (:meth:`_pattern`), made when first used; those of
         # the last systems are taken again while their matrices keep their patterns (a kept operator)
@@ -252,19 +242,10 @@ class TimeScheme:
                 values = sum_in_places(len(low.indices), low.plain_places, low.plain_values, low.advection_places, a_values)
                 self._current["low"], self._values["low"] = "low_sum", values
                 self._low_value = (low, values, self._base_limiter.parts.plain[1] + s_adv)  # the matrix when read
-        self._limit = None
+        self._limits = {k: v for k, v in self._limits.items() if k is False}
+        self._rows = {k: v for k, v in self._rows.items() if not k[1]}  # those without the inflow hold
+        self._products = {}
         self._lhs_cache = {}
-
-    def explicit_limit(self) -> float:
-        """Stability limit [s]: Gershgorin's for theta < 1/2 (of both operators with a limiter), inf otherwise."""
-        if self.scheme == "tr_bdf2" or self.theta >= 0.5:
-            return np.inf
-        if self._limit is None:
-            limit = gershgorin_explicit_limit(self.capacity, self.k_mat)
-            if self._low is not None:
-                limit = min(limit, gershgorin_explicit_limit(self.capacity, self._low[0]))
-            self._limit = limit / (1.0 - 2.0 * self.theta)
-        return self._limit
 
     def _lhs(self, which: str, diag_coefficient: float, k_coefficient: float, capacity=None):
         """``diag(C) * diag_coefficient + k_coefficient * K``, cached per step size (``capacity``: another
@@ -321,7 +302,7 @@ class TimeScheme:
             c2 = 2.0 / (GAMMA * dt)
             same = c0 is cap or np.array_equal(c0, cap)
             c_star = cap if same else c0 + GAMMA * (cap - c0)  # the capacity at t_n + gamma dt
-            rhs_tr = c0 * c2 * u - self.k_mat @ u + 2.0 * self.source
+            rhs_tr = c0 * c2 * u - self._product("high") @ u + 2.0 * self.source
             u_star = self._solve("high", c2, 1.0, rhs_tr, u if guess is None else 0.5 * (u + guess),
                                  None if same else c_star)
             rhs_bdf2 = c2 * (TR_BDF2_A * c_star * u_star - TR_BDF2_B * c0 * u) + self.source
@@ -329,11 +310,11 @@ class TimeScheme:
             w = 0.5 * GAMMA * TR_BDF2_A
             return x, [(w, u), (w, u_star), (0.5 * GAMMA, x)]
         if self.theta == 0.0:
-            return (c0 * u + dt * (self.source - self.k_mat @ u)) / cap, [(1.0, u)]
+            return (c0 * u + dt * (self.source - self._product("high") @ u)) / cap, [(1.0, u)]
         theta = self.theta
         rhs = c0 / dt * u + self.source
         if theta < 1.0:
-            rhs = rhs - (1.0 - theta) * (self.k_mat @ u)
+            rhs = rhs - (1.0 - theta) * (self._product("high") @ u)
         x = self._solve("high", 1.0 / dt, theta, rhs, u if guess is None else guess)
         return x, ([(1.0, x)] if theta == 1.0 else [(1.0 - theta, u), (theta, x)])
 
@@ -343,7 +324,7 @@ class TimeScheme:
         s_low = low[2] if low is not None and isinstance(low[0], KeptPattern) else self._low[1]
         guess_low, guess_high = self._guesses(u, dt)
         if self.theta == 0.0 and self.scheme != "tr_bdf2":
-            x_low = (c0 * u + dt * (s_low - self._low[0] @ u)) / self.capacity
+            x_low = (c0 * u + dt * (s_low - self._product("low") @ u)) / self.capacity
             low_states = [(1.0, u)]
         else:
             x_low = self._solve("low", 1.0 / dt, 1.0, c0 / dt * u + s_low, guess_low)
