@@ -41,7 +41,7 @@ import copy
 import numpy as np
 
 from solvers.thermal.kept_pattern import as_csr
-from solvers.thermal.limiter_kernels import face_increments, iterative_zalesak, vertex_bounds
+from solvers.thermal.limiter_kernels import face_increments, iterative_zalesak, limited_combination, vertex_bounds
 from solvers.thermal.repair_kernels import repair_bounds, repair_must_fail
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
@@ -156,6 +156,7 @@ class CorrectionLimiter:
         self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
+        self._work_arrays = None  # (cell records (M, 8), column sums (M,)) of limited_combination
         self.passes_run = 0  #: the limiter passes of the last flux-corrected combination
         #: the last combination's heat out of the specimen through its one-sided faces [W], (conduction
         #: through the held faces, advection's boundary share): :math:`\sum \alpha_f F_f` over them; None
@@ -225,18 +226,33 @@ class CorrectionLimiter:
             rows = (m.indptr, m.indices, m.data)
         else:
             rows, difference = _NO_ROWS, factor
-        # the conduction faces, then the advection's (advection_face_fluxes), and their increments
-        cells_a, cells_b, flux, d_a, d_b = face_increments(self.faces_a, self.faces_b, flux, *rows, difference, factor)
-        x, taken, self.passes_run = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low, lower, upper, self.passes)
-        self.weights_min = float(taken.min()) if len(taken) else 1.0
-        self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+        # the conduction faces, then the advection's (advection_face_fluxes), their increments and weights
+        n_held = len(self.cell_d)
+        if self.passes < 1:  # no pass: x_low, every weight 0
+            cells_a, cells_b, flux, d_a, d_b = face_increments(self.faces_a, self.faces_b, flux, *rows, difference, factor)
+            x, taken, self.passes_run = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low, lower, upper, self.passes)
+            self.weights_min = float(taken.min()) if len(taken) else 1.0
+            self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+            held = np.r_[len(self.cell_a):len(self.faces_a), len(self.faces_a) + np.flatnonzero(cells_b[len(self.faces_a):] < 0)]
+            taken_b, flux_b = taken[held], flux[held]
+        else:
+            x, self.passes_run, weights_min, limited, taken_b, flux_b = limited_combination(
+                self.faces_a, self.faces_b, flux, len(self.cell_a), *rows, difference, factor, x_low, lower, upper,
+                self.passes, *self._work(len(x_low)))
+            self.weights_min, self.limited_faces = float(weights_min), int(limited)
         # the heat x takes through the boundary beyond x_low's: each one-sided face's alpha F leaves the specimen
         # (the pairs cancel), so C x - C x_low sums to -dt times these
-        n_faces = len(self.faces_a)
-        limited = taken * flux
-        self.boundary_out = (float(limited[len(self.cell_a):n_faces].sum()),
-                             float(limited[n_faces:][cells_b[n_faces:] < 0].sum()))
+        limited_flux = taken_b * flux_b
+        self.boundary_out = (float(limited_flux[:n_held].sum()), float(limited_flux[n_held:].sum()))
         return x
+
+    def _work(self, n: int):
+        """The work arrays of :func:`~solvers.thermal.limiter_kernels.limited_combination` for ``n`` cells,
+        kept between steps (formed anew, their pages are faulted in at every step: ~5 MB at 9,915 spheres)."""
+        work = self._work_arrays
+        if work is None or work[1].shape[0] != n:
+            work = self._work_arrays = (np.zeros((n, 8)), np.zeros(n))
+        return work
 
     def local_bounds(self, x):
         """Least and largest value (M,) of x over each cell's vertex neighbourhood (every cell that
