@@ -156,7 +156,9 @@ class CorrectionLimiter:
         self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
-        self._work_arrays = None  # (cell records (M, 8), column sums (M,)) of limited_combination
+        #: the work arrays of limited_combination by number of cells (one dict for this limiter and the copies
+        #: with_advection makes of it, at every step)
+        self._work_arrays = {}
         self.passes_run = 0  #: the limiter passes of the last flux-corrected combination
         #: the last combination's heat out of the specimen through its one-sided faces [W], (conduction
         #: through the held faces, advection's boundary share): :math:`\sum \alpha_f F_f` over them; None
@@ -249,9 +251,10 @@ class CorrectionLimiter:
     def _work(self, n: int):
         """The work arrays of :func:`~solvers.thermal.limiter_kernels.limited_combination` for ``n`` cells,
         kept between steps (formed anew, their pages are faulted in at every step: ~5 MB at 9,915 spheres)."""
-        work = self._work_arrays
-        if work is None or work[1].shape[0] != n:
-            work = self._work_arrays = (np.zeros((n, 8)), np.zeros(n))
+        work = self._work_arrays.get(n)
+        if work is None:
+            self._work_arrays.clear()
+            work = self._work_arrays[n] = (np.zeros((n, 8)), np.zeros(n))
         return work
 
     def local_bounds(self, x):
