@@ -41,7 +41,8 @@ import copy
 import numpy as np
 
 from solvers.thermal.kept_pattern import as_csr
-from solvers.thermal.limiter_kernels import face_increments, iterative_zalesak, limited_combination, vertex_bounds
+from solvers.thermal.limiter_kernels import (face_increments, iterative_zalesak, limited_combination, vertex_bounds,
+                                             vertex_bounds_of_both)
 from solvers.thermal.repair_kernels import repair_bounds, repair_must_fail
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
@@ -200,10 +201,13 @@ class CorrectionLimiter:
         ``low_states`` are its ``[(w_k, v_k)]`` (backward Euler ``[(1, x)]``, Crank–Nicolson
         ``[(1/2, u^n), (1/2, x)]``, TR-BDF2 its three states), so that
         :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
-        lower, upper = self.local_bounds(x_low)
-        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
-            lower_old, upper_old = self.local_bounds(x_old)
-            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
+        if x_old is not None and self.cells is not None:  # also the range of the step's start: both in one pass
+            lower, upper = vertex_bounds_of_both(self.cells, x_low, x_old, self.n_nodes, self.cell_d, self.parts.held)
+        else:
+            lower, upper = self.local_bounds(x_low)
+            if x_old is not None:  # also allow the range of the step's start (within the global range, too)
+                lower_old, upper_old = self.local_bounds(x_old)
+                lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
         if self.method == "repair":  # needs no face fluxes: they are formed only if it fails
             slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
             weight = 1.0 / factor

@@ -293,6 +293,39 @@ def vertex_bounds(cells, x, n_nodes):
 
 
 @njit(cache=True)
+def vertex_bounds_of_both(cells, x, y, n_nodes, held_cells, held):
+    """``(lower, upper)`` (M,): the least and largest of ``x`` and ``y`` over the cells sharing a node with
+    each cell and of ``held`` at its held faces (``held_cells``): :func:`vertex_bounds` of each field with
+    the held values, then the smaller lower and the larger upper bound, in one pass (min and max are
+    exact: the same values for finite fields)."""
+    m, k = cells.shape
+    node_low = np.full(n_nodes, np.inf)
+    node_high = np.full(n_nodes, -np.inf)
+    for c in range(m):
+        lo = min(x[c], y[c])
+        hi = max(x[c], y[c])
+        for j in range(k):
+            v = cells[c, j]
+            node_low[v] = min(node_low[v], lo)
+            node_high[v] = max(node_high[v], hi)
+    lower = np.empty(m)
+    upper = np.empty(m)
+    for c in range(m):
+        lo = np.inf
+        hi = -np.inf
+        for j in range(k):
+            lo = min(lo, node_low[cells[c, j]])
+            hi = max(hi, node_high[cells[c, j]])
+        lower[c] = lo
+        upper[c] = hi
+    for f in range(held_cells.shape[0]):
+        c = held_cells[f]
+        lower[c] = min(lower[c], held[f])
+        upper[c] = max(upper[c], held[f])
+    return lower, upper
+
+
+@njit(cache=True)
 def face_increments(faces_a, faces_b, conduction, indptr, indices, data, v, factor):
     r"""``(cells_a, cells_b, flux, d_a, d_b)``: the faces of :func:`iterative_zalesak` and their increments
     [K], in one pass: the conduction faces (``faces_a``, ``faces_b``, flux ``conduction`` [W]), then the

@@ -85,3 +85,24 @@ def test_the_compiled_passes_equal_the_array_formulas_with_zero_faces():
         assert np.array_equal(x_new, x_ref) and np.array_equal(taken, taken_ref) and run == run_ref > 1
         zero = (d_a == 0.0) & ((cells_b < 0) | (d_b == 0.0))
         assert np.count_nonzero(taken[zero] < 1.0) > 0  # zero faces limited: their weights are pinned too
+
+
+def test_the_bounds_of_both_fields_are_each_fields_bounds_combined():
+    # the reference: vertex_bounds of each field, the held values put in with numpy's minimum.at and
+    # maximum.at, then the elementwise min and max (what CorrectionLimiter.combine did); min and max exact
+    from solvers.thermal.limiter_kernels import vertex_bounds, vertex_bounds_of_both
+
+    rng = np.random.default_rng(9)
+    cells = rng.integers(0, 70, (200, 4))
+    x, y = rng.uniform(290, 330, 200), rng.uniform(290, 330, 200)
+    held_cells, held = rng.integers(0, 200, 15), rng.uniform(280, 340, 15)
+    expected = []
+    for field in (x, y):
+        lower, upper = vertex_bounds(cells, field, 70)
+        np.minimum.at(lower, held_cells, held)
+        np.maximum.at(upper, held_cells, held)
+        expected.append((lower, upper))
+    lower, upper = vertex_bounds_of_both(cells, x, y, 70, held_cells, held)
+    assert np.array_equal(lower, np.minimum(expected[0][0], expected[1][0]))
+    assert np.array_equal(upper, np.maximum(expected[0][1], expected[1][1]))
+    assert np.count_nonzero(lower < np.minimum(*[vertex_bounds(cells, f, 70)[0] for f in (x, y)])) > 0  # held values count
