@@ -67,6 +67,26 @@ def _sum_in_places(n, first_places, first, second_places, second):
     return out
 
 
+@njit(cache=True)
+def _add_diagonal(values, scale, scaled, places, diagonal, add):
+    """:meth:`KeptPattern.add_diagonal` in one pass: the same products and sums (``values * scale``, then
+    ``diagonal + data`` or ``data - diagonal`` at the diagonal's places) without the gathered temporaries."""
+    out = np.empty(values.shape[0])
+    if scaled:
+        for k in range(values.shape[0]):
+            out[k] = values[k] * scale
+    else:
+        for k in range(values.shape[0]):
+            out[k] = values[k]
+    if add:
+        for i in range(places.shape[0]):
+            out[places[i]] = diagonal[i] + out[places[i]]
+    else:
+        for i in range(places.shape[0]):
+            out[places[i]] = out[places[i]] - diagonal[i]
+    return out
+
+
 def sum_in_places(n: int, first_places, first, second_places, second) -> np.ndarray:
     """The values (n,) of a sum of two matrices in their union's pattern: ``first`` put at ``first_places``
     (distinct places), then ``second`` added at ``second_places`` (one addition per entry, as
@@ -169,6 +189,9 @@ class KeptPattern:
         """The values of :math:`\\mathrm{diag}(v) + s M` (``sign`` -1: :math:`s M - \\mathrm{diag}(v)`)
         for M this pattern's ``values`` (default the base's) and v ``diagonal``."""
         values = self.values if values is None else values
+        diagonal = np.asarray(diagonal)
+        if values.dtype == np.float64 and diagonal.dtype == np.float64 and diagonal.shape == self.diagonal.shape:
+            return _add_diagonal(values, float(scale), scale != 1.0, self.diagonal, diagonal, sign > 0)
         data = values * scale if scale != 1.0 else values.copy()
         if sign > 0:
             data[self.diagonal] = diagonal + data[self.diagonal]

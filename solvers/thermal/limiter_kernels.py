@@ -4,9 +4,13 @@ The same arithmetic as the array functions there (:func:`~solvers.thermal.limite
 applied pass after pass, and the vertex-neighbourhood bounds), in the same order of summation, so the
 results are identical bit for bit (tested); one call runs all passes without the temporary arrays of
 the vectorised form (measured on the §3 bar, 28,484 cells, 57k faces: 20 passes in ~6 ms against
-~170 ms vectorised). The passes after the first run over the faces with something left, and the faces
-with zero increments are kept out of the sums (:func:`iterative_zalesak`): on the coupled benchmark's
-107k faces (56k of them zero) its 4 passes took 5.6 ms, now 2.4 ms, standalone (BENCHMARKS.md).
+~170 ms vectorised). The passes after the first run over a list of the faces with something left
+(:func:`iterative_zalesak`), and the combination forms no array of all faces
+(:func:`limited_combination`: its first pass reads the conduction fluxes and the advection operator
+as they come; on the coupled benchmark at 9,915 spheres ~500k faces, of which a few thousand are left
+after the first pass). The per-cell quantities of a pass are one record per cell (``cell`` (M, 8)), and
+the loops over the faces are written out, not calls (numba's code of a call there was ~4x slower,
+measured). BENCHMARKS.md, "The heat step's monotone combination at 9,915 spheres".
 """
 
 from __future__ import annotations
