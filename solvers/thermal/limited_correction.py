@@ -41,7 +41,8 @@ import copy
 import numpy as np
 
 from solvers.thermal.kept_pattern import as_csr
-from solvers.thermal.limiter_kernels import face_increments, iterative_zalesak, vertex_bounds
+from solvers.thermal.limiter_kernels import (face_increments, iterative_zalesak, limited_combination, vertex_bounds,
+                                             vertex_bounds_of_both)
 from solvers.thermal.repair_kernels import repair_bounds, repair_must_fail
 
 #: passes of iterative limiting (Schär & Smolarkiewicz 1996): the face fluxes of a cell largely
@@ -156,6 +157,9 @@ class CorrectionLimiter:
         self.faces_b = np.concatenate([self.cell_b, np.full(len(self.cell_d), -1)])  #: cell b, -1 for a Dirichlet face
         self.weights_min = 1.0  #: smallest face weight of the last combination (1: nothing limited)
         self.limited_faces = 0  #: faces with weight < 1 in the last combination
+        #: the work arrays of limited_combination by number of cells (one dict for this limiter and the copies
+        #: with_advection makes of it, at every step)
+        self._work_arrays = {}
         self.passes_run = 0  #: the limiter passes of the last flux-corrected combination
         #: the last combination's heat out of the specimen through its one-sided faces [W], (conduction
         #: through the held faces, advection's boundary share): :math:`\sum \alpha_f F_f` over them; None
@@ -197,10 +201,13 @@ class CorrectionLimiter:
         ``low_states`` are its ``[(w_k, v_k)]`` (backward Euler ``[(1, x)]``, Crank–Nicolson
         ``[(1/2, u^n), (1/2, x)]``, TR-BDF2 its three states), so that
         :math:`F = \\sum_k w_k Q^H(v_k) - \\sum_k w'_k Q^L(v'_k)` and :math:`\\alpha = 1` gives ``x_high``."""
-        lower, upper = self.local_bounds(x_low)
-        if x_old is not None:  # also allow the range of the step's start (within the global range, too)
-            lower_old, upper_old = self.local_bounds(x_old)
-            lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
+        if x_old is not None and self.cells is not None:  # also the range of the step's start: both in one pass
+            lower, upper = vertex_bounds_of_both(self.cells, x_low, x_old, self.n_nodes, self.cell_d, self.parts.held)
+        else:
+            lower, upper = self.local_bounds(x_low)
+            if x_old is not None:  # also allow the range of the step's start (within the global range, too)
+                lower_old, upper_old = self.local_bounds(x_old)
+                lower, upper = np.minimum(lower, lower_old), np.maximum(upper, upper_old)
         if self.method == "repair":  # needs no face fluxes: they are formed only if it fails
             slack = BOUND_SLACK * max(float(np.abs(upper).max(initial=0.0)), 1.0)
             weight = 1.0 / factor
@@ -225,18 +232,34 @@ class CorrectionLimiter:
             rows = (m.indptr, m.indices, m.data)
         else:
             rows, difference = _NO_ROWS, factor
-        # the conduction faces, then the advection's (advection_face_fluxes), and their increments
-        cells_a, cells_b, flux, d_a, d_b = face_increments(self.faces_a, self.faces_b, flux, *rows, difference, factor)
-        x, taken, self.passes_run = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low, lower, upper, self.passes)
-        self.weights_min = float(taken.min()) if len(taken) else 1.0
-        self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+        # the conduction faces, then the advection's (advection_face_fluxes), their increments and weights
+        n_held = len(self.cell_d)
+        if self.passes < 1:  # no pass: x_low, every weight 0
+            cells_a, cells_b, flux, d_a, d_b = face_increments(self.faces_a, self.faces_b, flux, *rows, difference, factor)
+            x, taken, self.passes_run = iterative_zalesak(cells_a, cells_b, d_a, d_b, x_low, lower, upper, self.passes)
+            self.weights_min = float(taken.min()) if len(taken) else 1.0
+            self.limited_faces = int(np.count_nonzero(taken < 1.0 - 1e-12))
+            held = np.r_[len(self.cell_a):len(self.faces_a), len(self.faces_a) + np.flatnonzero(cells_b[len(self.faces_a):] < 0)]
+            taken_b, flux_b = taken[held], flux[held]
+        else:
+            x, self.passes_run, weights_min, limited, taken_b, flux_b = limited_combination(
+                self.faces_a, self.faces_b, flux, len(self.cell_a), *rows, difference, factor, x_low, lower, upper,
+                self.passes, *self._work(len(x_low)))
+            self.weights_min, self.limited_faces = float(weights_min), int(limited)
         # the heat x takes through the boundary beyond x_low's: each one-sided face's alpha F leaves the specimen
         # (the pairs cancel), so C x - C x_low sums to -dt times these
-        n_faces = len(self.faces_a)
-        limited = taken * flux
-        self.boundary_out = (float(limited[len(self.cell_a):n_faces].sum()),
-                             float(limited[n_faces:][cells_b[n_faces:] < 0].sum()))
+        limited_flux = taken_b * flux_b
+        self.boundary_out = (float(limited_flux[:n_held].sum()), float(limited_flux[n_held:].sum()))
         return x
+
+    def _work(self, n: int):
+        """The work arrays of :func:`~solvers.thermal.limiter_kernels.limited_combination` for ``n`` cells,
+        kept between steps (formed anew, their pages are faulted in at every step: ~5 MB at 9,915 spheres)."""
+        work = self._work_arrays.get(n)
+        if work is None:
+            self._work_arrays.clear()
+            work = self._work_arrays[n] = (np.zeros((n, 8)), np.zeros(n))
+        return work
 
     def local_bounds(self, x):
         """Least and largest value (M,) of x over each cell's vertex neighbourhood (every cell that
