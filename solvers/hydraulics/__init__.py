@@ -97,7 +97,16 @@ def create_vpn(options: dict | None, context=None):
     from solvers.hydraulics.vpn.component import VirtualPoreNetwork
 
     opts, liquid, gas, phases, read_t, n_particles, reference = _common(options, context, "vpn")
+    _refinements_unused(opts, "the explicit backend hydraulics.vpn")
     return VirtualPoreNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)
+
+
+def _refinements_unused(opts, where: str) -> None:
+    """Refuse ``hydraulics.max_refinements`` where it has no solve to limit (:mod:`.vpn.implicit`'s
+    linear liquid only)."""
+    if opts.max_refinements is not None:
+        raise ValueError(f"hydraulics.max_refinements = {opts.max_refinements}: allowed with vpn_implicit and the "
+                         f"linear liquid only (its step is one linear solve), not with {where}; remove it")
 
 
 def create_vpn_implicit(options: dict | None, context=None):
@@ -108,6 +117,7 @@ def create_vpn_implicit(options: dict | None, context=None):
 
     opts, liquid, gas, phases, read_t, n_particles, reference = _common(options, context, "vpn_implicit")
     if phases == "two_phase":
+        _refinements_unused(opts, "two phases")
         from solvers.hydraulics.vpn.implicit_two_phase import ImplicitTwoPhaseNetwork
 
         return ImplicitTwoPhaseNetwork(opts, liquid, gas, phases, read_t, n_particles, reference)

@@ -47,6 +47,19 @@ contraction of 2e-4 to 6e-3 per triangular-solve pair) that is 4.45 pairs per st
 5.5 to a relative residual of 1e-13; with the step's first system started from the span of the
 last steps' updates (:mod:`.newton_lu`, "Start") 3 pairs.
 
+Limited solves (``hydraulics.max_refinements = k``, linear liquid only; off by default). At steps far
+below the pores' relaxation times (the DEM's step) the step's solve from the recycled start stops after
+k refinement steps if its estimated error is below :data:`LIMITED_ERROR` of the pressure scale
+(:mod:`.newton_lu`, "Limited solves"; else it refines on to the tolerance), and that update, taken
+whole, ends the step. It is then moved by one uniform pressure per connected part so that each part's
+summed residual vanishes (:meth:`ImplicitPoreNetwork._part_correction`, the Galerkin correction on
+the parts' indicator vectors: their summed residual is otherwise the limited solve's error times up
+to dt over the relaxation time of the pores at the held faces, measured 1e5 Pa from a 300 Pa error);
+the commit below is unchanged, so the masses are conservative per part exactly as without, and the
+pressures are those the EOS gives the committed masses (the uniform share of the round-off left).
+A limited update that the line search halves, or whose part shift stays above the solve's estimated
+error, goes on as without the limit (Newton's own stops). Error and cost: docs/speed-accuracy.md.
+
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
 negative (PR water: 5.5 MPa/K). Negative pressure is physics, not a failure: a liquid is
@@ -80,23 +93,25 @@ Stokes flow does.
 
 from __future__ import annotations
 
-import logging
-
 import numpy as np
 
 from cosim.component import StepFailed
 
 from .channel_flow import cubic_law_conductance, upwind_conductance
-from .channels import FACE
 from .component import VirtualPoreNetwork
+from .implicit_steady import steady_state
 from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU
 from .newton_pattern import NewtonPattern
 from .state import PoreState
 from .step_bounds import check_step_change, part_scale
-from .two_level import two_level_solve
 
-log = logging.getLogger(__name__)
+#: a step solve limited by ``hydraulics.max_refinements`` stops at its k-th refinement step only if its
+#: estimated error is below this fraction of the pressure scale in every pore (else it refines on to the
+#: Newton tolerance): without it, on the coupled benchmark's network at one refinement step, each step's
+#: error (rough, outside the recycled span) fed the next step's start and grew by 10-100 per step
+#: (0.13 Pa to 2.5e8 Pa in six steps, then StepFailed); 1e-6 of ~0.35 MPa is ~0.35 Pa a step
+LIMITED_ERROR = 1e-6
 
 
 class ImplicitPoreNetwork(VirtualPoreNetwork):
@@ -107,6 +122,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if phases not in ("liquid", "gas"):
             raise ValueError(f"hydraulics.vpn_implicit is single phase; phases = {phases!r}")
         super().__init__(options, liquid, gas, phases, read_temperature, n_particles, reference)
+        if self.options.max_refinements is not None and not self._affine:
+            raise ValueError(f"hydraulics.max_refinements = {self.options.max_refinements}: allowed with the linear "
+                             f"liquid only (its step is one linear solve), not {phases} "
+                             f"{getattr(self._model, 'name', type(self._model).__name__)!r}; remove it")
         self._solver = NewtonLU()  #: the kept factors of the Newton matrix (.newton_lu)
         self._pattern = None  #: the Newton matrix's pattern (.newton_pattern.NewtonPattern) of the channel set
         self.newton_iterations = 0
@@ -170,6 +189,23 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         model, T = self._model, self.temperature
         compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
         return float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
+
+    def _part_correction(self, system, matrix, P, R, size, norm):
+        """``(P', R', size', norm')`` (the residual, flux sizes and scaled residual norm at P'; those given,
+        of ``P``, when P' is not admissible): ``P`` moved by one uniform pressure per connected part so that each
+        part's summed residual vanishes (the Galerkin correction of the affine residual on the parts'
+        indicator vectors Z: ``Z^T J Z`` is diagonal, each part's sum of J's row sums, its compliance plus
+        dt times its held faces' conductance, since no channel joins two parts); after a limited solve
+        (``hydraulics.max_refinements``) the mass correction of :meth:`_conservative_masses` then moves
+        no part's pressure by more than round-off (module docstring, "Limited solves")."""
+        label, parts = self._parts()
+        rows = matrix @ np.ones(len(P))
+        shift = np.bincount(label, R, parts) / np.bincount(label, rows, parts)
+        P_new = P - shift[label]
+        R_new, size_new = system.residual(P_new)
+        if not (np.all(self.admissible(P_new)) and np.all(np.isfinite(R_new))):
+            return P, R, size, norm
+        return P_new, R_new, size_new, np.max(np.abs(R_new) / system.scale(size_new))
 
     def _laplacian(self, g, gb):
         """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
@@ -246,9 +282,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
             # at the Newton's own pressure tolerance (module docstring, "Linear liquid")
             affine = fresh and self._affine
             # the step's first system recycles the kept solutions of the steps before as its start
+            # (hydraulics.max_refinements: that solve limited to so many refinement steps, module docstring)
             delta = self._solver.solve(matrix, R, self._newton_pattern(), tol * p_scale if affine else None,
-                                       recycle=iteration == 0)
-            solved_within = affine and self._solver.within_tolerance
+                                       recycle=iteration == 0, max_refinements=self.options.max_refinements if affine else None,
+                                       limited_tolerance=LIMITED_ERROR * p_scale)
+            solved_within = affine and (self._solver.within_tolerance or self._solver.limited)
             full = delta
             found = self._line_search(system, P, delta, norm, tol * p_scale)
             if found is None:
@@ -258,10 +296,15 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
                                  f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
             P_new, R_new, size_new, norm_new, delta = found
+            if self._solver.limited and delta is full:
+                P_new, R_new, size_new, norm_new = self._part_correction(system, matrix, P_new, R_new, size_new, norm_new)
             # (the whole update taken and its error estimated below the tolerance: the next
             # update would be below it as well)
+            # (a limited solve, hydraulics.max_refinements: the part shift left by its part correction below
+            # the solve's estimated error instead)
             converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale or (
-                solved_within and delta is full and self._part_shift(system, P_new, R_new) <= tol * p_scale)
+                solved_within and delta is full and self._part_shift(system, P_new, R_new) <= max(
+                    tol * p_scale, float(self._solver.limited_error.max()) if self._solver.limited else 0.0))
             P, size = P_new, size_new
             self.newton_iterations += 1
             if converged_in_pressure:
@@ -378,55 +421,7 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         do not settle (``max_iterations``, default ``max_newton_iterations``; ``tolerance``, default
         ``newton_tolerance``, of the largest pressure).
         """
-        if len(self._held_vp) == 0:
-            raise ValueError("hydraulics: a steady state needs a face with prescribed pressure")
-        max_iterations = self.options.max_newton_iterations if max_iterations is None else int(max_iterations)
-        tol = self.options.newton_tolerance if tolerance is None else float(tolerance)
-        n = len(self.volume)
-        P = self.pressure.copy()
-        g, gb = self._conductances()
-        label, _ = self._parts()
-        live = np.isin(label, np.unique(label[self._held_vp[gb > 0.0]]))
-        inflow = np.broadcast_to(self._inflow(), (n,))
-        if np.any(inflow[~live] != 0.0):
-            raise ValueError("hydraulics: a mass-flow face feeds pores with no path to a pressure-held face: "
-                             "no steady state")
-        for iteration in range(1, max_iterations + 1):
-            # the two-level solve (.two_level): clusters of face channels joined by contact channels
-            # up to 1e12 times weaker defeat a plain LU
-            P_new, _ = two_level_solve(n, self._i, self._j, g, self.channels.kind == FACE, self._held_vp, gb,
-                                       self._held_pressure, inflow, P, live, tolerance=tol)
-            if not np.all(np.isfinite(P_new[live]) & (P_new[live] > 0.0)):
-                raise RuntimeError("hydraulics: the steady state has non-positive pressures (more mass flows "
-                                   "in than the held faces can take at positive pressure?)")
-            change = float(np.max(np.abs(P_new - P)))
-            log.debug("steady iteration %d: change %.3g", iteration, change)
-            P = P_new
-            self._set_pressure(P)
-            # from the third iterate on, the upwind directions are frozen: in channels across which
-            # the pressure hardly differs (pores joined by several channels) they would otherwise
-            # flip between iterates and the pressures never settle; with fixed directions the
-            # iteration is a contraction in the densities alone
-            if iteration < 3:
-                directions = (P[self._i] >= P[self._j], P[self._held_vp] >= self._held_pressure)
-            g_old, gb_old = g, gb
-            g, gb = self._conductances(directions)
-            # settled when the pressures, or else the conductances they set, stop changing (pores
-            # joined to the rest only through contact channels 1e6 times narrower carry LU round-off
-            # of ~0.1 Pa that no further iterate removes, while their conductances are fixed)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                moved = max(float(np.max(np.abs(g - g_old) / np.abs(g_old), where=g_old > 0, initial=0.0)),
-                            float(np.max(np.abs(gb - gb_old) / np.abs(gb_old), where=gb_old > 0, initial=0.0)))
-            if change <= tol * max(float(np.max(P)), 1.0) or (iteration >= 2 and moved <= tol):
-                break
-        else:
-            raise RuntimeError(f"hydraulics: the steady state did not settle in {max_iterations} iterations")
-        self._reset_average()
-        flux = g * (P[self._i] - P[self._j])
-        held_out = gb * (P[self._held_vp] - self._held_pressure)
-        self._accumulate(self.phases, flux, self._boundary_outflow(held_out, self.phases))
-        self._sum_t = 1.0
-        return iteration
+        return steady_state(self, max_iterations, tolerance)
 
     def _set_pressure(self, P) -> None:
         V, T = self.volume, self.temperature

@@ -66,6 +66,19 @@ times the tolerance from 12 kept solutions with the two-correction estimate, at 
 this). A solve that reaches the relative residual or the floor is within its tolerance too when
 the estimate says so.
 
+**Limited solves** (``hydraulics.max_refinements = k``, :mod:`.implicit`'s linear liquid). A recycled
+solve from a full span (:data:`RECYCLED` kept solutions) stops after k refinement steps, instead of at
+the tolerance, when every step halved the residual and the estimated error, :math:`q/(1-q)` times
+the last correction at that step's contraction :math:`q = |r_k|/|r_{k-1}|` (at least the last stop's),
+is below the bound the caller gives in every entry; otherwise it refines on as without the limit
+(and gives the factors up, or refactorises, as above). The error of k steps from the start
+:math:`y_0` is :math:`e_k = (I - M^{-1}B)^k e_0` (M the kept factors' matrix), and since
+:math:`I - M^{-1}B` is self-adjoint in B's energy inner product, :math:`\|e_k\|_B \le \rho^k
+\|e_0\|_B` with :math:`\rho` the largest :math:`|1 - \lambda|` over :math:`B v = \lambda M v`
+(tests/solvers/hydraulics/test_vpn_limited_refinements.py). A limited solve whose last step
+contracted by less than :data:`LIMITED_REFACTOR_CONTRACTION` factorises for the next solve (a
+limited solve never takes the :data:`REFACTOR_AFTER` steps that age the factors otherwise).
+
 The kept factors and solutions are state: :meth:`NewtonLU.state` gives the factorised matrix, its
 scaling and the kept solutions as arrays, and :meth:`NewtonLU.restore` rebuilds the identical
 factorisation, so that a restored network steps bit-identically.
@@ -95,6 +108,10 @@ REFACTOR_AFTER = 8
 FRESH_RTOL = 1e-3
 #: the backward-stable floor, in ulps of ||B||_1 ||y|| + ||c||
 FLOOR_ULPS = 64.0
+#: a limited solve (module docstring, "Limited solves") whose last step contracted the residual by
+#: less than this factorises for the next solve: the rate of an aged factorisation, as
+#: :data:`REFACTOR_AFTER` steps to :data:`REFINE_RTOL` from the recycled start's ~1e-4
+LIMITED_REFACTOR_CONTRACTION = 0.02
 #: solutions of the recycled solves (a step's first Newton system) kept as the start's subspace
 #: (module docstring, "Start"; measured on the coupled benchmark: 3 refinement steps from 6 or more
 #: of them, 4-5 from 3, 4.6 on average from a zero start)
@@ -198,8 +215,14 @@ class NewtonLU:
         #: whether the last solve stopped at its ``tolerance`` (its estimated error below it), not at
         #: the relative residual or the round-off floor
         self.within_tolerance = False
+        #: whether the last solve stopped at its ``max_refinements`` (module docstring, "Limited solves")
+        self.limited = False
+        #: the last limited solve's estimated error per entry, ``q/(1-q)`` times its last correction at the
+        #: contraction ``q`` of its last step (the units of delta; None when the last solve was not limited)
+        self.limited_error = None
 
-    def solve(self, J, R, pattern: NewtonPattern, tolerance=None, recycle: bool = False):
+    def solve(self, J, R, pattern: NewtonPattern, tolerance=None, recycle: bool = False, max_refinements=None,
+              limited_tolerance=np.inf):
         """``delta`` with ``J delta = R`` (J of ``pattern``, symmetric with a positive diagonal).
         With ``tolerance`` (the units of delta) the refinement also stops once the estimated error
         of delta, ``q/(1-q)`` times the last correction at the observed contraction ``q``, is below
@@ -207,18 +230,23 @@ class NewtonLU:
         ``recycle``: the refinement starts from the Galerkin solution in the span of the last
         :data:`RECYCLED` recycled solves' solutions, and this one's joins them (module docstring,
         "Start": a step's first Newton system, whose solutions follow the mesh's smooth motion).
+        ``max_refinements`` (with ``recycle``): a refinement from the recycled start stops after that many
+        steps when each of them at least halved the residual and the estimated error is below
+        ``limited_tolerance`` (the units of delta; else it goes on as without; module docstring, "Limited
+        solves"); :attr:`limited` says whether it did.
         Raises :class:`StepFailed` when a fresh factorisation's solve leaves more than
         :data:`FRESH_RTOL`."""
         self.solves += 1
-        self.within_tolerance = False
+        self.within_tolerance = self.limited = False
+        self.limited_error = None
         if self._history and len(self._history[0]) != len(R):
             self._history = ()  # a new network (remesh)
-        delta = self._solve(J, R, pattern, tolerance, recycle)
+        delta = self._solve(J, R, pattern, tolerance, recycle, max_refinements, limited_tolerance)
         if recycle:
             self._history = (self._history + (delta,))[-RECYCLED:]
         return delta
 
-    def _solve(self, J, R, pattern, tolerance, recycle):
+    def _solve(self, J, R, pattern, tolerance, recycle, max_refinements=None, limited_tolerance=None):
         f = self._factors
         same_pattern = f is not None and f.matrix.shape == J.shape and _same(f.matrix.indptr, J.indptr) \
             and _same(f.matrix.indices, J.indices)
@@ -229,7 +257,12 @@ class NewtonLU:
             if factorised:
                 return f.scale * f.solve(c)
             start = self._start(f, B, c) if recycle else None
-            y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start)
+            # (limited only from the recycled start of a full span: from zero, or from the span of the first
+            # few steps, a step leaves q of much more)
+            limit = None
+            if max_refinements is not None and start is not None and len(self._history) == RECYCLED:
+                limit = (max_refinements, limited_tolerance / f.scale)
+            y = self._refine(f, B, c, None if tolerance is None else tolerance / f.scale, start, limit)
             if y is not None:
                 return f.scale * y
         return self._fresh(J, R, pattern)
@@ -254,11 +287,13 @@ class NewtonLU:
             return None
         return y0, r0
 
-    def _refine(self, f, B, c, tolerance=None, start=None):
+    def _refine(self, f, B, c, tolerance=None, start=None, limit=None):
         """Iterative refinement of ``B y = c`` with the kept factors (module docstring, "Stopping");
         None when it is given up. ``B``: the data of the matrix on the factors' pattern. ``tolerance``
         (per entry of y, the scaled units): stop as well once the estimated error of y is below it in
-        every entry. ``start``: ``(y0, c - B y0)``."""
+        every entry. ``start``: ``(y0, c - B y0)``. ``limit``: ``(steps, bound)``, stop after that many
+        steps if each halved the residual and the estimated error is below the bound (per entry, the
+        scaled units; module docstring, "Limited solves")."""
         norm_c = float(np.linalg.norm(c))
         if norm_c == 0.0:
             return np.zeros_like(c)
@@ -291,6 +326,18 @@ class NewtonLU:
                 return y_new
             if not (np.isfinite(norm_r) and norm_r <= 0.5 * last):
                 return None  # diverging or stagnating above the floor
+            if limit is not None and count >= limit[0]:
+                # every step so far halved the residual: stop here if the error, estimated from this
+                # step's contraction, is within the limited solve's bound; else go on to the tolerance
+                # (the factors refreshed for the next solve when this step's contraction is an aged one's)
+                q = max(norm_r / last, self._contraction)
+                error = np.abs(correction) * (q / (1.0 - q))
+                if np.all(error <= limit[1]):
+                    self.reuses += 1
+                    self._refactor = norm_r > LIMITED_REFACTOR_CONTRACTION * last
+                    self.limited = True
+                    self.limited_error = f.scale * error
+                    return y_new
             y, r, last = y_new, r_new, norm_r
         return None
 

@@ -160,6 +160,13 @@ class VpnOptions(_Strict):
     max_newton_iterations: int = Field(50, ge=2, le=10_000, description="vpn_implicit: Newton iterations per step before giving up")
     pressure_solver: Literal["lu", "amg", "auto"] = Field(
         "auto", description="vpn_implicit, two phases: preconditioner of the pressure solves (auto: LU below 500,000 pores)")
+    max_refinements: int | None = Field(
+        None, ge=1, le=12,
+        description="vpn_implicit, linear liquid: the step's linear solve stops after this many refinement steps "
+        "(triangular-solve pairs) with the kept factors from the recycled start, instead of refining to "
+        "newton_tolerance; a speed knob for steps far below the network's relaxation times (the DEM's step). Masses "
+        "stay exactly conservative; the pressures carry the solve's error (docs/speed-accuracy.md). None: to the "
+        "tolerance")
     max_pressure_change: float | None = Field(
         DEFAULT_MAX_PRESSURE_CHANGE, gt=0, le=1.0e6,
         description="vpn_implicit: largest change of a pore's pressure in one step, relative to the larger of the "
