@@ -112,23 +112,24 @@ def stepped(options, steps=10, shift=1e-3):
 
 
 def test_the_limited_step_conserves_mass_and_stays_near_the_converged_one():
-    limited, mass0, pairs = stepped(LINEAR | {"max_refinements": 1})
-    default, _, default_pairs = stepped(LINEAR)
+    limited, mass0, pairs = stepped(LINEAR | {"max_refinements": 1}, steps=12)
+    default, _, default_pairs = stepped(LINEAR, steps=12)
     # the span is full from the 7th step on (RECYCLED kept solutions): a limited solve is one pair; the
     # others (a fresh factorisation after an aged limited solve) none
     assert all(not limited for _, limited in pairs[:RECYCLED]) and any(limited for _, limited in pairs)
     assert all(count == (1 if limited else 0) for count, limited in pairs[RECYCLED:])
     assert sum(count for count, _ in pairs) < sum(count for count, _ in default_pairs)
-    # the total: the initial mass minus what left through the held faces; 1e-12 relative is round-off
-    # of the sums (the mass per part is the conservative target exactly; masses ~1e-8 kg)
+    # the total: the initial mass minus what left through the held faces; 1e-13 relative is round-off
+    # of the sums of 128 pore masses over 12 steps (measured 7e-15; the limited solves' summed residual
+    # left in the masses, without the part correction and the commit's per-part correction, is 3.7e-12)
     for comp in (limited, default):
-        assert abs(float(comp.liquid_mass.sum()) - (mass0 - comp.boundary_outflow)) <= 1e-12 * mass0
+        assert abs(float(comp.liquid_mass.sum()) - (mass0 - comp.boundary_outflow)) <= 1e-13 * mass0
     # the pressures: those the EOS gives the masses (the linear liquid)
     T = limited.temperature
     np.testing.assert_allclose(limited.pressure, limited.liquid.pressure(limited.liquid_mass / limited.volume, T),
                                rtol=0, atol=1e-9 * 3e5)  # 1e-9 of the held pressure: the EOS's round-off
     # the limited solves' error: nonzero (one pair, not converged) and far below the 0.2 MPa drop, the
-    # knob's premise (a bound, not the value: measured 1.9e-6 Pa)
+    # knob's premise (a bound, not the value: measured 0.13 Pa)
     change = float(np.max(np.abs(limited.pressure - default.pressure)))
     assert 0.0 < change < 1e-3 * 2e5
 
