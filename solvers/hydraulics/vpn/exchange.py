@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .network import (add_channel_shear, add_volume_work_forces, channel_shear_owners, packed_shear_owners,
-                      particle_fluid_forces)
+from .network import (add_channel_shear, add_volume_work_forces, channel_shear_owners, fluid_cell_nodes,
+                      packed_shear_owners, particle_fluid_forces)
 
 
 class PoreExchange:
@@ -128,7 +128,10 @@ class PoreExchange:
                                          [np.ascontiguousarray(pair[:, side], dtype=np.int64) for side in (0, 1)])
         if self.options.pressure_force == "volume_work":
             force = np.zeros((n_particles, 3))
-            add_volume_work_forces(force, m, P - self.reference_pressure)
+            cells = getattr(self, "_fluid_cell_nodes", None)
+            if cells is None or cells[0] is not m.cells or cells[1] is not m.fluid_cells:  # a new connectivity
+                cells = self._fluid_cell_nodes = (m.cells, m.fluid_cells, fluid_cell_nodes(m))
+            add_volume_work_forces(force, m, P - self.reference_pressure, cells[2])
         else:
             force = particle_fluid_forces(n_particles, m, self._faces, P - self.reference_pressure, None)
         if len(self._i):

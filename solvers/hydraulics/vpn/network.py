@@ -180,19 +180,27 @@ def particle_fluid_forces(n_particles, mesh, faces, excess_pressure, channel_she
     return force
 
 
-def add_volume_work_forces(force, mesh, excess_pressure):
+def add_volume_work_forces(force, mesh, excess_pressure, cells=None):
     r"""The pores' pressure forces as the transpose of their volume rates, added to ``force`` (P, 3) [N]:
     :math:`F_o \mathrel{+}= \sum_c (P_c - P_{ref}) \sum_{k \in c,\ \mathrm{owner}(k) = o} \partial V_c/\partial x_k`
     over the fluid cells c and their nodes k riding on particle o (a box node carries nothing;
     :math:`\partial V/\partial x_k` by :func:`cosim.mesh.geometry.tet_node_gradient`). A rigid
     translation ``v`` of the particles then does the power :math:`\sum_o F_o \cdot v_o = \sum_c (P_c - P_{ref})
-    \dot V_c`, the pressure-volume work of the network (``hydraulics.pressure_force = "volume_work"``)."""
+    \dot V_c`, the pressure-volume work of the network (``hydraulics.pressure_force = "volume_work"``).
+    ``cells``: ``mesh.cells[mesh.fluid_cells]`` as C-ordered int64, if the caller keeps it (it changes only
+    with the mesh's connectivity)."""
     if not (len(force) and mesh.n_vp):
         return
-    cells = np.ascontiguousarray(mesh.cells[mesh.fluid_cells], dtype=np.int64)
+    if cells is None:
+        cells = fluid_cell_nodes(mesh)
     _volume_work_kernel(force, np.ascontiguousarray(mesh.nodes, dtype=np.float64), cells,
                         np.ascontiguousarray(mesh.node_particle, dtype=np.int64),
                         np.ascontiguousarray(excess_pressure, dtype=np.float64))
+
+
+def fluid_cell_nodes(mesh) -> np.ndarray:
+    """The fluid cells' nodes (V, 4) as C-ordered int64, as :func:`add_volume_work_forces` reads them."""
+    return np.ascontiguousarray(mesh.cells[mesh.fluid_cells], dtype=np.int64)
 
 
 @njit(cache=True)
