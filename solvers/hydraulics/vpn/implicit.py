@@ -57,9 +57,13 @@ the parts' indicator vectors: their summed residual is otherwise the limited sol
 to dt over the relaxation time of the pores at the held faces, measured 1e5 Pa from a 300 Pa error);
 the commit below is unchanged, so the masses are conservative per part exactly as without, and the
 pressures are those the EOS gives the committed masses (the uniform share of the round-off left).
-A limited update that the line search halves goes on as without the limit (Newton's own stops), as
-does one whose part correction is not admissible and whose part shift is above the solve's estimated
-error. Error and cost: docs/speed-accuracy.md.
+A limited update that the line search halves, or whose part shift at the corrected pressures stays
+above the solve's estimated error, goes on as without the limit (Newton's own stops). That part shift is
+of the residual evaluated there (one more residual per step, ~0.3-0.5 ms at 6,450 pores): with no
+check of the corrected update, or with only the correction's size checked against the estimated error
+(a part's shift is a weighted mean of its error), the advection bar's 1 s steps (far beyond its pores'
+relaxation times, cond ~1e13) took limited updates whose error the estimate missed: its run failed at
+t = 14 s, and its flow ran backwards. Error and cost: docs/speed-accuracy.md.
 
 Admissible pressures (the Newton's domain). A sealed liquid pore cooled at fixed mass and volume
 keeps its density, so its pressure follows :math:`(\partial P/\partial T)_\rho` and may go far
@@ -191,20 +195,22 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
         return float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
 
-    def _part_correction(self, matrix, P, R):
-        """``P`` moved by one uniform pressure per connected part so that each part's summed residual
-        vanishes, or None when that is not admissible (module docstring, "Limited solves"): the Galerkin
-        correction of the affine residual ``R`` at ``P`` on the parts' indicator vectors Z, whose
-        ``Z^T J Z`` is diagonal (each part's sum of the Newton matrix's row sums, its compliance plus dt
-        times its held faces' conductance: no channel joins two parts). The residual there is
-        ``R - rows * shift`` (J Z s of a part's uniform s is s times the row sums), whose sum over each
-        part is zero, so that the mass correction of :meth:`_conservative_masses` then moves no part's
-        pressure by more than round-off."""
+    def _part_correction(self, system, matrix, P, R, size, norm):
+        """``(P', R', size', norm')`` (the residual, flux sizes and scaled residual norm at P'; those given,
+        of ``P``, when P' is not admissible): ``P`` moved by one uniform pressure per connected part so that each
+        part's summed residual vanishes (the Galerkin correction of the affine residual on the parts'
+        indicator vectors Z: ``Z^T J Z`` is diagonal, each part's sum of J's row sums, its compliance plus
+        dt times its held faces' conductance, since no channel joins two parts); after a limited solve
+        (``hydraulics.max_refinements``) the mass correction of :meth:`_conservative_masses` then moves
+        no part's pressure by more than round-off (module docstring, "Limited solves")."""
         label, parts = self._parts()
         rows = matrix @ np.ones(len(P))
         shift = np.bincount(label, R, parts) / np.bincount(label, rows, parts)
         P_new = P - shift[label]
-        return P_new if np.all(np.isfinite(P_new)) and np.all(self.admissible(P_new)) else None
+        R_new, size_new = system.residual(P_new)
+        if not (np.all(self.admissible(P_new)) and np.all(np.isfinite(R_new))):
+            return P, R, size, norm
+        return P_new, R_new, size_new, np.max(np.abs(R_new) / system.scale(size_new))
 
     def _laplacian(self, g, gb):
         """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
@@ -295,14 +301,13 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                 raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
                                  f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
             P_new, R_new, size_new, norm_new, delta = found
-            # a limited solve's update taken whole ends the step with its part correction (module docstring)
-            corrected = self._part_correction(matrix, P_new, R_new) if self._solver.limited and delta is full else None
-            if corrected is not None:
-                P_new = corrected
+            if self._solver.limited and delta is full:
+                P_new, R_new, size_new, norm_new = self._part_correction(system, matrix, P_new, R_new, size_new, norm_new)
             # (the whole update taken and its error estimated below the tolerance: the next
             # update would be below it as well)
-            # (a limited solve without its part correction: the part shift below the solve's estimated error)
-            converged_in_pressure = corrected is not None or np.max(np.abs(delta)) <= tol * p_scale or (
+            # (a limited solve, hydraulics.max_refinements: the part shift left by its part correction below
+            # the solve's estimated error instead)
+            converged_in_pressure = np.max(np.abs(delta)) <= tol * p_scale or (
                 solved_within and delta is full and self._part_shift(system, P_new, R_new) <= max(
                     tol * p_scale, float(self._solver.limited_error.max()) if self._solver.limited else 0.0))
             P, size = P_new, size_new

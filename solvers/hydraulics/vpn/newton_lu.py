@@ -246,7 +246,7 @@ class NewtonLU:
             self._history = (self._history + (delta,))[-RECYCLED:]
         return delta
 
-    def _solve(self, J, R, pattern, tolerance, recycle, max_refinements=None, limited_tolerance=None):
+    def _solve(self, J, R, pattern, tolerance, recycle, max_refinements=None, limited_tolerance=np.inf):
         f = self._factors
         same_pattern = f is not None and f.matrix.shape == J.shape and _same(f.matrix.indptr, J.indptr) \
             and _same(f.matrix.indices, J.indices)

@@ -51,6 +51,10 @@ Defaults and their sources:
   fraction by more than 0.5, is refused with :class:`cosim.component.StepTooLargeError` (an
   adaptive coupler retries it smaller): a sealed pore squeezed within one step otherwise takes any
   pressure (:mod:`.step_bounds`; the scenes' largest ordinary changes in docs/speed-accuracy.md).
+* ``max_refinements = None`` (``vpn_implicit``, the linear liquid only): each step's solve refined to
+  the Newton tolerance; k limits it to k triangular-solve pairs where that leaves an estimated error below
+  1e-6 of the pressure scale (:mod:`.implicit`, "Limited solves"; its cost and error in
+  docs/speed-accuracy.md).
 """
 
 from __future__ import annotations
@@ -164,9 +168,10 @@ class VpnOptions(_Strict):
         None, ge=1, le=12,
         description="vpn_implicit, linear liquid: the step's linear solve stops after this many refinement steps "
         "(triangular-solve pairs) with the kept factors from the recycled start, instead of refining to "
-        "newton_tolerance; a speed knob for steps far below the network's relaxation times (the DEM's step). Masses "
-        "stay exactly conservative; the pressures carry the solve's error (docs/speed-accuracy.md). None: to the "
-        "tolerance")
+        "newton_tolerance, when its estimated error is below 1e-6 of the pressure scale (else it refines on); a speed "
+        "knob for steps far below the network's relaxation times (the DEM's step). Masses stay exactly conservative; "
+        "the pressures carry the solve's error, 0.7 Pa after 40 DEM-length steps of the coupled benchmark at 1 "
+        "(docs/speed-accuracy.md). None: to the tolerance")
     max_pressure_change: float | None = Field(
         DEFAULT_MAX_PRESSURE_CHANGE, gt=0, le=1.0e6,
         description="vpn_implicit: largest change of a pore's pressure in one step, relative to the larger of the "
