@@ -304,11 +304,14 @@ class VirtualPoreNetwork(PoreRates, PoreExchange, PoreState, SwitchedReads):
         """One explicit sub-step of ``h`` seconds at the ``rates`` of the current state (eq. 3)."""
         self._start_average()
         # no clipping: the drain limit keeps masses positive, and clipping would break conservation
-        if rates.liquid_out is not None:
-            self.liquid_mass = self.liquid_mass - h * rates.liquid_out
-        if rates.gas_out is not None:
-            self.gas_mass = self.gas_mass - h * rates.gas_out
-        self.volume = self.volume + h * self.volume_rate
+        # (a non-finite input gives a non-finite state, which _update_state reports: step() makes it a
+        # StepFailed with the state as before, so numpy's warning would only repeat it)
+        with np.errstate(invalid="ignore", over="ignore"):
+            if rates.liquid_out is not None:
+                self.liquid_mass = self.liquid_mass - h * rates.liquid_out
+            if rates.gas_out is not None:
+                self.gas_mass = self.gas_mass - h * rates.gas_out
+            self.volume = self.volume + h * self.volume_rate
         self._accumulate("liquid", h * rates.liquid_flux, h * rates.liquid_boundary)
         self._accumulate("gas", h * rates.gas_flux, h * rates.gas_boundary)
         self._sum_t += h
