@@ -19,6 +19,7 @@ from cosim.fields import FieldStore
 from cosim.specimen import random_packing
 from cosim.testing import states_equal
 from solvers.mechanics.dem import DemMechanics
+from tests.couplers.yade_like_scene import yade_like_scene
 
 
 @pytest.fixture(scope="module")
@@ -73,35 +74,13 @@ def test_a_particle_in_flight_limits_the_step_to_half_the_skin(specimen):
     assert dem.max_dt() < at_rest / 10
 
 
-def _blow_up_scene(edge):
-    """The coupled benchmark's scene (bonded DEM pulled at 0.01 m/s + linear-water network with 0.2 MPa
-    across z + implicit heat, the mesh at 4 points per sphere, no pore points) on an ``edge`` cube."""
-    from cosim.scene import scene_from_dict
-
-    d = {"specimen": {"size": [edge] * 3, "radius_range": [0.5e-3, 0.8e-3], "porosity": 0.3, "overlap": 0.4, "seed": 1},
-         "mesh": {"resolution": 8, "pore_points": False},
-         "materials": {"concrete": {}},
-         "mechanics": {"backend": "dem", "mode": "dynamic", "boundaries": [
-             {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
-         "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
-                        "initial_pressure": 1e5, "initial_liquid_fraction": 1.0, "max_pressure_change": None,
-                        "boundary": {"zmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
-                                     "zmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}}},
-         "thermal": {"backend": "fvm", "scheme": "implicit", "initial_temperature": 323.16, "advection": True,
-                     "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}},
-         "coupling": {"dt": 1e-7}, "time": {"end": 1e-4}}
-    scene = scene_from_dict(d)
-    scene.mesh.resolution = 4  # below the scene's minimum; the mesh builder accepts it (as the benchmark)
-    return scene
-
-
 def test_the_sub_cycled_benchmark_scene_stops_with_the_dem_named():
     """137 spheres, 100 DEM steps per macro step: before, the 10th macro step raised cKDTree's
     "Encountering floating point overflow" (ValueError); now the 8th fails with the DEM's sentence."""
     from cosim.build import build_coupler, build_run
 
-    run = build_run(_blow_up_scene(0.006))
-    coupler = build_coupler(_blow_up_scene(0.006), run)
+    run = build_run(yade_like_scene(0.006, resolution=4))
+    coupler = build_coupler(yade_like_scene(0.006, resolution=4), run)
     mechanics = next(c for c in run.components if c.name == "mechanics")
     coupler.initialize()
     coupler.dt = 100 * coupler.safety * mechanics.max_dt() * (1.0 - 1e-9)

@@ -38,6 +38,7 @@ from solvers.fluids import fluid_model
 from solvers.fluids.linear import LINEAR_CONSTANTS
 from solvers.hydraulics import create_vpn, create_vpn_implicit
 from solvers.hydraulics.vpn.network import add_volume_work_forces, interface_faces, particle_fluid_forces
+from tests.solvers.hydraulics.test_contact_channels import _split_bar
 
 FACTORIES = {"vpn": create_vpn, "vpn_implicit": create_vpn_implicit}
 EDGE = 1e-3  # [m]
@@ -234,22 +235,6 @@ def test_wall_shear_of_a_poiseuille_channel(backend, law):
         expected[0] += dp * area / 3
     # no solid cell: with the face law the particle feels the shear only; closed-form geometry, round-off only
     np.testing.assert_allclose(fields["particle.fluid_force"][0], expected, rtol=0, atol=1e-12 * expected[0])
-
-
-def _split_bar(shape, ends=2, size=(2e-3, 2e-3, 1e-2)):
-    """A bar of two solid halves (particles 0 | 1 across x = size/2, their contact sheet the plane x =
-    size/2) between fluid end layers ``ends`` cells thick, with the contact channels of that sheet."""
-    from cosim.mesh.contacts import attach_contact_channels
-
-    box = np.array([[0, 0, 0], size], float)
-    base = SharedMesh.structured_box(box, shape, solid=False)
-    z = base.centroids[:, 2]
-    dz = size[2] / shape[2]
-    fluid = (z < ends * dz) | (z > size[2] - ends * dz)
-    particle = np.where(fluid, -1, (base.centroids[:, 0] > 0.5 * size[0]).astype(np.int64))
-    mesh = SharedMesh(base.nodes, base.cells, np.where(fluid, FLUID, SOLID).astype(np.int8), particle, box)
-    attach_contact_channels(mesh)
-    return mesh, size[2] - 2 * ends * dz
 
 
 def contact_shear_of_a_crack(shape, opening=2e-5, drop=2e5):

@@ -8,9 +8,9 @@ import pytest
 import scipy.sparse as sp
 
 from cosim.build import build_coupler, build_run
-from cosim.scene import scene_from_dict
 from solvers.thermal.stability_kernels import absolute_row_sums, gershgorin_limit
 from solvers.thermal.time_scheme import gershgorin_explicit_limit
+from tests.couplers.yade_like_scene import yade_like_scene
 
 #: the YADE-like coupled step of benchmarks/bench_coupled.py (one DEM step per macro step, flow and heat at
 #: every step) on a small packing: a pressure drop over z, the zmin face held at 293.16 K
@@ -18,21 +18,7 @@ EDGE = 6e-3  # [m]: ~140 spheres
 
 
 def _scene(thermal):
-    return scene_from_dict({
-        "specimen": {"size": [EDGE] * 3, "radius_range": [0.5e-3, 0.8e-3], "porosity": 0.3, "overlap": 0.4, "seed": 1},
-        "mesh": {"resolution": 8, "pore_points": False},
-        "materials": {"concrete": {}},
-        "mechanics": {"backend": "dem", "mode": "dynamic", "boundaries": [
-            {"region": "zmin", "kind": "fixed"}, {"region": "zmax", "kind": "velocity", "velocity": [0.0, 0.0, 0.01]}]},
-        "hydraulics": {"backend": "vpn_implicit", "liquid": {"backend": "linear", "fluid": "water"},
-                       "initial_pressure": 1e5, "initial_liquid_fraction": 1.0, "max_pressure_change": None,
-                       "boundary": {"zmin": {"kind": "pressure", "value": 3e5, "liquid_fraction": 1.0},
-                                    "zmax": {"kind": "pressure", "value": 1e5, "liquid_fraction": 1.0}}},
-        "thermal": {"backend": "fvm", "initial_temperature": 323.16, "advection": True,
-                    "boundary": {"zmin": {"kind": "temperature", "value": 293.16}}, **thermal},
-        "coupling": {"dt": 1e-7},
-        "time": {"end": 1e-4},
-    })
+    return yade_like_scene(EDGE, thermal)
 
 
 def _coupled(thermal):
