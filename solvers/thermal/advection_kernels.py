@@ -1,6 +1,6 @@
 """Compiled (numba) passes of the upwind advection's per-step arrays: the capacity inflow
 (:func:`solvers.thermal.properties.capacity_inflow`), the values of the upwind advection matrix in the
-order of :class:`~solvers.thermal.finite_volume_operator.AdvectionPattern` (``_upwind_values``), their
+order of :class:`~solvers.thermal.advection_operator.AdvectionPattern` (``_upwind_values``), their
 sum into the pattern's places (``AdvectionPattern.matrix``) and the geometry lag
 (:func:`solvers.thermal.finite_volume_operator.geometry_lag`).
 
@@ -60,7 +60,7 @@ def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_
                          with_boundary, inflow):
     """The values of one phase in the order of ``AdvectionPattern`` ((a, a), (a, b), (b, b), (b, a) per
     channel block, then the boundary faces' diagonal), the enthalpy of its inflow through held
-    boundary faces added to ``source`` (as ``finite_volume_operator._upwind_values``). ``inflow``: zeros
+    boundary faces added to ``source`` (as ``advection_operator._upwind_values``). ``inflow``: zeros
     (M,) that receive the phase's capacity inflow from the same products (:func:`capacity_inflow_kernel`'s
     sums, in its order: the given fluxes' channels, then the boundary faces), or empty for none."""
     n = cell_a.shape[0]

@@ -23,16 +23,15 @@ import copy
 import numpy as np
 
 from solvers.thermal.component_base import ThermalComponentBase
+from solvers.thermal.advection_operator import AdvectionPattern, phase_advection_operator
 from solvers.thermal.finite_volume_operator import (
     FLUX,
-    AdvectionPattern,
     TEMPERATURE,
     boundary_face_conditions,
     cell_heights,
     conduction_parts,
     geometry_lag,
     least_squares_gradient,
-    phase_advection_operator,
 )
 from solvers.thermal.limited_correction import CorrectionLimiter
 from solvers.thermal.tvd_advection import TvdCorrection

@@ -232,7 +232,7 @@ def capacity_inflow(mesh, specific_heat, channel_flux=None, contact_flux=None, b
     """Net inflow of heat capacity (M,) [W/K] into every cell by the upwind mass fluxes.
 
     For each channel and contact channel c with mass flow rate :math:`\\dot m_c` [kg/s] (signs as in
-    :func:`solvers.thermal.finite_volume_operator.upwind_advection_operator`), upwind cell u and
+    :func:`solvers.thermal.advection_operator.upwind_advection_operator`), upwind cell u and
     downwind cell w, and each boundary face j of cell b(j) with :math:`\\dot m_j` [kg/s] positive out
     of the specimen:
 

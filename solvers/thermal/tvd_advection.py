@@ -15,7 +15,7 @@ Contact channels keep plain upwinding (they have no face and no geometry for a g
 With two phases each phase k is corrected on its own flux and its own upwind cell (liquid and gas may
 cross a channel in opposite directions): :math:`\\Phi_c = \\sum_k |\\dot m_{k,c}| c_{p,k,u_k}
 (T_{f,k} - T_{u_k})`, the face temperature :math:`T_{f,k}` from phase k's ratio r, as the upwind
-part (:func:`solvers.thermal.finite_volume_operator.phase_advection_operator`) is.
+part (:func:`solvers.thermal.advection_operator.phase_advection_operator`) is.
 """
 
 from __future__ import annotations

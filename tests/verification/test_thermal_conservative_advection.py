@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from solvers.thermal.finite_volume_operator import upwind_advection_operator
+from solvers.thermal.advection_operator import upwind_advection_operator
 from solvers.thermal.properties import capacity_inflow
 from solvers.thermal.time_scheme import TimeScheme
 

@@ -25,7 +25,8 @@ import scipy.sparse as sp
 
 from scenarios.balance import BalanceMonitor
 from scenarios.thermal_contraction_bar import run_coupled
-from solvers.thermal.finite_volume_operator import ConductionParts, upwind_advection_operator
+from solvers.thermal.advection_operator import upwind_advection_operator
+from solvers.thermal.finite_volume_operator import ConductionParts
 from solvers.thermal.limited_correction import CorrectionLimiter, advection_face_fluxes
 from solvers.thermal.properties import capacity_inflow
 from solvers.thermal.time_scheme import TimeScheme

@@ -11,8 +11,8 @@ several terms), fluxes of both signs and exact zeros, held and free boundary fac
 import numpy as np
 
 from cosim.mesh import SharedMesh
-from solvers.thermal.finite_volume_operator import (AdvectionPattern, _upwind_values, cell_heights, geometry_lag,
-                                                    phase_advection_operator)
+from solvers.thermal.advection_operator import AdvectionPattern, _upwind_values, phase_advection_operator
+from solvers.thermal.finite_volume_operator import cell_heights, geometry_lag
 from solvers.thermal.advection_kernels import same_values
 from solvers.thermal.properties import AdvectedPhase, capacity_inflow, phase_capacity_inflow
 

@@ -1,7 +1,7 @@
-"""The upwind advection matrix assembled on its kept pattern (solvers.thermal.finite_volume_operator.AdvectionPattern).
+"""The upwind advection matrix assembled on its kept pattern (solvers.thermal.advection_operator.AdvectionPattern).
 
 Expected values: the matrix and source written out entry by entry from the formula of
-:func:`~solvers.thermal.finite_volume_operator.upwind_advection_operator`'s docstring (downwind row w,
+:func:`~solvers.thermal.advection_operator.upwind_advection_operator`'s docstring (downwind row w,
 upwind column u: +|m| c_p,u at (w, w), -|m| c_p,u at (w, u); an inflow boundary face adds
 |m| c_p,c at (c, c) and |m| c_p,c T_f to the source), in a dense loop over the channels.
 """
@@ -9,7 +9,7 @@ upwind column u: +|m| c_p,u at (w, w), -|m| c_p,u at (w, u); an inflow boundary 
 import numpy as np
 
 from cosim.mesh import SharedMesh
-from solvers.thermal.finite_volume_operator import AdvectionPattern, upwind_advection_operator
+from solvers.thermal.advection_operator import AdvectionPattern, upwind_advection_operator
 
 
 def _dense(mesh, mdot, cp, contact, bflux, held):

@@ -1,5 +1,5 @@
 """Two-phase advection: each phase upwinded by its own mass flux with its own specific heat
-(solvers/thermal/finite_volume_operator.py phase_advection_operator, solvers/thermal/properties.py
+(solvers/thermal/advection_operator.py phase_advection_operator, solvers/thermal/properties.py
 phase_capacity_inflow, solvers/thermal/tvd_advection.py).
 
 Expected values from the flux form of the fluid's energy equation per phase (paper eq. 4 written
@@ -17,7 +17,7 @@ import pytest
 import scipy.sparse as sp
 
 from cosim.mesh import SharedMesh
-from solvers.thermal.finite_volume_operator import phase_advection_operator, upwind_advection_operator
+from solvers.thermal.advection_operator import phase_advection_operator, upwind_advection_operator
 from solvers.thermal.properties import AdvectedPhase, capacity_inflow, phase_capacity_inflow
 from solvers.thermal.time_scheme import TimeScheme
 from solvers.thermal.tvd_advection import TvdCorrection
