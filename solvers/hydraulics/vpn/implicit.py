@@ -207,10 +207,11 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         rows = matrix @ np.ones(len(P))
         shift = np.bincount(label, R, parts) / np.bincount(label, rows, parts)
         P_new = P - shift[label]
-        R_new, size_new = system.residual(P_new)
-        if not (np.all(self.admissible(P_new)) and np.all(np.isfinite(R_new))):
+        ok, rho = self._admissible_density(P_new)
+        R_new, size_new, norm_new, finite = system.residual_norm(P_new, rho)
+        if not (np.all(ok) and finite):
             return P, R, size, norm
-        return P_new, R_new, size_new, np.max(np.abs(R_new) / system.scale(size_new))
+        return P_new, R_new, size_new, norm_new
 
     def _laplacian(self, g, gb):
         """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
@@ -227,14 +228,19 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         """Where the pressures ``P`` (V,) [Pa] lie in the equation of state's own domain (module
         docstring, "Admissible pressures"): a liquid down to its spinodal (finite density, > 0, and
         (dP/drho)_T > 0 there), a gas at P > 0."""
+        return self._admissible_density(P)[0]
+
+    def _admissible_density(self, P):
+        """``(admissible(P), rho)``: :meth:`admissible` and the density ``rho(P, T)`` it evaluated (the
+        residual at ``P`` takes it instead of evaluating it again)."""
         T = self.temperature
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             rho = self._model.density(P, T)
             ok = np.isfinite(rho) & (rho > 0.0)
             if self.phases == "gas":
-                return ok & (P > 0.0)
+                return ok & (P > 0.0), rho
             slope = self._model.dpressure_ddensity(np.where(ok, rho, 1.0), T)
-        return ok & np.isfinite(slope) & (slope > 0.0)
+        return ok & np.isfinite(slope) & (slope > 0.0), rho
 
     def step(self, dt: float) -> None:
         """One backward-Euler step; on failure (Newton stalls, or leaves the EOS's domain, or a
@@ -270,10 +276,9 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         P = self.pressure.copy()
         p_scale = max(float(np.max(np.abs(P))), float(np.max(self._held_pressure, initial=0.0)), 1.0)
         tol = self.options.newton_tolerance
-        R, size = system.residual(P)
-        if not np.all(np.isfinite(R)):
+        R, size, norm, finite = system.residual_norm(P, system.density(P))
+        if not finite:
             raise FloatingPointError("the residual at the start of the step is not finite")
-        norm = np.max(np.abs(R) / system.scale(size))
         fresh = False  # whether the Newton matrix in use is the Jacobian of the current iterate
         for iteration in range(self.options.max_newton_iterations):
             if norm <= tol:
@@ -332,10 +337,10 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         ``(P_new, R_new, size_new, norm_new, delta)``, or None if no halving does."""
         for _ in range(30):
             P_new = P - delta
-            if np.all(self.admissible(P_new)):
-                R_new, size_new = system.residual(P_new)
-                if np.all(np.isfinite(R_new)):
-                    norm_new = np.max(np.abs(R_new) / system.scale(size_new))
+            ok, rho = self._admissible_density(P_new)
+            if np.all(ok):
+                R_new, size_new, norm_new, finite = system.residual_norm(P_new, rho)
+                if finite:
                     if norm_new < norm or np.max(np.abs(delta)) <= pressure_tolerance:
                         return P_new, R_new, size_new, norm_new, delta
             delta = 0.5 * delta

@@ -30,12 +30,34 @@ class StepSystem:
                              np.ascontiguousarray(P, dtype=np.float64), net._held_pressure)
         return out - self.inflow, size
 
+    def density(self, P):
+        """The density at ``P`` [kg/m^3] as :meth:`residual` evaluates it."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self.network._model.density(P, self.network.temperature)
+
     def residual(self, P):
         """The mass residual (V,) [kg] and the flux magnitudes of :meth:`outflow`."""
         out, size = self.outflow(P)
         density = self.network._model.density
         with np.errstate(invalid="ignore", over="ignore"):
             return self.V_new * density(P, self.network.temperature) - self.m_old + self.dt * out, size
+
+    def residual_norm(self, P, rho):
+        """``(R, size, norm, finite)``: :meth:`residual` at ``P`` given its density ``rho = density(P, T)``
+        (V,), the scaled norm ``max(|R| / scale(size))`` and whether every entry of R is finite, in one
+        compiled pass (:func:`_residual_norm`: the same operations in the same order, bit-identical)."""
+        net = self.network
+        n = len(self.V_new)
+        inflow = self.inflow
+        has_inflow = not np.isscalar(inflow)
+        if n == 0 or (not has_inflow and inflow != 0.0):
+            R, size = self.residual(P)
+            return R, size, np.max(np.abs(R) / self.scale(size)), bool(np.all(np.isfinite(R)))
+        size_factor = 100.0 * np.finfo(float).eps * self.dt  # scale()'s factor, formed as it forms it
+        return _residual_norm(net._i, net._j, net._held_vp, self.g, self.gb, np.ascontiguousarray(P, dtype=np.float64),
+                              net._held_pressure, np.ascontiguousarray(inflow, dtype=np.float64) if has_inflow else
+                              _NO_INFLOW, has_inflow, self.V_new, np.ascontiguousarray(rho, dtype=np.float64), self.m_old,
+                              float(self.dt), size_factor, float(net.options.newton_tolerance))
 
     def scale(self, size):
         """What a residual is measured against [kg]: what the pore holds, or (if larger) the
@@ -68,6 +90,52 @@ def _outflow(n, i, j, hb, g, gb, P, held_pressure):
         out[v] = out_i[v] - out_j[v] + out_b[v]
         size[v] = size_i[v] + size_j[v] + size_b[v]
     return out, size
+
+
+_NO_INFLOW = np.zeros(1)
+
+
+@njit(cache=True)
+def _residual_norm(i, j, hb, g, gb, P, held_pressure, inflow, has_inflow, V_new, rho, m_old, dt, size_factor, tol):
+    """:meth:`StepSystem.residual` with :func:`_outflow`'s sums, ``norm = max(|R| / scale(size))`` (NaN if any
+    entry is NaN, as ``np.max``) and whether every R is finite, in one pass over the pores after the sums: each
+    value formed by the operations of the numpy expressions in their order (bit-identical)."""
+    n = V_new.shape[0]
+    out_i, out_j, out_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    size_i, size_j, size_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    for k in range(i.shape[0]):
+        f = g[k] * (P[i[k]] - P[j[k]])
+        out_i[i[k]] += f
+        out_j[j[k]] += f
+        size_i[i[k]] += abs(f)
+        size_j[j[k]] += abs(f)
+    for k in range(hb.shape[0]):
+        f = gb[k] * (P[hb[k]] - held_pressure[k])
+        out_b[hb[k]] += f
+        size_b[hb[k]] += abs(f)
+    R, size = np.empty(n), np.empty(n)
+    norm = -np.inf
+    finite = True
+    for v in range(n):
+        out = out_i[v] - out_j[v] + out_b[v]
+        if has_inflow:
+            out = out - inflow[v]
+        s = size_i[v] + size_j[v] + size_b[v]
+        r = V_new[v] * rho[v] - m_old[v] + dt * out
+        R[v], size[v] = r, s
+        scale = m_old[v] + size_factor * s / tol
+        if not scale <= 1e-300 and not scale > 1e-300:
+            pass  # NaN: np.maximum keeps it
+        elif scale < 1e-300:
+            scale = 1e-300
+        a = abs(r) / scale
+        if a != a or norm != norm:
+            norm = np.nan
+        elif a > norm:
+            norm = a
+        if not (r - r == 0.0):
+            finite = False
+    return R, size, norm, finite
 
 
 @njit(cache=True)
