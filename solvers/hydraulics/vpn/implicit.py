@@ -104,6 +104,7 @@ from cosim.component import StepFailed
 
 from .channel_flow import cubic_law_conductance, upwind_conductance
 from .component import VirtualPoreNetwork
+from .implicit_passes import conservative_masses, part_shift
 from .implicit_steady import steady_state
 from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU
@@ -192,8 +193,8 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         summed residual)."""
         label, parts = self._parts()
         model, T = self._model, self.temperature
-        compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
-        return float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
+        slope = np.ascontiguousarray(model.dpressure_ddensity(model.density(P, T), T), dtype=np.float64)
+        return float(part_shift(label, parts, R, system.V_new, slope))  # (one compiled pass, .implicit_passes)
 
     def _part_correction(self, system, matrix, P, R, size, norm):
         """``(P', R', size', norm')`` (the residual, flux sizes and scaled residual norm at P'; those given,
@@ -391,20 +392,19 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         errors dt/tau times larger). Also the channel fluxes (C,), held-face outflows (H,) and the
         net boundary outflow per pore (V,) [kg/s]. Changes no state."""
         model, T = self._model, self.temperature
-        m_old = self._mass()
-        n, i, j, hb = len(V_new), self._i, self._j, self._held_vp
-        flux = g * (P[i] - P[j])
-        rho = model.density(P, T)
-        m_new = V_new * rho
-        compliance = V_new / model.dpressure_ddensity(rho, T)
+        rho = np.ascontiguousarray(model.density(P, T), dtype=np.float64)
+        slope = np.ascontiguousarray(model.dpressure_ddensity(rho, T), dtype=np.float64)
         # each connected part of the network changes only by what crosses the boundary into it
         # (channel fluxes cancel pairwise); a sealed part keeps its mass exactly
         label, parts = self._parts()
-        held_out = gb * (P[hb] - self._held_pressure)
-        boundary_out = np.bincount(hb, held_out, n) - inflow
-        target = np.bincount(label, m_old - dt * boundary_out, parts)
-        m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
-        return m_new, flux, held_out, boundary_out
+        has_inflow = not np.isscalar(inflow)
+        if not has_inflow and inflow != 0.0:
+            inflow, has_inflow = np.full(len(V_new), float(inflow)), True
+        # flux = g (P_i - P_j); m_new = V_new rho plus each part's uniform-pressure share of
+        # target - sum(m_new), target = sum(m_old - dt boundary_out): one compiled pass (.implicit_passes)
+        return conservative_masses(self._i, self._j, self._held_vp, g, gb, np.ascontiguousarray(P, dtype=np.float64),
+                                   self._held_pressure, np.ascontiguousarray(inflow, dtype=np.float64) if has_inflow
+                                   else np.zeros(1), has_inflow, rho, slope, V_new, self._mass(), label, parts, float(dt))
 
     def save_state(self) -> object:
         # the matrix of the kept factorisation: later Newton matrices are solved by refinement with it,

@@ -61,3 +61,37 @@ def test_the_fused_norm_sees_a_non_finite_pressure():
     P[5] = np.inf
     _, _, _, finite = system.residual_norm(P, system.density(P))
     assert not finite
+
+
+def plain_conservative_masses(comp, dt, P, g, gb, V_new, inflow):
+    """The commit's masses as numpy forms them (implicit.py before its compiled pass, .implicit_passes)."""
+    model, T = comp._model, comp.temperature
+    n, i, j, hb = len(V_new), comp._i, comp._j, comp._held_vp
+    flux = g * (P[i] - P[j])
+    rho = model.density(P, T)
+    m_new = V_new * rho
+    compliance = V_new / model.dpressure_ddensity(rho, T)
+    label, parts = comp._parts()
+    held_out = gb * (P[hb] - comp._held_pressure)
+    boundary_out = np.bincount(hb, held_out, n) - inflow
+    target = np.bincount(label, comp._mass() - dt * boundary_out, parts)
+    m_new += compliance * ((target - np.bincount(label, m_new, parts)) / np.bincount(label, compliance, parts))[label]
+    return m_new, flux, held_out, boundary_out
+
+
+@pytest.mark.parametrize("options", [LINEAR, LINEAR | {"boundary": LINEAR["boundary"] | {
+    "ymin": {"kind": "mass_flow", "value": 1e-7}}}, {**LINEAR, "liquid": None}],
+    ids=["held faces", "with a mass inflow", "Peng-Robinson water"])
+def test_the_compiled_commit_masses_are_the_plain_ones(options):
+    comp, system = network(options)
+    P = comp.pressure + np.random.default_rng(5).normal(0.0, 1e3, comp.pressure.shape)
+    args = (DT, P, system.g, system.gb, system.V_new, system.inflow)
+    for got, expected in zip(comp._conservative_masses(*args), plain_conservative_masses(comp, *args)):
+        np.testing.assert_array_equal(got, expected)
+    # and the part shift of the convergence check: a part's summed residual over its compliance
+    R, _ = system.residual(P)
+    label, parts = comp._parts()
+    model, T = comp._model, comp.temperature
+    compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
+    expected = float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
+    assert comp._part_shift(system, P, R) == expected > 0.0
