@@ -59,7 +59,9 @@ the commit below is unchanged, so the masses are conservative per part exactly a
 pressures are those the EOS gives the committed masses (the uniform share of the round-off left).
 A limited update that the line search halves, or whose part shift at the corrected pressures stays
 above the solve's estimated error, goes on as without the limit (Newton's own stops). That part shift is
-of the residual evaluated there (one more residual per step, ~0.3-0.5 ms at 6,450 pores): with no
+of the residual evaluated there in flux form; the correction itself is taken from the limited solve's own
+residual :math:`R - J\delta` (:mod:`.implicit_limited`), so a limited step evaluates two residuals, at its start
+and at the corrected pressures (a third, at :math:`P - \delta`, before the correction, until 4f7db92): with no
 check of the corrected update, or with only the correction's size checked against the estimated error
 (a part's shift is a weighted mean of its error), the advection bar's 1 s steps (far beyond its pores'
 relaxation times, cond ~1e13) took limited updates whose error the estimate missed: its run failed at
@@ -104,7 +106,8 @@ from cosim.component import StepFailed
 
 from .channel_flow import cubic_law_conductance, upwind_conductance
 from .component import VirtualPoreNetwork
-from .implicit_passes import conservative_masses, part_shift
+from .implicit_limited import LimitedStep
+from .implicit_passes import conservative_masses
 from .implicit_steady import steady_state
 from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU
@@ -120,7 +123,7 @@ from .step_bounds import check_step_change, part_scale
 LIMITED_ERROR = 1e-6
 
 
-class ImplicitPoreNetwork(VirtualPoreNetwork):
+class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
     """Backward-Euler single-phase VPN; construction as :class:`.component.VirtualPoreNetwork`."""
 
     def __init__(self, options, liquid, gas, phases: str, read_temperature: bool = False, n_particles: int | None = None,
@@ -184,35 +187,6 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
         if pattern is None or not pattern.serves(len(self.volume), self._i, self._j):
             pattern = self._pattern = NewtonPattern(len(self.volume), self._i, self._j)
         return pattern
-
-    def _part_shift(self, system, P, R) -> float:
-        """The largest uniform pressure change [Pa] that :meth:`_conservative_masses` would give a
-        connected part for the residual ``R`` at ``P``: its summed residual over its compliance (the
-        channel fluxes cancel in the sum; the boundary fluxes times dt do not, and in a network
-        stepped far beyond its pores' relaxation times they turn a small pressure error into a large
-        summed residual)."""
-        label, parts = self._parts()
-        model, T = self._model, self.temperature
-        slope = np.ascontiguousarray(model.dpressure_ddensity(model.density(P, T), T), dtype=np.float64)
-        return float(part_shift(label, parts, R, system.V_new, slope))  # (one compiled pass, .implicit_passes)
-
-    def _part_correction(self, system, matrix, P, R, size, norm):
-        """``(P', R', size', norm')`` (the residual, flux sizes and scaled residual norm at P'; those given,
-        of ``P``, when P' is not admissible): ``P`` moved by one uniform pressure per connected part so that each
-        part's summed residual vanishes (the Galerkin correction of the affine residual on the parts'
-        indicator vectors Z: ``Z^T J Z`` is diagonal, each part's sum of J's row sums, its compliance plus
-        dt times its held faces' conductance, since no channel joins two parts); after a limited solve
-        (``hydraulics.max_refinements``) the mass correction of :meth:`_conservative_masses` then moves
-        no part's pressure by more than round-off (module docstring, "Limited solves")."""
-        label, parts = self._parts()
-        rows = matrix @ np.ones(len(P))
-        shift = np.bincount(label, R, parts) / np.bincount(label, rows, parts)
-        P_new = P - shift[label]
-        ok, rho = self._admissible_density(P_new)
-        R_new, size_new, norm_new, finite = system.residual_norm(P_new, rho)
-        if not (np.all(ok) and finite):
-            return P, R, size, norm
-        return P_new, R_new, size_new, norm_new
 
     def _laplacian(self, g, gb):
         """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
@@ -299,16 +273,24 @@ class ImplicitPoreNetwork(VirtualPoreNetwork):
                                        limited_tolerance=LIMITED_ERROR * p_scale)
             solved_within = affine and (self._solver.within_tolerance or self._solver.limited)
             full = delta
-            found = self._line_search(system, P, delta, norm, tol * p_scale)
-            if found is None:
-                if not fresh:  # retry with the exact Jacobian of this iterate
-                    matrix = None
-                    continue
-                raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
-                                 f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller step")
-            P_new, R_new, size_new, norm_new, delta = found
-            if self._solver.limited and delta is full:
-                P_new, R_new, size_new, norm_new = self._part_correction(system, matrix, P_new, R_new, size_new, norm_new)
+            # a limited solve: its update with the part correction of its own (affine) residual, checked at the
+            # corrected pressures (.implicit_limited); else, or if that is refused, the line search
+            found = self._limited_update(system, matrix, P, delta, norm) if self._solver.limited else None
+            if found is not None:
+                P_new, R_new, size_new, norm_new = found
+            else:
+                found = self._line_search(system, P, delta, norm, tol * p_scale)
+                if found is None:
+                    if not fresh:  # retry with the exact Jacobian of this iterate
+                        matrix = None
+                        continue
+                    raise StepFailed(f"hydraulics.vpn_implicit: no Newton update within the equation of state's "
+                                     f"domain lowers the residual ({norm:.3g}) at iteration {iteration}; take a smaller "
+                                     "step")
+                P_new, R_new, size_new, norm_new, delta = found
+                if self._solver.limited and delta is full:
+                    P_new, R_new, size_new, norm_new = self._part_correction(system, matrix, P_new, R_new, size_new,
+                                                                             norm_new)
             # (the whole update taken and its error estimated below the tolerance: the next
             # update would be below it as well)
             # (a limited solve, hydraulics.max_refinements: the part shift left by its part correction below

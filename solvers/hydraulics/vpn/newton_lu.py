@@ -220,6 +220,9 @@ class NewtonLU:
         #: the last limited solve's estimated error per entry, ``q/(1-q)`` times its last correction at the
         #: contraction ``q`` of its last step (the units of delta; None when the last solve was not limited)
         self.limited_error = None
+        #: the last limited solve's residual ``R - J delta`` [the units of R] (from its last refinement step, the
+        #: residual of the scaled system over the kept scaling; None when the last solve was not limited)
+        self.limited_residual = None
 
     def solve(self, J, R, pattern: NewtonPattern, tolerance=None, recycle: bool = False, max_refinements=None,
               limited_tolerance=np.inf):
@@ -238,7 +241,7 @@ class NewtonLU:
         :data:`FRESH_RTOL`."""
         self.solves += 1
         self.within_tolerance = self.limited = False
-        self.limited_error = None
+        self.limited_error = self.limited_residual = None
         if self._history and len(self._history[0]) != len(R):
             self._history = ()  # a new network (remesh)
         delta = self._solve(J, R, pattern, tolerance, recycle, max_refinements, limited_tolerance)
@@ -337,6 +340,7 @@ class NewtonLU:
                     self._refactor = norm_r > LIMITED_REFACTOR_CONTRACTION * last
                     self.limited = True
                     self.limited_error = f.scale * error
+                    self.limited_residual = r_new / f.scale  # c - B y = D (R - J D y)
                     return y_new
             y, r, last = y_new, r_new, norm_r
         return None
