@@ -112,7 +112,7 @@ from .implicit_steady import steady_state
 from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU
 from .newton_pattern import NewtonPattern
-from .state import PoreState
+from .state import _STATE, _SUMS, PoreState
 from .step_bounds import check_step_change, part_scale
 
 #: a step solve limited by ``hydraulics.max_refinements`` stops at its k-th refinement step only if its
@@ -348,7 +348,7 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
                              "take a smaller step")
         # what the commit changes: the pores' state and sums and the outflow (not the kept factors nor the
         # channel geometry, which save_state copies as well)
-        old = PoreState.save_state(self), self.boundary_outflow
+        old, pending = (self._commit_snapshot(), self.boundary_outflow), self._reset_pending
         try:
             self._start_average()
             if self.phases == "liquid":
@@ -363,8 +363,20 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
             self._update_state()
         except FloatingPointError as err:
             PoreState.restore_state(self, old[0])
-            self.boundary_outflow = old[1]
+            # (a receive's pending restart of the averages stays pending: restore_state clears it)
+            self.boundary_outflow, self._reset_pending = old[1], pending
             raise StepFailed(f"hydraulics.vpn_implicit: {err}; take a smaller step") from None
+
+    def _commit_snapshot(self):
+        """:meth:`.state.PoreState.save_state`'s dict for the commit's rollback, copying only what the commit
+        changes in place: the running sums that ``_accumulate`` adds to, unless a receive has come (then
+        ``_start_average`` replaces them); the pore arrays the commit replaces (never changes in place) are
+        kept by reference (a copy of each at 30,778 pores is ~1 ms of the step)."""
+        state = {k: getattr(self, k) for k in _STATE}
+        fresh = self._reset_pending
+        state.update({k: getattr(self, k) if fresh else np.copy(getattr(self, k)) for k in _SUMS})
+        return state | {"sum_time": self._sum_t, "time": self.time, "volume_rate": self.volume_rate,
+                        "temperature_read": bool(self._temperature_read)}
 
     def _conservative_masses(self, dt, P, g, gb, V_new, inflow):
         """The new pore masses (V,) [kg]: those of the EOS at the Newton pressures, plus a

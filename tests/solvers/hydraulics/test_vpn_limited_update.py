@@ -11,6 +11,9 @@ Expected values:
 """
 
 import numpy as np
+import pytest
+
+from cosim.component import StepFailed
 
 from solvers.hydraulics.vpn.implicit_system import StepSystem
 from solvers.hydraulics.vpn.newton_lu import RECYCLED, NewtonLU
@@ -63,3 +66,35 @@ def test_a_limited_step_evaluates_two_flux_residuals(monkeypatch):
     # the total: the initial mass minus what left through the held faces; 1e-13 relative is round-off of
     # the sums of 128 pore masses over 12 steps (test_vpn_limited_refinements.py's bound)
     assert abs(float(comp.liquid_mass.sum()) - (mass0 - comp.boundary_outflow)) <= 1e-13 * mass0
+
+
+def test_a_failed_commit_after_a_receive_restores_the_pores_and_keeps_the_restart_pending(monkeypatch):
+    # the commit's rollback snapshot (implicit._commit_snapshot) keeps the pore arrays by reference and, after a
+    # receive, the sums too (the commit replaces them): a commit that fails there (_update_state raises after the
+    # sums were restarted and added to) must leave the state of save_state as before, and the averages'
+    # restart still pending (the next step starts them again, as without the failure)
+    from cosim.testing import states_equal
+
+    comp, _, _ = stepped(LINEAR, steps=2)
+    comp.step(1e-6)  # a second step since the last receive: the sums hold two steps
+    fields = {"cell.volume_rate": np.zeros(comp.mesh.n_cells)}
+    comp.receive(fields)
+    assert comp._reset_pending
+    before = comp.save_state()
+
+    def broken(*args, **kwargs):
+        raise FloatingPointError("pore 0 has a non-finite pressure")
+
+    monkeypatch.setattr(comp, "_update_state", broken)
+    with pytest.raises(StepFailed, match="vpn_implicit"):
+        comp.step(1e-6)
+    monkeypatch.undo()
+    after = comp.save_state()
+    before.pop("lu"), after.pop("lu")
+    assert states_equal(before, after) is None
+    assert comp._reset_pending
+    # and the step then taken restarts the averages: their time is its own step's alone (without the pending
+    # restart, the two steps' before it as well)
+    assert comp._sum_t > 1e-6
+    comp.step(1e-6)
+    assert comp._sum_t == 1e-6
