@@ -107,7 +107,7 @@ from cosim.component import StepFailed
 from .channel_flow import cubic_law_conductance, upwind_conductance
 from .component import VirtualPoreNetwork
 from .implicit_limited import LimitedStep
-from .implicit_passes import conservative_masses
+from .implicit_passes import conservative_masses, narrow_ends
 from .implicit_steady import steady_state
 from .implicit_system import StepSystem, _laplacian_diagonal
 from .newton_lu import NewtonLU
@@ -140,6 +140,8 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
         self.newton_iterations = 0
         self.boundary_outflow = 0.0  #: mass that has left through the boundary faces since the start [kg]
 
+    _narrow_ends = narrow_ends  #: the channels' ends as int32 (.implicit_passes)
+
     @property
     def _model(self):
         return self.liquid if self.phases == "liquid" else self.gas
@@ -167,7 +169,8 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
         i, j, hb = self._i, self._j, self._held_vp
         if directions is None:
             f64 = lambda x: np.ascontiguousarray(np.broadcast_to(x, P.shape), dtype=np.float64)  # noqa: E731
-            g = upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
+            ni, nj, _ = self._narrow_ends()
+            g = upwind_conductance(ni, nj, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
         else:
             g = np.where(directions[0], rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
                          rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
@@ -192,8 +195,9 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
         """The weighted graph Laplacian L(g) as ``(g (C,), diagonal (V,))``: -g at (i, j) and (j, i)
         of every channel, the sum of the pore's channel and held-face conductances on the diagonal
         (``bincount(i, g) + bincount(j, g) + bincount(held, gb)``, one compiled pass)."""
-        return g, _laplacian_diagonal(len(self.volume), self._i, self._j, np.ascontiguousarray(g, dtype=np.float64),
-                                      self._held_vp, np.ascontiguousarray(gb, dtype=np.float64))
+        i, j, hb = self._narrow_ends()
+        return g, _laplacian_diagonal(len(self.volume), i, j, np.ascontiguousarray(g, dtype=np.float64),
+                                      hb, np.ascontiguousarray(gb, dtype=np.float64))
 
     def _inflow(self):
         """Prescribed mass inflow per pore [kg/s] (single phase: all of a mass-flow face's rate)."""
@@ -240,7 +244,7 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
         m_old = self._mass()
         V_new = self.volume + dt * self.volume_rate
         g, gb = self._conductances()
-        return StepSystem(self, dt, m_old, V_new, g, gb, self._inflow())
+        return StepSystem(self, dt, m_old, V_new, g, gb, self._inflow(), self._narrow_ends())
 
     def _newton_step(self, dt: float):
         """Solve the step's pressures; returns what :meth:`_commit` needs, changes no state (but the
@@ -396,7 +400,8 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
             inflow, has_inflow = np.full(len(V_new), float(inflow)), True
         # flux = g (P_i - P_j); m_new = V_new rho plus each part's uniform-pressure share of
         # target - sum(m_new), target = sum(m_old - dt boundary_out): one compiled pass (.implicit_passes)
-        return conservative_masses(self._i, self._j, self._held_vp, g, gb, np.ascontiguousarray(P, dtype=np.float64),
+        i, j, hb = self._narrow_ends()
+        return conservative_masses(i, j, hb, g, gb, np.ascontiguousarray(P, dtype=np.float64),
                                    self._held_pressure, np.ascontiguousarray(inflow, dtype=np.float64) if has_inflow
                                    else np.zeros(1), has_inflow, rho, slope, V_new, self._mass(), label, parts, float(dt))
 

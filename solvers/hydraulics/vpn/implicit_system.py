@@ -21,6 +21,9 @@ class StepSystem:
     g: np.ndarray  #: channel mass conductances (C,) [kg/(Pa s)]
     gb: np.ndarray  #: held-face mass conductances (H,) [kg/(Pa s)]
     inflow: np.ndarray | float  #: prescribed mass inflow per pore (V,) [kg/s]
+    #: the channels' ends and the held faces' pores as int32 ``(i, j, held)`` (the network's own arrays, narrower:
+    #: less to stream per pass; None: the network's arrays)
+    ends: tuple | None = None
 
     def outflow(self, P):
         """Net outflow of every pore in flux form (differences first: no cancellation of L_ii P)
@@ -54,7 +57,8 @@ class StepSystem:
             R, size = self.residual(P)
             return R, size, np.max(np.abs(R) / self.scale(size)), bool(np.all(np.isfinite(R)))
         size_factor = 100.0 * np.finfo(float).eps * self.dt  # scale()'s factor, formed as it forms it
-        return _residual_norm(net._i, net._j, net._held_vp, self.g, self.gb, np.ascontiguousarray(P, dtype=np.float64),
+        i, j, hb = (net._i, net._j, net._held_vp) if self.ends is None else self.ends
+        return _residual_norm(i, j, hb, self.g, self.gb, np.ascontiguousarray(P, dtype=np.float64),
                               net._held_pressure, np.ascontiguousarray(inflow, dtype=np.float64) if has_inflow else
                               _NO_INFLOW, has_inflow, self.V_new, np.ascontiguousarray(rho, dtype=np.float64), self.m_old,
                               float(self.dt), size_factor, float(net.options.newton_tolerance))
@@ -101,26 +105,28 @@ def _residual_norm(i, j, hb, g, gb, P, held_pressure, inflow, has_inflow, V_new,
     entry is NaN, as ``np.max``) and whether every R is finite, in one pass over the pores after the sums: each
     value formed by the operations of the numpy expressions in their order (bit-identical)."""
     n = V_new.shape[0]
-    out_i, out_j, out_b = np.zeros(n), np.zeros(n), np.zeros(n)
-    size_i, size_j, size_b = np.zeros(n), np.zeros(n), np.zeros(n)
+    # the six sums of _outflow per pore side by side (out_i, size_i, out_j, size_j, out_b, size_b): a channel's
+    # two updates at a pore in one cache line (0.164 against 0.187 ms at 6,450 pores, the same sums)
+    acc = np.zeros((n, 6))
     for k in range(i.shape[0]):
         f = g[k] * (P[i[k]] - P[j[k]])
-        out_i[i[k]] += f
-        out_j[j[k]] += f
-        size_i[i[k]] += abs(f)
-        size_j[j[k]] += abs(f)
+        a, b = i[k], j[k]
+        acc[a, 0] += f
+        acc[a, 1] += abs(f)
+        acc[b, 2] += f
+        acc[b, 3] += abs(f)
     for k in range(hb.shape[0]):
         f = gb[k] * (P[hb[k]] - held_pressure[k])
-        out_b[hb[k]] += f
-        size_b[hb[k]] += abs(f)
+        acc[hb[k], 4] += f
+        acc[hb[k], 5] += abs(f)
     R, size = np.empty(n), np.empty(n)
     norm = -np.inf
     finite = True
     for v in range(n):
-        out = out_i[v] - out_j[v] + out_b[v]
+        out = acc[v, 0] - acc[v, 2] + acc[v, 4]
         if has_inflow:
             out = out - inflow[v]
-        s = size_i[v] + size_j[v] + size_b[v]
+        s = acc[v, 1] + acc[v, 3] + acc[v, 5]
         r = V_new[v] * rho[v] - m_old[v] + dt * out
         R[v], size[v] = r, s
         scale = m_old[v] + size_factor * s / tol

@@ -95,3 +95,16 @@ def test_the_compiled_commit_masses_are_the_plain_ones(options):
     compliance = system.V_new / model.dpressure_ddensity(model.density(P, T), T)
     expected = float(np.max(np.abs(np.bincount(label, R, parts) / np.bincount(label, compliance, parts))))
     assert comp._part_shift(system, P, R) == expected > 0.0
+
+
+def test_the_narrow_channel_ends_follow_the_network_s_arrays():
+    # implicit_passes.narrow_ends: int32 copies of the channels' ends and held pores, the same values; a
+    # network that replaces its channel arrays (a remesh, a changed channel set) gets new ones
+    comp, _ = network()
+    i, j, hb = comp._narrow_ends()
+    assert i.dtype == j.dtype == hb.dtype == np.int32
+    for narrow, wide in ((i, comp._i), (j, comp._j), (hb, comp._held_vp)):
+        np.testing.assert_array_equal(narrow, wide)
+    assert comp._narrow_ends()[0] is i  # kept while the arrays are the same objects
+    comp._j = comp._j[::-1].copy()
+    np.testing.assert_array_equal(comp._narrow_ends()[1], comp._j)
