@@ -169,8 +169,7 @@ class ImplicitPoreNetwork(LimitedStep, VirtualPoreNetwork):
         i, j, hb = self._i, self._j, self._held_vp
         if directions is None:
             f64 = lambda x: np.ascontiguousarray(np.broadcast_to(x, P.shape), dtype=np.float64)  # noqa: E731
-            ni, nj, _ = self._narrow_ends()
-            g = upwind_conductance(ni, nj, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
+            g = upwind_conductance(i, j, self._h, self._b, self._L, f64(P), f64(rho), f64(mu))
         else:
             g = np.where(directions[0], rho[i] * cubic_law_conductance(self._h, self._b, self._L, mu[i]),
                          rho[j] * cubic_law_conductance(self._h, self._b, self._L, mu[j]))
