@@ -61,7 +61,7 @@ A limited update that the line search halves, or whose part shift at the correct
 above the solve's estimated error, goes on as without the limit (Newton's own stops). That part shift is
 of the residual evaluated there in flux form; the correction itself is taken from the limited solve's own
 residual :math:`R - J\delta` (:mod:`.implicit_limited`), so a limited step evaluates two residuals, at its start
-and at the corrected pressures (a third, at :math:`P - \delta`, before the correction, until 4f7db92): with no
+and at the corrected pressures (not also at :math:`P - \delta` before the correction): with no
 check of the corrected update, or with only the correction's size checked against the estimated error
 (a part's shift is a weighted mean of its error), the advection bar's 1 s steps (far beyond its pores'
 relaxation times, cond ~1e13) took limited updates whose error the estimate missed: its run failed at
