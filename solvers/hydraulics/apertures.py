@@ -134,10 +134,16 @@ def expanded_contact_aperture(residual_aperture: float, centres, radii, referenc
 @njit(cache=True)
 def _expanded_aperture(h0, centres, radii, reference_radii, pairs, u0):
     """:func:`expanded_contact_aperture`'s pass: per pair the expression of :func:`expanded_overlap`, then
-    :func:`_opening`'s, then ``h0 + np.maximum(0, w)`` (NaN kept, as numpy's maximum keeps it)."""
+    :func:`_opening`'s, then ``h0 + np.maximum(0, w)`` (NaN kept, as numpy's maximum keeps it). A channel
+    with the pair and reference overlap of the one before it (a contact sheet's channels come in a row:
+    41,515 channels of 3,670 pairs at the coupled benchmark's 2,273 spheres) takes that one's aperture,
+    the same expression of the same inputs (0.2 ms a move less)."""
     out = np.empty(pairs.shape[0])
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
+        if k > 0 and a == pairs[k - 1, 0] and b == pairs[k - 1, 1] and u0[k] == u0[k - 1]:
+            out[k] = out[k - 1]
+            continue
         expanded = u0[k] * ((radii[a] + radii[b]) / (reference_radii[a] + reference_radii[b]))
         dx, dy, dz = centres[b, 0] - centres[a, 0], centres[b, 1] - centres[a, 1], centres[b, 2] - centres[a, 2]
         overlap = radii[a] + radii[b] - np.sqrt(dx * dx + dy * dy + dz * dz)

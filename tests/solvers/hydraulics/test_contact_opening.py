@@ -123,3 +123,32 @@ def test_the_one_pass_contact_aperture_is_the_composed_functions_bit_identically
     expected = contact_aperture(5e-7, contact_opening(x, radii, pairs, expanded_overlap(u0, radii, r0, pairs)))
     assert np.count_nonzero(expected > 5e-7) > 10  # some contacts opened: the opening is exercised
     np.testing.assert_array_equal(expanded_contact_aperture(5e-7, x, radii, r0, pairs, u0), expected)
+
+
+def test_the_one_pass_contact_aperture_in_rows_of_one_pair_is_the_composed_functions_bit_identically():
+    # the network's channels come in rows of one sphere pair (a contact sheet's channels): a channel whose
+    # pair and reference overlap are its predecessor's takes that aperture; expected: contact_aperture(h0,
+    # contact_opening(..., expanded_overlap(...))) channel by channel, to the last bit. The rows include a
+    # pair repeated with another reference overlap (it must be evaluated, not copied) and a pair that
+    # comes back after another one (a new row)
+    from solvers.hydraulics.apertures import contact_aperture, expanded_contact_aperture
+
+    rng = np.random.default_rng(5)
+    n = 40
+    r0 = rng.uniform(0.5e-3, 0.8e-3, n)
+    x0 = rng.uniform(0.0, 4e-3, (n, 3))
+    pairs = rng.integers(0, n, (60, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    counts = rng.integers(1, 12, len(pairs))
+    counts[0] = 10  # the first pair's row holds channels 0-9
+    rows = np.repeat(pairs, counts, axis=0)
+    rows = np.concatenate([rows, rows[:5], rows[:3]])  # a row of pair 0 again after others
+    u0 = reference_overlap(x0, r0, rows)
+    u0[7:10] = u0[6] * (1.0 + 1e-3)  # the same pair as channel 6, another overlap
+    u0[-3:] = u0[-3:] - 2e-6  # the repeated row of pair 0 at another overlap: not its first row's aperture
+    radii = r0 * (1.0 + rng.uniform(-1e-3, 1e-3, n))
+    x = x0 + rng.normal(0.0, 2e-5, (n, 3))
+    expected = contact_aperture(5e-7, contact_opening(x, radii, rows, expanded_overlap(u0, radii, r0, rows)))
+    assert np.count_nonzero(expected > 5e-7) > 10  # some contacts opened: the opening is exercised
+    assert expected[7] != expected[6] and expected[-1] != expected[2]  # the moved overlaps give other apertures
+    np.testing.assert_array_equal(expanded_contact_aperture(5e-7, x, radii, r0, rows, u0), expected)

@@ -74,3 +74,37 @@ def test_channel_shear_equals_the_owner_sums_per_group_and_side():
     add_channel_shear(got, P, i, j, h, b, direction, n_face, np.concatenate(groups), np.concatenate(owners),
                       np.concatenate(shares), starts, pair0, pair1)
     assert np.array_equal(got, expected)
+
+
+def test_channel_shear_in_rows_of_one_sphere_equals_the_owner_sums():
+    # the network's contact channels come in rows of one sphere pair (a contact sheet's channels; pair0
+    # sorted): add_channel_shear holds a sphere's running sum over its row in registers. Expected: the
+    # owner sums of add_by_owner per side (the np.bincount per axis of particle_fluid_forces, the test
+    # above) bit for bit, with rows broken by box owners (>= n, dropped), pair1 rows that come back after
+    # others (the register flushed and reloaded), and rows of one owner on both sides
+    from solvers.hydraulics.vpn.network import add_channel_shear
+
+    rng = np.random.default_rng(4)
+    n, v, n_face = 25, 60, 40
+    pair0 = np.repeat(np.arange(n + 2), rng.integers(1, 9, n + 2))  # sorted, two box owners last
+    pair1 = rng.integers(0, n + 2, len(pair0))
+    for start in range(0, len(pair1) - 4, 7):
+        pair1[start:start + 4] = pair1[start]  # rows of one sphere on the other side, too
+    pair1[::11] = n + 1  # a box owner inside rows
+    k = len(pair0)
+    c = n_face + k
+    i, j = rng.integers(0, v, c), rng.integers(0, v, c)
+    P, h, b = rng.normal(1e5, 3e4, v), rng.uniform(1e-7, 1e-4, c), rng.uniform(1e-4, 1e-3, c)
+    direction = rng.normal(size=(c, 3))
+    sel = np.sort(rng.choice(n_face, 30, replace=False))
+    owner, share = rng.integers(0, n, 30), rng.uniform(0.3, 1.0, 30)
+    shear = ((P[i] - P[j]) * h * b)[:, None] * direction
+    expected = np.zeros((n, 3))
+    add_by_owner(expected, owner, shear[sel] * share[:, None])
+    for pair in (pair0, pair1):
+        add_by_owner(expected, pair, 0.5 * shear[n_face:])
+    got = np.zeros((n, 3))
+    add_channel_shear(got, P, i, j, h, b, direction, n_face, sel, owner, share, np.array([0, 30], dtype=np.int64),
+                      pair0.astype(np.int64), pair1.astype(np.int64))
+    assert np.array_equal(got, expected)
+    assert np.abs(expected).max() > 0  # the rows carry shear
