@@ -48,9 +48,9 @@ class PoreExchange:
     def receive(self, fields) -> None:
         mesh = self.mesh
         rate = fields.get("cell.volume_rate")
-        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells].copy()
+        self.volume_rate = np.zeros(mesh.n_vp) if rate is None else np.asarray(rate, float)[mesh.fluid_cells]  # (a copy)
         if self.read_temperature and "cell.temperature" in fields:
-            self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells].copy()
+            self.temperature = np.asarray(fields["cell.temperature"], float)[mesh.fluid_cells]  # (a copy)
             if not self._temperature_read and self.time == 0.0:
                 # the initial state is the given pressure and liquid fraction at the pores' first
                 # temperatures (the thermal component's initial field), not at initial_temperature
@@ -66,16 +66,33 @@ class PoreExchange:
 
     def absent_density(self, model) -> np.ndarray:
         """The density [kg/m^3] published for the phase a single-phase network does not hold (V,):
-        ``model``'s at each pore's pressure (at least 1 Pa) and temperature, or, where that state
-        lies outside the model's domain (no finite positive density, e.g. at a temperature <= 0 K
-        from a failed heat step), at the network's ``initial_temperature``. It carries no mass (its
-        volume fraction is 0), so its readers weigh it by zero; it must only be finite."""
+        ``model``'s at the network's initial pressure (at least 1 Pa) and ``initial_temperature``, one
+        value for every pore, evaluated once per pore count. That phase carries no mass (its volume
+        fraction is exactly 0), so its readers weigh it by zero (the heat's homogenised fluid); it must
+        only be finite. (Evaluated at each pore's own pressure and temperature, as before, it cost one
+        Peng-Robinson root per pore and publish, 0.4 ms at the coupled benchmark's 6,450 pores, and told
+        a reader nothing the network holds.) Where that state lies outside the model's domain (no finite
+        positive density), the model's at each pore's pressure (at least 1 Pa) and temperature, else at
+        that pressure and ``initial_temperature``."""
+        n = len(self.pressure)
+        kept = getattr(self, "_absent_densities", {}).get(id(model))
+        if kept is not None and len(kept) == n:
+            return kept
+        o = self.options
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            rho = float(np.asarray(model.density(np.array([max(o.initial_pressure, 1.0)]),
+                                                 np.array([float(o.initial_temperature)])), dtype=np.float64)[0])
+        if np.isfinite(rho) and rho > 0.0:
+            kept = np.full(n, rho)
+            kept.flags.writeable = False  # published as it is (the store copies it) and kept
+            self._absent_densities = getattr(self, "_absent_densities", {}) | {id(model): kept}
+            return kept
         P, T = np.maximum(self.pressure, 1.0), self.temperature
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             rho = model.density(P, T)
         bad = ~(np.isfinite(rho) & (rho > 0.0))
         if np.any(bad):
-            rho = np.where(bad, model.density(P, np.full_like(P, self.options.initial_temperature)), rho)
+            rho = np.where(bad, model.density(P, np.full_like(P, o.initial_temperature)), rho)
         return rho
 
     def channel_fluxes(self):

@@ -67,24 +67,50 @@ def test_a_large_move_refactorises():
 
 def test_a_single_phase_network_publishes_a_finite_density_of_its_absent_phase():
     # a liquid pore at a temperature outside the gas EOS's domain (-140.7 K, as a failed heat step after a
-    # remesh once sent): Peng-Robinson air has no density there; the absent phase's published density must
-    # still be finite (it is weighed by a zero volume fraction), here PR air at the pore's pressure and the
-    # network's initial temperature
+    # remesh once sent): the absent phase's published density must still be finite (it is weighed by a zero
+    # volume fraction); expected: Peng-Robinson air at the network's initial pressure and temperature in
+    # every pore (one EOS call, the same as the network's: exact), whatever the pores' state
     mesh = SharedMesh.structured_box(BOX, (4, 2, 2), solid=False)
-    comp = create_vpn_implicit({"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"}})
+    comp = create_vpn_implicit({"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"},
+                                "initial_pressure": 2e5, "initial_temperature": 330.0})
     fields = FieldStore()
     fields.set_size("particle", 0)
     comp.initialize(mesh, fields)
+    expected = comp.gas.density(np.array([2e5]), np.array([330.0]))[0]
+    assert np.all(np.asarray(fields["vp.gas_density"]) == expected)
     comp.temperature = comp.temperature.copy()
     comp.temperature[3] = -140.7
+    comp.liquid_mass = comp.liquid_mass * 1.001  # compressed: another pressure in every pore
     comp._update_state()
+    assert np.all(np.delete(comp.pressure, 3) > 2e5)  # (the cold pore in tension)
     comp.publish(fields)
     gas = np.asarray(fields["vp.gas_density"])
-    assert np.all(np.isfinite(gas)) and np.all(gas > 0)
-    P3 = np.array([max(comp.pressure[3], 1.0)])  # the pressure is clipped to >= 1 Pa (here the cold pore is in tension)
-    expected = comp.gas.density(P3, np.array([comp.options.initial_temperature]))[0]
-    assert gas[3] == expected  # the same EOS call: exact
-    assert gas[0] == comp.gas.density(comp.pressure[:1], comp.temperature[:1])[0]  # elsewhere the pore's own state
+    assert np.all(gas == expected)  # not the pores' state: PR air at 330 K and their pressures is lighter
+    assert gas[0] != comp.gas.density(comp.pressure[:1], comp.temperature[:1])[0]
+
+
+def test_the_absent_phase_outside_its_models_domain_at_the_initial_state_takes_each_pores_state():
+    # a model with no finite density at the network's initial state (a stand-in that fails below 300 K):
+    # expected, as absent_density says, the model's at each pore's pressure and temperature where it has
+    # one, else at that pressure and the initial temperature (here NaN too: the value is kept as given)
+    mesh = SharedMesh.structured_box(BOX, (4, 2, 2), solid=False)
+    comp = create_vpn_implicit({"gamma": 0.2, "liquid": {"backend": "linear", "fluid": "water"},
+                                "initial_temperature": 290.0})
+    fields = FieldStore()
+    fields.set_size("particle", 0)
+    comp.initialize(mesh, fields)
+
+    class Stub:
+        @staticmethod
+        def density(P, T):
+            return np.where(np.asarray(T) >= 300.0, np.asarray(P) / (287.0 * np.asarray(T)), np.nan)  # ideal air
+
+    comp.temperature = np.full(len(comp.volume), 310.0)
+    comp.temperature[2] = 280.0
+    rho = comp.absent_density(Stub())
+    P = np.maximum(comp.pressure, 1.0)
+    np.testing.assert_array_equal(np.delete(rho, 2), np.delete(P / (287.0 * 310.0), 2))  # the same expression
+    assert np.isnan(rho[2])
 
 
 def test_the_kept_connected_parts_follow_the_open_channel_set():
