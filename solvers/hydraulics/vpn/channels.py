@@ -75,9 +75,10 @@ def network_channels(mesh, options, reference=None, kept: ChannelSet | None = No
     n_face = mesh.n_channels
     if kept is not None and options.aperture == "face" and len(kept.i) == n_face + len(mesh.contact_channel_vp):
         # only the contact openings move: the kept arrays themselves, a new aperture array
-        hc = np.zeros(kept.n_contact)
         if kept.n_contact and options.contact_channels:
             hc = contact_channel_aperture(mesh, options.contact_aperture, reference, overlap0)
+        else:
+            hc = np.zeros(kept.n_contact)
         return ChannelSet(kept.i, kept.j, kept.length, np.concatenate([kept.aperture[:n_face], hc]), kept.width,
                           kept.kind, n_face)
     if kept is not None and options.aperture == "face":
