@@ -118,27 +118,32 @@ def contact_aperture(residual_aperture: float, opening):
     return residual_aperture + np.maximum(0.0, np.asarray(opening, dtype=np.float64))
 
 
-def expanded_contact_aperture(residual_aperture: float, centres, radii, reference_radii, pairs, reference_overlap):
+def expanded_contact_aperture(residual_aperture: float, centres, radii, reference_radii, pairs, reference_overlap,
+                              out=None):
     r"""``contact_aperture(residual_aperture, contact_opening(centres, radii, pairs, expanded_overlap(
     reference_overlap, radii, reference_radii, pairs)))`` [m] (K,) in one compiled pass: the same
     operations in the same order (bit-identical), without the (K,) temporaries of the fancy indexing
-    (0.4 ms a move at the coupled benchmark's 41,515 contact channels)."""
+    (0.4 ms a move at the coupled benchmark's 41,515 contact channels). ``out``: a C-ordered (K,) float64
+    array to write into (returned), else a new one."""
     if not residual_aperture >= 0.0:
         raise ValueError(f"hydraulics.contact_aperture = {residual_aperture!r}: must be >= 0 [m]")
     f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)  # noqa: E731
     pairs = np.ascontiguousarray(np.asarray(pairs, dtype=np.int64).reshape(-1, 2))
     u0 = np.ascontiguousarray(np.broadcast_to(np.asarray(reference_overlap, dtype=np.float64), (len(pairs),)))
-    return _expanded_aperture(float(residual_aperture), f64(centres), f64(radii), f64(reference_radii), pairs, u0)
+    result = np.empty(pairs.shape[0]) if out is None else out
+    _expanded_aperture(float(residual_aperture), f64(centres), f64(radii), f64(reference_radii), pairs, u0, result)
+    return result
 
 
 @njit(cache=True)
-def _expanded_aperture(h0, centres, radii, reference_radii, pairs, u0):
+def _expanded_aperture(h0, centres, radii, reference_radii, pairs, u0, out):
     """:func:`expanded_contact_aperture`'s pass: per pair the expression of :func:`expanded_overlap`, then
     :func:`_opening`'s, then ``h0 + np.maximum(0, w)`` (NaN kept, as numpy's maximum keeps it). A channel
     with the pair and reference overlap of the one before it (a contact sheet's channels come in a row:
     41,515 channels of 3,670 pairs at the coupled benchmark's 2,273 spheres) takes that one's aperture,
-    the same expression of the same inputs (0.2 ms a move less)."""
-    out = np.empty(pairs.shape[0])
+    the same expression of the same inputs (0.13 ms a move less in the coupled step; evaluating only each
+    row's first channel from a kept list of row starts was slower there, 0.37 against 0.13 ms: its jumps
+    through the pairs defeat the prefetch that the whole sequential pass gets)."""
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
         if k > 0 and a == pairs[k - 1, 0] and b == pairs[k - 1, 1] and u0[k] == u0[k - 1]:
@@ -149,4 +154,3 @@ def _expanded_aperture(h0, centres, radii, reference_radii, pairs, u0):
         overlap = radii[a] + radii[b] - np.sqrt(dx * dx + dy * dy + dz * dz)
         w = max(0.0, expanded - overlap)
         out[k] = h0 + (w if (w >= 0.0 or w != w) else 0.0)
-    return out

@@ -45,20 +45,25 @@ class ChannelSet:
         return values[: self.n_face], values[self.n_face:]
 
 
-def contact_channel_aperture(mesh, residual_aperture: float, reference=None, overlap0=None):
+def contact_channel_aperture(mesh, residual_aperture: float, reference=None, overlap0=None, out=None):
     """Aperture (K,) [m] of the mesh's contact channels: h0 plus the opening of their contact
     against ``reference = (centres, radii)`` (the stress-free packing; None or a mesh without
     spheres: no opening); ``overlap0`` (K,): the reference's overlaps of the channels' sphere pairs
-    (:func:`~solvers.hydraulics.apertures.reference_overlap`), if already known."""
+    (:func:`~solvers.hydraulics.apertures.reference_overlap`), if already known; ``out``: a C-ordered (K,)
+    float64 array to write into (returned), else a new one."""
     k = len(mesh.contact_channel_vp)
     if reference is None or mesh.sphere_centres is None or k == 0:
-        return contact_aperture(residual_aperture, np.zeros(k))
+        h = contact_aperture(residual_aperture, np.zeros(k))
+        if out is not None:
+            out[:] = h
+        return h if out is None else out
     from solvers.hydraulics.apertures import reference_overlap
 
     pairs = mesh.contact_channel_pair
     u0 = reference_overlap(reference[0], reference[1], pairs) if overlap0 is None else overlap0
     # contact_aperture(h0, contact_opening(centres, radii, pairs, expanded_overlap(u0, radii, radii0, pairs))), one pass
-    return expanded_contact_aperture(residual_aperture, mesh.sphere_centres, mesh.sphere_radii, reference[1], pairs, u0)
+    return expanded_contact_aperture(residual_aperture, mesh.sphere_centres, mesh.sphere_radii, reference[1], pairs, u0,
+                                     out)
 
 
 def network_channels(mesh, options, reference=None, kept: ChannelSet | None = None, overlap0=None) -> ChannelSet:
@@ -74,13 +79,15 @@ def network_channels(mesh, options, reference=None, kept: ChannelSet | None = No
     gamma = options.gamma
     n_face = mesh.n_channels
     if kept is not None and options.aperture == "face" and len(kept.i) == n_face + len(mesh.contact_channel_vp):
-        # only the contact openings move: the kept arrays themselves, a new aperture array
+        # only the contact openings move: the kept arrays themselves, a new aperture array (the contact
+        # part written in place)
+        aperture = np.empty(len(kept.aperture))
+        aperture[:n_face] = kept.aperture[:n_face]
         if kept.n_contact and options.contact_channels:
-            hc = contact_channel_aperture(mesh, options.contact_aperture, reference, overlap0)
+            contact_channel_aperture(mesh, options.contact_aperture, reference, overlap0, aperture[n_face:])
         else:
-            hc = np.zeros(kept.n_contact)
-        return ChannelSet(kept.i, kept.j, kept.length, np.concatenate([kept.aperture[:n_face], hc]), kept.width,
-                          kept.kind, n_face)
+            aperture[n_face:] = 0.0
+        return ChannelSet(kept.i, kept.j, kept.length, aperture, kept.width, kept.kind, n_face)
     if kept is not None and options.aperture == "face":
         h, b = kept.aperture[:n_face], kept.width[:n_face]
     elif options.aperture == "gap":

@@ -152,3 +152,7 @@ def test_the_one_pass_contact_aperture_in_rows_of_one_pair_is_the_composed_funct
     assert np.count_nonzero(expected > 5e-7) > 10  # some contacts opened: the opening is exercised
     assert expected[7] != expected[6] and expected[-1] != expected[2]  # the moved overlaps give other apertures
     np.testing.assert_array_equal(expanded_contact_aperture(5e-7, x, radii, r0, rows, u0), expected)
+    out = np.full(len(rows) + 3, -1.0)  # written in place into a part of a longer array (the network's channels)
+    assert expanded_contact_aperture(5e-7, x, radii, r0, rows, u0, out[3:]) is not None
+    np.testing.assert_array_equal(out[3:], expected)
+    assert np.all(out[:3] == -1.0)  # nothing written before the part
