@@ -8,6 +8,7 @@ changes nothing; the averages start again at the first step after a receive.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .network import (add_channel_shear, add_volume_work_forces, channel_shear_owners, fluid_cell_nodes,
                       packed_shear_owners, particle_fluid_forces)
@@ -111,24 +112,33 @@ class PoreExchange:
         rates = self._current_rates()
         return rates.liquid_boundary, rates.gas_boundary
 
+    def _published_fluxes(self, sums, rates):
+        """(liquid, gas, total) of :meth:`channel_fluxes` (``sums = (_sum_q, _sum_p)``) or
+        :meth:`boundary_fluxes` (``_sum_bq, _sum_bp``): the averages and their sum in one compiled pass
+        (:func:`averaged_fluxes`, the same divisions and sum); before any step ``rates()`` and their sum."""
+        if self._sum_t > 0.0:
+            return averaged_fluxes(sums[0], sums[1], self._sum_t)
+        q, p = rates()
+        return q, p, q + p
+
     def publish(self, fields) -> None:
-        M_q, M_p = self.channel_fluxes()
+        M_q, M_p, M = self._published_fluxes((self._sum_q, self._sum_p), self.channel_fluxes)
         fields["vp.pressure"] = self.pressure
         fields["vp.liquid_fraction"] = self.liquid_fraction
         fields["vp.liquid_density"] = self.liquid_density if self.liquid_density is not None else self.absent_density(self.liquid)
         fields["vp.gas_density"] = self.gas_density if self.gas_density is not None else self.absent_density(self.gas)
-        (fq, cq), (fp, cp) = self.channels.split(M_q), self.channels.split(M_p)
+        (fq, cq), (fp, cp), (f, c) = self.channels.split(M_q), self.channels.split(M_p), self.channels.split(M)
         fields["channel.liquid_mass_flux"] = fq
         fields["channel.gas_mass_flux"] = fp
-        fields["channel.mass_flux"] = fq + fp
+        fields["channel.mass_flux"] = f
         fields["contact_channel.liquid_mass_flux"] = cq
         fields["contact_channel.gas_mass_flux"] = cp
-        fields["contact_channel.mass_flux"] = cq + cp
+        fields["contact_channel.mass_flux"] = c
         fields["contact_channel.aperture"] = self.channels.split(self._h)[1]
-        B_q, B_p = self.boundary_fluxes()
+        B_q, B_p, B = self._published_fluxes((self._sum_bq, self._sum_bp), self.boundary_fluxes)
         fields["boundary.liquid_mass_flux"] = B_q
         fields["boundary.gas_mass_flux"] = B_p
-        fields["boundary.mass_flux"] = B_q + B_p
+        fields["boundary.mass_flux"] = B
         fields["particle.fluid_force"] = self.fluid_forces(fields.size("particle"))
 
     def fluid_forces(self, n_particles: int) -> np.ndarray:
@@ -155,3 +165,25 @@ class PoreExchange:
             add_channel_shear(force, P, self._i, self._j, self._h, self._b, np.ascontiguousarray(self._direction),
                               self.channels.n_face, *kept[1], *kept[2])
         return force
+
+
+def averaged_fluxes(sum_liquid, sum_gas, elapsed: float):
+    """``(a, b, a + b)`` with ``a = sum_liquid / elapsed``, ``b = sum_gas / elapsed`` [kg/s] ((N,) each, from the
+    masses (N,) [kg] moved in ``elapsed`` > 0 seconds): the published averages and their total, each element
+    the same division and sum as numpy's, in one pass without the temporaries (five passes over the
+    48,410 channels before)."""
+    n = len(sum_liquid)
+    a, b, total = np.empty(n), np.empty(n), np.empty(n)
+    _averaged_fluxes(np.ascontiguousarray(sum_liquid, dtype=np.float64), np.ascontiguousarray(sum_gas, dtype=np.float64),
+                     float(elapsed), a, b, total)
+    return a, b, total
+
+
+@njit(cache=True)
+def _averaged_fluxes(sum_liquid, sum_gas, elapsed, a, b, total):
+    for k in range(sum_liquid.shape[0]):
+        x = sum_liquid[k] / elapsed
+        y = sum_gas[k] / elapsed
+        a[k] = x
+        b[k] = y
+        total[k] = x + y
