@@ -114,6 +114,71 @@ def upwind_values_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_
 
 
 @njit(cache=True, error_model="numpy")
+def upwind_data_kernel(cell_a, cell_b, n_face, channel, contact, cp, boundary_cell, boundary, held, source,
+                       with_boundary, inflow, position, n_places):
+    """``sum_into_places_kernel(position, upwind_values_kernel(...), n_places)`` in one kernel: the matrix's
+    values summed into its places without the (4 K + G,) values between (the source and ``inflow`` as
+    :func:`upwind_values_kernel` gives them). Each place takes its values in the order of the values
+    array, block by block, as the sum does (a channel's other direction adds an exact zero, of either sign:
+    a place starts at +0 and a sum of nonzero values is never -0, so that changes nothing either)."""
+    n = cell_a.shape[0]
+    g_b = boundary_cell.shape[0]
+    backward = np.empty(n)  # |mdot| c_p,u of each channel from b to a (a downwind), else 0
+    forward = np.empty(n)  # |mdot| c_p,u of each channel from a to b (b downwind), else 0
+    with_inflow = inflow.shape[0] > 0
+    gain = np.zeros(inflow.shape[0])
+    loss = np.zeros(inflow.shape[0])
+    for k in range(n):
+        if k < n_face:
+            given = channel.shape[0] > 0
+            mdot = channel[k] if given else 0.0
+        else:
+            given = contact.shape[0] > 0
+            mdot = contact[k - n_face] if given else 0.0
+        if mdot >= 0:
+            gk = np.abs(mdot) * cp[cell_a[k]]
+            forward[k], backward[k] = gk, 0.0
+            if with_inflow and given:
+                gain[cell_b[k]] += gk
+                loss[cell_a[k]] += gk
+        else:
+            gk = np.abs(mdot) * cp[cell_b[k]]
+            forward[k], backward[k] = 0.0, gk
+            if with_inflow and given:
+                gain[cell_a[k]] += gk
+                loss[cell_b[k]] += gk
+    if with_inflow and (channel.shape[0] > 0 or contact.shape[0] > 0):
+        for i in range(inflow.shape[0]):
+            inflow[i] += gain[i] - loss[i]
+    boundary_values = np.zeros(g_b)
+    if with_boundary:
+        out = np.zeros(inflow.shape[0])
+        for j in range(g_b):
+            q = boundary[j]
+            if with_inflow:
+                out[boundary_cell[j]] += q * cp[boundary_cell[j]]
+            if q < 0 and np.isfinite(held[j]):
+                c = boundary_cell[j]
+                gb = -q * cp[c]
+                boundary_values[j] = gb
+                source[c] += gb * held[j]
+        for i in range(inflow.shape[0]):
+            inflow[i] -= out[i]
+    data = np.zeros(n_places)
+    for k in range(n):  # (a, a)
+        data[position[k]] += backward[k]
+    for k in range(n):  # (a, b)
+        data[position[n + k]] += -backward[k]
+    for k in range(n):  # (b, b)
+        data[position[2 * n + k]] += forward[k]
+    for k in range(n):  # (b, a)
+        data[position[3 * n + k]] += -forward[k]
+    for j in range(g_b):
+        data[position[4 * n + j]] += boundary_values[j]
+    return data
+
+
+@njit(cache=True, error_model="numpy")
 def sum_into_places_kernel(position, values, n_places):
     """``np.bincount(position, values, n_places)`` for ``position`` within ``[0, n_places)``: each value added
     to its place one by one in the order of the values, as bincount adds them (~2x faster: no pass for

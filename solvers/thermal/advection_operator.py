@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.thermal.advection_kernels import sum_into_places_kernel, upwind_values_kernel
+from solvers.thermal.advection_kernels import sum_into_places_kernel, upwind_data_kernel, upwind_values_kernel
 from solvers.thermal.properties import AdvectedPhase
 
 
@@ -39,7 +39,10 @@ class AdvectionPattern:
 
     def matrix(self, values):
         # np.bincount(self.position, values, self.nnz) bit for bit, in one compiled pass
-        data = sum_into_places_kernel(self.position, np.asarray(values, dtype=np.float64), self.nnz)
+        return self.matrix_of_data(sum_into_places_kernel(self.position, np.asarray(values, dtype=np.float64), self.nnz))
+
+    def matrix_of_data(self, data):
+        """The CSR matrix of the values ``data`` (nnz,) summed into this pattern's places."""
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
 
@@ -89,6 +92,14 @@ def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None, 
     pattern = AdvectionPattern(mesh) if pattern is None else pattern
     values, source, total = None, np.zeros(pattern.n), None
     held = None
+    if len(phases) == 1:  # one phase: its values summed into the pattern's places in the same pass
+        phase = phases[0]
+        if phase.boundary is not None and len(phase.boundary):
+            held = (np.full(len(phase.boundary), np.nan) if held_temperature is None
+                    else np.asarray(held_temperature, dtype=np.float64))
+        d = np.zeros(pattern.n) if inflow else None
+        matrix = pattern.matrix_of_data(_upwind_values(mesh, pattern, phase, held, source, d, places=True))
+        return (matrix, source, d) if inflow else (matrix, source)
     for phase in phases:
         if held is None and phase.boundary is not None and len(phase.boundary):
             held = (np.full(len(phase.boundary), np.nan) if held_temperature is None
@@ -105,17 +116,21 @@ def phase_advection_operator(mesh, phases, held_temperature=None, pattern=None, 
     return pattern.matrix(values), source
 
 
-def _upwind_values(mesh, pattern, phase, held, source, inflow=None):
+def _upwind_values(mesh, pattern, phase, held, source, inflow=None, places=False):
     """The values of one phase in the order of :class:`AdvectionPattern`; its inflow enthalpy is added to
     ``source`` (one compiled pass, :func:`~solvers.thermal.advection_kernels.upwind_values_kernel`, the
     values of the former array form bit for bit); ``inflow`` (M,) zeros, if given, receive the phase's
-    capacity inflow (:func:`~solvers.thermal.properties.capacity_inflow`'s)."""
+    capacity inflow (:func:`~solvers.thermal.properties.capacity_inflow`'s). ``places``: the values
+    summed into the pattern's places instead (``pattern.matrix``'s data, from
+    :func:`~solvers.thermal.advection_kernels.upwind_data_kernel`: the same bit for bit)."""
     empty = np.zeros(0)
     channel = empty if phase.channel is None else np.asarray(phase.channel, dtype=np.float64)
     contact = empty if phase.contact is None or not len(phase.contact) else np.asarray(phase.contact, dtype=np.float64)
     with_boundary = phase.boundary is not None and len(phase.boundary) > 0
     boundary = np.asarray(phase.boundary, dtype=np.float64) if with_boundary else empty
-    return upwind_values_kernel(pattern.cell_a, pattern.cell_b, pattern.n_face, channel, contact,
-                                np.asarray(phase.specific_heat, dtype=np.float64), np.asarray(mesh.boundary_cell),
-                                boundary, held if with_boundary else empty, source, with_boundary,
-                                empty if inflow is None else inflow)
+    args = (pattern.cell_a, pattern.cell_b, pattern.n_face, channel, contact,
+            np.asarray(phase.specific_heat, dtype=np.float64), np.asarray(mesh.boundary_cell),
+            boundary, held if with_boundary else empty, source, with_boundary, empty if inflow is None else inflow)
+    if places:
+        return upwind_data_kernel(*args, pattern.position, pattern.nnz)
+    return upwind_values_kernel(*args)

@@ -126,7 +126,15 @@ class FiniteVolumeHeat(ThermalComponentBase):
         tol = self.options.geometry_tolerance
         if not tol > 0 or reference is None or reference[0].shape != self.mesh.nodes.shape:
             return False
-        self.geometry_lag = geometry_lag(self.mesh.nodes, reference[0], self.mesh.cells, reference[1])
+        # the lag of these nodes from this reference, kept while both are the same arrays (a move replaces the
+        # mesh's nodes, never changes them in place): max_dt after a move and the build after the receive
+        # that follows it ask for the same lag
+        mesh, kept = self.mesh, getattr(self, "_lag_kept", None)
+        if kept is None or kept[0] is not mesh.nodes or kept[1] is not reference[0] or kept[2] is not mesh.cells \
+                or kept[3] is not reference[1]:
+            lag = geometry_lag(mesh.nodes, reference[0], mesh.cells, reference[1])
+            kept = self._lag_kept = (mesh.nodes, reference[0], mesh.cells, reference[1], lag)
+        self.geometry_lag = kept[4]
         return self.geometry_lag <= tol
 
     def _tvd_gradient(self, kind, value):

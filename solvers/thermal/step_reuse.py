@@ -16,8 +16,13 @@ def _same_key(a, b) -> bool:
     fluid state's tuple, new ones whenever they change), equal names and scale."""
     if a is None or b is None or len(a) != len(b):
         return False
-    return all(x == y if isinstance(x, (float, str)) or (isinstance(x, tuple) and all(isinstance(v, str) for v in x))
-               else x is y for x, y in zip(a, b))
+    for x, y in zip(a, b):  # (the same object first: a key's arrays, the cheap test; a float by its value)
+        if x is y and not isinstance(x, float):
+            continue
+        if not (isinstance(x, (float, str)) or (isinstance(x, tuple) and all(isinstance(v, str) for v in x))) \
+                or not x == y:
+            return False
+    return True
 
 
 class StepReuseMixin:

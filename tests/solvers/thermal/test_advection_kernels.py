@@ -131,6 +131,29 @@ def test_upwind_values_equal_the_array_form_bit_for_bit():
         assert _same(a_mat.data, ref.data) and _same(a_mat.indices, ref.indices) and _same(source, s_ref)
 
 
+def test_one_phase_operator_sums_its_values_in_place_bit_for_bit():
+    # one phase: upwind_data_kernel sums the values into the pattern's places in the kernel that makes them;
+    # expected: np.bincount of the array form's values (the former two passes), the source and the capacity
+    # inflow of the array forms, all bit for bit (the zeros of a channel's other direction, of both signs, and
+    # the places that gather several channels and boundary faces included)
+    for seed in range(4):
+        mesh, mdot, contact, cp, bflux, held = _mesh_and_fluxes(seed)
+        pattern = AdvectionPattern(mesh)
+        for phase in (AdvectedPhase(cp, mdot, contact, bflux), AdvectedPhase(cp, -mdot, None, bflux),
+                      AdvectedPhase(cp, None, contact, None), AdvectedPhase(0.5 * cp, mdot, contact, -bflux)):
+            h = held if phase.boundary is not None else None
+            a_mat, source, inflow = phase_advection_operator(mesh, [phase], h, pattern, inflow=True)
+            s_ref = np.zeros(mesh.n_cells)
+            values = _upwind_values_array(mesh, pattern, phase, h, s_ref)
+            assert _same(a_mat.data, np.bincount(pattern.position, values, pattern.nnz))
+            assert _same(a_mat.indices, pattern.indices) and _same(source, s_ref)
+            assert _same(inflow, _capacity_inflow_array(mesh, cp if phase.specific_heat is cp else phase.specific_heat,
+                                                        *phase[1:]))
+            assert np.any(a_mat.data != 0.0)  # (not a pattern of zeros)
+            a2, s2 = phase_advection_operator(mesh, [phase], h, pattern)  # without the inflow: the same matrix
+            assert _same(a2.data, a_mat.data) and _same(s2, source)
+
+
 def test_pattern_sum_equals_bincount_bit_for_bit():
     # AdvectionPattern.matrix sums the values into the places in a compiled pass: np.bincount's sums, in its
     # order (the diagonal places gather terms of several channels, of both blocks and of boundary faces)
