@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from cosim.mesh import FLUID
-from solvers.thermal.properties import cell_properties, homogenised_fluid, solid_cell_properties, solid_density_factor
+from solvers.thermal.properties import (cell_properties, homogenised_fluid, homogenised_fluid_cells, solid_cell_properties,
+                                        solid_density_factor)
 
 
 class CellPropertiesMixin:
@@ -62,9 +63,12 @@ class CellPropertiesMixin:
         key = (state, n, constants)
         kept = getattr(self, "_fluid_properties_kept", None)
         if kept is None or kept[0][0] is not state or kept[0][1:] != key[1:]:
-            fraction, rho_l, rho_g = state if state is not None else constants[:3]
-            rho, lam_f, cp_f = homogenised_fluid(fraction, rho_l, rho_g, *constants[3:])
-            values = tuple(np.ascontiguousarray(np.broadcast_to(x, (n,)), dtype=np.float64) for x in (lam_f, rho * cp_f, cp_f))
+            if state is not None and all(len(a) == n for a in state):  # per pore: one compiled pass
+                values = homogenised_fluid_cells(*state, *constants[3:])
+            else:
+                fraction, rho_l, rho_g = state if state is not None else constants[:3]
+                rho, lam_f, cp_f = homogenised_fluid(fraction, rho_l, rho_g, *constants[3:])
+                values = tuple(np.ascontiguousarray(np.broadcast_to(x, (n,)), dtype=np.float64) for x in (lam_f, rho * cp_f, cp_f))
             kept = self._fluid_properties_kept = (key, values)
         return kept[1]
 

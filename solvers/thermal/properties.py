@@ -48,6 +48,42 @@ def homogenised_fluid(liquid_fraction, liquid_density, gas_density, liquid_condu
     return np.broadcast_to(rho, np.shape(lam)).copy(), lam, np.broadcast_to(cp, np.shape(lam)).copy()
 
 
+def homogenised_fluid_cells(liquid_fraction, liquid_density, gas_density, liquid_conductivity, gas_conductivity,
+                            liquid_heat_capacity, gas_heat_capacity, heat_capacity_average: str = "volume"):
+    """``(lam, rho c_p, c_p)`` (V,) per pore of :func:`homogenised_fluid` for per-pore arrays (V,) of the
+    fraction and densities and scalar phase constants: one compiled pass, the same products and sums as
+    the array form (the product ``rho * c_p`` after it), so the same values bit for bit; other inputs
+    (scalars, broadcast shapes) take the array form."""
+    arrays = [np.asarray(a) for a in (liquid_fraction, liquid_density, gas_density)]
+    scalars = (liquid_conductivity, gas_conductivity, liquid_heat_capacity, gas_heat_capacity)
+    if heat_capacity_average in ("volume", "mass") and all(isinstance(c, (int, float)) for c in scalars) \
+            and all(a.dtype == np.float64 and a.ndim == 1 and a.shape == arrays[0].shape for a in arrays):
+        return _homogenised_fluid_cells(*(np.ascontiguousarray(a) for a in arrays), *(float(c) for c in scalars),
+                                        heat_capacity_average == "mass")
+    rho, lam, cp = homogenised_fluid(*arrays, *scalars, heat_capacity_average)
+    n = np.shape(lam)
+    return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (lam, rho * cp, np.broadcast_to(cp, n)))
+
+
+@njit(cache=True, error_model="numpy")
+def _homogenised_fluid_cells(fraction, rho_l, rho_g, lam_l, lam_g, cp_l, cp_g, mass):
+    n = fraction.shape[0]
+    lam, rho_cp, cp = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        al = fraction[i]  # np.clip(al, 0, 1): NaN and -0.0 kept
+        if al < 0.0:
+            al = 0.0
+        elif al > 1.0:
+            al = 1.0
+        ag = 1.0 - al
+        rho = al * rho_l[i] + ag * rho_g[i]
+        lam[i] = al * lam_l + ag * lam_g
+        c = (al * rho_l[i] * cp_l + ag * rho_g[i] * cp_g) / rho if mass else al * cp_l + ag * cp_g
+        cp[i] = c
+        rho_cp[i] = rho * c
+    return lam, rho_cp, cp
+
+
 @dataclass(frozen=True)
 class EffectiveProperties:
     """Volume averages of phase properties over a specimen (paper eq. 14) and eq. 13's diffusivity."""
