@@ -89,11 +89,29 @@ def assemble(declared) -> dict[str, FieldSpec]:
     return vocabulary
 
 
-def vocabulary() -> dict[str, FieldSpec]:
-    """Every field of this installation: the framework's and those the registered backends declare."""
-    from cosim import registry
+#: the vocabulary once assembled (:func:`vocabulary`); :func:`cosim.registry.refresh` forgets it
+_known: dict[str, FieldSpec] | None = None
 
-    return registry.vocabulary()
+
+def vocabulary() -> dict[str, FieldSpec]:
+    """Every field of this installation: the framework's and those the registered backends declare.
+
+    Assembled by :func:`cosim.registry.vocabulary` on first use and kept here, so that the field
+    store's per-call checks cost one dict lookup; :func:`cosim.registry.refresh` (after a package was
+    installed in this process) forgets it, and the next call assembles it again."""
+    global _known
+    known = _known
+    if known is None:
+        from cosim import registry
+
+        known = _known = registry.vocabulary()
+    return known
+
+
+def forget_vocabulary() -> None:
+    """Drop the kept vocabulary (:func:`cosim.registry.refresh` calls this)."""
+    global _known
+    _known = None
 
 
 class _Vocabulary(Mapping):
@@ -142,6 +160,10 @@ def check_field_names(names, who: str = "") -> None:
 class FieldStore:
     """Named arrays of the vocabulary, checked for name, dtype and shape on every write.
 
+    A rewrite of a held field by an array of its dtype and shape skips the vocabulary lookup (the held
+    array passed it, and the entity sizes do not change while it is held); a read or ``in`` of a held
+    name likewise. An unknown name is still an :class:`UnknownFieldError` naming the close ones.
+
     Entity sizes are declared with :meth:`set_size` (the coupler does this from the mesh and the
     specimen; a component may declare an entity the coupler does not know, such as ``bond``); a
     write whose leading dimension disagrees with its entity's size is an error. Changing the size of
@@ -177,6 +199,13 @@ class FieldStore:
         return self._sizes.get(entity)
 
     def __setitem__(self, name: str, value) -> None:
+        old = self._data.get(name)
+        if (old is not None and type(value) is np.ndarray and value.dtype == old.dtype
+                and value.shape == old.shape):
+            # a rewrite of a held field with its dtype and shape: the checks below passed for the held array
+            # and the entity sizes cannot change while it is held (set_size), so they would pass again
+            self._data[name] = np.array(value, copy=True)
+            return
         spec = field_spec(name)
         arr = np.array(value, dtype=spec.dtype, copy=True)
         if spec.entity == "global":
@@ -191,15 +220,17 @@ class FieldStore:
         self._data[name] = arr
 
     def __getitem__(self, name: str) -> np.ndarray:
-        field_spec(name)
         try:
-            return self._data[name]
+            return self._data[name]  # a held name was checked when it was written
         except KeyError:
+            field_spec(name)  # an unknown name: its own error
             raise KeyError(f"field {name!r} has not been published yet") from None
 
     def __contains__(self, name: str) -> bool:
+        if name in self._data:  # checked when it was written
+            return True
         field_spec(name)
-        return name in self._data
+        return False
 
     def get(self, name: str, default=None):
         return self._data.get(name, default) if name in self else default

@@ -153,5 +153,8 @@ def material_constants() -> dict:
 
 def refresh() -> None:
     """Forget what was assembled (after a package was installed in this process)."""
+    from cosim.fields import forget_vocabulary
+
     for cached in (declarations, vocabulary, material_constants):
         cached.cache_clear()
+    forget_vocabulary()
