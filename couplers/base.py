@@ -32,6 +32,7 @@ import numpy as np
 from cosim import registry
 from cosim.component import StepFailed
 from cosim.fields import FieldStore, check_field_names, field_spec
+from cosim.finite import first_non_finite
 from cosim.wiring import WiringError, resolve_reads, unsourced_message
 
 from couplers.mesh_following import MeshFollowing, MeshInverted  # noqa: F401 (MeshInverted: part of this module's API)
@@ -97,18 +98,6 @@ class StepRecord:
     remeshed: bool = False
     retries: int = 0
     accepted_inversion: bool = False
-
-
-def first_non_finite(values: np.ndarray) -> int | None:
-    """Index of the first entity (row) holding a non-finite value, or None."""
-    arr = np.asarray(values)
-    if arr.dtype.kind not in "fc":
-        return None
-    finite = np.isfinite(arr)
-    if finite.all():
-        return None
-    rows = finite.reshape(len(arr), -1).all(axis=1) if arr.ndim else finite.reshape(1)
-    return int(np.flatnonzero(~rows)[0])
 
 
 class FrozenFields:

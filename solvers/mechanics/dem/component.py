@@ -25,6 +25,7 @@ import logging
 import numpy as np
 
 from cosim.component import StepFailed, StepTooLargeError
+from cosim.finite import any_non_finite, first_non_finite
 from cosim.wiring import SwitchedReads
 from cosim.materials import Material
 
@@ -182,8 +183,8 @@ class DemMechanics(DemReadout, SwitchedReads):
         """Advance by ``dt`` [s]; :class:`StepFailed` (state as before) beyond the limit or on a non-finite value."""
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"mechanics: step must be positive and finite, got {dt!r}")
-        if not np.all(np.isfinite(self._external)):
-            bad = int(np.flatnonzero(~np.isfinite(self._external).all(axis=1))[0])
+        if any_non_finite(self._external):
+            bad = first_non_finite(self._external)
             raise StepFailed(f"mechanics.dem: the external force on particle {bad} is not finite "
                              f"(particle.fluid_force received); the step is not taken")
         if self.mode == "dynamic" and dt > self._max_dt * (1 + 1e-12) and dt > self.max_dt() * (1 + 1e-12):
@@ -198,10 +199,10 @@ class DemMechanics(DemReadout, SwitchedReads):
             self._undo_last_step()
             raise
         for attr, what in (("_x", "position"), ("_v", "velocity"), ("_w", "angular velocity")):
-            finite = np.isfinite(getattr(self, attr)).all(axis=1)
-            if not finite.all():
+            if any_non_finite(getattr(self, attr)):
+                bad = first_non_finite(getattr(self, attr))
                 self._undo_last_step()
-                raise StepFailed(f"mechanics.dem: particle {int(np.flatnonzero(~finite)[0])} has a non-finite {what} "
+                raise StepFailed(f"mechanics.dem: particle {bad} has a non-finite {what} "
                                  f"after a step of {dt:.4g} s; the step is undone")
         self._replay[1].append(dt)
 
@@ -338,7 +339,7 @@ class DemMechanics(DemReadout, SwitchedReads):
                 self._x, self._v, self._w, self._q, self._r, self._young, self._mass, self._inertia,
                 self._external, self._dof, self._v_prescribed, self._x_ref, self._force, self._torque, hold_below)
             done += steps
-            if not np.isfinite(self._x).all():  # no neighbour search on non-finite positions; step() reports it
+            if any_non_finite(self._x):  # no neighbour search on non-finite positions; step() reports it
                 break
             if rebuild:
                 self._check_skin(dt)
