@@ -8,6 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cosim.mesh import geometry as geo
+from cosim.mesh.node_motion import riding_nodes
 
 FLUID, SOLID = 0, 1
 
@@ -263,25 +264,16 @@ class SharedMesh:
 
     def node_positions(self, positions, orientations=None, radii=None, radii0=None) -> np.ndarray:
         """Where the nodes are when their particles are at ``positions`` (P, 3) with ``orientations``
-        (P, 4) quaternions and ``radii`` (P,) (offsets scale with ``radii / radii0``). Box nodes stay."""
-        x = self.nodes.copy()
-        ride = self.node_particle >= 0
-        owner = self.node_particle[ride]
-        offset = self.node_offset[ride]
-        if radii is not None and radii0 is not None:
-            offset = offset * (np.asarray(radii)[owner] / np.asarray(radii0)[owner])[:, None]
-        if orientations is not None:
-            rot = quaternion_to_matrix(np.asarray(orientations)[owner])
-            offset = np.einsum("nij,nj->ni", rot, offset)
-        x[ride] = np.asarray(positions)[owner] + offset
-        return x
+        (P, 4) quaternions and ``radii`` (P,) (offsets scale with ``radii / radii0``). Box nodes stay.
+        One compiled pass (:func:`cosim.mesh.node_motion.riding_nodes`)."""
+        return riding_nodes(self.nodes, self.node_particle, self.node_offset, positions, orientations, radii, radii0)
 
     def move_nodes(self, new_nodes, dt: float, spheres=None) -> np.ndarray:
         """Move the nodes to ``new_nodes`` over ``dt`` [s] (and the packing to ``spheres = (centres,
         radii)``); return each cell's volume rate (M,) [m^3/s]."""
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
-        old = self.volumes.copy()
+        old = self.volumes  # _update_geometry replaces the array, it does not write into it
         if spheres is not None:
             self.set_spheres(*spheres)
         self.nodes = np.ascontiguousarray(new_nodes, dtype=np.float64)
