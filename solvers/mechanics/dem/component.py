@@ -31,8 +31,8 @@ from cosim.materials import Material
 
 from . import kernels
 from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
-from .contact_law import TENSILE_STRENGTH, critical_time_step, sphere_inertia, sphere_mass, thermal_radius
-from .gauge_volume import built_gaps, face_layers
+from .contact_law import TENSILE_STRENGTH, sphere_inertia, sphere_mass, thermal_radius
+from .gauge_volume import built_gaps, face_layers, flat_layers
 from .neighbours import candidate_pairs, carry_history, pair_keys
 from .options import DemOptions, parse_options
 from .readout import DemReadout
@@ -114,6 +114,7 @@ class DemMechanics(DemReadout, SwitchedReads):
         self._external = self._mass[:, None] * self._gravity[None, :]
         self._box = specimen.box.copy()
         self._face_layers = face_layers(self._x, self._r0, self._box)  # the stress's volume gauges (volume())
+        self._flat_face_layers = flat_layers(self._face_layers)
         self._gaps0 = built_gaps(self._x, self._face_layers)
         # T_ref: the option if given, else taken at the first receive (NaN until then; see receive)
         self._t_ref = np.full(n, np.nan if o.reference_temperature is None else o.reference_temperature)
@@ -162,22 +163,17 @@ class DemMechanics(DemReadout, SwitchedReads):
         this binds only for particles in flight, e.g. fragments with no pair to stiffen them)."""
         if self.mode == "quasi_static":
             return np.inf
-        speed = float(np.sqrt(np.max(np.einsum("ij,ij->i", self._v, self._v), initial=0.0)))
+        critical, speed = kernels.critical_step_and_speed(self._pi, self._pj, self._state, self._u0, self._props, self._x,
+                                                          self._r, self._young, self._mass, self._inertia, self._dof, self._v)
         kinematic = 0.5 * self._skin / speed if speed > 0 and self._skin > 0 else np.inf
-        self._max_dt = self.options.safety * min(self.critical_time_step(), kinematic)
+        self._max_dt = self.options.safety * min(critical, kinematic)
         return self._max_dt
 
     def critical_time_step(self) -> float:
-        """``min sqrt(m/K)`` and ``min sqrt(I/Kr)`` over free particles [s] (see :func:`.critical_time_step`)."""
-        k_trans, k_rot = kernels.stiffness_sums(self._pi, self._pj, self._state, self._u0, self._props,
-                                                self._x, self._r, self._young, len(self._r))
-        free = self._dof == 0
-        dt = np.inf
-        for mass, k in ((self._mass, k_trans), (self._inertia, k_rot)):
-            sel = free & (k > 0)
-            if np.any(sel):
-                dt = min(dt, float(np.min(critical_time_step(mass[sel], k[sel]))))
-        return dt
+        """``min sqrt(m/K)`` and ``min sqrt(I/Kr)`` over free particles [s] (see :func:`.critical_time_step`),
+        in one compiled call (:func:`.kernels.critical_step_and_speed`)."""
+        return kernels.critical_step_and_speed(self._pi, self._pj, self._state, self._u0, self._props, self._x, self._r,
+                                               self._young, self._mass, self._inertia, self._dof, self._v)[0]
 
     def step(self, dt: float) -> None:
         """Advance by ``dt`` [s]; :class:`StepFailed` (state as before) beyond the limit or on a non-finite value."""
@@ -192,7 +188,7 @@ class DemMechanics(DemReadout, SwitchedReads):
                 f"mechanics.dem: step {dt:.4g} s exceeds the stable limit {self._max_dt:.4g} s "
                 f"(safety {self.options.safety} x critical step min sqrt(m/K)); sub-cycle the macro step")
         if self._replay is None or len(self._replay[1]) >= _REPLAY_MAX:
-            self._replay = (self.save_state(), [])  # taken once per macro step: see _undo_last_step
+            self._replay = (self._step_snapshot(), [])  # taken once per macro step: see _undo_last_step
         try:
             self._advance(dt)
         except (_Unrelaxed, _Unstable):
@@ -244,11 +240,11 @@ class DemMechanics(DemReadout, SwitchedReads):
         fields["particle.angular_velocity"] = self._w
         fields["particle.orientation"] = self._q
         fields["particle.radius"] = self._r
-        fields["bond.state"] = self.bond_state
+        state = self._state[self._bond_slot]
+        fields["bond.state"] = state
         fields["assembly.stress"] = self.stress()
-        tension, shear = self.broken_bond_counts()
-        fields["assembly.broken_bonds_tension"] = tension
-        fields["assembly.broken_bonds_shear"] = shear
+        fields["assembly.broken_bonds_tension"] = int(np.count_nonzero(state == 1))  # broken_bond_counts()
+        fields["assembly.broken_bonds_shear"] = int(np.count_nonzero(state == 2))
 
     _STATE = ("_x", "_v", "_w", "_q", "_r", "_pi", "_pj", "_state", "_u0", "_props", "_shear", "_fn",
               "_break_time", "_x_ref", "_r_ref", "_r_target", "_v_prescribed", "_external", "_fluid", "_force", "_torque", "_t_ref")
@@ -256,6 +252,19 @@ class DemMechanics(DemReadout, SwitchedReads):
     def save_state(self) -> object:
         state = {k: getattr(self, k).copy() for k in self._STATE}
         state.update(time=self.time, _v_published=self._v_published.copy())
+        return state
+
+    #: the state a step writes into in place (kernels.advance; the quasi-static relaxation; _set_radii's rest
+    #: overlaps); a step only replaces the rest of _STATE by new arrays (a neighbour-list rebuild, new radii)
+    _STEP_WRITES = frozenset(("_x", "_v", "_w", "_q", "_state", "_u0", "_shear", "_fn", "_break_time", "_force", "_torque"))
+
+    def _step_snapshot(self) -> dict:
+        """:meth:`save_state` for undoing a failed step (:meth:`_undo_last_step`, through :meth:`restore_state`,
+        which copies): copies of what a step writes into, and the other arrays themselves, which a step leaves
+        as they are (the snapshot is dropped by anything else that changes them: receive, restore_state,
+        set_boundary_velocity)."""
+        state = {k: getattr(self, k).copy() if k in self._STEP_WRITES else getattr(self, k) for k in self._STATE}
+        state.update(time=self.time, _v_published=self._v_published)
         return state
 
     def restore_state(self, state) -> None:

@@ -121,20 +121,31 @@ def spring_energy(normal_force, shear_force, normal_stiffness, shear_stiffness):
 @njit(cache=True)
 def pair_stress_sum(x, pi, pj, fn, shear):
     """``sum_c f_c (x) l_c`` (3, 3) of the pairs ``pi -> pj`` at positions ``x``: branch ``l = x[pj] - x[pi]``,
-    force ``fn l/|l| + shear`` (the pair forces of :func:`love_weber_stress`), in one pass."""
-    out = np.zeros((3, 3))
-    l = np.empty(3)
-    f = np.empty(3)
+    force ``fn l/|l| + shear`` (the pair forces of :func:`love_weber_stress`), in one pass (the nine sums in
+    registers; each is added to in pair order, as before)."""
+    s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
     for c in range(pi.shape[0]):
         a, b = pi[c], pj[c]
-        for k in range(3):
-            l[k] = x[b, k] - x[a, k]
-        norm = np.sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2])
-        for k in range(3):
-            f[k] = fn[c] * (l[k] / norm) + shear[c, k]
-        for r in range(3):
-            for k in range(3):
-                out[r, k] += f[r] * l[k]
+        l0 = x[b, 0] - x[a, 0]
+        l1 = x[b, 1] - x[a, 1]
+        l2 = x[b, 2] - x[a, 2]
+        norm = np.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        f0 = fn[c] * (l0 / norm) + shear[c, 0]
+        f1 = fn[c] * (l1 / norm) + shear[c, 1]
+        f2 = fn[c] * (l2 / norm) + shear[c, 2]
+        s00 += f0 * l0
+        s01 += f0 * l1
+        s02 += f0 * l2
+        s10 += f1 * l0
+        s11 += f1 * l1
+        s12 += f1 * l2
+        s20 += f2 * l0
+        s21 += f2 * l1
+        s22 += f2 * l2
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = s00, s01, s02
+    out[1, 0], out[1, 1], out[1, 2] = s10, s11, s12
+    out[2, 0], out[2, 1], out[2, 2] = s20, s21, s22
     return out
 
 

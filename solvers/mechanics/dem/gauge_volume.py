@@ -38,6 +38,7 @@ O(number of face spheres) per call (six medians), with the layers and their buil
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 #: a centre within this fraction of the box edge beyond ``radius`` from a face still reaches it (the
 #: packings put spheres tangent to a face, ``x - r = face`` to rounding)
@@ -59,10 +60,45 @@ def built_gaps(positions, layers) -> np.ndarray:
     return _median_differences(np.asarray(positions), layers)
 
 
-def gauge_elongations(positions, built, layers) -> np.ndarray:
+def gauge_elongations(positions, built, layers, flat=None) -> np.ndarray:
     """Per axis, the change of the gauge [m]: the high face layer's median displacement along the axis since
-    ``built`` less the low one's (0 if a layer is empty)."""
-    return _median_differences(np.asarray(positions) - np.asarray(built), layers)
+    ``built`` less the low one's (0 if a layer is empty). One compiled call over the layers' spheres
+    (:func:`_layer_median_differences`; ``flat``: the layers' :func:`flat_layers`, if kept), equal to the bit
+    to the numpy form, :func:`_median_differences` of ``positions - built``."""
+    x, x0 = np.asarray(positions, dtype=np.float64), np.asarray(built, dtype=np.float64)
+    if x.ndim != 2 or x.shape != x0.shape or x.shape[1] != 3:
+        return _median_differences(x - x0, layers)
+    index, bounds = flat_layers(layers) if flat is None else flat
+    return _layer_median_differences(x, x0, index, bounds)
+
+
+def flat_layers(layers) -> tuple[np.ndarray, np.ndarray]:
+    """The six layers of :func:`face_layers` as one index array and the bounds of each in it, (7,):
+    layer ``2a`` (low) and ``2a + 1`` (high) of axis ``a`` are ``index[bounds[l]:bounds[l + 1]]``."""
+    parts = [np.asarray(part, dtype=np.int64) for pair in layers for part in pair]
+    bounds = np.zeros(len(parts) + 1, dtype=np.int64)
+    bounds[1:] = np.cumsum([len(part) for part in parts])
+    return (np.concatenate(parts) if parts else np.zeros(0, np.int64)), bounds
+
+
+@njit(cache=True)
+def _layer_median_differences(x, x0, index, bounds):
+    """Per axis a, the median of ``x[:, a] - x0[:, a]`` over the high layer less that over the low one (0 if
+    either is empty). numpy's median of an even count is the mean of the two middle values, ``(a + b) / 2``,
+    as numba's: the same value to the bit."""
+    out = np.zeros(3)
+    for a in range(3):
+        lo0, lo1, hi1 = bounds[2 * a], bounds[2 * a + 1], bounds[2 * a + 2]
+        if lo1 == lo0 or hi1 == lo1:
+            continue
+        low = np.empty(lo1 - lo0)
+        for k in range(lo0, lo1):
+            low[k - lo0] = x[index[k], a] - x0[index[k], a]
+        high = np.empty(hi1 - lo1)
+        for k in range(lo1, hi1):
+            high[k - lo1] = x[index[k], a] - x0[index[k], a]
+        out[a] = np.median(high) - np.median(low)
+    return out
 
 
 def _median_differences(values, layers) -> np.ndarray:

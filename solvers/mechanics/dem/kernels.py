@@ -362,3 +362,27 @@ def stiffness_sums(pi, pj, state, u0, props, x, r, young, n_particles):
         k_rot[a] += ks * r[a] * r[a]
         k_rot[b] += ks * r[b] * r[b]
     return k_trans, k_rot
+
+
+@njit(cache=True)
+def critical_step_and_speed(pi, pj, state, u0, props, x, r, young, mass, inertia, dof, v):
+    """``(min sqrt(m/K) and sqrt(I/Kr) over the free particles with K > 0 [s] (inf if none), the largest
+    particle speed [m/s])`` in one call: :func:`stiffness_sums` and the minimum over its sums, and
+    ``max |v|`` with ``|v|^2`` summed as ``np.einsum("ij,ij->i", v, v)`` sums it here, ``(v0^2 + v2^2) + v1^2``
+    (the same value to the bit as the numpy form it replaces, :meth:`DemMechanics.max_dt`)."""
+    n = r.shape[0]
+    k_trans, k_rot = stiffness_sums(pi, pj, state, u0, props, x, r, young, n)
+    dt = np.inf
+    for i in range(n):
+        if dof[i] != 0:
+            continue
+        if k_trans[i] > 0:
+            dt = min(dt, np.sqrt(mass[i] / k_trans[i]))
+        if k_rot[i] > 0:
+            dt = min(dt, np.sqrt(inertia[i] / k_rot[i]))
+    speed2 = 0.0
+    for i in range(v.shape[0]):
+        s = (v[i, 0] * v[i, 0] + v[i, 2] * v[i, 2]) + v[i, 1] * v[i, 1]
+        if s > speed2:
+            speed2 = s
+    return dt, np.sqrt(speed2)

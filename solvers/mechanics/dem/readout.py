@@ -66,7 +66,7 @@ class DemReadout:
     def volume(self) -> float:
         """Volume for the average stress [m^3]: the box as built stretched by the strain between its face layers'
         median displacements (:mod:`.gauge_volume`: exact for a homogeneous stretch; a loose sphere does not move it)."""
-        return gauge_volume(self._box, gauge_elongations(self._x, self._x0, self._face_layers), self._gaps0)
+        return gauge_volume(self._box, gauge_elongations(self._x, self._x0, self._face_layers, self._flat_face_layers), self._gaps0)
 
     def stress(self) -> np.ndarray:
         """Love-Weber average stress of the last step's pair forces [Pa], tension positive."""

@@ -110,3 +110,21 @@ def test_an_axis_without_a_gauge_keeps_its_edge():
     assert gauge_volume(box, gauge_elongations(x0 + 0.2, x0, layers), gaps) == 6.0
     empty = [(np.array([], int), np.array([0]))] * 3
     assert np.all(built_gaps(x0, empty) == 0) and np.all(gauge_elongations(x0 + 0.2, x0, empty) == 0)
+
+
+def test_the_compiled_layer_medians_are_numpys():
+    """gauge_elongations' compiled medians against np.median of ``positions - built`` over each layer (the
+    numpy form it replaced, _median_differences): the same selection and the same (a + b) / 2 of an even
+    count, so equal to the bit; layers of odd and even counts, one empty, one of a single sphere."""
+    from solvers.mechanics.dem.gauge_volume import _median_differences, flat_layers
+
+    rng = np.random.default_rng(11)
+    x0 = rng.uniform(0.0, 1e-2, (300, 3))
+    x = x0 + rng.normal(0.0, 1e-6, (300, 3))
+    layers = [(rng.choice(300, 47, replace=False), rng.choice(300, 50, replace=False)),
+              (rng.choice(300, 1, replace=False), rng.choice(300, 8, replace=False)),
+              (np.zeros(0, np.int64), rng.choice(300, 5, replace=False))]
+    expected = _median_differences(x - x0, layers)
+    assert expected[2] == 0.0 and expected[0] != 0.0
+    assert np.array_equal(gauge_elongations(x, x0, layers), expected)
+    assert np.array_equal(gauge_elongations(x, x0, layers, flat_layers(layers)), expected)
