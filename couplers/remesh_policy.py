@@ -40,6 +40,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _ratio_trend(volumes, built, previous, factor, trend):
+    """One pass over the cells: ``(q, min(1, min q), cells with V <= 0, min(1, min q_next))`` with
+    ``q = V / max(V_built, 1e-300)`` (:meth:`RemeshPolicy.ratios`) and, if ``trend``,
+    ``q_next = q + (q - q_prev) factor`` (``previous`` = q_prev; the numpy expressions, operation for operation)."""
+    n = volumes.shape[0]
+    q = np.empty(n)
+    q_min = 1.0
+    predicted_min = 1.0
+    inverted = 0
+    for m in range(n):
+        q[m] = volumes[m] / max(built[m], 1e-300)
+        if volumes[m] <= 0.0:
+            inverted += 1
+        if q[m] < q_min:
+            q_min = q[m]
+        if trend:
+            predicted = q[m] + (q[m] - previous[m]) * factor
+            if predicted < predicted_min:
+                predicted_min = predicted
+    return q, q_min, inverted, predicted_min
 
 
 @dataclass
@@ -84,18 +108,21 @@ class RemeshPolicy:
         """Whether to remesh now, at the end ``now`` [s] of a macro step of ``dt`` [s]; the reason goes to
         ``scheme_state["remesh.reason"]`` and the trend memory is updated."""
         s = coupler.scheme_state
-        q = self.ratios(coupler.mesh)
         previous = s.get("remesh.ratio")
+        mesh = coupler.mesh
+        trend = self.predict and previous is not None and len(previous) == len(mesh.volumes) and dt > 0
+        q, q_min, inverted, predicted_min = _ratio_trend(
+            np.ascontiguousarray(mesh.volumes, dtype=np.float64), np.ascontiguousarray(mesh.built_volumes, dtype=np.float64),
+            np.ascontiguousarray(previous if trend else mesh.volumes, dtype=np.float64),
+            float(coupler.dt / dt) if trend else 0.0, trend)
         s["remesh.ratio"] = q
         reason = ""
-        if np.any(coupler.mesh.volumes <= 0):
-            reason = f"{int(np.count_nonzero(coupler.mesh.volumes <= 0))} cells inverted"
-        elif q.min(initial=1.0) < self.quality:
-            reason = f"cell volume ratio {q.min():.3g} < quality {self.quality}"
-        elif self.predict and previous is not None and len(previous) == len(q) and dt > 0:
-            predicted = q + (q - previous) * (coupler.dt / dt)
-            if predicted.min(initial=1.0) < self.quality:
-                reason = f"cell volume ratio predicted to fall to {predicted.min():.3g} < quality {self.quality} next step"
+        if inverted:
+            reason = f"{inverted} cells inverted"
+        elif q_min < self.quality:
+            reason = f"cell volume ratio {q_min:.3g} < quality {self.quality}"
+        elif trend and predicted_min < self.quality:
+            reason = f"cell volume ratio predicted to fall to {predicted_min:.3g} < quality {self.quality} next step"
         if not reason and s.get("remesh.kept"):
             reason = f"kept from the refused longer step: {s['remesh.kept']}"
         if not reason and self.on_bond_break:

@@ -42,6 +42,30 @@ def _tet_volumes_kernel(x, cells, out):
         out[m] = ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
 
 
+def tet_volumes_and_rates(nodes, cells, old_volumes, dt: float):
+    """``(V, (V - V_old) / dt)``: the signed volumes of :func:`tet_signed_volumes` [m^3] and their rates of
+    change since ``old_volumes`` over ``dt`` [s] [m^3/s], in one compiled pass (the moving mesh's step)."""
+    cells = np.asarray(cells)
+    volumes, rates = np.empty(len(cells)), np.empty(len(cells))
+    if len(cells):
+        _tet_volumes_and_rates_kernel(np.ascontiguousarray(nodes, dtype=np.float64),
+                                      np.ascontiguousarray(cells, dtype=np.int64),
+                                      np.ascontiguousarray(old_volumes, dtype=np.float64), float(dt), volumes, rates)
+    return volumes, rates
+
+
+@njit(cache=True)
+def _tet_volumes_and_rates_kernel(x, cells, old, dt, out, rate):
+    """:func:`_tet_volumes_kernel`'s volumes (the same arithmetic) and ``(V - V_old) / dt``."""
+    for m in range(cells.shape[0]):
+        i0, i1, i2, i3 = cells[m, 0], cells[m, 1], cells[m, 2], cells[m, 3]
+        a0, a1, a2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+        b0, b1, b2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+        c0, c1, c2 = x[i3, 0] - x[i0, 0], x[i3, 1] - x[i0, 1], x[i3, 2] - x[i0, 2]
+        out[m] = ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
+        rate[m] = (out[m] - old[m]) / dt
+
+
 def orient_positive(nodes, cells):
     """Cells reordered so that every signed volume is >= 0 (swap two nodes where negative)."""
     cells = np.array(cells, dtype=np.int64, copy=True)

@@ -273,12 +273,13 @@ class SharedMesh:
         radii)``); return each cell's volume rate (M,) [m^3/s]."""
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
-        old = self.volumes  # _update_geometry replaces the array, it does not write into it
         if spheres is not None:
             self.set_spheres(*spheres)
         self.nodes = np.ascontiguousarray(new_nodes, dtype=np.float64)
-        self._update_geometry()
-        return (self.volumes - old) / dt
+        # what _update_geometry does, the volume rates formed in the same pass
+        self._geometry = {}
+        self.volumes, rates = geo.tet_volumes_and_rates(self.nodes, self.cells, self.volumes, dt)
+        return rates
 
     def quality(self) -> MeshQuality:
         ratio = self.volumes / np.maximum(self.built_volumes, 1e-300)

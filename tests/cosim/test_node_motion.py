@@ -62,3 +62,18 @@ def test_bad_particle_arrays_are_refused():
         riding_nodes(nodes, owner_of, offsets, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="zero norm quaternions"):
         riding_nodes(nodes, np.array([0]), offsets, np.zeros((1, 3)), np.zeros((1, 4)))
+
+
+def test_the_volume_rates_of_a_move_are_the_volume_differences():
+    """SharedMesh.move_nodes forms the rates in the volume pass (geometry.tet_volumes_and_rates): equal to the
+    bit to (tet_signed_volumes(new) - tet_signed_volumes(old)) / dt, the form it replaced."""
+    from cosim.mesh import geometry as geo
+    from cosim.mesh.shared_mesh import SharedMesh
+
+    mesh = SharedMesh.structured_box([[0, 0, 0], [1, 1, 1]], (3, 3, 3))
+    old = mesh.volumes.copy()
+    moved = mesh.nodes + np.random.default_rng(1).normal(0.0, 0.02, mesh.nodes.shape)
+    rates = mesh.move_nodes(moved, 0.25)
+    new = geo.tet_signed_volumes(moved, mesh.cells)
+    assert np.array_equal(mesh.volumes, new) and np.array_equal(rates, (new - old) / 0.25)
+    assert np.any(rates != 0.0)

@@ -143,3 +143,38 @@ def test_adaptive_steps_limit_the_motion_so_no_cell_inverts():
     c.run(0.3)
     assert c.time == 0.3 and any(r.retries for r in c.records) and any(r.remeshed for r in c.records)
     assert max(worst) == 0  # the policy never saw an inverted cell
+
+
+class _Stub:
+    """What should_remesh reads of a coupler: its mesh's volumes, the macro step and the scheme state."""
+
+    def __init__(self, volumes, built, dt):
+        self.mesh = type("Mesh", (), {"volumes": volumes, "built_volumes": built})()
+        self.dt, self.scheme_state, self.fields = dt, {}, {}
+
+
+@pytest.mark.parametrize("case", ["fine", "low", "trend", "inverted"])
+def test_the_single_pass_gives_the_numpy_forms_ratio_and_reason(case):
+    """should_remesh's compiled pass against q = V / max(V_built, 1e-300), min q, V <= 0 and the trend
+    q + (q - q_prev) dt_next / dt in numpy (the form it replaced): the stored ratio to the bit, the reason's value."""
+    rng = np.random.default_rng(4)
+    built = rng.uniform(1e-12, 2e-12, 500)
+    previous = rng.uniform(0.6, 1.0, 500)
+    volumes = built * previous * rng.uniform(0.97, 1.0, 500)
+    if case == "low":
+        volumes[-1] = 0.05 * built[-1]  # the last cell below quality 0.2
+    elif case == "trend":
+        previous[-1], volumes[-1] = 0.5, 0.3 * built[-1]  # falls by 0.2 a step: 0.3 now, 0.1 predicted
+    elif case == "inverted":
+        volumes[[3, -1]] = -1e-15
+    coupler = _Stub(volumes, built, dt=0.1)
+    coupler.scheme_state["remesh.ratio"] = previous.copy()
+    policy = RemeshPolicy(quality=0.2, on_bond_break=False)
+    remesh = policy.should_remesh(coupler, 0.1, 1.0)
+    q = volumes / np.maximum(built, 1e-300)
+    assert np.array_equal(coupler.scheme_state["remesh.ratio"], q)
+    reason = coupler.scheme_state["remesh.reason"]
+    expected = {"fine": "", "low": f"cell volume ratio {q.min():.3g} < quality 0.2",
+                "trend": f"cell volume ratio predicted to fall to {(q + (q - previous)).min():.3g} < quality 0.2 next step",
+                "inverted": "2 cells inverted"}[case]
+    assert reason == expected and remesh == bool(expected)

@@ -31,6 +31,7 @@ from cosim.materials import Material
 
 from . import kernels
 from .assembly import boundary_groups, pair_constants, persistent_pairs, sphere_constants
+from .exchange import expanding_rest_overlaps, external_force
 from .contact_law import TENSILE_STRENGTH, sphere_inertia, sphere_mass, thermal_radius
 from .gauge_volume import built_gaps, face_layers, flat_layers
 from .neighbours import candidate_pairs, carry_history, pair_keys
@@ -231,7 +232,7 @@ class DemMechanics(DemReadout, SwitchedReads):
             self._rebuild_if_grown(self._r_target)
         if self.fluid_forces and "particle.fluid_force" in fields:
             self._fluid = np.array(fields["particle.fluid_force"], dtype=np.float64)
-        self._external = self._mass[:, None] * self._gravity[None, :] + self._fluid
+        self._external = external_force(self._mass, self._gravity, self._fluid, np.empty_like(self._fluid))
         self._replay = None  # new inputs: the next step takes a fresh snapshot
 
     def publish(self, fields) -> None:
@@ -305,9 +306,8 @@ class DemMechanics(DemReadout, SwitchedReads):
         overlaps follow them, ``u0 = u0_built (r_a + r_b) / (r0_a + r0_b)`` (options.py)."""
         self._r = radii
         if self.options.bond_reference == "expanding":
-            npers = self._n_persistent
-            pi, pj = self._pi[:npers], self._pj[:npers]
-            self._u0[:npers] = self._u0_built * ((radii[pi] + radii[pj]) / self._r_sum0)
+            # the first n_persistent pairs, in place (exchange.expanding_rest_overlaps)
+            expanding_rest_overlaps(self._u0, self._u0_built, radii, self._pi, self._pj, self._r_sum0)
 
     def _rebuild_if_grown(self, radii) -> None:
         if 2.0 * float(np.max(radii - self._r_ref, initial=0.0)) >= self._skin:

@@ -85,3 +85,23 @@ def test_a_failed_step_after_a_neighbour_rebuild_is_undone_to_the_bit(specimen):
     dem._replay[1].pop()  # as if this step had failed its check
     dem._undo_last_step()
     assert states_equal(before, dem.save_state()) is None
+
+
+def test_the_receive_passes_are_the_numpy_forms():
+    """exchange.external_force and expanding_rest_overlaps against the numpy expressions they replaced
+    (m g + F and u0_built (r_a + r_b) / (r0_a + r0_b) over the persistent pairs): the same operations, equal to the bit."""
+    from solvers.mechanics.dem.exchange import expanding_rest_overlaps, external_force
+
+    rng = np.random.default_rng(2)
+    mass, gravity, fluid = rng.uniform(1e-6, 2e-6, 40), np.array([0.0, -1.0, -9.81]), rng.normal(size=(40, 3))
+    assert np.array_equal(external_force(mass, gravity, fluid, np.empty((40, 3))),
+                          mass[:, None] * gravity[None, :] + fluid)
+    r0 = rng.uniform(4e-4, 6e-4, 40)
+    radii = r0 * (1 + 1e-4 * rng.normal(size=40))
+    pi, pj = rng.integers(0, 40, 90), rng.integers(0, 40, 90)
+    u0_built = rng.uniform(0.0, 1e-4, 60)  # the first 60 pairs are persistent, the other 30 keep their u0
+    u0 = rng.uniform(0.0, 1e-4, 90)
+    expected = u0.copy()
+    expected[:60] = u0_built * ((radii[pi[:60]] + radii[pj[:60]]) / (r0[pi[:60]] + r0[pj[:60]]))
+    expanding_rest_overlaps(u0, u0_built, radii, pi, pj, r0[pi[:60]] + r0[pj[:60]])
+    assert np.array_equal(u0, expected)
