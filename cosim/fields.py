@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cosim.finite import any_non_finite, copy_and_count
+
 ENTITIES = ("particle", "bond", "cell", "vp", "channel", "contact_channel", "boundary", "global")
 
 
@@ -164,6 +166,10 @@ class FieldStore:
     array passed it, and the entity sizes do not change while it is held); a read or ``in`` of a held
     name likewise. An unknown name is still an :class:`UnknownFieldError` naming the close ones.
 
+    The store holds its own copies, read-only: a field changes only by a write. The copy of a float
+    field counts its non-finite entries in the same pass, so that the coupler's check after a
+    component's publish (:meth:`has_non_finite`) reads no array again.
+
     Entity sizes are declared with :meth:`set_size` (the coupler does this from the mesh and the
     specimen; a component may declare an entity the coupler does not know, such as ``bond``); a
     write whose leading dimension disagrees with its entity's size is an error. Changing the size of
@@ -173,6 +179,7 @@ class FieldStore:
 
     def __init__(self, sizes: dict[str, int] | None = None):
         self._data: dict[str, np.ndarray] = {}
+        self._non_finite: dict[str, int | None] = {}  # per held field, its non-finite entries (None: not counted)
         self._sizes: dict[str, int] = {"global": 1}
         for entity, n in (sizes or {}).items():
             self.set_size(entity, n)
@@ -194,6 +201,7 @@ class FieldStore:
         self._sizes[entity] = n
         for name in held:
             del self._data[name]
+            self._non_finite.pop(name, None)
 
     def size(self, entity: str) -> int | None:
         return self._sizes.get(entity)
@@ -204,7 +212,7 @@ class FieldStore:
                 and value.shape == old.shape):
             # a rewrite of a held field with its dtype and shape: the checks below passed for the held array
             # and the entity sizes cannot change while it is held (set_size), so they would pass again
-            self._data[name] = np.array(value, copy=True)
+            self._hold(name, *copy_and_count(value))
             return
         spec = field_spec(name)
         arr = np.array(value, dtype=spec.dtype, copy=True)
@@ -217,7 +225,24 @@ class FieldStore:
             expected = (n, *spec.shape)
         if arr.shape != expected:
             raise ValueError(f"field {name!r}: shape {arr.shape} given, {expected} expected")
+        self._hold(name, arr, 0 if arr.dtype.kind in "biu" else None)
+
+    def _hold(self, name: str, arr: np.ndarray, non_finite: int | None) -> None:
+        """Keep the store's own array ``arr`` of ``name``, read-only (a write goes through ``[]=``, so the
+        count of its non-finite entries, ``non_finite``, None if not known yet, stays true)."""
+        arr.flags.writeable = False
         self._data[name] = arr
+        self._non_finite[name] = non_finite
+
+    def has_non_finite(self, name: str) -> bool:
+        """Whether the held field ``name`` has a NaN or infinite entry: counted in the copy of its write
+        (:func:`cosim.finite.copy_and_count`), else by one pass here, kept (the array is read-only)."""
+        count = self._non_finite.get(name)
+        if count is None:
+            arr = self[name]
+            count = int(any_non_finite(arr)) if arr.dtype.kind in "fc" else 0
+            self._non_finite[name] = count
+        return count > 0
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -236,10 +261,11 @@ class FieldStore:
         return self._data.get(name, default) if name in self else default
 
     def copy(self) -> "FieldStore":
-        """An independent copy: the same entity sizes and a copy of every array."""
+        """An independent copy: the same entity sizes and a copy of every array (read-only, as the store's)."""
         other = FieldStore()
         other._sizes = dict(self._sizes)
-        other._data = {k: v.copy() for k, v in self._data.items()}
+        for k, v in self._data.items():
+            other._hold(k, v.copy(), self._non_finite.get(k))
         return other
 
     def names(self) -> list[str]:

@@ -25,6 +25,28 @@ def count_non_finite(values) -> int:
     return bad
 
 
+@njit(cache=True)
+def copy_counting_non_finite(source, out) -> int:
+    """``out[:] = source`` (1-D float arrays of one length) and the number of NaN or infinite entries, in
+    the one pass the copy makes anyway (what :class:`cosim.fields.FieldStore` does on a write)."""
+    bad = 0
+    for k in range(source.shape[0]):
+        value = source[k]
+        out[k] = value
+        d = value - value
+        bad += d != d
+    return bad
+
+
+def copy_and_count(values: np.ndarray) -> tuple[np.ndarray, int | None]:
+    """``(a copy of values, its number of non-finite entries)``; the count is None where it was not formed
+    in the copy (not a C-contiguous native float32/float64 array) and 0 for integer and boolean arrays."""
+    if values.dtype.type in _COMPILED and values.dtype.isnative and values.flags.c_contiguous:
+        out = np.empty_like(values)
+        return out, int(copy_counting_non_finite(values.reshape(-1), out.reshape(-1)))
+    return np.array(values, copy=True), (0 if values.dtype.kind in "biu" else None)
+
+
 def any_non_finite(values: np.ndarray) -> bool:
     """Whether the float array ``values`` (any shape) holds a NaN or an infinity."""
     if values.dtype.type in _COMPILED and values.dtype.isnative:

@@ -292,10 +292,13 @@ class Coupler(MeshFollowing, ABC):
         record.wall[comp.name] = record.wall.get(comp.name, 0.0) + clock.perf_counter() - start
 
     def _check_finite(self, comp) -> None:
+        """:class:`NonFiniteError` naming the first field of ``comp`` (by name) with a non-finite value and its
+        first such entity; the store counted them when it copied the field in (:meth:`FieldStore.has_non_finite`)."""
+        fields = self.fields
         for name in sorted(comp.writes):
-            if name not in self.fields:
+            if name not in fields or not fields.has_non_finite(name):
                 continue
-            bad = first_non_finite(self.fields[name])
+            bad = first_non_finite(fields[name])
             if bad is not None:
                 entity = field_spec(name).entity
                 raise NonFiniteError(f"{self.backend_name(comp)} published a non-finite {name} at {entity} {bad} "

@@ -82,3 +82,23 @@ def test_held_and_unknown_names_read_as_before():
                  lambda: store.get("cell.temprature")):
         with pytest.raises(UnknownFieldError, match="did you mean cell.temperature"):
             read()
+
+
+def test_the_non_finite_count_of_a_write_is_kept_and_the_held_array_cannot_change_under_it():
+    store = FieldStore({"particle": 4, "cell": 3})
+    store["particle.position"] = np.zeros((4, 3))  # first write: the full path, counted when asked
+    assert not store.has_non_finite("particle.position")
+    moved = np.ones((4, 3))
+    moved[3, 2] = np.nan  # the last entry of a 2-D field
+    store["particle.position"] = moved  # a rewrite: counted in its copy
+    assert store.has_non_finite("particle.position")
+    moved[3, 2] = 0.0  # the writer's array is not the store's
+    assert store.has_non_finite("particle.position")
+    with pytest.raises(ValueError, match="read-only"):
+        store["particle.position"][3, 2] = 0.0  # a field changes only by a write, so the count stays true
+    store["particle.position"] = moved
+    assert not store.has_non_finite("particle.position")
+    store["cell.temperature"] = [1.0, np.inf, 3.0]  # a list: the full path
+    copy = store.copy()
+    assert copy.has_non_finite("cell.temperature") and not copy.has_non_finite("particle.position")
+    assert not copy["cell.temperature"].flags.writeable
