@@ -261,11 +261,13 @@ class FieldStore:
         return self._data.get(name, default) if name in self else default
 
     def copy(self) -> "FieldStore":
-        """An independent copy: the same entity sizes and a copy of every array (read-only, as the store's)."""
+        """An independent copy: the same entity sizes and the same arrays, which are read-only, so that a
+        write to either store replaces its own entry and leaves the other's (no array is copied: a
+        coupler's snapshot of the fields for a rollback costs a dict)."""
         other = FieldStore()
         other._sizes = dict(self._sizes)
-        for k, v in self._data.items():
-            other._hold(k, v.copy(), self._non_finite.get(k))
+        other._data = dict(self._data)
+        other._non_finite = dict(self._non_finite)
         return other
 
     def names(self) -> list[str]:

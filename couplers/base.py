@@ -102,11 +102,12 @@ class StepRecord:
 
 class FrozenFields:
     """Copies of the fields ``names`` of a store, read like one (``[]``, ``in``, ``get``, ``size``):
-    what the components of a Jacobi or implicit step read, without copying the fields nobody reads."""
+    what the components of a Jacobi or implicit step read, without copying the fields nobody reads (the
+    store's arrays are read-only and a write replaces them, so the arrays held are the copies)."""
 
     def __init__(self, store: FieldStore, names):
         self._store = store
-        self._data = {n: store[n].copy() for n in names if n in store}
+        self._data = {n: store[n] for n in names if n in store}
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self._data:

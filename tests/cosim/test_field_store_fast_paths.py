@@ -102,3 +102,15 @@ def test_the_non_finite_count_of_a_write_is_kept_and_the_held_array_cannot_chang
     copy = store.copy()
     assert copy.has_non_finite("cell.temperature") and not copy.has_non_finite("particle.position")
     assert not copy["cell.temperature"].flags.writeable
+
+
+def test_a_copy_is_independent_of_its_store():
+    """The copy shares the read-only arrays; a write to either replaces its own entry only."""
+    store = FieldStore({"cell": 2})
+    store["cell.temperature"] = [1.0, 2.0]
+    copy = store.copy()
+    copy["cell.temperature"] = [5.0, np.nan]
+    assert store["cell.temperature"].tolist() == [1.0, 2.0] and not store.has_non_finite("cell.temperature")
+    assert copy.has_non_finite("cell.temperature")
+    store.set_size("cell", 3, drop=True)
+    assert "cell.temperature" in copy and copy.size("cell") == 2
