@@ -32,6 +32,7 @@ import numpy as np
 from cosim import registry
 from cosim.component import StepFailed
 from cosim.fields import FieldStore, check_field_names, field_spec
+from cosim.finite import first_non_finite
 from cosim.wiring import WiringError, resolve_reads, unsourced_message
 
 from couplers.mesh_following import MeshFollowing, MeshInverted  # noqa: F401 (MeshInverted: part of this module's API)
@@ -99,25 +100,14 @@ class StepRecord:
     accepted_inversion: bool = False
 
 
-def first_non_finite(values: np.ndarray) -> int | None:
-    """Index of the first entity (row) holding a non-finite value, or None."""
-    arr = np.asarray(values)
-    if arr.dtype.kind not in "fc":
-        return None
-    finite = np.isfinite(arr)
-    if finite.all():
-        return None
-    rows = finite.reshape(len(arr), -1).all(axis=1) if arr.ndim else finite.reshape(1)
-    return int(np.flatnonzero(~rows)[0])
-
-
 class FrozenFields:
     """Copies of the fields ``names`` of a store, read like one (``[]``, ``in``, ``get``, ``size``):
-    what the components of a Jacobi or implicit step read, without copying the fields nobody reads."""
+    what the components of a Jacobi or implicit step read, without copying the fields nobody reads (the
+    store's arrays are read-only and a write replaces them, so the arrays held are the copies)."""
 
     def __init__(self, store: FieldStore, names):
         self._store = store
-        self._data = {n: store[n].copy() for n in names if n in store}
+        self._data = {n: store[n] for n in names if n in store}
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self._data:
@@ -303,10 +293,13 @@ class Coupler(MeshFollowing, ABC):
         record.wall[comp.name] = record.wall.get(comp.name, 0.0) + clock.perf_counter() - start
 
     def _check_finite(self, comp) -> None:
+        """:class:`NonFiniteError` naming the first field of ``comp`` (by name) with a non-finite value and its
+        first such entity; the store counted them when it copied the field in (:meth:`FieldStore.has_non_finite`)."""
+        fields = self.fields
         for name in sorted(comp.writes):
-            if name not in self.fields:
+            if name not in fields or not fields.has_non_finite(name):
                 continue
-            bad = first_non_finite(self.fields[name])
+            bad = first_non_finite(fields[name])
             if bad is not None:
                 entity = field_spec(name).entity
                 raise NonFiniteError(f"{self.backend_name(comp)} published a non-finite {name} at {entity} {bad} "
