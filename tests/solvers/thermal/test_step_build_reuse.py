@@ -74,7 +74,9 @@ def test_a_build_is_refused_when_a_received_array_was_changed_in_place(thermal):
         heat.step(dt)
         assert not heat._dirty  # (built for what it received)
         if how == "in place":
-            fields._data[name][::2] *= 1.01  # the caller's array, the one received, changed in place
+            held = fields._data[name]  # the store holds its arrays read-only: made writable here to stand
+            held.flags.writeable = True  # for a source that changes an array it passed (the heat copies it)
+            held[::2] *= 1.01  # the caller's array, the one received, changed in place
         elif how == "new":
             fields[name] = np.where(np.arange(len(fields[name])) % 2 == 0, 1.01, 1.0) * fields[name]
         heat.receive(fields)
