@@ -35,11 +35,17 @@ def _tet_volumes_kernel(x, cells, out):
     cells of a 2k-sphere mesh), so that the volumes and the volume rates formed from their differences are
     unchanged to the bit."""
     for m in range(cells.shape[0]):
-        i0, i1, i2, i3 = cells[m, 0], cells[m, 1], cells[m, 2], cells[m, 3]
-        a0, a1, a2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-        b0, b1, b2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-        c0, c1, c2 = x[i3, 0] - x[i0, 0], x[i3, 1] - x[i0, 1], x[i3, 2] - x[i0, 2]
-        out[m] = ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
+        out[m] = _tet_volume(x, cells, m)
+
+
+@njit(cache=True, inline="always")
+def _tet_volume(x, cells, m):
+    """The signed volume of cell ``m`` in :func:`_tet_volumes_kernel`'s arithmetic (shared with the rates' kernel)."""
+    i0, i1, i2, i3 = cells[m, 0], cells[m, 1], cells[m, 2], cells[m, 3]
+    a0, a1, a2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
+    b0, b1, b2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
+    c0, c1, c2 = x[i3, 0] - x[i0, 0], x[i3, 1] - x[i0, 1], x[i3, 2] - x[i0, 2]
+    return ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
 
 
 def tet_volumes_and_rates(nodes, cells, old_volumes, dt: float):
@@ -58,11 +64,7 @@ def tet_volumes_and_rates(nodes, cells, old_volumes, dt: float):
 def _tet_volumes_and_rates_kernel(x, cells, old, dt, out, rate):
     """:func:`_tet_volumes_kernel`'s volumes (the same arithmetic) and ``(V - V_old) / dt``."""
     for m in range(cells.shape[0]):
-        i0, i1, i2, i3 = cells[m, 0], cells[m, 1], cells[m, 2], cells[m, 3]
-        a0, a1, a2 = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1], x[i1, 2] - x[i0, 2]
-        b0, b1, b2 = x[i2, 0] - x[i0, 0], x[i2, 1] - x[i0, 1], x[i2, 2] - x[i0, 2]
-        c0, c1, c2 = x[i3, 0] - x[i0, 0], x[i3, 1] - x[i0, 1], x[i3, 2] - x[i0, 2]
-        out[m] = ((a0 * (b1 * c2 - b2 * c1) + a2 * (b0 * c1 - b1 * c0)) + a1 * (b2 * c0 - b0 * c2)) / 6.0
+        out[m] = _tet_volume(x, cells, m)
         rate[m] = (out[m] - old[m]) / dt
 
 
